@@ -1,0 +1,48 @@
+//! # adaptigrip-controllers
+//!
+//! Force controllers behind [`adaptigrip_core::Controller`]:
+//!
+//! * [`StiffnessScaledPi`]: the paper's PI whose gains are divided by the stiffness estimate
+//!   k̂ (section 4). It builds without `std`: the firmware runs it at 1 kHz in split mode.
+//!
+//! The main design decision: a controller is handed k̂ every period rather than owning an
+//! estimator, so any estimator composes with any controller and the loop's stability
+//! depends only on η = k̂/k (see `adaptigrip_core::stability`).
+#![cfg_attr(not(feature = "std"), no_std)]
+#![warn(missing_docs)]
+
+mod pi;
+
+pub use pi::{PiSettings, StiffnessScaledPi};
+
+/// A setting that is out of range; the message names it.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ControllerError {
+    /// `setting` had `value`, which breaks `rule`.
+    #[error("invalid controller setting {setting} = {value}: {rule}")]
+    InvalidSetting {
+        /// Which setting.
+        setting: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must satisfy.
+        rule: &'static str,
+    },
+}
+
+pub(crate) fn require(
+    ok: bool,
+    setting: &'static str,
+    value: f64,
+    rule: &'static str,
+) -> Result<(), ControllerError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ControllerError::InvalidSetting {
+            setting,
+            value,
+            rule,
+        })
+    }
+}

@@ -1,0 +1,213 @@
+//! The stiffness-scaled PI controller.
+
+use crate::{require, ControllerError};
+use adaptigrip_core::{Controller, Sample, Target};
+
+/// Settings of [`StiffnessScaledPi`]; `validate` is called by [`StiffnessScaledPi::new`].
+///
+/// ```
+/// let s = adaptigrip_controllers::PiSettings::for_period(0.01);
+/// assert_eq!(s.proportional_gain_per_s, 100.0); // K_P = 1/T
+/// assert_eq!(s.integral_gain_per_s, 50.0);      // K_I = 1/(2T)
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PiSettings {
+    /// Control period T, in seconds.
+    pub period_s: f64,
+    /// K_P, in 1/s (default 1/T: P = K_P T = 1, the centre of the stable region).
+    pub proportional_gain_per_s: f64,
+    /// K_I, in 1/s (default 1/(2T): I = K_I T = 0.5, where ||A|| is smallest).
+    pub integral_gain_per_s: f64,
+    /// Velocity command limit, in mm/s (the actuator's v_max).
+    pub max_velocity_mm_s: f64,
+}
+
+impl Default for PiSettings {
+    fn default() -> Self {
+        Self::for_period(0.01)
+    }
+}
+
+impl PiSettings {
+    /// The paper's gains K_P = 1/T, K_I = 1/(2T) for period `period_s`, limited to 100 mm/s.
+    pub fn for_period(period_s: f64) -> Self {
+        Self {
+            period_s,
+            proportional_gain_per_s: 1.0 / period_s,
+            integral_gain_per_s: 0.5 / period_s,
+            max_velocity_mm_s: 100.0,
+        }
+    }
+
+    /// Checks every field; the error names the one that is wrong.
+    ///
+    /// ```
+    /// let s = adaptigrip_controllers::PiSettings { max_velocity_mm_s: -1.0, ..Default::default() };
+    /// assert!(s.validate().unwrap_err().to_string().contains("max_velocity_mm_s"));
+    /// ```
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        require(positive(self.period_s), "period_s", self.period_s, "must be finite and > 0")?;
+        require(
+            positive(self.proportional_gain_per_s),
+            "proportional_gain_per_s",
+            self.proportional_gain_per_s,
+            "must be finite and > 0",
+        )?;
+        require(
+            self.integral_gain_per_s.is_finite() && self.integral_gain_per_s >= 0.0,
+            "integral_gain_per_s",
+            self.integral_gain_per_s,
+            "must be finite and >= 0",
+        )?;
+        require(
+            positive(self.max_velocity_mm_s),
+            "max_velocity_mm_s",
+            self.max_velocity_mm_s,
+            "must be finite and > 0",
+        )?;
+        Ok(())
+    }
+}
+
+/// The paper's force controller (section 4, eq. control law):
+///
+/// v_d(t+T) = (K_P e(t) + K_I sum_{q<=t} e(q)) / k̂(t),   e = F_d - F.
+///
+/// Inputs: the measured force F (N), the target F_d (N), the stiffness estimate k̂ (N/mm).
+/// Output: the velocity command v_d (mm/s), limited to ±`max_velocity_mm_s`.
+///
+/// Dividing the gains by k̂ makes the loop's error dynamics depend only on η = k̂/k; with the
+/// default gains they contract for every η(t) in (0.634, 2.366).
+///
+/// Anti-windup by conditional integration: while the command is saturated, an error that
+/// would push it further into saturation is not accumulated. Robustness: a non-finite force
+/// or target leaves the state untouched and commands 0 mm/s (hold position); a non-finite
+/// or non-positive k̂ is replaced by the last valid one (or 1 N/mm before any).
+///
+/// ```
+/// use adaptigrip_core::{Controller, Sample, Target};
+/// use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+/// let mut pi = StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap();
+/// // e = 0.1 N, k̂ = 2 N/mm: (100 * 0.1 + 50 * 0.1) / 2 = 7.5 mm/s
+/// let v = pi.update(&Sample::new(0.0, 0.9, 0.0), &Target::now(1.0), 2.0);
+/// assert!((v - 7.5).abs() < 1e-12);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StiffnessScaledPi {
+    settings: PiSettings,
+    error_sum_n: f64,
+    last_stiffness_n_per_mm: f64,
+}
+
+impl StiffnessScaledPi {
+    /// A controller with validated settings and an empty integrator.
+    pub fn new(settings: PiSettings) -> Result<Self, ControllerError> {
+        settings.validate()?;
+        Ok(Self {
+            settings,
+            error_sum_n: 0.0,
+            last_stiffness_n_per_mm: 1.0,
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &PiSettings {
+        &self.settings
+    }
+
+    /// The accumulated error sum e, in N (the integrator state s of the paper).
+    pub fn error_sum_n(&self) -> f64 {
+        self.error_sum_n
+    }
+}
+
+impl Controller for StiffnessScaledPi {
+    fn update(&mut self, sample: &Sample, target: &Target<'_>, stiffness_n_per_mm: f64) -> f64 {
+        let error_n = target.force_n - sample.force_n;
+        if !error_n.is_finite() {
+            return 0.0;
+        }
+        if stiffness_n_per_mm.is_finite() && stiffness_n_per_mm > 0.0 {
+            self.last_stiffness_n_per_mm = stiffness_n_per_mm;
+        }
+        let k = self.last_stiffness_n_per_mm;
+        let s = &self.settings;
+        let sum_with = self.error_sum_n + error_n;
+        let unsaturated =
+            (s.proportional_gain_per_s * error_n + s.integral_gain_per_s * sum_with) / k;
+        let limit = s.max_velocity_mm_s;
+        if unsaturated.abs() <= limit {
+            self.error_sum_n = sum_with;
+            return unsaturated;
+        }
+        // Saturated: integrate only an error that pulls the command back toward the limits.
+        if error_n.signum() != unsaturated.signum() {
+            self.error_sum_n = sum_with;
+        }
+        let command = (s.proportional_gain_per_s * error_n
+            + s.integral_gain_per_s * self.error_sum_n)
+            / k;
+        if command.is_finite() {
+            command.clamp(-limit, limit)
+        } else {
+            0.0
+        }
+    }
+
+    fn reset(&mut self) {
+        self.error_sum_n = 0.0;
+        self.last_stiffness_n_per_mm = 1.0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pi() -> StiffnessScaledPi {
+        StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap()
+    }
+
+    #[test]
+    fn integrates_error() {
+        let mut c = pi();
+        let s = Sample::new(0.0, 0.0, 0.0);
+        let v1 = c.update(&s, &Target::now(0.1), 1.0);
+        let v2 = c.update(&s, &Target::now(0.1), 1.0);
+        assert!((v1 - 15.0).abs() < 1e-12);
+        assert!((v2 - 20.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn saturates_and_does_not_wind_up() {
+        let mut c = pi();
+        let s = Sample::new(0.0, 0.0, 0.0);
+        for _ in 0..1000 {
+            let v = c.update(&s, &Target::now(10.0), 0.1);
+            assert_eq!(v, 100.0);
+        }
+        assert_eq!(c.error_sum_n(), 0.0);
+    }
+
+    #[test]
+    fn nan_force_commands_zero_and_keeps_state() {
+        let mut c = pi();
+        c.update(&Sample::new(0.0, 0.9, 0.0), &Target::now(1.0), 1.0);
+        let sum = c.error_sum_n();
+        assert_eq!(c.update(&Sample::new(0.0, f64::NAN, 0.0), &Target::now(1.0), 1.0), 0.0);
+        assert_eq!(c.error_sum_n(), sum);
+    }
+
+    #[test]
+    fn bad_stiffness_uses_last_valid() {
+        let mut c = pi();
+        let s = Sample::new(0.0, 0.9, 0.0);
+        c.update(&s, &Target::now(1.0), 2.0);
+        c.reset();
+        c.update(&s, &Target::now(1.0), 2.0);
+        let v = c.update(&s, &Target::now(1.0), f64::NAN);
+        // e = 0.1, sum = 0.2, k = 2 -> (10 + 10) / 2
+        assert!((v - 10.0).abs() < 1e-12);
+    }
+}

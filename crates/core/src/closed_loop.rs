@@ -1,0 +1,385 @@
+//! The closed loop: approach until contact, then track the reference.
+
+use crate::{Controller, LoopError, Plant, Reference, Sample, StiffnessEstimator, Target};
+
+/// The longest target preview the loop hands a controller, in periods.
+pub const MAX_PREVIEW_STEPS: usize = 64;
+
+/// How the finger finds the object before tracking starts (the paper: close slowly until
+/// 0.5 N).
+///
+/// ```
+/// let a = adaptigrip_core::ApproachSettings::default();
+/// assert_eq!(a.contact_force_n, 0.5);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct ApproachSettings {
+    /// Closing velocity during the approach, in mm/s.
+    pub velocity_mm_s: f64,
+    /// Force at which contact counts as made and tracking starts, in newtons.
+    pub contact_force_n: f64,
+    /// Longest approach before giving up, in seconds.
+    pub timeout_s: f64,
+}
+
+impl Default for ApproachSettings {
+    fn default() -> Self {
+        Self {
+            velocity_mm_s: 2.0,
+            contact_force_n: 0.5,
+            timeout_s: 30.0,
+        }
+    }
+}
+
+/// Settings of one closed-loop run.
+///
+/// ```
+/// use adaptigrip_core::LoopSettings;
+/// let s = LoopSettings { duration_s: 80.0, approach: None };
+/// assert!(s.validate().is_ok());
+/// assert!(LoopSettings { duration_s: -1.0, approach: None }.validate().is_err());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct LoopSettings {
+    /// Tracking duration after contact, in seconds.
+    pub duration_s: f64,
+    /// The approach phase; `None` starts tracking at the first sample.
+    pub approach: Option<ApproachSettings>,
+}
+
+impl Default for LoopSettings {
+    fn default() -> Self {
+        Self {
+            duration_s: 80.0,
+            approach: Some(ApproachSettings::default()),
+        }
+    }
+}
+
+impl LoopSettings {
+    /// Checks every field; the message names the one that is wrong.
+    ///
+    /// ```
+    /// use adaptigrip_core::{ApproachSettings, LoopSettings};
+    /// let bad = LoopSettings {
+    ///     duration_s: 1.0,
+    ///     approach: Some(ApproachSettings { velocity_mm_s: 0.0, ..Default::default() }),
+    /// };
+    /// assert!(bad.validate().unwrap_err().to_string().contains("velocity_mm_s"));
+    /// ```
+    pub fn validate(&self) -> Result<(), LoopError> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return Err(LoopError::InvalidSettings("duration_s must be finite and > 0"));
+        }
+        if let Some(a) = self.approach {
+            if !(a.velocity_mm_s.is_finite() && a.velocity_mm_s > 0.0) {
+                return Err(LoopError::InvalidSettings(
+                    "approach.velocity_mm_s must be finite and > 0",
+                ));
+            }
+            if !(a.contact_force_n.is_finite() && a.contact_force_n > 0.0) {
+                return Err(LoopError::InvalidSettings(
+                    "approach.contact_force_n must be finite and > 0",
+                ));
+            }
+            if !(a.timeout_s.is_finite() && a.timeout_s > 0.0) {
+                return Err(LoopError::InvalidSettings(
+                    "approach.timeout_s must be finite and > 0",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What happened in one tracking period.
+///
+/// ```
+/// let r = adaptigrip_core::StepRecord::default();
+/// assert_eq!(r.error_n(), 0.0);
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct StepRecord {
+    /// Time since tracking started, in seconds.
+    pub time_s: f64,
+    /// Measured force, in newtons.
+    pub force_n: f64,
+    /// Target force, in newtons.
+    pub target_force_n: f64,
+    /// Finger position, in millimetres.
+    pub position_mm: f64,
+    /// Measured tangential force, in newtons.
+    pub tangential_force_n: f64,
+    /// The estimator's k̂, in N/mm.
+    pub stiffness_estimate_n_per_mm: f64,
+    /// Ground-truth generalized stiffness, in N/mm (simulation only).
+    pub true_stiffness_n_per_mm: Option<f64>,
+    /// Commanded velocity for the next period, in mm/s.
+    pub velocity_command_mm_s: f64,
+}
+
+impl StepRecord {
+    /// Tracking error F_d - F, in newtons.
+    ///
+    /// ```
+    /// let r = adaptigrip_core::StepRecord { force_n: 1.0, target_force_n: 1.5, ..Default::default() };
+    /// assert_eq!(r.error_n(), 0.5);
+    /// ```
+    pub fn error_n(&self) -> f64 {
+        self.target_force_n - self.force_n
+    }
+}
+
+/// Totals of a run, without the per-step records.
+///
+/// ```
+/// let s = adaptigrip_core::RunSummary::default();
+/// assert_eq!(s.steps, 0);
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct RunSummary {
+    /// Tracking periods run.
+    pub steps: usize,
+    /// Duration of the approach, in seconds (0 without one).
+    pub approach_s: f64,
+    /// Plant time at which tracking started, in seconds.
+    pub contact_time_s: f64,
+}
+
+/// A run's per-period records with the period they were taken at.
+///
+/// ```
+/// use adaptigrip_core::{StepRecord, Trace};
+/// let t = Trace { period_s: 0.01, records: vec![StepRecord::default(); 3], summary: Default::default() };
+/// assert!((t.duration_s() - 0.03).abs() < 1e-12);
+/// ```
+#[cfg(feature = "alloc")]
+#[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Trace {
+    /// Control period, in seconds.
+    pub period_s: f64,
+    /// One record per tracking period.
+    pub records: alloc::vec::Vec<StepRecord>,
+    /// Totals of the run.
+    pub summary: RunSummary,
+}
+
+#[cfg(feature = "alloc")]
+impl Trace {
+    /// Tracked duration, in seconds.
+    pub fn duration_s(&self) -> f64 {
+        self.records.len() as f64 * self.period_s
+    }
+}
+
+/// A plant, an estimator, a controller and a reference wired together.
+///
+/// Works with concrete types (everything monomorphised, as in the firmware) and with boxed
+/// trait objects chosen at run time alike.
+///
+/// Each tracking period: read a sample, ask the reference for F_d (and the preview the
+/// controller wants), update the estimator, ask the controller for v_d, actuate. During the
+/// approach the estimator already sees the samples (so it has data at contact), the
+/// controller does not. Any non-finite sample or plant error stops the plant and ends the
+/// run with an error.
+///
+/// ```
+/// use adaptigrip_core::*;
+///
+/// struct Spring { t_s: f64, x_mm: f64 }
+/// impl Plant for Spring {
+///     fn period_s(&self) -> f64 { 0.01 }
+///     fn read(&mut self) -> Result<Sample, PlantError> {
+///         Ok(Sample::new(self.t_s, self.x_mm.max(0.0) * 2.0, self.x_mm))
+///     }
+///     fn actuate(&mut self, v: f64) -> Result<(), PlantError> {
+///         self.x_mm += v * 0.01; self.t_s += 0.01; Ok(())
+///     }
+/// }
+/// struct Known;
+/// impl StiffnessEstimator for Known {
+///     fn update(&mut self, _: &Sample) -> f64 { 2.0 }
+///     fn reset(&mut self) {}
+/// }
+/// struct Deadbeat;
+/// impl Controller for Deadbeat {
+///     fn update(&mut self, s: &Sample, t: &Target, k: f64) -> f64 { (t.force_n - s.force_n) / (k * 0.01) }
+///     fn reset(&mut self) {}
+/// }
+/// let settings = LoopSettings { duration_s: 1.0, approach: Some(ApproachSettings::default()) };
+/// let step = Step { before_n: 1.0, after_n: 1.0, at_s: 0.0 };
+/// let mut lp = ClosedLoop::new(Spring { t_s: 0.0, x_mm: 0.0 }, Known, Deadbeat, step, settings);
+/// let trace = lp.run().unwrap();
+/// assert!((trace.records.last().unwrap().force_n - 1.0).abs() < 1e-9);
+/// ```
+pub struct ClosedLoop<P, E, C, R> {
+    plant: P,
+    estimator: E,
+    controller: C,
+    reference: R,
+    settings: LoopSettings,
+}
+
+impl<P, E, C, R> ClosedLoop<P, E, C, R>
+where
+    P: Plant,
+    E: StiffnessEstimator,
+    C: Controller,
+    R: Reference,
+{
+    /// Wires the parts; nothing runs until [`run`](Self::run) or [`run_with`](Self::run_with).
+    pub fn new(plant: P, estimator: E, controller: C, reference: R, settings: LoopSettings) -> Self {
+        Self {
+            plant,
+            estimator,
+            controller,
+            reference,
+            settings,
+        }
+    }
+
+    /// The plant, e.g. to read a simulation's state after a run.
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// The plant, mutably.
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.plant
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &E {
+        &self.estimator
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &C {
+        &self.controller
+    }
+
+    /// Gives the parts back.
+    pub fn into_parts(self) -> (P, E, C, R) {
+        (self.plant, self.estimator, self.controller, self.reference)
+    }
+
+    /// Runs the approach and the tracking, handing every tracking record to `sink`.
+    /// Allocation-free: this is what the firmware and real-time hosts call.
+    pub fn run_with(&mut self, mut sink: impl FnMut(&StepRecord)) -> Result<RunSummary, LoopError> {
+        let result = self.run_inner(&mut sink);
+        let stopped = self.plant.stop();
+        match (result, stopped) {
+            (Err(e), _) => Err(e),
+            (Ok(_), Err(source)) => Err(LoopError::Plant {
+                time_s: self.settings.duration_s,
+                source,
+            }),
+            (Ok(summary), Ok(())) => Ok(summary),
+        }
+    }
+
+    /// Runs and collects the records into a [`Trace`].
+    #[cfg(feature = "alloc")]
+    pub fn run(&mut self) -> Result<Trace, LoopError> {
+        let period_s = self.plant.period_s();
+        let capacity = (self.settings.duration_s / period_s).ceil().max(0.0) as usize;
+        let mut records = alloc::vec::Vec::with_capacity(capacity.min(10_000_000));
+        let summary = self.run_with(|r| records.push(*r))?;
+        Ok(Trace {
+            period_s,
+            records,
+            summary,
+        })
+    }
+
+    fn read_checked(&mut self, time_s: f64) -> Result<Sample, LoopError> {
+        let sample = self
+            .plant
+            .read()
+            .map_err(|source| LoopError::Plant { time_s, source })?;
+        if let Some((quantity, value)) = sample.first_non_finite() {
+            return Err(LoopError::InvalidSample {
+                time_s,
+                quantity,
+                value,
+            });
+        }
+        Ok(sample)
+    }
+
+    fn actuate_checked(&mut self, time_s: f64, velocity_mm_s: f64) -> Result<(), LoopError> {
+        self.plant
+            .actuate(velocity_mm_s)
+            .map_err(|source| LoopError::Plant { time_s, source })
+    }
+
+    fn run_inner(&mut self, sink: &mut impl FnMut(&StepRecord)) -> Result<RunSummary, LoopError> {
+        self.settings.validate()?;
+        let period_s = self.plant.period_s();
+        if !(period_s.is_finite() && period_s > 0.0) {
+            return Err(LoopError::InvalidSettings("plant period must be finite and > 0"));
+        }
+        let start = self.read_checked(0.0)?;
+        let mut sample = start;
+        if let Some(approach) = self.settings.approach {
+            let mut max_force_n = sample.force_n;
+            loop {
+                let elapsed_s = sample.time_s - start.time_s;
+                if sample.force_n >= approach.contact_force_n {
+                    break;
+                }
+                self.estimator.update(&sample);
+                if elapsed_s >= approach.timeout_s {
+                    return Err(LoopError::ContactNotReached {
+                        timeout_s: approach.timeout_s,
+                        force_n: max_force_n,
+                    });
+                }
+                self.actuate_checked(elapsed_s, approach.velocity_mm_s)?;
+                sample = self.read_checked(elapsed_s)?;
+                max_force_n = max_force_n.max(sample.force_n);
+            }
+        }
+        let contact_time_s = sample.time_s;
+        let steps = libm::round(self.settings.duration_s / period_s) as usize;
+        let preview_len = self.controller.preview_steps().min(MAX_PREVIEW_STEPS);
+        let mut preview = [0.0_f64; MAX_PREVIEW_STEPS];
+        for step in 0..steps {
+            let time_s = step as f64 * period_s;
+            if step > 0 {
+                sample = self.read_checked(time_s)?;
+            }
+            let target_force_n = self.reference.target_force_n(time_s, &sample);
+            self.reference
+                .preview_n(time_s, period_s, &sample, &mut preview[..preview_len]);
+            let stiffness = self.estimator.update(&sample);
+            let target = Target {
+                force_n: target_force_n,
+                preview_n: &preview[..preview_len],
+            };
+            let velocity_mm_s = self.controller.update(&sample, &target, stiffness);
+            sink(&StepRecord {
+                time_s,
+                force_n: sample.force_n,
+                target_force_n,
+                position_mm: sample.position_mm,
+                tangential_force_n: sample.tangential_force_n,
+                stiffness_estimate_n_per_mm: stiffness,
+                true_stiffness_n_per_mm: sample.true_stiffness_n_per_mm,
+                velocity_command_mm_s: velocity_mm_s,
+            });
+            self.actuate_checked(time_s, velocity_mm_s)?;
+        }
+        Ok(RunSummary {
+            steps,
+            approach_s: contact_time_s - start.time_s,
+            contact_time_s,
+        })
+    }
+}

@@ -1,0 +1,80 @@
+//! Errors of plants and of the loop.
+
+/// Why a plant could not deliver a sample or carry out a command.
+///
+/// ```
+/// use adaptigrip_core::PlantError;
+/// let e = PlantError::InvalidReading { quantity: "force_n", value: f64::NAN };
+/// assert_eq!(e.to_string(), "invalid force_n reading: NaN");
+/// ```
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    /// A sensor produced a NaN or infinite value.
+    #[error("invalid {quantity} reading: {value}")]
+    InvalidReading {
+        /// Which quantity (`force_n`, `position_mm`, ...).
+        quantity: &'static str,
+        /// The value read.
+        value: f64,
+    },
+    /// A command was NaN or infinite and was not sent.
+    #[error("invalid velocity command: {velocity_mm_s} mm/s")]
+    InvalidCommand {
+        /// The rejected command, in mm/s.
+        velocity_mm_s: f64,
+    },
+    /// No telemetry arrived within the link timeout.
+    #[error("link lost: no telemetry for {silent_ms} ms")]
+    LinkLost {
+        /// How long the device was silent, in milliseconds.
+        silent_ms: u32,
+    },
+    /// The device reported a fault and stopped.
+    #[error("device fault: {0}")]
+    Fault(&'static str),
+    /// Any other device or transport failure, described.
+    #[cfg(feature = "alloc")]
+    #[error("{0}")]
+    Device(alloc::string::String),
+}
+
+/// Why a closed-loop run ended early. The plant has been stopped whenever this is returned.
+///
+/// ```
+/// use adaptigrip_core::LoopError;
+/// let e = LoopError::ContactNotReached { timeout_s: 10.0, force_n: 0.1 };
+/// assert!(e.to_string().contains("0.1 N"));
+/// ```
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum LoopError {
+    /// The plant failed at `time_s`: seconds since tracking started, or since the approach
+    /// started for a failure during the approach.
+    #[error("plant error at t = {time_s} s: {source}")]
+    Plant {
+        /// Seconds since tracking (or the approach) started.
+        time_s: f64,
+        /// What the plant said.
+        source: PlantError,
+    },
+    /// A sample carried a NaN or infinite value; the run was stopped rather than act on it.
+    #[error("sample at t = {time_s} s has a non-finite {quantity}: {value}")]
+    InvalidSample {
+        /// Time since tracking started, in seconds.
+        time_s: f64,
+        /// Which quantity.
+        quantity: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// The approach did not reach the contact force within its timeout.
+    #[error("no contact within {timeout_s} s of approach (force reached {force_n} N)")]
+    ContactNotReached {
+        /// The approach timeout, in seconds.
+        timeout_s: f64,
+        /// The largest force seen, in newtons.
+        force_n: f64,
+    },
+    /// The loop settings are invalid.
+    #[error("invalid loop settings: {0}")]
+    InvalidSettings(&'static str),
+}

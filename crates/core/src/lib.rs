@@ -1,0 +1,52 @@
+//! # adaptigrip-core
+//!
+//! The vocabulary every other adaptigrip crate speaks: what a measurement is ([`Sample`]),
+//! what a force target is ([`Target`], [`Reference`]), the three roles of a force-tracking
+//! loop ([`Plant`], [`StiffnessEstimator`], [`Controller`]), the loop itself
+//! ([`ClosedLoop`]), the paper's tracking metrics ([`metrics`]) and the stability analysis of
+//! the stiffness-scaled PI loop ([`stability`]).
+//!
+//! The main design decision: the loop is three calls per control period
+//! (`estimator.update`, `controller.update`, `plant.actuate`) over plain `f64` values whose
+//! unit is in the name (`force_n`, `position_mm`, `stiffness_n_per_mm`, `velocity_mm_s`).
+//! There are no ports, contexts or string-keyed maps, so the same code runs in a simulation,
+//! against a gripper over a serial link, and inside the `no_std` firmware.
+//!
+//! This crate knows no concrete estimator, controller or plant. It builds without `std`
+//! (`default-features = false`); the `alloc` feature adds traces, metrics and grids.
+//!
+//! ```
+//! use adaptigrip_core::{Sample, StiffnessEstimator};
+//!
+//! /// An estimator that always answers 2 N/mm.
+//! struct Two;
+//! impl StiffnessEstimator for Two {
+//!     fn update(&mut self, _sample: &Sample) -> f64 { 2.0 }
+//!     fn reset(&mut self) {}
+//! }
+//! assert_eq!(Two.update(&Sample::new(0.0, 1.0, 0.5)), 2.0);
+//! ```
+#![cfg_attr(not(feature = "std"), no_std)]
+#![warn(missing_docs)]
+
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
+mod closed_loop;
+mod error;
+#[cfg(feature = "alloc")]
+pub mod metrics;
+pub mod reference;
+mod sample;
+pub mod stability;
+mod traits;
+
+pub use closed_loop::{
+    ApproachSettings, ClosedLoop, LoopSettings, RunSummary, StepRecord, MAX_PREVIEW_STEPS,
+};
+#[cfg(feature = "alloc")]
+pub use closed_loop::Trace;
+pub use error::{LoopError, PlantError};
+pub use reference::{CoulombPlanner, Reference, Sine, Step, Trapezoid};
+pub use sample::{Sample, Target};
+pub use traits::{Controller, Plant, StiffnessEstimator};

@@ -1,0 +1,55 @@
+//! # adaptigrip-estimators
+//!
+//! Online estimators of the object's generalized stiffness k = 1 / (dx/dF), all behind
+//! [`adaptigrip_core::StiffnessEstimator`]:
+//!
+//! * [`Lsm`]: least-squares slope of the last n (x, F) points with the paper's hold rule
+//!   (section 3). It is the physical heuristic the LSTM corrects, and runs in the firmware.
+//! * [`Fixed`]: a constant k̂, the paper's ablation (hand-tuned PI gains).
+//! * [`Oracle`]: η times the true stiffness a simulated plant reports, for tests of the
+//!   stability interval.
+//!
+//! The main design decision: every estimator returns a finite, positive k̂ within its
+//! configured bounds for *any* sample, including NaN, infinite and spiking readings, because
+//! the stiffness-scaled controller divides by it. They build without `std` so the firmware
+//! runs the very same code.
+#![cfg_attr(not(feature = "std"), no_std)]
+#![warn(missing_docs)]
+
+mod fixed;
+mod lsm;
+
+pub use fixed::{Fixed, Oracle};
+pub use lsm::{Lsm, LsmSettings, MAX_LSM_WINDOW};
+
+/// A setting that is out of range; the message names it.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EstimatorError {
+    /// `setting` had `value`, which breaks `rule`.
+    #[error("invalid estimator setting {setting} = {value}: {rule}")]
+    InvalidSetting {
+        /// Which setting.
+        setting: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must satisfy.
+        rule: &'static str,
+    },
+}
+
+pub(crate) fn require(
+    ok: bool,
+    setting: &'static str,
+    value: f64,
+    rule: &'static str,
+) -> Result<(), EstimatorError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(EstimatorError::InvalidSetting {
+            setting,
+            value,
+            rule,
+        })
+    }
+}
