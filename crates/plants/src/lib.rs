@@ -1,1 +1,59 @@
+//! # adaptigrip-plants
+//!
+//! Simulated things to grasp: the paper's generalized-stiffness object and its random
+//! generator ([`GeneralizedObject`], [`generate_sequence`]), a linear spring
+//! ([`LinearObject`]), and a simulated gripper ([`SimulatedPlant`]) that presses any of them
+//! through a fingertip spring, an inner velocity loop ([`Actuator`]) and noisy sensors,
+//! behind [`adaptigrip_core::Plant`].
+//!
+//! The main design decision: **an object is only a force response to compression**
+//! ([`ObjectModel`]: "advance by dt with this compression, return the force"). It knows no
+//! finger, fingertip, actuator, sensor or ground truth. [`SimulatedPlant`] composes the
+//! rest around it once, for every object: it solves the series-fingertip equation through the
+//! object's own step, and derives the ground-truth generalized stiffness (what metrics and the
+//! oracle estimator need) by perturbing that step on a copy of the pre-step state, so a new
+//! physical model gets a correct ground truth without writing one. Objects that know their
+//! stiffness in closed form say so ([`ObjectModel::stiffness_n_per_mm`]) and skip the probe.
+//!
+//! The generalized object is closed-form throughout (piecewise linear ln k in F and a
+//! force-independent drift factor), so x(t, F), its inverse and k_t(F) cost a few
+//! nanoseconds: the dataset evaluates them millions of times and the benchmark counts
+//! closed-loop steps per second. Every choice the paper leaves open is in [`generalized`].
+//!
+//! ```
+//! use adaptigrip_core::Plant;
+//! use adaptigrip_plants::{GeneralizedObject, GeneratorSettings, SimulatedPlant, SimulationSettings};
+//!
+//! let object = GeneralizedObject::random(1, &GeneratorSettings::default());
+//! let mut plant = SimulatedPlant::new(Box::new(object), SimulationSettings::default()).unwrap();
+//! for _ in 0..100 {
+//!     plant.actuate(2.0).unwrap(); // close at 2 mm/s for 1 s
+//! }
+//! let sample = plant.read().unwrap();
+//! assert!(sample.force_n.is_finite());
+//! let k = sample.true_stiffness_n_per_mm.unwrap();
+//! assert!(k > 0.0 && k < 8.0); // in series with the 8 N/mm fingertip
+//! ```
+#![warn(missing_docs)]
 
+pub mod actuator;
+mod error;
+pub mod generalized;
+pub mod linear;
+pub mod object;
+pub mod sensor;
+pub mod simulated;
+
+pub use actuator::{Actuator, ActuatorSettings};
+pub use error::PlantsError;
+pub use generalized::{
+    generate_sequence, try_generate_sequence, GeneralizedObject, GeneratorSettings,
+    OpenLoopSequence, MAX_MODEL_FORCE_N,
+};
+pub use linear::LinearObject;
+pub use object::ObjectModel;
+pub use sensor::SensorSettings;
+pub use simulated::{
+    SimulatedPlant, SimulationSettings, ZeroForceDrift, MIN_REPORTED_STIFFNESS_N_PER_MM,
+    PROBE_DELTA_MM,
+};

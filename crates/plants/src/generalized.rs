@@ -1,0 +1,783 @@
+//! The paper's generalized-stiffness object (eq. 19) and its random generator (section 3).
+//!
+//! An object is x(t, F) = int_0^F dF / k_t(F) + C'(t): the finger displacement since first
+//! contact at which the object pushes back with F at time t. Everything the paper leaves open
+//! is fixed here, with these defaults (all in [`GeneratorSettings`]):
+//!
+//! - **Base stiffness k_0(F).** `characteristic_points` = 5 points evenly spaced on
+//!   0..`max_force_n` (0, 2.5, 5, 7.5, 10 N); at each, ln k_0 is drawn independently from
+//!   U(ln 0.05, ln 8). Between points ln k_0 is linear in F (so k_0 is continuous, positive,
+//!   and stays between its neighbouring point values); beyond the last point k_0 is constant.
+//!   On a segment with ln k_0 = ln k_i + b (F - F_i), the compliance integral is closed-form:
+//!   int dF / k_0 = (1 - e^{-b s}) / (b k_i), and so is its inverse, so
+//!   [`position_at`](GeneralizedObject::position_at) and
+//!   [`force_at`](GeneralizedObject::force_at) cost one `exp_m1` / `ln_1p` each, no iteration.
+//! - **Stiffness drift.** k_t(F) = k_0(F) g(t): one time-varying factor for all forces, which
+//!   keeps the integral closed-form (int_0^F dF / k_t = X_0(F) / g(t)). g is a smooth random
+//!   function: knots every `stiffness_drift_interval_s` = 2.5 s, g = 1 at t = 0, the other
+//!   knot values drawn from U(lo, hi) with lo = max(1 - Delta_k, k_min / min k_0) and
+//!   hi = min(1 + Delta_k, k_max / max k_0), joined by smoothstep (C^1, never leaves the range
+//!   of its two knots). So |k_t - k_0| / k_0 <= Delta_k (default `stiffness_drift` = 0.3) and
+//!   k_t stays within [k_min, k_max]; the per-period relative change is at most
+//!   1.5 (hi - lo) T / (interval lo) (0.51 % per 10 ms period by default).
+//! - **Zero-force drift C'(t).** The same knot construction (every
+//!   `zero_force_drift_interval_s` = 2.5 s, C'(0) = 0), knot values drawn from
+//!   U(-0.02, 0.04) * X_0(F_max), with X_0(F_max) = int_0^{F_max} dF / k_0(F).
+//! - **After the generated duration** both drift functions repeat: the knot sequence is
+//!   periodic (its last knot joins back to the first), with a period of at least
+//!   `duration_s`, so the object is defined, bounded and smooth for any t >= 0 (a closed-loop
+//!   benchmark runs 80 s on objects generated for 20 s).
+//! - **The force profile F(t)** of an [`OpenLoopSequence`]: starts at `min_force_n` = 0.1 N
+//!   (first contact) and is a chain of segments: with probability `hold_probability` = 0.25
+//!   a hold at the current force for U(0.2, 2) s (constant-force drift shows up there);
+//!   otherwise a smoothstep ramp to a target drawn from U(0.1, 10) N over U(0.2, 3) s,
+//!   stretched where needed so the peak rate 1.5 |dF| / duration stays below
+//!   `max_force_rate_n_per_s` = 20 N/s (at most 0.2 N per 10 ms period). The force is
+//!   continuous, stays in [0.1, 10] N and is roughly uniform there (the targets are uniform;
+//!   ramps add some weight in the middle).
+//!
+//! Randomness: one `ChaCha8Rng::seed_from_u64(seed)`; the object draws from stream 0, the
+//! force profile from stream 1, and the object always draws every drift knot even when a drift
+//! is switched off, so [`GeneratorSettings::without_drift`] keeps the same k_0 and the same
+//! F(t) for a seed.
+//!
+//! Inputs outside the model's domain never panic or produce NaN: negative or non-finite time
+//! is evaluated as t = 0; NaN or negative force as F = 0; NaN position gives F = 0; forces are
+//! capped at [`MAX_MODEL_FORCE_N`] (so +inf position gives that value).
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_finite, check_non_negative, check_positive, invalid};
+use crate::{ObjectModel, PlantsError};
+
+/// The largest force, in N, a [`GeneralizedObject`] ever returns (its answer to absurd or
+/// infinite positions), so every output stays finite.
+pub const MAX_MODEL_FORCE_N: f64 = 1e9;
+
+/// Most knots a drift function gets; beyond them it repeats (a guard for absurd
+/// duration/interval ratios).
+const MAX_KNOTS: usize = 100_000;
+
+/// Most steps of one [`OpenLoopSequence`] (a memory guard checked by `validate`).
+const MAX_SEQUENCE_STEPS: f64 = 1e8;
+
+/// Shortest and longest hold of the force profile, in seconds.
+const HOLD_S: (f64, f64) = (0.2, 2.0);
+
+/// Shortest and longest ramp of the force profile before rate stretching, in seconds.
+const RAMP_S: (f64, f64) = (0.2, 3.0);
+
+/// Peak slope of smoothstep s(u) = u^2 (3 - 2u) on [0, 1].
+const SMOOTHSTEP_PEAK: f64 = 1.5;
+
+/// How random generalized objects and open-loop sequences are drawn. `Default` is the paper's
+/// section-3 distribution with the choices documented in [the module](self).
+///
+/// ```
+/// use adaptigrip_plants::GeneratorSettings;
+/// let s = GeneratorSettings::default();
+/// assert_eq!((s.min_stiffness_n_per_mm, s.max_stiffness_n_per_mm), (0.05, 8.0));
+/// assert!(s.validate().is_ok());
+/// let still = s.without_drift();
+/// assert_eq!(still.stiffness_drift, 0.0);
+/// assert!(!still.zero_force_drift);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeneratorSettings {
+    /// Lower bound of the stiffness distribution (ln k ~ U(ln min, ln max)), in N/mm.
+    pub min_stiffness_n_per_mm: f64,
+    /// Upper bound of the stiffness distribution, the fingertip bound k_m, in N/mm.
+    pub max_stiffness_n_per_mm: f64,
+    /// Upper end of the characteristic force points and of the force profile, in N.
+    pub max_force_n: f64,
+    /// Lower end of the force profile (its starting value), in N.
+    pub min_force_n: f64,
+    /// Number of characteristic force points of k_0(F), evenly spaced on 0..max_force_n (>= 2).
+    pub characteristic_points: usize,
+    /// Largest relative drift Delta_k of k_t from k_0, in [0, 1) (0 disables the drift).
+    pub stiffness_drift: f64,
+    /// Spacing of the stiffness-drift knots, in seconds (sets how slow the drift is).
+    pub stiffness_drift_interval_s: f64,
+    /// Whether the zero-force drift C'(t) is on.
+    pub zero_force_drift: bool,
+    /// Lower end of C'(t) as a fraction of int_0^{F_max} dF / k_0 (the paper: -0.02).
+    pub zero_force_drift_low: f64,
+    /// Upper end of C'(t) as a fraction of int_0^{F_max} dF / k_0 (the paper: 0.04).
+    pub zero_force_drift_high: f64,
+    /// Spacing of the zero-force-drift knots, in seconds.
+    pub zero_force_drift_interval_s: f64,
+    /// Peak rate of the force profile, in N/s.
+    pub max_force_rate_n_per_s: f64,
+    /// Probability that a force-profile segment is a hold rather than a ramp, in [0, 1].
+    pub hold_probability: f64,
+    /// Length of one sequence, in seconds (also the shortest period of the drift functions).
+    pub duration_s: f64,
+    /// Sampling period of a sequence, in seconds.
+    pub period_s: f64,
+}
+
+impl Default for GeneratorSettings {
+    fn default() -> Self {
+        Self {
+            min_stiffness_n_per_mm: 0.05,
+            max_stiffness_n_per_mm: 8.0,
+            max_force_n: 10.0,
+            min_force_n: 0.1,
+            characteristic_points: 5,
+            stiffness_drift: 0.3,
+            stiffness_drift_interval_s: 2.5,
+            zero_force_drift: true,
+            zero_force_drift_low: -0.02,
+            zero_force_drift_high: 0.04,
+            zero_force_drift_interval_s: 2.5,
+            max_force_rate_n_per_s: 20.0,
+            hold_probability: 0.25,
+            duration_s: 20.0,
+            period_s: 0.01,
+        }
+    }
+}
+
+impl GeneratorSettings {
+    /// The same settings with no stiffness drift and no zero-force drift: time-invariant
+    /// objects (k_t = k_0, C' = 0). For a seed, k_0 and the force profile stay the same.
+    pub fn without_drift(self) -> Self {
+        Self {
+            stiffness_drift: 0.0,
+            zero_force_drift: false,
+            ..self
+        }
+    }
+
+    /// Number of samples in one sequence: round(duration_s / period_s), at least 1.
+    ///
+    /// ```
+    /// assert_eq!(adaptigrip_plants::GeneratorSettings::default().steps(), 2000);
+    /// ```
+    pub fn steps(&self) -> usize {
+        let n = (self.duration_s / self.period_s).round();
+        if n.is_finite() && n >= 1.0 {
+            n.min(MAX_SEQUENCE_STEPS) as usize
+        } else {
+            1
+        }
+    }
+
+    /// Checks every field; the error names the first one that is wrong.
+    ///
+    /// ```
+    /// use adaptigrip_plants::GeneratorSettings;
+    /// let bad = GeneratorSettings { stiffness_drift: 1.5, ..Default::default() };
+    /// assert!(bad.validate().unwrap_err().to_string().contains("stiffness_drift"));
+    /// ```
+    pub fn validate(&self) -> Result<(), PlantsError> {
+        check_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
+        check_positive("max_stiffness_n_per_mm", self.max_stiffness_n_per_mm)?;
+        if self.max_stiffness_n_per_mm <= self.min_stiffness_n_per_mm {
+            return Err(invalid(
+                "max_stiffness_n_per_mm",
+                self.max_stiffness_n_per_mm,
+                "must exceed min_stiffness_n_per_mm",
+            ));
+        }
+        check_positive("max_force_n", self.max_force_n)?;
+        check_non_negative("min_force_n", self.min_force_n)?;
+        if self.min_force_n >= self.max_force_n {
+            return Err(invalid(
+                "min_force_n",
+                self.min_force_n,
+                "must be below max_force_n",
+            ));
+        }
+        if !(2..=10_000).contains(&self.characteristic_points) {
+            return Err(invalid(
+                "characteristic_points",
+                self.characteristic_points as f64,
+                "must be in 2..=10000",
+            ));
+        }
+        if !(self.stiffness_drift >= 0.0 && self.stiffness_drift < 1.0) {
+            return Err(invalid(
+                "stiffness_drift",
+                self.stiffness_drift,
+                "must be in [0, 1)",
+            ));
+        }
+        check_positive("stiffness_drift_interval_s", self.stiffness_drift_interval_s)?;
+        check_finite("zero_force_drift_low", self.zero_force_drift_low)?;
+        check_finite("zero_force_drift_high", self.zero_force_drift_high)?;
+        if self.zero_force_drift_high < self.zero_force_drift_low {
+            return Err(invalid(
+                "zero_force_drift_high",
+                self.zero_force_drift_high,
+                "must be >= zero_force_drift_low",
+            ));
+        }
+        check_positive(
+            "zero_force_drift_interval_s",
+            self.zero_force_drift_interval_s,
+        )?;
+        check_positive("max_force_rate_n_per_s", self.max_force_rate_n_per_s)?;
+        if !(0.0..=1.0).contains(&self.hold_probability) {
+            return Err(invalid(
+                "hold_probability",
+                self.hold_probability,
+                "must be in [0, 1]",
+            ));
+        }
+        check_positive("duration_s", self.duration_s)?;
+        check_positive("period_s", self.period_s)?;
+        if self.period_s > self.duration_s {
+            return Err(invalid(
+                "period_s",
+                self.period_s,
+                "must not exceed duration_s",
+            ));
+        }
+        if self.duration_s / self.period_s > MAX_SEQUENCE_STEPS {
+            return Err(invalid(
+                "duration_s",
+                self.duration_s,
+                "more than 1e8 periods per sequence",
+            ));
+        }
+        Ok(())
+    }
+
+    /// These settings with every invalid field (and both sides of an inconsistent pair) put
+    /// back to its default; what the infallible [`GeneralizedObject::random`] and
+    /// [`generate_sequence`] use.
+    ///
+    /// ```
+    /// use adaptigrip_plants::GeneratorSettings;
+    /// let s = GeneratorSettings { period_s: f64::NAN, max_force_n: 20.0, ..Default::default() };
+    /// let fixed = s.sanitized();
+    /// assert_eq!((fixed.period_s, fixed.max_force_n), (0.01, 20.0));
+    /// ```
+    pub fn sanitized(self) -> Self {
+        let d = Self::default();
+        let mut s = self;
+        for _ in 0..32 {
+            let Err(PlantsError::InvalidSetting { setting, .. }) = s.validate() else {
+                return s;
+            };
+            match setting {
+                "min_stiffness_n_per_mm" | "max_stiffness_n_per_mm" => {
+                    s.min_stiffness_n_per_mm = d.min_stiffness_n_per_mm;
+                    s.max_stiffness_n_per_mm = d.max_stiffness_n_per_mm;
+                }
+                "max_force_n" | "min_force_n" => {
+                    s.max_force_n = d.max_force_n;
+                    s.min_force_n = d.min_force_n;
+                }
+                "characteristic_points" => s.characteristic_points = d.characteristic_points,
+                "stiffness_drift" => s.stiffness_drift = d.stiffness_drift,
+                "stiffness_drift_interval_s" => {
+                    s.stiffness_drift_interval_s = d.stiffness_drift_interval_s
+                }
+                "zero_force_drift_low" | "zero_force_drift_high" => {
+                    s.zero_force_drift_low = d.zero_force_drift_low;
+                    s.zero_force_drift_high = d.zero_force_drift_high;
+                }
+                "zero_force_drift_interval_s" => {
+                    s.zero_force_drift_interval_s = d.zero_force_drift_interval_s
+                }
+                "max_force_rate_n_per_s" => s.max_force_rate_n_per_s = d.max_force_rate_n_per_s,
+                "hold_probability" => s.hold_probability = d.hold_probability,
+                _ => {
+                    s.duration_s = d.duration_s;
+                    s.period_s = d.period_s;
+                }
+            }
+        }
+        d
+    }
+}
+
+/// A smooth, bounded, periodic function of time through random knots: knot j at
+/// t = j * interval, joined by smoothstep; the last knot joins back to the first.
+#[derive(Clone, Debug, PartialEq)]
+struct KnotSeries {
+    interval_s: f64,
+    values: Vec<f64>,
+}
+
+impl KnotSeries {
+    fn constant(value: f64) -> Self {
+        Self {
+            interval_s: 1.0,
+            values: vec![value],
+        }
+    }
+
+    /// Value at `time_s` (finite, >= 0).
+    #[inline]
+    fn at(&self, time_s: f64) -> f64 {
+        let n = self.values.len();
+        if n < 2 {
+            return self.values.first().copied().unwrap_or(0.0);
+        }
+        let u = (time_s / self.interval_s).rem_euclid(n as f64);
+        let j = u.floor();
+        let frac = (u - j).clamp(0.0, 1.0);
+        let j = (j as usize).min(n - 1);
+        let a = self.values[j];
+        let b = self.values[if j + 1 == n { 0 } else { j + 1 }];
+        a + (b - a) * (frac * frac * (3.0 - 2.0 * frac))
+    }
+}
+
+/// Knots needed so that the periodic series does not repeat within `duration_s`.
+fn knot_count(duration_s: f64, interval_s: f64) -> usize {
+    let n = (duration_s / interval_s).ceil();
+    if n.is_finite() && n >= 2.0 {
+        (n as usize).min(MAX_KNOTS)
+    } else {
+        2
+    }
+}
+
+/// Negative or non-finite time is evaluated as t = 0.
+#[inline]
+fn sanitize_time(time_s: f64) -> f64 {
+    if time_s.is_finite() && time_s > 0.0 {
+        time_s
+    } else {
+        0.0
+    }
+}
+
+/// NaN or negative force is evaluated as F = 0; forces are capped at [`MAX_MODEL_FORCE_N`].
+#[inline]
+fn sanitize_force(force_n: f64) -> f64 {
+    if force_n > 0.0 {
+        force_n.min(MAX_MODEL_FORCE_N)
+    } else {
+        0.0
+    }
+}
+
+/// The paper's generalized-stiffness object x(t, F) = int_0^F dF / k_t(F) + C'(t) (eq. 19).
+///
+/// Stateless apart from the last evaluated state (for
+/// [`ObjectModel::stiffness_n_per_mm`]): the force depends only on the time and the position.
+/// As an [`ObjectModel`] the compression it is given is the x of eq. 19 (finger displacement
+/// since first contact, with the fingertip's share and any plant-level drift removed), so the
+/// object pushes back as soon as x exceeds C'(t). See [the module](self) for how it is drawn.
+///
+/// ```
+/// use adaptigrip_plants::{GeneralizedObject, GeneratorSettings};
+/// let object = GeneralizedObject::random(7, &GeneratorSettings::default());
+/// let x = object.position_at(3.0, 4.0);
+/// assert!((object.force_at(3.0, x) - 4.0).abs() < 1e-9);
+/// let k = object.stiffness_at(3.0, 4.0);
+/// assert!((0.05..=8.0).contains(&k));
+/// assert_eq!(object.zero_force_drift_mm(0.0), 0.0);
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeneralizedObject {
+    /// Spacing of the characteristic force points, in N.
+    force_step_n: f64,
+    /// ln k_0 at the characteristic points.
+    ln_k: Vec<f64>,
+    /// 1 / k_0 at the characteristic points, in mm/N.
+    compliance: Vec<f64>,
+    /// d ln k_0 / dF on the segment starting at each point (0 on the last), in 1/N.
+    slope: Vec<f64>,
+    /// X_0(F_i) = int_0^{F_i} dF / k_0 at the characteristic points, in mm.
+    cum_compliance_mm: Vec<f64>,
+    min_stiffness_n_per_mm: f64,
+    max_stiffness_n_per_mm: f64,
+    /// g(t): k_t(F) = k_0(F) g(t).
+    stiffness_scale: KnotSeries,
+    /// C'(t), in mm.
+    zero_force_drift: KnotSeries,
+    last_time_s: f64,
+    last_force_n: f64,
+}
+
+impl GeneralizedObject {
+    /// Draws an object; the same seed and settings give the same object. Invalid settings are
+    /// replaced field by field with their defaults ([`GeneratorSettings::sanitized`]); use
+    /// [`try_random`](Self::try_random) to be told instead.
+    pub fn random(seed: u64, settings: &GeneratorSettings) -> Self {
+        Self::from_rng(&mut object_rng(seed), &settings.sanitized())
+    }
+
+    /// Draws an object after validating the settings.
+    ///
+    /// ```
+    /// use adaptigrip_plants::{GeneralizedObject, GeneratorSettings};
+    /// let bad = GeneratorSettings { characteristic_points: 1, ..Default::default() };
+    /// assert!(GeneralizedObject::try_random(0, &bad).is_err());
+    /// ```
+    pub fn try_random(seed: u64, settings: &GeneratorSettings) -> Result<Self, PlantsError> {
+        settings.validate()?;
+        Ok(Self::from_rng(&mut object_rng(seed), settings))
+    }
+
+    fn from_rng(rng: &mut ChaCha8Rng, s: &GeneratorSettings) -> Self {
+        let n = s.characteristic_points.max(2);
+        let (k_min, k_max) = (s.min_stiffness_n_per_mm, s.max_stiffness_n_per_mm);
+        let (ln_min, ln_max) = (k_min.ln(), k_max.ln());
+        let stiffness: Vec<f64> = (0..n)
+            .map(|_| {
+                let u: f64 = rng.random();
+                (ln_min + (ln_max - ln_min) * u).exp().clamp(k_min, k_max)
+            })
+            .collect();
+        let ln_k: Vec<f64> = stiffness.iter().map(|k| k.ln()).collect();
+        let compliance: Vec<f64> = stiffness.iter().map(|k| 1.0 / k).collect();
+        let force_step_n = s.max_force_n / (n - 1) as f64;
+        let mut slope: Vec<f64> = ln_k
+            .windows(2)
+            .map(|w| (w[1] - w[0]) / force_step_n)
+            .collect();
+        slope.push(0.0);
+        let mut cum_compliance_mm = Vec::with_capacity(n);
+        cum_compliance_mm.push(0.0);
+        for i in 0..n - 1 {
+            let next = cum_compliance_mm[i]
+                + segment_compliance_mm(compliance[i], slope[i], force_step_n);
+            cum_compliance_mm.push(next);
+        }
+        let deformation_mm = cum_compliance_mm[n - 1];
+
+        // Stiffness drift g(t): knot values always drawn (same stream whether on or off).
+        let k0_min = stiffness.iter().copied().fold(f64::INFINITY, f64::min);
+        let k0_max = stiffness.iter().copied().fold(0.0, f64::max);
+        let delta = s.stiffness_drift;
+        let lo = (1.0 - delta).max(k_min / k0_min).min(1.0);
+        let hi = (1.0 + delta).min(k_max / k0_max).max(1.0);
+        let m = knot_count(s.duration_s, s.stiffness_drift_interval_s);
+        let mut g = Vec::with_capacity(m);
+        g.push(1.0);
+        for _ in 1..m {
+            let u: f64 = rng.random();
+            g.push(lo + (hi - lo) * u);
+        }
+        let stiffness_scale = if delta > 0.0 {
+            KnotSeries {
+                interval_s: s.stiffness_drift_interval_s,
+                values: g,
+            }
+        } else {
+            KnotSeries::constant(1.0)
+        };
+
+        // Zero-force drift C'(t).
+        let m = knot_count(s.duration_s, s.zero_force_drift_interval_s);
+        let (low, high) = (s.zero_force_drift_low, s.zero_force_drift_high);
+        let mut c = Vec::with_capacity(m);
+        c.push(0.0);
+        for _ in 1..m {
+            let u: f64 = rng.random();
+            c.push(deformation_mm * (low + (high - low) * u));
+        }
+        let zero_force_drift = if s.zero_force_drift {
+            KnotSeries {
+                interval_s: s.zero_force_drift_interval_s,
+                values: c,
+            }
+        } else {
+            KnotSeries::constant(0.0)
+        };
+
+        Self {
+            force_step_n,
+            ln_k,
+            compliance,
+            slope,
+            cum_compliance_mm,
+            min_stiffness_n_per_mm: k_min,
+            max_stiffness_n_per_mm: k_max,
+            stiffness_scale,
+            zero_force_drift,
+            last_time_s: 0.0,
+            last_force_n: 0.0,
+        }
+    }
+
+    /// The segment holding `force_n` (finite, >= 0) and the offset into it, in N. Beyond the
+    /// last characteristic point: the last index (constant stiffness there).
+    #[inline]
+    fn segment(&self, force_n: f64) -> (usize, f64) {
+        let last = self.ln_k.len() - 1;
+        let i = ((force_n / self.force_step_n).floor() as usize).min(last);
+        let offset = (force_n - i as f64 * self.force_step_n).max(0.0);
+        (i, offset)
+    }
+
+    /// X_0(F) = int_0^F dF / k_0(F), in mm, for finite F >= 0.
+    #[inline]
+    fn base_compliance_integral_mm(&self, force_n: f64) -> f64 {
+        let (i, s) = self.segment(force_n);
+        self.cum_compliance_mm[i] + segment_compliance_mm(self.compliance[i], self.slope[i], s)
+    }
+
+    /// The inverse of X_0: F with X_0(F) = `compliance_mm` (finite or +inf, >= 0), in N.
+    #[inline]
+    fn base_force_n(&self, compliance_mm: f64) -> f64 {
+        let last = self.cum_compliance_mm.len() - 1;
+        // Largest i with X_0(F_i) <= compliance (cum[0] = 0 <= compliance).
+        let i = self
+            .cum_compliance_mm
+            .partition_point(|&c| c <= compliance_mm)
+            .saturating_sub(1)
+            .min(last);
+        let rest_mm = compliance_mm - self.cum_compliance_mm[i];
+        let stiffness = 1.0 / self.compliance[i];
+        let b = self.slope[i];
+        let offset = if i == last || b == 0.0 {
+            rest_mm * stiffness
+        } else {
+            // (1 - e^{-b s}) / (b k_i) = rest  =>  s = -ln(1 - b k_i rest) / b.
+            let s = -(-b * stiffness * rest_mm).ln_1p() / b;
+            if s.is_finite() {
+                s.clamp(0.0, self.force_step_n)
+            } else {
+                self.force_step_n
+            }
+        };
+        let force = i as f64 * self.force_step_n + offset;
+        if force.is_finite() {
+            force.clamp(0.0, MAX_MODEL_FORCE_N)
+        } else {
+            MAX_MODEL_FORCE_N
+        }
+    }
+
+    /// The base (t = 0) stiffness k_0(F), in N/mm.
+    ///
+    /// ```
+    /// use adaptigrip_plants::{GeneralizedObject, GeneratorSettings};
+    /// let o = GeneralizedObject::random(1, &GeneratorSettings::default());
+    /// assert_eq!(o.base_stiffness_at(2.0), o.stiffness_at(0.0, 2.0));
+    /// ```
+    pub fn base_stiffness_at(&self, force_n: f64) -> f64 {
+        let (i, s) = self.segment(sanitize_force(force_n));
+        (self.ln_k[i] + self.slope[i] * s)
+            .exp()
+            .clamp(self.min_stiffness_n_per_mm, self.max_stiffness_n_per_mm)
+    }
+
+    /// The drift factor g(t) = k_t(F) / k_0(F) (the same for every F), dimensionless.
+    pub fn stiffness_scale_at(&self, time_s: f64) -> f64 {
+        self.stiffness_scale.at(sanitize_time(time_s))
+    }
+
+    /// k_t(F), the generalized stiffness at time `time_s` and force `force_n`, in N/mm; always
+    /// in [min_stiffness, max_stiffness] of the generating settings.
+    pub fn stiffness_at(&self, time_s: f64, force_n: f64) -> f64 {
+        let (i, s) = self.segment(sanitize_force(force_n));
+        let k = (self.ln_k[i] + self.slope[i] * s).exp() * self.stiffness_scale_at(time_s);
+        k.clamp(self.min_stiffness_n_per_mm, self.max_stiffness_n_per_mm)
+    }
+
+    /// x(t, F) = int_0^F dF / k_t(F) + C'(t), in mm: the displacement since first contact at
+    /// which the object pushes back with `force_n` at `time_s`. Strictly increasing in F.
+    pub fn position_at(&self, time_s: f64, force_n: f64) -> f64 {
+        let t = sanitize_time(time_s);
+        self.base_compliance_integral_mm(sanitize_force(force_n)) / self.stiffness_scale.at(t)
+            + self.zero_force_drift.at(t)
+    }
+
+    /// The force, in N, at which x(t, F) = `position_mm`: the inverse of
+    /// [`position_at`](Self::position_at) in F, in closed form. 0 when the position is at or
+    /// below C'(t) (no contact) or NaN; capped at [`MAX_MODEL_FORCE_N`] (also for +inf).
+    ///
+    /// ```
+    /// use adaptigrip_plants::{GeneralizedObject, GeneratorSettings};
+    /// let o = GeneralizedObject::random(3, &GeneratorSettings::default());
+    /// assert_eq!(o.force_at(1.0, o.zero_force_drift_mm(1.0) - 0.1), 0.0);
+    /// assert_eq!(o.force_at(1.0, f64::NAN), 0.0);
+    /// assert!(o.force_at(1.0, f64::INFINITY).is_finite());
+    /// ```
+    pub fn force_at(&self, time_s: f64, position_mm: f64) -> f64 {
+        let t = sanitize_time(time_s);
+        let compliance_mm = (position_mm - self.zero_force_drift.at(t)) * self.stiffness_scale.at(t);
+        if compliance_mm > 0.0 {
+            self.base_force_n(compliance_mm)
+        } else {
+            0.0
+        }
+    }
+
+    /// C'(t), the zero-force drift at `time_s`, in mm (C'(0) = 0).
+    pub fn zero_force_drift_mm(&self, time_s: f64) -> f64 {
+        self.zero_force_drift.at(sanitize_time(time_s))
+    }
+
+    /// The object's typical deformation int_0^{F_max} dF / k_0(F), in mm (the scale of C').
+    pub fn deformation_scale_mm(&self) -> f64 {
+        self.cum_compliance_mm.last().copied().unwrap_or(0.0)
+    }
+
+    /// The characteristic force points, in N.
+    pub fn characteristic_forces_n(&self) -> Vec<f64> {
+        (0..self.ln_k.len())
+            .map(|i| i as f64 * self.force_step_n)
+            .collect()
+    }
+}
+
+/// int_0^s dF / (k_i e^{b F}) = (1 - e^{-b s}) / (b k_i), written with `exp_m1` so it stays
+/// accurate for small b s; b = 0 gives s / k_i.
+#[inline]
+fn segment_compliance_mm(compliance: f64, slope: f64, offset_n: f64) -> f64 {
+    if slope == 0.0 {
+        compliance * offset_n
+    } else {
+        -(-slope * offset_n).exp_m1() / slope * compliance
+    }
+}
+
+fn object_rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
+
+fn profile_rng(seed: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1);
+    rng
+}
+
+impl ObjectModel for GeneralizedObject {
+    /// Evaluates [`force_at`](GeneralizedObject::force_at)`(time_s, compression_mm)` and
+    /// remembers the state for [`stiffness_n_per_mm`](ObjectModel::stiffness_n_per_mm).
+    fn advance(&mut self, time_s: f64, _dt_s: f64, compression_mm: f64) -> f64 {
+        let force = self.force_at(time_s, compression_mm);
+        self.last_time_s = sanitize_time(time_s);
+        self.last_force_n = force;
+        force
+    }
+
+    fn boxed_clone(&self) -> Box<dyn ObjectModel> {
+        Box::new(self.clone())
+    }
+
+    fn reset(&mut self) {
+        self.last_time_s = 0.0;
+        self.last_force_n = 0.0;
+    }
+
+    /// k_t(F) at the last advanced state: the tangent of the force-position curve, and
+    /// k_t(0) out of contact (the stiffness the object has at F = 0+).
+    fn stiffness_n_per_mm(&self) -> Option<f64> {
+        Some(self.stiffness_at(self.last_time_s, self.last_force_n))
+    }
+
+    fn probe(&self, time_s: f64, _dt_s: f64, compression_mm: f64) -> f64 {
+        self.force_at(time_s, compression_mm)
+    }
+}
+
+/// One open-loop sequence of the paper's training protocol: a random force profile F(t)
+/// pressed into a random [`GeneralizedObject`], sampled every `period_s`. Element i is at
+/// t = i * period_s.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OpenLoopSequence {
+    /// Sampling period, in seconds.
+    pub period_s: f64,
+    /// F(t_i), in N.
+    pub force_n: Vec<f64>,
+    /// x(t_i) = x(t_i, F(t_i)), in mm.
+    pub position_mm: Vec<f64>,
+    /// k_t(F(t_i)), the target output of an estimator, in N/mm.
+    pub stiffness_n_per_mm: Vec<f64>,
+}
+
+impl OpenLoopSequence {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.force_n.len()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.force_n.is_empty()
+    }
+
+    /// Time of sample `index`, in seconds.
+    pub fn time_s(&self, index: usize) -> f64 {
+        index as f64 * self.period_s
+    }
+}
+
+/// Draws one open-loop sequence: the object is
+/// [`GeneralizedObject::random`]`(seed, settings)`, the force profile is drawn as described in
+/// [the module](self), and x and k are evaluated from eq. 19. 2000 steps with the default
+/// settings. Invalid settings are replaced by their defaults
+/// ([`GeneratorSettings::sanitized`]); [`try_generate_sequence`] reports them instead.
+///
+/// ```
+/// use adaptigrip_plants::{generate_sequence, GeneratorSettings};
+/// let s = generate_sequence(42, &GeneratorSettings::default());
+/// assert_eq!(s.len(), 2000);
+/// assert!(s.force_n.iter().all(|f| (0.1..=10.0).contains(f)));
+/// assert_eq!(s, generate_sequence(42, &GeneratorSettings::default()));
+/// ```
+pub fn generate_sequence(seed: u64, settings: &GeneratorSettings) -> OpenLoopSequence {
+    sequence_unchecked(seed, &settings.sanitized())
+}
+
+/// [`generate_sequence`] after validating the settings.
+pub fn try_generate_sequence(
+    seed: u64,
+    settings: &GeneratorSettings,
+) -> Result<OpenLoopSequence, PlantsError> {
+    settings.validate()?;
+    Ok(sequence_unchecked(seed, settings))
+}
+
+fn sequence_unchecked(seed: u64, settings: &GeneratorSettings) -> OpenLoopSequence {
+    let object = GeneralizedObject::from_rng(&mut object_rng(seed), settings);
+    let force_n = force_profile(&mut profile_rng(seed), settings);
+    let mut position_mm = Vec::with_capacity(force_n.len());
+    let mut stiffness_n_per_mm = Vec::with_capacity(force_n.len());
+    for (i, &f) in force_n.iter().enumerate() {
+        let t = i as f64 * settings.period_s;
+        position_mm.push(object.position_at(t, f));
+        stiffness_n_per_mm.push(object.stiffness_at(t, f));
+    }
+    OpenLoopSequence {
+        period_s: settings.period_s,
+        force_n,
+        position_mm,
+        stiffness_n_per_mm,
+    }
+}
+
+/// The random force profile: holds and smoothstep ramps between uniform targets, rate-bounded.
+fn force_profile(rng: &mut ChaCha8Rng, s: &GeneratorSettings) -> Vec<f64> {
+    let steps = s.steps();
+    let (f_min, f_max) = (s.min_force_n, s.max_force_n);
+    let mut out = Vec::with_capacity(steps);
+    let mut current = f_min;
+    out.push(current);
+    let uniform = |rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)| lo + (hi - lo) * rng.random::<f64>();
+    while out.len() < steps {
+        let hold = rng.random::<f64>() < s.hold_probability;
+        let (target, duration_s) = if hold {
+            (current, uniform(rng, HOLD_S))
+        } else {
+            let target = uniform(rng, (f_min, f_max));
+            let duration_s = uniform(rng, RAMP_S)
+                .max(SMOOTHSTEP_PEAK * (target - current).abs() / s.max_force_rate_n_per_s);
+            (target, duration_s)
+        };
+        let n = ((duration_s / s.period_s).ceil().max(1.0) as usize).min(steps);
+        for i in 1..=n {
+            if out.len() >= steps {
+                break;
+            }
+            let u = i as f64 / n as f64;
+            let f = current + (target - current) * (u * u * (3.0 - 2.0 * u));
+            out.push(f.clamp(f_min, f_max));
+        }
+        current = target;
+    }
+    out
+}

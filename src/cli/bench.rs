@@ -1,0 +1,122 @@
+//! `adaptigrip bench`.
+
+use super::{load_scenario, out_dir};
+use adaptigrip::combo::Combo;
+use adaptigrip::plot::grouped_bars;
+use adaptigrip::report::{bench_table, write_object_comparison, write_trace_csv};
+use adaptigrip::sim::{bench, metrics_settings, SimulationResult};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// The combinations `bench` compares when `--combos` is not given.
+pub const DEFAULT_COMBOS: &str = "lsm+pi,oracle:1+pi,fixed:5+pi,fixed:0.8+pi";
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario file (TOML); the built-in objects when omitted.
+    #[arg(long, value_name = "FILE")]
+    objects: Option<PathBuf>,
+    /// Comma-separated combinations.
+    #[arg(long, value_name = "LIST", default_value = DEFAULT_COMBOS)]
+    combos: String,
+    /// Noise seeds per object x combination (metrics are averaged over them).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    seeds: u64,
+    /// Tracking duration in seconds (overrides the scenario's conditions).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Write per-run CSVs, per-object comparison plots and a summary chart here.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut scenario = load_scenario(args.objects.as_deref())?;
+    if let Some(d) = args.duration {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a finite number of seconds > 0, got {d}");
+        scenario.conditions.duration_s = d;
+    }
+    anyhow::ensure!(args.seeds >= 1, "--seeds must be at least 1");
+    anyhow::ensure!(!scenario.objects.is_empty(), "the scenario has no [[object]]");
+    let combos = Combo::parse_list(&args.combos)?;
+    anyhow::ensure!(!combos.is_empty(), "--combos names no combination");
+    let out = out_dir(&args.out)?;
+
+    let total = (scenario.objects.len() * combos.len()) as u64 * args.seeds;
+    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
+            .expect("static template"),
+    );
+    let kept: Mutex<Vec<SimulationResult>> = Mutex::new(Vec::new());
+    let started = Instant::now();
+    let report = bench(
+        &scenario,
+        &combos,
+        args.seeds,
+        &|| bar.inc(1),
+        &|r| {
+            if out.is_some() {
+                kept.lock().expect("no panics while holding the lock").push(r.clone());
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    let wall_s = started.elapsed().as_secs_f64();
+
+    if let Some(dir) = out {
+        let kept = kept.into_inner().expect("no panics while holding the lock");
+        let cycle_s = metrics_settings(&scenario.reference).cycle_s;
+        for object in &scenario.objects {
+            let mut runs: Vec<&SimulationResult> = kept.iter().filter(|r| r.object == object.name).collect();
+            runs.sort_by_key(|r| combos.iter().position(|c| *c == r.combo));
+            for r in &runs {
+                let file = format!("{}__{}.csv", r.object, r.combo.to_string().replace([':', '+'], "_"));
+                write_trace_csv(&dir.join(file), &r.trace)?;
+            }
+            write_object_comparison(&dir.join(format!("{}.svg", object.name)), &object.name, &runs, cycle_s)?;
+        }
+        let labels: Vec<String> = report.averages.iter().map(|a| a.combo.clone()).collect();
+        grouped_bars(
+            &dir.join("summary.svg"),
+            "Average over objects",
+            "value",
+            &["asymptotic error (N)".to_string(), "probing time / 10 (s)".to_string()],
+            &labels,
+            &report
+                .averages
+                .iter()
+                .map(|a| vec![a.asymptotic_error_n, a.probing_time_s / 10.0])
+                .collect::<Vec<_>>(),
+        )?;
+        std::fs::write(dir.join("bench.json"), serde_json::to_string_pretty(&report)?)?;
+    }
+
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        let c = &report.conditions;
+        println!(
+            "adaptigrip bench: {} objects x {} combos x {} seed(s); T = {} s, {} s per run, noise {} N, lag {} s, v_max {} mm/s, fingertip {} N/mm",
+            scenario.objects.len(),
+            combos.len(),
+            report.seeds,
+            c.period_s,
+            c.duration_s,
+            c.force_noise_n,
+            c.velocity_lag_s,
+            c.max_velocity_mm_s,
+            c.fingertip_n_per_mm
+        );
+        println!();
+        print!("{}", bench_table(&report));
+        println!();
+        println!("wall time {wall_s:.1} s");
+    }
+    Ok(())
+}

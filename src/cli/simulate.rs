@@ -1,0 +1,89 @@
+//! `adaptigrip simulate`.
+
+use super::{load_scenario, out_dir};
+use adaptigrip::combo::Combo;
+use adaptigrip::report::write_run;
+use adaptigrip::sim::{metrics_settings, simulate};
+use anyhow::Context;
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario file (TOML); the built-in objects when omitted.
+    #[arg(long, value_name = "FILE")]
+    objects: Option<PathBuf>,
+    /// Object name (from the scenario or the built-in library).
+    #[arg(long)]
+    object: String,
+    /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, fixed:5+pi, oracle:1+pi.
+    #[arg(long)]
+    combo: Combo,
+    /// Tracking duration in seconds (overrides the scenario's conditions).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Noise seed (overrides the scenario's conditions).
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
+    /// Write trace.csv and SVG plots into this directory.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut scenario = load_scenario(args.objects.as_deref())?;
+    if let Some(d) = args.duration {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a finite number of seconds > 0, got {d}");
+        scenario.conditions.duration_s = d;
+    }
+    if let Some(s) = args.seed {
+        scenario.conditions.seed = s;
+    }
+    let object = scenario.object(&args.object).with_context(|| {
+        let names: Vec<&str> = scenario.objects.iter().map(|o| o.name.as_str()).collect();
+        format!("no object \"{}\" (known: {})", args.object, names.join(", "))
+    })?;
+    let result = simulate(object, &args.combo, &scenario.conditions, &scenario.reference)?;
+    if let Some(dir) = out_dir(&args.out)? {
+        write_run(dir, &result, metrics_settings(&scenario.reference).cycle_s)?;
+    }
+    let m = &result.metrics;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "object": result.object,
+                "combo": result.combo.to_string(),
+                "asymptotic_error_n": m.asymptotic_error_n,
+                "probing_time_s": m.probing_time_s,
+                "settled": m.settled,
+                "max_force_n": m.max_force_n,
+                "overshoot_n": m.overshoot_n,
+                "rmse_n": m.rmse_n,
+                "approach_s": result.trace.summary.approach_s,
+                "conditions": scenario.conditions,
+                "reference": scenario.reference,
+            })
+        );
+    } else {
+        println!("object            {object}");
+        println!("combo             {}", result.combo);
+        println!("asymptotic error  {:.4} N", m.asymptotic_error_n);
+        println!(
+            "probing time      {:.2} s{}",
+            m.probing_time_s,
+            if m.settled { "" } else { " (never settled)" }
+        );
+        println!("max force         {:.3} N", m.max_force_n);
+        println!("overshoot         {:.3} N", m.overshoot_n);
+        println!("rmse (whole run)  {:.4} N", m.rmse_n);
+        println!("approach          {:.2} s", result.trace.summary.approach_s);
+        if let Some(dir) = &args.out {
+            println!("wrote             {}/{{trace.csv,force.svg,stiffness.svg,rmse.svg}}", dir.display());
+        }
+    }
+    Ok(())
+}

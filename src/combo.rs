@@ -1,0 +1,169 @@
+//! Estimator/controller combinations named `ESTIMATOR+CONTROLLER`, e.g. `lsm+pi`,
+//! `fixed:5+pi`, `oracle:1.3+pi`.
+//!
+//! Estimators: `lsm`, `fixed:K` (k̂ = K N/mm), `oracle:ETA` (k̂ = ETA x true k; simulation
+//! only). Controllers: `pi` (the stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)).
+
+use crate::scenario::Conditions;
+use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+use adaptigrip_core::{Controller, StiffnessEstimator};
+use adaptigrip_estimators::{Fixed, Lsm, LsmSettings, Oracle};
+use std::fmt;
+use std::str::FromStr;
+
+/// A combination name that cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("combo \"{combo}\": {message}")]
+pub struct ComboError {
+    /// The combination as written.
+    pub combo: String,
+    /// What is wrong with it.
+    pub message: String,
+}
+
+/// Which stiffness estimator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EstimatorKind {
+    /// Least squares with the hold rule.
+    Lsm,
+    /// A constant k̂, in N/mm.
+    Fixed(f64),
+    /// η times the true stiffness.
+    Oracle(f64),
+}
+
+/// Which controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    /// The stiffness-scaled PI.
+    Pi,
+}
+
+/// A parsed `ESTIMATOR+CONTROLLER` combination.
+///
+/// ```
+/// use adaptigrip::combo::{Combo, EstimatorKind};
+/// let c: Combo = "fixed:0.8+pi".parse().unwrap();
+/// assert_eq!(c.estimator, EstimatorKind::Fixed(0.8));
+/// assert_eq!(c.to_string(), "fixed:0.8+pi");
+/// assert!("lsm+pid".parse::<Combo>().is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Combo {
+    /// The estimator.
+    pub estimator: EstimatorKind,
+    /// The controller.
+    pub controller: ControllerKind,
+}
+
+impl FromStr for Combo {
+    type Err = ComboError;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let err = |message: String| ComboError {
+            combo: text.to_string(),
+            message,
+        };
+        let (estimator, controller) = text
+            .trim()
+            .split_once('+')
+            .ok_or_else(|| err("expected ESTIMATOR+CONTROLLER, e.g. lsm+pi".into()))?;
+        let parameter = |name: &str, value: &str| -> Result<f64, ComboError> {
+            let v: f64 = value
+                .parse()
+                .map_err(|_| err(format!("{name} needs a number, got \"{value}\"")))?;
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(err(format!("{name} needs a finite number > 0, got {value}")))
+            }
+        };
+        let estimator = match estimator.split_once(':') {
+            None if estimator == "lsm" => EstimatorKind::Lsm,
+            Some(("fixed", k)) => EstimatorKind::Fixed(parameter("fixed", k)?),
+            Some(("oracle", eta)) => EstimatorKind::Oracle(parameter("oracle", eta)?),
+            _ => {
+                return Err(err(format!(
+                    "unknown estimator \"{estimator}\" (expected lsm, fixed:K or oracle:ETA)"
+                )))
+            }
+        };
+        let controller = match controller {
+            "pi" => ControllerKind::Pi,
+            other => return Err(err(format!("unknown controller \"{other}\" (expected pi)"))),
+        };
+        Ok(Self {
+            estimator,
+            controller,
+        })
+    }
+}
+
+impl fmt::Display for Combo {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.estimator {
+            EstimatorKind::Lsm => write!(f, "lsm")?,
+            EstimatorKind::Fixed(k) => write!(f, "fixed:{k}")?,
+            EstimatorKind::Oracle(eta) => write!(f, "oracle:{eta}")?,
+        }
+        match self.controller {
+            ControllerKind::Pi => write!(f, "+pi"),
+        }
+    }
+}
+
+impl Combo {
+    /// Parses a comma-separated list of combinations.
+    ///
+    /// ```
+    /// let list = adaptigrip::combo::Combo::parse_list("lsm+pi, fixed:5+pi").unwrap();
+    /// assert_eq!(list.len(), 2);
+    /// ```
+    pub fn parse_list(text: &str) -> Result<Vec<Self>, ComboError> {
+        text.split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .map(str::parse)
+            .collect()
+    }
+
+    /// The estimator, boxed, for the given conditions.
+    pub fn build_estimator(
+        &self,
+        _conditions: &Conditions,
+    ) -> Result<Box<dyn StiffnessEstimator + Send>, ComboError> {
+        let err = |message: String| ComboError {
+            combo: self.to_string(),
+            message,
+        };
+        Ok(match self.estimator {
+            EstimatorKind::Lsm => {
+                Box::new(Lsm::new(LsmSettings::default()).map_err(|e| err(e.to_string()))?)
+            }
+            EstimatorKind::Fixed(k) => Box::new(Fixed::new(k).map_err(|e| err(e.to_string()))?),
+            EstimatorKind::Oracle(eta) => {
+                Box::new(Oracle::new(eta).map_err(|e| err(e.to_string()))?)
+            }
+        })
+    }
+
+    /// The controller, boxed, for the given conditions (period and velocity limit).
+    pub fn build_controller(
+        &self,
+        conditions: &Conditions,
+    ) -> Result<Box<dyn Controller + Send>, ComboError> {
+        let err = |message: String| ComboError {
+            combo: self.to_string(),
+            message,
+        };
+        Ok(match self.controller {
+            ControllerKind::Pi => {
+                let settings = PiSettings {
+                    max_velocity_mm_s: conditions.max_velocity_mm_s,
+                    ..PiSettings::for_period(conditions.period_s)
+                };
+                Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
+            }
+        })
+    }
+}

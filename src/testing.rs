@@ -1,0 +1,245 @@
+//! Property-testing helpers for your own estimators and controllers (feature `testing`).
+//!
+//! These are the strategies and the convergence checker adaptigrip's own tests use:
+//! random generalized-stiffness objects, linear stiffnesses over the paper's range, estimate
+//! ratio sequences η(t), disturbances, and [`check_convergence`], which closes the loop on a
+//! simulated object and reports how the force error ended.
+//!
+//! ```
+//! use adaptigrip::testing::{check_convergence, ConvergenceCheck};
+//! use adaptigrip::estimators::Oracle;
+//! use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
+//! use adaptigrip::plants::LinearObject;
+//!
+//! let report = check_convergence(
+//!     Box::new(LinearObject::new(0.7).unwrap()),
+//!     Oracle::new(1.0).unwrap(),
+//!     StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
+//!     &ConvergenceCheck::default(),
+//! ).unwrap();
+//! assert!(report.final_error_n.abs() < 1e-6);
+//! ```
+
+use adaptigrip_core::stability::stable_interval;
+use adaptigrip_core::{
+    ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, Sample,
+    StiffnessEstimator, Step, Trace,
+};
+use adaptigrip_plants::{
+    GeneralizedObject, GeneratorSettings, LinearObject, ObjectModel, SensorSettings,
+    SimulatedPlant, SimulationSettings, ZeroForceDrift,
+};
+use proptest::prelude::*;
+
+/// Stiffness in the paper's range 0.05..8 N/mm, log-uniform (as the paper samples it).
+pub fn stiffness_n_per_mm() -> impl Strategy<Value = f64> {
+    (0.05f64.ln()..8.0f64.ln()).prop_map(f64::exp)
+}
+
+/// A linear object of [`stiffness_n_per_mm`].
+pub fn linear_object() -> impl Strategy<Value = LinearObject> {
+    stiffness_n_per_mm().prop_map(|k| LinearObject::new(k).expect("k in range"))
+}
+
+/// A random object of the generalized-stiffness model, drawn by seed from the paper's
+/// distribution, with or without its stiffness and zero-force drift.
+pub fn generalized_object(with_drift: bool) -> impl Strategy<Value = GeneralizedObject> {
+    any::<u64>().prop_map(move |seed| {
+        let settings = if with_drift {
+            GeneratorSettings::default()
+        } else {
+            GeneratorSettings::default().without_drift()
+        };
+        GeneralizedObject::random(seed, &settings)
+    })
+}
+
+/// `len` estimate ratios η(t), each drawn from [lo, hi] (piecewise constant over random
+/// stretches, so that both slow and abrupt changes occur).
+pub fn eta_sequence(len: usize, lo: f64, hi: f64) -> impl Strategy<Value = Vec<f64>> {
+    proptest::collection::vec((lo..=hi, 1usize..50), 1..(len / 10).max(2)).prop_map(move |pieces| {
+        let mut etas = Vec::with_capacity(len);
+        for (eta, run) in pieces.iter().cycle() {
+            if etas.len() >= len {
+                break;
+            }
+            etas.extend(std::iter::repeat_n(*eta, (*run).min(len - etas.len())));
+        }
+        etas
+    })
+}
+
+/// The stable interval of the stiffness-scaled PI shrunk by `margin` on both ends
+/// (multiplicatively): [lo (1 + margin), hi / (1 + margin)].
+///
+/// ```
+/// let (lo, hi) = adaptigrip::testing::interval_with_margin(0.0);
+/// assert!((lo - 0.634).abs() < 1e-3 && (hi - 2.366).abs() < 1e-3);
+/// ```
+pub fn interval_with_margin(margin: f64) -> (f64, f64) {
+    let (lo, hi) = stable_interval();
+    (lo * (1.0 + margin), hi / (1.0 + margin))
+}
+
+/// Disturbances of a simulated run: sensor noise and slow zero-force drift.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disturbance {
+    /// Force noise standard deviation, in N.
+    pub force_noise_n: f64,
+    /// Zero-force drift amplitude, in mm.
+    pub drift_amplitude_mm: f64,
+    /// Zero-force drift period, in s.
+    pub drift_period_s: f64,
+}
+
+/// Disturbances up to 0.05 N of noise and 0.2 mm of drift with periods 5..40 s.
+pub fn disturbance() -> impl Strategy<Value = Disturbance> {
+    (0.0..0.05f64, 0.0..0.2f64, 5.0..40.0f64).prop_map(|(n, a, p)| Disturbance {
+        force_noise_n: n,
+        drift_amplitude_mm: a,
+        drift_period_s: p,
+    })
+}
+
+/// An oracle whose ratio η follows a schedule, one entry per update (the last one repeats):
+/// the "time-varying η(t)" of the stability analysis, as an estimator.
+///
+/// ```
+/// use adaptigrip::core::{Sample, StiffnessEstimator};
+/// let mut e = adaptigrip::testing::ScheduledOracle::new(vec![1.0, 2.0]);
+/// let s = Sample::new(0.0, 1.0, 0.0).with_true_stiffness(3.0);
+/// assert_eq!(e.update(&s), 3.0);
+/// assert_eq!(e.update(&s), 6.0);
+/// assert_eq!(e.update(&s), 6.0);
+/// ```
+#[derive(Debug, Clone)]
+pub struct ScheduledOracle {
+    etas: Vec<f64>,
+    step: usize,
+    last_n_per_mm: f64,
+}
+
+impl ScheduledOracle {
+    /// An oracle following `etas` (must be non-empty; an empty schedule means η = 1).
+    pub fn new(etas: Vec<f64>) -> Self {
+        Self {
+            etas,
+            step: 0,
+            last_n_per_mm: 1.0,
+        }
+    }
+}
+
+impl StiffnessEstimator for ScheduledOracle {
+    fn update(&mut self, sample: &Sample) -> f64 {
+        let eta = self
+            .etas
+            .get(self.step)
+            .or(self.etas.last())
+            .copied()
+            .unwrap_or(1.0);
+        self.step += 1;
+        if let Some(k) = sample.true_stiffness_n_per_mm {
+            if (eta * k).is_finite() && eta * k > 0.0 {
+                self.last_n_per_mm = eta * k;
+            }
+        }
+        self.last_n_per_mm
+    }
+    fn reset(&mut self) {
+        self.step = 0;
+    }
+}
+
+/// What [`check_convergence`] runs: approach to contact, then a step of the target.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConvergenceCheck {
+    /// Target after contact, in N.
+    pub target_n: f64,
+    /// Tracking duration, in s.
+    pub duration_s: f64,
+    /// The final part of the run whose errors are reported, in s.
+    pub tail_s: f64,
+    /// The simulated plant (ideal actuator and sensor, no fingertip, by default).
+    pub simulation: SimulationSettings,
+}
+
+impl Default for ConvergenceCheck {
+    fn default() -> Self {
+        Self {
+            target_n: 3.0,
+            duration_s: 20.0,
+            tail_s: 2.0,
+            simulation: SimulationSettings::ideal(0.01),
+        }
+    }
+}
+
+impl ConvergenceCheck {
+    /// The same check with the given disturbance applied to the plant.
+    pub fn disturbed(mut self, d: &Disturbance) -> Self {
+        self.simulation.sensor = SensorSettings {
+            force_noise_n: d.force_noise_n,
+            ..self.simulation.sensor
+        };
+        self.simulation.zero_force_drift = (d.drift_amplitude_mm > 0.0).then_some(ZeroForceDrift {
+            amplitude_mm: d.drift_amplitude_mm,
+            period_s: d.drift_period_s,
+        });
+        self
+    }
+}
+
+/// How a convergence check ended.
+#[derive(Debug, Clone)]
+pub struct ConvergenceReport {
+    /// True error F_d - F at the last step, in N (true force, not the noisy reading).
+    pub final_error_n: f64,
+    /// Largest |F_d - F| measured over the tail, in N.
+    pub max_tail_error_n: f64,
+    /// RMSE of the measured error over the tail, in N.
+    pub tail_rmse_n: f64,
+    /// The whole run.
+    pub trace: Trace,
+}
+
+impl ConvergenceReport {
+    /// Whether the final true error and the whole tail are within `tolerance_n`.
+    pub fn converged(&self, tolerance_n: f64) -> bool {
+        self.final_error_n.abs() <= tolerance_n && self.max_tail_error_n <= tolerance_n
+    }
+}
+
+/// Closes the loop of `estimator` and `controller` on `object` and reports the force error
+/// at the end: approach at 2 mm/s until 0.5 N, then track a constant `target_n`.
+pub fn check_convergence<E: StiffnessEstimator, C: Controller>(
+    object: Box<dyn ObjectModel>,
+    estimator: E,
+    controller: C,
+    check: &ConvergenceCheck,
+) -> Result<ConvergenceReport, LoopError> {
+    let plant = SimulatedPlant::new(object, check.simulation)
+        .map_err(|_| LoopError::InvalidSettings("simulation settings rejected by the plant"))?;
+    let settings = LoopSettings {
+        duration_s: check.duration_s,
+        approach: Some(ApproachSettings::default()),
+    };
+    let reference = Step {
+        before_n: check.target_n,
+        after_n: check.target_n,
+        at_s: 0.0,
+    };
+    let mut closed_loop = ClosedLoop::new(plant, estimator, controller, reference, settings);
+    let trace = closed_loop.run()?;
+    let final_error_n = check.target_n - closed_loop.plant().true_force_n();
+    let tail_steps = ((check.tail_s / trace.period_s).round() as usize).clamp(1, trace.records.len().max(1));
+    let tail = &trace.records[trace.records.len().saturating_sub(tail_steps)..];
+    let max_tail_error_n = tail.iter().map(|r| r.error_n().abs()).fold(0.0, f64::max);
+    let tail_rmse_n = (tail.iter().map(|r| r.error_n().powi(2)).sum::<f64>() / tail.len().max(1) as f64).sqrt();
+    Ok(ConvergenceReport {
+        final_error_n,
+        max_tail_error_n,
+        tail_rmse_n,
+        trace,
+    })
+}
