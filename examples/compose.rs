@@ -10,18 +10,24 @@ use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::metrics::{evaluate, MetricsSettings};
 use adaptigrip::core::{ClosedLoop, LoopSettings, Trapezoid};
 use adaptigrip::estimators::{Lsm, LsmSettings};
-use adaptigrip::plants::{GeneralizedObject, GeneratorSettings, LinearObject, SimulatedPlant, SimulationSettings};
+use adaptigrip::plants::{
+    GeneralizedObject, GeneratorSettings, LinearObject, SimulatedPlant, SimulationSettings,
+};
 use adaptigrip::scenario::Conditions;
 
 fn main() -> anyhow::Result<()> {
-    let settings = LoopSettings { duration_s: 40.0, ..Default::default() };
+    let settings = LoopSettings {
+        duration_s: 40.0,
+        ..Default::default()
+    };
 
     // 1. Static composition: LSM + stiffness-scaled PI on a random generalized object.
     let object = GeneralizedObject::random(42, &GeneratorSettings::default());
     let plant = SimulatedPlant::new(Box::new(object), SimulationSettings::default())?;
     let estimator = Lsm::new(LsmSettings::default())?;
     let controller = StiffnessScaledPi::new(PiSettings::for_period(0.01))?;
-    let mut static_loop = ClosedLoop::new(plant, estimator, controller, Trapezoid::default(), settings);
+    let mut static_loop =
+        ClosedLoop::new(plant, estimator, controller, Trapezoid::default(), settings);
     let trace = static_loop.run()?;
     let m = evaluate(&trace.records, trace.period_s, &MetricsSettings::default());
     println!(
@@ -30,10 +36,15 @@ fn main() -> anyhow::Result<()> {
     );
 
     // 2. Dynamic composition: any combination name, boxed.
-    let name = std::env::args().nth(1).unwrap_or_else(|| "fixed:5+pi".to_string());
+    let name = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "fixed:5+pi".to_string());
     let combo: Combo = name.parse()?;
     let conditions = Conditions::default();
-    let plant = SimulatedPlant::new(Box::new(LinearObject::new(0.3)?), SimulationSettings::default())?;
+    let plant = SimulatedPlant::new(
+        Box::new(LinearObject::new(0.3)?),
+        SimulationSettings::default(),
+    )?;
     let mut dynamic_loop = ClosedLoop::new(
         Box::new(plant) as Box<dyn adaptigrip::core::Plant>,
         combo.build_estimator(&conditions)?,

@@ -10,8 +10,8 @@
 
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
-use adaptigrip::testing::{check_convergence, stiffness_n_per_mm, ConvergenceCheck};
 use adaptigrip::plants::LinearObject;
+use adaptigrip::testing::{check_convergence, stiffness_n_per_mm, ConvergenceCheck};
 use proptest::test_runner::{Config, TestRunner};
 
 /// Recursive least squares on (dx, dF) with forgetting factor `lambda`.
@@ -24,7 +24,12 @@ struct Rls {
 
 impl Rls {
     fn new(lambda: f64, initial_n_per_mm: f64) -> Self {
-        Self { lambda, estimate_n_per_mm: initial_n_per_mm, covariance: 1e3, last: None }
+        Self {
+            lambda,
+            estimate_n_per_mm: initial_n_per_mm,
+            covariance: 1e3,
+            last: None,
+        }
     }
 }
 
@@ -53,7 +58,10 @@ impl StiffnessEstimator for Rls {
 }
 
 fn main() {
-    let mut runner = TestRunner::new(Config { cases: 32, ..Config::default() });
+    let mut runner = TestRunner::new(Config {
+        cases: 32,
+        ..Config::default()
+    });
     let result = runner.run(&stiffness_n_per_mm(), |k| {
         let report = check_convergence(
             Box::new(LinearObject::new(k).expect("k in range")),
@@ -62,7 +70,11 @@ fn main() {
             &ConvergenceCheck::default(),
         )
         .expect("loop runs");
-        proptest::prop_assert!(report.converged(1e-3), "k = {k}: final error {} N", report.final_error_n);
+        proptest::prop_assert!(
+            report.converged(1e-3),
+            "k = {k}: final error {} N",
+            report.final_error_n
+        );
         Ok(())
     });
     match result {

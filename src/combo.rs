@@ -75,7 +75,9 @@ impl FromStr for Combo {
             if v.is_finite() && v > 0.0 {
                 Ok(v)
             } else {
-                Err(err(format!("{name} needs a finite number > 0, got {value}")))
+                Err(err(format!(
+                    "{name} needs a finite number > 0, got {value}"
+                )))
             }
         };
         let estimator = match estimator.split_once(':') {

@@ -10,7 +10,8 @@ use std::path::Path;
 
 /// Writes a trace as CSV with one row per control period and a header naming units.
 pub fn write_trace_csv(path: &Path, trace: &Trace) -> anyhow::Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = csv::Writer::from_path(path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
     w.write_record([
         "time_s",
         "force_n",
@@ -29,11 +30,14 @@ pub fn write_trace_csv(path: &Path, trace: &Trace) -> anyhow::Result<()> {
             r.position_mm.to_string(),
             r.tangential_force_n.to_string(),
             r.stiffness_estimate_n_per_mm.to_string(),
-            r.true_stiffness_n_per_mm.map(|k| k.to_string()).unwrap_or_default(),
+            r.true_stiffness_n_per_mm
+                .map(|k| k.to_string())
+                .unwrap_or_default(),
             r.velocity_command_mm_s.to_string(),
         ])?;
     }
-    w.flush().with_context(|| format!("cannot write {}", path.display()))?;
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
@@ -64,8 +68,16 @@ pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> anyhow:
         "time (s)",
         "force (N)",
         &[
-            Series { label: "target F_d", points: pick(|r| r.target_force_n), dashed: true },
-            Series { label: "force F", points: pick(|r| r.force_n), dashed: false },
+            Series {
+                label: "target F_d",
+                points: pick(|r| r.target_force_n),
+                dashed: true,
+            },
+            Series {
+                label: "force F",
+                points: pick(|r| r.force_n),
+                dashed: false,
+            },
         ],
     )?;
     line_chart(
@@ -79,7 +91,11 @@ pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> anyhow:
                 points: pick(|r| r.true_stiffness_n_per_mm.unwrap_or(f64::NAN)),
                 dashed: true,
             },
-            Series { label: "estimate k̂", points: pick(|r| r.stiffness_estimate_n_per_mm), dashed: false },
+            Series {
+                label: "estimate k̂",
+                points: pick(|r| r.stiffness_estimate_n_per_mm),
+                dashed: false,
+            },
         ],
     )?;
     line_chart(
@@ -110,7 +126,12 @@ pub fn write_object_comparison(
     if let Some(first) = runs.first() {
         force.push(Series {
             label: "target F_d",
-            points: first.trace.records.iter().map(|r| (r.time_s, r.target_force_n)).collect(),
+            points: first
+                .trace
+                .records
+                .iter()
+                .map(|r| (r.time_s, r.target_force_n))
+                .collect(),
             dashed: true,
         });
         stiffness.push(Series {
@@ -128,7 +149,12 @@ pub fn write_object_comparison(
     for (run, label) in runs.iter().zip(&labels) {
         force.push(Series {
             label,
-            points: run.trace.records.iter().map(|r| (r.time_s, r.force_n)).collect(),
+            points: run
+                .trace
+                .records
+                .iter()
+                .map(|r| (r.time_s, r.force_n))
+                .collect(),
             dashed: false,
         });
         stiffness.push(Series {
@@ -151,8 +177,16 @@ pub fn write_object_comparison(
         path,
         "time (s)",
         &[
-            (&format!("{object}: force tracking") as &str, "force (N)", force),
-            (&format!("{object}: stiffness estimate") as &str, "stiffness (N/mm)", stiffness),
+            (
+                &format!("{object}: force tracking") as &str,
+                "force (N)",
+                force,
+            ),
+            (
+                &format!("{object}: stiffness estimate") as &str,
+                "stiffness (N/mm)",
+                stiffness,
+            ),
             (&format!("{object}: sliding RMSE") as &str, "RMSE (N)", rmse),
         ],
     )
@@ -190,10 +224,18 @@ pub fn bench_table(report: &BenchReport) -> String {
     for object in &objects {
         let _ = write!(out, "{object:name_width$}");
         for combo in &combos {
-            match report.rows.iter().find(|r| &r.object == object && &r.combo == combo) {
+            match report
+                .rows
+                .iter()
+                .find(|r| &r.object == object && &r.combo == combo)
+            {
                 Some(r) => {
                     let mark = if r.unsettled_runs > 0 { "*" } else { " " };
-                    let _ = write!(out, " | {:>8.3} {:>7.2}{mark}", r.asymptotic_error_n, r.probing_time_s);
+                    let _ = write!(
+                        out,
+                        " | {:>8.3} {:>7.2}{mark}",
+                        r.asymptotic_error_n, r.probing_time_s
+                    );
                 }
                 None => {
                     let _ = write!(out, " | {:>17}", "-");
@@ -206,7 +248,11 @@ pub fn bench_table(report: &BenchReport) -> String {
     out.push('\n');
     let _ = write!(out, "{:name_width$}", "Average");
     for a in &report.averages {
-        let _ = write!(out, " | {:>8.3} {:>7.2} ", a.asymptotic_error_n, a.probing_time_s);
+        let _ = write!(
+            out,
+            " | {:>8.3} {:>7.2} ",
+            a.asymptotic_error_n, a.probing_time_s
+        );
     }
     out.push('\n');
     if report.rows.iter().any(|r| r.unsettled_runs > 0) {

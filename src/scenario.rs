@@ -216,16 +216,21 @@ impl Scenario {
         for (key, value) in &table {
             match key.as_str() {
                 "conditions" => {
-                    let t = as_table(value).ok_or_else(|| err("[conditions]", "must be a table".into()))?;
+                    let t = as_table(value)
+                        .ok_or_else(|| err("[conditions]", "must be a table".into()))?;
                     scenario.conditions = parse_conditions(t, file)?;
                 }
                 "reference" => {
-                    let t = as_table(value).ok_or_else(|| err("[reference]", "must be a table".into()))?;
+                    let t = as_table(value)
+                        .ok_or_else(|| err("[reference]", "must be a table".into()))?;
                     scenario.reference = parse_reference(t, file)?;
                 }
                 "object" => {
                     let list = value.as_array().ok_or_else(|| {
-                        err("object", "must be an array of tables: write [[object]]".into())
+                        err(
+                            "object",
+                            "must be an array of tables: write [[object]]".into(),
+                        )
                     })?;
                     for (index, item) in list.iter().enumerate() {
                         let t = as_table(item).ok_or_else(|| {
@@ -237,7 +242,8 @@ impl Scenario {
                 other => {
                     return Err(err(
                         other,
-                        "unknown top-level key (expected [conditions], [reference] or [[object]])".into(),
+                        "unknown top-level key (expected [conditions], [reference] or [[object]])"
+                            .into(),
                     ))
                 }
             }
@@ -245,7 +251,10 @@ impl Scenario {
         let mut seen = std::collections::HashSet::new();
         for o in &scenario.objects {
             if !seen.insert(o.name.clone()) {
-                return Err(err(&format!("object \"{}\"", o.name), "name used twice".into()));
+                return Err(err(
+                    &format!("object \"{}\"", o.name),
+                    "name used twice".into(),
+                ));
             }
         }
         Ok(scenario)
@@ -292,7 +301,9 @@ impl<'a> Fields<'a> {
                 }
             }
             Some(Value::Integer(v)) => Ok(Some(*v as f64)),
-            Some(other) => Err(self.err(key, format!("must be a number, got {}", other.type_str()))),
+            Some(other) => {
+                Err(self.err(key, format!("must be a number, got {}", other.type_str())))
+            }
         }
     }
 
@@ -330,7 +341,9 @@ impl<'a> Fields<'a> {
         match self.table.get(key) {
             None => Ok(None),
             Some(Value::String(s)) => Ok(Some(s.as_str())),
-            Some(other) => Err(self.err(key, format!("must be a string, got {}", other.type_str()))),
+            Some(other) => {
+                Err(self.err(key, format!("must be a string, got {}", other.type_str())))
+            }
         }
     }
 
@@ -373,9 +386,15 @@ fn parse_conditions(table: &Table, file: &str) -> Result<Conditions, ScenarioErr
         position_quantum_mm: f
             .non_negative("position_quantum_mm")?
             .unwrap_or(d.position_quantum_mm),
-        velocity_lag_s: f.non_negative("velocity_lag_s")?.unwrap_or(d.velocity_lag_s),
-        max_velocity_mm_s: f.positive("max_velocity_mm_s")?.unwrap_or(d.max_velocity_mm_s),
-        fingertip_n_per_mm: f.positive("fingertip_n_per_mm")?.unwrap_or(d.fingertip_n_per_mm),
+        velocity_lag_s: f
+            .non_negative("velocity_lag_s")?
+            .unwrap_or(d.velocity_lag_s),
+        max_velocity_mm_s: f
+            .positive("max_velocity_mm_s")?
+            .unwrap_or(d.max_velocity_mm_s),
+        fingertip_n_per_mm: f
+            .positive("fingertip_n_per_mm")?
+            .unwrap_or(d.fingertip_n_per_mm),
         contact_force_n: f.positive("contact_force_n")?.unwrap_or(d.contact_force_n),
         approach_velocity_mm_s: f
             .positive("approach_velocity_mm_s")?
@@ -393,7 +412,15 @@ fn parse_reference(table: &Table, file: &str) -> Result<ReferenceSpec, ScenarioE
     let kind = f.string("kind")?.unwrap_or("trapezoid");
     match kind {
         "trapezoid" => {
-            f.only(&["kind", "low_n", "high_n", "rise_s", "hold_high_s", "fall_s", "hold_low_s"])?;
+            f.only(&[
+                "kind",
+                "low_n",
+                "high_n",
+                "rise_s",
+                "hold_high_s",
+                "fall_s",
+                "hold_low_s",
+            ])?;
             let d = Trapezoid::default();
             let r = Trapezoid {
                 low_n: f.positive("low_n")?.unwrap_or(d.low_n),
@@ -424,7 +451,10 @@ fn parse_reference(table: &Table, file: &str) -> Result<ReferenceSpec, ScenarioE
                 period_s: f.required_positive("period_s")?,
             };
             if r.amplitude_n >= r.mean_n {
-                return Err(f.err("amplitude_n", "must be below mean_n: the target force must stay positive"));
+                return Err(f.err(
+                    "amplitude_n",
+                    "must be below mean_n: the target force must stay positive",
+                ));
             }
             Ok(ReferenceSpec::Sine(r))
         }
@@ -518,7 +548,10 @@ mod tests {
         assert_eq!(s.conditions.seed, 9);
         assert_eq!(s.conditions.period_s, 0.01);
         assert_eq!(s.objects.len(), 2);
-        assert_eq!(s.object("b").unwrap().model, ModelSpec::Generalized { seed: 4 });
+        assert_eq!(
+            s.object("b").unwrap().model,
+            ModelSpec::Generalized { seed: 4 }
+        );
         assert!(matches!(s.reference, ReferenceSpec::Step(Step { after_n, .. }) if after_n == 3.0));
     }
 

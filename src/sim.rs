@@ -35,7 +35,11 @@ pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> Simu
             force_noise_n: conditions.force_noise_n,
             position_quantum_mm: conditions.position_quantum_mm,
         },
-        fingertip_n_per_mm: Some(object.fingertip_n_per_mm.unwrap_or(conditions.fingertip_n_per_mm)),
+        fingertip_n_per_mm: Some(
+            object
+                .fingertip_n_per_mm
+                .unwrap_or(conditions.fingertip_n_per_mm),
+        ),
         zero_force_drift: None,
         initial_gap_mm: 0.0,
         seed: conditions.seed,
@@ -69,7 +73,8 @@ pub fn simulate(
             ..ApproachSettings::default()
         }),
     };
-    let mut closed_loop = ClosedLoop::new(plant, estimator, controller, reference.build(), settings);
+    let mut closed_loop =
+        ClosedLoop::new(plant, estimator, controller, reference.build(), settings);
     let trace = closed_loop
         .run()
         .with_context(|| format!("{combo} on \"{}\"", object.name))?;
@@ -147,7 +152,12 @@ pub fn bench(
                 seed: scenario.conditions.seed.wrapping_add(s),
                 ..scenario.conditions
             };
-            let result = simulate(&scenario.objects[o], &combos[c], &conditions, &scenario.reference);
+            let result = simulate(
+                &scenario.objects[o],
+                &combos[c],
+                &conditions,
+                &scenario.reference,
+            );
             on_done();
             let result = result?;
             if s == 0 {

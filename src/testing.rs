@@ -22,8 +22,8 @@
 
 use adaptigrip_core::stability::stable_interval;
 use adaptigrip_core::{
-    ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, Sample,
-    StiffnessEstimator, Step, Trace,
+    ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, Sample, Step,
+    StiffnessEstimator, Trace,
 };
 use adaptigrip_plants::{
     GeneralizedObject, GeneratorSettings, LinearObject, ObjectModel, SensorSettings,
@@ -232,10 +232,12 @@ pub fn check_convergence<E: StiffnessEstimator, C: Controller>(
     let mut closed_loop = ClosedLoop::new(plant, estimator, controller, reference, settings);
     let trace = closed_loop.run()?;
     let final_error_n = check.target_n - closed_loop.plant().true_force_n();
-    let tail_steps = ((check.tail_s / trace.period_s).round() as usize).clamp(1, trace.records.len().max(1));
+    let tail_steps =
+        ((check.tail_s / trace.period_s).round() as usize).clamp(1, trace.records.len().max(1));
     let tail = &trace.records[trace.records.len().saturating_sub(tail_steps)..];
     let max_tail_error_n = tail.iter().map(|r| r.error_n().abs()).fold(0.0, f64::max);
-    let tail_rmse_n = (tail.iter().map(|r| r.error_n().powi(2)).sum::<f64>() / tail.len().max(1) as f64).sqrt();
+    let tail_rmse_n =
+        (tail.iter().map(|r| r.error_n().powi(2)).sum::<f64>() / tail.len().max(1) as f64).sqrt();
     Ok(ConvergenceReport {
         final_error_n,
         max_tail_error_n,

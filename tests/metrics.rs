@@ -40,7 +40,11 @@ fn probing_time_is_when_the_last_bad_sample_leaves_the_window() {
     errors.extend(vec![0.0; 900]);
     let m = evaluate(&records(&errors, 0.01), 0.01, &one_second_cycles());
     assert_eq!(m.asymptotic_error_n, 0.0);
-    assert!((m.probing_time_s - 1.99).abs() < 1e-9, "{}", m.probing_time_s);
+    assert!(
+        (m.probing_time_s - 1.99).abs() < 1e-9,
+        "{}",
+        m.probing_time_s
+    );
 }
 
 #[test]
@@ -53,7 +57,11 @@ fn band_is_seventy_percent_of_the_asymptote() {
     let m = evaluate(&records(&errors, 0.01), 0.01, &one_second_cycles());
     assert!((m.asymptotic_error_n - 0.1).abs() < 1e-12);
     // Window [i - 99, i] holds 8 samples of 0.5 (indices 192..199) at i = 291: last bad one.
-    assert!((m.probing_time_s - 2.92).abs() < 1e-9, "{}", m.probing_time_s);
+    assert!(
+        (m.probing_time_s - 2.92).abs() < 1e-9,
+        "{}",
+        m.probing_time_s
+    );
 }
 
 #[test]
@@ -67,7 +75,9 @@ fn sliding_rmse_grows_its_window_from_the_start() {
 
 #[test]
 fn sliding_rmse_has_no_drift_over_long_runs() {
-    let errors: Vec<f64> = (0..100_000).map(|i| if i % 2 == 0 { 1e3 } else { 1e-3 }).collect();
+    let errors: Vec<f64> = (0..100_000)
+        .map(|i| if i % 2 == 0 { 1e3 } else { 1e-3 })
+        .collect();
     let r = sliding_rmse(&errors, 100);
     let exact = ((1e6 + 1e-6) / 2.0f64).sqrt();
     assert!((r[99_999] - exact).abs() / exact < 1e-12);
@@ -84,8 +94,11 @@ fn max_force_and_overshoot() {
 }
 
 #[test]
-fn an_error_that_keeps_growing_never_settles() {
-    let errors: Vec<f64> = (0..1000).map(|i| i as f64 * 0.01).collect();
+fn a_late_burst_never_settles() {
+    // 0.1 N throughout, then a 100 N burst in the very last period: the final sliding RMSE
+    // (10 N) is far outside the band around the asymptote (about 0.15 N).
+    let mut errors = vec![0.1; 1000];
+    errors[999] = 100.0;
     let m = evaluate(&records(&errors, 0.01), 0.01, &one_second_cycles());
     assert!(!m.settled);
     assert!((m.probing_time_s - 10.0).abs() < 1e-9);

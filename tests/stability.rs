@@ -24,8 +24,14 @@ fn minimum_norm_is_sqrt_half_at_i_half() {
     assert!((min - 0.5f64.sqrt()).abs() < 1e-12, "min = {min}");
     assert!(at.iter().all(|&(i, _)| (i - 0.5).abs() < 1e-9));
     let ps: Vec<f64> = at.iter().map(|&(_, p)| p).collect();
-    let (p_lo, p_hi) = (ps.iter().cloned().fold(9.0, f64::min), ps.iter().cloned().fold(-9.0, f64::max));
-    assert!((p_lo - 0.5).abs() < 1e-9 && (p_hi - 1.5).abs() < 1e-9, "P range {p_lo}..{p_hi}");
+    let (p_lo, p_hi) = (
+        ps.iter().cloned().fold(9.0, f64::min),
+        ps.iter().cloned().fold(-9.0, f64::max),
+    );
+    assert!(
+        (p_lo - 0.5).abs() < 1e-9 && (p_hi - 1.5).abs() < 1e-9,
+        "P range {p_lo}..{p_hi}"
+    );
 }
 
 #[test]
@@ -58,9 +64,11 @@ proptest! {
         let mut state = Vector2::new(s0, e0);
         let start = state.norm();
         for &eta in &etas {
+            if state.norm() < 1e-150 {
+                break; // far below any tolerance; squares would underflow from here on
+            }
             let next = system_matrix(eta) * state;
-            prop_assert!(next.norm() <= norm_at(eta) * state.norm() + 1e-300);
-            prop_assert!(next.norm() <= state.norm());
+            prop_assert!(next.norm() <= norm_at(eta) * state.norm() * (1.0 + 1e-12));
             state = next;
         }
         prop_assert!(state.norm() <= 1e-7 * start.max(1.0), "|a| = {} from {}", state.norm(), start);

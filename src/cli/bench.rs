@@ -38,11 +38,17 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut scenario = load_scenario(args.objects.as_deref())?;
     if let Some(d) = args.duration {
-        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a finite number of seconds > 0, got {d}");
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a finite number of seconds > 0, got {d}"
+        );
         scenario.conditions.duration_s = d;
     }
     anyhow::ensure!(args.seeds >= 1, "--seeds must be at least 1");
-    anyhow::ensure!(!scenario.objects.is_empty(), "the scenario has no [[object]]");
+    anyhow::ensure!(
+        !scenario.objects.is_empty(),
+        "the scenario has no [[object]]"
+    );
     let combos = Combo::parse_list(&args.combos)?;
     anyhow::ensure!(!combos.is_empty(), "--combos names no combination");
     let out = out_dir(&args.out)?;
@@ -55,17 +61,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let kept: Mutex<Vec<SimulationResult>> = Mutex::new(Vec::new());
     let started = Instant::now();
-    let report = bench(
-        &scenario,
-        &combos,
-        args.seeds,
-        &|| bar.inc(1),
-        &|r| {
-            if out.is_some() {
-                kept.lock().expect("no panics while holding the lock").push(r.clone());
-            }
-        },
-    )?;
+    let report = bench(&scenario, &combos, args.seeds, &|| bar.inc(1), &|r| {
+        if out.is_some() {
+            kept.lock()
+                .expect("no panics while holding the lock")
+                .push(r.clone());
+        }
+    })?;
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
 
@@ -73,20 +75,33 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let kept = kept.into_inner().expect("no panics while holding the lock");
         let cycle_s = metrics_settings(&scenario.reference).cycle_s;
         for object in &scenario.objects {
-            let mut runs: Vec<&SimulationResult> = kept.iter().filter(|r| r.object == object.name).collect();
+            let mut runs: Vec<&SimulationResult> =
+                kept.iter().filter(|r| r.object == object.name).collect();
             runs.sort_by_key(|r| combos.iter().position(|c| *c == r.combo));
             for r in &runs {
-                let file = format!("{}__{}.csv", r.object, r.combo.to_string().replace([':', '+'], "_"));
+                let file = format!(
+                    "{}__{}.csv",
+                    r.object,
+                    r.combo.to_string().replace([':', '+'], "_")
+                );
                 write_trace_csv(&dir.join(file), &r.trace)?;
             }
-            write_object_comparison(&dir.join(format!("{}.svg", object.name)), &object.name, &runs, cycle_s)?;
+            write_object_comparison(
+                &dir.join(format!("{}.svg", object.name)),
+                &object.name,
+                &runs,
+                cycle_s,
+            )?;
         }
         let labels: Vec<String> = report.averages.iter().map(|a| a.combo.clone()).collect();
         grouped_bars(
             &dir.join("summary.svg"),
             "Average over objects",
             "value",
-            &["asymptotic error (N)".to_string(), "probing time / 10 (s)".to_string()],
+            &[
+                "asymptotic error (N)".to_string(),
+                "probing time / 10 (s)".to_string(),
+            ],
             &labels,
             &report
                 .averages
@@ -94,7 +109,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .map(|a| vec![a.asymptotic_error_n, a.probing_time_s / 10.0])
                 .collect::<Vec<_>>(),
         )?;
-        std::fs::write(dir.join("bench.json"), serde_json::to_string_pretty(&report)?)?;
+        std::fs::write(
+            dir.join("bench.json"),
+            serde_json::to_string_pretty(&report)?,
+        )?;
     }
 
     if args.json {

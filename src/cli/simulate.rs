@@ -36,7 +36,10 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut scenario = load_scenario(args.objects.as_deref())?;
     if let Some(d) = args.duration {
-        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a finite number of seconds > 0, got {d}");
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a finite number of seconds > 0, got {d}"
+        );
         scenario.conditions.duration_s = d;
     }
     if let Some(s) = args.seed {
@@ -44,9 +47,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let object = scenario.object(&args.object).with_context(|| {
         let names: Vec<&str> = scenario.objects.iter().map(|o| o.name.as_str()).collect();
-        format!("no object \"{}\" (known: {})", args.object, names.join(", "))
+        format!(
+            "no object \"{}\" (known: {})",
+            args.object,
+            names.join(", ")
+        )
     })?;
-    let result = simulate(object, &args.combo, &scenario.conditions, &scenario.reference)?;
+    let result = simulate(
+        object,
+        &args.combo,
+        &scenario.conditions,
+        &scenario.reference,
+    )?;
     if let Some(dir) = out_dir(&args.out)? {
         write_run(dir, &result, metrics_settings(&scenario.reference).cycle_s)?;
     }
@@ -82,7 +94,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("rmse (whole run)  {:.4} N", m.rmse_n);
         println!("approach          {:.2} s", result.trace.summary.approach_s);
         if let Some(dir) = &args.out {
-            println!("wrote             {}/{{trace.csv,force.svg,stiffness.svg,rmse.svg}}", dir.display());
+            println!(
+                "wrote             {}/{{trace.csv,force.svg,stiffness.svg,rmse.svg}}",
+                dir.display()
+            );
         }
     }
     Ok(())

@@ -23,8 +23,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let i_at: Vec<f64> = at.iter().map(|&(i, _)| i).collect();
     let p_at: Vec<f64> = at.iter().map(|&(_, p)| p).collect();
     let fold = |v: &[f64], f: fn(f64, f64) -> f64, init: f64| v.iter().copied().fold(init, f);
-    let (i_lo, i_hi) = (fold(&i_at, f64::min, f64::INFINITY), fold(&i_at, f64::max, f64::NEG_INFINITY));
-    let (p_lo, p_hi) = (fold(&p_at, f64::min, f64::INFINITY), fold(&p_at, f64::max, f64::NEG_INFINITY));
+    let (i_lo, i_hi) = (
+        fold(&i_at, f64::min, f64::INFINITY),
+        fold(&i_at, f64::max, f64::NEG_INFINITY),
+    );
+    let (p_lo, p_hi) = (
+        fold(&p_at, f64::min, f64::INFINITY),
+        fold(&p_at, f64::max, f64::NEG_INFINITY),
+    );
     let constant = constant_eta_bound();
     if let Some(path) = &args.plot {
         heatmap(
@@ -53,7 +59,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     } else {
         println!("stable interval of eta = k̂/k (||A(eta)|| < 1): ({lo:.7}, {hi:.7})");
-        println!("  closed form ((3 - sqrt 3)/2, (3 + sqrt 3)/2) = ({:.7}, {:.7})", (3.0 - 3f64.sqrt()) / 2.0, (3.0 + 3f64.sqrt()) / 2.0);
+        println!(
+            "  closed form ((3 - sqrt 3)/2, (3 + sqrt 3)/2) = ({:.7}, {:.7})",
+            (3.0 - 3f64.sqrt()) / 2.0,
+            (3.0 + 3f64.sqrt()) / 2.0
+        );
         println!("minimum ||A(I, P)|| = {min_norm:.4} at I = {i_lo}..{i_hi}, P = {p_lo}..{p_hi} (grid step 0.01)");
         println!("constant eta: spectral radius < 1 for every eta > {constant:.4}");
         if let Some(p) = &args.plot {

@@ -47,7 +47,12 @@ impl PiSettings {
     /// ```
     pub fn validate(&self) -> Result<(), ControllerError> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        require(positive(self.period_s), "period_s", self.period_s, "must be finite and > 0")?;
+        require(
+            positive(self.period_s),
+            "period_s",
+            self.period_s,
+            "must be finite and > 0",
+        )?;
         require(
             positive(self.proportional_gain_per_s),
             "proportional_gain_per_s",
@@ -145,9 +150,8 @@ impl Controller for StiffnessScaledPi {
         if error_n.signum() != unsaturated.signum() {
             self.error_sum_n = sum_with;
         }
-        let command = (s.proportional_gain_per_s * error_n
-            + s.integral_gain_per_s * self.error_sum_n)
-            / k;
+        let command =
+            (s.proportional_gain_per_s * error_n + s.integral_gain_per_s * self.error_sum_n) / k;
         if command.is_finite() {
             command.clamp(-limit, limit)
         } else {
@@ -195,7 +199,10 @@ mod tests {
         let mut c = pi();
         c.update(&Sample::new(0.0, 0.9, 0.0), &Target::now(1.0), 1.0);
         let sum = c.error_sum_n();
-        assert_eq!(c.update(&Sample::new(0.0, f64::NAN, 0.0), &Target::now(1.0), 1.0), 0.0);
+        assert_eq!(
+            c.update(&Sample::new(0.0, f64::NAN, 0.0), &Target::now(1.0), 1.0),
+            0.0
+        );
         assert_eq!(c.error_sum_n(), sum);
     }
 

@@ -72,7 +72,9 @@ impl LoopSettings {
     /// ```
     pub fn validate(&self) -> Result<(), LoopError> {
         if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
-            return Err(LoopError::InvalidSettings("duration_s must be finite and > 0"));
+            return Err(LoopError::InvalidSettings(
+                "duration_s must be finite and > 0",
+            ));
         }
         if let Some(a) = self.approach {
             if !(a.velocity_mm_s.is_finite() && a.velocity_mm_s > 0.0) {
@@ -234,7 +236,13 @@ where
     R: Reference,
 {
     /// Wires the parts; nothing runs until [`run`](Self::run) or [`run_with`](Self::run_with).
-    pub fn new(plant: P, estimator: E, controller: C, reference: R, settings: LoopSettings) -> Self {
+    pub fn new(
+        plant: P,
+        estimator: E,
+        controller: C,
+        reference: R,
+        settings: LoopSettings,
+    ) -> Self {
         Self {
             plant,
             estimator,
@@ -323,7 +331,9 @@ where
         self.settings.validate()?;
         let period_s = self.plant.period_s();
         if !(period_s.is_finite() && period_s > 0.0) {
-            return Err(LoopError::InvalidSettings("plant period must be finite and > 0"));
+            return Err(LoopError::InvalidSettings(
+                "plant period must be finite and > 0",
+            ));
         }
         let start = self.read_checked(0.0)?;
         let mut sample = start;

@@ -41,11 +41,11 @@ mod sample;
 pub mod stability;
 mod traits;
 
+#[cfg(feature = "alloc")]
+pub use closed_loop::Trace;
 pub use closed_loop::{
     ApproachSettings, ClosedLoop, LoopSettings, RunSummary, StepRecord, MAX_PREVIEW_STEPS,
 };
-#[cfg(feature = "alloc")]
-pub use closed_loop::Trace;
 pub use error::{LoopError, PlantError};
 pub use reference::{CoulombPlanner, Reference, Sine, Step, Trapezoid};
 pub use sample::{Sample, Target};

@@ -133,7 +133,7 @@ pub fn asymptotic_and_probing(
     let band = (settings.probing_band * asymptotic).max(settings.probing_floor_n);
     let last_outside = sliding_rmse_n
         .iter()
-        .rposition(|r| !((r - asymptotic).abs() <= band));
+        .rposition(|r| (r - asymptotic).abs() > band || r.is_nan());
     match last_outside {
         None => (asymptotic, 0.0, true),
         Some(i) if i + 1 == n => (asymptotic, n as f64 * period_s, false),
@@ -142,7 +142,11 @@ pub fn asymptotic_and_probing(
 }
 
 /// All metrics of a trace's records, taken every `period_s`.
-pub fn evaluate(records: &[StepRecord], period_s: f64, settings: &MetricsSettings) -> TrackingMetrics {
+pub fn evaluate(
+    records: &[StepRecord],
+    period_s: f64,
+    settings: &MetricsSettings,
+) -> TrackingMetrics {
     if records.is_empty() {
         return TrackingMetrics::default();
     }

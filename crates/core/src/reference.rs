@@ -130,7 +130,7 @@ impl Trapezoid {
 impl Reference for Trapezoid {
     fn target_force_n(&self, time_s: f64, _sample: &Sample) -> f64 {
         let period = self.period_s();
-        if !(period > 0.0) || !time_s.is_finite() {
+        if period.is_nan() || period <= 0.0 || !time_s.is_finite() {
             return self.low_n;
         }
         let mut t = libm::fmod(time_s.max(0.0), period);

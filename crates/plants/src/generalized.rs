@@ -30,11 +30,14 @@
 //! - **The force profile F(t)** of an [`OpenLoopSequence`]: starts at `min_force_n` = 0.1 N
 //!   (first contact) and is a chain of segments: with probability `hold_probability` = 0.25
 //!   a hold at the current force for U(0.2, 2) s (constant-force drift shows up there);
-//!   otherwise a smoothstep ramp to a target drawn from U(0.1, 10) N over U(0.2, 3) s,
-//!   stretched where needed so the peak rate 1.5 |dF| / duration stays below
-//!   `max_force_rate_n_per_s` = 20 N/s (at most 0.2 N per 10 ms period). The force is
-//!   continuous, stays in [0.1, 10] N and is roughly uniform there (the targets are uniform;
-//!   ramps add some weight in the middle).
+//!   otherwise a smoothstep ramp over U(0.2, 3) s to a target drawn on [0.1, 10] N from an
+//!   equal mixture of the uniform and the arcsine distribution, the ramp stretched where
+//!   needed so its peak rate 1.5 |dF| / duration stays below `max_force_rate_n_per_s` =
+//!   20 N/s (at most 0.2 N per 10 ms period). The force is continuous, stays in
+//!   [0.1, 10] N, and is close to uniform there: ramps between uniform targets spend more
+//!   time in the middle of the range than at its ends, which the arcsine half compensates
+//!   (over many sequences each tenth of the range holds 9-10 % of the samples, the lowest
+//!   about 13 % because every sequence starts at 0.1 N).
 //!
 //! Randomness: one `ChaCha8Rng::seed_from_u64(seed)`; the object draws from stream 0, the
 //! force profile from stream 1, and the object always draws every drift knot even when a drift
@@ -165,7 +168,10 @@ impl GeneratorSettings {
         }
     }
 
-    /// Checks every field; the error names the first one that is wrong.
+    /// Checks every field; the error names the first one that is wrong. Besides finiteness
+    /// and signs it bounds the scales (stiffness in [1e-9, 1e9] N/mm, forces up to
+    /// [`MAX_MODEL_FORCE_N`], drift fractions in [-1, 1], at most 1e8 periods) so that every
+    /// model output stays finite.
     ///
     /// ```
     /// use adaptigrip_plants::GeneratorSettings;
@@ -182,7 +188,28 @@ impl GeneratorSettings {
                 "must exceed min_stiffness_n_per_mm",
             ));
         }
+        if self.min_stiffness_n_per_mm < 1e-9 {
+            return Err(invalid(
+                "min_stiffness_n_per_mm",
+                self.min_stiffness_n_per_mm,
+                "must be >= 1e-9",
+            ));
+        }
+        if self.max_stiffness_n_per_mm > 1e9 {
+            return Err(invalid(
+                "max_stiffness_n_per_mm",
+                self.max_stiffness_n_per_mm,
+                "must be <= 1e9",
+            ));
+        }
         check_positive("max_force_n", self.max_force_n)?;
+        if self.max_force_n > MAX_MODEL_FORCE_N {
+            return Err(invalid(
+                "max_force_n",
+                self.max_force_n,
+                "must be <= MAX_MODEL_FORCE_N (1e9)",
+            ));
+        }
         check_non_negative("min_force_n", self.min_force_n)?;
         if self.min_force_n >= self.max_force_n {
             return Err(invalid(
@@ -205,9 +232,26 @@ impl GeneratorSettings {
                 "must be in [0, 1)",
             ));
         }
-        check_positive("stiffness_drift_interval_s", self.stiffness_drift_interval_s)?;
+        check_positive(
+            "stiffness_drift_interval_s",
+            self.stiffness_drift_interval_s,
+        )?;
         check_finite("zero_force_drift_low", self.zero_force_drift_low)?;
         check_finite("zero_force_drift_high", self.zero_force_drift_high)?;
+        if self.zero_force_drift_low.abs() > 1.0 {
+            return Err(invalid(
+                "zero_force_drift_low",
+                self.zero_force_drift_low,
+                "must be in [-1, 1]",
+            ));
+        }
+        if self.zero_force_drift_high.abs() > 1.0 {
+            return Err(invalid(
+                "zero_force_drift_high",
+                self.zero_force_drift_high,
+                "must be in [-1, 1]",
+            ));
+        }
         if self.zero_force_drift_high < self.zero_force_drift_low {
             return Err(invalid(
                 "zero_force_drift_high",
@@ -300,14 +344,15 @@ impl GeneratorSettings {
 /// t = j * interval, joined by smoothstep; the last knot joins back to the first.
 #[derive(Clone, Debug, PartialEq)]
 struct KnotSeries {
-    interval_s: f64,
+    /// Knots per second (1 / interval).
+    rate_per_s: f64,
     values: Vec<f64>,
 }
 
 impl KnotSeries {
     fn constant(value: f64) -> Self {
         Self {
-            interval_s: 1.0,
+            rate_per_s: 1.0,
             values: vec![value],
         }
     }
@@ -319,10 +364,17 @@ impl KnotSeries {
         if n < 2 {
             return self.values.first().copied().unwrap_or(0.0);
         }
-        let u = (time_s / self.interval_s).rem_euclid(n as f64);
-        let j = u.floor();
-        let frac = (u - j).clamp(0.0, 1.0);
-        let j = (j as usize).min(n - 1);
+        let u = time_s * self.rate_per_s;
+        let (j, frac) = if u < 1e15 {
+            // Integer wrap: much cheaper than a floating-point remainder.
+            let whole = u.floor();
+            ((whole as u64 % n as u64) as usize, u - whole)
+        } else {
+            let wrapped = u.rem_euclid(n as f64);
+            let whole = wrapped.floor();
+            ((whole as usize).min(n - 1), wrapped - whole)
+        };
+        let frac = frac.clamp(0.0, 1.0);
         let a = self.values[j];
         let b = self.values[if j + 1 == n { 0 } else { j + 1 }];
         a + (b - a) * (frac * frac * (3.0 - 2.0 * frac))
@@ -439,8 +491,8 @@ impl GeneralizedObject {
         let mut cum_compliance_mm = Vec::with_capacity(n);
         cum_compliance_mm.push(0.0);
         for i in 0..n - 1 {
-            let next = cum_compliance_mm[i]
-                + segment_compliance_mm(compliance[i], slope[i], force_step_n);
+            let next =
+                cum_compliance_mm[i] + segment_compliance_mm(compliance[i], slope[i], force_step_n);
             cum_compliance_mm.push(next);
         }
         let deformation_mm = cum_compliance_mm[n - 1];
@@ -460,7 +512,7 @@ impl GeneralizedObject {
         }
         let stiffness_scale = if delta > 0.0 {
             KnotSeries {
-                interval_s: s.stiffness_drift_interval_s,
+                rate_per_s: 1.0 / s.stiffness_drift_interval_s,
                 values: g,
             }
         } else {
@@ -478,7 +530,7 @@ impl GeneralizedObject {
         }
         let zero_force_drift = if s.zero_force_drift {
             KnotSeries {
-                interval_s: s.zero_force_drift_interval_s,
+                rate_per_s: 1.0 / s.zero_force_drift_interval_s,
                 values: c,
             }
         } else {
@@ -597,7 +649,8 @@ impl GeneralizedObject {
     /// ```
     pub fn force_at(&self, time_s: f64, position_mm: f64) -> f64 {
         let t = sanitize_time(time_s);
-        let compliance_mm = (position_mm - self.zero_force_drift.at(t)) * self.stiffness_scale.at(t);
+        let compliance_mm =
+            (position_mm - self.zero_force_drift.at(t)) * self.stiffness_scale.at(t);
         if compliance_mm > 0.0 {
             self.base_force_n(compliance_mm)
         } else {
@@ -763,7 +816,16 @@ fn force_profile(rng: &mut ChaCha8Rng, s: &GeneratorSettings) -> Vec<f64> {
         let (target, duration_s) = if hold {
             (current, uniform(rng, HOLD_S))
         } else {
-            let target = uniform(rng, (f_min, f_max));
+            // Half uniform, half arcsine: the arcsine half adds weight at the ends of the
+            // range, which ramps between uniform targets cross less often than the middle.
+            let u: f64 = rng.random();
+            let arcsine = rng.random::<f64>() < 0.5;
+            let w = if arcsine {
+                0.5 * (1.0 - (std::f64::consts::PI * u).cos())
+            } else {
+                u
+            };
+            let target = f_min + (f_max - f_min) * w;
             let duration_s = uniform(rng, RAMP_S)
                 .max(SMOOTHSTEP_PEAK * (target - current).abs() / s.max_force_rate_n_per_s);
             (target, duration_s)

@@ -412,13 +412,7 @@ fn probe_force(object: &dyn ObjectModel, time_s: f64, dt_s: f64, compression_mm:
 /// h(x_o) = x_o + F(x_o)/k_m - target is increasing (slope at least 1), h(target) =
 /// F(target)/k_m is nonnegative and h(target - F(target)/k_m) is not positive, so the root is
 /// bracketed; Illinois regula falsi with bisection fallback refines it to 1e-13 mm relative.
-fn solve_series(
-    object: &dyn ObjectModel,
-    time_s: f64,
-    dt_s: f64,
-    target_mm: f64,
-    k_m: f64,
-) -> f64 {
+fn solve_series(object: &dyn ObjectModel, time_s: f64, dt_s: f64, target_mm: f64, k_m: f64) -> f64 {
     let h = |x: f64| x + probe_force(object, time_s, dt_s, x) / k_m - target_mm;
     let mut hi = target_mm;
     let mut h_hi = h(hi);

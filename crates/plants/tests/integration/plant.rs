@@ -37,10 +37,17 @@ fn linear_object_in_series_with_fingertip() {
     }
     assert_relative_eq!(plant.finger_position_mm(), 1.0, max_relative = 1e-12);
     assert_relative_eq!(plant.true_force_n(), k_eq * 1.0, max_relative = 1e-10);
-    assert_relative_eq!(plant.object_compression_mm(), k_eq / k, max_relative = 1e-10);
+    assert_relative_eq!(
+        plant.object_compression_mm(),
+        k_eq / k,
+        max_relative = 1e-10
+    );
     assert_relative_eq!(plant.true_stiffness_n_per_mm(), k_eq, max_relative = 1e-12);
     let sample = plant.read().unwrap();
-    assert_eq!(sample.true_stiffness_n_per_mm, Some(plant.true_stiffness_n_per_mm()));
+    assert_eq!(
+        sample.true_stiffness_n_per_mm,
+        Some(plant.true_stiffness_n_per_mm())
+    );
     assert_eq!(sample.force_n, plant.true_force_n());
     assert_eq!(sample.tangential_force_n, 0.0);
 }
@@ -252,12 +259,20 @@ fn force_noise_has_the_set_deviation() {
 fn invalid_command_is_rejected_and_changes_nothing() {
     let mut plant = SimulatedPlant::new(linear(1.0), SimulationSettings::default()).unwrap();
     plant.actuate(10.0).unwrap();
-    let before = (plant.time_s(), plant.finger_position_mm(), plant.true_force_n());
+    let before = (
+        plant.time_s(),
+        plant.finger_position_mm(),
+        plant.true_force_n(),
+    );
     for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
         let err = plant.actuate(v).unwrap_err();
         assert!(matches!(err, PlantError::InvalidCommand { .. }));
     }
-    let after = (plant.time_s(), plant.finger_position_mm(), plant.true_force_n());
+    let after = (
+        plant.time_s(),
+        plant.finger_position_mm(),
+        plant.true_force_n(),
+    );
     assert_eq!(before, after);
 }
 
@@ -282,19 +297,20 @@ fn generalized_object_probed_stiffness_matches_analytic() {
     // The same trajectory on the analytic and on the probe-only object, with the fingertip.
     for seed in 0..8 {
         let object = GeneralizedObject::random(seed, &GeneratorSettings::default());
-        let mut analytic = SimulatedPlant::new(
-            Box::new(object.clone()),
-            SimulationSettings::default(),
-        )
-        .unwrap();
+        let mut analytic =
+            SimulatedPlant::new(Box::new(object.clone()), SimulationSettings::default()).unwrap();
         let mut probed =
-            SimulatedPlant::new(Box::new(ProbeOnly(object)), SimulationSettings::default()).unwrap();
+            SimulatedPlant::new(Box::new(ProbeOnly(object)), SimulationSettings::default())
+                .unwrap();
         for i in 0..300 {
             let v = if i < 200 { 3.0 } else { -1.0 };
             analytic.actuate(v).unwrap();
             probed.actuate(v).unwrap();
             assert_eq!(analytic.true_force_n(), probed.true_force_n());
-            let (a, p) = (analytic.true_stiffness_n_per_mm(), probed.true_stiffness_n_per_mm());
+            let (a, p) = (
+                analytic.true_stiffness_n_per_mm(),
+                probed.true_stiffness_n_per_mm(),
+            );
             assert!(relative(p, a) < 1e-4, "seed {seed} step {i}: {p} vs {a}");
         }
     }

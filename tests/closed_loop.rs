@@ -1,0 +1,370 @@
+//! (b), (c) and the paper's ablation: the closed loop on simulated objects.
+
+use adaptigrip::combo::Combo;
+use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
+use adaptigrip::core::{
+    ClosedLoop, LoopError, LoopSettings, Plant, PlantError, Sample, Step, StiffnessEstimator,
+};
+use adaptigrip::estimators::{Lsm, LsmSettings, Oracle};
+use adaptigrip::plants::LinearObject;
+use adaptigrip::scenario::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
+use adaptigrip::sim::simulate;
+use adaptigrip::testing::{
+    check_convergence, disturbance, eta_sequence, generalized_object, interval_with_margin,
+    stiffness_n_per_mm, ConvergenceCheck, ScheduledOracle,
+};
+use proptest::prelude::*;
+
+fn pi() -> StiffnessScaledPi {
+    StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap()
+}
+
+/// Long enough for the slowest contraction inside [0.64, 2.36] (||A|| <= 0.9986 per step)
+/// to bring a 2.5 N error below 1e-6 N even if η sat at the edge the whole time.
+const LONG: ConvergenceCheck = ConvergenceCheck {
+    target_n: 3.0,
+    duration_s: 120.0,
+    tail_s: 1.0,
+    simulation: adaptigrip::plants::SimulationSettings {
+        period_s: 0.01,
+        actuator: adaptigrip::plants::ActuatorSettings {
+            lag_s: 0.0,
+            inner_rate_hz: 1000.0,
+            max_velocity_mm_s: f64::INFINITY,
+            gain_error: 0.0,
+            velocity_noise_mm_s: 0.0,
+        },
+        sensor: adaptigrip::plants::SensorSettings {
+            force_noise_n: 0.0,
+            position_quantum_mm: 0.0,
+        },
+        fingertip_n_per_mm: None,
+        zero_force_drift: None,
+        initial_gap_mm: 0.0,
+        seed: 0,
+    },
+};
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// (b) Linear objects of any stiffness, ideal actuator and sensor, an oracle whose ratio
+    /// η(t) varies anywhere inside the interval: the step error goes below 1e-6 N.
+    #[test]
+    fn linear_objects_converge_for_any_eta_inside_interval(
+        k in stiffness_n_per_mm(),
+        etas in eta_sequence(13_000, 0.64, 2.36),
+    ) {
+        let report = check_convergence(
+            Box::new(LinearObject::new(k).unwrap()),
+            ScheduledOracle::new(etas),
+            pi(),
+            &LONG,
+        ).unwrap();
+        prop_assert!(report.converged(1e-6), "k = {k}: final error {} N", report.final_error_n);
+    }
+
+    /// (b) Generalized objects (no drift, no noise, ideal actuator). The oracle gives η times
+    /// the *tangent* stiffness k(F(t)), but the plant answers a step with its *secant*
+    /// stiffness over [F(t), F(t+T)], so the ratio that enters A is
+    /// η_eff = η k_tangent / k_secant, not η. With ln k piecewise linear in F of largest
+    /// slope β (1/N), k_secant / k_tangent lies in [e^(-β|ΔF|), e^(β|ΔF|)]. While ||A|| < 1 the
+    /// state a = [s, e] never grows, and a step changes the force by
+    /// |ΔF| = |P e + I s| <= sqrt(1.25) / 0.634 ||a|| <= 1.77 sqrt 2 e0 < 2.5 e0. So if η(t)
+    /// stays inside the interval shrunk by a factor ρ on both ends and the step e0 satisfies
+    /// e^(2.5 β e0) <= ρ, η_eff stays inside the full interval at every step and the error
+    /// contracts (by induction). The test uses ρ = 1.1 (η in [0.70, 2.15]) and the largest such
+    /// step, capped at 2 N. Without the step bound the property is false: a 2.5 N step with
+    /// η = 1 falls into a limit cycle (overshoot into a much stiffer region, loss of contact)
+    /// on about 1 % of the generated objects, whose stiffness changes by up to 160x in 2.5 N.
+    #[test]
+    fn generalized_objects_converge_with_the_secant_margin(
+        object in generalized_object(false),
+        etas in eta_sequence(13_000, interval_with_margin(0.1).0, interval_with_margin(0.1).1),
+    ) {
+        let forces = object.characteristic_forces_n();
+        let beta = forces
+            .windows(2)
+            .map(|w| (object.base_stiffness_at(w[1]).ln() - object.base_stiffness_at(w[0]).ln()).abs() / (w[1] - w[0]))
+            .fold(0.0, f64::max);
+        let step_n = (1.1f64.ln() / (2.5 * beta)).min(2.0);
+        let report = converge_from_contact(Box::new(object), ScheduledOracle::new(etas), step_n);
+        prop_assert!(report.abs() < 1e-6, "step {step_n} N, beta {beta}: final error {report} N");
+    }
+
+    /// (b) With noise and drift the error does not vanish but stays within a bound that
+    /// scales with the disturbance: the tail RMSE is at most a few times the noise plus the
+    /// force the drift moves per period.
+    #[test]
+    fn disturbed_error_is_bounded_by_the_disturbance(
+        k in stiffness_n_per_mm(),
+        d in disturbance(),
+        eta in 0.8..1.25f64,
+    ) {
+        let check = ConvergenceCheck { duration_s: 40.0, tail_s: 10.0, ..LONG }.disturbed(&d);
+        let report = check_convergence(Box::new(LinearObject::new(k).unwrap()), Oracle::new(eta).unwrap(), pi(), &check).unwrap();
+        let drift_per_period_n = k * d.drift_amplitude_mm * 2.0 * std::f64::consts::PI / d.drift_period_s * 0.01;
+        let bound = 3.0 * d.force_noise_n + 20.0 * drift_per_period_n + 1e-6;
+        prop_assert!(report.tail_rmse_n <= bound, "tail RMSE {} N > bound {} N", report.tail_rmse_n, bound);
+    }
+
+    /// (c) The tests can fail: a constant η = 0.6 (outside the interval and below the
+    /// constant-η bound 0.625) does not converge on any linear object. The error grows by
+    /// about 10 % per period until the 100 mm/s velocity limit or loss of contact bounds it in
+    /// a limit cycle, so the same checker that passes above fails by orders of magnitude.
+    #[test]
+    fn constant_eta_0_6_does_not_converge(k in stiffness_n_per_mm()) {
+        // Growth is about 10 % per period until contact is lost and regained, so the error
+        // passes near zero now and then: look at the last 10 s, not the last instant.
+        let check = ConvergenceCheck { duration_s: 30.0, tail_s: 10.0, ..LONG };
+        let report = check_convergence(Box::new(LinearObject::new(k).unwrap()), Oracle::new(0.6).unwrap(), pi(), &check).unwrap();
+        prop_assert!(!report.converged(1e-3), "k = {k}: tail error only {} N", report.max_tail_error_n);
+    }
+}
+
+/// A step of `step_n` above the force at which contact was detected.
+struct AboveContact {
+    step_n: f64,
+    contact_n: std::cell::Cell<Option<f64>>,
+}
+
+impl adaptigrip::core::Reference for AboveContact {
+    fn target_force_n(&self, _time_s: f64, sample: &Sample) -> f64 {
+        let contact = self.contact_n.get().unwrap_or(sample.force_n);
+        self.contact_n.set(Some(contact));
+        contact + self.step_n
+    }
+}
+
+/// Approaches until contact, steps the target by `step_n` and returns the final true error.
+fn converge_from_contact(
+    object: Box<dyn adaptigrip::plants::ObjectModel>,
+    estimator: impl StiffnessEstimator,
+    step_n: f64,
+) -> f64 {
+    let plant = adaptigrip::plants::SimulatedPlant::new(object, LONG.simulation).unwrap();
+    let reference = AboveContact {
+        step_n,
+        contact_n: Default::default(),
+    };
+    let settings = LoopSettings {
+        duration_s: LONG.duration_s,
+        approach: Some(Default::default()),
+    };
+    let mut closed_loop = ClosedLoop::new(plant, estimator, pi(), &reference, settings);
+    closed_loop.run_with(|_| ()).unwrap();
+    reference.contact_n.get().unwrap() + step_n - closed_loop.plant().true_force_n()
+}
+
+fn linear(name: &str, k: f64) -> ObjectSpec {
+    ObjectSpec {
+        name: name.into(),
+        model: ModelSpec::Linear {
+            stiffness_n_per_mm: k,
+        },
+        fingertip_n_per_mm: None,
+    }
+}
+
+fn run(object: &ObjectSpec, combo: &str) -> adaptigrip::sim::SimulationResult {
+    simulate(
+        object,
+        &combo.parse::<Combo>().unwrap(),
+        &Conditions::default(),
+        &ReferenceSpec::default(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn oracle_tracks_a_linear_object_under_default_conditions() {
+    let r = run(&linear("half", 0.5), "oracle:1+pi");
+    assert!(r.metrics.asymptotic_error_n < 0.1, "{:?}", r.metrics);
+    assert!(r.metrics.settled);
+}
+
+#[test]
+fn too_small_a_fixed_stiffness_oscillates_on_a_stiff_object() {
+    let good = run(&linear("stiff", 8.0), "oracle:1+pi");
+    let bad = run(&linear("stiff", 8.0), "fixed:0.8+pi");
+    // k = 8 N/mm in series with the 8 N/mm fingertip: k = 4, eta = 0.2, far below 0.634.
+    assert!(
+        bad.metrics.asymptotic_error_n > 10.0 * good.metrics.asymptotic_error_n,
+        "{:?}",
+        bad.metrics
+    );
+    let saturated = bad
+        .trace
+        .records
+        .iter()
+        .filter(|r| r.velocity_command_mm_s.abs() >= 99.999)
+        .count();
+    let sign_changes = bad
+        .trace
+        .records
+        .windows(2)
+        .filter(|w| w[0].velocity_command_mm_s.signum() != w[1].velocity_command_mm_s.signum())
+        .count();
+    assert!(
+        saturated > 100 || sign_changes > bad.trace.records.len() / 3,
+        "saturated {saturated}, sign changes {sign_changes}"
+    );
+}
+
+#[test]
+fn too_large_a_fixed_stiffness_lags_on_a_soft_object() {
+    let good = run(&linear("soft", 0.3), "oracle:1+pi");
+    let lagging = run(&linear("soft", 0.3), "fixed:5+pi");
+    // eta ~ 17: gains 17 times too small. The error after each corner of the trapezoid dies
+    // out slowly, so the sliding RMSE takes much longer to settle.
+    assert!(
+        lagging.metrics.probing_time_s > 3.0 * good.metrics.probing_time_s,
+        "{:?} vs {:?}",
+        lagging.metrics,
+        good.metrics
+    );
+}
+
+#[test]
+fn lsm_gives_finite_metrics_on_generalized_objects() {
+    for seed in 1..=5 {
+        let object = ObjectSpec {
+            name: format!("g{seed}"),
+            model: ModelSpec::Generalized { seed },
+            fingertip_n_per_mm: None,
+        };
+        let m = run(&object, "lsm+pi").metrics;
+        assert!(
+            m.asymptotic_error_n.is_finite()
+                && m.probing_time_s.is_finite()
+                && m.max_force_n.is_finite(),
+            "{m:?}"
+        );
+        assert!(m.max_force_n < 20.0, "{m:?}");
+    }
+}
+
+#[test]
+fn same_seed_same_result() {
+    let a = run(&linear("a", 0.7), "lsm+pi");
+    let b = run(&linear("a", 0.7), "lsm+pi");
+    assert_eq!(a.trace, b.trace);
+}
+
+/// A plant whose force sensor returns NaN after a few periods, and that records stops.
+struct FailingSensor {
+    steps: usize,
+    stopped: bool,
+}
+
+impl Plant for FailingSensor {
+    fn period_s(&self) -> f64 {
+        0.01
+    }
+    fn read(&mut self) -> Result<Sample, PlantError> {
+        let force = if self.steps > 5 { f64::NAN } else { 1.0 };
+        Ok(Sample::new(self.steps as f64 * 0.01, force, 0.0))
+    }
+    fn actuate(&mut self, _v: f64) -> Result<(), PlantError> {
+        self.steps += 1;
+        Ok(())
+    }
+    fn stop(&mut self) -> Result<(), PlantError> {
+        self.stopped = true;
+        Ok(())
+    }
+}
+
+#[test]
+fn a_nan_reading_stops_the_plant_and_names_the_quantity() {
+    let mut plant = FailingSensor {
+        steps: 0,
+        stopped: false,
+    };
+    let settings = LoopSettings {
+        duration_s: 1.0,
+        approach: None,
+    };
+    let step = Step {
+        before_n: 1.0,
+        after_n: 1.0,
+        at_s: 0.0,
+    };
+    let estimator: Box<dyn StiffnessEstimator> =
+        Box::new(Lsm::new(LsmSettings::default()).unwrap());
+    let err = ClosedLoop::new(&mut plant, estimator, pi(), step, settings)
+        .run()
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            LoopError::InvalidSample {
+                quantity: "force_n",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(plant.stopped);
+}
+
+#[test]
+fn no_contact_is_an_error_not_a_hang() {
+    let mut plant = FailingSensor {
+        steps: 0,
+        stopped: false,
+    };
+    // Force 1 N is read until step 5, then NaN: with a 2 N contact threshold the approach
+    // meets the NaN first and reports it.
+    let settings = LoopSettings {
+        duration_s: 1.0,
+        approach: Some(adaptigrip::core::ApproachSettings {
+            contact_force_n: 2.0,
+            ..Default::default()
+        }),
+    };
+    let step = Step {
+        before_n: 1.0,
+        after_n: 1.0,
+        at_s: 0.0,
+    };
+    let err = ClosedLoop::new(&mut plant, Oracle::new(1.0).unwrap(), pi(), step, settings)
+        .run()
+        .unwrap_err();
+    assert!(matches!(err, LoopError::InvalidSample { .. }), "{err}");
+    assert!(plant.stopped);
+}
+
+#[test]
+fn approach_times_out_without_contact() {
+    // A linear object that is never touched: the finger opens (negative velocity) instead.
+    struct Away(f64);
+    impl Plant for Away {
+        fn period_s(&self) -> f64 {
+            0.01
+        }
+        fn read(&mut self) -> Result<Sample, PlantError> {
+            Ok(Sample::new(self.0, 0.0, -self.0))
+        }
+        fn actuate(&mut self, _v: f64) -> Result<(), PlantError> {
+            self.0 += 0.01;
+            Ok(())
+        }
+    }
+    let settings = LoopSettings {
+        duration_s: 1.0,
+        approach: Some(adaptigrip::core::ApproachSettings {
+            timeout_s: 0.5,
+            ..Default::default()
+        }),
+    };
+    let step = Step {
+        before_n: 1.0,
+        after_n: 1.0,
+        at_s: 0.0,
+    };
+    let err = ClosedLoop::new(Away(0.0), Oracle::new(1.0).unwrap(), pi(), step, settings)
+        .run()
+        .unwrap_err();
+    assert!(matches!(err, LoopError::ContactNotReached { .. }), "{err}");
+}
