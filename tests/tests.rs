@@ -1,5 +1,6 @@
 //! Workspace-level integration tests, one module per area.
 
+mod cli;
 mod closed_loop;
 mod metrics;
 mod robustness;

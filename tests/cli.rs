@@ -1,0 +1,155 @@
+//! The `adaptigrip` binary end to end: JSON shapes, files written, errors reported.
+
+use std::process::Command;
+
+fn adaptigrip(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args(args)
+        .output()
+        .expect("binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let (ok, stdout, stderr) = adaptigrip(args);
+    assert!(ok, "{args:?} failed: {stderr}");
+    serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{args:?}: not JSON ({e}): {stdout}"))
+}
+
+#[test]
+fn stability_json_gives_the_interval_and_minimum_norm() {
+    let v = json(&["stability", "--json"]);
+    let interval = v["interval"].as_array().unwrap();
+    assert!((interval[0].as_f64().unwrap() - 0.6339746).abs() < 1e-7);
+    assert!((interval[1].as_f64().unwrap() - 2.3660254).abs() < 1e-7);
+    assert!((v["min_norm"].as_f64().unwrap() - 0.7071).abs() < 1e-4);
+}
+
+#[test]
+fn stability_plot_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("norm.svg");
+    let (ok, _, stderr) = adaptigrip(&["stability", "--plot", path.to_str().unwrap()]);
+    assert!(ok, "{stderr}");
+    assert!(std::fs::read_to_string(&path).unwrap().starts_with("<svg"));
+}
+
+#[test]
+fn simulate_json_and_output_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = json(&[
+        "simulate",
+        "--object",
+        "linear_1",
+        "--combo",
+        "lsm+pi",
+        "--duration",
+        "16",
+        "--json",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    for key in [
+        "object",
+        "combo",
+        "asymptotic_error_n",
+        "probing_time_s",
+        "max_force_n",
+        "conditions",
+    ] {
+        assert!(!v[key].is_null(), "missing {key} in {v}");
+    }
+    assert_eq!(v["conditions"]["duration_s"], 16.0);
+    for file in ["trace.csv", "force.svg", "stiffness.svg", "rmse.svg"] {
+        assert!(dir.path().join(file).exists(), "{file} not written");
+    }
+    let csv = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 1600);
+    assert!(csv.starts_with("time_s,force_n,target_force_n"));
+}
+
+#[test]
+fn bench_json_shape_and_determinism() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("s.toml");
+    std::fs::write(
+        &scenario,
+        "[conditions]\nduration_s = 16\n[[object]]\nname = \"a\"\nmodel = \"linear\"\nstiffness_n_per_mm = 0.4\n[[object]]\nname = \"b\"\nmodel = \"generalized\"\nseed = 3\n",
+    )
+    .unwrap();
+    let args = [
+        "bench",
+        "--objects",
+        scenario.to_str().unwrap(),
+        "--combos",
+        "lsm+pi,fixed:2+pi",
+        "--seeds",
+        "2",
+        "--json",
+    ];
+    let first = json(&args);
+    let second = json(&args);
+    assert_eq!(first, second, "same seeds, same results");
+    assert_eq!(first["rows"].as_array().unwrap().len(), 4);
+    assert_eq!(first["averages"].as_array().unwrap().len(), 2);
+    for key in [
+        "object",
+        "combo",
+        "asymptotic_error_n",
+        "probing_time_s",
+        "max_force_n",
+    ] {
+        assert!(!first["rows"][0][key].is_null(), "rows lack {key}");
+    }
+    assert_eq!(first["conditions"]["duration_s"], 16.0);
+}
+
+#[test]
+fn bench_table_has_an_average_row() {
+    let (ok, stdout, stderr) =
+        adaptigrip(&["bench", "--combos", "oracle:1+pi", "--duration", "16"]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.lines().any(|l| l.starts_with("Average")), "{stdout}");
+    assert!(stdout.contains("linear_0.1") && stdout.contains("generalized_5"));
+}
+
+#[test]
+fn bad_inputs_fail_with_messages_that_say_where() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("bad.toml");
+    std::fs::write(
+        &scenario,
+        "[[object]]\nname = \"jelly\"\nmodel = \"linear\"\nstiffness_n_per_mm = nan\n",
+    )
+    .unwrap();
+    let (ok, _, stderr) = adaptigrip(&[
+        "simulate",
+        "--objects",
+        scenario.to_str().unwrap(),
+        "--object",
+        "jelly",
+        "--combo",
+        "lsm+pi",
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("bad.toml")
+            && stderr.contains("object \"jelly\"")
+            && stderr.contains("stiffness_n_per_mm"),
+        "{stderr}"
+    );
+
+    let (ok, _, stderr) = adaptigrip(&["simulate", "--object", "nope", "--combo", "lsm+pi"]);
+    assert!(!ok && stderr.contains("no object \"nope\""), "{stderr}");
+
+    let (ok, _, stderr) = adaptigrip(&["simulate", "--object", "linear_1", "--combo", "lsm+magic"]);
+    assert!(!ok && stderr.contains("unknown controller"), "{stderr}");
+
+    let (ok, _, stderr) =
+        adaptigrip(&["simulate", "--object", "linear_1", "--combo", "fixed:-1+pi"]);
+    assert!(!ok && stderr.contains("fixed"), "{stderr}");
+}
