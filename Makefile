@@ -3,13 +3,23 @@
 
 CARGO ?= cargo
 EMBEDDED_TARGET := thumbv7em-none-eabihf
+# Downloads and datasets live outside the checkout.
+CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
+DATA_DIR ?= $(CACHE)/data/paper-seed1
+TRAIN_OUT ?= $(CACHE)/train-out
+TRAIN_ARGS ?=
+MODEL_FILES := lstm.onnx lstm.json fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers
 
-.PHONY: bench test build lint fmt unit no-std examples criterion setup
+.PHONY: bench test build lint fmt unit no-std examples criterion setup onnxruntime train test-training
 
 ## The benchmark table on the built-in objects.
-bench:
+bench: onnxruntime
 	$(CARGO) run --release --quiet -- bench
+
+## ONNX Runtime's shared library (from the onnxruntime==1.31.1 wheel), for the LSTM estimator.
+onnxruntime:
+	@ADAPTIGRIP_CACHE="$(CACHE)" tools/provision-onnxruntime.sh
 
 ## Build, formatting, lints, every test, the no_std build and the examples.
 test: setup fmt lint unit no-std examples
@@ -28,16 +38,33 @@ fmt:
 lint:
 	$(CARGO) clippy --workspace --all-targets --all-features -- -D warnings
 
-unit:
+unit: onnxruntime
 	$(CARGO) test --workspace --all-features
 
 no-std:
 	$(CARGO) build $(NO_STD_CRATES) --no-default-features --target $(EMBEDDED_TARGET)
 
-examples:
+examples: onnxruntime
 	$(CARGO) run --quiet --example compose
 	$(CARGO) run --quiet --example custom_estimator --features testing
 
 ## Criterion benchmarks (closed-loop steps per second).
 criterion:
 	$(CARGO) bench --bench closed_loop
+
+## Train the shipped LSTM on the paper's protocol (8000 + 2000 sequences, seed 1) and copy it
+## into models/. TRAIN_ARGS go to train.py (e.g. TRAIN_ARGS="--epochs 40 --max-minutes 85").
+train: onnxruntime
+	$(CARGO) build --release --quiet
+	test -f $(DATA_DIR)/manifest.json || target/release/adaptigrip gen-data --train 8000 --val 2000 --seed 1 --out $(DATA_DIR)
+	training/train_full.sh $(DATA_DIR) $(TRAIN_OUT) $(TRAIN_ARGS)
+	for f in $(MODEL_FILES); do cp $(TRAIN_OUT)/$$f models/$$f; done
+	target/release/adaptigrip check-model --model models/lstm.onnx --fixture models/fixture.json
+
+## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity.
+test-training: onnxruntime
+	$(CARGO) build --release --quiet
+	rm -rf $(CACHE)/smoke && mkdir -p $(CACHE)/smoke
+	target/release/adaptigrip gen-data --train 48 --val 24 --seed 3 --out $(CACHE)/smoke/data
+	training/smoke.sh $(CACHE)/smoke/data $(CACHE)/smoke/model
+	target/release/adaptigrip check-model --model $(CACHE)/smoke/model/lstm.onnx --fixture $(CACHE)/smoke/model/fixture.json

@@ -1,14 +1,18 @@
 //! Estimator/controller combinations named `ESTIMATOR+CONTROLLER`, e.g. `lsm+pi`,
 //! `fixed:5+pi`, `oracle:1.3+pi`.
 //!
-//! Estimators: `lsm`, `fixed:K` (k̂ = K N/mm), `oracle:ETA` (k̂ = ETA x true k; simulation
-//! only). Controllers: `pi` (the stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)).
+//! Estimators: `lstm` (the shipped model, or `lstm:PATH.onnx`), `lsm`, `kalman`, `fixed:K`
+//! (k̂ = K N/mm), `oracle:ETA` (k̂ = ETA x true k; simulation only). Controllers: `pi` (the
+//! stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)).
 
 use crate::scenario::Conditions;
 use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip_core::{Controller, StiffnessEstimator};
-use adaptigrip_estimators::{Fixed, Lsm, LsmSettings, Oracle};
+use adaptigrip_estimators::{
+    Fixed, Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator, Oracle,
+};
 use std::fmt;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 /// A combination name that cannot be built.
@@ -21,11 +25,27 @@ pub struct ComboError {
     pub message: String,
 }
 
+/// The shipped LSTM model: `$ADAPTIGRIP_MODEL` if set, else `models/lstm.onnx` of this
+/// source tree.
+pub fn default_model_path() -> PathBuf {
+    std::env::var_os("ADAPTIGRIP_MODEL")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("models")
+                .join("lstm.onnx")
+        })
+}
+
 /// Which stiffness estimator.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum EstimatorKind {
+    /// The LSTM residual estimator; `None` is the shipped model.
+    Lstm(Option<PathBuf>),
     /// Least squares with the hold rule.
     Lsm,
+    /// The Kalman filter on compliance and drift.
+    Kalman,
     /// A constant k̂, in N/mm.
     Fixed(f64),
     /// η times the true stiffness.
@@ -48,7 +68,7 @@ pub enum ControllerKind {
 /// assert_eq!(c.to_string(), "fixed:0.8+pi");
 /// assert!("lsm+pid".parse::<Combo>().is_err());
 /// ```
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Combo {
     /// The estimator.
     pub estimator: EstimatorKind,
@@ -82,11 +102,14 @@ impl FromStr for Combo {
         };
         let estimator = match estimator.split_once(':') {
             None if estimator == "lsm" => EstimatorKind::Lsm,
+            None if estimator == "kalman" => EstimatorKind::Kalman,
+            None if estimator == "lstm" => EstimatorKind::Lstm(None),
+            Some(("lstm", path)) if !path.is_empty() => EstimatorKind::Lstm(Some(PathBuf::from(path))),
             Some(("fixed", k)) => EstimatorKind::Fixed(parameter("fixed", k)?),
             Some(("oracle", eta)) => EstimatorKind::Oracle(parameter("oracle", eta)?),
             _ => {
                 return Err(err(format!(
-                    "unknown estimator \"{estimator}\" (expected lsm, fixed:K or oracle:ETA)"
+                    "unknown estimator \"{estimator}\" (expected lstm, lstm:PATH, lsm, kalman, fixed:K or oracle:ETA)"
                 )))
             }
         };
@@ -103,8 +126,11 @@ impl FromStr for Combo {
 
 impl fmt::Display for Combo {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self.estimator {
+        match &self.estimator {
+            EstimatorKind::Lstm(None) => write!(f, "lstm")?,
+            EstimatorKind::Lstm(Some(path)) => write!(f, "lstm:{}", path.display())?,
             EstimatorKind::Lsm => write!(f, "lsm")?,
+            EstimatorKind::Kalman => write!(f, "kalman")?,
             EstimatorKind::Fixed(k) => write!(f, "fixed:{k}")?,
             EstimatorKind::Oracle(eta) => write!(f, "oracle:{eta}")?,
         }
@@ -138,13 +164,20 @@ impl Combo {
             combo: self.to_string(),
             message,
         };
-        Ok(match self.estimator {
+        Ok(match &self.estimator {
+            EstimatorKind::Lstm(path) => {
+                let path = path.clone().unwrap_or_else(default_model_path);
+                Box::new(LstmEstimator::load(&path).map_err(|e| err(e.to_string()))?)
+            }
             EstimatorKind::Lsm => {
                 Box::new(Lsm::new(LsmSettings::default()).map_err(|e| err(e.to_string()))?)
             }
-            EstimatorKind::Fixed(k) => Box::new(Fixed::new(k).map_err(|e| err(e.to_string()))?),
+            EstimatorKind::Kalman => {
+                Box::new(Kalman::new(KalmanSettings::default()).map_err(|e| err(e.to_string()))?)
+            }
+            EstimatorKind::Fixed(k) => Box::new(Fixed::new(*k).map_err(|e| err(e.to_string()))?),
             EstimatorKind::Oracle(eta) => {
-                Box::new(Oracle::new(eta).map_err(|e| err(e.to_string()))?)
+                Box::new(Oracle::new(*eta).map_err(|e| err(e.to_string()))?)
             }
         })
     }

@@ -37,7 +37,10 @@ pub use adaptigrip_estimators as estimators;
 pub use adaptigrip_plants as plants;
 
 pub mod combo;
+pub mod dataset;
+pub mod evaluation;
 pub mod library;
+pub mod model_check;
 pub mod plot;
 pub mod report;
 pub mod scenario;

@@ -81,7 +81,7 @@ pub fn simulate(
     let metrics = evaluate(&trace.records, trace.period_s, &metrics_settings(reference));
     Ok(SimulationResult {
         object: object.name.clone(),
-        combo: *combo,
+        combo: combo.clone(),
         trace,
         metrics,
     })

@@ -1,6 +1,9 @@
 //! Command-line parsing and dispatch.
 
 mod bench;
+mod check_model;
+mod eval;
+mod gen_data;
 mod simulate;
 mod stability;
 
@@ -26,6 +29,12 @@ enum Command {
     Bench(bench::Args),
     /// The stability interval of the stiffness-scaled PI loop and its spectral-norm map.
     Stability(stability::Args),
+    /// Write training and validation sequences for the LSTM estimator (.npy + manifest).
+    GenData(gen_data::Args),
+    /// Accuracy of the stiffness estimators on generated sequences (the paper's validation).
+    EvalEstimators(eval::Args),
+    /// Check an LSTM model: metadata against the graph, and parity with PyTorch on a fixture.
+    CheckModel(check_model::Args),
     /// List the built-in objects.
     Objects,
 }
@@ -36,6 +45,9 @@ pub fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Stability(args) => stability::run(args),
+        Command::GenData(args) => gen_data::run(args),
+        Command::CheckModel(args) => check_model::run(args),
+        Command::EvalEstimators(args) => eval::run(args),
         Command::Objects => {
             for o in builtin_scenario().objects {
                 println!("{o}");

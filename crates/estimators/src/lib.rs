@@ -17,10 +17,19 @@
 #![warn(missing_docs)]
 
 mod fixed;
+mod kalman;
 mod lsm;
+#[cfg(feature = "lstm")]
+mod lstm;
 
 pub use fixed::{Fixed, Oracle};
+pub use kalman::{Kalman, KalmanSettings};
 pub use lsm::{Lsm, LsmSettings, MAX_LSM_WINDOW};
+#[cfg(feature = "lstm")]
+pub use lstm::{
+    onnxruntime_library_path, Architecture, LstmError, LstmEstimator, LstmMetadata, FEATURES,
+    FEATURE_VERSION, MODEL_FORMAT, ONNXRUNTIME_VERSION,
+};
 
 /// A setting that is out of range; the message names it.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

@@ -28,8 +28,8 @@
 //!   `duration_s`, so the object is defined, bounded and smooth for any t >= 0 (a closed-loop
 //!   benchmark runs 80 s on objects generated for 20 s).
 //! - **The force profile F(t)** of an [`OpenLoopSequence`]: starts at `min_force_n` = 0.1 N
-//!   (first contact) and is a chain of segments: with probability `hold_probability` = 0.25
-//!   a hold at the current force for U(0.2, 2) s (constant-force drift shows up there);
+//!   (first contact) and is a chain of segments: the first one a ramp (a grasp starts by
+//!   loading), each later one with probability `hold_probability` = 0.25 a hold at the current force for U(0.2, 2) s (constant-force drift shows up there);
 //!   otherwise a smoothstep ramp over U(0.2, 3) s to a target drawn on [0.1, 10] N from an
 //!   equal mixture of the uniform and the arcsine distribution, the ramp stretched where
 //!   needed so its peak rate 1.5 |dF| / duration stays below `max_force_rate_n_per_s` =
@@ -812,7 +812,9 @@ fn force_profile(rng: &mut ChaCha8Rng, s: &GeneratorSettings) -> Vec<f64> {
     out.push(current);
     let uniform = |rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)| lo + (hi - lo) * rng.random::<f64>();
     while out.len() < steps {
-        let hold = rng.random::<f64>() < s.hold_probability;
+        // The first segment always loads: a grasp starts by pressing, and during a hold at
+        // first contact no estimator could know anything about k.
+        let hold = rng.random::<f64>() < s.hold_probability && out.len() > 1;
         let (target, duration_s) = if hold {
             (current, uniform(rng, HOLD_S))
         } else {

@@ -1,0 +1,446 @@
+//! A linear Kalman filter on the object's compliance and drift.
+
+use crate::{require, EstimatorError};
+use adaptigrip_core::{Sample, StiffnessEstimator};
+use nalgebra::{Matrix2, RowVector2, Vector2};
+
+/// Raw increments are implausible only if no compliance in [c_lo / 2, 2 c_hi] explains them:
+/// the factor keeps a mild violation of the clamp range (a momentarily stiffer object) from
+/// being taken for a sensor spike.
+const PLAUSIBILITY_MARGIN: f64 = 2.0;
+/// Floor on the standard deviation of c, relative to ĉ (keeps P positive definite).
+const MIN_RELATIVE_COMPLIANCE_STD: f64 = 1e-6;
+/// Floor on the variance of d, in (mm per period)².
+const MIN_DRIFT_VARIANCE: f64 = 1e-24;
+/// Floor on the measurement variance R, in mm².
+const MIN_MEASUREMENT_VARIANCE: f64 = 1e-24;
+/// Largest correlation between c and d that P may carry (keeps P positive definite).
+const MAX_CORRELATION: f64 = 0.999;
+
+/// Settings of [`Kalman`]. `validate` is called by [`Kalman::new`].
+///
+/// ```
+/// let s = adaptigrip_estimators::KalmanSettings::default();
+/// assert_eq!(s.max_stiffness_n_per_mm, 8.0);
+/// assert!(s.validate().is_ok());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KalmanSettings {
+    /// k̂ before the first update, in N/mm (the prior compliance is its inverse).
+    pub initial_stiffness_n_per_mm: f64,
+    /// Prior standard deviation of the compliance, relative to the prior compliance (the
+    /// default 10 puts every compliance of the default clamp range within 2σ of the prior).
+    pub initial_relative_uncertainty: f64,
+    /// Standard deviation of the random-walk step of c per period, relative to ĉ: how fast
+    /// the filter lets k change (0.005: about 5 % per √s at 100 Hz).
+    pub compliance_process_noise_per_period: f64,
+    /// Prior standard deviation of the drift d, in mm per period.
+    pub initial_drift_uncertainty_mm_per_period: f64,
+    /// Standard deviation of the random-walk step of d per period, in mm per period.
+    pub drift_process_noise_mm_per_period: f64,
+    /// Standard deviation of the noise on one raw position increment, in mm (about the
+    /// encoder quantum).
+    pub position_noise_mm: f64,
+    /// Standard deviation of the force sensor's white noise, in N.
+    pub force_noise_n: f64,
+    /// Lower clamp on k̂, in N/mm (the compliance is clamped to at most its inverse).
+    pub min_stiffness_n_per_mm: f64,
+    /// Upper clamp on k̂, in N/mm (the fingertip stiffness bounds the equivalent object).
+    pub max_stiffness_n_per_mm: f64,
+    /// Smoothed force change per period below which the period carries no information on
+    /// c, in N: the filter then only predicts (no measurement update at all).
+    pub min_force_change_n: f64,
+    /// Weight α in (0, 1] of the exponential smoothing applied alike to F and x before
+    /// differencing (1: raw samples); it cuts the force noise in ΔF, which biases c low.
+    pub smoothing: f64,
+    /// Threshold on the normalized innovation squared ν²/S above which a measurement is
+    /// rejected (16: a 4σ gate), also used for the raw-spike check.
+    pub innovation_gate: f64,
+    /// After this many consecutive gated periods the filter blames its covariance, not the
+    /// data, and widens P to cover the whole clamp range (keeping its estimate).
+    pub max_rejected_periods: u32,
+}
+
+impl Default for KalmanSettings {
+    fn default() -> Self {
+        Self {
+            initial_stiffness_n_per_mm: 1.0,
+            initial_relative_uncertainty: 10.0,
+            compliance_process_noise_per_period: 0.005,
+            initial_drift_uncertainty_mm_per_period: 0.001,
+            drift_process_noise_mm_per_period: 1e-6,
+            position_noise_mm: 0.001,
+            force_noise_n: 0.02,
+            min_stiffness_n_per_mm: 0.05,
+            max_stiffness_n_per_mm: 8.0,
+            min_force_change_n: 0.01,
+            smoothing: 0.1,
+            innovation_gate: 16.0,
+            max_rejected_periods: 50,
+        }
+    }
+}
+
+impl KalmanSettings {
+    /// Checks every field; the error names the one that is wrong.
+    ///
+    /// ```
+    /// let s = adaptigrip_estimators::KalmanSettings { smoothing: 0.0, ..Default::default() };
+    /// assert!(s.validate().unwrap_err().to_string().contains("smoothing"));
+    /// ```
+    pub fn validate(&self) -> Result<(), EstimatorError> {
+        require(
+            self.min_stiffness_n_per_mm.is_finite() && self.min_stiffness_n_per_mm > 0.0,
+            "min_stiffness_n_per_mm",
+            self.min_stiffness_n_per_mm,
+            "must be finite and > 0",
+        )?;
+        require(
+            self.max_stiffness_n_per_mm.is_finite()
+                && self.max_stiffness_n_per_mm > self.min_stiffness_n_per_mm,
+            "max_stiffness_n_per_mm",
+            self.max_stiffness_n_per_mm,
+            "must be finite and > min_stiffness_n_per_mm",
+        )?;
+        require(
+            self.initial_stiffness_n_per_mm >= self.min_stiffness_n_per_mm
+                && self.initial_stiffness_n_per_mm <= self.max_stiffness_n_per_mm,
+            "initial_stiffness_n_per_mm",
+            self.initial_stiffness_n_per_mm,
+            "must lie within [min_stiffness_n_per_mm, max_stiffness_n_per_mm]",
+        )?;
+        require(
+            self.initial_relative_uncertainty.is_finite()
+                && self.initial_relative_uncertainty > 0.0,
+            "initial_relative_uncertainty",
+            self.initial_relative_uncertainty,
+            "must be finite and > 0",
+        )?;
+        let non_negative = [
+            (
+                "compliance_process_noise_per_period",
+                self.compliance_process_noise_per_period,
+            ),
+            (
+                "initial_drift_uncertainty_mm_per_period",
+                self.initial_drift_uncertainty_mm_per_period,
+            ),
+            (
+                "drift_process_noise_mm_per_period",
+                self.drift_process_noise_mm_per_period,
+            ),
+            ("position_noise_mm", self.position_noise_mm),
+            ("force_noise_n", self.force_noise_n),
+            ("min_force_change_n", self.min_force_change_n),
+        ];
+        for (setting, value) in non_negative {
+            require(
+                value.is_finite() && value >= 0.0,
+                setting,
+                value,
+                "must be finite and >= 0",
+            )?;
+        }
+        require(
+            self.smoothing > 0.0 && self.smoothing <= 1.0,
+            "smoothing",
+            self.smoothing,
+            "must be in (0, 1]",
+        )?;
+        require(
+            self.innovation_gate.is_finite() && self.innovation_gate > 0.0,
+            "innovation_gate",
+            self.innovation_gate,
+            "must be finite and > 0",
+        )?;
+        require(
+            self.max_rejected_periods >= 1,
+            "max_rejected_periods",
+            f64::from(self.max_rejected_periods),
+            "must be >= 1",
+        )?;
+        Ok(())
+    }
+
+    /// Smallest compliance, 1 / max stiffness, in mm/N.
+    fn min_compliance(&self) -> f64 {
+        1.0 / self.max_stiffness_n_per_mm
+    }
+
+    /// Largest compliance, 1 / min stiffness, in mm/N.
+    fn max_compliance(&self) -> f64 {
+        1.0 / self.min_stiffness_n_per_mm
+    }
+}
+
+/// A linear Kalman filter on the compliance c = 1/k (mm/N) and the drift d (mm per period)
+/// of the paper's model x = ∫ dF / k + C(t), written out on nalgebra's static 2×2 types
+/// (allocation-free, `no_std`).
+///
+/// **Measurement.** F and x are smoothed alike, F̃ ← F̃ + α (F - F̃) (α = `smoothing`; a
+/// linear filter applied to both sides keeps Δx = c ΔF + d), and each period's increments
+/// z = Δx̃, H = [ΔF̃, 1] give z = H [c, d]ᵀ + v with
+/// R = α²/(2 - α) · (σ_x² + ĉ² · 2σ_F²): σ_x the position-increment noise, 2σ_F² the
+/// variance of a raw force difference propagated through ĉ, and α²/(2 - α) the variance
+/// ratio of smoothed to raw increments of white noise (1 for α = 1).
+///
+/// **Prediction.** A random walk: [c, d] unchanged, P ← P + Q, Q = diag((q_c ĉ)², q_d²) (the
+/// compliance noise is relative to ĉ, so k is tracked in relative terms at any stiffness).
+///
+/// **Update**, only when |ΔF̃| ≥ `min_force_change_n` (below it the period only predicts:
+/// the c-row carries no information, and an update of d alone would learn the finger's
+/// motion out of contact as drift): ν = z - H x̂, S = H P Hᵀ + R, K = P Hᵀ / S,
+/// x̂ ← x̂ + K ν, P ← (I - K H) P (I - K H)ᵀ + K R Kᵀ (Joseph form), then P is symmetrized,
+/// its variances floored and its correlation kept below 1, and ĉ clamped to
+/// [1/k_max, 1/k_min]. k̂ = 1/ĉ.
+///
+/// **Robustness.** A sample with a non-finite F or x is ignored (state untouched). A raw
+/// increment that no compliance in [1/(2 k_max), 2/k_min] explains within the gate (a spike)
+/// is rejected before it reaches the smoother, which then restarts at the next plausible
+/// sample. A measurement with ν²/S > `innovation_gate` is rejected; after
+/// `max_rejected_periods` rejections in a row P is widened to cover the clamp range. If the
+/// state ever becomes non-finite the filter returns to its prior. The sample's time is not
+/// used: the filter assumes one sample per control period.
+///
+/// ```
+/// use adaptigrip_core::{Sample, StiffnessEstimator};
+/// use adaptigrip_estimators::{Kalman, KalmanSettings};
+/// let mut kalman = Kalman::new(KalmanSettings::default()).unwrap();
+/// let mut k = 0.0;
+/// for i in 0..300 {
+///     // A spring of 2.5 N/mm pressed at a varying speed.
+///     let x = 0.01 * i as f64 + 0.1 * (0.05 * i as f64).sin();
+///     k = kalman.update(&Sample::new(0.01 * i as f64, 2.5 * x, x));
+/// }
+/// assert!((k - 2.5).abs() < 0.025);
+/// ```
+#[derive(Clone, Debug)]
+pub struct Kalman {
+    settings: KalmanSettings,
+    /// [c in mm/N, d in mm per period].
+    state: Vector2<f64>,
+    covariance: Matrix2<f64>,
+    /// The last finite raw sample (F in N, x in mm).
+    last_raw: Option<(f64, f64)>,
+    /// The smoothed (F̃ in N, x̃ in mm); `None` restarts the smoother at the next sample.
+    smoothed: Option<(f64, f64)>,
+    rejected_periods: u32,
+}
+
+impl Kalman {
+    /// An estimator with validated settings.
+    pub fn new(settings: KalmanSettings) -> Result<Self, EstimatorError> {
+        settings.validate()?;
+        Ok(Self {
+            settings,
+            state: Self::prior_state(&settings),
+            covariance: Self::prior_covariance(&settings),
+            last_raw: None,
+            smoothed: None,
+            rejected_periods: 0,
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &KalmanSettings {
+        &self.settings
+    }
+
+    /// The current estimate k̂ = 1/ĉ, in N/mm, without taking a sample.
+    pub fn estimate_n_per_mm(&self) -> f64 {
+        let k = 1.0 / self.state[0];
+        let (lo, hi) = (
+            self.settings.min_stiffness_n_per_mm,
+            self.settings.max_stiffness_n_per_mm,
+        );
+        if k.is_finite() {
+            k.clamp(lo, hi)
+        } else {
+            self.settings.initial_stiffness_n_per_mm
+        }
+    }
+
+    /// The current compliance estimate ĉ, in mm/N.
+    pub fn compliance_mm_per_n(&self) -> f64 {
+        self.state[0]
+    }
+
+    /// The current drift estimate d̂, in mm per period.
+    pub fn drift_mm_per_period(&self) -> f64 {
+        self.state[1]
+    }
+
+    /// The state covariance P, rows and columns [c (mm/N), d (mm per period)].
+    pub fn covariance(&self) -> [[f64; 2]; 2] {
+        let p = &self.covariance;
+        [[p[(0, 0)], p[(0, 1)]], [p[(1, 0)], p[(1, 1)]]]
+    }
+
+    fn prior_state(settings: &KalmanSettings) -> Vector2<f64> {
+        Vector2::new(1.0 / settings.initial_stiffness_n_per_mm, 0.0)
+    }
+
+    fn prior_covariance(settings: &KalmanSettings) -> Matrix2<f64> {
+        let sigma_c = settings.initial_relative_uncertainty / settings.initial_stiffness_n_per_mm;
+        let sigma_d = settings.initial_drift_uncertainty_mm_per_period;
+        Matrix2::new(
+            sigma_c * sigma_c,
+            0.0,
+            0.0,
+            (sigma_d * sigma_d).max(MIN_DRIFT_VARIANCE),
+        )
+    }
+
+    /// The variance of c after too many rejections (and its cap): at least the prior's, and
+    /// wide enough that every compliance of the clamp range lies within 2σ of any ĉ.
+    fn wide_compliance_variance(&self) -> f64 {
+        let s = &self.settings;
+        let half_range = 0.5 * (s.max_compliance() - s.min_compliance());
+        let prior = Self::prior_covariance(s)[(0, 0)];
+        prior.max(half_range * half_range)
+    }
+
+    fn reset_to_prior(&mut self) {
+        self.state = Self::prior_state(&self.settings);
+        self.covariance = Self::prior_covariance(&self.settings);
+        self.smoothed = None;
+        self.rejected_periods = 0;
+    }
+
+    /// Whether some compliance in the widened clamp range explains a raw increment within
+    /// the gate. NaN anywhere counts as implausible.
+    fn plausible(&self, force_change_n: f64, position_change_mm: f64) -> bool {
+        let s = &self.settings;
+        let residual_mm = position_change_mm - self.state[1];
+        let c_lo = s.min_compliance() / PLAUSIBILITY_MARGIN;
+        let c_hi = s.max_compliance() * PLAUSIBILITY_MARGIN;
+        let implied = residual_mm / force_change_n;
+        if implied >= c_lo && implied <= c_hi {
+            return true;
+        }
+        let nis = |c: f64| {
+            let e = residual_mm - c * force_change_n;
+            let variance = s.position_noise_mm * s.position_noise_mm
+                + 2.0 * c * c * s.force_noise_n * s.force_noise_n
+                + MIN_MEASUREMENT_VARIANCE;
+            e * e / variance
+        };
+        let best = libm::fmin(nis(c_lo), nis(c_hi));
+        best <= s.innovation_gate
+    }
+
+    /// R for compliance `c`, in mm² (see the type's documentation).
+    fn measurement_variance(&self, c: f64) -> f64 {
+        let s = &self.settings;
+        let a = s.smoothing;
+        let raw = s.position_noise_mm * s.position_noise_mm
+            + c * c * 2.0 * s.force_noise_n * s.force_noise_n;
+        (a * a / (2.0 - a) * raw).max(MIN_MEASUREMENT_VARIANCE)
+    }
+
+    /// Symmetrizes P, floors and caps its variances, bounds the correlation, clamps ĉ.
+    fn condition(&mut self) {
+        let s = &self.settings;
+        let c = self.state[0].clamp(s.min_compliance(), s.max_compliance());
+        self.state[0] = c;
+        let c_floor = MIN_RELATIVE_COMPLIANCE_STD * c;
+        let p_cc =
+            self.covariance[(0, 0)].clamp(c_floor * c_floor, self.wide_compliance_variance());
+        let d_cap = Self::prior_covariance(s)[(1, 1)];
+        let p_dd = self.covariance[(1, 1)].clamp(MIN_DRIFT_VARIANCE, d_cap);
+        let bound = MAX_CORRELATION * libm::sqrt(p_cc * p_dd);
+        let p_cd = (0.5 * (self.covariance[(0, 1)] + self.covariance[(1, 0)])).clamp(-bound, bound);
+        self.covariance = Matrix2::new(p_cc, p_cd, p_cd, p_dd);
+    }
+
+    fn is_finite(&self) -> bool {
+        self.state
+            .iter()
+            .chain(self.covariance.iter())
+            .all(|v| v.is_finite())
+    }
+
+    /// Counts a gated period; too many in a row widen P.
+    fn reject(&mut self) {
+        self.rejected_periods += 1;
+        if self.rejected_periods >= self.settings.max_rejected_periods {
+            self.covariance[(0, 0)] = self.wide_compliance_variance();
+            self.covariance[(1, 1)] = Self::prior_covariance(&self.settings)[(1, 1)];
+            self.covariance[(0, 1)] = 0.0;
+            self.covariance[(1, 0)] = 0.0;
+            self.rejected_periods = 0;
+        }
+    }
+
+    /// Prediction and (gated) measurement update for smoothed increments.
+    fn filter(&mut self, force_change_n: f64, position_change_mm: f64) {
+        let s = self.settings;
+        let c = self.state[0];
+        let q_c = s.compliance_process_noise_per_period * c;
+        let q_d = s.drift_process_noise_mm_per_period;
+        self.covariance += Matrix2::new(q_c * q_c, 0.0, 0.0, q_d * q_d);
+        if !(libm::fabs(force_change_n) >= s.min_force_change_n) {
+            return;
+        }
+        let h = RowVector2::new(force_change_n, 1.0);
+        let r = self.measurement_variance(c);
+        let innovation = position_change_mm - (h * self.state)[0];
+        let ph = self.covariance * h.transpose();
+        let innovation_variance = (h * ph)[0] + r;
+        let nis = innovation * innovation / innovation_variance;
+        if !(innovation_variance > 0.0 && nis <= s.innovation_gate) {
+            self.reject();
+            return;
+        }
+        self.rejected_periods = 0;
+        let gain = ph / innovation_variance;
+        self.state += gain * innovation;
+        let i_kh = Matrix2::identity() - gain * h;
+        self.covariance = i_kh * self.covariance * i_kh.transpose() + gain * gain.transpose() * r;
+    }
+}
+
+impl StiffnessEstimator for Kalman {
+    fn update(&mut self, sample: &Sample) -> f64 {
+        let (force_n, position_mm) = (sample.force_n, sample.position_mm);
+        if !(force_n.is_finite() && position_mm.is_finite()) {
+            return self.estimate_n_per_mm();
+        }
+        let previous = self.last_raw.replace((force_n, position_mm));
+        if let Some((last_force_n, last_position_mm)) = previous {
+            if !self.plausible(force_n - last_force_n, position_mm - last_position_mm) {
+                // A spike, or the jump back from one: keep it out of the smoother.
+                self.smoothed = None;
+                return self.estimate_n_per_mm();
+            }
+        }
+        let Some((smoothed_force_n, smoothed_position_mm)) = self.smoothed else {
+            self.smoothed = Some((force_n, position_mm));
+            return self.estimate_n_per_mm();
+        };
+        let a = self.settings.smoothing;
+        let force_change_n = a * (force_n - smoothed_force_n);
+        let position_change_mm = a * (position_mm - smoothed_position_mm);
+        if !(force_change_n.is_finite() && position_change_mm.is_finite()) {
+            self.smoothed = None;
+            return self.estimate_n_per_mm();
+        }
+        self.smoothed = Some((
+            smoothed_force_n + force_change_n,
+            smoothed_position_mm + position_change_mm,
+        ));
+        self.filter(force_change_n, position_change_mm);
+        if self.is_finite() {
+            self.condition();
+        }
+        if !self.is_finite() {
+            self.reset_to_prior();
+        }
+        self.estimate_n_per_mm()
+    }
+
+    fn reset(&mut self) {
+        self.reset_to_prior();
+        self.last_raw = None;
+    }
+}

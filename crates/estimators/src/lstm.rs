@@ -1,0 +1,457 @@
+//! The LSTM residual estimator (paper, section 3), run one step per control period with
+//! ONNX Runtime.
+//!
+//! The network was trained (see `training/`) to correct the LSM estimate k̂_E: each period
+//! the estimator runs its own [`Lsm`] (with the settings recorded in the model's dataset
+//! manifest, so runtime and training use the same heuristic), builds the input features,
+//! and steps the exported ONNX graph once with the recurrent state (h, c) passed in and out
+//! explicitly.
+//!
+//! The model ships with a metadata JSON beside it (same stem, `.json`) that is checked at
+//! load time — format, feature list and version, normalization, tensor names and shapes —
+//! so a wrong or corrupt model is refused when it is loaded, not at the first step.
+//!
+//! ONNX Runtime itself is a shared library loaded at run time (ort's `load-dynamic`): the
+//! path in `ORT_DYLIB_PATH` if set, otherwise the copy `make onnxruntime` extracts from the
+//! `onnxruntime==1.31.1` wheel into `$ADAPTIGRIP_CACHE` (default `~/.cache/adaptigrip`).
+
+use crate::{Lsm, LsmSettings};
+use adaptigrip_core::{Sample, StiffnessEstimator};
+use ort::session::Session;
+use ort::value::Tensor;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// The metadata format this estimator reads.
+pub const MODEL_FORMAT: &str = "adaptigrip-lstm-v1";
+/// The feature definition this estimator computes.
+pub const FEATURE_VERSION: &str = "adaptigrip-features-v1";
+/// The features, in input order (must match the metadata exactly).
+pub const FEATURES: [&str; 4] = [
+    "force_n/10",
+    "asinh(dforce_n/0.01)",
+    "asinh(dposition_mm/0.01)",
+    "ln(lsm_n_per_mm)",
+];
+/// The ONNX Runtime release whose shared library is loaded.
+pub const ONNXRUNTIME_VERSION: &str = "1.31.1";
+
+/// Why a model cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum LstmError {
+    /// ONNX Runtime's shared library could not be found or loaded.
+    #[error("ONNX Runtime {ONNXRUNTIME_VERSION}: {0} (run `make onnxruntime`, or set ORT_DYLIB_PATH to libonnxruntime.so)")]
+    Runtime(String),
+    /// A file could not be read.
+    #[error("cannot read {path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// The model or its metadata does not match what this estimator expects.
+    #[error("{path}: {message}")]
+    Mismatch {
+        /// The model or metadata file.
+        path: PathBuf,
+        /// What does not match.
+        message: String,
+    },
+}
+
+/// The model's metadata (the fields this estimator checks and uses; others are kept in the
+/// file for people).
+#[derive(Debug, Clone, Deserialize)]
+pub struct LstmMetadata {
+    /// Must be [`MODEL_FORMAT`].
+    pub format: String,
+    /// Must be [`FEATURE_VERSION`].
+    pub feature_version: String,
+    /// Must equal [`FEATURES`].
+    pub features: Vec<String>,
+    /// Per-feature mean subtracted before the network.
+    pub feature_mean: Vec<f64>,
+    /// Per-feature standard deviation divided by.
+    pub feature_std: Vec<f64>,
+    /// Network shape.
+    pub architecture: Architecture,
+    /// Trainable parameter count.
+    pub parameters: u64,
+    /// The dataset manifest the model was trained on.
+    pub dataset: serde_json::Value,
+    /// Validation loss figures.
+    #[serde(default)]
+    pub validation: serde_json::Value,
+    /// Clamp applied to the network's output, in N/mm.
+    pub stiffness_bounds_n_per_mm: [f64; 2],
+}
+
+/// The recurrent part of the network.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Architecture {
+    /// `residual` or `paper`.
+    pub arch: String,
+    /// LSTM layers.
+    pub layers: usize,
+    /// Hidden units per layer.
+    pub hidden: usize,
+}
+
+static RUNTIME: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
+
+/// Where the ONNX Runtime library is looked for: `ORT_DYLIB_PATH`, else
+/// `$ADAPTIGRIP_CACHE/onnxruntime-1.31.1/libonnxruntime.so.1.31.1` (cache default
+/// `~/.cache/adaptigrip`).
+pub fn onnxruntime_library_path() -> PathBuf {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
+        return PathBuf::from(p);
+    }
+    cache_dir()
+        .join(format!("onnxruntime-{ONNXRUNTIME_VERSION}"))
+        .join(format!("libonnxruntime.so.{ONNXRUNTIME_VERSION}"))
+}
+
+fn cache_dir() -> PathBuf {
+    if let Some(p) = std::env::var_os("ADAPTIGRIP_CACHE") {
+        return PathBuf::from(p);
+    }
+    let home = std::env::var_os("HOME")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("."));
+    home.join(".cache").join("adaptigrip")
+}
+
+/// Loads ONNX Runtime once per process and returns its environment.
+fn runtime() -> Result<&'static ort::environment::Environment, LstmError> {
+    let result = RUNTIME.get_or_init(|| {
+        let path = onnxruntime_library_path();
+        if !path.exists() {
+            return Err(format!("library not found at {}", path.display()));
+        }
+        let builder =
+            ort::init_from(&path).map_err(|e| format!("cannot load {}: {e}", path.display()))?;
+        builder
+            .with_name("adaptigrip")
+            .build()
+            .map_err(|e| format!("cannot start {}: {e}", path.display()))
+    });
+    result.as_ref().map_err(|e| LstmError::Runtime(e.clone()))
+}
+
+/// The LSTM residual estimator.
+///
+/// ```no_run
+/// use adaptigrip_core::{Sample, StiffnessEstimator};
+/// let mut lstm = adaptigrip_estimators::LstmEstimator::load("models/lstm.onnx".as_ref())?;
+/// let k = lstm.update(&Sample::new(0.0, 0.5, 0.1));
+/// assert!(k > 0.0);
+/// # Ok::<(), adaptigrip_estimators::LstmError>(())
+/// ```
+pub struct LstmEstimator {
+    session: Session,
+    metadata: LstmMetadata,
+    model_path: PathBuf,
+    lsm: Lsm,
+    state_h: Vec<f32>,
+    state_c: Vec<f32>,
+    previous: Option<(f64, f64)>,
+    estimate_n_per_mm: f64,
+    runtime_failures: u64,
+}
+
+impl std::fmt::Debug for LstmEstimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LstmEstimator")
+            .field("model_path", &self.model_path)
+            .field("architecture", &self.metadata.architecture)
+            .field("estimate_n_per_mm", &self.estimate_n_per_mm)
+            .finish()
+    }
+}
+
+fn mismatch(path: &Path, message: impl Into<String>) -> LstmError {
+    LstmError::Mismatch {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// The LSM settings recorded in a dataset manifest.
+fn lsm_from_manifest(manifest: &serde_json::Value, path: &Path) -> Result<LsmSettings, LstmError> {
+    let lsm = &manifest["lsm"];
+    let number = |key: &str| {
+        lsm[key]
+            .as_f64()
+            .ok_or_else(|| mismatch(path, format!("dataset.lsm.{key} missing or not a number")))
+    };
+    let settings = LsmSettings {
+        window: number("window")? as usize,
+        hold_threshold_n: number("hold_threshold_n")?,
+        min_force_span_n: number("min_force_span_n")?,
+        min_stiffness_n_per_mm: number("min_stiffness_n_per_mm")?,
+        max_stiffness_n_per_mm: number("max_stiffness_n_per_mm")?,
+        initial_stiffness_n_per_mm: number("initial_stiffness_n_per_mm")?,
+    };
+    settings
+        .validate()
+        .map_err(|e| mismatch(path, format!("dataset.lsm: {e}")))?;
+    Ok(settings)
+}
+
+impl LstmEstimator {
+    /// Loads `model` (an `.onnx` file) and the metadata beside it (same stem, `.json`).
+    pub fn load(model: &Path) -> Result<Self, LstmError> {
+        Self::load_with_metadata(model, &model.with_extension("json"))
+    }
+
+    /// Loads a model and the given metadata file, checking that they agree.
+    pub fn load_with_metadata(model: &Path, metadata_path: &Path) -> Result<Self, LstmError> {
+        let text = std::fs::read_to_string(metadata_path).map_err(|e| LstmError::Io {
+            path: metadata_path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let metadata: LstmMetadata = serde_json::from_str(&text)
+            .map_err(|e| mismatch(metadata_path, format!("not valid model metadata: {e}")))?;
+        Self::check_metadata(&metadata, metadata_path)?;
+        let lsm = Lsm::new(lsm_from_manifest(&metadata.dataset, metadata_path)?)
+            .map_err(|e| mismatch(metadata_path, e.to_string()))?;
+        let bytes = std::fs::read(model).map_err(|e| LstmError::Io {
+            path: model.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let environment = runtime()?;
+        let session = Session::builder(environment)
+            .map_err(|e| mismatch(model, format!("session: {e}")))?
+            .with_intra_threads(1)
+            .map_err(|e| mismatch(model, format!("session options: {e}")))?
+            .commit_from_memory(&bytes)
+            .map_err(|e| mismatch(model, format!("not a loadable ONNX model: {e}")))?;
+        let (layers, hidden) = (metadata.architecture.layers, metadata.architecture.hidden);
+        Self::check_session(&session, layers, hidden, model)?;
+        let state_len = layers * hidden;
+        let initial = lsm.estimate_n_per_mm();
+        Ok(Self {
+            session,
+            metadata,
+            model_path: model.to_path_buf(),
+            lsm,
+            state_h: vec![0.0; state_len],
+            state_c: vec![0.0; state_len],
+            previous: None,
+            estimate_n_per_mm: initial,
+            runtime_failures: 0,
+        })
+    }
+
+    fn check_metadata(m: &LstmMetadata, path: &Path) -> Result<(), LstmError> {
+        if m.format != MODEL_FORMAT {
+            return Err(mismatch(
+                path,
+                format!("format is \"{}\", expected \"{MODEL_FORMAT}\"", m.format),
+            ));
+        }
+        if m.feature_version != FEATURE_VERSION {
+            return Err(mismatch(
+                path,
+                format!(
+                    "feature_version is \"{}\", this build computes \"{FEATURE_VERSION}\"",
+                    m.feature_version
+                ),
+            ));
+        }
+        if m.features != FEATURES {
+            return Err(mismatch(
+                path,
+                format!("features are {:?}, expected {FEATURES:?}", m.features),
+            ));
+        }
+        if m.feature_mean.len() != FEATURES.len() || m.feature_std.len() != FEATURES.len() {
+            return Err(mismatch(
+                path,
+                "feature_mean and feature_std need one value per feature",
+            ));
+        }
+        if m.feature_mean.iter().any(|v| !v.is_finite())
+            || m.feature_std.iter().any(|v| !(v.is_finite() && *v > 0.0))
+        {
+            return Err(mismatch(
+                path,
+                "feature_mean must be finite and feature_std finite and > 0",
+            ));
+        }
+        let [lo, hi] = m.stiffness_bounds_n_per_mm;
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+            return Err(mismatch(
+                path,
+                "stiffness_bounds_n_per_mm must be 0 < lo < hi",
+            ));
+        }
+        if m.architecture.layers == 0
+            || m.architecture.hidden == 0
+            || m.architecture.layers * m.architecture.hidden > 1 << 24
+        {
+            return Err(mismatch(
+                path,
+                "architecture.layers and .hidden must be positive and sane",
+            ));
+        }
+        Ok(())
+    }
+
+    fn check_session(
+        session: &Session,
+        layers: usize,
+        hidden: usize,
+        path: &Path,
+    ) -> Result<(), LstmError> {
+        let state = [layers as i64, 1, hidden as i64];
+        let expect_inputs: [(&str, &[i64]); 4] = [
+            ("features", &[1, 1, FEATURES.len() as i64]),
+            ("lsm_n_per_mm", &[1, 1, 1]),
+            ("h0", &state),
+            ("c0", &state),
+        ];
+        let expect_outputs: [(&str, &[i64]); 3] = [
+            ("stiffness_n_per_mm", &[1, 1, 1]),
+            ("hn", &state),
+            ("cn", &state),
+        ];
+        let check = |outlets: &[ort::value::Outlet],
+                     expected: &[(&str, &[i64])],
+                     kind: &str|
+         -> Result<(), LstmError> {
+            let names: Vec<&str> = outlets.iter().map(|o| o.name()).collect();
+            for (name, shape) in expected {
+                let outlet = outlets.iter().find(|o| o.name() == *name).ok_or_else(|| {
+                    mismatch(
+                        path,
+                        format!("model has no {kind} \"{name}\" (it has {names:?})"),
+                    )
+                })?;
+                let actual = outlet
+                    .dtype()
+                    .tensor_shape()
+                    .ok_or_else(|| mismatch(path, format!("{kind} \"{name}\" is not a tensor")))?;
+                let actual: Vec<i64> = actual.iter().copied().collect();
+                if actual != *shape {
+                    return Err(mismatch(
+                        path,
+                        format!(
+                            "{kind} \"{name}\" has shape {actual:?}, metadata implies {shape:?}"
+                        ),
+                    ));
+                }
+            }
+            if outlets.len() != expected.len() {
+                return Err(mismatch(
+                    path,
+                    format!(
+                        "model has {kind}s {names:?}, expected exactly {}",
+                        expected.len()
+                    ),
+                ));
+            }
+            Ok(())
+        };
+        check(session.inputs(), &expect_inputs, "input")?;
+        check(session.outputs(), &expect_outputs, "output")
+    }
+
+    /// The model's metadata.
+    pub fn metadata(&self) -> &LstmMetadata {
+        &self.metadata
+    }
+
+    /// The model file this estimator runs.
+    pub fn model_path(&self) -> &Path {
+        &self.model_path
+    }
+
+    /// Steps on which ONNX Runtime failed or returned a non-finite value (the LSM estimate
+    /// was used instead and the recurrent state was cleared).
+    pub fn runtime_failures(&self) -> u64 {
+        self.runtime_failures
+    }
+
+    /// The standardized input features of one step.
+    fn features(&self, sample: &Sample, lsm_n_per_mm: f64) -> [f32; 4] {
+        let (d_force, d_position) = match self.previous {
+            Some((f, x)) => (sample.force_n - f, sample.position_mm - x),
+            None => (0.0, 0.0),
+        };
+        let raw = [
+            sample.force_n / 10.0,
+            (d_force / 0.01).asinh(),
+            (d_position / 0.01).asinh(),
+            lsm_n_per_mm.ln(),
+        ];
+        let mut z = [0.0f32; 4];
+        for (i, r) in raw.iter().enumerate() {
+            z[i] = ((r - self.metadata.feature_mean[i]) / self.metadata.feature_std[i]) as f32;
+        }
+        z
+    }
+
+    fn step(&mut self, features: [f32; 4], lsm_n_per_mm: f64) -> Result<f64, String> {
+        let (layers, hidden) = (
+            self.metadata.architecture.layers,
+            self.metadata.architecture.hidden,
+        );
+        let state_shape = [layers, 1, hidden];
+        let inputs = ort::inputs![
+            "features" => Tensor::from_array(([1usize, 1, 4], features.to_vec())).map_err(|e| e.to_string())?,
+            "lsm_n_per_mm" => Tensor::from_array(([1usize, 1, 1], vec![lsm_n_per_mm as f32])).map_err(|e| e.to_string())?,
+            "h0" => Tensor::from_array((state_shape, self.state_h.clone())).map_err(|e| e.to_string())?,
+            "c0" => Tensor::from_array((state_shape, self.state_c.clone())).map_err(|e| e.to_string())?,
+        ];
+        let outputs = self.session.run(inputs).map_err(|e| e.to_string())?;
+        let (_, k) = outputs["stiffness_n_per_mm"]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| e.to_string())?;
+        let (_, h) = outputs["hn"]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| e.to_string())?;
+        let (_, c) = outputs["cn"]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| e.to_string())?;
+        let k = f64::from(*k.first().ok_or("empty output")?);
+        if !k.is_finite() || h.iter().chain(c.iter()).any(|v| !v.is_finite()) {
+            return Err("non-finite output".into());
+        }
+        self.state_h.copy_from_slice(h);
+        self.state_c.copy_from_slice(c);
+        Ok(k)
+    }
+}
+
+impl StiffnessEstimator for LstmEstimator {
+    fn update(&mut self, sample: &Sample) -> f64 {
+        if !(sample.force_n.is_finite() && sample.position_mm.is_finite()) {
+            return self.estimate_n_per_mm;
+        }
+        let lsm_n_per_mm = self.lsm.update(sample);
+        let features = self.features(sample, lsm_n_per_mm);
+        self.previous = Some((sample.force_n, sample.position_mm));
+        let [lo, hi] = self.metadata.stiffness_bounds_n_per_mm;
+        self.estimate_n_per_mm = match self.step(features, lsm_n_per_mm) {
+            Ok(k) if k > 0.0 => k.clamp(lo, hi),
+            _ => {
+                self.runtime_failures += 1;
+                self.state_h.fill(0.0);
+                self.state_c.fill(0.0);
+                lsm_n_per_mm.clamp(lo, hi)
+            }
+        };
+        self.estimate_n_per_mm
+    }
+
+    fn reset(&mut self) {
+        self.lsm.reset();
+        self.state_h.fill(0.0);
+        self.state_c.fill(0.0);
+        self.previous = None;
+        self.estimate_n_per_mm = self.lsm.estimate_n_per_mm();
+    }
+}

@@ -1,0 +1,184 @@
+//! `adaptigrip eval-estimators`.
+
+use adaptigrip::combo::default_model_path;
+use adaptigrip::dataset::{make_split, read_split, DatasetSettings, Split};
+use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
+use adaptigrip::evaluation::{estimate_all, score};
+use adaptigrip::plot::{line_chart, Series};
+use indicatif::{ProgressBar, ProgressDrawTarget};
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A dataset directory from gen-data (its validation split is used).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed"])]
+    data: Option<PathBuf>,
+    /// Generate this many fresh sequences instead.
+    #[arg(long, value_name = "N", default_value_t = 2000)]
+    count: usize,
+    /// Seed of the fresh sequences (pick one the training never saw).
+    #[arg(long, value_name = "S", default_value_t = 2)]
+    seed: u64,
+    /// Force noise added to fresh sequences, in N.
+    #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
+    noise_n: f64,
+    /// Comma-separated estimators: lsm, kalman, lstm.
+    #[arg(long, value_name = "LIST", default_value = "lsm,kalman,lstm")]
+    estimators: String,
+    /// The LSTM model (default: the shipped one).
+    #[arg(long, value_name = "FILE.onnx")]
+    model: Option<PathBuf>,
+    /// Plot the estimates of sequence `--plot-sequence` against the truth (the paper's Fig. 5b).
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+    /// Which sequence to plot.
+    #[arg(long, value_name = "I", default_value_t = 0)]
+    plot_sequence: usize,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (period_s, sequences, source) = match &args.data {
+        Some(dir) => {
+            anyhow::ensure!(
+                args.noise_n == 0.0,
+                "--noise-n applies to fresh sequences; --data sequences carry their own noise"
+            );
+            let (manifest, sequences) = read_split(dir, Split::Val)?;
+            let period_s = manifest["period_s"].as_f64().unwrap_or(0.01);
+            (
+                period_s,
+                sequences,
+                json!({ "data": dir, "manifest": manifest }),
+            )
+        }
+        None => {
+            anyhow::ensure!(
+                args.noise_n.is_finite() && args.noise_n >= 0.0,
+                "--noise-n must be finite and >= 0"
+            );
+            let settings = DatasetSettings {
+                seed: args.seed,
+                noise_n: args.noise_n,
+                ..DatasetSettings::default()
+            };
+            let bar = ProgressBar::with_draw_target(
+                Some(args.count as u64),
+                ProgressDrawTarget::stderr(),
+            );
+            let sequences = make_split(&settings, Split::Val, args.count, &|| bar.inc(1));
+            bar.finish_and_clear();
+            (
+                settings.generator.period_s,
+                sequences,
+                json!({ "seed": args.seed, "count": args.count, "noise_n": args.noise_n }),
+            )
+        }
+    };
+    anyhow::ensure!(!sequences.is_empty(), "no sequences to evaluate");
+    let model = args.model.clone().unwrap_or_else(default_model_path);
+    let mut scores = Vec::new();
+    let mut plotted = Vec::new();
+    for name in args
+        .estimators
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+    {
+        let (estimates, params) = match name {
+            "lsm" => (
+                estimate_all(&sequences, period_s, || {
+                    Ok(Lsm::new(LsmSettings::default())?)
+                })?,
+                None,
+            ),
+            "kalman" => (
+                estimate_all(&sequences, period_s, || {
+                    Ok(Kalman::new(KalmanSettings::default())?)
+                })?,
+                None,
+            ),
+            "lstm" => {
+                let params = LstmEstimator::load(&model)?.metadata().parameters;
+                (
+                    estimate_all(&sequences, period_s, || Ok(LstmEstimator::load(&model)?))?,
+                    Some(params),
+                )
+            }
+            other => anyhow::bail!("unknown estimator \"{other}\" (expected lsm, kalman or lstm)"),
+        };
+        scores.push(score(name, &sequences, &estimates, params));
+        if let Some(e) = estimates.get(args.plot_sequence) {
+            plotted.push((name.to_string(), e.clone()));
+        }
+    }
+    if let Some(path) = &args.plot {
+        let sequence = sequences.get(args.plot_sequence).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--plot-sequence {} is past the {} sequences",
+                args.plot_sequence,
+                sequences.len()
+            )
+        })?;
+        let t = |i: usize| i as f64 * period_s;
+        let mut series = vec![Series {
+            label: "true k",
+            points: sequence
+                .stiffness_n_per_mm
+                .iter()
+                .enumerate()
+                .map(|(i, &k)| (t(i), k as f64))
+                .collect(),
+            dashed: true,
+        }];
+        for (name, e) in &plotted {
+            series.push(Series {
+                label: name,
+                points: e.iter().enumerate().map(|(i, &k)| (t(i), k)).collect(),
+                dashed: false,
+            });
+        }
+        line_chart(
+            path,
+            &format!("Stiffness estimation, sequence {}", args.plot_sequence),
+            "time (s)",
+            "stiffness (N/mm)",
+            &series,
+        )?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({ "sequences": sequences.len(), "source": source, "estimators": scores })
+            )?
+        );
+    } else {
+        println!(
+            "{} sequences of {} steps",
+            sequences.len(),
+            sequences[0].force_n.len()
+        );
+        println!(
+            "{:<8} {:>14} {:>16} {:>12} {:>10}",
+            "estimator", "mean loss", "var loss", "median", "params"
+        );
+        for s in &scores {
+            println!(
+                "{:<8} {:>14.4} {:>16.4} {:>12.4} {:>10}",
+                s.name,
+                s.mean_loss,
+                s.var_loss,
+                s.median_loss,
+                s.params.map(|p| p.to_string()).unwrap_or_default()
+            );
+        }
+        if let Some(p) = &args.plot {
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}

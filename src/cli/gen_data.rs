@@ -1,0 +1,57 @@
+//! `adaptigrip gen-data`.
+
+use adaptigrip::dataset::{write_dataset, DatasetSettings};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Training sequences.
+    #[arg(long, default_value_t = 8000)]
+    train: usize,
+    /// Validation sequences.
+    #[arg(long, default_value_t = 2000)]
+    val: usize,
+    /// Dataset seed (sequence seeds are derived from it).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Standard deviation of noise added to the measured force, in N.
+    #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
+    noise_n: f64,
+    /// Output directory.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let settings = DatasetSettings {
+        train: args.train,
+        val: args.val,
+        seed: args.seed,
+        noise_n: args.noise_n,
+        ..DatasetSettings::default()
+    };
+    let bar = ProgressBar::with_draw_target(
+        Some((args.train + args.val) as u64),
+        ProgressDrawTarget::stderr(),
+    );
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} sequences, {elapsed} elapsed, eta {eta}",
+        )
+        .expect("static template"),
+    );
+    let started = Instant::now();
+    write_dataset(&args.out, &settings, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    println!(
+        "wrote {} training + {} validation sequences of {} steps to {} in {:.1} s",
+        args.train,
+        args.val,
+        settings.generator.steps(),
+        args.out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

@@ -1,0 +1,309 @@
+"""Shared pieces of the adaptigrip LSTM training side: dataset I/O, the feature contract, the
+models and the loss.
+
+The feature contract (must match the Rust side exactly; see README.md):
+
+    raw[0] = F / 10
+    raw[1] = asinh((F_t - F_{t-1}) / 0.01)
+    raw[2] = asinh((x_t - x_{t-1}) / 0.01)
+    raw[3] = ln(lsm_t)
+    z = (raw - mean) / std            (float64, then cast to float32)
+
+with the difference taken as 0 at t = 0 and mean/std per feature over the training split.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+DATASET_FORMAT = "adaptigrip-dataset-v1"
+MODEL_FORMAT = "adaptigrip-lstm-v1"
+FEATURE_VERSION = "adaptigrip-features-v1"
+FEATURES = [
+    "force_n/10",
+    "asinh(dforce_n/0.01)",
+    "asinh(dposition_mm/0.01)",
+    "ln(lsm_n_per_mm)",
+]
+N_FEATURES = len(FEATURES)
+K_MIN = 0.05  # N/mm
+K_MAX = 8.0  # N/mm
+STIFFNESS_BOUNDS = [K_MIN, K_MAX]
+LOG_ETA_CLAMP = 10.0
+ONNX_OPSET = 17
+ONNX_IR_VERSION = 10
+
+ARRAYS = ("force_n", "position_mm", "lsm_n_per_mm", "stiffness_n_per_mm")
+
+INPUT_NAMES = ["features", "lsm_n_per_mm", "h0", "c0"]
+OUTPUT_NAMES = ["stiffness_n_per_mm", "hn", "cn"]
+
+
+# --------------------------------------------------------------------------------------------
+# Dataset
+
+
+@dataclass
+class Split:
+    """One split of a dataset, memory-mapped float32 arrays of shape [sequences, steps]."""
+
+    force_n: np.ndarray
+    position_mm: np.ndarray
+    lsm_n_per_mm: np.ndarray
+    stiffness_n_per_mm: np.ndarray
+
+    @property
+    def sequences(self) -> int:
+        return self.force_n.shape[0]
+
+    @property
+    def steps(self) -> int:
+        return self.force_n.shape[1]
+
+    def head(self, n: int | None) -> "Split":
+        if n is None or n >= self.sequences:
+            return self
+        return Split(*(getattr(self, a)[:n] for a in ARRAYS))
+
+
+def load_manifest(data_dir: str) -> dict:
+    with open(os.path.join(data_dir, "manifest.json")) as f:
+        manifest = json.load(f)
+    if manifest.get("format") != DATASET_FORMAT:
+        raise ValueError(
+            f"{data_dir}/manifest.json: format is {manifest.get('format')!r}, "
+            f"expected {DATASET_FORMAT!r}"
+        )
+    return manifest
+
+
+def load_split(data_dir: str, split: str, manifest: dict | None = None) -> Split:
+    """Load `split` ("train" or "val") memory-mapped, checking dtype, layout and shape."""
+    manifest = manifest if manifest is not None else load_manifest(data_dir)
+    arrays = []
+    shape = None
+    for name in ARRAYS:
+        path = os.path.join(data_dir, f"{split}_{name}.npy")
+        a = np.load(path, mmap_mode="r")
+        if a.dtype != np.float32 or a.ndim != 2 or not a.flags.c_contiguous:
+            raise ValueError(f"{path}: expected C-order float32 [sequences, steps], got "
+                             f"{a.dtype} ndim={a.ndim} c_contiguous={a.flags.c_contiguous}")
+        if shape is None:
+            shape = a.shape
+        elif a.shape != shape:
+            raise ValueError(f"{path}: shape {a.shape} differs from {shape}")
+        arrays.append(a)
+    want = (int(manifest[split]), int(manifest["steps"]))
+    if shape != want:
+        raise ValueError(f"{data_dir}: {split} arrays have shape {shape}, manifest says {want}")
+    return Split(*arrays)
+
+
+# --------------------------------------------------------------------------------------------
+# Features
+
+
+def raw_features(force_n: np.ndarray, position_mm: np.ndarray, lsm_n_per_mm: np.ndarray) -> np.ndarray:
+    """Raw (unstandardized) features, float64, shape [..., steps, 4], from [..., steps] arrays."""
+    f = np.asarray(force_n, dtype=np.float64)
+    x = np.asarray(position_mm, dtype=np.float64)
+    k = np.asarray(lsm_n_per_mm, dtype=np.float64)
+    df = np.zeros_like(f)
+    dx = np.zeros_like(x)
+    df[..., 1:] = f[..., 1:] - f[..., :-1]
+    dx[..., 1:] = x[..., 1:] - x[..., :-1]
+    out = np.empty(f.shape + (N_FEATURES,), dtype=np.float64)
+    out[..., 0] = f / 10.0
+    out[..., 1] = np.arcsinh(df / 0.01)
+    out[..., 2] = np.arcsinh(dx / 0.01)
+    out[..., 3] = np.log(k)
+    return out
+
+
+def feature_stats(split: Split, chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """Per-feature mean and (population) std over all steps of all sequences, float64."""
+    n = 0
+    s1 = np.zeros(N_FEATURES)
+    s2 = np.zeros(N_FEATURES)
+    # Two passes (mean, then centred second moment) for accuracy.
+    for i in range(0, split.sequences, chunk):
+        r = raw_features(split.force_n[i:i + chunk], split.position_mm[i:i + chunk],
+                         split.lsm_n_per_mm[i:i + chunk]).reshape(-1, N_FEATURES)
+        s1 += r.sum(axis=0)
+        n += r.shape[0]
+    mean = s1 / n
+    for i in range(0, split.sequences, chunk):
+        r = raw_features(split.force_n[i:i + chunk], split.position_mm[i:i + chunk],
+                         split.lsm_n_per_mm[i:i + chunk]).reshape(-1, N_FEATURES)
+        s2 += ((r - mean) ** 2).sum(axis=0)
+    std = np.sqrt(s2 / n)
+    std = np.where(std > 1e-12, std, 1.0)
+    return mean, std
+
+
+def standardized_features(split: Split, mean: np.ndarray, std: np.ndarray,
+                          chunk: int = 256) -> np.ndarray:
+    """z = (raw - mean) / std computed in float64, returned as float32 [sequences, steps, 4]."""
+    out = np.empty((split.sequences, split.steps, N_FEATURES), dtype=np.float32)
+    for i in range(0, split.sequences, chunk):
+        r = raw_features(split.force_n[i:i + chunk], split.position_mm[i:i + chunk],
+                         split.lsm_n_per_mm[i:i + chunk])
+        out[i:i + chunk] = ((r - mean) / std).astype(np.float32)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Models
+
+
+def soft_clamp(u: torch.Tensor, lo: float, hi: float, beta: float) -> torch.Tensor:
+    """Smooth clamp of u into [lo, hi]: identity (to within ~e^-beta*d / beta) at a distance d
+    inside the bounds, saturating with softplus of sharpness beta at them."""
+    y = lo + nn.functional.softplus(beta * (u - lo)) / beta
+    return hi - nn.functional.softplus(beta * (hi - y)) / beta
+
+
+class ResidualLSTM(nn.Module):
+    """ln k = softclamp(ln k_E + R * tanh(FC(LSTM(z))), [ln 0.05, ln 8]).
+
+    The LSTM output is a bounded log-space correction of the LSM estimate k_E, so
+    k / k_E lies in [e^-R, e^R]; the result is then smoothly clamped to the stiffness range of
+    the data (0.05..8 N/mm). The FC is zero-initialised, so an untrained net returns k_E.
+    """
+
+    def __init__(self, layers: int = 2, hidden: int = 64, residual_bound: float = 4.0,
+                 clamp_beta: float = 8.0):
+        super().__init__()
+        self.layers = layers
+        self.hidden = hidden
+        self.residual_bound = residual_bound
+        self.clamp_beta = clamp_beta
+        self.lstm = nn.LSTM(N_FEATURES, hidden, num_layers=layers, batch_first=True)
+        self.fc = nn.Linear(hidden, 1)
+        nn.init.zeros_(self.fc.weight)
+        nn.init.zeros_(self.fc.bias)
+
+    def forward(self, z: torch.Tensor, lsm: torch.Tensor, state=None):
+        """z: [B, T, 4], lsm: [B, T, 1] (N/mm) -> (k [B, T, 1], (h, c))."""
+        out, state = self.lstm(z, state)
+        r = self.residual_bound * torch.tanh(self.fc(out))
+        log_k = soft_clamp(torch.log(lsm) + r, math.log(K_MIN), math.log(K_MAX), self.clamp_beta)
+        return torch.exp(log_k), state
+
+    def architecture(self) -> dict:
+        return {
+            "arch": "residual",
+            "layers": self.layers,
+            "hidden": self.hidden,
+            "residual_bound": self.residual_bound,
+            "clamp_beta": self.clamp_beta,
+            "formula": "k = exp(softclamp(ln(lsm) + residual_bound*tanh(FC(LSTM(features))), "
+                       "ln 0.05, ln 8, clamp_beta))",
+        }
+
+
+class PaperLSTM(nn.Module):
+    """The paper's network: k = sigmoid(FC(LSTM(z))) * ReLU(FC_1x1(k_E))."""
+
+    def __init__(self, layers: int = 5, hidden: int = 512):
+        super().__init__()
+        self.layers = layers
+        self.hidden = hidden
+        self.lstm = nn.LSTM(N_FEATURES, hidden, num_layers=layers, batch_first=True)
+        self.fc = nn.Linear(hidden, 1)
+        self.scale = nn.Linear(1, 1)
+        # Start near k = k_E: sigmoid(0) = 0.5 times 2 k_E.
+        nn.init.zeros_(self.fc.weight)
+        nn.init.zeros_(self.fc.bias)
+        nn.init.constant_(self.scale.weight, 2.0)
+        nn.init.zeros_(self.scale.bias)
+
+    def forward(self, z: torch.Tensor, lsm: torch.Tensor, state=None):
+        out, state = self.lstm(z, state)
+        c = torch.sigmoid(self.fc(out))
+        return c * torch.relu(self.scale(lsm)), state
+
+    def architecture(self) -> dict:
+        return {
+            "arch": "paper",
+            "layers": self.layers,
+            "hidden": self.hidden,
+            "formula": "k = sigmoid(FC(LSTM(features))) * relu(w*lsm + b)",
+        }
+
+
+def build_model(arch: str, layers: int, hidden: int, **kw) -> nn.Module:
+    if arch == "residual":
+        return ResidualLSTM(layers, hidden, **kw)
+    if arch == "paper":
+        return PaperLSTM(layers, hidden)
+    raise ValueError(f"unknown arch {arch!r}")
+
+
+def model_from_architecture(a: dict) -> nn.Module:
+    if a["arch"] == "residual":
+        return ResidualLSTM(a["layers"], a["hidden"], a["residual_bound"], a["clamp_beta"])
+    return PaperLSTM(a["layers"], a["hidden"])
+
+
+def parameter_count(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+class StepModel(nn.Module):
+    """Single-step wrapper for export: explicit recurrent state in and out."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, features, lsm_n_per_mm, h0, c0):
+        k, (hn, cn) = self.model(features, lsm_n_per_mm, (h0, c0))
+        return k, hn, cn
+
+
+# --------------------------------------------------------------------------------------------
+# Loss
+
+
+def eta_loss(k_hat: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Elementwise eta^2 + 1/eta^2 - 2 with eta = k_hat/k, computed as 4 sinh^2(ln eta) with
+    ln eta clamped to +-10 (k_hat is floored at 1e-12 so k_hat = 0 stays finite)."""
+    log_eta = torch.log(torch.clamp(k_hat, min=1e-12)) - torch.log(k)
+    log_eta = torch.clamp(log_eta, -LOG_ETA_CLAMP, LOG_ETA_CLAMP)
+    return 4.0 * torch.sinh(log_eta) ** 2
+
+
+def eta_loss_np(k_hat: np.ndarray, k: np.ndarray) -> np.ndarray:
+    log_eta = np.log(np.maximum(np.asarray(k_hat, np.float64), 1e-12)) - np.log(np.asarray(k, np.float64))
+    log_eta = np.clip(log_eta, -LOG_ETA_CLAMP, LOG_ETA_CLAMP)
+    return 4.0 * np.sinh(log_eta) ** 2
+
+
+# --------------------------------------------------------------------------------------------
+# Misc
+
+
+def sha256_file(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_json(path: str, obj) -> None:
+    """Write JSON atomically (a watcher never sees a half-written file)."""
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)

@@ -1,0 +1,297 @@
+"""Train the adaptigrip LSTM stiffness estimator on an `adaptigrip-dataset-v1` directory.
+
+    python train.py DATA_DIR --out OUT_DIR [--arch residual|paper] [--layers L] [--hidden H]
+                    [--epochs N] [--lr LR] [--batch 24] [--max-minutes M] ...
+
+Writes into OUT_DIR, updated after every epoch: history.json (per-epoch train/val loss),
+loss_curve.svg, best.pt (best-by-validation checkpoint). At the end (unless --no-export) the best
+checkpoint is exported: lstm.onnx, lstm.json (metadata), fixture.json (Rust parity fixture).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+import common
+from common import eta_loss, eta_loss_np
+
+ARCH_DEFAULTS = {
+    # arch: (layers, hidden, lr)
+    "residual": (2, 64, 3e-3),
+    "paper": (5, 512, 1e-4),
+}
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("data_dir")
+    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--arch", choices=sorted(ARCH_DEFAULTS), default="residual")
+    ap.add_argument("--layers", type=int, help="LSTM layers (residual 2, paper 5)")
+    ap.add_argument("--hidden", type=int, help="LSTM hidden size (residual 64, paper 512)")
+    ap.add_argument("--residual-bound", type=float, default=4.0,
+                    help="residual: |ln k - ln k_E| <= this before the clamp (default 4)")
+    ap.add_argument("--epochs", type=int, default=300)
+    ap.add_argument("--lr", type=float, help="Adam learning rate (residual 3e-3, paper 1e-4)")
+    ap.add_argument("--lr-final", type=float, default=0.05,
+                    help="cosine decay of the lr to this fraction of --lr at the last epoch; "
+                         "1 = constant (default 0.05)")
+    ap.add_argument("--batch", type=int, default=24)
+    ap.add_argument("--chunk", type=int, default=0,
+                    help="truncated BPTT: steps per optimizer step, state carried across chunks "
+                         "of a sequence (0 = whole sequence, the default)")
+    ap.add_argument("--clip", type=float, default=1.0, help="gradient norm clip (default 1)")
+    ap.add_argument("--max-minutes", type=float, default=None,
+                    help="stop training after this wall time (checked after every batch)")
+    ap.add_argument("--train-limit", type=int, default=None, help="use the first N train sequences")
+    ap.add_argument("--val-limit", type=int, default=None, help="use the first N val sequences")
+    ap.add_argument("--val-batch", type=int, default=128)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--no-export", action="store_true")
+    ap.add_argument("--fixture-sequences", type=int, default=3)
+    ap.add_argument("--fixture-steps", type=int, default=300)
+    ap.add_argument("--quiet", action="store_true", help="no per-batch progress")
+    a = ap.parse_args(argv)
+    layers, hidden, lr = ARCH_DEFAULTS[a.arch]
+    a.layers = a.layers or layers
+    a.hidden = a.hidden or hidden
+    a.lr = a.lr or lr
+    return a
+
+
+def log(msg):
+    print(msg, flush=True)
+
+
+@torch.no_grad()
+def evaluate(model, z, lsm, k, batch):
+    """Per-sequence mean loss over the steps, float64 [sequences]."""
+    model.eval()
+    per_seq = []
+    for i in range(0, z.shape[0], batch):
+        k_hat, _ = model(z[i:i + batch], lsm[i:i + batch])
+        per_seq.append(eta_loss(k_hat, k[i:i + batch]).double().mean(dim=(1, 2)))
+    model.train()
+    return torch.cat(per_seq).numpy()
+
+
+def plot_history(history, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [h["epoch"] for h in history["epochs"]]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(ep, [h["train_loss"] for h in history["epochs"]], label="train", marker=".")
+    ax.plot(ep, [h["val_loss"] for h in history["epochs"]], label="validation", marker=".")
+    lsm = history.get("lsm_val_mean_loss")
+    if lsm is not None and math.isfinite(lsm) and lsm > 0:
+        ax.axhline(lsm, color="gray", ls="--", lw=1, label=f"LSM input (val) {lsm:.3g}")
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel(r"mean loss  $\eta^2 + \eta^{-2} - 2$")
+    a = history["args"]
+    ax.set_title(f"{a['arch']} {a['layers']}x{a['hidden']}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    tmp = path + ".tmp.svg"
+    fig.savefig(tmp, format="svg")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    rng = np.random.default_rng(a.seed)
+    os.makedirs(a.out, exist_ok=True)
+    t_start = time.monotonic()
+
+    manifest = common.load_manifest(a.data_dir)
+    train = common.load_split(a.data_dir, "train", manifest).head(a.train_limit)
+    val = common.load_split(a.data_dir, "val", manifest).head(a.val_limit)
+    if train.sequences == 0 or val.sequences == 0:
+        sys.exit("train.py: empty train or val split")
+    mean, std = common.feature_stats(train)
+    log(f"data: {a.data_dir}: train {train.sequences} x {train.steps}, val {val.sequences} x {val.steps}")
+    log(f"feature mean {np.array2string(mean, precision=4)} std {np.array2string(std, precision=4)}")
+
+    def tensors(split):
+        z = torch.from_numpy(common.standardized_features(split, mean, std))
+        lsm = torch.from_numpy(np.array(split.lsm_n_per_mm, dtype=np.float32)).unsqueeze(-1)
+        k = torch.from_numpy(np.array(split.stiffness_n_per_mm, dtype=np.float32)).unsqueeze(-1)
+        return z, lsm, k
+
+    tz, tl, tk = tensors(train)
+    vz, vl, vk = tensors(val)
+    lsm_val = eta_loss_np(val.lsm_n_per_mm, val.stiffness_n_per_mm).mean(axis=1)
+    lsm_train = eta_loss_np(train.lsm_n_per_mm, train.stiffness_n_per_mm).mean()
+    log(f"LSM input: val mean loss {lsm_val.mean():.4g} var {lsm_val.var():.4g}; train mean {lsm_train:.4g}")
+
+    kw = {"residual_bound": a.residual_bound} if a.arch == "residual" else {}
+    model = common.build_model(a.arch, a.layers, a.hidden, **kw)
+    n_params = common.parameter_count(model)
+    log(f"model: {a.arch} {a.layers}x{a.hidden}, {n_params} parameters")
+    opt = torch.optim.Adam(model.parameters(), lr=a.lr)
+
+    def lr_at(epoch):  # epoch 0-based; cosine from lr to lr*lr_final over a.epochs
+        if a.epochs <= 1:
+            return a.lr
+        frac = epoch / (a.epochs - 1)
+        return a.lr * (a.lr_final + (1 - a.lr_final) * 0.5 * (1 + math.cos(math.pi * frac)))
+
+    history = {
+        "args": vars(a),
+        "parameters": n_params,
+        "train_sequences": train.sequences,
+        "val_sequences": val.sequences,
+        "lsm_val_mean_loss": float(lsm_val.mean()),
+        "lsm_val_var_loss": float(lsm_val.var()),
+        "lsm_train_mean_loss": float(lsm_train),
+        "epochs": [],
+    }
+    hist_path = os.path.join(a.out, "history.json")
+    curve_path = os.path.join(a.out, "loss_curve.svg")
+    ckpt_path = os.path.join(a.out, "best.pt")
+    best = (math.inf, None)
+    deadline = t_start + a.max_minutes * 60 if a.max_minutes else None
+    stopped_early = False
+    steps = train.steps
+    chunk = a.chunk if 0 < a.chunk < steps else steps
+    batch_times = []
+
+    for epoch in range(a.epochs):
+        for g in opt.param_groups:
+            g["lr"] = lr_at(epoch)
+        t_ep = time.monotonic()
+        perm = rng.permutation(train.sequences)
+        total, count, nonfinite = 0.0, 0, 0
+        n_batches = (len(perm) + a.batch - 1) // a.batch
+        for bi in range(n_batches):
+            tb = time.monotonic()
+            idx = torch.from_numpy(np.sort(perm[bi * a.batch:(bi + 1) * a.batch]))
+            z, lsm, k = tz[idx], tl[idx], tk[idx]
+            state = None
+            for c0 in range(0, steps, chunk):
+                c1 = min(steps, c0 + chunk)
+                k_hat, state = model(z[:, c0:c1], lsm[:, c0:c1], state)
+                loss = eta_loss(k_hat, k[:, c0:c1]).mean()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                state = tuple(s.detach() for s in state)
+                if not torch.isfinite(loss):
+                    nonfinite += 1
+                    continue
+                torch.nn.utils.clip_grad_norm_(model.parameters(), a.clip)
+                opt.step()
+                w = len(idx) * (c1 - c0)
+                total += loss.item() * w
+                count += w
+            batch_times.append(time.monotonic() - tb)
+            if not a.quiet and (bi % 20 == 0 or bi == n_batches - 1):
+                log(f"  epoch {epoch + 1} batch {bi + 1}/{n_batches} loss {loss.item():.4g} "
+                    f"({batch_times[-1]:.2f} s/batch)")
+            if deadline and time.monotonic() > deadline:
+                stopped_early = True
+                break
+        train_loss = total / max(count, 1)
+        t_val = time.monotonic()
+        per_seq = evaluate(model, vz, vl, vk, a.val_batch)
+        val_mean, val_var = float(per_seq.mean()), float(per_seq.var())
+        rec = {
+            "epoch": epoch + 1,
+            "train_loss": train_loss,
+            "val_loss": val_mean,
+            "val_var": val_var,
+            "lr": lr_at(epoch),
+            "epoch_s": t_val - t_ep,
+            "val_s": time.monotonic() - t_val,
+            "wall_s": time.monotonic() - t_start,
+            "batches": bi + 1,
+            "nonfinite_batches": nonfinite,
+        }
+        if stopped_early:
+            rec["partial"] = True
+        history["epochs"].append(rec)
+        improved = math.isfinite(val_mean) and val_mean < best[0]
+        if improved:
+            best = (val_mean, epoch + 1)
+            torch.save({
+                "state_dict": model.state_dict(),
+                "architecture": model.architecture(),
+                "feature_mean": mean.tolist(),
+                "feature_std": std.tolist(),
+                "manifest": manifest,
+                "data_dir": os.path.abspath(a.data_dir),
+                "parameters": n_params,
+                "epoch": epoch + 1,
+                "validation": {
+                    "mean_loss": val_mean,
+                    "var_loss": val_var,
+                    "sequences": int(val.sequences),
+                    "lsm_mean_loss": float(lsm_val.mean()),
+                    "lsm_var_loss": float(lsm_val.var()),
+                },
+            }, ckpt_path + ".tmp")
+            os.replace(ckpt_path + ".tmp", ckpt_path)
+        history["best_epoch"] = best[1]
+        history["best_val_loss"] = best[0]
+        common.write_json(hist_path, history)
+        plot_history(history, curve_path)
+        log(f"epoch {epoch + 1}/{a.epochs}: train {train_loss:.4g} val {val_mean:.4g} "
+            f"(var {val_var:.4g}) lr {lr_at(epoch):.3g} {rec['epoch_s']:.1f}+{rec['val_s']:.1f} s"
+            f"{' *' if improved else ''}")
+        if stopped_early:
+            log(f"stopping: --max-minutes {a.max_minutes} reached")
+            break
+
+    wall = time.monotonic() - t_start
+    if best[1] is None:
+        sys.exit("train.py: no finite validation loss; nothing saved")
+    ckpt = torch.load(ckpt_path, weights_only=False)
+    ckpt["training"] = {
+        "epochs_run": len(history["epochs"]),
+        "epochs_requested": a.epochs,
+        "stopped_by_max_minutes": stopped_early,
+        "lr": a.lr,
+        "lr_final_fraction": a.lr_final,
+        "lr_schedule": "cosine per epoch",
+        "batch": a.batch,
+        "chunk": chunk,
+        "grad_clip": a.clip,
+        "optimizer": "Adam",
+        "wall_time_s": wall,
+        "seed": a.seed,
+        "best_epoch": best[1],
+        "train_sequences": int(train.sequences),
+        "mean_batch_s": float(np.mean(batch_times)) if batch_times else None,
+        "threads": a.threads,
+        "torch": torch.__version__,
+    }
+    torch.save(ckpt, ckpt_path)
+    history["wall_time_s"] = wall
+    history["mean_batch_s"] = ckpt["training"]["mean_batch_s"]
+    common.write_json(hist_path, history)
+    log(f"best epoch {best[1]}: val mean loss {best[0]:.4g}; wall {wall:.1f} s; "
+        f"mean {ckpt['training']['mean_batch_s']:.3f} s per batch of {a.batch}")
+
+    if not a.no_export:
+        import export
+        onnx_path = os.path.join(a.out, "lstm.onnx")
+        export.export_checkpoint(ckpt_path, onnx_path, data_dir=a.data_dir)
+        export.write_fixture(ckpt_path, onnx_path, os.path.join(a.out, "fixture.json"),
+                             a.data_dir, a.fixture_sequences, a.fixture_steps)
+
+
+if __name__ == "__main__":
+    main()
