@@ -48,9 +48,11 @@ examples: onnxruntime
 	$(CARGO) run --quiet --example compose
 	$(CARGO) run --quiet --example custom_estimator --features testing
 
-## Criterion benchmarks (closed-loop steps per second).
-criterion:
+## Criterion benchmarks: closed-loop steps per second; estimator update and control-step
+## latency (median, then p99 of single calls).
+criterion: onnxruntime
 	$(CARGO) bench --bench closed_loop
+	$(CARGO) bench --bench estimators
 
 ## Train the shipped LSTM on the paper's protocol (8000 + 2000 sequences, seed 1) and copy it
 ## into models/. TRAIN_ARGS go to train.py (e.g. TRAIN_ARGS="--epochs 40 --max-minutes 85").

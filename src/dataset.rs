@@ -166,7 +166,7 @@ pub fn make_split(
         .collect()
 }
 
-fn stack(sequences: &[Sequence], field: fn(&Sequence) -> &Vec<f32>) -> anyhow::Result<Array2<f32>> {
+fn stack(sequences: &[Sequence], field: Field) -> anyhow::Result<Array2<f32>> {
     let steps = sequences.first().map(|s| field(s).len()).unwrap_or(0);
     let mut flat = Vec::with_capacity(sequences.len() * steps);
     for s in sequences {
@@ -176,8 +176,11 @@ fn stack(sequences: &[Sequence], field: fn(&Sequence) -> &Vec<f32>) -> anyhow::R
     Ok(Array2::from_shape_vec((sequences.len(), steps), flat)?)
 }
 
+/// Picks one array of a sequence.
+type Field = fn(&Sequence) -> &Vec<f32>;
+
 /// The four arrays of a split, by file stem.
-const FIELDS: [(&str, fn(&Sequence) -> &Vec<f32>); 4] = [
+const FIELDS: [(&str, Field); 4] = [
     ("force_n", |s| &s.force_n),
     ("position_mm", |s| &s.position_mm),
     ("lsm_n_per_mm", |s| &s.lsm_n_per_mm),

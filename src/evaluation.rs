@@ -35,17 +35,14 @@ where
 {
     sequences
         .par_iter()
-        .map_init(
-            || make(),
-            |estimator, sequence| {
-                let estimator = estimator.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
-                estimator.reset();
-                Ok(sequence
-                    .samples(period_s)
-                    .map(|s| estimator.update(&s))
-                    .collect())
-            },
-        )
+        .map_init(&make, |estimator, sequence| {
+            let estimator = estimator.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
+            estimator.reset();
+            Ok(sequence
+                .samples(period_s)
+                .map(|s| estimator.update(&s))
+                .collect())
+        })
         .collect()
 }
 

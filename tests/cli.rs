@@ -26,7 +26,7 @@ fn stability_json_gives_the_interval_and_minimum_norm() {
     let interval = v["interval"].as_array().unwrap();
     assert!((interval[0].as_f64().unwrap() - 0.6339746).abs() < 1e-7);
     assert!((interval[1].as_f64().unwrap() - 2.3660254).abs() < 1e-7);
-    assert!((v["min_norm"].as_f64().unwrap() - 0.7071).abs() < 1e-4);
+    assert!((v["min_norm"].as_f64().unwrap() - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12);
 }
 
 #[test]

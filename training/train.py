@@ -170,6 +170,27 @@ def main(argv=None):
     chunk = a.chunk if 0 < a.chunk < steps else steps
     batch_times = []
 
+    def training_info(epochs_run, best_epoch):
+        return {
+            "epochs_run": epochs_run,
+            "epochs_requested": a.epochs,
+            "stopped_by_max_minutes": stopped_early,
+            "lr": a.lr,
+            "lr_final_fraction": a.lr_final,
+            "lr_schedule": "cosine per epoch",
+            "batch": a.batch,
+            "chunk": chunk,
+            "grad_clip": a.clip,
+            "optimizer": "Adam",
+            "wall_time_s": time.monotonic() - t_start,
+            "seed": a.seed,
+            "best_epoch": best_epoch,
+            "train_sequences": int(train.sequences),
+            "mean_batch_s": float(np.mean(batch_times)) if batch_times else None,
+            "threads": a.threads,
+            "torch": torch.__version__,
+        }
+
     for epoch in range(a.epochs):
         for g in opt.param_groups:
             g["lr"] = lr_at(epoch)
@@ -235,6 +256,7 @@ def main(argv=None):
                 "data_dir": os.path.abspath(a.data_dir),
                 "parameters": n_params,
                 "epoch": epoch + 1,
+                "training": training_info(epoch + 1, epoch + 1),
                 "validation": {
                     "mean_loss": val_mean,
                     "var_loss": val_var,
@@ -259,25 +281,7 @@ def main(argv=None):
     if best[1] is None:
         sys.exit("train.py: no finite validation loss; nothing saved")
     ckpt = torch.load(ckpt_path, weights_only=False)
-    ckpt["training"] = {
-        "epochs_run": len(history["epochs"]),
-        "epochs_requested": a.epochs,
-        "stopped_by_max_minutes": stopped_early,
-        "lr": a.lr,
-        "lr_final_fraction": a.lr_final,
-        "lr_schedule": "cosine per epoch",
-        "batch": a.batch,
-        "chunk": chunk,
-        "grad_clip": a.clip,
-        "optimizer": "Adam",
-        "wall_time_s": wall,
-        "seed": a.seed,
-        "best_epoch": best[1],
-        "train_sequences": int(train.sequences),
-        "mean_batch_s": float(np.mean(batch_times)) if batch_times else None,
-        "threads": a.threads,
-        "torch": torch.__version__,
-    }
+    ckpt["training"] = training_info(len(history["epochs"]), best[1])
     torch.save(ckpt, ckpt_path)
     history["wall_time_s"] = wall
     history["mean_batch_s"] = ckpt["training"]["mean_batch_s"]

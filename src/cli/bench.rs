@@ -11,7 +11,7 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 /// The combinations `bench` compares when `--combos` is not given.
-pub const DEFAULT_COMBOS: &str = "lsm+pi,oracle:1+pi,fixed:5+pi,fixed:0.8+pi";
+pub const DEFAULT_COMBOS: &str = "lstm+pi,lsm+pi,kalman+pi,oracle:1+pi,fixed:5+pi,fixed:0.8+pi";
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -14,6 +14,8 @@ const MIN_RELATIVE_COMPLIANCE_STD: f64 = 1e-6;
 const MIN_DRIFT_VARIANCE: f64 = 1e-24;
 /// Floor on the measurement variance R, in mm².
 const MIN_MEASUREMENT_VARIANCE: f64 = 1e-24;
+/// |d̂| is clamped to this many prior standard deviations of d.
+const MAX_DRIFT_SIGMAS: f64 = 100.0;
 /// Largest correlation between c and d that P may carry (keeps P positive definite).
 const MAX_CORRELATION: f64 = 0.999;
 
@@ -34,7 +36,12 @@ pub struct KalmanSettings {
     /// Standard deviation of the random-walk step of c per period, relative to ĉ: how fast
     /// the filter lets k change (0.005: about 5 % per √s at 100 Hz).
     pub compliance_process_noise_per_period: f64,
-    /// Prior standard deviation of the drift d, in mm per period.
+    /// Standard deviation of the random-walk step of c per newton of smoothed force change,
+    /// relative to ĉ: how fast the filter lets k vary with F on a nonlinear object.
+    pub compliance_process_noise_per_n: f64,
+    /// Prior standard deviation of the drift d, in mm per period (small on purpose: at a
+    /// constant loading rate c ΔF and d cannot be told apart, and force noise pushes a loose
+    /// d along that ridge; d̂ is also clamped to ±100 times this).
     pub initial_drift_uncertainty_mm_per_period: f64,
     /// Standard deviation of the random-walk step of d per period, in mm per period.
     pub drift_process_noise_mm_per_period: f64,
@@ -54,10 +61,10 @@ pub struct KalmanSettings {
     /// differencing (1: raw samples); it cuts the force noise in ΔF, which biases c low.
     pub smoothing: f64,
     /// Threshold on the normalized innovation squared ν²/S above which a measurement is
-    /// rejected (16: a 4σ gate), also used for the raw-spike check.
+    /// rejected (16: a 4σ gate); also the threshold of the raw-spike check.
     pub innovation_gate: f64,
-    /// After this many consecutive gated periods the filter blames its covariance, not the
-    /// data, and widens P to cover the whole clamp range (keeping its estimate).
+    /// After this many rejected periods in a row the filter blames itself, not the data: it
+    /// lets implausible increments through, or widens P and takes the gated measurement.
     pub max_rejected_periods: u32,
 }
 
@@ -67,7 +74,8 @@ impl Default for KalmanSettings {
             initial_stiffness_n_per_mm: 1.0,
             initial_relative_uncertainty: 10.0,
             compliance_process_noise_per_period: 0.005,
-            initial_drift_uncertainty_mm_per_period: 0.001,
+            compliance_process_noise_per_n: 1.0,
+            initial_drift_uncertainty_mm_per_period: 0.0002,
             drift_process_noise_mm_per_period: 1e-6,
             position_noise_mm: 0.001,
             force_noise_n: 0.02,
@@ -76,7 +84,7 @@ impl Default for KalmanSettings {
             min_force_change_n: 0.01,
             smoothing: 0.1,
             innovation_gate: 16.0,
-            max_rejected_periods: 50,
+            max_rejected_periods: 20,
         }
     }
 }
@@ -120,6 +128,10 @@ impl KalmanSettings {
             (
                 "compliance_process_noise_per_period",
                 self.compliance_process_noise_per_period,
+            ),
+            (
+                "compliance_process_noise_per_n",
+                self.compliance_process_noise_per_n,
             ),
             (
                 "initial_drift_uncertainty_mm_per_period",
@@ -175,32 +187,40 @@ impl KalmanSettings {
 
 /// A linear Kalman filter on the compliance c = 1/k (mm/N) and the drift d (mm per period)
 /// of the paper's model x = ∫ dF / k + C(t), written out on nalgebra's static 2×2 types
-/// (allocation-free, `no_std`).
+/// (allocation-free, `no_std`). State x̂ = [ĉ, d̂]ᵀ, covariance P.
 ///
-/// **Measurement.** F and x are smoothed alike, F̃ ← F̃ + α (F - F̃) (α = `smoothing`; a
-/// linear filter applied to both sides keeps Δx = c ΔF + d), and each period's increments
-/// z = Δx̃, H = [ΔF̃, 1] give z = H [c, d]ᵀ + v with
+/// **Measurement.** F and x are smoothed alike, F̃ ← F̃ + α (F - F̃), x̃ ← x̃ + α (x - x̃)
+/// (α = `smoothing`; one linear filter on both sides keeps Δx = c ΔF + d), and each period's
+/// increments give z = Δx̃ = H [c, d]ᵀ + v, H = [ΔF̃, 1], with
 /// R = α²/(2 - α) · (σ_x² + ĉ² · 2σ_F²): σ_x the position-increment noise, 2σ_F² the
-/// variance of a raw force difference propagated through ĉ, and α²/(2 - α) the variance
-/// ratio of smoothed to raw increments of white noise (1 for α = 1).
+/// variance of a raw force difference, propagated through ĉ, and α²/(2 - α) the variance
+/// ratio of smoothed to raw increments of white noise (1 for α = 1). The smoothing matters:
+/// noise in ΔF (the regressor) biases ĉ low, by 2σ_F²/ΔF² on raw increments (a factor 2 at
+/// the benchmark's 2.5 N/s ramp), by 1 % after smoothing with α = 0.1.
 ///
-/// **Prediction.** A random walk: [c, d] unchanged, P ← P + Q, Q = diag((q_c ĉ)², q_d²) (the
-/// compliance noise is relative to ĉ, so k is tracked in relative terms at any stiffness).
+/// **Prediction.** A random walk: x̂ unchanged, P ← P + Q,
+/// Q = diag(ĉ² (q_t² + (q_F ΔF̃)²), q_d²) with q_t = `compliance_process_noise_per_period`,
+/// q_F = `compliance_process_noise_per_n`, q_d = `drift_process_noise_mm_per_period`: the
+/// compliance noise is relative to ĉ (k is tracked in relative terms at any stiffness) and
+/// grows with the force change (the stiffness of a nonlinear object changes with F).
 ///
-/// **Update**, only when |ΔF̃| ≥ `min_force_change_n` (below it the period only predicts:
-/// the c-row carries no information, and an update of d alone would learn the finger's
-/// motion out of contact as drift): ν = z - H x̂, S = H P Hᵀ + R, K = P Hᵀ / S,
-/// x̂ ← x̂ + K ν, P ← (I - K H) P (I - K H)ᵀ + K R Kᵀ (Joseph form), then P is symmetrized,
-/// its variances floored and its correlation kept below 1, and ĉ clamped to
-/// [1/k_max, 1/k_min]. k̂ = 1/ĉ.
+/// **Update**, only when |ΔF̃| ≥ `min_force_change_n`; below it the period only predicts
+/// (the c-row carries no information, and updating d alone would learn the finger's motion
+/// out of contact as drift): ν = z - H x̂, S = H P Hᵀ + R, K = P Hᵀ / S, x̂ ← x̂ + K ν,
+/// P ← (I - K H) P (I - K H)ᵀ + K R Kᵀ (Joseph form). Then P is symmetrized, its variances
+/// floored (and capped at the widened values below) and the c–d correlation kept under 1, ĉ
+/// is clamped to [1/k_max, 1/k_min] and d̂ to ±100 prior σ of d. Output k̂ = 1/ĉ.
 ///
 /// **Robustness.** A sample with a non-finite F or x is ignored (state untouched). A raw
-/// increment that no compliance in [1/(2 k_max), 2/k_min] explains within the gate (a spike)
-/// is rejected before it reaches the smoother, which then restarts at the next plausible
-/// sample. A measurement with ν²/S > `innovation_gate` is rejected; after
-/// `max_rejected_periods` rejections in a row P is widened to cover the clamp range. If the
-/// state ever becomes non-finite the filter returns to its prior. The sample's time is not
-/// used: the filter assumes one sample per control period.
+/// increment that no compliance in [1/(2 k_max), 2/k_min] explains within the gate (a
+/// spike, or the jump back from one) is kept out of the smoother, which restarts at the next
+/// plausible sample. A measurement with ν²/S > `innovation_gate` is rejected. Either kind of
+/// rejection, `max_rejected_periods` times in a row, makes the filter blame itself rather
+/// than the data: implausible increments are let through (an object stiffer than the clamp
+/// range; the clamp then holds k̂ at k_max), and for gated innovations P is widened (σ_c to
+/// half the clamp range, d to its prior) and the measurement taken. If the state ever
+/// becomes non-finite the filter returns to its prior. The sample's time is not used: the
+/// filter assumes one sample per control period.
 ///
 /// ```
 /// use adaptigrip_core::{Sample, StiffnessEstimator};
@@ -225,6 +245,7 @@ pub struct Kalman {
     /// The smoothed (F̃ in N, x̃ in mm); `None` restarts the smoother at the next sample.
     smoothed: Option<(f64, f64)>,
     rejected_periods: u32,
+    implausible_periods: u32,
 }
 
 impl Kalman {
@@ -238,6 +259,7 @@ impl Kalman {
             last_raw: None,
             smoothed: None,
             rejected_periods: 0,
+            implausible_periods: 0,
         })
     }
 
@@ -305,6 +327,7 @@ impl Kalman {
         self.covariance = Self::prior_covariance(&self.settings);
         self.smoothed = None;
         self.rejected_periods = 0;
+        self.implausible_periods = 0;
     }
 
     /// Whether some compliance in the widened clamp range explains a raw increment within
@@ -343,9 +366,14 @@ impl Kalman {
         let s = &self.settings;
         let c = self.state[0].clamp(s.min_compliance(), s.max_compliance());
         self.state[0] = c;
+        let max_drift = MAX_DRIFT_SIGMAS * s.initial_drift_uncertainty_mm_per_period;
+        self.state[1] = self.state[1].clamp(-max_drift, max_drift);
         let c_floor = MIN_RELATIVE_COMPLIANCE_STD * c;
-        let p_cc =
-            self.covariance[(0, 0)].clamp(c_floor * c_floor, self.wide_compliance_variance());
+        let p_cc_floor = c_floor * c_floor;
+        // max/min rather than clamp: with extreme settings the cap may fall below the floor.
+        let p_cc = self.covariance[(0, 0)]
+            .min(self.wide_compliance_variance())
+            .max(p_cc_floor);
         let d_cap = Self::prior_covariance(s)[(1, 1)];
         let p_dd = self.covariance[(1, 1)].clamp(MIN_DRIFT_VARIANCE, d_cap);
         let bound = MAX_CORRELATION * libm::sqrt(p_cc * p_dd);
@@ -360,37 +388,43 @@ impl Kalman {
             .all(|v| v.is_finite())
     }
 
-    /// Counts a gated period; too many in a row widen P.
-    fn reject(&mut self) {
-        self.rejected_periods += 1;
-        if self.rejected_periods >= self.settings.max_rejected_periods {
-            self.covariance[(0, 0)] = self.wide_compliance_variance();
-            self.covariance[(1, 1)] = Self::prior_covariance(&self.settings)[(1, 1)];
-            self.covariance[(0, 1)] = 0.0;
-            self.covariance[(1, 0)] = 0.0;
-            self.rejected_periods = 0;
-        }
+    /// Widens P after too many gated periods in a row: c to cover the clamp range, d to its
+    /// prior, no correlation.
+    fn widen(&mut self) {
+        let p_dd = Self::prior_covariance(&self.settings)[(1, 1)];
+        self.covariance = Matrix2::new(self.wide_compliance_variance(), 0.0, 0.0, p_dd);
     }
 
     /// Prediction and (gated) measurement update for smoothed increments.
     fn filter(&mut self, force_change_n: f64, position_change_mm: f64) {
         let s = self.settings;
         let c = self.state[0];
-        let q_c = s.compliance_process_noise_per_period * c;
+        let q_t = s.compliance_process_noise_per_period;
+        let q_f = s.compliance_process_noise_per_n * force_change_n;
         let q_d = s.drift_process_noise_mm_per_period;
-        self.covariance += Matrix2::new(q_c * q_c, 0.0, 0.0, q_d * q_d);
-        if !(libm::fabs(force_change_n) >= s.min_force_change_n) {
+        self.covariance += Matrix2::new((q_t * q_t + q_f * q_f) * c * c, 0.0, 0.0, q_d * q_d);
+        if libm::fabs(force_change_n) < s.min_force_change_n {
             return;
         }
         let h = RowVector2::new(force_change_n, 1.0);
         let r = self.measurement_variance(c);
         let innovation = position_change_mm - (h * self.state)[0];
-        let ph = self.covariance * h.transpose();
-        let innovation_variance = (h * ph)[0] + r;
+        let mut ph = self.covariance * h.transpose();
+        let mut innovation_variance = (h * ph)[0] + r;
         let nis = innovation * innovation / innovation_variance;
         if !(innovation_variance > 0.0 && nis <= s.innovation_gate) {
-            self.reject();
-            return;
+            self.rejected_periods += 1;
+            if self.rejected_periods < s.max_rejected_periods {
+                return;
+            }
+            // So many in a row that P, not the data, is to blame: widen it and take this
+            // measurement after all (the clamps bound what it can do).
+            self.widen();
+            ph = self.covariance * h.transpose();
+            innovation_variance = (h * ph)[0] + r;
+            if !(innovation_variance > 0.0 && innovation_variance.is_finite()) {
+                return;
+            }
         }
         self.rejected_periods = 0;
         let gain = ph / innovation_variance;
@@ -408,8 +442,13 @@ impl StiffnessEstimator for Kalman {
         }
         let previous = self.last_raw.replace((force_n, position_mm));
         if let Some((last_force_n, last_position_mm)) = previous {
-            if !self.plausible(force_n - last_force_n, position_mm - last_position_mm) {
-                // A spike, or the jump back from one: keep it out of the smoother.
+            if self.plausible(force_n - last_force_n, position_mm - last_position_mm) {
+                self.implausible_periods = 0;
+            } else if self.implausible_periods < self.settings.max_rejected_periods {
+                // A spike, or the jump back from one: keep it out of the smoother. (Once
+                // the streak is this long it is an object stiffer than the clamp range, or
+                // garbage for good: let it through to the gate and the clamp.)
+                self.implausible_periods += 1;
                 self.smoothed = None;
                 return self.estimate_n_per_mm();
             }

@@ -1,0 +1,158 @@
+//! The shipped LSTM model: parity with PyTorch, metadata checks at load, robustness, and the
+//! LSTM combinations in the loop.
+
+use adaptigrip::combo::default_model_path;
+use adaptigrip::core::{Sample, StiffnessEstimator};
+use adaptigrip::estimators::{LstmError, LstmEstimator};
+use adaptigrip::model_check::check_parity;
+use proptest::prelude::*;
+use std::path::{Path, PathBuf};
+
+fn model() -> PathBuf {
+    default_model_path()
+}
+
+#[test]
+fn rust_reproduces_pytorch_on_the_committed_fixture() {
+    let fixture = model().with_file_name("fixture.json");
+    let report = check_parity(&model(), &fixture).unwrap();
+    assert!(report.sequences >= 3 && report.steps >= 900, "{report:?}");
+    assert!(report.max_relative_error <= 1e-4, "{report:?}");
+    assert!(
+        report.max_lsm_relative_error <= 1e-6,
+        "the Rust LSM is not the one the data was made with: {report:?}"
+    );
+}
+
+#[test]
+fn shipped_model_and_metadata_agree_and_are_small() {
+    let e = LstmEstimator::load(&model()).unwrap();
+    let m = e.metadata();
+    assert!(m.parameters <= 100_000, "{} parameters", m.parameters);
+    assert!(
+        std::fs::metadata(model()).unwrap().len() < 4 << 20,
+        "model file over 4 MB"
+    );
+    assert_eq!(m.dataset["format"], "adaptigrip-dataset-v1");
+}
+
+/// Copies the model and a modified metadata into a temp dir and loads it.
+fn load_with_metadata_edit(
+    edit: impl Fn(&mut serde_json::Value),
+) -> Result<LstmEstimator, LstmError> {
+    let dir = tempfile::tempdir().unwrap();
+    let onnx = dir.path().join("m.onnx");
+    std::fs::copy(model(), &onnx).unwrap();
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model().with_extension("json")).unwrap())
+            .unwrap();
+    edit(&mut meta);
+    std::fs::write(onnx.with_extension("json"), meta.to_string()).unwrap();
+    LstmEstimator::load(&onnx)
+}
+
+fn refused(result: Result<LstmEstimator, LstmError>, needle: &str) {
+    match result {
+        Ok(_) => panic!("loaded a model that should be refused ({needle})"),
+        Err(e) => assert!(
+            e.to_string().contains(needle),
+            "error {e} does not mention {needle}"
+        ),
+    }
+}
+
+#[test]
+fn mismatched_metadata_is_refused_at_load() {
+    refused(
+        load_with_metadata_edit(|m| m["format"] = "other".into()),
+        "format",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["feature_version"] = "v0".into()),
+        "feature_version",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["features"][1] = "dforce".into()),
+        "features",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["feature_std"][2] = 0.0.into()),
+        "feature_std",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["feature_mean"] = serde_json::json!([0.0])),
+        "feature_mean",
+    );
+    refused(
+        load_with_metadata_edit(|m| {
+            let h = m["architecture"]["hidden"].as_u64().unwrap();
+            m["architecture"]["hidden"] = (h + 1).into();
+        }),
+        "shape",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["dataset"]["lsm"]["window"] = 1.into()),
+        "window",
+    );
+    refused(
+        load_with_metadata_edit(|m| {
+            m.as_object_mut().unwrap().remove("architecture");
+        }),
+        "architecture",
+    );
+}
+
+#[test]
+fn a_file_that_is_not_a_model_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let onnx = dir.path().join("m.onnx");
+    std::fs::write(&onnx, b"not an onnx graph").unwrap();
+    std::fs::copy(model().with_extension("json"), onnx.with_extension("json")).unwrap();
+    refused(LstmEstimator::load(&onnx), "not a loadable ONNX model");
+    refused(
+        LstmEstimator::load(Path::new("/nonexistent/m.onnx")),
+        "cannot read",
+    );
+}
+
+fn reading() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        6 => -1.0..12.0f64,
+        1 => prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY), Just(1e12), Just(-1e12)],
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    #[test]
+    fn lstm_estimate_is_always_finite_and_within_bounds(
+        readings in proptest::collection::vec((reading(), reading()), 1..200),
+    ) {
+        let mut e = LstmEstimator::load(&model()).unwrap();
+        let [lo, hi] = e.metadata().stiffness_bounds_n_per_mm;
+        for (i, (f, x)) in readings.iter().enumerate() {
+            let k = e.update(&Sample::new(i as f64 * 0.01, *f, *x));
+            prop_assert!(k.is_finite() && k >= lo && k <= hi, "k = {k}");
+        }
+    }
+}
+
+#[test]
+fn reset_restores_the_initial_state() {
+    let mut e = LstmEstimator::load(&model()).unwrap();
+    let run = |e: &mut LstmEstimator| -> Vec<f64> {
+        (0..100)
+            .map(|i| {
+                e.update(&Sample::new(
+                    i as f64 * 0.01,
+                    0.1 + 0.02 * i as f64,
+                    0.01 * i as f64,
+                ))
+            })
+            .collect()
+    };
+    let first = run(&mut e);
+    e.reset();
+    assert_eq!(first, run(&mut e));
+}
