@@ -153,3 +153,90 @@ fn bad_inputs_fail_with_messages_that_say_where() {
         adaptigrip(&["simulate", "--object", "linear_1", "--combo", "fixed:-1+pi"]);
     assert!(!ok && stderr.contains("fixed"), "{stderr}");
 }
+
+#[test]
+fn gen_data_is_the_same_bytes_for_the_same_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    let c = dir.path().join("c");
+    for (out, seed) in [(&a, "5"), (&b, "5"), (&c, "6")] {
+        let (ok, _, stderr) = adaptigrip(&[
+            "gen-data",
+            "--train",
+            "6",
+            "--val",
+            "3",
+            "--seed",
+            seed,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(ok, "{stderr}");
+    }
+    for file in [
+        "train_force_n.npy",
+        "train_position_mm.npy",
+        "train_lsm_n_per_mm.npy",
+        "val_stiffness_n_per_mm.npy",
+        "manifest.json",
+    ] {
+        let read = |d: &std::path::Path| std::fs::read(d.join(file)).unwrap();
+        assert_eq!(read(&a), read(&b), "{file} differs for the same seed");
+        if file.ends_with(".npy") {
+            assert_ne!(read(&a), read(&c), "{file} is the same for another seed");
+        }
+    }
+    // numpy's header: a 6 x 2000 float32 array in C order.
+    let header = std::fs::read(a.join("train_force_n.npy")).unwrap();
+    let text = String::from_utf8_lossy(&header[..128]);
+    assert!(
+        text.contains("'descr': '<f4'") && text.contains("'shape': (6, 2000)"),
+        "{text}"
+    );
+}
+
+#[test]
+fn eval_estimators_json_shape() {
+    let v = json(&[
+        "eval-estimators",
+        "--count",
+        "4",
+        "--seed",
+        "9",
+        "--estimators",
+        "lsm,kalman,lstm",
+        "--json",
+    ]);
+    assert_eq!(v["sequences"], 4);
+    let estimators = v["estimators"].as_array().unwrap();
+    assert_eq!(estimators.len(), 3);
+    for e in estimators {
+        assert!(
+            e["mean_loss"].as_f64().unwrap().is_finite() && e["var_loss"].as_f64().unwrap() >= 0.0,
+            "{e}"
+        );
+    }
+    assert!(estimators[2]["params"].as_u64().unwrap() > 0);
+    assert!(estimators[0]["params"].is_null());
+}
+
+#[test]
+fn lstm_and_kalman_combos_run_in_simulate() {
+    for combo in ["lstm+pi", "kalman+pi"] {
+        let v = json(&[
+            "simulate",
+            "--object",
+            "generalized_2",
+            "--combo",
+            combo,
+            "--duration",
+            "16",
+            "--json",
+        ]);
+        assert!(
+            v["asymptotic_error_n"].as_f64().unwrap().is_finite(),
+            "{combo}: {v}"
+        );
+    }
+}

@@ -5,14 +5,18 @@
 //!
 //! * [`Lsm`]: least-squares slope of the last n (x, F) points with the paper's hold rule
 //!   (section 3). It is the physical heuristic the LSTM corrects, and runs in the firmware.
+//! * [`LstmEstimator`] (feature `lstm`): the paper's LSTM residual estimator, an ONNX model
+//!   run one step per period with ONNX Runtime, correcting the LSM estimate.
+//! * [`Kalman`]: a Kalman filter on compliance 1/k and drift over the increments
+//!   dx = dF/k + drift, written on nalgebra.
 //! * [`Fixed`]: a constant k̂, the paper's ablation (hand-tuned PI gains).
 //! * [`Oracle`]: η times the true stiffness a simulated plant reports, for tests of the
 //!   stability interval.
 //!
 //! The main design decision: every estimator returns a finite, positive k̂ within its
 //! configured bounds for *any* sample, including NaN, infinite and spiking readings, because
-//! the stiffness-scaled controller divides by it. They build without `std` so the firmware
-//! runs the very same code.
+//! the stiffness-scaled controller divides by it. All but the LSTM build without `std` so
+//! the firmware runs the very same code.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
 
