@@ -2,11 +2,12 @@
 //! `fixed:5+pi`, `oracle:1.3+pi`.
 //!
 //! Estimators: `lstm` (the shipped model, or `lstm:PATH.onnx`), `lsm`, `kalman`, `fixed:K`
-//! (k̂ = K N/mm), `oracle:ETA` (k̂ = ETA x true k; simulation only). Controllers: `pi` (the
-//! stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)).
+//! (k̂ = K N/mm), `oracle:ETA` (k̂ = ETA x true k; simulation only), `none` (with model-free
+//! controllers). Controllers: `pi` (the stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)),
+//! `mifren` (the MiFREN baseline).
 
 use crate::scenario::Conditions;
-use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+use adaptigrip_controllers::{Mifren, MifrenSettings, PiSettings, StiffnessScaledPi};
 use adaptigrip_core::{Controller, StiffnessEstimator};
 use adaptigrip_estimators::{
     Fixed, Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator, Oracle,
@@ -46,6 +47,8 @@ pub enum EstimatorKind {
     Lsm,
     /// The Kalman filter on compliance and drift.
     Kalman,
+    /// No estimate (for model-free controllers, which ignore k̂).
+    None,
     /// A constant k̂, in N/mm.
     Fixed(f64),
     /// η times the true stiffness.
@@ -57,6 +60,8 @@ pub enum EstimatorKind {
 pub enum ControllerKind {
     /// The stiffness-scaled PI.
     Pi,
+    /// The MiFREN baseline (model-free; ignores k̂).
+    Mifren,
 }
 
 /// A parsed `ESTIMATOR+CONTROLLER` combination.
@@ -103,6 +108,7 @@ impl FromStr for Combo {
         let estimator = match estimator.split_once(':') {
             None if estimator == "lsm" => EstimatorKind::Lsm,
             None if estimator == "kalman" => EstimatorKind::Kalman,
+            None if estimator == "none" => EstimatorKind::None,
             None if estimator == "lstm" => EstimatorKind::Lstm(None),
             Some(("lstm", path)) if !path.is_empty() => EstimatorKind::Lstm(Some(PathBuf::from(path))),
             Some(("fixed", k)) => EstimatorKind::Fixed(parameter("fixed", k)?),
@@ -115,8 +121,18 @@ impl FromStr for Combo {
         };
         let controller = match controller {
             "pi" => ControllerKind::Pi,
-            other => return Err(err(format!("unknown controller \"{other}\" (expected pi)"))),
+            "mifren" => ControllerKind::Mifren,
+            other => {
+                return Err(err(format!(
+                    "unknown controller \"{other}\" (expected pi or mifren)"
+                )))
+            }
         };
+        if estimator == EstimatorKind::None && controller != ControllerKind::Mifren {
+            return Err(err(
+                "the estimator \"none\" only goes with a model-free controller (mifren)".into(),
+            ));
+        }
         Ok(Self {
             estimator,
             controller,
@@ -131,11 +147,13 @@ impl fmt::Display for Combo {
             EstimatorKind::Lstm(Some(path)) => write!(f, "lstm:{}", path.display())?,
             EstimatorKind::Lsm => write!(f, "lsm")?,
             EstimatorKind::Kalman => write!(f, "kalman")?,
+            EstimatorKind::None => write!(f, "none")?,
             EstimatorKind::Fixed(k) => write!(f, "fixed:{k}")?,
             EstimatorKind::Oracle(eta) => write!(f, "oracle:{eta}")?,
         }
         match self.controller {
             ControllerKind::Pi => write!(f, "+pi"),
+            ControllerKind::Mifren => write!(f, "+mifren"),
         }
     }
 }
@@ -176,6 +194,7 @@ impl Combo {
                 Box::new(Kalman::new(KalmanSettings::default()).map_err(|e| err(e.to_string()))?)
             }
             EstimatorKind::Fixed(k) => Box::new(Fixed::new(*k).map_err(|e| err(e.to_string()))?),
+            EstimatorKind::None => Box::new(Fixed::new(1.0).map_err(|e| err(e.to_string()))?),
             EstimatorKind::Oracle(eta) => {
                 Box::new(Oracle::new(*eta).map_err(|e| err(e.to_string()))?)
             }
@@ -198,6 +217,14 @@ impl Combo {
                     ..PiSettings::for_period(conditions.period_s)
                 };
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
+            }
+            ControllerKind::Mifren => {
+                let settings = MifrenSettings {
+                    period_s: conditions.period_s,
+                    max_velocity_mm_s: conditions.max_velocity_mm_s,
+                    ..MifrenSettings::default()
+                };
+                Box::new(Mifren::new(settings).map_err(|e| err(e.to_string()))?)
             }
         })
     }

@@ -368,3 +368,17 @@ fn approach_times_out_without_contact() {
         .unwrap_err();
     assert!(matches!(err, LoopError::ContactNotReached { .. }), "{err}");
 }
+
+#[test]
+fn mifren_adapts_on_every_linear_object_with_one_setting() {
+    for k in [0.1, 1.0, 8.0] {
+        let r = run(&linear("l", k), "none+mifren");
+        assert!(
+            r.metrics.asymptotic_error_n < 0.3,
+            "k = {k}: {:?}",
+            r.metrics
+        );
+        assert!(r.metrics.max_force_n < 12.0, "k = {k}: {:?}", r.metrics);
+    }
+    assert!("none+pi".parse::<Combo>().is_err());
+}

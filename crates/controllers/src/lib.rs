@@ -4,6 +4,8 @@
 //!
 //! * [`StiffnessScaledPi`]: the paper's PI whose gains are divided by the stiffness estimate
 //!   k̂ (section 4). It builds without `std`: the firmware runs it at 1 kHz in split mode.
+//! * [`Mifren`]: the model-free fuzzy-rules emulated network the paper compares against,
+//!   25 consequents adapted online; it ignores k̂.
 //!
 //! The main design decision: a controller is handed k̂ every period rather than owning an
 //! estimator, so any estimator composes with any controller and the loop's stability
@@ -11,8 +13,10 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
 
+mod mifren;
 mod pi;
 
+pub use mifren::{Mifren, MifrenSettings};
 pub use pi::{PiSettings, StiffnessScaledPi};
 
 /// A setting that is out of range; the message names it.
