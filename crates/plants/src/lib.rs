@@ -2,9 +2,13 @@
 //!
 //! Simulated things to grasp: the paper's generalized-stiffness object and its random
 //! generator ([`GeneralizedObject`], [`generate_sequence`]), a linear spring
-//! ([`LinearObject`]), and a simulated gripper ([`SimulatedPlant`]) that presses any of them
-//! through a fingertip spring, an inner velocity loop ([`Actuator`]) and noisy sensors,
-//! behind [`adaptigrip_core::Plant`].
+//! ([`LinearObject`]), physical object models for testing beyond the training distribution
+//! (Hertzian contact [`HertzObject`], viscoelastic [`KelvinVoigtObject`],
+//! [`StandardLinearSolid`] and [`BurgersObject`], [`ElastoplasticObject`] with hardening and
+//! permanent set, the piecewise-stiffening [`PiecewiseObject`], and the [`BreakableObject`]
+//! wrapper; their shared conventions are in [`physical`]), and a simulated gripper
+//! ([`SimulatedPlant`]) that presses any of them through a fingertip spring, an inner
+//! velocity loop ([`Actuator`]) and noisy sensors, behind [`adaptigrip_core::Plant`].
 //!
 //! The main design decision: **an object is only a force response to compression**
 //! ([`ObjectModel`]: "advance by dt with this compression, return the force"). It knows no
@@ -37,23 +41,39 @@
 #![warn(missing_docs)]
 
 pub mod actuator;
+pub mod breakable;
+pub mod burgers;
+pub mod elastoplastic;
 mod error;
 pub mod generalized;
+pub mod hertz;
+pub mod kelvin_voigt;
 pub mod linear;
 pub mod object;
+pub mod physical;
+pub mod piecewise;
 pub mod sensor;
 pub mod simulated;
+pub mod standard_linear_solid;
 
 pub use actuator::{Actuator, ActuatorSettings};
+pub use breakable::{BreakableObject, BROKEN_FORCE_FRACTION};
+pub use burgers::BurgersObject;
+pub use elastoplastic::ElastoplasticObject;
 pub use error::PlantsError;
 pub use generalized::{
     generate_sequence, try_generate_sequence, GeneralizedObject, GeneratorSettings,
     OpenLoopSequence, MAX_MODEL_FORCE_N,
 };
+pub use hertz::HertzObject;
+pub use kelvin_voigt::KelvinVoigtObject;
 pub use linear::LinearObject;
 pub use object::ObjectModel;
+pub use physical::{MAX_COMPRESSION_MM, MAX_PARAMETER, MAX_STEP_S, MIN_PARAMETER, MIN_STEP_S};
+pub use piecewise::PiecewiseObject;
 pub use sensor::SensorSettings;
 pub use simulated::{
     SimulatedPlant, SimulationSettings, ZeroForceDrift, MIN_REPORTED_STIFFNESS_N_PER_MM,
     PROBE_DELTA_MM,
 };
+pub use standard_linear_solid::StandardLinearSolid;

@@ -50,6 +50,13 @@ pub trait ObjectModel: Send {
     fn probe(&self, time_s: f64, dt_s: f64, compression_mm: f64) -> f64 {
         self.boxed_clone().advance(time_s, dt_s, compression_mm)
     }
+
+    /// Whether the grasp has damaged the object (broken, crushed) since the last
+    /// [`reset`](ObjectModel::reset). Provided: never (an object that can break, such as
+    /// [`BreakableObject`](crate::BreakableObject), overrides it).
+    fn damaged(&self) -> bool {
+        false
+    }
 }
 
 impl Clone for Box<dyn ObjectModel> {

@@ -291,6 +291,13 @@ impl SimulatedPlant {
         self.object.as_ref()
     }
 
+    /// Whether the grasp has damaged the object so far ([`ObjectModel::damaged`], e.g. a
+    /// [`BreakableObject`](crate::BreakableObject) squeezed past its break force); cleared by
+    /// [`reset`](Self::reset).
+    pub fn object_damaged(&self) -> bool {
+        self.object.damaged()
+    }
+
     /// Solves the fingertip equation at `time_s`, advances the object and updates force and
     /// stiffness. `direction` is the sign of the finger motion over the step.
     fn settle(&mut self, time_s: f64, dt_s: f64, direction: f64) {

@@ -1,6 +1,7 @@
 //! Integration tests of adaptigrip-plants, one module per area.
 
 mod generalized;
+mod physical;
 mod plant;
 mod settings;
 
