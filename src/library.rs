@@ -17,18 +17,20 @@ pub fn builtin_objects() -> Vec<ObjectSpec> {
     ];
     let mut objects: Vec<ObjectSpec> = linear
         .iter()
-        .map(|&(name, k)| ObjectSpec {
-            name: name.to_string(),
-            model: ModelSpec::Linear {
-                stiffness_n_per_mm: k,
-            },
-            fingertip_n_per_mm: None,
+        .map(|&(name, k)| {
+            ObjectSpec::new(
+                name,
+                ModelSpec::Linear {
+                    stiffness_n_per_mm: k,
+                },
+            )
         })
         .collect();
-    objects.extend((1..=5).map(|seed| ObjectSpec {
-        name: format!("generalized_{seed}"),
-        model: ModelSpec::Generalized { seed },
-        fingertip_n_per_mm: None,
+    objects.extend((1..=5).map(|seed| {
+        ObjectSpec::new(
+            &format!("generalized_{seed}"),
+            ModelSpec::Generalized { seed },
+        )
     }));
     objects
 }

@@ -25,7 +25,11 @@
 //! messages name neither the object nor, for tagged enums, the key).
 
 use adaptigrip_core::{Reference, Sine, Step, Trapezoid};
-use adaptigrip_plants::{GeneralizedObject, GeneratorSettings, LinearObject, ObjectModel};
+use adaptigrip_plants::{
+    BreakableObject, BurgersObject, ElastoplasticObject, GeneralizedObject, GeneratorSettings,
+    HertzObject, KelvinVoigtObject, LinearObject, ObjectModel, PiecewiseObject, PlantsError,
+    StandardLinearSolid, ZeroForceDrift,
+};
 use serde::Serialize;
 use std::fmt;
 use std::path::Path;
@@ -135,6 +139,121 @@ pub enum ModelSpec {
         /// Generator seed.
         seed: u64,
     },
+    /// Hertzian contact F = K x^1.5.
+    Hertz {
+        /// K, in N/mm^1.5.
+        k_n_per_mm1_5: f64,
+    },
+    /// Spring and dashpot in parallel.
+    KelvinVoigt {
+        /// Spring, in N/mm.
+        stiffness_n_per_mm: f64,
+        /// Dashpot, in N s/mm.
+        damping_n_s_per_mm: f64,
+    },
+    /// A spring in parallel with a Maxwell arm (spring in series with a dashpot).
+    StandardLinearSolid {
+        /// Parallel spring, in N/mm.
+        k_inf_n_per_mm: f64,
+        /// Maxwell spring, in N/mm.
+        k_maxwell_n_per_mm: f64,
+        /// Maxwell dashpot, in N s/mm.
+        damping_n_s_per_mm: f64,
+    },
+    /// A Maxwell element in series with a Kelvin-Voigt element.
+    Burgers {
+        /// Maxwell spring, in N/mm.
+        k_maxwell_n_per_mm: f64,
+        /// Maxwell dashpot, in N s/mm.
+        c_maxwell_n_s_per_mm: f64,
+        /// Kelvin spring, in N/mm.
+        k_kelvin_n_per_mm: f64,
+        /// Kelvin dashpot, in N s/mm.
+        c_kelvin_n_s_per_mm: f64,
+    },
+    /// Elastic up to a yield force, hardening beyond it, elastic unloading, permanent set.
+    Elastoplastic {
+        /// Elastic slope, in N/mm.
+        stiffness_n_per_mm: f64,
+        /// Initial yield force, in N.
+        yield_force_n: f64,
+        /// Hardening modulus, in N/mm (0: perfectly plastic).
+        hardening_n_per_mm: f64,
+    },
+    /// A piecewise-linear (usually stiffening) spring.
+    Piecewise {
+        /// Compressions where the slope changes, ascending, in mm.
+        breakpoints_mm: Vec<f64>,
+        /// Slopes, one more than breakpoints, in N/mm.
+        stiffness_n_per_mm: Vec<f64>,
+    },
+}
+
+impl ModelSpec {
+    /// The model's name in scenario files.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Linear { .. } => "linear",
+            Self::Generalized { .. } => "generalized",
+            Self::Hertz { .. } => "hertz",
+            Self::KelvinVoigt { .. } => "kelvin_voigt",
+            Self::StandardLinearSolid { .. } => "standard_linear_solid",
+            Self::Burgers { .. } => "burgers",
+            Self::Elastoplastic { .. } => "elastoplastic",
+            Self::Piecewise { .. } => "piecewise",
+        }
+    }
+
+    fn build(&self) -> Result<Box<dyn ObjectModel>, PlantsError> {
+        Ok(match self.clone() {
+            Self::Linear { stiffness_n_per_mm } => Box::new(LinearObject::new(stiffness_n_per_mm)?),
+            Self::Generalized { seed } => Box::new(GeneralizedObject::try_random(
+                seed,
+                &GeneratorSettings::default(),
+            )?),
+            Self::Hertz { k_n_per_mm1_5 } => Box::new(HertzObject::new(k_n_per_mm1_5)?),
+            Self::KelvinVoigt {
+                stiffness_n_per_mm,
+                damping_n_s_per_mm,
+            } => Box::new(KelvinVoigtObject::new(
+                stiffness_n_per_mm,
+                damping_n_s_per_mm,
+            )?),
+            Self::StandardLinearSolid {
+                k_inf_n_per_mm,
+                k_maxwell_n_per_mm,
+                damping_n_s_per_mm,
+            } => Box::new(StandardLinearSolid::new(
+                k_inf_n_per_mm,
+                k_maxwell_n_per_mm,
+                damping_n_s_per_mm,
+            )?),
+            Self::Burgers {
+                k_maxwell_n_per_mm,
+                c_maxwell_n_s_per_mm,
+                k_kelvin_n_per_mm,
+                c_kelvin_n_s_per_mm,
+            } => Box::new(BurgersObject::new(
+                k_maxwell_n_per_mm,
+                c_maxwell_n_s_per_mm,
+                k_kelvin_n_per_mm,
+                c_kelvin_n_s_per_mm,
+            )?),
+            Self::Elastoplastic {
+                stiffness_n_per_mm,
+                yield_force_n,
+                hardening_n_per_mm,
+            } => Box::new(ElastoplasticObject::new(
+                stiffness_n_per_mm,
+                yield_force_n,
+                hardening_n_per_mm,
+            )?),
+            Self::Piecewise {
+                breakpoints_mm,
+                stiffness_n_per_mm,
+            } => Box::new(PiecewiseObject::new(breakpoints_mm, stiffness_n_per_mm)?),
+        })
+    }
 }
 
 /// A named object of a scenario.
@@ -148,34 +267,78 @@ pub struct ObjectSpec {
     /// Fingertip stiffness for this object, in N/mm (default: the conditions').
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fingertip_n_per_mm: Option<f64>,
+    /// Slow sinusoidal zero-force drift of the contact point.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub drift: Option<DriftSpec>,
+    /// Force above which the object is damaged, in N.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub break_force_n: Option<f64>,
+    /// Friction coefficient between fingertip and object (the grasp planner's mu).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub friction_mu: Option<f64>,
+}
+
+/// Zero-force drift of an object: the contact point moves by `drift_mm` sin(2 pi t / period).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DriftSpec {
+    /// Amplitude, in mm.
+    pub drift_mm: f64,
+    /// Period, in s.
+    pub drift_period_s: f64,
+}
+
+impl DriftSpec {
+    /// The plant's drift model.
+    pub fn to_plant(self) -> ZeroForceDrift {
+        ZeroForceDrift {
+            amplitude_mm: self.drift_mm,
+            period_s: self.drift_period_s,
+        }
+    }
 }
 
 impl ObjectSpec {
-    /// The object's model, ready for a simulated plant.
-    pub fn build(&self) -> Box<dyn ObjectModel> {
-        match self.model {
-            ModelSpec::Linear { stiffness_n_per_mm } => Box::new(
-                LinearObject::new(stiffness_n_per_mm)
-                    .expect("stiffness validated when the scenario was read"),
-            ),
-            ModelSpec::Generalized { seed } => Box::new(GeneralizedObject::random(
-                seed,
-                &GeneratorSettings::default(),
-            )),
+    /// An object of `model` with no optional keys.
+    pub fn new(name: &str, model: ModelSpec) -> Self {
+        Self {
+            name: name.to_string(),
+            model,
+            fingertip_n_per_mm: None,
+            drift: None,
+            break_force_n: None,
+            friction_mu: None,
         }
+    }
+
+    /// The object's model, ready for a simulated plant (wrapped to record damage when it has
+    /// a break force).
+    pub fn build(&self) -> Result<Box<dyn ObjectModel>, PlantsError> {
+        let model = self.model.build()?;
+        Ok(match self.break_force_n {
+            Some(f) => Box::new(BreakableObject::new(model, f)?),
+            None => model,
+        })
     }
 }
 
 impl fmt::Display for ObjectSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match &self.model {
-            ModelSpec::Linear { stiffness_n_per_mm } => {
-                write!(f, "{}: linear, k = {stiffness_n_per_mm} N/mm", self.name)
-            }
-            ModelSpec::Generalized { seed } => {
-                write!(f, "{}: generalized-stiffness model, seed {seed}", self.name)
+        let params = serde_json::to_value(&self.model).unwrap_or_default();
+        let mut parts = Vec::new();
+        if let Some(map) = params.as_object() {
+            for (k, v) in map {
+                if k != "model" {
+                    parts.push(format!("{k} = {v}"));
+                }
             }
         }
+        write!(
+            f,
+            "{}: {} ({})",
+            self.name,
+            self.model.kind(),
+            parts.join(", ")
+        )
     }
 }
 
@@ -337,6 +500,33 @@ impl<'a> Fields<'a> {
         }
     }
 
+    fn numbers(&self, key: &str) -> Result<Vec<f64>, ScenarioError> {
+        let list = match self.table.get(key) {
+            None => return Err(self.err(key, "is required")),
+            Some(Value::Array(list)) => list,
+            Some(other) => {
+                return Err(self.err(
+                    key,
+                    format!("must be an array of numbers, got {}", other.type_str()),
+                ))
+            }
+        };
+        list.iter()
+            .enumerate()
+            .map(|(i, v)| match v {
+                Value::Float(x) if x.is_finite() => Ok(*x),
+                Value::Integer(x) => Ok(*x as f64),
+                Value::Float(x) => {
+                    Err(self.err(key, format!("entry {} must be finite, got {x}", i + 1)))
+                }
+                other => Err(self.err(
+                    key,
+                    format!("entry {} must be a number, got {}", i + 1, other.type_str()),
+                )),
+            })
+            .collect()
+    }
+
     fn string(&self, key: &str) -> Result<Option<&'a str>, ScenarioError> {
         match self.table.get(key) {
             None => Ok(None),
@@ -482,7 +672,15 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
     let model = f
         .string("model")?
         .ok_or_else(|| f.err("model", "is required (linear or generalized)"))?;
-    const COMMON: [&str; 3] = ["name", "model", "fingertip_n_per_mm"];
+    const COMMON: [&str; 7] = [
+        "name",
+        "model",
+        "fingertip_n_per_mm",
+        "drift_mm",
+        "drift_period_s",
+        "break_force_n",
+        "friction_mu",
+    ];
     let with_common = |keys: &[&'static str]| -> Vec<&'static str> {
         COMMON.iter().copied().chain(keys.iter().copied()).collect()
     };
@@ -501,18 +699,102 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
                     .ok_or_else(|| f.err("seed", "is required"))?,
             }
         }
+        "hertz" => {
+            f.only(&with_common(&["k_n_per_mm1_5"]))?;
+            ModelSpec::Hertz { k_n_per_mm1_5: f.required_positive("k_n_per_mm1_5")? }
+        }
+        "kelvin_voigt" => {
+            f.only(&with_common(&["stiffness_n_per_mm", "damping_n_s_per_mm"]))?;
+            ModelSpec::KelvinVoigt {
+                stiffness_n_per_mm: f.required_positive("stiffness_n_per_mm")?,
+                damping_n_s_per_mm: f.required_positive("damping_n_s_per_mm")?,
+            }
+        }
+        "standard_linear_solid" => {
+            f.only(&with_common(&["k_inf_n_per_mm", "k_maxwell_n_per_mm", "damping_n_s_per_mm"]))?;
+            ModelSpec::StandardLinearSolid {
+                k_inf_n_per_mm: f.required_positive("k_inf_n_per_mm")?,
+                k_maxwell_n_per_mm: f.required_positive("k_maxwell_n_per_mm")?,
+                damping_n_s_per_mm: f.required_positive("damping_n_s_per_mm")?,
+            }
+        }
+        "burgers" => {
+            f.only(&with_common(&[
+                "k_maxwell_n_per_mm",
+                "c_maxwell_n_s_per_mm",
+                "k_kelvin_n_per_mm",
+                "c_kelvin_n_s_per_mm",
+            ]))?;
+            ModelSpec::Burgers {
+                k_maxwell_n_per_mm: f.required_positive("k_maxwell_n_per_mm")?,
+                c_maxwell_n_s_per_mm: f.required_positive("c_maxwell_n_s_per_mm")?,
+                k_kelvin_n_per_mm: f.required_positive("k_kelvin_n_per_mm")?,
+                c_kelvin_n_s_per_mm: f.required_positive("c_kelvin_n_s_per_mm")?,
+            }
+        }
+        "elastoplastic" => {
+            f.only(&with_common(&["stiffness_n_per_mm", "yield_force_n", "hardening_n_per_mm"]))?;
+            ModelSpec::Elastoplastic {
+                stiffness_n_per_mm: f.required_positive("stiffness_n_per_mm")?,
+                yield_force_n: f.required_positive("yield_force_n")?,
+                hardening_n_per_mm: f
+                    .non_negative("hardening_n_per_mm")?
+                    .ok_or_else(|| f.err("hardening_n_per_mm", "is required"))?,
+            }
+        }
+        "piecewise" => {
+            f.only(&with_common(&["breakpoints_mm", "stiffness_n_per_mm"]))?;
+            let breakpoints_mm = f.numbers("breakpoints_mm")?;
+            let stiffness_n_per_mm = f.numbers("stiffness_n_per_mm")?;
+            if let Some(i) = breakpoints_mm.windows(2).position(|w| w[1] <= w[0]) {
+                return Err(f.err(
+                    "breakpoints_mm",
+                    format!("must be strictly ascending: entry {} ({}) is not above entry {} ({})", i + 2, breakpoints_mm[i + 1], i + 1, breakpoints_mm[i]),
+                ));
+            }
+            if let Some(b) = breakpoints_mm.iter().find(|b| **b <= 0.0) {
+                return Err(f.err("breakpoints_mm", format!("must all be > 0, got {b}")));
+            }
+            if stiffness_n_per_mm.len() != breakpoints_mm.len() + 1 {
+                return Err(f.err(
+                    "stiffness_n_per_mm",
+                    format!("needs one more entry than breakpoints_mm: {} breakpoints, {} stiffnesses", breakpoints_mm.len(), stiffness_n_per_mm.len()),
+                ));
+            }
+            if let Some(k) = stiffness_n_per_mm.iter().find(|k| **k <= 0.0) {
+                return Err(f.err("stiffness_n_per_mm", format!("must all be > 0, got {k}")));
+            }
+            ModelSpec::Piecewise { breakpoints_mm, stiffness_n_per_mm }
+        }
         other => {
             return Err(f.err(
                 "model",
-                format!("unknown model \"{other}\" (expected linear or generalized)"),
+                format!("unknown model \"{other}\" (expected one of linear, generalized, hertz, kelvin_voigt, standard_linear_solid, burgers, elastoplastic, piecewise)"),
             ))
         }
     };
-    Ok(ObjectSpec {
+    let drift = match (f.positive("drift_mm")?, f.positive("drift_period_s")?) {
+        (Some(drift_mm), Some(drift_period_s)) => Some(DriftSpec {
+            drift_mm,
+            drift_period_s,
+        }),
+        (None, None) => None,
+        (Some(_), None) => return Err(f.err("drift_period_s", "is required with drift_mm")),
+        (None, Some(_)) => return Err(f.err("drift_mm", "is required with drift_period_s")),
+    };
+    let friction_mu = f.positive("friction_mu")?;
+    let spec = ObjectSpec {
         name,
         model,
         fingertip_n_per_mm: f.positive("fingertip_n_per_mm")?,
-    })
+        drift,
+        break_force_n: f.positive("break_force_n")?,
+        friction_mu,
+    };
+    // Anything the plants crate still refuses (e.g. a parameter beyond its range) is
+    // reported here, at load time, rather than when the simulation starts.
+    spec.build().map_err(|e| f.err("", e.to_string()))?;
+    Ok(spec)
 }
 
 #[cfg(test)]
@@ -569,6 +851,13 @@ mod tests {
             ("[conditions]\nforce_noise_n = inf\n", "[conditions] key `force_noise_n`", "finite"),
             ("[reference]\nkind = \"saw\"\n", "[reference] key `kind`", "unknown reference kind"),
             ("[[object]]\nname = \"x\"\nmodel = \"generalized\"\nseed = -3\n", "object \"x\" key `seed`", "non-negative integer"),
+            ("[[object]]\nname = \"p\"\nmodel = \"piecewise\"\nbreakpoints_mm = [1.0, 0.5]\nstiffness_n_per_mm = [1, 2, 3]\n", "object \"p\" key `breakpoints_mm`", "strictly ascending"),
+            ("[[object]]\nname = \"p\"\nmodel = \"piecewise\"\nbreakpoints_mm = [1.0]\nstiffness_n_per_mm = [1, 2, 3]\n", "object \"p\" key `stiffness_n_per_mm`", "one more entry"),
+            ("[[object]]\nname = \"p\"\nmodel = \"piecewise\"\nbreakpoints_mm = [1.0, nan]\nstiffness_n_per_mm = [1, 2, 3]\n", "object \"p\" key `breakpoints_mm`", "entry 2 must be finite"),
+            ("[[object]]\nname = \"b\"\nmodel = \"burgers\"\nk_maxwell_n_per_mm = 1\nc_maxwell_n_s_per_mm = 1\nk_kelvin_n_per_mm = 1\n", "object \"b\" key `c_kelvin_n_s_per_mm`", "required"),
+            ("[[object]]\nname = \"e\"\nmodel = \"elastoplastic\"\nstiffness_n_per_mm = 1\nyield_force_n = 2\nhardening_n_per_mm = -1\n", "object \"e\" key `hardening_n_per_mm`", ">= 0"),
+            ("[[object]]\nname = \"h\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1\ndrift_mm = 0.1\n", "object \"h\" key `drift_period_s`", "required with drift_mm"),
+            ("[[object]]\nname = \"h\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1\nbreak_force_n = 0\n", "object \"h\" key `break_force_n`", "> 0"),
         ];
         for (text, place, message) in cases {
             let e = parse(text).unwrap_err();

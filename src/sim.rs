@@ -40,7 +40,7 @@ pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> Simu
                 .fingertip_n_per_mm
                 .unwrap_or(conditions.fingertip_n_per_mm),
         ),
-        zero_force_drift: None,
+        zero_force_drift: object.drift.map(|d| d.to_plant()),
         initial_gap_mm: 0.0,
         seed: conditions.seed,
     }
@@ -61,7 +61,10 @@ pub fn simulate(
     conditions: &Conditions,
     reference: &ReferenceSpec,
 ) -> anyhow::Result<SimulationResult> {
-    let plant = SimulatedPlant::new(object.build(), simulation_settings(conditions, object))
+    let model = object
+        .build()
+        .with_context(|| format!("object \"{}\"", object.name))?;
+    let plant = SimulatedPlant::new(model, simulation_settings(conditions, object))
         .with_context(|| format!("object \"{}\"", object.name))?;
     let estimator = combo.build_estimator(conditions)?;
     let controller = combo.build_controller(conditions)?;

@@ -157,13 +157,12 @@ fn converge_from_contact(
 }
 
 fn linear(name: &str, k: f64) -> ObjectSpec {
-    ObjectSpec {
-        name: name.into(),
-        model: ModelSpec::Linear {
+    ObjectSpec::new(
+        name,
+        ModelSpec::Linear {
             stiffness_n_per_mm: k,
         },
-        fingertip_n_per_mm: None,
-    }
+    )
 }
 
 fn run(object: &ObjectSpec, combo: &str) -> adaptigrip::sim::SimulationResult {
@@ -228,11 +227,7 @@ fn too_large_a_fixed_stiffness_lags_on_a_soft_object() {
 #[test]
 fn lsm_gives_finite_metrics_on_generalized_objects() {
     for seed in 1..=5 {
-        let object = ObjectSpec {
-            name: format!("g{seed}"),
-            model: ModelSpec::Generalized { seed },
-            fingertip_n_per_mm: None,
-        };
+        let object = ObjectSpec::new(&format!("g{seed}"), ModelSpec::Generalized { seed });
         let m = run(&object, "lsm+pi").metrics;
         assert!(
             m.asymptotic_error_n.is_finite()
