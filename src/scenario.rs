@@ -268,7 +268,7 @@ pub struct ObjectSpec {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fingertip_n_per_mm: Option<f64>,
     /// Slow sinusoidal zero-force drift of the contact point.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub drift: Option<DriftSpec>,
     /// Force above which the object is damaged, in N.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -426,6 +426,17 @@ impl Scenario {
     /// The object called `name`.
     pub fn object(&self, name: &str) -> Option<&ObjectSpec> {
         self.objects.iter().find(|o| o.name == name)
+    }
+
+    /// The objects in the scenario-file format (`[[object]]` tables).
+    pub fn objects_toml(&self) -> Result<String, toml::ser::Error> {
+        #[derive(Serialize)]
+        struct Objects<'a> {
+            object: &'a [ObjectSpec],
+        }
+        toml::to_string(&Objects {
+            object: &self.objects,
+        })
     }
 }
 

@@ -240,3 +240,18 @@ fn lstm_and_kalman_combos_run_in_simulate() {
         );
     }
 }
+
+#[test]
+fn objects_toml_round_trips_through_the_scenario_reader() {
+    let (ok, stdout, stderr) = adaptigrip(&["objects", "--toml"]);
+    assert!(ok, "{stderr}");
+    let parsed = adaptigrip::scenario::Scenario::from_toml(&stdout, "objects.toml").unwrap();
+    assert_eq!(
+        parsed.objects,
+        adaptigrip::library::library_scenario().objects
+    );
+    assert!(
+        parsed.object("cup_with_weight").is_some()
+            && parsed.object("doll").unwrap().drift.is_some()
+    );
+}

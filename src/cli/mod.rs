@@ -7,7 +7,7 @@ mod gen_data;
 mod simulate;
 mod stability;
 
-use adaptigrip::library::builtin_scenario;
+use adaptigrip::library::{builtin_library, builtin_scenario, library_scenario};
 use adaptigrip::scenario::Scenario;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
@@ -36,7 +36,11 @@ enum Command {
     /// Check an LSTM model: metadata against the graph, and parity with PyTorch on a fixture.
     CheckModel(check_model::Args),
     /// List the built-in objects.
-    Objects,
+    Objects {
+        /// Print them in the scenario-file format instead.
+        #[arg(long)]
+        toml: bool,
+    },
 }
 
 pub fn main() -> ExitCode {
@@ -48,12 +52,7 @@ pub fn main() -> ExitCode {
         Command::GenData(args) => gen_data::run(args),
         Command::CheckModel(args) => check_model::run(args),
         Command::EvalEstimators(args) => eval::run(args),
-        Command::Objects => {
-            for o in builtin_scenario().objects {
-                println!("{o}");
-            }
-            Ok(())
-        }
+        Command::Objects { toml } => list_objects(toml),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -64,11 +63,36 @@ pub fn main() -> ExitCode {
     }
 }
 
-/// The scenario from `--objects FILE`, or the built-in objects.
+/// `adaptigrip objects`.
+fn list_objects(toml: bool) -> anyhow::Result<()> {
+    if toml {
+        print!("{}", library_scenario().objects_toml()?);
+        return Ok(());
+    }
+    let mut group = None;
+    for (g, o) in builtin_library() {
+        if group != Some(g) {
+            println!("{g:?}:");
+            group = Some(g);
+        }
+        println!("  {o}");
+    }
+    Ok(())
+}
+
+/// The scenario from `--objects FILE`, or the built-in objects (`bench`'s default set).
 fn load_scenario(path: Option<&Path>) -> anyhow::Result<Scenario> {
     Ok(match path {
         Some(p) => Scenario::from_path(p)?,
         None => builtin_scenario(),
+    })
+}
+
+/// The scenario from `--objects FILE`, or every built-in object (for lookups by name).
+fn load_library(path: Option<&Path>) -> anyhow::Result<Scenario> {
+    Ok(match path {
+        Some(p) => Scenario::from_path(p)?,
+        None => library_scenario(),
     })
 }
 

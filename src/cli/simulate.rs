@@ -1,6 +1,6 @@
 //! `adaptigrip simulate`.
 
-use super::{load_scenario, out_dir};
+use super::{load_library, out_dir};
 use adaptigrip::combo::Combo;
 use adaptigrip::report::write_run;
 use adaptigrip::sim::{metrics_settings, simulate};
@@ -34,7 +34,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut scenario = load_scenario(args.objects.as_deref())?;
+    let mut scenario = load_library(args.objects.as_deref())?;
     if let Some(d) = args.duration {
         anyhow::ensure!(
             d.is_finite() && d > 0.0,
