@@ -4,10 +4,13 @@
 //! Estimators: `lstm` (the shipped model, or `lstm:PATH.onnx`), `lsm`, `kalman`, `fixed:K`
 //! (k̂ = K N/mm), `oracle:ETA` (k̂ = ETA x true k; simulation only), `none` (with model-free
 //! controllers). Controllers: `pi` (the stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)),
+//! `mpc` (model-predictive control over the previewed target, solved with clarabel),
 //! `mifren` (the MiFREN baseline).
 
 use crate::scenario::Conditions;
-use adaptigrip_controllers::{Mifren, MifrenSettings, PiSettings, StiffnessScaledPi};
+use adaptigrip_controllers::{
+    Mifren, MifrenSettings, Mpc, MpcSettings, PiSettings, StiffnessScaledPi,
+};
 use adaptigrip_core::{Controller, StiffnessEstimator};
 use adaptigrip_estimators::{
     Fixed, Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator, Oracle,
@@ -62,6 +65,8 @@ pub enum ControllerKind {
     Pi,
     /// The MiFREN baseline (model-free; ignores k̂).
     Mifren,
+    /// Model-predictive control over the previewed target (a QP solved by clarabel).
+    Mpc,
 }
 
 /// A parsed `ESTIMATOR+CONTROLLER` combination.
@@ -122,9 +127,10 @@ impl FromStr for Combo {
         let controller = match controller {
             "pi" => ControllerKind::Pi,
             "mifren" => ControllerKind::Mifren,
+            "mpc" => ControllerKind::Mpc,
             other => {
                 return Err(err(format!(
-                    "unknown controller \"{other}\" (expected pi or mifren)"
+                    "unknown controller \"{other}\" (expected pi, mpc or mifren)"
                 )))
             }
         };
@@ -154,6 +160,7 @@ impl fmt::Display for Combo {
         match self.controller {
             ControllerKind::Pi => write!(f, "+pi"),
             ControllerKind::Mifren => write!(f, "+mifren"),
+            ControllerKind::Mpc => write!(f, "+mpc"),
         }
     }
 }
@@ -217,6 +224,17 @@ impl Combo {
                     ..PiSettings::for_period(conditions.period_s)
                 };
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
+            }
+            ControllerKind::Mpc => {
+                let settings = MpcSettings {
+                    period_s: conditions.period_s,
+                    max_velocity_mm_s: conditions.max_velocity_mm_s,
+                    // No wall-clock limit: a loaded machine must not change the results
+                    // (the iteration limit still bounds every solve).
+                    solver_time_limit_s: f64::INFINITY,
+                    ..MpcSettings::default()
+                };
+                Box::new(Mpc::new(settings).map_err(|e| err(e.to_string()))?)
             }
             ControllerKind::Mifren => {
                 let settings = MifrenSettings {

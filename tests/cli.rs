@@ -223,7 +223,7 @@ fn eval_estimators_json_shape() {
 
 #[test]
 fn lstm_and_kalman_combos_run_in_simulate() {
-    for combo in ["lstm+pi", "kalman+pi"] {
+    for combo in ["lstm+pi", "kalman+pi", "lsm+mpc", "none+mifren"] {
         let v = json(&[
             "simulate",
             "--object",

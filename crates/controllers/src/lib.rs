@@ -4,6 +4,9 @@
 //!
 //! * [`StiffnessScaledPi`]: the paper's PI whose gains are divided by the stiffness estimate
 //!   k̂ (section 4). It builds without `std`: the firmware runs it at 1 kHz in split mode.
+//! * [`Mpc`] (feature `mpc`, on by default; needs `std`): model-predictive control over a
+//!   previewed target, a sparse QP solved by clarabel every period, with velocity,
+//!   velocity-change and force limits.
 //! * [`Mifren`]: the model-free fuzzy-rules emulated network the paper compares against,
 //!   25 consequents adapted online; it ignores k̂.
 //!
@@ -14,9 +17,13 @@
 #![warn(missing_docs)]
 
 mod mifren;
+#[cfg(feature = "mpc")]
+mod mpc;
 mod pi;
 
 pub use mifren::{Mifren, MifrenSettings};
+#[cfg(feature = "mpc")]
+pub use mpc::{Mpc, MpcSettings};
 pub use pi::{PiSettings, StiffnessScaledPi};
 
 /// A setting that is out of range; the message names it.

@@ -1,0 +1,142 @@
+//! Latency of one `Mpc::update` (default settings, N = 20) along a realistic closed-loop
+//! trajectory: the benchmark's trapezoid 1 N -> 6 N (2 s rise, hold, fall, hold) with its
+//! preview, on a linear object of 0.5 N/mm with 0.02 N force noise, and a stiffness estimate
+//! that is 10 % high and wanders by ±20 %.
+//!
+//! Criterion reports the median; after it, a plain timing loop prints the median and p99 of
+//! single updates, which criterion's batched iterations cannot show.
+
+use adaptigrip_controllers::{Mpc, MpcSettings};
+use adaptigrip_core::{Controller, Sample, Target};
+use criterion::{criterion_group, Criterion};
+use std::hint::black_box;
+use std::time::Instant;
+
+const T_S: f64 = 0.01;
+const STIFFNESS_N_PER_MM: f64 = 0.5;
+const NOISE_N: f64 = 0.02;
+
+fn trapezoid(t: f64) -> f64 {
+    let t = t % 8.0;
+    match t {
+        t if t < 2.0 => 1.0 + 2.5 * t,
+        t if t < 4.0 => 6.0,
+        t if t < 6.0 => 6.0 - 2.5 * (t - 4.0),
+        _ => 1.0,
+    }
+}
+
+/// The closed loop around the controller: an ideal finger on a noisy linear object.
+struct Loop {
+    mpc: Mpc,
+    position_mm: f64,
+    step: usize,
+    rng: u64,
+    preview_n: Vec<f64>,
+}
+
+impl Loop {
+    fn new() -> Self {
+        let mpc = Mpc::new(MpcSettings::default()).unwrap();
+        let preview_n = vec![0.0; mpc.preview_steps()];
+        Self {
+            mpc,
+            position_mm: 1.0 / STIFFNESS_N_PER_MM,
+            step: 0,
+            rng: 0x9E37_79B9_7F4A_7C15,
+            preview_n,
+        }
+    }
+
+    /// Roughly normal noise of unit deviation (a sum of 12 uniforms, xorshift64).
+    fn noise(&mut self) -> f64 {
+        let mut sum = 0.0;
+        for _ in 0..12 {
+            self.rng ^= self.rng << 13;
+            self.rng ^= self.rng >> 7;
+            self.rng ^= self.rng << 17;
+            sum += (self.rng >> 11) as f64 / (1u64 << 53) as f64;
+        }
+        sum - 6.0
+    }
+
+    /// This period's sample, stiffness estimate and target (filling the preview).
+    fn inputs(&mut self) -> (Sample, f64, f64) {
+        let t = self.step as f64 * T_S;
+        for (i, p) in self.preview_n.iter_mut().enumerate() {
+            *p = trapezoid(t + (i + 1) as f64 * T_S);
+        }
+        let force = STIFFNESS_N_PER_MM * self.position_mm + NOISE_N * self.noise();
+        let estimate = STIFFNESS_N_PER_MM * (1.1 + 0.2 * (0.7 * t).sin());
+        (
+            Sample::new(t, force, self.position_mm),
+            estimate,
+            trapezoid(t),
+        )
+    }
+
+    fn actuate(&mut self, velocity_mm_s: f64) {
+        self.position_mm += velocity_mm_s * T_S;
+        self.step += 1;
+    }
+
+    fn control_step(&mut self) -> f64 {
+        let (sample, k, force_n) = self.inputs();
+        let target = Target {
+            force_n,
+            preview_n: &self.preview_n,
+        };
+        let v = self.mpc.update(black_box(&sample), &target, black_box(k));
+        self.actuate(v);
+        v
+    }
+}
+
+fn mpc_update(c: &mut Criterion) {
+    let mut l = Loop::new();
+    c.bench_function("mpc update (N = 20, trapezoid, k = 0.5 N/mm)", |b| {
+        b.iter(|| black_box(l.control_step()))
+    });
+}
+
+/// Median and p99 of single updates, timed one by one (plant and preview outside the timing).
+fn single_call_percentiles() {
+    const CALLS: usize = 20_000;
+    let mut l = Loop::new();
+    for _ in 0..1000 {
+        l.control_step();
+    }
+    let mut times_us: Vec<f64> = (0..CALLS)
+        .map(|_| {
+            let (sample, k, force_n) = l.inputs();
+            let target = Target {
+                force_n,
+                preview_n: &l.preview_n,
+            };
+            let start = Instant::now();
+            let v = l.mpc.update(black_box(&sample), &target, black_box(k));
+            let elapsed = start.elapsed();
+            l.actuate(black_box(v));
+            elapsed.as_secs_f64() * 1e6
+        })
+        .collect();
+    times_us.sort_by(f64::total_cmp);
+    println!("\nsingle-call latency");
+    println!(
+        "{:<24} median {:>8.2} us   p99 {:>8.2} us   ({CALLS} single calls, {} fallbacks)",
+        "mpc update",
+        times_us[CALLS / 2],
+        times_us[CALLS * 99 / 100],
+        l.mpc.fallbacks()
+    );
+}
+
+criterion_group!(benches, mpc_update);
+
+fn main() {
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+    if !std::env::args().any(|a| a == "--list") {
+        single_call_percentiles();
+    }
+}

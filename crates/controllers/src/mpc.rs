@@ -1,0 +1,597 @@
+//! Model-predictive force control: a quadratic program over the horizon, solved by clarabel
+//! every period.
+
+use crate::{require, ControllerError};
+use adaptigrip_core::{Controller, Sample, Target};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+/// A measured force beyond this many times `max_force_n` (either sign) is clipped to it for the
+/// prediction; the command is the fastest opening (or closing) either way, and the QP stays
+/// well scaled.
+const FORCE_CLIP_FACTOR: f64 = 10.0;
+
+/// Settings of [`Mpc`]; `validate` is called by [`Mpc::new`].
+///
+/// The cost is dimensionless: each weight carries the inverse unit of the squared quantity it
+/// weighs. With the defaults, a 1 N force error costs as much as a 1000 mm/s velocity or a
+/// 316 mm/s velocity change per period, so the controller is close to deadbeat on stiff
+/// objects and limited by `max_velocity_mm_s` on soft ones.
+///
+/// ```
+/// let s = adaptigrip_controllers::MpcSettings::default();
+/// assert_eq!(s.horizon_steps, 20);
+/// assert_eq!(s.max_velocity_mm_s, 100.0);
+/// assert!(s.validate().is_ok());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MpcSettings {
+    /// Control period T, in seconds.
+    pub period_s: f64,
+    /// Prediction horizon N, in periods (also the preview the controller asks for).
+    pub horizon_steps: usize,
+    /// Weight w_F on each squared force error (F_{i+1} - F_d,i+1)², in 1/N².
+    pub force_weight_per_n2: f64,
+    /// Weight w_v on each squared velocity v_i², in s²/mm².
+    pub velocity_weight_s2_per_mm2: f64,
+    /// Weight w_dv on each squared velocity change (v_i - v_{i-1})², in s²/mm².
+    pub velocity_change_weight_s2_per_mm2: f64,
+    /// Velocity command limit v_max, in mm/s (the actuator's saturation).
+    pub max_velocity_mm_s: f64,
+    /// Largest velocity change from one period to the next, dv_max, in mm/s per period.
+    pub max_velocity_change_mm_s: f64,
+    /// Force limit F_max on the predicted force, in N; targets above it are clipped to it.
+    pub max_force_n: f64,
+    /// Linear penalty on the predicted force's excess over `max_force_n`, per N of excess.
+    /// Large enough that the soft limit is exact whenever it can be met.
+    pub force_limit_penalty_per_n: f64,
+    /// Smallest stiffness estimate used in the prediction, in N/mm (smaller ones are raised).
+    pub min_stiffness_n_per_mm: f64,
+    /// Largest stiffness estimate used in the prediction, in N/mm (larger ones are lowered).
+    pub max_stiffness_n_per_mm: f64,
+    /// Interior-point iteration limit of one solve.
+    pub max_solver_iterations: u32,
+    /// Wall-clock limit of one solve, in seconds (infinity for none).
+    pub solver_time_limit_s: f64,
+}
+
+impl Default for MpcSettings {
+    fn default() -> Self {
+        Self {
+            period_s: 0.01,
+            horizon_steps: 20,
+            force_weight_per_n2: 1.0,
+            velocity_weight_s2_per_mm2: 1e-6,
+            velocity_change_weight_s2_per_mm2: 1e-5,
+            max_velocity_mm_s: 100.0,
+            max_velocity_change_mm_s: 50.0,
+            max_force_n: 20.0,
+            force_limit_penalty_per_n: 1e3,
+            min_stiffness_n_per_mm: 1e-3,
+            max_stiffness_n_per_mm: 1e3,
+            max_solver_iterations: 50,
+            solver_time_limit_s: 0.01,
+        }
+    }
+}
+
+impl MpcSettings {
+    /// Checks every field; the error names the one that is wrong.
+    ///
+    /// ```
+    /// let s = adaptigrip_controllers::MpcSettings { horizon_steps: 0, ..Default::default() };
+    /// assert!(s.validate().unwrap_err().to_string().contains("horizon_steps"));
+    /// ```
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        require(
+            positive(self.period_s),
+            "period_s",
+            self.period_s,
+            "must be finite and > 0",
+        )?;
+        require(
+            (1..=1000).contains(&self.horizon_steps),
+            "horizon_steps",
+            self.horizon_steps as f64,
+            "must be in 1..=1000",
+        )?;
+        require(
+            positive(self.force_weight_per_n2),
+            "force_weight_per_n2",
+            self.force_weight_per_n2,
+            "must be finite and > 0",
+        )?;
+        require(
+            non_negative(self.velocity_weight_s2_per_mm2),
+            "velocity_weight_s2_per_mm2",
+            self.velocity_weight_s2_per_mm2,
+            "must be finite and >= 0",
+        )?;
+        require(
+            non_negative(self.velocity_change_weight_s2_per_mm2),
+            "velocity_change_weight_s2_per_mm2",
+            self.velocity_change_weight_s2_per_mm2,
+            "must be finite and >= 0",
+        )?;
+        require(
+            positive(self.max_velocity_mm_s),
+            "max_velocity_mm_s",
+            self.max_velocity_mm_s,
+            "must be finite and > 0",
+        )?;
+        require(
+            positive(self.max_velocity_change_mm_s),
+            "max_velocity_change_mm_s",
+            self.max_velocity_change_mm_s,
+            "must be finite and > 0",
+        )?;
+        require(
+            positive(self.max_force_n),
+            "max_force_n",
+            self.max_force_n,
+            "must be finite and > 0",
+        )?;
+        require(
+            positive(self.force_limit_penalty_per_n),
+            "force_limit_penalty_per_n",
+            self.force_limit_penalty_per_n,
+            "must be finite and > 0",
+        )?;
+        require(
+            positive(self.min_stiffness_n_per_mm),
+            "min_stiffness_n_per_mm",
+            self.min_stiffness_n_per_mm,
+            "must be finite and > 0",
+        )?;
+        require(
+            self.max_stiffness_n_per_mm.is_finite()
+                && self.max_stiffness_n_per_mm >= self.min_stiffness_n_per_mm,
+            "max_stiffness_n_per_mm",
+            self.max_stiffness_n_per_mm,
+            "must be finite and >= min_stiffness_n_per_mm",
+        )?;
+        require(
+            self.max_solver_iterations >= 1,
+            "max_solver_iterations",
+            f64::from(self.max_solver_iterations),
+            "must be >= 1",
+        )?;
+        require(
+            self.solver_time_limit_s > 0.0,
+            "solver_time_limit_s",
+            self.solver_time_limit_s,
+            "must be > 0 (infinity for none)",
+        )?;
+        Ok(())
+    }
+}
+
+/// The QP's fixed structure: matrices (CSC, sparsity fixed for the controller's lifetime),
+/// cones and the positions of the values that change every period.
+struct Problem {
+    p: CscMatrix<f64>,
+    a: CscMatrix<f64>,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    cones: [SupportedConeT<f64>; 2],
+    /// Positions in `a.nzval` of the N entries -k̂ T (one per dynamics row).
+    stiffness_entries: Vec<usize>,
+    /// Their current values, -k̂ T.
+    stiffness_values: Vec<f64>,
+}
+
+/// Column-by-column CSC assembly; rows must be pushed in increasing order within a column.
+struct CscBuilder {
+    rows: usize,
+    colptr: Vec<usize>,
+    rowval: Vec<usize>,
+    nzval: Vec<f64>,
+}
+
+impl CscBuilder {
+    fn new(rows: usize) -> Self {
+        Self {
+            rows,
+            colptr: vec![0],
+            rowval: Vec::new(),
+            nzval: Vec::new(),
+        }
+    }
+
+    /// Adds an entry to the current column and returns its position in `nzval`.
+    fn push(&mut self, row: usize, value: f64) -> usize {
+        self.rowval.push(row);
+        self.nzval.push(value);
+        self.nzval.len() - 1
+    }
+
+    fn end_column(&mut self) {
+        self.colptr.push(self.rowval.len());
+    }
+
+    fn build(self) -> CscMatrix<f64> {
+        let cols = self.colptr.len() - 1;
+        CscMatrix::new(self.rows, cols, self.colptr, self.rowval, self.nzval)
+    }
+}
+
+impl Problem {
+    /// The QP for a nominal stiffness, zero force and zero target; see [`Mpc`] for the
+    /// layout.
+    fn build(s: &MpcSettings, stiffness_n_per_mm: f64) -> Self {
+        let n = s.horizon_steps;
+        let (w_f, w_v, w_dv) = (
+            s.force_weight_per_n2,
+            s.velocity_weight_s2_per_mm2,
+            s.velocity_change_weight_s2_per_mm2,
+        );
+        let slack = 2 * n;
+        let gain = -stiffness_n_per_mm * s.period_s;
+
+        // P (upper triangle): the v block is tridiagonal, the F and slack blocks diagonal.
+        let mut p = CscBuilder::new(2 * n + 1);
+        for j in 0..n {
+            if j > 0 {
+                p.push(j - 1, -2.0 * w_dv);
+            }
+            let changes = if j + 1 < n { 2.0 } else { 1.0 };
+            p.push(j, 2.0 * w_v + 2.0 * changes * w_dv);
+            p.end_column();
+        }
+        for i in 0..n {
+            p.push(n + i, 2.0 * w_f);
+            p.end_column();
+        }
+        p.push(slack, 2.0 * w_f);
+        p.end_column();
+
+        // A: rows [dynamics (N, zero cone) | v <= v_max | -v <= v_max | dv <= dv_max |
+        // -dv <= dv_max | F - s <= F_max | -s <= 0] (5N + 1 rows, nonnegative cone).
+        let rows = 6 * n + 1;
+        let mut a = CscBuilder::new(rows);
+        let mut stiffness_entries = Vec::with_capacity(n);
+        for j in 0..n {
+            stiffness_entries.push(a.push(j, gain));
+            a.push(n + j, 1.0);
+            a.push(2 * n + j, -1.0);
+            a.push(3 * n + j, 1.0);
+            if j + 1 < n {
+                a.push(3 * n + j + 1, -1.0);
+            }
+            a.push(4 * n + j, -1.0);
+            if j + 1 < n {
+                a.push(4 * n + j + 1, 1.0);
+            }
+            a.end_column();
+        }
+        for i in 0..n {
+            a.push(i, 1.0);
+            if i + 1 < n {
+                a.push(i + 1, -1.0);
+            }
+            a.push(5 * n + i, 1.0);
+            a.end_column();
+        }
+        for i in 0..n {
+            a.push(5 * n + i, -1.0);
+        }
+        a.push(6 * n, -1.0);
+        a.end_column();
+
+        let mut q = vec![0.0; 2 * n + 1];
+        q[slack] = s.force_limit_penalty_per_n;
+        let mut b = vec![0.0; rows];
+        b[n..3 * n].fill(s.max_velocity_mm_s);
+        b[3 * n..5 * n].fill(s.max_velocity_change_mm_s);
+        b[5 * n..6 * n].fill(s.max_force_n);
+
+        Self {
+            p: p.build(),
+            a: a.build(),
+            q,
+            b,
+            cones: [
+                SupportedConeT::ZeroConeT(n),
+                SupportedConeT::NonnegativeConeT(5 * n + 1),
+            ],
+            stiffness_entries,
+            stiffness_values: vec![gain; n],
+        }
+    }
+
+    /// A fresh solver on the current data (the stiffness entries as last set).
+    fn solver(&mut self, s: &MpcSettings) -> Option<DefaultSolver<f64>> {
+        for (&idx, &value) in self.stiffness_entries.iter().zip(&self.stiffness_values) {
+            self.a.nzval[idx] = value;
+        }
+        DefaultSolver::new(
+            &self.p,
+            &self.q,
+            &self.a,
+            &self.b,
+            &self.cones,
+            solver_settings(s),
+        )
+        .ok()
+        .filter(|solver| solver.is_data_update_allowed())
+    }
+}
+
+fn solver_settings(s: &MpcSettings) -> DefaultSettings<f64> {
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        // In-place data updates need the problem exactly as built.
+        .presolve_enable(false)
+        .input_sparse_dropzeros(false)
+        .max_iter(s.max_solver_iterations)
+        .time_limit(s.solver_time_limit_s)
+        .build()
+        .unwrap_or_default()
+}
+
+/// Model-predictive force controller (DESIGN.md, Controllers): every period it solves
+///
+/// ```text
+/// minimise    Σ_{i=0}^{N-1} [ w_F (F_{i+1} - F_d,i+1)² + w_v v_i² + w_dv (v_i - v_{i-1})² ]
+///             + w_F s² + λ s
+/// subject to  F_{i+1} = F_i + k̂ T v_i     F_0 = measured force, v_{-1} = previous command
+///             |v_i| <= v_max,  |v_i - v_{i-1}| <= dv_max,  F_{i+1} <= F_max + s,  s >= 0
+/// ```
+///
+/// and commands v_0 (receding horizon).
+///
+/// Inputs: the measured force F (N), the target F_d now and its preview
+/// (`target.preview_n[i]` at t + (i+1) T, the last value held beyond it), the stiffness
+/// estimate k̂ (N/mm). Output: the velocity command v_d (mm/s), within ±`max_velocity_mm_s`
+/// and within `max_velocity_change_mm_s` of the previous command.
+///
+/// The prediction is the stiffness model only: the actuator's velocity lag is not modelled
+/// (it is 5 ms against a 10 ms period). k̂ is clamped to `min_stiffness_n_per_mm ..=
+/// max_stiffness_n_per_mm`, targets to `0 ..= max_force_n`, and a measured force to
+/// ±10 `max_force_n`. The force limit is soft (the slack s, with an exact linear penalty
+/// λ = `force_limit_penalty_per_n`): it holds whenever the velocity limits allow, and when
+/// they do not (the force already above F_max) the plan opens as fast as allowed instead of
+/// the QP becoming infeasible. No lower force bound is imposed.
+///
+/// QP layout (clarabel's form: minimise ½ xᵀPx + qᵀx, Ax + s = b, s in the cones):
+/// x = [v_0..v_{N-1}, F_1..F_N, s] (2N + 1 variables); P is constant (tridiagonal v block,
+/// diagonal F and slack blocks); A has N equality rows (the dynamics, zero cone) and 5N + 1
+/// inequality rows (nonnegative cone). Both are built once in [`new`](Mpc::new) with a fixed
+/// sparsity pattern, and clarabel's symbolic factorisation and data scaling are computed
+/// there once. Each period changes, in place through clarabel's data-update methods, only q
+/// (the target and the previous command), b (F_0 and the previous command) and the N
+/// entries -k̂ T of A, those only when k̂ changed. clarabel's interior-point method cannot be
+/// warm-started: every solve starts from its own initial point (8 to 13 iterations for k̂
+/// from 1e-3 to 1e3 N/mm).
+///
+/// Fallback: when the inputs are unusable (non-finite force or target, k̂ non-finite or
+/// <= 0) or the solve does not end `Solved`/`AlmostSolved` with a finite plan (infeasible,
+/// iteration or time limit, numerical error), the command is the previous one moved by at
+/// most dv_max toward 0, or toward -v_max (opening) if the measured force is at or above
+/// F_max, and [`fallbacks`](Mpc::fallbacks) counts one. `update` never panics.
+///
+/// ```
+/// use adaptigrip_core::{Controller, Sample, Target};
+/// use adaptigrip_controllers::{Mpc, MpcSettings};
+/// // No wall-clock limit: the example's result must not depend on the machine's load.
+/// let settings = MpcSettings { solver_time_limit_s: f64::INFINITY, ..Default::default() };
+/// let mut mpc = Mpc::new(settings).unwrap();
+/// let preview = [2.0; 20];
+/// let target = Target { force_n: 2.0, preview_n: &preview };
+/// // 1 N below target on a 1 N/mm object: close, at most dv_max = 50 mm/s from rest.
+/// let v = mpc.update(&Sample::new(0.0, 1.0, 0.0), &target, 1.0);
+/// assert!(v > 0.0 && v <= 50.0);
+/// assert_eq!(mpc.fallbacks(), 0);
+/// assert_eq!(mpc.preview_steps(), 20);
+/// ```
+pub struct Mpc {
+    settings: MpcSettings,
+    problem: Problem,
+    /// `None` only if a rebuild after a solver panic failed; every update then falls back.
+    solver: Option<DefaultSolver<f64>>,
+    stiffness_in_solver_n_per_mm: f64,
+    previous_command_mm_s: f64,
+    planned_velocities_mm_s: Vec<f64>,
+    predicted_forces_n: Vec<f64>,
+    fallbacks: u64,
+}
+
+impl core::fmt::Debug for Mpc {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Mpc")
+            .field("settings", &self.settings)
+            .field("previous_command_mm_s", &self.previous_command_mm_s)
+            .field("fallbacks", &self.fallbacks)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Mpc {
+    /// A controller with validated settings, its QP built and the solver set up (at rest,
+    /// k̂ = 1 N/mm clamped to the stiffness range).
+    pub fn new(settings: MpcSettings) -> Result<Self, ControllerError> {
+        settings.validate()?;
+        let stiffness = 1.0_f64.clamp(
+            settings.min_stiffness_n_per_mm,
+            settings.max_stiffness_n_per_mm,
+        );
+        let mut problem = Problem::build(&settings, stiffness);
+        let solver = problem.solver(&settings);
+        require(
+            solver.is_some(),
+            "horizon_steps",
+            settings.horizon_steps as f64,
+            "clarabel must accept the QP built from these settings",
+        )?;
+        let n = settings.horizon_steps;
+        Ok(Self {
+            settings,
+            problem,
+            solver,
+            stiffness_in_solver_n_per_mm: stiffness,
+            previous_command_mm_s: 0.0,
+            planned_velocities_mm_s: Vec::with_capacity(n),
+            predicted_forces_n: Vec::with_capacity(n),
+            fallbacks: 0,
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &MpcSettings {
+        &self.settings
+    }
+
+    /// How many updates fell back to the safe command since construction (`reset` keeps it).
+    ///
+    /// ```
+    /// use adaptigrip_core::{Controller, Sample, Target};
+    /// let mut mpc = adaptigrip_controllers::Mpc::new(Default::default()).unwrap();
+    /// let v = mpc.update(&Sample::new(0.0, f64::NAN, 0.0), &Target::now(2.0), 1.0);
+    /// assert_eq!((v, mpc.fallbacks()), (0.0, 1)); // at rest, so the safe command is 0
+    /// ```
+    pub fn fallbacks(&self) -> u64 {
+        self.fallbacks
+    }
+
+    /// The last command returned, in mm/s (v_{-1} of the next QP).
+    pub fn previous_command_mm_s(&self) -> f64 {
+        self.previous_command_mm_s
+    }
+
+    /// The velocities v_0..v_{N-1} of the last solved plan, in mm/s (empty after a fallback).
+    pub fn planned_velocities_mm_s(&self) -> &[f64] {
+        &self.planned_velocities_mm_s
+    }
+
+    /// The predicted forces F_1..F_N of the last solved plan, in N (empty after a fallback).
+    pub fn predicted_forces_n(&self) -> &[f64] {
+        &self.predicted_forces_n
+    }
+
+    /// The safe command: the previous one moved by at most dv_max toward 0, or toward
+    /// -v_max when the measured force is at or above F_max.
+    fn fall_back(&mut self, force_n: f64) -> f64 {
+        let s = &self.settings;
+        let goal = if force_n >= s.max_force_n {
+            -s.max_velocity_mm_s
+        } else {
+            0.0
+        };
+        let step = s.max_velocity_change_mm_s;
+        let v = self.previous_command_mm_s;
+        let command =
+            (goal.clamp(v - step, v + step)).clamp(-s.max_velocity_mm_s, s.max_velocity_mm_s);
+        self.fallbacks += 1;
+        self.planned_velocities_mm_s.clear();
+        self.predicted_forces_n.clear();
+        self.previous_command_mm_s = command;
+        command
+    }
+
+    /// Writes this period's data into the solver and solves; the plan's v_0 if it is usable.
+    fn solve(&mut self, force_n: f64, target: &Target<'_>, stiffness_n_per_mm: f64) -> Option<f64> {
+        let s = self.settings;
+        let n = s.horizon_steps;
+        let v_prev = self.previous_command_mm_s;
+        let f_max = s.max_force_n;
+        let problem = &mut self.problem;
+
+        for i in 0..n {
+            problem.q[n + i] =
+                -2.0 * s.force_weight_per_n2 * target.force_at_step_n(i + 1).clamp(0.0, f_max);
+        }
+        problem.q[0] = -2.0 * s.velocity_change_weight_s2_per_mm2 * v_prev;
+        problem.b[0] = force_n.clamp(-FORCE_CLIP_FACTOR * f_max, FORCE_CLIP_FACTOR * f_max);
+        problem.b[3 * n] = s.max_velocity_change_mm_s + v_prev;
+        problem.b[4 * n] = s.max_velocity_change_mm_s - v_prev;
+
+        let k = stiffness_n_per_mm.clamp(s.min_stiffness_n_per_mm, s.max_stiffness_n_per_mm);
+        let stiffness_changed = k != self.stiffness_in_solver_n_per_mm;
+        if stiffness_changed {
+            problem.stiffness_values.fill(-k * s.period_s);
+            self.stiffness_in_solver_n_per_mm = k;
+        }
+
+        let solver = self.solver.as_mut()?;
+        let updated = solver.update_q(&problem.q).is_ok()
+            && solver.update_b(&problem.b).is_ok()
+            && (!stiffness_changed
+                || solver
+                    .update_A(
+                        &problem
+                            .stiffness_entries
+                            .iter()
+                            .zip(problem.stiffness_values.iter()),
+                    )
+                    .is_ok());
+        if !updated {
+            return None;
+        }
+        if catch_unwind(AssertUnwindSafe(|| solver.solve())).is_err() {
+            // The solver's state is unknown after a panic: set it up afresh.
+            self.solver = catch_unwind(AssertUnwindSafe(|| problem.solver(&s)))
+                .ok()
+                .flatten();
+            return None;
+        }
+        let solution = &solver.solution;
+        if !matches!(
+            solution.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ) || solution.x.len() != 2 * n + 1
+            || !solution.x.iter().all(|x| x.is_finite())
+        {
+            return None;
+        }
+        self.planned_velocities_mm_s.clear();
+        self.planned_velocities_mm_s
+            .extend_from_slice(&solution.x[..n]);
+        self.predicted_forces_n.clear();
+        self.predicted_forces_n
+            .extend_from_slice(&solution.x[n..2 * n]);
+        Some(solution.x[0])
+    }
+}
+
+impl Controller for Mpc {
+    fn update(&mut self, sample: &Sample, target: &Target<'_>, stiffness_n_per_mm: f64) -> f64 {
+        let force_n = sample.force_n;
+        let n = self.settings.horizon_steps;
+        let usable = force_n.is_finite()
+            && stiffness_n_per_mm.is_finite()
+            && stiffness_n_per_mm > 0.0
+            && (0..=n).all(|i| target.force_at_step_n(i).is_finite());
+        if !usable {
+            return self.fall_back(force_n);
+        }
+        match self.solve(force_n, target, stiffness_n_per_mm) {
+            Some(v0) => {
+                let s = &self.settings;
+                let v = self.previous_command_mm_s;
+                let step = s.max_velocity_change_mm_s;
+                // The solver meets the bounds to its tolerance; make them exact.
+                let command = v0
+                    .clamp(v - step, v + step)
+                    .clamp(-s.max_velocity_mm_s, s.max_velocity_mm_s);
+                self.previous_command_mm_s = command;
+                command
+            }
+            None => self.fall_back(force_n),
+        }
+    }
+
+    fn reset(&mut self) {
+        self.previous_command_mm_s = 0.0;
+        self.planned_velocities_mm_s.clear();
+        self.predicted_forces_n.clear();
+    }
+
+    fn preview_steps(&self) -> usize {
+        self.settings.horizon_steps
+    }
+}
