@@ -78,7 +78,7 @@ pub fn check_parity(model: &Path, fixture_path: &Path) -> anyhow::Result<ParityR
     );
     let mut estimator = LstmEstimator::load(model)?;
     let [lo, hi] = estimator.metadata().stiffness_bounds_n_per_mm;
-    let mut lsm = adaptigrip_estimators::Lsm::new(lsm_settings(&estimator)?)?;
+    let mut lsm = adaptigrip_estimators::Lsm::new(*estimator.lsm_settings())?;
     let mut report = ParityReport {
         sequences: 0,
         steps: 0,
@@ -117,21 +117,4 @@ pub fn check_parity(model: &Path, fixture_path: &Path) -> anyhow::Result<ParityR
         estimator.runtime_failures()
     );
     Ok(report)
-}
-
-fn lsm_settings(estimator: &LstmEstimator) -> anyhow::Result<adaptigrip_estimators::LsmSettings> {
-    let lsm = &estimator.metadata().dataset["lsm"];
-    let n = |k: &str| {
-        lsm[k]
-            .as_f64()
-            .with_context(|| format!("metadata dataset.lsm.{k} missing"))
-    };
-    Ok(adaptigrip_estimators::LsmSettings {
-        window: n("window")? as usize,
-        hold_threshold_n: n("hold_threshold_n")?,
-        min_force_span_n: n("min_force_span_n")?,
-        min_stiffness_n_per_mm: n("min_stiffness_n_per_mm")?,
-        max_stiffness_n_per_mm: n("max_stiffness_n_per_mm")?,
-        initial_stiffness_n_per_mm: n("initial_stiffness_n_per_mm")?,
-    })
 }

@@ -364,6 +364,12 @@ impl LstmEstimator {
         &self.metadata
     }
 
+    /// The LSM settings the model was trained with (from its dataset manifest), which this
+    /// estimator's own LSM uses.
+    pub fn lsm_settings(&self) -> &LsmSettings {
+        self.lsm.settings()
+    }
+
     /// The model file this estimator runs.
     pub fn model_path(&self) -> &Path {
         &self.model_path
