@@ -7,7 +7,9 @@ EMBEDDED_TARGET := thumbv7em-none-eabihf
 CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
 DATA_DIR ?= $(CACHE)/data/paper-seed1
 TRAIN_OUT ?= $(CACHE)/train-out
-TRAIN_ARGS ?=
+# The settings the shipped model was trained with (one torch thread: two threads spin-wait
+# badly when anything else runs on a 2-core machine).
+TRAIN_ARGS ?= --threads 1 --epochs 30 --max-minutes 78
 MODEL_FILES := lstm.onnx lstm.json fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers
 
