@@ -57,3 +57,26 @@ pub(crate) fn require(
         })
     }
 }
+
+/// [`require`] for a setting that must be finite and > 0.
+pub(crate) fn require_positive(setting: &'static str, value: f64) -> Result<(), ControllerError> {
+    require(
+        value.is_finite() && value > 0.0,
+        setting,
+        value,
+        "must be finite and > 0",
+    )
+}
+
+/// [`require`] for a setting that must be finite and >= 0.
+pub(crate) fn require_non_negative(
+    setting: &'static str,
+    value: f64,
+) -> Result<(), ControllerError> {
+    require(
+        value.is_finite() && value >= 0.0,
+        setting,
+        value,
+        "must be finite and >= 0",
+    )
+}

@@ -1,7 +1,7 @@
 //! The MiFREN baseline: a model-free fuzzy-rules emulated network adapted online
 //! (Treesatayapun), the method the paper compares against.
 
-use crate::{require, ControllerError};
+use crate::{require_non_negative, require_positive, ControllerError};
 use adaptigrip_core::{Controller, Sample, Target};
 
 /// Membership-function centres, in units of the input scale: NL, NS, Z, PS, PL.
@@ -55,49 +55,13 @@ impl MifrenSettings {
     /// assert!(s.validate().unwrap_err().to_string().contains("error_scale_n"));
     /// ```
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        require(
-            positive(self.period_s),
-            "period_s",
-            self.period_s,
-            "must be finite and > 0",
-        )?;
-        require(
-            positive(self.error_scale_n),
-            "error_scale_n",
-            self.error_scale_n,
-            "must be finite and > 0",
-        )?;
-        require(
-            positive(self.error_change_scale_n),
-            "error_change_scale_n",
-            self.error_change_scale_n,
-            "must be finite and > 0",
-        )?;
-        require(
-            self.initial_velocity_mm_s.is_finite() && self.initial_velocity_mm_s >= 0.0,
-            "initial_velocity_mm_s",
-            self.initial_velocity_mm_s,
-            "must be finite and >= 0",
-        )?;
-        require(
-            self.learning_rate_mm_s_per_n.is_finite() && self.learning_rate_mm_s_per_n >= 0.0,
-            "learning_rate_mm_s_per_n",
-            self.learning_rate_mm_s_per_n,
-            "must be finite and >= 0",
-        )?;
-        require(
-            positive(self.max_velocity_mm_s),
-            "max_velocity_mm_s",
-            self.max_velocity_mm_s,
-            "must be finite and > 0",
-        )?;
-        require(
-            positive(self.max_consequent_mm_s),
-            "max_consequent_mm_s",
-            self.max_consequent_mm_s,
-            "must be finite and > 0",
-        )?;
+        require_positive("period_s", self.period_s)?;
+        require_positive("error_scale_n", self.error_scale_n)?;
+        require_positive("error_change_scale_n", self.error_change_scale_n)?;
+        require_non_negative("initial_velocity_mm_s", self.initial_velocity_mm_s)?;
+        require_non_negative("learning_rate_mm_s_per_n", self.learning_rate_mm_s_per_n)?;
+        require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
+        require_positive("max_consequent_mm_s", self.max_consequent_mm_s)?;
         Ok(())
     }
 }

@@ -1,7 +1,7 @@
 //! Model-predictive force control: a quadratic program over the horizon, solved by clarabel
 //! every period.
 
-use crate::{require, ControllerError};
+use crate::{require, require_positive, ControllerError};
 use adaptigrip_core::{Controller, Sample, Target};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -86,26 +86,15 @@ impl MpcSettings {
     /// assert!(s.validate().unwrap_err().to_string().contains("horizon_steps"));
     /// ```
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
         let non_negative = |v: f64| v.is_finite() && v >= 0.0;
-        require(
-            positive(self.period_s),
-            "period_s",
-            self.period_s,
-            "must be finite and > 0",
-        )?;
+        require_positive("period_s", self.period_s)?;
         require(
             (1..=1000).contains(&self.horizon_steps),
             "horizon_steps",
             self.horizon_steps as f64,
             "must be in 1..=1000",
         )?;
-        require(
-            positive(self.force_weight_per_n2),
-            "force_weight_per_n2",
-            self.force_weight_per_n2,
-            "must be finite and > 0",
-        )?;
+        require_positive("force_weight_per_n2", self.force_weight_per_n2)?;
         require(
             non_negative(self.velocity_weight_s2_per_mm2),
             "velocity_weight_s2_per_mm2",
@@ -118,36 +107,11 @@ impl MpcSettings {
             self.velocity_change_weight_s2_per_mm2,
             "must be finite and >= 0",
         )?;
-        require(
-            positive(self.max_velocity_mm_s),
-            "max_velocity_mm_s",
-            self.max_velocity_mm_s,
-            "must be finite and > 0",
-        )?;
-        require(
-            positive(self.max_velocity_change_mm_s),
-            "max_velocity_change_mm_s",
-            self.max_velocity_change_mm_s,
-            "must be finite and > 0",
-        )?;
-        require(
-            positive(self.max_force_n),
-            "max_force_n",
-            self.max_force_n,
-            "must be finite and > 0",
-        )?;
-        require(
-            positive(self.force_limit_penalty_per_n),
-            "force_limit_penalty_per_n",
-            self.force_limit_penalty_per_n,
-            "must be finite and > 0",
-        )?;
-        require(
-            positive(self.min_stiffness_n_per_mm),
-            "min_stiffness_n_per_mm",
-            self.min_stiffness_n_per_mm,
-            "must be finite and > 0",
-        )?;
+        require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
+        require_positive("max_velocity_change_mm_s", self.max_velocity_change_mm_s)?;
+        require_positive("max_force_n", self.max_force_n)?;
+        require_positive("force_limit_penalty_per_n", self.force_limit_penalty_per_n)?;
+        require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
         require(
             self.max_stiffness_n_per_mm.is_finite()
                 && self.max_stiffness_n_per_mm >= self.min_stiffness_n_per_mm,

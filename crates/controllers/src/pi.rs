@@ -1,6 +1,6 @@
 //! The stiffness-scaled PI controller.
 
-use crate::{require, ControllerError};
+use crate::{require_non_negative, require_positive, ControllerError};
 use adaptigrip_core::{Controller, Sample, Target};
 
 /// Settings of [`StiffnessScaledPi`]; `validate` is called by [`StiffnessScaledPi::new`].
@@ -46,31 +46,10 @@ impl PiSettings {
     /// assert!(s.validate().unwrap_err().to_string().contains("max_velocity_mm_s"));
     /// ```
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        require(
-            positive(self.period_s),
-            "period_s",
-            self.period_s,
-            "must be finite and > 0",
-        )?;
-        require(
-            positive(self.proportional_gain_per_s),
-            "proportional_gain_per_s",
-            self.proportional_gain_per_s,
-            "must be finite and > 0",
-        )?;
-        require(
-            self.integral_gain_per_s.is_finite() && self.integral_gain_per_s >= 0.0,
-            "integral_gain_per_s",
-            self.integral_gain_per_s,
-            "must be finite and >= 0",
-        )?;
-        require(
-            positive(self.max_velocity_mm_s),
-            "max_velocity_mm_s",
-            self.max_velocity_mm_s,
-            "must be finite and > 0",
-        )?;
+        require_positive("period_s", self.period_s)?;
+        require_positive("proportional_gain_per_s", self.proportional_gain_per_s)?;
+        require_non_negative("integral_gain_per_s", self.integral_gain_per_s)?;
+        require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
         Ok(())
     }
 }

@@ -1,6 +1,6 @@
 //! A linear Kalman filter on the object's compliance and drift.
 
-use crate::{require, EstimatorError};
+use crate::{require, require_positive, EstimatorError};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 use nalgebra::{Matrix2, RowVector2, Vector2};
 
@@ -97,12 +97,7 @@ impl KalmanSettings {
     /// assert!(s.validate().unwrap_err().to_string().contains("smoothing"));
     /// ```
     pub fn validate(&self) -> Result<(), EstimatorError> {
-        require(
-            self.min_stiffness_n_per_mm.is_finite() && self.min_stiffness_n_per_mm > 0.0,
-            "min_stiffness_n_per_mm",
-            self.min_stiffness_n_per_mm,
-            "must be finite and > 0",
-        )?;
+        require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
         require(
             self.max_stiffness_n_per_mm.is_finite()
                 && self.max_stiffness_n_per_mm > self.min_stiffness_n_per_mm,
@@ -159,12 +154,7 @@ impl KalmanSettings {
             self.smoothing,
             "must be in (0, 1]",
         )?;
-        require(
-            self.innovation_gate.is_finite() && self.innovation_gate > 0.0,
-            "innovation_gate",
-            self.innovation_gate,
-            "must be finite and > 0",
-        )?;
+        require_positive("innovation_gate", self.innovation_gate)?;
         require(
             self.max_rejected_periods >= 1,
             "max_rejected_periods",

@@ -1,6 +1,6 @@
 //! The least-squares stiffness estimator with the paper's hold rule.
 
-use crate::{require, EstimatorError};
+use crate::{require, require_non_negative, require_positive, EstimatorError};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 
 /// Largest window the allocation-free ring buffer holds.
@@ -60,24 +60,9 @@ impl LsmSettings {
             self.window as f64,
             "must be in 2..=64",
         )?;
-        require(
-            self.hold_threshold_n.is_finite() && self.hold_threshold_n >= 0.0,
-            "hold_threshold_n",
-            self.hold_threshold_n,
-            "must be finite and >= 0",
-        )?;
-        require(
-            self.min_force_span_n.is_finite() && self.min_force_span_n >= 0.0,
-            "min_force_span_n",
-            self.min_force_span_n,
-            "must be finite and >= 0",
-        )?;
-        require(
-            self.min_stiffness_n_per_mm.is_finite() && self.min_stiffness_n_per_mm > 0.0,
-            "min_stiffness_n_per_mm",
-            self.min_stiffness_n_per_mm,
-            "must be finite and > 0",
-        )?;
+        require_non_negative("hold_threshold_n", self.hold_threshold_n)?;
+        require_non_negative("min_force_span_n", self.min_force_span_n)?;
+        require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
         require(
             self.max_stiffness_n_per_mm.is_finite()
                 && self.max_stiffness_n_per_mm > self.min_stiffness_n_per_mm,
