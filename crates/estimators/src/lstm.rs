@@ -18,7 +18,7 @@
 use crate::{Lsm, LsmSettings};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 use ort::session::Session;
-use ort::value::Tensor;
+use ort::value::TensorRef;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -406,11 +406,13 @@ impl LstmEstimator {
             self.metadata.architecture.hidden,
         );
         let state_shape = [layers, 1, hidden];
+        // Views over the estimator's own buffers: no copy of the state on the way in.
+        let lsm = [lsm_n_per_mm as f32];
         let inputs = ort::inputs![
-            "features" => Tensor::from_array(([1usize, 1, 4], features.to_vec())).map_err(|e| e.to_string())?,
-            "lsm_n_per_mm" => Tensor::from_array(([1usize, 1, 1], vec![lsm_n_per_mm as f32])).map_err(|e| e.to_string())?,
-            "h0" => Tensor::from_array((state_shape, self.state_h.clone())).map_err(|e| e.to_string())?,
-            "c0" => Tensor::from_array((state_shape, self.state_c.clone())).map_err(|e| e.to_string())?,
+            "features" => TensorRef::from_array_view(([1usize, 1, 4], &features[..])).map_err(|e| e.to_string())?,
+            "lsm_n_per_mm" => TensorRef::from_array_view(([1usize, 1, 1], &lsm[..])).map_err(|e| e.to_string())?,
+            "h0" => TensorRef::from_array_view((state_shape, &self.state_h[..])).map_err(|e| e.to_string())?,
+            "c0" => TensorRef::from_array_view((state_shape, &self.state_c[..])).map_err(|e| e.to_string())?,
         ];
         let outputs = self.session.run(inputs).map_err(|e| e.to_string())?;
         let (_, k) = outputs["stiffness_n_per_mm"]
