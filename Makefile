@@ -6,14 +6,19 @@ EMBEDDED_TARGET := thumbv7em-none-eabihf
 # Downloads and datasets live outside the checkout.
 CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
 DATA_DIR ?= $(CACHE)/data/paper-seed1
+NOISY_DATA_DIR ?= $(CACHE)/data/paper-seed4-noise0-0.04
+CLEAN_OUT ?= $(CACHE)/train-clean
 TRAIN_OUT ?= $(CACHE)/train-out
 # The settings the shipped model was trained with (one torch thread: two threads spin-wait
-# badly when anything else runs on a 2-core machine).
+# badly when anything else runs on a 2-core machine). Stage 1 learns the clean protocol;
+# stage 2 fine-tunes it on sequences whose force noise is drawn per sequence from
+# [0, 0.04] N, so the shipped model holds up under the bench's 0.02 N sensor noise.
 TRAIN_ARGS ?= --threads 1 --epochs 30 --max-minutes 78
+FINETUNE_ARGS ?= --threads 1 --epochs 28 --lr 1e-3 --max-minutes 75
 MODEL_FILES := lstm.onnx lstm.json fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers
 
-.PHONY: bench test build lint fmt unit no-std examples criterion setup onnxruntime train test-training
+.PHONY: bench test build lint fmt unit no-std examples criterion setup onnxruntime train train-clean test-training
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
@@ -56,14 +61,23 @@ criterion: onnxruntime
 	$(CARGO) bench --bench closed_loop
 	$(CARGO) bench --bench estimators
 
-## Train the shipped LSTM on the paper's protocol (8000 + 2000 sequences, seed 1) and copy it
-## into models/. TRAIN_ARGS go to train.py (e.g. TRAIN_ARGS="--epochs 40 --max-minutes 85").
-train: onnxruntime
+## Train the shipped LSTM on the paper's protocol (8000 + 2000 sequences) in two stages and
+## copy it into models/: stage 1 on clean data (seed 1, TRAIN_ARGS), stage 2 fine-tuned from
+## it on noisy data (seed 4, FINETUNE_ARGS). Stage 1 reruns only when its best.pt is missing
+## (`make train-clean` forces it).
+train: onnxruntime $(CLEAN_OUT)/best.pt
 	$(CARGO) build --release --quiet
-	test -f $(DATA_DIR)/manifest.json || target/release/adaptigrip gen-data --train 8000 --val 2000 --seed 1 --out $(DATA_DIR)
-	training/train_full.sh $(DATA_DIR) $(TRAIN_OUT) $(TRAIN_ARGS)
+	test -f $(NOISY_DATA_DIR)/manifest.json || target/release/adaptigrip gen-data --train 8000 --val 2000 --seed 4 --noise-n 0 --noise-n-max 0.04 --out $(NOISY_DATA_DIR)
+	training/train_full.sh $(NOISY_DATA_DIR) $(TRAIN_OUT) --init $(CLEAN_OUT)/best.pt $(FINETUNE_ARGS)
 	for f in $(MODEL_FILES); do cp $(TRAIN_OUT)/$$f models/$$f; done
 	target/release/adaptigrip check-model --model models/lstm.onnx --fixture models/fixture.json
+
+$(CLEAN_OUT)/best.pt:
+	$(MAKE) train-clean
+train-clean: onnxruntime
+	$(CARGO) build --release --quiet
+	test -f $(DATA_DIR)/manifest.json || target/release/adaptigrip gen-data --train 8000 --val 2000 --seed 1 --out $(DATA_DIR)
+	training/train_full.sh $(DATA_DIR) $(CLEAN_OUT) $(TRAIN_ARGS)
 
 ## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity.
 test-training: onnxruntime

@@ -23,7 +23,7 @@ use anyhow::{ensure, Context};
 use ndarray::Array2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
+use rand_distr::{Distribution, StandardNormal, StandardUniform};
 use rayon::prelude::*;
 use serde_json::json;
 use std::path::Path;
@@ -61,6 +61,10 @@ pub struct DatasetSettings {
     pub seed: u64,
     /// Standard deviation of the noise added to the measured force, in newtons.
     pub noise_n: f64,
+    /// When set, each sequence draws its own noise level uniformly from
+    /// `[noise_n, noise_n_max]`, in newtons, so one dataset teaches the network every sensor
+    /// quality between a clean and a noisy one.
+    pub noise_n_max: Option<f64>,
     /// The object and force-profile generator (its defaults are the paper's protocol).
     pub generator: GeneratorSettings,
     /// The LSM whose estimate is the network's physical heuristic.
@@ -74,6 +78,7 @@ impl Default for DatasetSettings {
             val: 2000,
             seed: 1,
             noise_n: 0.0,
+            noise_n_max: None,
             generator: GeneratorSettings::default(),
             lsm: LsmSettings::default(),
         }
@@ -130,10 +135,17 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
         stiffness_n_per_mm: Vec::with_capacity(steps),
     };
     let mut lsm = Lsm::new(settings.lsm).expect("LSM settings validated by the caller");
+    let noise_n = match settings.noise_n_max {
+        Some(max) => {
+            let u: f64 = StandardUniform.sample(&mut noise_rng);
+            settings.noise_n + u * (max - settings.noise_n)
+        }
+        None => settings.noise_n,
+    };
     for i in 0..steps {
-        let noise: f64 = if settings.noise_n > 0.0 {
+        let noise: f64 = if noise_n > 0.0 {
             let z: f64 = StandardNormal.sample(&mut noise_rng);
-            settings.noise_n * z
+            noise_n * z
         } else {
             0.0
         };
@@ -211,6 +223,13 @@ pub fn write_dataset(
         "--noise-n must be a finite number >= 0, got {}",
         settings.noise_n
     );
+    if let Some(max) = settings.noise_n_max {
+        ensure!(
+            max.is_finite() && max >= settings.noise_n,
+            "--noise-n-max must be a finite number >= --noise-n ({}), got {max}",
+            settings.noise_n
+        );
+    }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     for (split, count) in [(Split::Train, settings.train), (Split::Val, settings.val)] {
         let sequences = make_split(settings, split, count, on_done);
@@ -229,6 +248,7 @@ pub fn write_dataset(
         "steps": settings.generator.steps(),
         "period_s": settings.generator.period_s,
         "noise_n": settings.noise_n,
+        "noise_n_max": settings.noise_n_max,
         "generator": settings.generator,
         "lsm": lsm_json(&settings.lsm),
         "sequence_seed": "splitmix64(seed ^ split_salt ^ index * 0x9E3779B97F4A7C15)",

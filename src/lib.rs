@@ -39,6 +39,7 @@ pub use adaptigrip_plants as plants;
 pub mod combo;
 pub mod dataset;
 pub mod evaluation;
+pub mod grasp;
 pub mod library;
 pub mod model_check;
 pub mod plot;

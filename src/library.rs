@@ -23,6 +23,8 @@ pub enum Group {
     Generalized,
     /// The paper's Table I objects.
     Paper,
+    /// The grasp objects of the paper's section 5 (the cake is in [`Group::Paper`]).
+    Grasp,
 }
 
 fn object(name: &str, model: ModelSpec) -> ObjectSpec {
@@ -77,13 +79,14 @@ pub fn paper_objects() -> Vec<ObjectSpec> {
         // An empty aluminium can: a thin shell in Hertz-like contact with the pads; it stiffens
         // gently as the contact patch grows (2.2 N/mm at 1 N, 3.5 N/mm at 4 N).
         object("empty_can", Hertz { k_n_per_mm1_5: 2.5 }),
-        // Tofu: soft and slightly viscous (0.15 N/mm with a 2 s Kelvin-Voigt time constant's
-        // worth of damping at grasp rates).
+        // Tofu: a soft water-filled gel that relaxes under load (standard linear solid): 0.24
+        // N/mm when pressed quickly, relaxing to 0.12 N/mm with a 2 s time constant.
         object(
             "tofu",
-            KelvinVoigt {
-                stiffness_n_per_mm: 0.15,
-                damping_n_s_per_mm: 0.05,
+            StandardLinearSolid {
+                k_inf_n_per_mm: 0.12,
+                k_maxwell_n_per_mm: 0.12,
+                damping_n_s_per_mm: 0.24,
             },
         ),
         // A balloon: very soft at small forces, stiffening as the membrane tightens and the gas
@@ -181,16 +184,127 @@ pub fn paper_objects() -> Vec<ObjectSpec> {
             },
         ),
         // A cake: soft and viscoplastic (yields early, hardens slowly), crushed by its first
-        // loading.
-        object(
-            "cake",
-            Elastoplastic {
-                stiffness_n_per_mm: 0.35,
-                yield_force_n: 1.2,
-                hardening_n_per_mm: 0.2,
+        // loading. Also one of the grasp objects: 0.2 kg in a plastic film (mu 0.5).
+        ObjectSpec {
+            mass_kg: Some(0.2),
+            friction_mu: Some(0.5),
+            ..object(
+                "cake",
+                Elastoplastic {
+                    stiffness_n_per_mm: 0.35,
+                    yield_force_n: 1.2,
+                    hardening_n_per_mm: 0.2,
+                },
+            )
+        },
+    ]
+}
+
+/// An object `grasp` can lift: its mass, friction and (optionally) break force.
+fn graspable(spec: ObjectSpec, mass_kg: f64, friction_mu: f64, break_force_n: Option<f64>) -> ObjectSpec {
+    ObjectSpec {
+        mass_kg: Some(mass_kg),
+        friction_mu: Some(friction_mu),
+        break_force_n,
+        ..spec
+    }
+}
+
+/// The grasp objects of the paper's section 5 besides the cake (which is also a Table I
+/// object). Masses are typical of the named object; friction coefficients are those of the
+/// surface against a silicone pad; break forces are where a two-finger pinch with small pads
+/// would crack, crush or burst it. Under the default lift (3 m/s^2) they need target forces of
+/// about 2 to 4 N.
+pub fn grasp_only_objects() -> Vec<ObjectSpec> {
+    use ModelSpec::*;
+    vec![
+        // A goose egg: a stiff shell in Hertz contact (15 N/mm at 2.5 N, 5.2 N/mm with the
+        // fingertip in series: the paper's hand-tuned k̂ = 5 N/mm fits it), 150 g, a smooth
+        // shell (mu 0.35), cracking at 10 N.
+        graspable(
+            object("goose_egg", Hertz { k_n_per_mm1_5: 20.0 }),
+            0.15,
+            0.35,
+            Some(10.0),
+        ),
+        // A sandbag: sand flows (yields at 1 N) and packs as it is squeezed; 300 g of
+        // fabric-covered sand (mu 0.7).
+        graspable(
+            object(
+                "sandbag",
+                Elastoplastic {
+                    stiffness_n_per_mm: 1.5,
+                    yield_force_n: 1.0,
+                    hardening_n_per_mm: 0.8,
+                },
+            ),
+            0.3,
+            0.7,
+            None,
+        ),
+        // A water balloon: far softer than the egg (0.15 N/mm, stiffening to 0.3 N/mm as the
+        // membrane tightens), 250 g of water in rubber (mu 0.6), bursting at 12 N.
+        graspable(
+            object(
+                "water_balloon",
+                Piecewise {
+                    breakpoints_mm: vec![8.0],
+                    stiffness_n_per_mm: vec![0.15, 0.3],
+                },
+            ),
+            0.25,
+            0.6,
+            Some(12.0),
+        ),
+        // A green pepper: a curved, moderately stiff wall (Hertz, 3.9 N/mm at 2 N), 120 g, waxy
+        // skin (mu 0.45), crushed at 8 N.
+        graspable(
+            object("green_pepper", Hertz { k_n_per_mm1_5: 3.0 }),
+            0.12,
+            0.45,
+            Some(8.0),
+        ),
+        // A cup of ice: the plastic wall gives (0.3 N/mm) until it meets the ice at 1.2 N, where
+        // the loose cubes packed against each other stiffen it to 4 N/mm; the cubes shift
+        // inside (a 0.1 mm drift of the contact over 3 s); 250 g, a dry plastic cup (mu 0.5).
+        graspable(
+            ObjectSpec {
+                drift: Some(DriftSpec {
+                    drift_mm: 0.1,
+                    drift_period_s: 3.0,
+                }),
+                ..object(
+                    "ice_cup",
+                    Piecewise {
+                        breakpoints_mm: vec![4.0],
+                        stiffness_n_per_mm: vec![0.3, 4.0],
+                    },
+                )
             },
+            0.25,
+            0.5,
+            None,
         ),
     ]
+}
+
+/// The names of the six objects `grasp` lifts by default (the paper's section 5).
+pub const GRASP_OBJECTS: [&str; 6] = [
+    "goose_egg",
+    "sandbag",
+    "water_balloon",
+    "green_pepper",
+    "cake",
+    "ice_cup",
+];
+
+/// The six default grasp objects, in [`GRASP_OBJECTS`] order.
+pub fn grasp_objects() -> Vec<ObjectSpec> {
+    let all = library_scenario().objects;
+    GRASP_OBJECTS
+        .iter()
+        .filter_map(|name| all.iter().find(|o| o.name == *name).cloned())
+        .collect()
 }
 
 /// Every built-in object with its group.
@@ -203,14 +317,13 @@ pub fn builtin_library() -> Vec<(Group, ObjectSpec)> {
             .map(|o| (Group::Generalized, o)),
     );
     all.extend(paper_objects().into_iter().map(|o| (Group::Paper, o)));
+    all.extend(grasp_only_objects().into_iter().map(|o| (Group::Grasp, o)));
     all
 }
 
-/// The objects `bench` runs by default: the sweep and the generalized objects.
+/// The objects `bench` runs by default: the paper's 14 Table I objects.
 pub fn builtin_objects() -> Vec<ObjectSpec> {
-    let mut objects = sweep_objects();
-    objects.extend(generalized_objects());
-    objects
+    paper_objects()
 }
 
 /// The default benchmark scenario: [`builtin_objects`] under the default conditions and
@@ -243,5 +356,14 @@ mod tests {
             o.build().unwrap_or_else(|e| panic!("{}: {e}", o.name));
         }
         assert_eq!(all.iter().filter(|(g, _)| *g == Group::Paper).count(), 14);
+    }
+
+    #[test]
+    fn the_six_grasp_objects_are_graspable() {
+        let objects = grasp_objects();
+        assert_eq!(objects.len(), GRASP_OBJECTS.len());
+        for o in objects {
+            assert!(o.mass_kg.is_some() && o.friction_mu.is_some(), "{}", o.name);
+        }
     }
 }

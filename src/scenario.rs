@@ -276,6 +276,9 @@ pub struct ObjectSpec {
     /// Friction coefficient between fingertip and object (the grasp planner's mu).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub friction_mu: Option<f64>,
+    /// The object's mass, in kg (what `grasp` lifts; its weight makes the tangential force).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mass_kg: Option<f64>,
 }
 
 /// Zero-force drift of an object: the contact point moves by `drift_mm` sin(2 pi t / period).
@@ -307,6 +310,7 @@ impl ObjectSpec {
             drift: None,
             break_force_n: None,
             friction_mu: None,
+            mass_kg: None,
         }
     }
 
@@ -683,7 +687,7 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
     let model = f
         .string("model")?
         .ok_or_else(|| f.err("model", "is required (linear or generalized)"))?;
-    const COMMON: [&str; 7] = [
+    const COMMON: [&str; 8] = [
         "name",
         "model",
         "fingertip_n_per_mm",
@@ -691,6 +695,7 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
         "drift_period_s",
         "break_force_n",
         "friction_mu",
+        "mass_kg",
     ];
     let with_common = |keys: &[&'static str]| -> Vec<&'static str> {
         COMMON.iter().copied().chain(keys.iter().copied()).collect()
@@ -801,6 +806,7 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
         drift,
         break_force_n: f.positive("break_force_n")?,
         friction_mu,
+        mass_kg: f.positive("mass_kg")?,
     };
     // Anything the plants crate still refuses (e.g. a parameter beyond its range) is
     // reported here, at load time, rather than when the simulation starts.

@@ -114,7 +114,45 @@ fn bench_table_has_an_average_row() {
         adaptigrip(&["bench", "--combos", "oracle:1+pi", "--duration", "16"]);
     assert!(ok, "{stderr}");
     assert!(stdout.lines().any(|l| l.starts_with("Average")), "{stdout}");
-    assert!(stdout.contains("linear_0.1") && stdout.contains("generalized_5"));
+    for name in adaptigrip::library::paper_objects().iter().map(|o| o.name.clone()) {
+        assert!(stdout.contains(&name), "default bench lacks {name}: {stdout}");
+    }
+}
+
+#[test]
+fn grasp_json_shape_and_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = json(&[
+        "grasp",
+        "--names",
+        "water_balloon,cake",
+        "--combos",
+        "lsm+pi,fixed:5+pi",
+        "--json",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    for key in ["object", "combo", "slipped", "damaged", "peak_force_n", "rmse_n"] {
+        assert!(!rows[0][key].is_null(), "rows lack {key}: {v}");
+    }
+    assert_eq!(rows[0]["object"], "water_balloon");
+    assert_eq!(rows[1]["combo"], "fixed:5+pi");
+    for run in ["water_balloon/lsm_pi", "cake/fixed_5_pi"] {
+        let run = dir.path().join(run);
+        assert!(run.join("trace.csv").exists() && run.join("grasp.svg").exists());
+    }
+}
+
+#[test]
+fn grasp_refuses_unknown_names_and_ungraspable_objects() {
+    let (ok, _, stderr) = adaptigrip(&["grasp", "--names", "no_such_thing"]);
+    assert!(!ok && stderr.contains("no object \"no_such_thing\""), "{stderr}");
+    let (ok, _, stderr) = adaptigrip(&["grasp", "--names", "tomato"]);
+    assert!(!ok && stderr.contains("\"tomato\"") && stderr.contains("mass_kg"), "{stderr}");
+    let (ok, _, stderr) = adaptigrip(&["grasp", "--lift-acceleration", "20"]);
+    assert!(!ok && stderr.contains("lift.acceleration_m_s2"), "{stderr}");
 }
 
 #[test]

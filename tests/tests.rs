@@ -2,6 +2,7 @@
 
 mod cli;
 mod closed_loop;
+mod grasp;
 mod lstm;
 mod metrics;
 mod robustness;

@@ -54,6 +54,9 @@ def parse_args(argv=None):
     ap.add_argument("--val-limit", type=int, default=None, help="use the first N val sequences")
     ap.add_argument("--val-batch", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--init", metavar="CKPT", default=None,
+                    help="start from this best.pt (same architecture) and keep its input "
+                         "normalization: fine-tuning, e.g. on noisy data after a clean run")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-export", action="store_true")
     ap.add_argument("--fixture-sequences", type=int, default=3)
@@ -122,7 +125,14 @@ def main(argv=None):
     val = common.load_split(a.data_dir, "val", manifest).head(a.val_limit)
     if train.sequences == 0 or val.sequences == 0:
         sys.exit("train.py: empty train or val split")
-    mean, std = common.feature_stats(train)
+    init = torch.load(a.init, weights_only=False) if a.init else None
+    if init is not None:
+        # The network's first layer was trained on these statistics; re-standardizing with
+        # the new data's would shift every input it has learned to read.
+        mean = np.array(init["feature_mean"], dtype=np.float32)
+        std = np.array(init["feature_std"], dtype=np.float32)
+    else:
+        mean, std = common.feature_stats(train)
     log(f"data: {a.data_dir}: train {train.sequences} x {train.steps}, val {val.sequences} x {val.steps}")
     log(f"feature mean {np.array2string(mean, precision=4)} std {np.array2string(std, precision=4)}")
 
@@ -140,6 +150,13 @@ def main(argv=None):
 
     kw = {"residual_bound": a.residual_bound} if a.arch == "residual" else {}
     model = common.build_model(a.arch, a.layers, a.hidden, **kw)
+    if init is not None:
+        if init["architecture"] != model.architecture():
+            sys.exit(f"train.py: --init {a.init} has architecture {init['architecture']}, "
+                     f"not {model.architecture()}")
+        model.load_state_dict(init["state_dict"])
+        log(f"initialized from {a.init} (epoch {init['epoch']}, "
+            f"val mean loss {init['validation']['mean_loss']:.4g} on its own data)")
     n_params = common.parameter_count(model)
     log(f"model: {a.arch} {a.layers}x{a.hidden}, {n_params} parameters")
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)
@@ -188,6 +205,13 @@ def main(argv=None):
             "train_sequences": int(train.sequences),
             "mean_batch_s": float(np.mean(batch_times)) if batch_times else None,
             "threads": a.threads,
+            "initialized_from": None if init is None else {
+                "checkpoint": os.path.abspath(a.init),
+                "data_dir": init.get("data_dir"),
+                "epoch": init["epoch"],
+                "validation": init["validation"],
+                "training": init["training"],
+            },
             "torch": torch.__version__,
         }
 

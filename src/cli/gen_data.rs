@@ -19,6 +19,9 @@ pub struct Args {
     /// Standard deviation of noise added to the measured force, in N.
     #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
     noise_n: f64,
+    /// Draw each sequence's noise level uniformly from [--noise-n, SIGMA_MAX], in N.
+    #[arg(long = "noise-n-max", value_name = "SIGMA_MAX")]
+    noise_n_max: Option<f64>,
     /// Output directory.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -30,6 +33,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         val: args.val,
         seed: args.seed,
         noise_n: args.noise_n,
+        noise_n_max: args.noise_n_max,
         ..DatasetSettings::default()
     };
     let bar = ProgressBar::with_draw_target(

@@ -4,6 +4,7 @@ mod bench;
 mod check_model;
 mod eval;
 mod gen_data;
+mod grasp;
 mod simulate;
 mod stability;
 
@@ -35,6 +36,8 @@ enum Command {
     EvalEstimators(eval::Args),
     /// Check an LSTM model: metadata against the graph, and parity with PyTorch on a fixture.
     CheckModel(check_model::Args),
+    /// Grasp and lift objects (the paper's section 5): slip, damage, peak force, tracking.
+    Grasp(grasp::Args),
     /// List the built-in objects.
     Objects {
         /// Print them in the scenario-file format instead.
@@ -52,6 +55,7 @@ pub fn main() -> ExitCode {
         Command::GenData(args) => gen_data::run(args),
         Command::CheckModel(args) => check_model::run(args),
         Command::EvalEstimators(args) => eval::run(args),
+        Command::Grasp(args) => grasp::run(args),
         Command::Objects { toml } => list_objects(toml),
     };
     match result {

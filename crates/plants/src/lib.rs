@@ -48,6 +48,7 @@ mod error;
 pub mod generalized;
 pub mod hertz;
 pub mod kelvin_voigt;
+pub mod lift;
 pub mod linear;
 pub mod object;
 pub mod physical;
@@ -67,6 +68,7 @@ pub use generalized::{
 };
 pub use hertz::HertzObject;
 pub use kelvin_voigt::KelvinVoigtObject;
+pub use lift::{GraspOutcome, LiftProfile, LiftedPlant, CONTACTS, GRAVITY_M_S2};
 pub use linear::LinearObject;
 pub use object::ObjectModel;
 pub use physical::{MAX_COMPRESSION_MM, MAX_PARAMETER, MAX_STEP_S, MIN_PARAMETER, MIN_STEP_S};

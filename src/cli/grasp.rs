@@ -1,0 +1,174 @@
+//! `adaptigrip grasp`.
+
+use super::out_dir;
+use adaptigrip::combo::Combo;
+use adaptigrip::grasp::{grasp_all, grasp_table, GraspResult, GraspSettings};
+use adaptigrip::library::{grasp_objects, library_scenario};
+use adaptigrip::plot::{stacked_line_charts, Series};
+use adaptigrip::report::write_trace_csv;
+use adaptigrip::scenario::Scenario;
+use anyhow::Context;
+use serde_json::json;
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+/// The combinations of the paper's ablation.
+pub const DEFAULT_GRASP_COMBOS: &str = "lstm+pi,fixed:5+pi,fixed:0.8+pi";
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario file (TOML) whose objects (each with `mass_kg` and `friction_mu`) are
+    /// grasped; the six built-in grasp objects when omitted.
+    #[arg(long, value_name = "FILE")]
+    objects: Option<PathBuf>,
+    /// Comma-separated object names to grasp (from the file or the built-in library).
+    #[arg(long, value_name = "LIST")]
+    names: Option<String>,
+    /// Comma-separated combinations.
+    #[arg(long, value_name = "LIST", default_value = DEFAULT_GRASP_COMBOS)]
+    combos: String,
+    /// Time tracked after contact, in s.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// The arm's lift acceleration, in m/s^2.
+    #[arg(long, value_name = "A")]
+    lift_acceleration: Option<f64>,
+    /// Noise seed (overrides the scenario's conditions).
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Write each grasp's trace.csv and a plot of F, F_d, F_T and k̂ here.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (mut conditions, pool) = match &args.objects {
+        Some(path) => {
+            let s = Scenario::from_path(path)?;
+            (s.conditions, s.objects)
+        }
+        None => (Scenario::default().conditions, library_scenario().objects),
+    };
+    let objects = match (&args.names, &args.objects) {
+        (Some(list), _) => list
+            .split(',')
+            .map(str::trim)
+            .filter(|n| !n.is_empty())
+            .map(|name| {
+                pool.iter()
+                    .find(|o| o.name == name)
+                    .cloned()
+                    .with_context(|| format!("no object \"{name}\""))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?,
+        (None, Some(_)) => pool,
+        (None, None) => grasp_objects(),
+    };
+    anyhow::ensure!(!objects.is_empty(), "no object to grasp");
+    if let Some(s) = args.seed {
+        conditions.seed = s;
+    }
+    let mut settings = GraspSettings::default();
+    if let Some(d) = args.duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a finite number of seconds > 0, got {d}"
+        );
+        settings.duration_s = d;
+    }
+    if let Some(a) = args.lift_acceleration {
+        settings.lift.acceleration_m_s2 = a;
+    }
+    settings
+        .lift
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--lift-acceleration: {e}"))?;
+    let combos = Combo::parse_list(&args.combos)?;
+    anyhow::ensure!(!combos.is_empty(), "--combos names no combination");
+    let out = out_dir(&args.out)?;
+
+    let kept: Mutex<Vec<GraspResult>> = Mutex::new(Vec::new());
+    let rows = grasp_all(&objects, &combos, &conditions, &settings, &|r| {
+        if out.is_some() {
+            kept.lock()
+                .expect("no panics while holding the lock")
+                .push(r.clone());
+        }
+    })?;
+    if let Some(dir) = out {
+        for result in kept.into_inner().expect("no panics while holding the lock") {
+            write_grasp_run(dir, &result)?;
+        }
+    }
+    if args.json {
+        println!(
+            "{}",
+            json!({ "rows": rows, "settings": settings, "conditions": conditions })
+        );
+    } else {
+        print!("{}", grasp_table(&rows));
+    }
+    Ok(())
+}
+
+/// `DIR/OBJECT/COMBO/{trace.csv,grasp.svg}`: the paper's Figs. 11-12 panels.
+fn write_grasp_run(dir: &std::path::Path, result: &GraspResult) -> anyhow::Result<()> {
+    let run_dir = dir
+        .join(&result.row.object)
+        .join(result.row.combo.replace([':', '+'], "_"));
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("cannot create {}", run_dir.display()))?;
+    write_trace_csv(&run_dir.join("trace.csv"), &result.trace)?;
+    let records = &result.trace.records;
+    let pick = |f: fn(&adaptigrip_core::StepRecord) -> f64| -> Vec<(f64, f64)> {
+        records.iter().map(|r| (r.time_s, f(r))).collect()
+    };
+    let title = format!("{} grasping {}", result.row.combo, result.row.object);
+    stacked_line_charts(
+        &run_dir.join("grasp.svg"),
+        "time (s)",
+        &[
+            (
+                title.as_str(),
+                "force (N)",
+                vec![
+                    Series {
+                        label: "target F_d",
+                        points: pick(|r| r.target_force_n),
+                        dashed: true,
+                    },
+                    Series {
+                        label: "normal F",
+                        points: pick(|r| r.force_n),
+                        dashed: false,
+                    },
+                    Series {
+                        label: "tangential F_T",
+                        points: pick(|r| r.tangential_force_n),
+                        dashed: false,
+                    },
+                ],
+            ),
+            (
+                "stiffness estimate",
+                "stiffness (N/mm)",
+                vec![
+                    Series {
+                        label: "true k",
+                        points: pick(|r| r.true_stiffness_n_per_mm.unwrap_or(f64::NAN)),
+                        dashed: true,
+                    },
+                    Series {
+                        label: "estimate k̂",
+                        points: pick(|r| r.stiffness_estimate_n_per_mm),
+                        dashed: false,
+                    },
+                ],
+            ),
+        ],
+    )?;
+    Ok(())
+}

@@ -1,0 +1,126 @@
+//! The grasp application (the paper's section 5) and its fixed-stiffness ablation.
+
+use adaptigrip::combo::Combo;
+use adaptigrip::grasp::{grasp, grasp_all, GraspRow, GraspSettings};
+use adaptigrip::library::{grasp_objects, GRASP_OBJECTS};
+use adaptigrip::scenario::{Conditions, ObjectSpec};
+
+fn object(name: &str) -> ObjectSpec {
+    grasp_objects()
+        .into_iter()
+        .find(|o| o.name == name)
+        .unwrap_or_else(|| panic!("no grasp object {name}"))
+}
+
+fn row(name: &str, combo: &str) -> GraspRow {
+    let combo: Combo = combo.parse().unwrap();
+    grasp(
+        &object(name),
+        &combo,
+        &Conditions::default(),
+        &GraspSettings::default(),
+    )
+    .unwrap()
+    .row
+}
+
+fn holds_all_six(combo: &str) {
+    let combos = vec![combo.parse::<Combo>().unwrap()];
+    let rows = grasp_all(
+        &grasp_objects(),
+        &combos,
+        &Conditions::default(),
+        &GraspSettings::default(),
+        &|_| {},
+    )
+    .unwrap();
+    assert_eq!(rows.len(), GRASP_OBJECTS.len());
+    for r in rows {
+        assert!(!r.slipped && !r.damaged, "{combo} failed: {r:?}");
+        assert!(r.peak_tangential_force_n > 0.5, "never lifted: {r:?}");
+    }
+}
+
+/// The paper's ablation, first half: k̂ = 5 N/mm, tuned for the egg, is 17 times the water
+/// balloon's stiffness; the gains it gives are too small to follow the rising target.
+#[test]
+fn fixed_5_lets_the_water_balloon_slip_but_holds_the_egg() {
+    let balloon = row("water_balloon", "fixed:5+pi");
+    assert!(balloon.slipped, "{balloon:?}");
+    let egg = row("goose_egg", "fixed:5+pi");
+    assert!(!egg.slipped && !egg.damaged, "{egg:?}");
+}
+
+/// Second half: k̂ = 0.8 N/mm on the egg (5.2 N/mm) is eta = 0.15, far outside the stable
+/// interval: the force oscillates, and its low points let the egg slip.
+#[test]
+fn fixed_0_8_loses_the_goose_egg_but_holds_the_water_balloon() {
+    let egg = row("goose_egg", "fixed:0.8+pi");
+    assert!(egg.slipped || egg.damaged, "{egg:?}");
+    assert!(egg.rmse_n > 1.0, "no oscillation: {egg:?}");
+    let balloon = row("water_balloon", "fixed:0.8+pi");
+    assert!(!balloon.slipped && !balloon.damaged, "{balloon:?}");
+}
+
+/// The physical heuristic alone (LSM) already holds every grasp object.
+#[test]
+fn lsm_pi_holds_all_six_objects() {
+    holds_all_six("lsm+pi");
+}
+
+/// The shipped estimator holds every grasp object: the paper's claim for its method.
+#[test]
+fn lstm_pi_holds_all_six_objects() {
+    holds_all_six("lstm+pi");
+}
+
+/// Damage is the object's break force on the true force: the oscillating ablation crushes an
+/// egg that breaks at 3 N.
+#[test]
+fn damage_is_reported_when_the_force_exceeds_the_break_force() {
+    let fragile = ObjectSpec {
+        break_force_n: Some(3.0),
+        ..object("goose_egg")
+    };
+    let combo: Combo = "fixed:0.8+pi".parse().unwrap();
+    let r = grasp(
+        &fragile,
+        &combo,
+        &Conditions::default(),
+        &GraspSettings::default(),
+    )
+    .unwrap()
+    .row;
+    assert!(r.damaged && r.peak_force_n > 3.0, "{r:?}");
+}
+
+#[test]
+fn an_object_without_mass_or_friction_is_refused_by_name() {
+    let combo: Combo = "lsm+pi".parse().unwrap();
+    let no_mass = ObjectSpec {
+        mass_kg: None,
+        ..object("sandbag")
+    };
+    let e = grasp(
+        &no_mass,
+        &combo,
+        &Conditions::default(),
+        &GraspSettings::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("\"sandbag\"") && e.contains("mass_kg"), "{e}");
+    let no_mu = ObjectSpec {
+        friction_mu: None,
+        ..object("sandbag")
+    };
+    let e = grasp(
+        &no_mu,
+        &combo,
+        &Conditions::default(),
+        &GraspSettings::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("friction_mu"), "{e}");
+}
