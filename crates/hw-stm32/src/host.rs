@@ -1,0 +1,408 @@
+//! The host driver: [`Stm32Gripper`] is a [`Plant`] over any [`ByteLink`].
+//!
+//! Safety first: every error path and `Drop` send `Stop`; a gripper that has gone silent for
+//! `link_timeout` is declared lost (after a `Stop` is sent) rather than waited on; corrupt
+//! bytes cost only the frame they fall in (COBS resynchronises at the next delimiter).
+
+use crate::frame::{encode, FrameDecoder, FrameError, MAX_FRAME};
+use crate::link::ByteLink;
+use crate::protocol::{
+    status, Config, DeviceMessage, FaultKind, HostMessage, Mode, Telemetry, PROTOCOL_VERSION,
+};
+use adaptigrip_core::{Plant, PlantError, Sample};
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+/// Why the gripper could not be driven.
+#[derive(Debug, thiserror::Error)]
+pub enum GripperError {
+    /// The byte link failed.
+    #[error("link error: {0}")]
+    Io(#[from] std::io::Error),
+    /// No valid frame from the gripper for the link timeout.
+    #[error("no telemetry from the gripper for {0:?}: link lost (stop sent)")]
+    LinkLost(Duration),
+    /// The gripper speaks another protocol version.
+    #[error("the gripper speaks protocol version {device}, this host {host}")]
+    VersionMismatch {
+        /// The gripper's version.
+        device: u16,
+        /// Ours.
+        host: u16,
+    },
+    /// The handshake or configuration got no answer.
+    #[error("the gripper did not answer {0} within {1:?}")]
+    NoAnswer(&'static str, Duration),
+    /// The gripper refused the configuration.
+    #[error("the gripper refused the configuration: {0}")]
+    Refused(&'static str),
+    /// A value handed to the driver was unusable.
+    #[error("invalid command: {0}")]
+    InvalidCommand(&'static str),
+}
+
+/// How the driver talks to the gripper.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DriverSettings {
+    /// The configuration sent at connect.
+    pub config: Config,
+    /// The host's control period (the telemetry period), in s.
+    pub period_s: f64,
+    /// No frame for this long: the link is lost, in s.
+    pub link_timeout_s: f64,
+    /// Time allowed for the handshake and the configuration, in s.
+    pub handshake_timeout_s: f64,
+}
+
+impl Default for DriverSettings {
+    fn default() -> Self {
+        Self {
+            config: Config::default(),
+            period_s: 0.01,
+            link_timeout_s: 0.2,
+            handshake_timeout_s: 2.0,
+        }
+    }
+}
+
+/// What the link has carried (`--json`'s `link`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct LinkStats {
+    /// Valid frames received.
+    pub frames_ok: u64,
+    /// Frames dropped: bad CRC, bad framing or not a message.
+    pub frames_dropped: u64,
+    /// Of those, CRC mismatches.
+    pub crc_errors: u64,
+    /// Receive waits that ended without any byte.
+    pub timeouts: u64,
+    /// Telemetry records missing from the sequence (lost or corrupted on the way).
+    pub telemetry_gaps: u64,
+}
+
+/// A fault the gripper reported.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ReportedFault {
+    /// What happened.
+    pub kind: &'static str,
+    /// Device time, in s.
+    pub time_s: f64,
+    /// Force at the time, in N.
+    pub force_n: f64,
+}
+
+fn fault_name(kind: FaultKind) -> &'static str {
+    match kind {
+        FaultKind::Watchdog => "watchdog",
+        FaultKind::ForceLimit => "force_limit",
+        FaultKind::NotConfigured => "not_configured",
+        FaultKind::VersionMismatch => "version_mismatch",
+        FaultKind::BadConfig => "bad_config",
+        FaultKind::BadCommand => "bad_command",
+    }
+}
+
+/// The STM32 gripper as a [`Plant`]: `read` returns the newest telemetry (waiting for a fresh
+/// record each control period), `actuate` sends a velocity command (host mode);
+/// [`Stm32Gripper::send_split`] sends target and stiffness (split mode).
+pub struct Stm32Gripper<L: ByteLink> {
+    link: L,
+    settings: DriverSettings,
+    decoder: FrameDecoder<DeviceMessage>,
+    latest: Option<Telemetry>,
+    last_read_seq: Option<u32>,
+    command_seq: u32,
+    stats: LinkStats,
+    faults: Vec<ReportedFault>,
+    last_frame_at: Instant,
+    silent: bool,
+    stopped: bool,
+}
+
+impl<L: ByteLink> Stm32Gripper<L> {
+    /// Connects: handshake (refusing another protocol version), then configuration.
+    pub fn connect(link: L, settings: DriverSettings) -> Result<Self, GripperError> {
+        if let Some(problem) = settings.config.problem() {
+            return Err(GripperError::Refused(problem));
+        }
+        let mut g = Self {
+            link,
+            settings,
+            decoder: FrameDecoder::new(),
+            latest: None,
+            last_read_seq: None,
+            command_seq: 0,
+            stats: LinkStats::default(),
+            faults: Vec::new(),
+            last_frame_at: Instant::now(),
+            silent: false,
+            stopped: true,
+        };
+        let timeout = Duration::from_secs_f64(settings.handshake_timeout_s);
+        g.send(&HostMessage::Hello {
+            version: PROTOCOL_VERSION,
+        })?;
+        let hello = g.await_message(timeout, "the handshake", |m| match m {
+            DeviceMessage::Hello { version, accepted } => Some((*version, *accepted)),
+            _ => None,
+        })?;
+        if hello.0 != PROTOCOL_VERSION || !hello.1 {
+            return Err(GripperError::VersionMismatch {
+                device: hello.0,
+                host: PROTOCOL_VERSION,
+            });
+        }
+        g.send(&HostMessage::Configure(settings.config))?;
+        g.await_message(timeout, "the configuration", |m| match m {
+            DeviceMessage::Configured(_) => Some(()),
+            DeviceMessage::Fault {
+                kind: FaultKind::BadConfig,
+                ..
+            } => Some(()),
+            _ => None,
+        })?;
+        Ok(g)
+    }
+
+    /// Link counters so far.
+    pub fn link_stats(&self) -> LinkStats {
+        let d = self.decoder.stats();
+        LinkStats {
+            frames_ok: d.frames_ok,
+            frames_dropped: d.dropped(),
+            crc_errors: d.crc_errors,
+            ..self.stats
+        }
+    }
+
+    /// Faults the gripper reported so far.
+    pub fn faults(&self) -> &[ReportedFault] {
+        &self.faults
+    }
+
+    /// The newest telemetry record.
+    pub fn latest(&self) -> Option<&Telemetry> {
+        self.latest.as_ref()
+    }
+
+    /// The link (e.g. to read injected-fault counts).
+    pub fn link(&self) -> &L {
+        &self.link
+    }
+
+    /// The link, mutably (e.g. to inject a fault into an emulated link).
+    pub fn link_mut(&mut self) -> &mut L {
+        &mut self.link
+    }
+
+    /// The configured mode.
+    pub fn mode(&self) -> Mode {
+        self.settings.config.mode
+    }
+
+    /// Stops sending commands (but keeps reading): `--fault-host-silence-at`, to show the
+    /// firmware's watchdog stopping the motor by itself.
+    pub fn go_silent(&mut self) {
+        self.silent = true;
+    }
+
+    fn send(&mut self, message: &HostMessage) -> Result<(), GripperError> {
+        let mut buf = [0u8; MAX_FRAME];
+        let n = encode(message, &mut buf).map_err(|_| GripperError::InvalidCommand("too long"))?;
+        self.link.send(&buf[..n])?;
+        Ok(())
+    }
+
+    fn send_command(&mut self, message: &HostMessage) -> Result<(), PlantError> {
+        if self.silent {
+            return Ok(());
+        }
+        self.stopped = matches!(message, HostMessage::Stop);
+        self.send(message).map_err(|e| self.fail(e))
+    }
+
+    /// Sends `Stop` (best effort) and turns `e` into the plant error the loop reports.
+    fn fail(&mut self, e: GripperError) -> PlantError {
+        let _ = self.send(&HostMessage::Stop);
+        self.stopped = true;
+        match e {
+            GripperError::LinkLost(t) => PlantError::LinkLost {
+                silent_ms: t.as_millis().min(u32::MAX as u128) as u32,
+            },
+            other => PlantError::Device(format!("{other} (stop sent)")),
+        }
+    }
+
+    /// Reads what the link has (waiting at most `wait`), handling every complete frame;
+    /// returns whether a new telemetry record arrived.
+    fn pump(&mut self, wait: Duration) -> Result<bool, GripperError> {
+        let mut buf = [0u8; 256];
+        let n = self.link.recv(&mut buf, wait)?;
+        if n == 0 {
+            self.stats.timeouts += 1;
+        }
+        let mut fresh = false;
+        for &b in &buf[..n] {
+            match self.decoder.push(b) {
+                Some(Ok(message)) => {
+                    self.last_frame_at = Instant::now();
+                    fresh |= self.handle(message);
+                }
+                Some(Err(FrameError::Empty)) | None => {}
+                Some(Err(_)) => {}
+            }
+        }
+        Ok(fresh)
+    }
+
+    fn handle(&mut self, message: DeviceMessage) -> bool {
+        match message {
+            DeviceMessage::Telemetry(t) => {
+                if let Some(prev) = self.latest {
+                    let ahead = t.seq.wrapping_sub(prev.seq);
+                    if ahead == 0 || ahead > u32::MAX / 2 {
+                        return false; // a repeat or an older record: stale, ignored
+                    }
+                    self.stats.telemetry_gaps += (ahead - 1) as u64;
+                }
+                self.latest = Some(t);
+                true
+            }
+            DeviceMessage::Fault {
+                kind,
+                time_us,
+                force_n,
+            } => {
+                self.faults.push(ReportedFault {
+                    kind: fault_name(kind),
+                    time_s: time_us as f64 * 1e-6,
+                    force_n: force_n as f64,
+                });
+                false
+            }
+            _ => false,
+        }
+    }
+
+    fn await_message<T>(
+        &mut self,
+        timeout: Duration,
+        what: &'static str,
+        mut pick: impl FnMut(&DeviceMessage) -> Option<T>,
+    ) -> Result<T, GripperError> {
+        let start = Instant::now();
+        let mut buf = [0u8; 256];
+        while start.elapsed() < timeout {
+            let n = self.link.recv(&mut buf, Duration::from_millis(5))?;
+            for &b in &buf[..n] {
+                if let Some(Ok(message)) = self.decoder.push(b) {
+                    self.last_frame_at = Instant::now();
+                    if let Some(t) = pick(&message) {
+                        return Ok(t);
+                    }
+                    self.handle(message);
+                }
+            }
+        }
+        Err(GripperError::NoAnswer(what, timeout))
+    }
+
+    /// Waits for a telemetry record newer than the last one read, or fails after the link
+    /// timeout (sending `Stop`).
+    fn fresh_telemetry(&mut self) -> Result<Telemetry, GripperError> {
+        let timeout = Duration::from_secs_f64(self.settings.link_timeout_s);
+        let start = Instant::now();
+        loop {
+            if let Some(t) = self.latest {
+                if self.last_read_seq != Some(t.seq) {
+                    self.last_read_seq = Some(t.seq);
+                    return Ok(t);
+                }
+            }
+            let since_frame = self.last_frame_at.elapsed().min(start.elapsed());
+            if since_frame >= timeout {
+                return Err(GripperError::LinkLost(timeout));
+            }
+            self.pump(Duration::from_millis(2).min(timeout - since_frame))?;
+        }
+    }
+
+    /// Split mode: the target force and the stiffness estimate for the firmware's 1 kHz PI.
+    pub fn send_split(
+        &mut self,
+        target_force_n: f64,
+        stiffness_n_per_mm: f64,
+    ) -> Result<(), PlantError> {
+        if !(target_force_n.is_finite() && stiffness_n_per_mm.is_finite())
+            || stiffness_n_per_mm <= 0.0
+        {
+            let _ = self.send(&HostMessage::Stop);
+            return Err(PlantError::InvalidCommand {
+                velocity_mm_s: f64::NAN,
+            });
+        }
+        self.command_seq = self.command_seq.wrapping_add(1);
+        let target = target_force_n.clamp(0.0, self.settings.config.max_force_n as f64);
+        let message = HostMessage::Split {
+            seq: self.command_seq,
+            target_force_n: target as f32,
+            stiffness_n_per_mm: stiffness_n_per_mm as f32,
+        };
+        self.send_command(&message)
+    }
+
+    /// Opens the fingers at `velocity_mm_s`.
+    pub fn open(&mut self, velocity_mm_s: f64) -> Result<(), PlantError> {
+        self.send_command(&HostMessage::Open {
+            velocity_mm_s: velocity_mm_s as f32,
+        })
+    }
+}
+
+impl<L: ByteLink> Plant for Stm32Gripper<L> {
+    fn period_s(&self) -> f64 {
+        self.settings.period_s
+    }
+
+    fn read(&mut self) -> Result<Sample, PlantError> {
+        match self.fresh_telemetry() {
+            Ok(t) => {
+                let sample = Sample::new(
+                    t.time_us as f64 * 1e-6,
+                    t.force_n as f64,
+                    t.position_mm as f64,
+                )
+                .with_tangential_force(t.tangential_force_n as f64);
+                if t.status & status::CONFIGURED == 0 {
+                    return Err(self.fail(GripperError::Refused("the gripper lost its configuration")));
+                }
+                Ok(sample)
+            }
+            Err(e) => Err(self.fail(e)),
+        }
+    }
+
+    fn actuate(&mut self, velocity_mm_s: f64) -> Result<(), PlantError> {
+        if !velocity_mm_s.is_finite() {
+            let _ = self.send(&HostMessage::Stop);
+            return Err(PlantError::InvalidCommand { velocity_mm_s });
+        }
+        self.command_seq = self.command_seq.wrapping_add(1);
+        let message = HostMessage::Velocity {
+            seq: self.command_seq,
+            velocity_mm_s: velocity_mm_s as f32,
+        };
+        self.send_command(&message)
+    }
+
+    fn stop(&mut self) -> Result<(), PlantError> {
+        self.stopped = true;
+        self.send(&HostMessage::Stop).map_err(|e| self.fail(e))
+    }
+}
+
+impl<L: ByteLink> Drop for Stm32Gripper<L> {
+    fn drop(&mut self) {
+        let _ = self.send(&HostMessage::Stop);
+    }
+}
