@@ -16,9 +16,11 @@ TRAIN_OUT ?= $(CACHE)/train-out
 TRAIN_ARGS ?= --threads 1 --epochs 30 --max-minutes 78
 FINETUNE_ARGS ?= --threads 1 --epochs 28 --lr 1e-3 --max-minutes 75
 MODEL_FILES := lstm.onnx lstm.json fixture.json loss_curve.svg history.json
-NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers
+NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
+FIRMWARE_DIR := crates/hw-stm32/firmware
+FIRMWARE_ELF := $(FIRMWARE_DIR)/target/$(EMBEDDED_TARGET)/release/adaptigrip-firmware
 
-.PHONY: bench test build lint fmt unit no-std examples criterion setup onnxruntime train train-clean test-training
+.PHONY: bench test build lint fmt unit no-std examples criterion setup onnxruntime train train-clean test-training firmware e2e qemu
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
@@ -29,7 +31,7 @@ onnxruntime:
 	@ADAPTIGRIP_CACHE="$(CACHE)" tools/provision-onnxruntime.sh
 
 ## Build, formatting, lints, every test, the no_std build and the examples.
-test: setup fmt lint unit no-std examples
+test: setup fmt lint unit no-std examples e2e
 
 setup:
 	@rustup target list --installed 2>/dev/null | grep -q $(EMBEDDED_TARGET) || rustup target add $(EMBEDDED_TARGET)
@@ -41,15 +43,33 @@ build:
 
 fmt:
 	$(CARGO) fmt --all -- --check
+	cd $(FIRMWARE_DIR) && $(CARGO) fmt -- --check
 
 lint:
 	$(CARGO) clippy --workspace --all-targets --all-features -- -D warnings
+	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet -- -D warnings
+	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet --no-default-features --target-dir target/board -- -D warnings
 
 unit: onnxruntime
 	$(CARGO) test --workspace --all-features
 
 no-std:
 	$(CARGO) build $(NO_STD_CRATES) --no-default-features --target $(EMBEDDED_TARGET)
+
+## The gripper firmware for the STM32F405: the emulation build (run under QEMU by `run
+## --emulated` and the end-to-end tests) and the real-board build; prints flash and RAM use.
+firmware: setup
+	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet
+	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet --no-default-features --target-dir target/board
+	@echo "emulation build (flash = text + data, static RAM = data + bss):"; size $(FIRMWARE_ELF)
+	@echo "real-board build:"; size $(FIRMWARE_DIR)/target/board/$(EMBEDDED_TARGET)/release/adaptigrip-firmware
+
+qemu:
+	@tools/provision-qemu.sh
+
+## End-to-end: the host driver against the firmware binary booted in QEMU, one at a time.
+e2e: firmware qemu onnxruntime
+	$(CARGO) test --release --test e2e -- --test-threads=1
 
 examples: onnxruntime
 	$(CARGO) run --quiet --example compose

@@ -40,6 +40,7 @@ pub mod combo;
 pub mod dataset;
 pub mod evaluation;
 pub mod grasp;
+pub mod hardware;
 pub mod library;
 pub mod model_check;
 pub mod plot;

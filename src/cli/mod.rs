@@ -5,6 +5,7 @@ mod check_model;
 mod eval;
 mod gen_data;
 mod grasp;
+mod run;
 mod simulate;
 mod stability;
 
@@ -38,6 +39,8 @@ enum Command {
     CheckModel(check_model::Args),
     /// Grasp and lift objects (the paper's section 5): slip, damage, peak force, tracking.
     Grasp(grasp::Args),
+    /// Run a combination on the STM32 gripper (a serial port, or the firmware under QEMU).
+    Run(run::Args),
     /// List the built-in objects.
     Objects {
         /// Print them in the scenario-file format instead.
@@ -56,6 +59,7 @@ pub fn main() -> ExitCode {
         Command::CheckModel(args) => check_model::run(args),
         Command::EvalEstimators(args) => eval::run(args),
         Command::Grasp(args) => grasp::run(args),
+        Command::Run(args) => run::run(args),
         Command::Objects { toml } => list_objects(toml),
     };
     match result {

@@ -52,6 +52,9 @@ pub struct DriverSettings {
     pub link_timeout_s: f64,
     /// Time allowed for the handshake and the configuration, in s.
     pub handshake_timeout_s: f64,
+    /// Fault injection: stop sending commands this long after the first telemetry read, in
+    /// device seconds (the host keeps reading), to exercise the firmware's watchdog.
+    pub silence_at_s: Option<f64>,
 }
 
 impl Default for DriverSettings {
@@ -61,6 +64,7 @@ impl Default for DriverSettings {
             period_s: 0.01,
             link_timeout_s: 0.2,
             handshake_timeout_s: 2.0,
+            silence_at_s: None,
         }
     }
 }
@@ -117,6 +121,8 @@ pub struct Stm32Gripper<L: ByteLink> {
     last_frame_at: Instant,
     silent: bool,
     stopped: bool,
+    first_read_s: Option<f64>,
+    last_command_s: Option<f64>,
 }
 
 impl<L: ByteLink> Stm32Gripper<L> {
@@ -137,30 +143,48 @@ impl<L: ByteLink> Stm32Gripper<L> {
             last_frame_at: Instant::now(),
             silent: false,
             stopped: true,
+            first_read_s: None,
+            last_command_s: None,
         };
+        // Requests are repeated every 100 ms: a gripper still booting (its UART not yet
+        // enabled) drops what arrives before it listens, and a corrupted frame is dropped.
         let timeout = Duration::from_secs_f64(settings.handshake_timeout_s);
-        g.send(&HostMessage::Hello {
-            version: PROTOCOL_VERSION,
-        })?;
-        let hello = g.await_message(timeout, "the handshake", |m| match m {
-            DeviceMessage::Hello { version, accepted } => Some((*version, *accepted)),
-            _ => None,
-        })?;
+        let hello = g.request(
+            &HostMessage::Hello {
+                version: PROTOCOL_VERSION,
+            },
+            timeout,
+            "the handshake",
+            |m| match m {
+                DeviceMessage::Hello { version, accepted } => Some((*version, *accepted)),
+                _ => None,
+            },
+        )?;
         if hello.0 != PROTOCOL_VERSION || !hello.1 {
             return Err(GripperError::VersionMismatch {
                 device: hello.0,
                 host: PROTOCOL_VERSION,
             });
         }
-        g.send(&HostMessage::Configure(settings.config))?;
-        g.await_message(timeout, "the configuration", |m| match m {
-            DeviceMessage::Configured(_) => Some(()),
-            DeviceMessage::Fault {
-                kind: FaultKind::BadConfig,
-                ..
-            } => Some(()),
-            _ => None,
-        })?;
+        let configured = g.request(
+            &HostMessage::Configure(settings.config),
+            timeout,
+            "the configuration",
+            |m| match m {
+                DeviceMessage::Configured(_) => Some(true),
+                DeviceMessage::Fault {
+                    kind: FaultKind::BadConfig,
+                    ..
+                } => Some(false),
+                _ => None,
+            },
+        )?;
+        if !configured {
+            return Err(GripperError::Refused("the gripper reported a bad configuration"));
+        }
+        // Telemetry queued before the configuration took effect describes the old state.
+        g.latest = None;
+        g.last_read_seq = None;
         Ok(g)
     }
 
@@ -213,10 +237,22 @@ impl<L: ByteLink> Stm32Gripper<L> {
         Ok(())
     }
 
+    /// Device time of the telemetry current when the last command went out, in s.
+    pub fn last_command_s(&self) -> Option<f64> {
+        self.last_command_s
+    }
+
     fn send_command(&mut self, message: &HostMessage) -> Result<(), PlantError> {
+        let now_s = self.latest.map(|t| t.time_us as f64 * 1e-6);
+        if let (Some(at), Some(first), Some(now)) = (self.settings.silence_at_s, self.first_read_s, now_s) {
+            if now - first >= at {
+                self.silent = true;
+            }
+        }
         if self.silent {
             return Ok(());
         }
+        self.last_command_s = now_s;
         self.stopped = matches!(message, HostMessage::Stop);
         self.send(message).map_err(|e| self.fail(e))
     }
@@ -284,6 +320,28 @@ impl<L: ByteLink> Stm32Gripper<L> {
         }
     }
 
+    /// Sends `message` every 100 ms until `pick` accepts an answer or `timeout` passes.
+    fn request<T>(
+        &mut self,
+        message: &HostMessage,
+        timeout: Duration,
+        what: &'static str,
+        mut pick: impl FnMut(&DeviceMessage) -> Option<T>,
+    ) -> Result<T, GripperError> {
+        let start = Instant::now();
+        loop {
+            self.send(message)?;
+            let wait = Duration::from_millis(100).min(timeout.saturating_sub(start.elapsed()));
+            match self.await_message(wait, what, &mut pick) {
+                Err(GripperError::NoAnswer(..)) if start.elapsed() < timeout => continue,
+                Err(GripperError::NoAnswer(what, _)) => {
+                    return Err(GripperError::NoAnswer(what, timeout))
+                }
+                other => return other,
+            }
+        }
+    }
+
     fn await_message<T>(
         &mut self,
         timeout: Duration,
@@ -323,7 +381,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
             if since_frame >= timeout {
                 return Err(GripperError::LinkLost(timeout));
             }
-            self.pump(Duration::from_millis(2).min(timeout - since_frame))?;
+            self.pump(Duration::from_millis(20).min(timeout - since_frame))?;
         }
     }
 
@@ -373,6 +431,7 @@ impl<L: ByteLink> Plant for Stm32Gripper<L> {
                     t.position_mm as f64,
                 )
                 .with_tangential_force(t.tangential_force_n as f64);
+                self.first_read_s.get_or_insert(sample.time_s);
                 if t.status & status::CONFIGURED == 0 {
                     return Err(self.fail(GripperError::Refused("the gripper lost its configuration")));
                 }

@@ -33,7 +33,10 @@ impl ByteLink for std::net::TcpStream {
         self.write_all(bytes)
     }
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
-        self.set_read_timeout(Some(timeout.max(Duration::from_micros(100))))?;
+        let timeout = Some(timeout.max(Duration::from_micros(100)));
+        if self.read_timeout()? != timeout {
+            self.set_read_timeout(timeout)?;
+        }
         match self.read(buf) {
             Ok(0) => Err(io::Error::new(
                 io::ErrorKind::UnexpectedEof,

@@ -1,0 +1,147 @@
+//! `adaptigrip run`: the paper's protocol on the STM32 gripper (a serial port, or the firmware
+//! under QEMU with `--emulated`).
+
+use super::out_dir;
+use adaptigrip::combo::Combo;
+use adaptigrip::hardware::{default_firmware_path, run_on_gripper, EmulatedGripper, RunSettings};
+use adaptigrip::report::write_trace_csv;
+use adaptigrip_hw_stm32::link::SerialLink;
+use adaptigrip_hw_stm32::protocol::Mode;
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ModeArg {
+    /// The host sends velocity commands at 100 Hz.
+    Host,
+    /// The host sends F_d and k̂; the firmware runs the PI at 1 kHz.
+    Split,
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Serial port of the gripper (e.g. /dev/ttyACM0).
+    #[arg(long, value_name = "PATH", required_unless_present = "emulated", conflicts_with = "emulated")]
+    port: Option<String>,
+    /// Boot the firmware binary under qemu-system-arm instead of using a port.
+    #[arg(long)]
+    emulated: bool,
+    /// The firmware ELF for --emulated (default: the `make firmware` build).
+    #[arg(long, value_name = "ELF")]
+    firmware: Option<PathBuf>,
+    /// Serial baud rate.
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
+    /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, lstm+pi.
+    #[arg(long)]
+    combo: Combo,
+    /// Who runs the force loop.
+    #[arg(long, value_enum, default_value = "host")]
+    mode: ModeArg,
+    /// Tracking duration after contact, in s.
+    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    duration: f64,
+    /// Force limit configured on the gripper, in N.
+    #[arg(long, value_name = "N", default_value_t = 15.0)]
+    max_force: f64,
+    /// Fault injection: corrupt each byte, both directions, with this probability.
+    #[arg(long, value_name = "RATE", default_value_t = 0.0)]
+    fault_corrupt: f64,
+    /// Fault injection: the host stops sending commands this many seconds into the run.
+    #[arg(long, value_name = "S")]
+    fault_host_silence_at: Option<f64>,
+    /// Write the trace as CSV here.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.duration.is_finite() && args.duration > 0.0,
+        "--duration must be a finite number of seconds > 0, got {}",
+        args.duration
+    );
+    anyhow::ensure!(
+        args.max_force.is_finite() && args.max_force > 0.0,
+        "--max-force must be a finite number of newtons > 0, got {}",
+        args.max_force
+    );
+    if let Some(t) = args.fault_host_silence_at {
+        anyhow::ensure!(
+            t.is_finite() && t >= 0.0,
+            "--fault-host-silence-at must be a finite number of seconds >= 0, got {t}"
+        );
+    }
+    let out = out_dir(&args.out)?;
+    let mut settings = RunSettings {
+        mode: match args.mode {
+            ModeArg::Host => Mode::Host,
+            ModeArg::Split => Mode::Split,
+        },
+        duration_s: args.duration,
+        fault_corrupt: args.fault_corrupt,
+        fault_host_silence_at_s: args.fault_host_silence_at,
+        ..RunSettings::default()
+    };
+    settings.config.max_force_n = args.max_force as f32;
+    let (report, device) = if args.emulated {
+        let firmware = args.firmware.clone().unwrap_or_else(default_firmware_path);
+        let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
+        let report = run_on_gripper(stream, &args.combo, &settings)?;
+        drop(qemu);
+        (report, format!("qemu-system-arm -M netduinoplus2 ({})", firmware.display()))
+    } else {
+        let port = args.port.as_deref().expect("clap requires --port without --emulated");
+        let link = SerialLink::open(port, args.baud)?;
+        (run_on_gripper(link, &args.combo, &settings)?, port.to_string())
+    };
+    if let Some(dir) = out {
+        write_trace_csv(&dir.join("trace.csv"), &report.trace)?;
+    }
+    let m = &report.metrics;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "device": device,
+                "combo": report.combo,
+                "mode": report.mode,
+                "duration_s": args.duration,
+                "asymptotic_error_n": m.asymptotic_error_n,
+                "probing_time_s": m.probing_time_s,
+                "settled": m.settled,
+                "max_force_n": m.max_force_n,
+                "rmse_n": m.rmse_n,
+                "link": report.link,
+                "injected_corruptions": report.injected,
+                "faults": report.faults,
+                "max_force_limit_n": report.max_force_limit_n,
+                "watchdog_latency_ms": report.watchdog_latency_ms,
+                "max_force_after_silence_n": report.max_force_after_silence_n,
+                "wall_s": report.wall_s,
+            })
+        );
+    } else {
+        println!("device            {device}");
+        println!("combo             {} ({} mode)", report.combo, report.mode);
+        println!("asymptotic error  {:.4} N", m.asymptotic_error_n);
+        println!("probing time      {:.2} s", m.probing_time_s);
+        println!("max force         {:.3} N (limit {:.1} N)", m.max_force_n, report.max_force_limit_n);
+        let l = &report.link;
+        println!(
+            "link              {} frames ok, {} dropped ({} CRC), {} telemetry gaps, {} empty waits",
+            l.frames_ok, l.frames_dropped, l.crc_errors, l.telemetry_gaps, l.timeouts
+        );
+        for f in &report.faults {
+            println!("fault             {} at {:.3} s, F = {:.3} N", f.kind, f.time_s, f.force_n);
+        }
+        if let Some(ms) = report.watchdog_latency_ms {
+            println!("watchdog          stopped the motor {ms:.1} ms after the last command");
+        }
+        println!("wall time         {:.1} s", report.wall_s);
+    }
+    Ok(())
+}
