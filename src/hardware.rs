@@ -23,8 +23,9 @@ pub fn default_firmware_path() -> PathBuf {
     std::env::var_os("ADAPTIGRIP_FIRMWARE")
         .map(PathBuf::from)
         .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("crates/hw-stm32/firmware/target/thumbv7em-none-eabihf/release/adaptigrip-firmware")
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(
+                "crates/hw-stm32/firmware/target/thumbv7em-none-eabihf/release/adaptigrip-firmware",
+            )
         })
 }
 
@@ -204,7 +205,8 @@ pub fn run_on_gripper<L: ByteLink>(
                 reference,
                 loop_settings,
             );
-            lp.run().with_context(|| format!("{combo} on the gripper"))?
+            lp.run()
+                .with_context(|| format!("{combo} on the gripper"))?
         }
         Mode::Split => run_split(
             &mut gripper,
@@ -216,7 +218,9 @@ pub fn run_on_gripper<L: ByteLink>(
         .with_context(|| format!("{combo} on the gripper (split mode)"))?,
     };
     let metrics = evaluate(&trace.records, trace.period_s, &MetricsSettings::default());
-    let silence = settings.fault_host_silence_at_s.and(gripper.last_command_s());
+    let silence = settings
+        .fault_host_silence_at_s
+        .and(gripper.last_command_s());
     let watchdog_latency_ms = silence.and_then(|last| {
         gripper
             .faults()

@@ -201,7 +201,12 @@ pub fn paper_objects() -> Vec<ObjectSpec> {
 }
 
 /// An object `grasp` can lift: its mass, friction and (optionally) break force.
-fn graspable(spec: ObjectSpec, mass_kg: f64, friction_mu: f64, break_force_n: Option<f64>) -> ObjectSpec {
+fn graspable(
+    spec: ObjectSpec,
+    mass_kg: f64,
+    friction_mu: f64,
+    break_force_n: Option<f64>,
+) -> ObjectSpec {
     ObjectSpec {
         mass_kg: Some(mass_kg),
         friction_mu: Some(friction_mu),
@@ -222,7 +227,12 @@ pub fn grasp_only_objects() -> Vec<ObjectSpec> {
         // fingertip in series: the paper's hand-tuned k̂ = 5 N/mm fits it), 150 g, a smooth
         // shell (mu 0.35), cracking at 10 N.
         graspable(
-            object("goose_egg", Hertz { k_n_per_mm1_5: 20.0 }),
+            object(
+                "goose_egg",
+                Hertz {
+                    k_n_per_mm1_5: 20.0,
+                },
+            ),
             0.15,
             0.35,
             Some(10.0),

@@ -114,8 +114,14 @@ fn bench_table_has_an_average_row() {
         adaptigrip(&["bench", "--combos", "oracle:1+pi", "--duration", "16"]);
     assert!(ok, "{stderr}");
     assert!(stdout.lines().any(|l| l.starts_with("Average")), "{stdout}");
-    for name in adaptigrip::library::paper_objects().iter().map(|o| o.name.clone()) {
-        assert!(stdout.contains(&name), "default bench lacks {name}: {stdout}");
+    for name in adaptigrip::library::paper_objects()
+        .iter()
+        .map(|o| o.name.clone())
+    {
+        assert!(
+            stdout.contains(&name),
+            "default bench lacks {name}: {stdout}"
+        );
     }
 }
 
@@ -134,7 +140,14 @@ fn grasp_json_shape_and_files() {
     ]);
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 4);
-    for key in ["object", "combo", "slipped", "damaged", "peak_force_n", "rmse_n"] {
+    for key in [
+        "object",
+        "combo",
+        "slipped",
+        "damaged",
+        "peak_force_n",
+        "rmse_n",
+    ] {
         assert!(!rows[0][key].is_null(), "rows lack {key}: {v}");
     }
     assert_eq!(rows[0]["object"], "water_balloon");
@@ -148,9 +161,15 @@ fn grasp_json_shape_and_files() {
 #[test]
 fn grasp_refuses_unknown_names_and_ungraspable_objects() {
     let (ok, _, stderr) = adaptigrip(&["grasp", "--names", "no_such_thing"]);
-    assert!(!ok && stderr.contains("no object \"no_such_thing\""), "{stderr}");
+    assert!(
+        !ok && stderr.contains("no object \"no_such_thing\""),
+        "{stderr}"
+    );
     let (ok, _, stderr) = adaptigrip(&["grasp", "--names", "tomato"]);
-    assert!(!ok && stderr.contains("\"tomato\"") && stderr.contains("mass_kg"), "{stderr}");
+    assert!(
+        !ok && stderr.contains("\"tomato\"") && stderr.contains("mass_kg"),
+        "{stderr}"
+    );
     let (ok, _, stderr) = adaptigrip(&["grasp", "--lift-acceleration", "20"]);
     assert!(!ok && stderr.contains("lift.acceleration_m_s2"), "{stderr}");
 }

@@ -21,7 +21,12 @@ enum ModeArg {
 #[derive(clap::Args)]
 pub struct Args {
     /// Serial port of the gripper (e.g. /dev/ttyACM0).
-    #[arg(long, value_name = "PATH", required_unless_present = "emulated", conflicts_with = "emulated")]
+    #[arg(
+        long,
+        value_name = "PATH",
+        required_unless_present = "emulated",
+        conflicts_with = "emulated"
+    )]
     port: Option<String>,
     /// Boot the firmware binary under qemu-system-arm instead of using a port.
     #[arg(long)]
@@ -92,11 +97,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
         let report = run_on_gripper(stream, &args.combo, &settings)?;
         drop(qemu);
-        (report, format!("qemu-system-arm -M netduinoplus2 ({})", firmware.display()))
+        (
+            report,
+            format!("qemu-system-arm -M netduinoplus2 ({})", firmware.display()),
+        )
     } else {
-        let port = args.port.as_deref().expect("clap requires --port without --emulated");
+        let port = args
+            .port
+            .as_deref()
+            .expect("clap requires --port without --emulated");
         let link = SerialLink::open(port, args.baud)?;
-        (run_on_gripper(link, &args.combo, &settings)?, port.to_string())
+        (
+            run_on_gripper(link, &args.combo, &settings)?,
+            port.to_string(),
+        )
     };
     if let Some(dir) = out {
         write_trace_csv(&dir.join("trace.csv"), &report.trace)?;
@@ -129,14 +143,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("combo             {} ({} mode)", report.combo, report.mode);
         println!("asymptotic error  {:.4} N", m.asymptotic_error_n);
         println!("probing time      {:.2} s", m.probing_time_s);
-        println!("max force         {:.3} N (limit {:.1} N)", m.max_force_n, report.max_force_limit_n);
+        println!(
+            "max force         {:.3} N (limit {:.1} N)",
+            m.max_force_n, report.max_force_limit_n
+        );
         let l = &report.link;
         println!(
             "link              {} frames ok, {} dropped ({} CRC), {} telemetry gaps, {} empty waits",
             l.frames_ok, l.frames_dropped, l.crc_errors, l.telemetry_gaps, l.timeouts
         );
         for f in &report.faults {
-            println!("fault             {} at {:.3} s, F = {:.3} N", f.kind, f.time_s, f.force_n);
+            println!(
+                "fault             {} at {:.3} s, F = {:.3} N",
+                f.kind, f.time_s, f.force_n
+            );
         }
         if let Some(ms) = report.watchdog_latency_ms {
             println!("watchdog          stopped the motor {ms:.1} ms after the last command");

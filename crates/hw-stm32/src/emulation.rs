@@ -147,7 +147,11 @@ impl Board for EmulatedBoard {
     /// Applies `duty` for one step: the motor speed relaxes toward `duty` x no-load speed.
     fn set_motor_duty(&mut self, duty: f32) {
         let o = &self.object;
-        self.duty = if duty.is_finite() { duty.clamp(-1.0, 1.0) } else { 0.0 };
+        self.duty = if duty.is_finite() {
+            duty.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
         let target = self.duty * o.motor_speed_mm_s;
         let a = 1.0 - libm::expf(-o.step_s / o.motor_time_constant_s);
         self.velocity_mm_s += (target - self.velocity_mm_s) * a;

@@ -437,7 +437,7 @@ impl<B: Board> Firmware<B> {
 
         self.ticks += 1;
         let every = self.config.map_or(10, |c| c.telemetry_every_ticks) as u64;
-        if self.ticks % every == 0 {
+        if self.ticks.is_multiple_of(every) {
             let telemetry = Telemetry {
                 seq: self.telemetry_seq,
                 time_us: now_us,

@@ -218,8 +218,15 @@ mod tests {
             HostMessage::Hello { version: u16::MAX },
             HostMessage::Ping { nonce: u32::MAX },
             HostMessage::Configure(Config::default()),
-            HostMessage::Velocity { seq: u32::MAX, velocity_mm_s: f32::MAX },
-            HostMessage::Split { seq: u32::MAX, target_force_n: 1.0, stiffness_n_per_mm: 2.0 },
+            HostMessage::Velocity {
+                seq: u32::MAX,
+                velocity_mm_s: f32::MAX,
+            },
+            HostMessage::Split {
+                seq: u32::MAX,
+                target_force_n: 1.0,
+                stiffness_n_per_mm: 2.0,
+            },
             HostMessage::Stop,
             HostMessage::Open { velocity_mm_s: 5.0 },
         ];

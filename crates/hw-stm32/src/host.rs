@@ -180,7 +180,9 @@ impl<L: ByteLink> Stm32Gripper<L> {
             },
         )?;
         if !configured {
-            return Err(GripperError::Refused("the gripper reported a bad configuration"));
+            return Err(GripperError::Refused(
+                "the gripper reported a bad configuration",
+            ));
         }
         // Telemetry queued before the configuration took effect describes the old state.
         g.latest = None;
@@ -244,7 +246,9 @@ impl<L: ByteLink> Stm32Gripper<L> {
 
     fn send_command(&mut self, message: &HostMessage) -> Result<(), PlantError> {
         let now_s = self.latest.map(|t| t.time_us as f64 * 1e-6);
-        if let (Some(at), Some(first), Some(now)) = (self.settings.silence_at_s, self.first_read_s, now_s) {
+        if let (Some(at), Some(first), Some(now)) =
+            (self.settings.silence_at_s, self.first_read_s, now_s)
+        {
             if now - first >= at {
                 self.silent = true;
             }
@@ -433,7 +437,9 @@ impl<L: ByteLink> Plant for Stm32Gripper<L> {
                 .with_tangential_force(t.tangential_force_n as f64);
                 self.first_read_s.get_or_insert(sample.time_s);
                 if t.status & status::CONFIGURED == 0 {
-                    return Err(self.fail(GripperError::Refused("the gripper lost its configuration")));
+                    return Err(
+                        self.fail(GripperError::Refused("the gripper lost its configuration"))
+                    );
                 }
                 Ok(sample)
             }

@@ -43,7 +43,12 @@ impl ByteLink for std::net::TcpStream {
                 "the gripper closed the connection",
             )),
             Ok(n) => Ok(n),
-            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
                 Ok(0)
             }
             Err(e) => Err(e),
@@ -215,7 +220,8 @@ impl<L: ByteLink> ByteLink for CorruptingLink<L> {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
         self.scratch.clear();
         self.scratch.extend_from_slice(bytes);
-        self.counts.corrupted_to_device += Self::corrupt(&mut self.rng, self.rate, &mut self.scratch);
+        self.counts.corrupted_to_device +=
+            Self::corrupt(&mut self.rng, self.rate, &mut self.scratch);
         self.inner.send(&self.scratch)
     }
 

@@ -43,7 +43,10 @@ fn asymptotic_error(trace: &adaptigrip_core::Trace) -> f64 {
     evaluate(&trace.records, trace.period_s, &MetricsSettings::default()).asymptotic_error_n
 }
 
-fn host_mode_run<L: ByteLink>(link: L, duration_s: f64) -> (adaptigrip_core::Trace, Stm32Gripper<L>) {
+fn host_mode_run<L: ByteLink>(
+    link: L,
+    duration_s: f64,
+) -> (adaptigrip_core::Trace, Stm32Gripper<L>) {
     let gripper = Stm32Gripper::connect(link, settings(Mode::Host)).unwrap();
     let mut lp = ClosedLoop::new(
         gripper,
@@ -130,7 +133,11 @@ fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
     assert!(latency_s <= 0.060, "watchdog after {latency_s} s");
     let t = gripper.latest().unwrap();
     assert_ne!(t.status & status::WATCHDOG, 0);
-    assert!(t.velocity_mm_s.abs() < 0.05, "still moving at {} mm/s", t.velocity_mm_s);
+    assert!(
+        t.velocity_mm_s.abs() < 0.05,
+        "still moving at {} mm/s",
+        t.velocity_mm_s
+    );
 }
 
 /// The host keeps closing into a stiff object: the firmware backs off at the limit, reports
@@ -184,10 +191,24 @@ fn a_peer_with_another_protocol_version_is_refused() {
     let mut rx = [0u8; 256];
     for _ in 0..5 {
         let n = l.recv(&mut rx, Duration::from_millis(1)).unwrap();
-        replies.extend(rx[..n].iter().filter_map(|&b| decoder.push(b)).filter_map(Result::ok));
+        replies.extend(
+            rx[..n]
+                .iter()
+                .filter_map(|&b| decoder.push(b))
+                .filter_map(Result::ok),
+        );
     }
-    assert!(replies.contains(&DeviceMessage::Hello { version: 1, accepted: false }), "{replies:?}");
-    assert!(l.firmware().config().is_none(), "configured despite the mismatch");
+    assert!(
+        replies.contains(&DeviceMessage::Hello {
+            version: 1,
+            accepted: false
+        }),
+        "{replies:?}"
+    );
+    assert!(
+        l.firmware().config().is_none(),
+        "configured despite the mismatch"
+    );
 }
 
 #[test]

@@ -350,11 +350,15 @@ mod tests {
     #[test]
     fn slip_is_the_coulomb_bound_on_the_true_force() {
         for (mu, slips) in [(0.5, false), (0.1, true)] {
-            let mut lifted = LiftedPlant::new(plant(1.0), 0.2, mu, 1.0, LiftProfile::default())
-                .unwrap();
+            let mut lifted =
+                LiftedPlant::new(plant(1.0), 0.2, mu, 1.0, LiftProfile::default()).unwrap();
             // 3 mm into a 1 N/mm object in series with nothing: 3 N.
             for _ in 0..300 {
-                let v = if lifted.plant().true_force_n() < 3.0 { 10.0 } else { 0.0 };
+                let v = if lifted.plant().true_force_n() < 3.0 {
+                    10.0
+                } else {
+                    0.0
+                };
                 lifted.actuate(v).unwrap();
             }
             for _ in 0..500 {
@@ -371,7 +375,10 @@ mod tests {
             }
             assert!(out.peak_force_n >= 3.0 && out.peak_force_n < 3.2, "{out:?}");
             let s = lifted.read().unwrap();
-            assert!(s.tangential_force_n > 0.9 && s.tangential_force_n < 1.0, "{s:?}");
+            assert!(
+                s.tangential_force_n > 0.9 && s.tangential_force_n < 1.0,
+                "{s:?}"
+            );
         }
     }
 }
