@@ -137,9 +137,14 @@ pub struct RunReport {
     pub faults: Vec<ReportedFault>,
     /// The force limit configured on the gripper, in N.
     pub max_force_limit_n: f64,
-    /// From the last command the host sent to the watchdog's stop, in ms (with
+    /// Whether the gripper's watchdog fired.
+    pub watchdog_tripped: bool,
+    /// From the last command the host sent to the watchdog's fault report, in ms (with
     /// `--fault-host-silence-at`).
     pub watchdog_latency_ms: Option<f64>,
+    /// From the last command the host sent to the first telemetry record with the fingers at
+    /// rest (below 0.5 mm/s) after the watchdog fired, in ms.
+    pub stop_latency_ms: Option<f64>,
     /// Largest force measured after the host went silent, in N.
     pub max_force_after_silence_n: Option<f64>,
     /// Wall time of the run, in s.
@@ -228,8 +233,21 @@ pub fn run_on_gripper<L: ByteLink>(
             .find(|f| f.kind == "watchdog" && f.time_s >= last)
             .map(|f| (f.time_s - last) * 1000.0)
     });
+    let contact = trace.summary.contact_time_s;
+    let stop_latency_ms = silence
+        .zip(watchdog_latency_ms)
+        .and_then(|(last, fault_ms)| {
+            let tripped_s = last + fault_ms / 1000.0;
+            trace
+                .records
+                .windows(2)
+                .find(|w| {
+                    w[1].time_s + contact >= tripped_s
+                        && ((w[1].position_mm - w[0].position_mm) / trace.period_s).abs() < 0.5
+                })
+                .map(|w| (w[1].time_s + contact - last) * 1000.0)
+        });
     let max_force_after_silence_n = silence.map(|last| {
-        let contact = trace.summary.contact_time_s;
         trace
             .records
             .iter()
@@ -248,7 +266,9 @@ pub fn run_on_gripper<L: ByteLink>(
         injected: gripper.link().injected().into(),
         faults: gripper.faults().to_vec(),
         max_force_limit_n: settings.config.max_force_n as f64,
+        watchdog_tripped: gripper.faults().iter().any(|f| f.kind == "watchdog"),
         watchdog_latency_ms,
+        stop_latency_ms,
         max_force_after_silence_n,
         wall_s: started.elapsed().as_secs_f64(),
         trace,

@@ -44,6 +44,7 @@ pub mod hardware;
 pub mod library;
 pub mod model_check;
 pub mod plot;
+pub mod replay;
 pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -159,6 +159,43 @@ fn grasp_json_shape_and_files() {
 }
 
 #[test]
+fn replay_runs_estimators_over_a_recorded_trace() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, _, stderr) = adaptigrip(&[
+        "simulate",
+        "--object",
+        "tomato",
+        "--combo",
+        "lsm+pi",
+        "--duration",
+        "8",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let plot = dir.path().join("replay.svg");
+    let v = json(&[
+        "replay",
+        "--log",
+        dir.path().join("trace.csv").to_str().unwrap(),
+        "--estimators",
+        "lsm,kalman",
+        "--plot",
+        plot.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(v["samples"], 800);
+    let rows = v["estimators"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        let median = r["median_n_per_mm"].as_f64().unwrap();
+        assert!(median > 0.05 && median < 8.0, "{r}");
+        assert!(r["mean_loss"].as_f64().unwrap() < 5.0, "{r}");
+    }
+    assert!(std::fs::read_to_string(&plot).unwrap().starts_with("<svg"));
+}
+
+#[test]
 fn grasp_refuses_unknown_names_and_ungraspable_objects() {
     let (ok, _, stderr) = adaptigrip(&["grasp", "--names", "no_such_thing"]);
     assert!(

@@ -72,9 +72,47 @@ fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
             ..settings(Mode::Host, 8.0)
         },
     );
+    assert!(r.watchdog_tripped);
     let latency = r.watchdog_latency_ms.expect("watchdog fault reported");
     assert!(latency <= 60.0, "watchdog after {latency} ms");
+    let stop = r.stop_latency_ms.expect("fingers came to rest");
+    assert!(stop <= 80.0, "at rest {stop} ms after the last command");
     let peak = r.max_force_after_silence_n.unwrap();
     assert!(peak <= r.max_force_limit_n, "{peak} N after silence");
     assert!(r.metrics.max_force_n <= r.max_force_limit_n);
+}
+
+#[test]
+fn run_emulated_json_reports_link_and_faults() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args([
+            "run",
+            "--emulated",
+            "--combo",
+            "lsm+pi",
+            "--mode",
+            "split",
+            "--duration",
+            "4",
+        ])
+        .args(["--fault-host-silence-at", "2", "--json", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in ["frames_ok", "frames_dropped", "crc_errors", "timeouts"] {
+        assert!(v["link"][key].is_u64(), "link lacks {key}: {v}");
+    }
+    assert_eq!(v["mode"], "split");
+    assert_eq!(v["watchdog_tripped"], true, "{v}");
+    assert!(v["stop_latency_ms"].as_f64().is_some(), "{v}");
+    assert!(v["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f["kind"] == "watchdog"));
+    assert!(dir.path().join("trace.csv").exists());
 }

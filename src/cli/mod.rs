@@ -5,6 +5,7 @@ mod check_model;
 mod eval;
 mod gen_data;
 mod grasp;
+mod replay;
 mod run;
 mod simulate;
 mod stability;
@@ -41,6 +42,8 @@ enum Command {
     Grasp(grasp::Args),
     /// Run a combination on the STM32 gripper (a serial port, or the firmware under QEMU).
     Run(run::Args),
+    /// Run stiffness estimators over a recorded trace (from `run` or any CSV) and plot them.
+    Replay(replay::Args),
     /// List the built-in objects.
     Objects {
         /// Print them in the scenario-file format instead.
@@ -60,6 +63,7 @@ pub fn main() -> ExitCode {
         Command::EvalEstimators(args) => eval::run(args),
         Command::Grasp(args) => grasp::run(args),
         Command::Run(args) => run::run(args),
+        Command::Replay(args) => replay::run(args),
         Command::Objects { toml } => list_objects(toml),
     };
     match result {

@@ -133,7 +133,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "injected_corruptions": report.injected,
                 "faults": report.faults,
                 "max_force_limit_n": report.max_force_limit_n,
+                "watchdog_tripped": report.watchdog_tripped,
                 "watchdog_latency_ms": report.watchdog_latency_ms,
+                "stop_latency_ms": report.stop_latency_ms,
                 "max_force_after_silence_n": report.max_force_after_silence_n,
                 "wall_s": report.wall_s,
             })
@@ -159,7 +161,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
         if let Some(ms) = report.watchdog_latency_ms {
-            println!("watchdog          stopped the motor {ms:.1} ms after the last command");
+            println!("watchdog          tripped {ms:.1} ms after the last command");
+        }
+        if let Some(ms) = report.stop_latency_ms {
+            println!("stop              fingers at rest {ms:.1} ms after the last command");
         }
         println!("wall time         {:.1} s", report.wall_s);
     }

@@ -1,0 +1,124 @@
+//! `adaptigrip replay`.
+
+use adaptigrip::combo::default_model_path;
+use adaptigrip::dataset::sequence_loss;
+use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
+use adaptigrip::plot::{stacked_line_charts, Series};
+use adaptigrip::replay::{read_log, replay};
+use adaptigrip_core::StiffnessEstimator;
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A CSV with time (s), force (N) and position (mm) columns, e.g. a `run` trace.
+    #[arg(long, value_name = "FILE.csv")]
+    log: PathBuf,
+    /// Comma-separated estimators: lsm, kalman, lstm.
+    #[arg(long, value_name = "LIST", default_value = "lsm,kalman,lstm")]
+    estimators: String,
+    /// The LSTM model (default: the shipped one).
+    #[arg(long, value_name = "FILE.onnx")]
+    model: Option<PathBuf>,
+    /// Plot force and the estimates over time here.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn median(values: &[f64]) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let log = read_log(&args.log)?;
+    let model = args.model.clone().unwrap_or_else(default_model_path);
+    let mut tracks: Vec<(String, Vec<f64>)> = Vec::new();
+    for name in args
+        .estimators
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+    {
+        let mut estimator: Box<dyn StiffnessEstimator> = match name {
+            "lsm" => Box::new(Lsm::new(LsmSettings::default())?),
+            "kalman" => Box::new(Kalman::new(KalmanSettings::default())?),
+            "lstm" => Box::new(LstmEstimator::load(&model)?),
+            other => anyhow::bail!("unknown estimator \"{other}\" (expected lsm, kalman or lstm)"),
+        };
+        tracks.push((name.to_string(), replay(&log, estimator.as_mut())));
+    }
+    anyhow::ensure!(!tracks.is_empty(), "--estimators names no estimator");
+    let rows: Vec<serde_json::Value> = tracks
+        .iter()
+        .map(|(name, k)| {
+            let loss = log
+                .true_stiffness_n_per_mm
+                .as_ref()
+                .map(|truth| sequence_loss(k, truth));
+            json!({
+                "name": name,
+                "median_n_per_mm": median(k),
+                "final_n_per_mm": k.last().copied(),
+                "mean_loss": loss,
+            })
+        })
+        .collect();
+    if let Some(path) = &args.plot {
+        let time: Vec<f64> = log.samples.iter().map(|s| s.time_s).collect();
+        let mut estimates: Vec<Series> = tracks
+            .iter()
+            .map(|(name, k)| Series {
+                label: name,
+                points: time.iter().copied().zip(k.iter().copied()).collect(),
+                dashed: false,
+            })
+            .collect();
+        if let Some(truth) = &log.true_stiffness_n_per_mm {
+            estimates.push(Series {
+                label: "true k",
+                points: time.iter().copied().zip(truth.iter().copied()).collect(),
+                dashed: true,
+            });
+        }
+        let force = vec![Series {
+            label: "force F",
+            points: log.samples.iter().map(|s| (s.time_s, s.force_n)).collect(),
+            dashed: false,
+        }];
+        let title = format!("Replay of {}", args.log.display());
+        stacked_line_charts(
+            path,
+            "time (s)",
+            &[
+                (title.as_str(), "force (N)", force),
+                ("stiffness estimates", "stiffness (N/mm)", estimates),
+            ],
+        )?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            json!({ "log": args.log, "samples": log.samples.len(), "estimators": rows })
+        );
+    } else {
+        println!("{}: {} samples", args.log.display(), log.samples.len());
+        for r in &rows {
+            print!(
+                "{:<8} median k̂ {:.4} N/mm, final {:.4} N/mm",
+                r["name"].as_str().unwrap_or(""),
+                r["median_n_per_mm"].as_f64().unwrap_or(f64::NAN),
+                r["final_n_per_mm"].as_f64().unwrap_or(f64::NAN)
+            );
+            match r["mean_loss"].as_f64() {
+                Some(l) => println!(", mean loss {l:.4} against the recorded truth"),
+                None => println!(),
+            }
+        }
+    }
+    Ok(())
+}
