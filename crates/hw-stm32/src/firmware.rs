@@ -453,3 +453,150 @@ impl<B: Board> Firmware<B> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{encode, MAX_FRAME};
+
+    /// A board whose force sensor reads `force_n` (NaN to fake a broken sensor).
+    struct FakeBoard {
+        force_n: f32,
+        duty: f32,
+    }
+
+    impl Board for FakeBoard {
+        fn read_sensors(&mut self) -> SensorReading {
+            SensorReading {
+                force_n: self.force_n,
+                tangential_force_n: 0.0,
+                position_mm: 0.0,
+            }
+        }
+        fn set_motor_duty(&mut self, duty: f32) {
+            self.duty = duty;
+        }
+    }
+
+    fn send(fw: &mut Firmware<FakeBoard>, m: &HostMessage) {
+        let mut buf = [0u8; MAX_FRAME];
+        let n = encode(m, &mut buf).unwrap();
+        for &b in &buf[..n] {
+            fw.receive(b);
+        }
+    }
+
+    fn configured(force_n: f32) -> Firmware<FakeBoard> {
+        let mut fw = Firmware::new(
+            FakeBoard { force_n, duty: 0.0 },
+            FirmwareSettings::default(),
+        );
+        send(
+            &mut fw,
+            &HostMessage::Hello {
+                version: PROTOCOL_VERSION,
+            },
+        );
+        send(&mut fw, &HostMessage::Configure(Config::default()));
+        assert!(fw.config().is_some());
+        fw
+    }
+
+    #[test]
+    fn a_velocity_command_drives_the_motor_and_stop_ends_it() {
+        let mut fw = configured(1.0);
+        send(
+            &mut fw,
+            &HostMessage::Velocity {
+                seq: 1,
+                velocity_mm_s: 10.0,
+            },
+        );
+        fw.tick(1000);
+        assert!(fw.board().duty > 0.0);
+        send(&mut fw, &HostMessage::Stop);
+        fw.tick(2000);
+        assert_eq!(fw.board().duty, 0.0);
+    }
+
+    #[test]
+    fn a_nan_force_reading_stops_the_motor() {
+        let mut fw = configured(f32::NAN);
+        send(
+            &mut fw,
+            &HostMessage::Velocity {
+                seq: 1,
+                velocity_mm_s: 10.0,
+            },
+        );
+        fw.tick(1000);
+        assert_eq!(fw.board().duty, 0.0);
+    }
+
+    #[test]
+    fn commands_before_the_handshake_are_refused() {
+        let mut fw = Firmware::new(
+            FakeBoard {
+                force_n: 1.0,
+                duty: 0.0,
+            },
+            FirmwareSettings::default(),
+        );
+        send(
+            &mut fw,
+            &HostMessage::Velocity {
+                seq: 1,
+                velocity_mm_s: 10.0,
+            },
+        );
+        fw.tick(1000);
+        assert_eq!(fw.board().duty, 0.0);
+        send(
+            &mut fw,
+            &HostMessage::Split {
+                seq: 2,
+                target_force_n: 1.0,
+                stiffness_n_per_mm: 1.0,
+            },
+        );
+        fw.tick(2000);
+        assert_eq!(fw.board().duty, 0.0);
+    }
+
+    #[test]
+    fn split_commands_out_of_range_are_ignored() {
+        let mut fw = configured(1.0);
+        let mut config = Config::default();
+        config.mode = Mode::Split;
+        send(&mut fw, &HostMessage::Configure(config));
+        for (target, k) in [
+            (f32::NAN, 1.0),
+            (1.0, 0.0),
+            (1.0, f32::INFINITY),
+            (-1.0, 1.0),
+            (1e6, 1.0),
+        ] {
+            send(
+                &mut fw,
+                &HostMessage::Split {
+                    seq: 3,
+                    target_force_n: target,
+                    stiffness_n_per_mm: k,
+                },
+            );
+            fw.tick(1000);
+            assert_eq!(fw.board().duty, 0.0, "acted on target {target}, k {k}");
+        }
+        // A valid one moves the finger toward the target (1.5 N > 1 N measured).
+        send(
+            &mut fw,
+            &HostMessage::Split {
+                seq: 4,
+                target_force_n: 1.5,
+                stiffness_n_per_mm: 1.0,
+            },
+        );
+        fw.tick(2000);
+        assert!(fw.board().duty > 0.0);
+    }
+}
