@@ -566,8 +566,10 @@ mod tests {
     #[test]
     fn split_commands_out_of_range_are_ignored() {
         let mut fw = configured(1.0);
-        let mut config = Config::default();
-        config.mode = Mode::Split;
+        let config = Config {
+            mode: Mode::Split,
+            ..Config::default()
+        };
         send(&mut fw, &HostMessage::Configure(config));
         for (target, k) in [
             (f32::NAN, 1.0),
