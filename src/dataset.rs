@@ -16,9 +16,13 @@
 //! Every sequence's seed is derived from the dataset seed, the split and the index, so a
 //! dataset is the same bytes for the same seed whatever the thread count.
 
-use adaptigrip_core::{Sample, StiffnessEstimator};
+use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+use adaptigrip_core::{Controller, Plant, Sample, StiffnessEstimator, Target};
 use adaptigrip_estimators::{Lsm, LsmSettings};
-use adaptigrip_plants::{generate_sequence, GeneratorSettings};
+use adaptigrip_plants::{
+    generate_sequence, GeneralizedObject, GeneratorSettings, SensorSettings, SimulatedPlant,
+    SimulationSettings,
+};
 use anyhow::{ensure, Context};
 use ndarray::Array2;
 use rand::SeedableRng;
@@ -65,6 +69,13 @@ pub struct DatasetSettings {
     /// `[noise_n, noise_n_max]`, in newtons, so one dataset teaches the network every sensor
     /// quality between a clean and a noisy one.
     pub noise_n_max: Option<f64>,
+    /// Fraction of sequences recorded in closed loop (0 to 1): the stiffness-scaled PI tracks
+    /// the sequence's force profile on the sequence's object through the simulated actuator and
+    /// sensor, after a 2 mm/s approach, with k̂ from the LSM or from the truth scaled by a
+    /// random-walk η(t). These are the signals an estimator sees when it is deployed (force
+    /// steps the controller makes, position dithering under noise, the approach), which
+    /// open-loop sequences never show.
+    pub closed_loop_fraction: f64,
     /// The object and force-profile generator (its defaults are the paper's protocol).
     pub generator: GeneratorSettings,
     /// The LSM whose estimate is the network's physical heuristic.
@@ -79,6 +90,7 @@ impl Default for DatasetSettings {
             seed: 1,
             noise_n: 0.0,
             noise_n_max: None,
+            closed_loop_fraction: 0.0,
             generator: GeneratorSettings::default(),
             lsm: LsmSettings::default(),
         }
@@ -127,6 +139,27 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
     let open_loop = generate_sequence(sequence_seed, &settings.generator);
     let mut noise_rng = ChaCha8Rng::seed_from_u64(sequence_seed);
     noise_rng.set_stream(7);
+    if settings.closed_loop_fraction > 0.0 {
+        let mut mode_rng = ChaCha8Rng::seed_from_u64(sequence_seed);
+        mode_rng.set_stream(9);
+        let u: f64 = StandardUniform.sample(&mut mode_rng);
+        if u < settings.closed_loop_fraction {
+            let noise_n = match settings.noise_n_max {
+                Some(max) => {
+                    let u: f64 = StandardUniform.sample(&mut noise_rng);
+                    settings.noise_n + u * (max - settings.noise_n)
+                }
+                None => settings.noise_n,
+            };
+            return closed_loop_sequence(
+                sequence_seed,
+                settings,
+                &open_loop.force_n,
+                noise_n,
+                &mut mode_rng,
+            );
+        }
+    }
     let steps = open_loop.len();
     let mut out = Sequence {
         force_n: Vec::with_capacity(steps),
@@ -157,6 +190,84 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
         out.lsm_n_per_mm.push(lsm.update(&sample) as f32);
         out.stiffness_n_per_mm
             .push(open_loop.stiffness_n_per_mm[i] as f32);
+    }
+    out
+}
+
+/// Contact force that ends the approach of a closed-loop sequence, in N (the bench's).
+const CONTACT_FORCE_N: f64 = 0.5;
+/// Approach speed of a closed-loop sequence, in mm/s (the bench's).
+const APPROACH_MM_S: f64 = 2.0;
+
+/// One closed-loop sequence: the PI tracks `profile_n` on the sequence's object.
+fn closed_loop_sequence(
+    sequence_seed: u64,
+    settings: &DatasetSettings,
+    profile_n: &[f64],
+    noise_n: f64,
+    rng: &mut ChaCha8Rng,
+) -> Sequence {
+    let period_s = settings.generator.period_s;
+    let object = GeneralizedObject::random(sequence_seed, &settings.generator);
+    let simulation = SimulationSettings {
+        period_s,
+        sensor: SensorSettings {
+            force_noise_n: noise_n,
+            ..SensorSettings::default()
+        },
+        // The generated object is already the equivalent object (fingertip included).
+        fingertip_n_per_mm: None,
+        seed: sequence_seed,
+        ..SimulationSettings::default()
+    };
+    let mut plant = SimulatedPlant::new(Box::new(object), simulation)
+        .expect("default simulation settings are valid");
+    let mut lsm = Lsm::new(settings.lsm).expect("LSM settings validated by the caller");
+    let mut pi = StiffnessScaledPi::new(PiSettings::for_period(period_s))
+        .expect("the paper's gains are valid");
+    // Half the sequences are controlled with the LSM's own estimate, half with the truth
+    // scaled by a slow random walk of η in [0.6, 1.8]: the errors a learned estimator makes.
+    let u: f64 = StandardUniform.sample(&mut *rng);
+    let with_lsm = u < 0.5;
+    let u: f64 = StandardUniform.sample(&mut *rng);
+    let mut ln_eta = 0.7f64.ln() + u * (1.5f64 / 0.7).ln();
+    let steps = profile_n.len();
+    let mut out = Sequence {
+        force_n: Vec::with_capacity(steps),
+        position_mm: Vec::with_capacity(steps),
+        lsm_n_per_mm: Vec::with_capacity(steps),
+        stiffness_n_per_mm: Vec::with_capacity(steps),
+    };
+    let mut contact_step = None;
+    for i in 0..steps {
+        let sample = plant.read().expect("a simulated plant reads");
+        // Stored at float32, as the network and the runtime see it.
+        let force = sample.force_n as f32;
+        let position = sample.position_mm as f32;
+        let stored = Sample::new(sample.time_s, force as f64, position as f64);
+        let k_e = lsm.update(&stored);
+        let truth = sample.true_stiffness_n_per_mm.unwrap_or(k_e);
+        out.force_n.push(force);
+        out.position_mm.push(position);
+        out.lsm_n_per_mm.push(k_e as f32);
+        out.stiffness_n_per_mm.push(truth as f32);
+        if contact_step.is_none() && stored.force_n >= CONTACT_FORCE_N {
+            contact_step = Some(i);
+        }
+        let z: f64 = StandardNormal.sample(&mut *rng);
+        ln_eta = (ln_eta + 0.02 * z).clamp((0.6f64).ln(), (1.8f64).ln());
+        let velocity = match contact_step {
+            None => APPROACH_MM_S,
+            Some(c) => {
+                let k_hat = if with_lsm { k_e } else { ln_eta.exp() * truth };
+                let target = profile_n[(i - c).min(steps - 1)];
+                pi.update(&stored, &Target::now(target), k_hat)
+            }
+        };
+        if plant.actuate(velocity).is_err() {
+            // Only a non-finite command is refused; hold still instead.
+            let _ = plant.actuate(0.0);
+        }
     }
     out
 }
@@ -223,6 +334,11 @@ pub fn write_dataset(
         "--noise-n must be a finite number >= 0, got {}",
         settings.noise_n
     );
+    ensure!(
+        (0.0..=1.0).contains(&settings.closed_loop_fraction),
+        "--closed-loop-fraction must be in [0, 1], got {}",
+        settings.closed_loop_fraction
+    );
     if let Some(max) = settings.noise_n_max {
         ensure!(
             max.is_finite() && max >= settings.noise_n,
@@ -249,6 +365,7 @@ pub fn write_dataset(
         "period_s": settings.generator.period_s,
         "noise_n": settings.noise_n,
         "noise_n_max": settings.noise_n_max,
+        "closed_loop_fraction": settings.closed_loop_fraction,
         "generator": settings.generator,
         "lsm": lsm_json(&settings.lsm),
         "sequence_seed": "splitmix64(seed ^ split_salt ^ index * 0x9E3779B97F4A7C15)",
@@ -328,4 +445,65 @@ pub fn sequence_loss(estimates_n_per_mm: &[f64], truth_n_per_mm: &[f64]) -> f64 
 pub fn recompute_lsm(sequence: &Sequence, settings: &LsmSettings, period_s: f64) -> Vec<f64> {
     let mut lsm = Lsm::new(*settings).expect("validated settings");
     sequence.samples(period_s).map(|s| lsm.update(&s)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn closed(seed: u64) -> Sequence {
+        let settings = DatasetSettings {
+            closed_loop_fraction: 1.0,
+            noise_n: 0.01,
+            ..DatasetSettings::default()
+        };
+        make_sequence(seed, &settings)
+    }
+
+    /// A closed-loop sequence is reproducible, finite, and its force follows the profile the
+    /// PI tracked (after the approach), unlike the open-loop sequence's exact profile.
+    #[test]
+    fn closed_loop_sequences_track_their_profile() {
+        let settings = DatasetSettings::default();
+        for seed in [3u64, 11, 29] {
+            let a = closed(seed);
+            assert_eq!(a, closed(seed));
+            assert!(a
+                .force_n
+                .iter()
+                .chain(&a.position_mm)
+                .all(|v| v.is_finite()));
+            assert!(a.stiffness_n_per_mm.iter().all(|&k| k > 0.0));
+            let open = make_sequence(seed, &settings);
+            assert_ne!(a.force_n, open.force_n);
+            // The last half: the PI has long caught up with the profile.
+            let half = a.force_n.len() / 2;
+            let profile = generate_sequence(seed, &settings.generator).force_n;
+            let contact = a
+                .force_n
+                .iter()
+                .position(|&f| f as f64 >= CONTACT_FORCE_N)
+                .unwrap();
+            let err: f64 = (half..a.force_n.len())
+                .map(|i| {
+                    (a.force_n[i] as f64 - profile[(i - contact).min(profile.len() - 1)]).abs()
+                })
+                .sum::<f64>()
+                / half as f64;
+            assert!(err < 0.3, "seed {seed}: mean tracking error {err} N");
+        }
+    }
+
+    #[test]
+    fn the_fraction_must_be_a_probability() {
+        let settings = DatasetSettings {
+            closed_loop_fraction: 1.5,
+            train: 1,
+            val: 1,
+            ..DatasetSettings::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let e = write_dataset(dir.path(), &settings, &|| {}).unwrap_err();
+        assert!(e.to_string().contains("--closed-loop-fraction"), "{e}");
+    }
 }

@@ -22,6 +22,10 @@ pub struct Args {
     /// Draw each sequence's noise level uniformly from [--noise-n, SIGMA_MAX], in N.
     #[arg(long = "noise-n-max", value_name = "SIGMA_MAX")]
     noise_n_max: Option<f64>,
+    /// Fraction of sequences recorded in closed loop (the PI tracking the profile through the
+    /// simulated actuator and sensor) instead of open loop.
+    #[arg(long = "closed-loop-fraction", value_name = "P", default_value_t = 0.0)]
+    closed_loop_fraction: f64,
     /// Output directory.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -34,6 +38,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         noise_n: args.noise_n,
         noise_n_max: args.noise_n_max,
+        closed_loop_fraction: args.closed_loop_fraction,
         ..DatasetSettings::default()
     };
     let bar = ProgressBar::with_draw_target(
