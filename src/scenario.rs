@@ -336,6 +336,19 @@ impl fmt::Display for ObjectSpec {
                 }
             }
         }
+        let optional = [
+            ("fingertip_n_per_mm", self.fingertip_n_per_mm),
+            ("drift_mm", self.drift.map(|d| d.drift_mm)),
+            ("drift_period_s", self.drift.map(|d| d.drift_period_s)),
+            ("break_force_n", self.break_force_n),
+            ("friction_mu", self.friction_mu),
+            ("mass_kg", self.mass_kg),
+        ];
+        for (k, v) in optional {
+            if let Some(v) = v {
+                parts.push(format!("{k} = {v}"));
+            }
+        }
         write!(
             f,
             "{}: {} ({})",
