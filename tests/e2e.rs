@@ -17,12 +17,17 @@ fn run(combo: &str, settings: RunSettings) -> RunReport {
     run_on_gripper(stream, &combo, &settings).unwrap_or_else(|e| panic!("{e:#}"))
 }
 
+/// Tracking runs allow the host 200 ms of silence instead of the default 50 ms: QEMU, its
+/// I/O thread and the host share two cores in CI, and a stall of the host's turn longer than
+/// 50 ms is a scheduling hiccup, not what these tests check. The watchdog test keeps 50 ms.
 fn settings(mode: Mode, duration_s: f64) -> RunSettings {
-    RunSettings {
+    let mut s = RunSettings {
         mode,
         duration_s,
         ..RunSettings::default()
-    }
+    };
+    s.config.watchdog_ms = 200;
+    s
 }
 
 #[test]
@@ -69,10 +74,13 @@ fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
         "lsm+pi",
         RunSettings {
             fault_host_silence_at_s: Some(5.0),
-            ..settings(Mode::Host, 8.0)
+            mode: Mode::Host,
+            duration_s: 8.0,
+            ..RunSettings::default()
         },
     );
     assert!(r.watchdog_tripped);
+    assert_eq!(r.max_force_limit_n, 15.0);
     let latency = r.watchdog_latency_ms.expect("watchdog fault reported");
     assert!(latency <= 60.0, "watchdog after {latency} ms");
     let stop = r.stop_latency_ms.expect("fingers came to rest");
