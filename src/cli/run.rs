@@ -49,6 +49,9 @@ pub struct Args {
     /// Force limit configured on the gripper, in N.
     #[arg(long, value_name = "N", default_value_t = 15.0)]
     max_force: f64,
+    /// Host silence after which the gripper's watchdog stops the motor, in ms.
+    #[arg(long, value_name = "MS", default_value_t = 50)]
+    watchdog_ms: u16,
     /// Fault injection: corrupt each byte, both directions, with this probability.
     #[arg(long, value_name = "RATE", default_value_t = 0.0)]
     fault_corrupt: f64,
@@ -92,6 +95,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..RunSettings::default()
     };
     settings.config.max_force_n = args.max_force as f32;
+    anyhow::ensure!(args.watchdog_ms > 0, "--watchdog-ms must be > 0");
+    settings.config.watchdog_ms = args.watchdog_ms;
     let (report, device) = if args.emulated {
         let firmware = args.firmware.clone().unwrap_or_else(default_firmware_path);
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
