@@ -134,6 +134,17 @@ pub fn sequence_seed(seed: u64, split: Split, index: usize) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The sequence's force-noise level: `noise_n`, or drawn from `[noise_n, noise_n_max]`.
+fn noise_level(settings: &DatasetSettings, rng: &mut ChaCha8Rng) -> f64 {
+    match settings.noise_n_max {
+        Some(max) => {
+            let u: f64 = StandardUniform.sample(rng);
+            settings.noise_n + u * (max - settings.noise_n)
+        }
+        None => settings.noise_n,
+    }
+}
+
 /// Generates one sequence from its seed.
 pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence {
     let open_loop = generate_sequence(sequence_seed, &settings.generator);
@@ -144,13 +155,7 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
         mode_rng.set_stream(9);
         let u: f64 = StandardUniform.sample(&mut mode_rng);
         if u < settings.closed_loop_fraction {
-            let noise_n = match settings.noise_n_max {
-                Some(max) => {
-                    let u: f64 = StandardUniform.sample(&mut noise_rng);
-                    settings.noise_n + u * (max - settings.noise_n)
-                }
-                None => settings.noise_n,
-            };
+            let noise_n = noise_level(settings, &mut noise_rng);
             return closed_loop_sequence(
                 sequence_seed,
                 settings,
@@ -168,13 +173,7 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
         stiffness_n_per_mm: Vec::with_capacity(steps),
     };
     let mut lsm = Lsm::new(settings.lsm).expect("LSM settings validated by the caller");
-    let noise_n = match settings.noise_n_max {
-        Some(max) => {
-            let u: f64 = StandardUniform.sample(&mut noise_rng);
-            settings.noise_n + u * (max - settings.noise_n)
-        }
-        None => settings.noise_n,
-    };
+    let noise_n = noise_level(settings, &mut noise_rng);
     for i in 0..steps {
         let noise: f64 = if noise_n > 0.0 {
             let z: f64 = StandardNormal.sample(&mut noise_rng);

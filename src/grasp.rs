@@ -5,9 +5,9 @@
 
 use crate::combo::Combo;
 use crate::scenario::{Conditions, ObjectSpec};
-use crate::sim::simulation_settings;
+use crate::sim::simulated_plant;
 use adaptigrip_core::{ApproachSettings, ClosedLoop, CoulombPlanner, LoopSettings, Trace};
-use adaptigrip_plants::{GraspOutcome, LiftProfile, LiftedPlant, SimulatedPlant};
+use adaptigrip_plants::{GraspOutcome, LiftProfile, LiftedPlant};
 use anyhow::Context;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -111,13 +111,8 @@ pub fn grasp(
         "grasp duration must be a finite number of seconds > 0, got {}",
         settings.duration_s
     );
-    let model = object
-        .build()
-        .with_context(|| format!("object \"{}\"", object.name))?;
-    let plant = SimulatedPlant::new(model, simulation_settings(conditions, object))
-        .with_context(|| format!("object \"{}\"", object.name))?;
     let plant = LiftedPlant::new(
-        plant,
+        simulated_plant(object, conditions)?,
         mass_kg,
         friction_mu,
         settings.contact_force_n,

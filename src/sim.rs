@@ -46,6 +46,18 @@ pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> Simu
     }
 }
 
+/// The simulated plant of `object` under `conditions`; errors name the object.
+pub fn simulated_plant(
+    object: &ObjectSpec,
+    conditions: &Conditions,
+) -> anyhow::Result<SimulatedPlant> {
+    let model = object
+        .build()
+        .with_context(|| format!("object \"{}\"", object.name))?;
+    SimulatedPlant::new(model, simulation_settings(conditions, object))
+        .with_context(|| format!("object \"{}\"", object.name))
+}
+
 /// The metrics settings that go with a reference.
 pub fn metrics_settings(reference: &ReferenceSpec) -> MetricsSettings {
     MetricsSettings {
@@ -61,11 +73,7 @@ pub fn simulate(
     conditions: &Conditions,
     reference: &ReferenceSpec,
 ) -> anyhow::Result<SimulationResult> {
-    let model = object
-        .build()
-        .with_context(|| format!("object \"{}\"", object.name))?;
-    let plant = SimulatedPlant::new(model, simulation_settings(conditions, object))
-        .with_context(|| format!("object \"{}\"", object.name))?;
+    let plant = simulated_plant(object, conditions)?;
     let estimator = combo.build_estimator(conditions)?;
     let controller = combo.build_controller(conditions)?;
     let settings = LoopSettings {

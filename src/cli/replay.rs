@@ -1,11 +1,10 @@
 //! `adaptigrip replay`.
 
-use adaptigrip::combo::default_model_path;
+use adaptigrip::combo::{Combo, ControllerKind, EstimatorKind};
 use adaptigrip::dataset::sequence_loss;
-use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
 use adaptigrip::plot::{stacked_line_charts, Series};
 use adaptigrip::replay::{read_log, replay};
-use adaptigrip_core::StiffnessEstimator;
+use adaptigrip::scenario::Conditions;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -36,7 +35,6 @@ fn median(values: &[f64]) -> f64 {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let log = read_log(&args.log)?;
-    let model = args.model.clone().unwrap_or_else(default_model_path);
     let mut tracks: Vec<(String, Vec<f64>)> = Vec::new();
     for name in args
         .estimators
@@ -44,12 +42,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(str::trim)
         .filter(|s| !s.is_empty())
     {
-        let mut estimator: Box<dyn StiffnessEstimator> = match name {
-            "lsm" => Box::new(Lsm::new(LsmSettings::default())?),
-            "kalman" => Box::new(Kalman::new(KalmanSettings::default())?),
-            "lstm" => Box::new(LstmEstimator::load(&model)?),
+        let kind = match name {
+            "lsm" => EstimatorKind::Lsm,
+            "kalman" => EstimatorKind::Kalman,
+            "lstm" => EstimatorKind::Lstm(args.model.clone()),
             other => anyhow::bail!("unknown estimator \"{other}\" (expected lsm, kalman or lstm)"),
         };
+        // The combination's own construction, so replay runs exactly what `run` deployed.
+        let combo = Combo {
+            estimator: kind,
+            controller: ControllerKind::Pi,
+        };
+        let mut estimator = combo.build_estimator(&Conditions::default())?;
         tracks.push((name.to_string(), replay(&log, estimator.as_mut())));
     }
     anyhow::ensure!(!tracks.is_empty(), "--estimators names no estimator");

@@ -4,7 +4,7 @@
 //! `link_timeout` is declared lost (after a `Stop` is sent) rather than waited on; corrupt
 //! bytes cost only the frame they fall in (COBS resynchronises at the next delimiter).
 
-use crate::frame::{encode, FrameDecoder, FrameError, MAX_FRAME};
+use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::link::ByteLink;
 use crate::protocol::{
     status, Config, DeviceMessage, FaultKind, HostMessage, Mode, Telemetry, PROTOCOL_VERSION,
@@ -120,7 +120,6 @@ pub struct Stm32Gripper<L: ByteLink> {
     faults: Vec<ReportedFault>,
     last_frame_at: Instant,
     silent: bool,
-    stopped: bool,
     first_read_s: Option<f64>,
     last_command_s: Option<f64>,
 }
@@ -142,7 +141,6 @@ impl<L: ByteLink> Stm32Gripper<L> {
             faults: Vec::new(),
             last_frame_at: Instant::now(),
             silent: false,
-            stopped: true,
             first_read_s: None,
             last_command_s: None,
         };
@@ -257,14 +255,12 @@ impl<L: ByteLink> Stm32Gripper<L> {
             return Ok(());
         }
         self.last_command_s = now_s;
-        self.stopped = matches!(message, HostMessage::Stop);
         self.send(message).map_err(|e| self.fail(e))
     }
 
     /// Sends `Stop` (best effort) and turns `e` into the plant error the loop reports.
     fn fail(&mut self, e: GripperError) -> PlantError {
         let _ = self.send(&HostMessage::Stop);
-        self.stopped = true;
         match e {
             GripperError::LinkLost(t) => PlantError::LinkLost {
                 silent_ms: t.as_millis().min(u32::MAX as u128) as u32,
@@ -283,13 +279,10 @@ impl<L: ByteLink> Stm32Gripper<L> {
         }
         let mut fresh = false;
         for &b in &buf[..n] {
-            match self.decoder.push(b) {
-                Some(Ok(message)) => {
-                    self.last_frame_at = Instant::now();
-                    fresh |= self.handle(message);
-                }
-                Some(Err(FrameError::Empty)) | None => {}
-                Some(Err(_)) => {}
+            // Dropped frames are counted by the decoder; nothing else to do with them.
+            if let Some(Ok(message)) = self.decoder.push(b) {
+                self.last_frame_at = Instant::now();
+                fresh |= self.handle(message);
             }
         }
         Ok(fresh)
@@ -461,7 +454,6 @@ impl<L: ByteLink> Plant for Stm32Gripper<L> {
     }
 
     fn stop(&mut self) -> Result<(), PlantError> {
-        self.stopped = true;
         self.send(&HostMessage::Stop).map_err(|e| self.fail(e))
     }
 }
