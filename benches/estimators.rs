@@ -4,22 +4,23 @@
 //! Criterion reports the median; after it, a plain timing loop prints the median and p99 of
 //! single updates, which criterion's batched iterations cannot show.
 
-use adaptigrip::combo::default_model_path;
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Controller, Plant, Sample, StiffnessEstimator, Target};
-use adaptigrip::dataset::{make_sequence, DatasetSettings};
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
 use adaptigrip::plants::{
-    GeneralizedObject, GeneratorSettings, SimulatedPlant, SimulationSettings,
+    generate_sequence, GeneralizedObject, GeneratorSettings, SimulatedPlant, SimulationSettings,
 };
+use adaptigrip::sim::combo::default_model_path;
 use criterion::{criterion_group, Criterion};
 use std::hint::black_box;
 use std::time::Instant;
 
 /// A realistic input stream: one open-loop sequence of the training protocol, repeated.
 fn samples() -> Vec<Sample> {
-    let s = make_sequence(11, &DatasetSettings::default());
-    s.samples(0.01).collect()
+    let s = generate_sequence(11, &GeneratorSettings::default());
+    (0..s.len())
+        .map(|i| Sample::new(s.time_s(i), s.force_n[i], s.position_mm[i]))
+        .collect()
 }
 
 fn estimator_updates(c: &mut Criterion) {

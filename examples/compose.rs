@@ -5,15 +5,15 @@
 //!    (what the CLI does). Pass a name as the first argument, e.g.
 //!    `cargo run --example compose -- fixed:0.8+pi`.
 
-use adaptigrip::combo::Combo;
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::metrics::{evaluate, MetricsSettings};
 use adaptigrip::core::{ClosedLoop, LoopSettings, Trapezoid};
 use adaptigrip::estimators::{Lsm, LsmSettings};
+use adaptigrip::plants::scenario::Conditions;
 use adaptigrip::plants::{
     GeneralizedObject, GeneratorSettings, LinearObject, SimulatedPlant, SimulationSettings,
 };
-use adaptigrip::scenario::Conditions;
+use adaptigrip::sim::Combo;
 
 fn main() -> anyhow::Result<()> {
     let settings = LoopSettings {

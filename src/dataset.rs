@@ -16,10 +16,10 @@
 //! Every sequence's seed is derived from the dataset seed, the split and the index, so a
 //! dataset is the same bytes for the same seed whatever the thread count.
 
-use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
-use adaptigrip_core::{Controller, Plant, Sample, StiffnessEstimator, Target};
-use adaptigrip_estimators::{Lsm, LsmSettings};
-use adaptigrip_plants::{
+use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
+use adaptigrip::core::{Controller, Plant, Sample, StiffnessEstimator, Target};
+use adaptigrip::estimators::{Lsm, LsmSettings};
+use adaptigrip::plants::{
     generate_sequence, GeneralizedObject, GeneratorSettings, SensorSettings, SimulatedPlant,
     SimulationSettings,
 };
@@ -437,13 +437,6 @@ pub fn sequence_loss(estimates_n_per_mm: &[f64], truth_n_per_mm: &[f64]) -> f64 
         })
         .sum::<f64>()
         / n
-}
-
-/// LSM's k̂_E over a sequence recomputed from the stored samples: equals the stored
-/// `lsm_n_per_mm` (a check that the runtime LSM is the one the data was made with).
-pub fn recompute_lsm(sequence: &Sequence, settings: &LsmSettings, period_s: f64) -> Vec<f64> {
-    let mut lsm = Lsm::new(*settings).expect("validated settings");
-    sequence.samples(period_s).map(|s| lsm.update(&s)).collect()
 }
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 //! mean_t(η² + 1/η² − 2), η = k̂/k, then its mean and variance over sequences.
 
 use crate::dataset::{sequence_loss, Sequence};
-use adaptigrip_core::StiffnessEstimator;
+use adaptigrip::core::StiffnessEstimator;
 use rayon::prelude::*;
 use serde::Serialize;
 

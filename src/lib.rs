@@ -5,15 +5,24 @@
 //! gains of a PI force controller, and the loop provably converges while k̂/k stays in
 //! (0.634, 2.366).
 //!
-//! This facade re-exports the workspace's crates and adds what the `adaptigrip` command
-//! line is made of: scenario files, combination names, simulation runs, benchmark reports
-//! and plots.
+//! This facade re-exports the library crates, each behind the feature that needs it, so
+//! that a library user pays only for what they use (the default feature `cli` is the
+//! `adaptigrip` command line; turn the defaults off in a library):
 //!
-//! * [`core`]: samples, the `Plant` / `StiffnessEstimator` / `Controller` traits, the loop,
-//!   metrics, stability analysis.
-//! * [`estimators`]: LSM, fixed, oracle.
-//! * [`controllers`]: the stiffness-scaled PI.
-//! * [`plants`]: simulated objects, actuator and sensor models.
+//! | module | crate | feature | what |
+//! | --- | --- | --- | --- |
+//! | [`core`] | `adaptigrip-core` | always | samples, the `Plant` / `StiffnessEstimator` / `Controller` traits, the closed loop and its step API, references, metrics, stability analysis (`no_std`) |
+//! | [`estimators`] | `adaptigrip-estimators` | always; `lstm` | LSM, Kalman filter, fixed, oracle; the LSTM residual estimator with `lstm` |
+//! | [`controllers`] | `adaptigrip-controllers` | always; `mpc` | the stiffness-scaled PI, MiFREN; the MPC (clarabel) with `mpc` |
+//! | [`plants`] | `adaptigrip-plants` | always | the generalized-stiffness model, physical object models, actuator, sensor, lift, scenario files, the built-in object library |
+//! | `testing` | `adaptigrip-testing` | `testing` | proptest strategies and the convergence checker for your own parts |
+//! | `sim` | `adaptigrip-sim` | `sim`; `parallel` | simulate, bench (Table I), grasp over built-in or your own parts |
+//! | `hardware` | `adaptigrip-hw-stm32` | `hardware`; `serial` | the STM32 gripper: wire protocol, firmware core, host driver, QEMU boot, run report |
+//!
+//! ```toml
+//! [dependencies]
+//! adaptigrip = { version = "0.1", default-features = false, features = ["testing"] }
+//! ```
 //!
 //! ```
 //! use adaptigrip::core::{ClosedLoop, LoopSettings, Step};
@@ -29,24 +38,18 @@
 //! let trace = ClosedLoop::new(plant, estimator, controller, target, settings).run().unwrap();
 //! assert!((trace.records.last().unwrap().force_n - 3.0).abs() < 0.2);
 //! ```
+//!
+//! The architecture and the design decisions are in `docs/architecture.md` of the
+//! repository and in each crate's documentation.
 #![warn(missing_docs)]
 
 pub use adaptigrip_controllers as controllers;
 pub use adaptigrip_core as core;
 pub use adaptigrip_estimators as estimators;
+#[cfg(feature = "hardware")]
+pub use adaptigrip_hw_stm32 as hardware;
 pub use adaptigrip_plants as plants;
-
-pub mod combo;
-pub mod dataset;
-pub mod evaluation;
-pub mod grasp;
-pub mod hardware;
-pub mod library;
-pub mod model_check;
-pub mod plot;
-pub mod replay;
-pub mod report;
-pub mod scenario;
-pub mod sim;
+#[cfg(feature = "sim")]
+pub use adaptigrip_sim as sim;
 #[cfg(feature = "testing")]
-pub mod testing;
+pub use adaptigrip_testing as testing;

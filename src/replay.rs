@@ -1,7 +1,7 @@
 //! Replaying a recorded trace through stiffness estimators: a `trace.csv` from `run`,
 //! `simulate` or `grasp`, or any CSV with time, force and position columns.
 
-use adaptigrip_core::{Sample, StiffnessEstimator};
+use adaptigrip::core::{Sample, StiffnessEstimator};
 use anyhow::{bail, Context};
 use std::path::Path;
 

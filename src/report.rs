@@ -1,9 +1,9 @@
 //! Writing results: trace CSVs, per-run plots, the benchmark table.
 
 use crate::plot::{line_chart, stacked_line_charts, Series};
-use crate::sim::{BenchReport, SimulationResult};
-use adaptigrip_core::metrics::sliding_rmse;
-use adaptigrip_core::Trace;
+use adaptigrip::core::metrics::sliding_rmse;
+use adaptigrip::core::Trace;
+use adaptigrip::sim::{BenchReport, SimulationResult};
 use anyhow::Context;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -59,7 +59,7 @@ pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> anyhow:
     write_trace_csv(&dir.join("trace.csv"), &result.trace)?;
     let title = format!("{} on {}", result.combo, result.object);
     let records = &result.trace.records;
-    let pick = |f: fn(&adaptigrip_core::StepRecord) -> f64| -> Vec<(f64, f64)> {
+    let pick = |f: fn(&adaptigrip::core::StepRecord) -> f64| -> Vec<(f64, f64)> {
         records.iter().map(|r| (r.time_s, f(r))).collect()
     };
     line_chart(

@@ -114,7 +114,7 @@ fn bench_table_has_an_average_row() {
         adaptigrip(&["bench", "--combos", "oracle:1+pi", "--duration", "16"]);
     assert!(ok, "{stderr}");
     assert!(stdout.lines().any(|l| l.starts_with("Average")), "{stdout}");
-    for name in adaptigrip::library::paper_objects()
+    for name in adaptigrip::plants::library::paper_objects()
         .iter()
         .map(|o| o.name.clone())
     {
@@ -339,10 +339,11 @@ fn lstm_and_kalman_combos_run_in_simulate() {
 fn objects_toml_round_trips_through_the_scenario_reader() {
     let (ok, stdout, stderr) = adaptigrip(&["objects", "--toml"]);
     assert!(ok, "{stderr}");
-    let parsed = adaptigrip::scenario::Scenario::from_toml(&stdout, "objects.toml").unwrap();
+    let parsed =
+        adaptigrip::plants::scenario::Scenario::from_toml(&stdout, "objects.toml").unwrap();
     assert_eq!(
         parsed.objects,
-        adaptigrip::library::library_scenario().objects
+        adaptigrip::plants::library::library_scenario().objects
     );
     assert!(
         parsed.object("cup_with_weight").is_some()

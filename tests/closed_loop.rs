@@ -1,15 +1,15 @@
 //! (b), (c) and the paper's ablation: the closed loop on simulated objects.
 
-use adaptigrip::combo::Combo;
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{
     ClosedLoop, LoopError, LoopSettings, Plant, PlantError, Sample, Step, StiffnessEstimator,
 };
 use adaptigrip::estimators::{Lsm, LsmSettings, Oracle};
+use adaptigrip::plants::scenario::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
 use adaptigrip::plants::LinearObject;
-use adaptigrip::scenario::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
 use adaptigrip::sim::simulate;
-use adaptigrip::testing::{
+use adaptigrip::sim::{Combination, Combo};
+use adaptigrip_testing::{
     check_convergence, disturbance, eta_sequence, generalized_object, interval_with_margin,
     stiffness_n_per_mm, ConvergenceCheck, ScheduledOracle,
 };
@@ -168,7 +168,7 @@ fn linear(name: &str, k: f64) -> ObjectSpec {
 fn run(object: &ObjectSpec, combo: &str) -> adaptigrip::sim::SimulationResult {
     simulate(
         object,
-        &combo.parse::<Combo>().unwrap(),
+        &combo.parse::<Combination>().unwrap(),
         &Conditions::default(),
         &ReferenceSpec::default(),
     )
@@ -376,4 +376,65 @@ fn mifren_adapts_on_every_linear_object_with_one_setting() {
         assert!(r.metrics.max_force_n < 12.0, "k = {k}: {:?}", r.metrics);
     }
     assert!("none+pi".parse::<Combo>().is_err());
+}
+
+#[test]
+fn a_pi_built_for_another_period_is_refused_naming_both_periods() {
+    // The PI's gains are 1/T and 1/(2T): built for 1 ms, on a 10 ms plant they would be ten
+    // times too high.
+    let plant = adaptigrip::plants::SimulatedPlant::new(
+        Box::new(LinearObject::new(0.5).unwrap()),
+        adaptigrip::plants::SimulationSettings::default(),
+    )
+    .unwrap();
+    let fast_pi = StiffnessScaledPi::new(PiSettings::for_period(0.001)).unwrap();
+    let lsm = Lsm::new(LsmSettings::default()).unwrap();
+    let step = Step {
+        before_n: 1.0,
+        after_n: 2.0,
+        at_s: 1.0,
+    };
+    let mut closed_loop = ClosedLoop::new(plant, lsm, fast_pi, step, LoopSettings::default());
+    let error = closed_loop.run().unwrap_err();
+    assert_eq!(
+        error,
+        LoopError::PeriodMismatch {
+            part: "controller",
+            part_period_s: 0.001,
+            plant_period_s: 0.01,
+        }
+    );
+    let text = error.to_string();
+    assert!(
+        text.contains("0.001 s") && text.contains("0.01 s"),
+        "{text}"
+    );
+    let finger = closed_loop.plant_mut().read().unwrap();
+    assert_eq!(finger.position_mm, 0.0, "the finger moved");
+
+    // The same through the simulation runner: a factory that ignores the run's period.
+    let careless = Combination::new("careless+pi", |_conditions| {
+        Ok((
+            Lsm::new(LsmSettings::default())?,
+            StiffnessScaledPi::new(PiSettings::for_period(0.001))?,
+        ))
+    });
+    let foam = ObjectSpec::new(
+        "foam",
+        ModelSpec::Linear {
+            stiffness_n_per_mm: 0.4,
+        },
+    );
+    let error = simulate(
+        &foam,
+        &careless,
+        &Conditions::default(),
+        &ReferenceSpec::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        error.starts_with("careless+pi on \"foam\": the controller was built for a period of 0.001 s, but the plant runs at 0.01 s"),
+        "{error}"
+    );
 }

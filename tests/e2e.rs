@@ -3,26 +3,66 @@
 //! local TCP socket. Run by `make e2e` (part of `make test`), one test at a time: each boots
 //! its own QEMU and runs in real time.
 
-use adaptigrip::combo::Combo;
-use adaptigrip::hardware::{
-    default_firmware_path, run_on_gripper, EmulatedGripper, RunReport, RunSettings,
-};
-use adaptigrip_hw_stm32::protocol::Mode;
+use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
+use adaptigrip::core::{Sample, StiffnessEstimator};
+use adaptigrip::estimators::{Lsm, LsmSettings};
+use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper};
+use adaptigrip::hardware::runner::{run_host, run_split, RunReport, RunSettings};
 
-fn run(combo: &str, settings: RunSettings) -> RunReport {
-    let firmware = default_firmware_path();
-    let (_qemu, stream) = EmulatedGripper::boot(&firmware)
-        .unwrap_or_else(|e| panic!("{e:#} (build it with `make firmware`)"));
-    let combo: Combo = combo.parse().unwrap();
-    run_on_gripper(stream, &combo, &settings).unwrap_or_else(|e| panic!("{e:#}"))
+#[derive(Clone, Copy)]
+enum Mode {
+    Host,
+    Split,
+}
+
+/// A user's own estimator, written here and not in the library: the LSM, with every
+/// update counted, so the test sees that its parts (not a built-in name) ran on the gripper.
+struct CountingLsm {
+    lsm: Lsm,
+    updates: std::rc::Rc<std::cell::Cell<usize>>,
+}
+
+impl StiffnessEstimator for CountingLsm {
+    fn update(&mut self, sample: &Sample) -> f64 {
+        self.updates.set(self.updates.get() + 1);
+        self.lsm.update(sample)
+    }
+    fn reset(&mut self) {
+        self.lsm.reset();
+    }
+}
+
+fn run(mode: Mode, settings: RunSettings) -> RunReport {
+    let firmware = find_firmware(None).unwrap_or_else(|e| panic!("{e}"));
+    let (_qemu, stream) = EmulatedGripper::boot(&firmware).unwrap_or_else(|e| panic!("{e}"));
+    let updates = std::rc::Rc::new(std::cell::Cell::new(0));
+    let estimator = CountingLsm {
+        lsm: Lsm::new(LsmSettings::default()).unwrap(),
+        updates: updates.clone(),
+    };
+    let report = match mode {
+        Mode::Host => {
+            let pi = StiffnessScaledPi::new(PiSettings::for_period(settings.period_s)).unwrap();
+            run_host(stream, "counting-lsm+pi", estimator, pi, &settings)
+        }
+        Mode::Split => run_split(stream, "counting-lsm+pi", estimator, &settings),
+    }
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        updates.get() >= report.trace.records.len(),
+        "the user's estimator ran {} times for {} records",
+        updates.get(),
+        report.trace.records.len()
+    );
+    assert_eq!(report.combo, "counting-lsm+pi");
+    report
 }
 
 /// Tracking runs allow the host 200 ms of silence instead of the default 50 ms: QEMU, its
 /// I/O thread and the host share two cores in CI, and a stall of the host's turn longer than
 /// 50 ms is a scheduling hiccup, not what these tests check. The watchdog test keeps 50 ms.
-fn settings(mode: Mode, duration_s: f64) -> RunSettings {
+fn settings(duration_s: f64) -> RunSettings {
     let mut s = RunSettings {
-        mode,
         duration_s,
         ..RunSettings::default()
     };
@@ -32,7 +72,7 @@ fn settings(mode: Mode, duration_s: f64) -> RunSettings {
 
 #[test]
 fn host_mode_tracks_the_trapezoid_on_the_firmware() {
-    let r = run("lsm+pi", settings(Mode::Host, 16.0));
+    let r = run(Mode::Host, settings(16.0));
     assert!(r.metrics.asymptotic_error_n < 0.1, "{:?}", r.metrics);
     assert_eq!(r.link.frames_dropped, 0, "{:?}", r.link);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
@@ -41,7 +81,7 @@ fn host_mode_tracks_the_trapezoid_on_the_firmware() {
 
 #[test]
 fn split_mode_tracks_the_trapezoid_with_the_firmware_pi() {
-    let r = run("lsm+pi", settings(Mode::Split, 16.0));
+    let r = run(Mode::Split, settings(16.0));
     assert!(r.metrics.asymptotic_error_n < 0.1, "{:?}", r.metrics);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
 }
@@ -49,10 +89,10 @@ fn split_mode_tracks_the_trapezoid_with_the_firmware_pi() {
 #[test]
 fn corrupt_bytes_are_counted_and_dropped_and_the_run_completes() {
     let r = run(
-        "lsm+pi",
+        Mode::Host,
         RunSettings {
             fault_corrupt: 0.001,
-            ..settings(Mode::Host, 12.0)
+            ..settings(12.0)
         },
     );
     assert!(
@@ -71,10 +111,9 @@ fn corrupt_bytes_are_counted_and_dropped_and_the_run_completes() {
 #[test]
 fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
     let r = run(
-        "lsm+pi",
+        Mode::Host,
         RunSettings {
             fault_host_silence_at_s: Some(5.0),
-            mode: Mode::Host,
             duration_s: 8.0,
             ..RunSettings::default()
         },

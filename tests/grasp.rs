@@ -1,9 +1,9 @@
 //! The grasp application (the paper's section 5) and its fixed-stiffness ablation.
 
-use adaptigrip::combo::Combo;
-use adaptigrip::grasp::{grasp, grasp_all, GraspRow, GraspSettings};
-use adaptigrip::library::{grasp_objects, GRASP_OBJECTS};
-use adaptigrip::scenario::{Conditions, ObjectSpec};
+use adaptigrip::plants::library::{grasp_objects, GRASP_OBJECTS};
+use adaptigrip::plants::scenario::{Conditions, ObjectSpec};
+use adaptigrip::sim::Combination;
+use adaptigrip::sim::{grasp, grasp_all, GraspRow, GraspSettings};
 
 fn object(name: &str) -> ObjectSpec {
     grasp_objects()
@@ -13,7 +13,7 @@ fn object(name: &str) -> ObjectSpec {
 }
 
 fn row(name: &str, combo: &str) -> GraspRow {
-    let combo: Combo = combo.parse().unwrap();
+    let combo: Combination = combo.parse().unwrap();
     grasp(
         &object(name),
         &combo,
@@ -25,7 +25,7 @@ fn row(name: &str, combo: &str) -> GraspRow {
 }
 
 fn holds_all_six(combo: &str) {
-    let combos = vec![combo.parse::<Combo>().unwrap()];
+    let combos = vec![combo.parse::<Combination>().unwrap()];
     let rows = grasp_all(
         &grasp_objects(),
         &combos,
@@ -82,7 +82,7 @@ fn damage_is_reported_when_the_force_exceeds_the_break_force() {
         break_force_n: Some(3.0),
         ..object("goose_egg")
     };
-    let combo: Combo = "fixed:0.8+pi".parse().unwrap();
+    let combo: Combination = "fixed:0.8+pi".parse().unwrap();
     let r = grasp(
         &fragile,
         &combo,
@@ -96,7 +96,7 @@ fn damage_is_reported_when_the_force_exceeds_the_break_force() {
 
 #[test]
 fn an_object_without_mass_or_friction_is_refused_by_name() {
-    let combo: Combo = "lsm+pi".parse().unwrap();
+    let combo: Combination = "lsm+pi".parse().unwrap();
     let no_mass = ObjectSpec {
         mass_kg: None,
         ..object("sandbag")

@@ -1,10 +1,10 @@
 //! The shipped LSTM model: parity with PyTorch, metadata checks at load, robustness, and the
 //! LSTM combinations in the loop.
 
-use adaptigrip::combo::default_model_path;
 use adaptigrip::core::{Sample, StiffnessEstimator};
+use adaptigrip::estimators::parity::check_parity;
 use adaptigrip::estimators::{LstmError, LstmEstimator};
-use adaptigrip::model_check::check_parity;
+use adaptigrip::sim::combo::default_model_path;
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
 

@@ -3,7 +3,7 @@
 use adaptigrip::core::stability::{
     constant_eta_bound, norm_at, spectral_radius, stable_interval, system_matrix, NormGrid,
 };
-use adaptigrip::testing::eta_sequence;
+use adaptigrip_testing::eta_sequence;
 use nalgebra::Vector2;
 use proptest::prelude::*;
 

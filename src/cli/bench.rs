@@ -1,10 +1,9 @@
 //! `adaptigrip bench`.
 
 use super::{load_scenario, out_dir};
-use adaptigrip::combo::Combo;
-use adaptigrip::plot::grouped_bars;
-use adaptigrip::report::{bench_table, write_object_comparison, write_trace_csv};
-use adaptigrip::sim::{bench, metrics_settings, SimulationResult};
+use crate::plot::grouped_bars;
+use crate::report::{bench_table, write_object_comparison, write_trace_csv};
+use adaptigrip::sim::{bench, metrics_settings, Combination, SimulationResult};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -50,7 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         !scenario.objects.is_empty(),
         "the scenario has no [[object]]"
     );
-    let combos = Combo::parse_list(&args.combos)?;
+    let combos: Vec<Combination> = Combination::parse_list(&args.combos)?;
     anyhow::ensure!(!combos.is_empty(), "--combos names no combination");
     let out = out_dir(&args.out)?;
 
@@ -78,13 +77,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for object in &scenario.objects {
             let mut runs: Vec<&SimulationResult> =
                 kept.iter().filter(|r| r.object == object.name).collect();
-            runs.sort_by_key(|r| combos.iter().position(|c| *c == r.combo));
+            runs.sort_by_key(|r| combos.iter().position(|c| c.name() == r.combo));
             for r in &runs {
-                let file = format!(
-                    "{}__{}.csv",
-                    r.object,
-                    r.combo.to_string().replace([':', '+'], "_")
-                );
+                let file = format!("{}__{}.csv", r.object, r.combo.replace([':', '+'], "_"));
                 write_trace_csv(&dir.join(file), &r.trace)?;
             }
             write_object_comparison(

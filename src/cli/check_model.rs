@@ -1,7 +1,7 @@
 //! `adaptigrip check-model`.
 
+use adaptigrip::estimators::parity::check_parity;
 use adaptigrip::estimators::LstmEstimator;
-use adaptigrip::model_check::check_parity;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

@@ -1,6 +1,6 @@
 //! `adaptigrip gen-data`.
 
-use adaptigrip::dataset::{write_dataset, DatasetSettings};
+use crate::dataset::{write_dataset, DatasetSettings};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;

@@ -1,12 +1,11 @@
 //! `adaptigrip grasp`.
 
 use super::out_dir;
-use adaptigrip::combo::Combo;
-use adaptigrip::grasp::{grasp_all, grasp_table, GraspResult, GraspSettings};
-use adaptigrip::library::{grasp_objects, library_scenario};
-use adaptigrip::plot::{stacked_line_charts, Series};
-use adaptigrip::report::write_trace_csv;
-use adaptigrip::scenario::Scenario;
+use crate::plot::{stacked_line_charts, Series};
+use crate::report::write_trace_csv;
+use adaptigrip::plants::library::{grasp_objects, library_scenario};
+use adaptigrip::plants::scenario::Scenario;
+use adaptigrip::sim::{grasp_all, grasp_table, Combination, GraspResult, GraspSettings};
 use anyhow::Context;
 use serde_json::json;
 use std::path::PathBuf;
@@ -86,7 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .lift
         .validate()
         .map_err(|e| anyhow::anyhow!("--lift-acceleration: {e}"))?;
-    let combos = Combo::parse_list(&args.combos)?;
+    let combos: Vec<Combination> = Combination::parse_list(&args.combos)?;
     anyhow::ensure!(!combos.is_empty(), "--combos names no combination");
     let out = out_dir(&args.out)?;
 
@@ -123,7 +122,7 @@ fn write_grasp_run(dir: &std::path::Path, result: &GraspResult) -> anyhow::Resul
         .with_context(|| format!("cannot create {}", run_dir.display()))?;
     write_trace_csv(&run_dir.join("trace.csv"), &result.trace)?;
     let records = &result.trace.records;
-    let pick = |f: fn(&adaptigrip_core::StepRecord) -> f64| -> Vec<(f64, f64)> {
+    let pick = |f: fn(&adaptigrip::core::StepRecord) -> f64| -> Vec<(f64, f64)> {
         records.iter().map(|r| (r.time_s, f(r))).collect()
     };
     let title = format!("{} grasping {}", result.row.combo, result.row.object);

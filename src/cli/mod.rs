@@ -10,8 +10,8 @@ mod run;
 mod simulate;
 mod stability;
 
-use adaptigrip::library::{builtin_library, builtin_scenario, library_scenario};
-use adaptigrip::scenario::Scenario;
+use adaptigrip::plants::library::{builtin_library, builtin_scenario, library_scenario};
+use adaptigrip::plants::scenario::Scenario;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

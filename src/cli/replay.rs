@@ -1,10 +1,10 @@
 //! `adaptigrip replay`.
 
-use adaptigrip::combo::{Combo, ControllerKind, EstimatorKind};
-use adaptigrip::dataset::sequence_loss;
-use adaptigrip::plot::{stacked_line_charts, Series};
-use adaptigrip::replay::{read_log, replay};
-use adaptigrip::scenario::Conditions;
+use crate::dataset::sequence_loss;
+use crate::plot::{stacked_line_charts, Series};
+use crate::replay::{read_log, replay};
+use adaptigrip::plants::scenario::Conditions;
+use adaptigrip::sim::combo::{Combo, ControllerKind, EstimatorKind};
 use serde_json::json;
 use std::path::PathBuf;
 

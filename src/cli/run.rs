@@ -2,11 +2,13 @@
 //! under QEMU with `--emulated`).
 
 use super::out_dir;
-use adaptigrip::combo::Combo;
-use adaptigrip::hardware::{default_firmware_path, run_on_gripper, EmulatedGripper, RunSettings};
-use adaptigrip::report::write_trace_csv;
-use adaptigrip_hw_stm32::link::SerialLink;
-use adaptigrip_hw_stm32::protocol::Mode;
+use crate::report::write_trace_csv;
+use adaptigrip::hardware::link::ByteLink;
+use adaptigrip::hardware::link::SerialLink;
+use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper};
+use adaptigrip::hardware::runner::{run_host, run_split, RunReport, RunSettings};
+use adaptigrip::plants::Conditions;
+use adaptigrip::sim::combo::{Combo, ControllerKind};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -84,11 +86,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let out = out_dir(&args.out)?;
+    if matches!(args.mode, ModeArg::Split) {
+        anyhow::ensure!(
+            args.combo.controller == ControllerKind::Pi,
+            "split mode runs the firmware's stiffness-scaled PI: combo {} must end in +pi",
+            args.combo
+        );
+    }
     let mut settings = RunSettings {
-        mode: match args.mode {
-            ModeArg::Host => Mode::Host,
-            ModeArg::Split => Mode::Split,
-        },
         duration_s: args.duration,
         fault_corrupt: args.fault_corrupt,
         fault_host_silence_at_s: args.fault_host_silence_at,
@@ -98,9 +103,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.watchdog_ms > 0, "--watchdog-ms must be > 0");
     settings.config.watchdog_ms = args.watchdog_ms;
     let (report, device) = if args.emulated {
-        let firmware = args.firmware.clone().unwrap_or_else(default_firmware_path);
+        let firmware = find_firmware(args.firmware.as_deref())?;
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
-        let report = run_on_gripper(stream, &args.combo, &settings)?;
+        let report = run_combo(stream, &args, &settings)?;
         drop(qemu);
         (
             report,
@@ -112,10 +117,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .as_deref()
             .expect("clap requires --port without --emulated");
         let link = SerialLink::open(port, args.baud)?;
-        (
-            run_on_gripper(link, &args.combo, &settings)?,
-            port.to_string(),
-        )
+        (run_combo(link, &args, &settings)?, port.to_string())
     };
     if let Some(dir) = out {
         write_trace_csv(&dir.join("trace.csv"), &report.trace)?;
@@ -174,4 +176,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("wall time         {:.1} s", report.wall_s);
     }
     Ok(())
+}
+
+/// Builds the combination for the gripper's control period and runs it in the chosen mode.
+fn run_combo(
+    link: impl ByteLink,
+    args: &Args,
+    settings: &RunSettings,
+) -> anyhow::Result<RunReport> {
+    let conditions = Conditions {
+        period_s: settings.period_s,
+        ..Conditions::default()
+    };
+    let name = args.combo.to_string();
+    let estimator = args.combo.build_estimator(&conditions)?;
+    Ok(match args.mode {
+        ModeArg::Host => {
+            let controller = args.combo.build_controller(&conditions)?;
+            run_host(link, &name, estimator, controller, settings)?
+        }
+        ModeArg::Split => run_split(link, &name, estimator, settings)?,
+    })
 }

@@ -1,8 +1,8 @@
 //! `adaptigrip simulate`.
 
 use super::{load_library, out_dir};
-use adaptigrip::combo::Combo;
-use adaptigrip::report::write_run;
+use crate::report::write_run;
+use adaptigrip::sim::combo::Combo;
 use adaptigrip::sim::{metrics_settings, simulate};
 use anyhow::Context;
 use serde_json::json;
@@ -55,7 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     let result = simulate(
         object,
-        &args.combo,
+        &args.combo.clone().into(),
         &scenario.conditions,
         &scenario.reference,
     )?;

@@ -193,6 +193,10 @@ impl Controller for Mifren {
         command.clamp(-s.max_velocity_mm_s, s.max_velocity_mm_s)
     }
 
+    fn period_s(&self) -> Option<f64> {
+        Some(self.settings.period_s)
+    }
+
     fn reset(&mut self) {
         *self = Self {
             consequents_mm_s: Self::initial_table(&self.settings),

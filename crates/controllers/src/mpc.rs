@@ -298,7 +298,7 @@ fn solver_settings(s: &MpcSettings) -> DefaultSettings<f64> {
         .unwrap_or_default()
 }
 
-/// Model-predictive force controller (DESIGN.md, Controllers): every period it solves
+/// Model-predictive force controller (see the crate docs): every period it solves
 ///
 /// ```text
 /// minimise    Σ_{i=0}^{N-1} [ w_F (F_{i+1} - F_d,i+1)² + w_v v_i² + w_dv (v_i - v_{i-1})² ]
@@ -547,6 +547,10 @@ impl Controller for Mpc {
             }
             None => self.fall_back(force_n),
         }
+    }
+
+    fn period_s(&self) -> Option<f64> {
+        Some(self.settings.period_s)
     }
 
     fn reset(&mut self) {

@@ -138,6 +138,10 @@ impl Controller for StiffnessScaledPi {
         }
     }
 
+    fn period_s(&self) -> Option<f64> {
+        Some(self.settings.period_s)
+    }
+
     fn reset(&mut self) {
         self.error_sum_n = 0.0;
         self.last_stiffness_n_per_mm = 1.0;

@@ -182,8 +182,21 @@ impl Trace {
 
 /// A plant, an estimator, a controller and a reference wired together.
 ///
-/// Works with concrete types (everything monomorphised, as in the firmware) and with boxed
-/// trait objects chosen at run time alike.
+/// Works with concrete types (everything monomorphised, no allocation: what a
+/// microcontroller wants) and with boxed trait objects chosen at run time alike.
+///
+/// [`run`](Self::run) and [`run_with`](Self::run_with) do a whole run. The same run is also
+/// open as a step API, which every other loop of adaptigrip is built from instead of copying
+/// this one: [`check`](Self::check) (settings, periods), [`read`](Self::read),
+/// [`approach`](Self::approach) or [`approach_step`](Self::approach_step), then per period
+/// [`tracking_step`](Self::tracking_step) (estimator and controller) or only its estimator
+/// half, [`estimate`](Self::estimate) (split mode: the device's controller closes the loop),
+/// and [`actuate`](Self::actuate).
+///
+/// A part that declares the period it was built for
+/// ([`Controller::period_s`](crate::Controller::period_s),
+/// [`StiffnessEstimator::period_s`](crate::StiffnessEstimator::period_s)) must match the
+/// plant's, or the run is refused with [`LoopError::PeriodMismatch`] before anything moves.
 ///
 /// Each tracking period: read a sample, ask the reference for F_d (and the preview the
 /// controller wants), update the estimator, ask the controller for v_d, actuate. During the
@@ -235,7 +248,9 @@ where
     C: Controller,
     R: Reference,
 {
-    /// Wires the parts; nothing runs until [`run`](Self::run) or [`run_with`](Self::run_with).
+    /// Wires the parts; nothing runs until [`run`](Self::run) or [`run_with`](Self::run_with),
+    /// or until the step API ([`check`](Self::check), [`approach`](Self::approach),
+    /// [`tracking_step`](Self::tracking_step)) is driven by hand.
     pub fn new(
         plant: P,
         estimator: E,
@@ -277,16 +292,17 @@ where
         (self.plant, self.estimator, self.controller, self.reference)
     }
 
-    /// Runs the approach and the tracking, handing every tracking record to `sink`.
-    /// Allocation-free: this is what the firmware and real-time hosts call.
+    /// Runs the approach and the tracking, handing every tracking record to `sink`, and
+    /// stops the plant at the end and on every error. Allocation-free (the records go to
+    /// `sink`, not to a buffer), so a real-time host can record without a heap.
     pub fn run_with(&mut self, mut sink: impl FnMut(&StepRecord)) -> Result<RunSummary, LoopError> {
         let result = self.run_inner(&mut sink);
         let stopped = self.plant.stop();
         match (result, stopped) {
             (Err(e), _) => Err(e),
-            (Ok(_), Err(source)) => Err(LoopError::Plant {
+            (Ok(_), Err(error)) => Err(LoopError::Plant {
                 time_s: self.settings.duration_s,
-                source,
+                error,
             }),
             (Ok(summary), Ok(())) => Ok(summary),
         }
@@ -306,11 +322,43 @@ where
         })
     }
 
-    fn read_checked(&mut self, time_s: f64) -> Result<Sample, LoopError> {
+    /// Checks the settings and that the estimator and controller were built for the
+    /// plant's period ([`LoopError::PeriodMismatch`] otherwise), and returns that period.
+    /// The first step of every run; [`run_with`](Self::run_with) calls it.
+    pub fn check(&self) -> Result<f64, LoopError> {
+        self.settings.validate()?;
+        let plant_period_s = self.plant.period_s();
+        if !(plant_period_s.is_finite() && plant_period_s > 0.0) {
+            return Err(LoopError::InvalidSettings(
+                "plant period must be finite and > 0",
+            ));
+        }
+        let parts = [
+            ("estimator", self.estimator.period_s()),
+            ("controller", self.controller.period_s()),
+        ];
+        for (part, period) in parts {
+            if let Some(part_period_s) = period {
+                let tolerance = 1e-9 * plant_period_s.max(part_period_s.abs());
+                if !((part_period_s - plant_period_s).abs() <= tolerance) {
+                    return Err(LoopError::PeriodMismatch {
+                        part,
+                        part_period_s,
+                        plant_period_s,
+                    });
+                }
+            }
+        }
+        Ok(plant_period_s)
+    }
+
+    /// Reads a sample from the plant; a plant error or a non-finite value is an error
+    /// stamped with `time_s` (the plant is not stopped here: the caller's error path does it).
+    pub fn read(&mut self, time_s: f64) -> Result<Sample, LoopError> {
         let sample = self
             .plant
             .read()
-            .map_err(|source| LoopError::Plant { time_s, source })?;
+            .map_err(|error| LoopError::Plant { time_s, error })?;
         if let Some((quantity, value)) = sample.first_non_finite() {
             return Err(LoopError::InvalidSample {
                 time_s,
@@ -321,70 +369,129 @@ where
         Ok(sample)
     }
 
-    fn actuate_checked(&mut self, time_s: f64, velocity_mm_s: f64) -> Result<(), LoopError> {
+    /// Commands `velocity_mm_s` for the next period; errors are stamped with `time_s`.
+    pub fn actuate(&mut self, time_s: f64, velocity_mm_s: f64) -> Result<(), LoopError> {
         self.plant
             .actuate(velocity_mm_s)
-            .map_err(|source| LoopError::Plant { time_s, source })
+            .map_err(|error| LoopError::Plant { time_s, error })
+    }
+
+    /// One period of the approach: the estimator sees the sample (so it has data at
+    /// contact), the controller does not. Returns the closing velocity to command, or `None`
+    /// once the contact force is reached. `approach` carries the phase's state from one
+    /// period to the next.
+    pub fn approach_step(
+        &mut self,
+        approach: &mut Approach,
+        sample: &Sample,
+    ) -> Result<Option<f64>, LoopError> {
+        if sample.force_n >= approach.settings.contact_force_n {
+            return Ok(None);
+        }
+        self.estimator.update(sample);
+        approach.max_force_n = approach.max_force_n.max(sample.force_n);
+        if sample.time_s - approach.start_time_s >= approach.settings.timeout_s {
+            return Err(LoopError::ContactNotReached {
+                timeout_s: approach.settings.timeout_s,
+                force_n: approach.max_force_n,
+            });
+        }
+        Ok(Some(approach.settings.velocity_mm_s))
+    }
+
+    /// The estimator half of a tracking period, `time_s` after contact: the reference's
+    /// target (and the preview the controller wants, in `preview`) and the estimator's k̂.
+    /// Split mode sends these two to the device, whose controller closes the loop.
+    pub fn estimate(
+        &mut self,
+        time_s: f64,
+        period_s: f64,
+        sample: &Sample,
+        preview: &mut [f64; MAX_PREVIEW_STEPS],
+    ) -> Estimate {
+        let preview_steps = self.controller.preview_steps().min(MAX_PREVIEW_STEPS);
+        let target_force_n = self.reference.target_force_n(time_s, sample);
+        self.reference
+            .preview_n(time_s, period_s, sample, &mut preview[..preview_steps]);
+        let stiffness_n_per_mm = self.estimator.update(sample);
+        Estimate {
+            target_force_n,
+            stiffness_n_per_mm,
+            preview_steps,
+        }
+    }
+
+    /// One whole tracking period, `time_s` after contact, without actuating: the
+    /// [`estimate`](Self::estimate), then the controller's velocity command. The record holds
+    /// everything the period decided; the caller actuates `record.velocity_command_mm_s`.
+    pub fn tracking_step(
+        &mut self,
+        time_s: f64,
+        period_s: f64,
+        sample: &Sample,
+        preview: &mut [f64; MAX_PREVIEW_STEPS],
+    ) -> StepRecord {
+        let estimate = self.estimate(time_s, period_s, sample, preview);
+        let target = Target {
+            force_n: estimate.target_force_n,
+            preview_n: &preview[..estimate.preview_steps],
+        };
+        let velocity_mm_s = self
+            .controller
+            .update(sample, &target, estimate.stiffness_n_per_mm);
+        StepRecord {
+            time_s,
+            force_n: sample.force_n,
+            target_force_n: estimate.target_force_n,
+            position_mm: sample.position_mm,
+            tangential_force_n: sample.tangential_force_n,
+            stiffness_estimate_n_per_mm: estimate.stiffness_n_per_mm,
+            true_stiffness_n_per_mm: sample.true_stiffness_n_per_mm,
+            velocity_command_mm_s: velocity_mm_s,
+        }
+    }
+
+    /// The approach phase over the plant, from the first sample to contact: returns the
+    /// contact sample. Used by [`run_with`](Self::run_with) and by loops that track
+    /// differently (split mode).
+    pub fn approach(&mut self, first: Sample) -> Result<Sample, LoopError> {
+        let mut sample = first;
+        if let Some(settings) = self.settings.approach {
+            let mut approach = Approach::new(settings, &first);
+            while let Some(velocity_mm_s) = self.approach_step(&mut approach, &sample)? {
+                let elapsed_s = sample.time_s - first.time_s;
+                self.actuate(elapsed_s, velocity_mm_s)?;
+                sample = self.read(elapsed_s)?;
+            }
+        }
+        Ok(sample)
+    }
+
+    /// The loop's settings.
+    pub fn settings(&self) -> &LoopSettings {
+        &self.settings
+    }
+
+    /// Tracking periods of a run at `period_s`.
+    pub fn tracking_steps(&self, period_s: f64) -> usize {
+        libm::round(self.settings.duration_s / period_s) as usize
     }
 
     fn run_inner(&mut self, sink: &mut impl FnMut(&StepRecord)) -> Result<RunSummary, LoopError> {
-        self.settings.validate()?;
-        let period_s = self.plant.period_s();
-        if !(period_s.is_finite() && period_s > 0.0) {
-            return Err(LoopError::InvalidSettings(
-                "plant period must be finite and > 0",
-            ));
-        }
-        let start = self.read_checked(0.0)?;
-        let mut sample = start;
-        if let Some(approach) = self.settings.approach {
-            let mut max_force_n = sample.force_n;
-            loop {
-                let elapsed_s = sample.time_s - start.time_s;
-                if sample.force_n >= approach.contact_force_n {
-                    break;
-                }
-                self.estimator.update(&sample);
-                if elapsed_s >= approach.timeout_s {
-                    return Err(LoopError::ContactNotReached {
-                        timeout_s: approach.timeout_s,
-                        force_n: max_force_n,
-                    });
-                }
-                self.actuate_checked(elapsed_s, approach.velocity_mm_s)?;
-                sample = self.read_checked(elapsed_s)?;
-                max_force_n = max_force_n.max(sample.force_n);
-            }
-        }
+        let period_s = self.check()?;
+        let start = self.read(0.0)?;
+        let mut sample = self.approach(start)?;
         let contact_time_s = sample.time_s;
-        let steps = libm::round(self.settings.duration_s / period_s) as usize;
-        let preview_len = self.controller.preview_steps().min(MAX_PREVIEW_STEPS);
+        let steps = self.tracking_steps(period_s);
         let mut preview = [0.0_f64; MAX_PREVIEW_STEPS];
         for step in 0..steps {
             let time_s = step as f64 * period_s;
             if step > 0 {
-                sample = self.read_checked(time_s)?;
+                sample = self.read(time_s)?;
             }
-            let target_force_n = self.reference.target_force_n(time_s, &sample);
-            self.reference
-                .preview_n(time_s, period_s, &sample, &mut preview[..preview_len]);
-            let stiffness = self.estimator.update(&sample);
-            let target = Target {
-                force_n: target_force_n,
-                preview_n: &preview[..preview_len],
-            };
-            let velocity_mm_s = self.controller.update(&sample, &target, stiffness);
-            sink(&StepRecord {
-                time_s,
-                force_n: sample.force_n,
-                target_force_n,
-                position_mm: sample.position_mm,
-                tangential_force_n: sample.tangential_force_n,
-                stiffness_estimate_n_per_mm: stiffness,
-                true_stiffness_n_per_mm: sample.true_stiffness_n_per_mm,
-                velocity_command_mm_s: velocity_mm_s,
-            });
-            self.actuate_checked(time_s, velocity_mm_s)?;
+            let record = self.tracking_step(time_s, period_s, &sample, &mut preview);
+            sink(&record);
+            self.actuate(time_s, record.velocity_command_mm_s)?;
         }
         Ok(RunSummary {
             steps,
@@ -392,4 +499,50 @@ where
             contact_time_s,
         })
     }
+}
+
+/// The state of an approach in progress (see [`ClosedLoop::approach_step`]).
+///
+/// ```
+/// use adaptigrip_core::{Approach, ApproachSettings, Sample};
+/// let a = Approach::new(ApproachSettings::default(), &Sample::new(0.0, 0.0, 0.0));
+/// assert_eq!(a.max_force_n(), 0.0);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Approach {
+    settings: ApproachSettings,
+    start_time_s: f64,
+    max_force_n: f64,
+}
+
+impl Approach {
+    /// An approach under `settings` that starts at `first`.
+    pub fn new(settings: ApproachSettings, first: &Sample) -> Self {
+        Self {
+            settings,
+            start_time_s: first.time_s,
+            max_force_n: first.force_n,
+        }
+    }
+
+    /// The largest force seen so far, in newtons.
+    pub fn max_force_n(&self) -> f64 {
+        self.max_force_n
+    }
+}
+
+/// The estimator half of a tracking period (see [`ClosedLoop::estimate`]).
+///
+/// ```
+/// let e = adaptigrip_core::Estimate { target_force_n: 2.0, stiffness_n_per_mm: 0.5, preview_steps: 0 };
+/// assert_eq!(e.target_force_n, 2.0);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// The reference's target F_d, in newtons.
+    pub target_force_n: f64,
+    /// The estimator's k̂, in N/mm.
+    pub stiffness_n_per_mm: f64,
+    /// How many entries of the preview buffer the reference filled.
+    pub preview_steps: usize,
 }

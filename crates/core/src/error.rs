@@ -49,12 +49,15 @@ pub enum PlantError {
 pub enum LoopError {
     /// The plant failed at `time_s`: seconds since tracking started, or since the approach
     /// started for a failure during the approach.
-    #[error("plant error at t = {time_s} s: {source}")]
+    ///
+    /// The message includes the plant's; it is not also returned as
+    /// [`source`](core::error::Error::source), so an error chain prints it once.
+    #[error("plant error at t = {time_s} s: {error}")]
     Plant {
         /// Seconds since tracking (or the approach) started.
         time_s: f64,
         /// What the plant said.
-        source: PlantError,
+        error: PlantError,
     },
     /// A sample carried a NaN or infinite value; the run was stopped rather than act on it.
     #[error("sample at t = {time_s} s has a non-finite {quantity}: {value}")]
@@ -77,4 +80,15 @@ pub enum LoopError {
     /// The loop settings are invalid.
     #[error("invalid loop settings: {0}")]
     InvalidSettings(&'static str),
+    /// A part was built for another control period than the plant runs at: its gains or
+    /// model would be wrong by the ratio of the two.
+    #[error("the {part} was built for a period of {part_period_s} s, but the plant runs at {plant_period_s} s: build it for the plant's period")]
+    PeriodMismatch {
+        /// `"estimator"` or `"controller"`.
+        part: &'static str,
+        /// The period the part declares, in seconds.
+        part_period_s: f64,
+        /// The plant's period, in seconds.
+        plant_period_s: f64,
+    },
 }

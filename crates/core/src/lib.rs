@@ -44,9 +44,10 @@ mod traits;
 #[cfg(feature = "alloc")]
 pub use closed_loop::Trace;
 pub use closed_loop::{
-    ApproachSettings, ClosedLoop, LoopSettings, RunSummary, StepRecord, MAX_PREVIEW_STEPS,
+    Approach, ApproachSettings, ClosedLoop, Estimate, LoopSettings, RunSummary, StepRecord,
+    MAX_PREVIEW_STEPS,
 };
 pub use error::{LoopError, PlantError};
 pub use reference::{CoulombPlanner, Reference, Sine, Step, Trapezoid};
 pub use sample::{Sample, Target};
-pub use traits::{Controller, Plant, StiffnessEstimator};
+pub use traits::{Controller, Plant, RemoteController, StiffnessEstimator};

@@ -84,6 +84,23 @@ pub trait StiffnessEstimator {
 
     /// Forgets everything learnt: the next `update` starts as on a new object.
     fn reset(&mut self);
+
+    /// The control period this estimator was built or trained for, in seconds, if it
+    /// depends on one. [`ClosedLoop`](crate::ClosedLoop) refuses to run it on a plant with
+    /// another period.
+    ///
+    /// ```
+    /// # use adaptigrip_core::{Sample, StiffnessEstimator};
+    /// struct Constant;
+    /// impl StiffnessEstimator for Constant {
+    ///     fn update(&mut self, _: &Sample) -> f64 { 1.0 }
+    ///     fn reset(&mut self) {}
+    /// }
+    /// assert_eq!(Constant.period_s(), None); // works at any period
+    /// ```
+    fn period_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Turns the force error into a finger-velocity command.
@@ -127,6 +144,45 @@ pub trait Controller {
     fn preview_steps(&self) -> usize {
         0
     }
+
+    /// The control period this controller's gains or model were built for, in seconds, if
+    /// it depends on one (a PI's gains, an MPC's prediction model do). [`ClosedLoop`](crate::ClosedLoop)
+    /// refuses to run it on a plant with another period.
+    ///
+    /// ```
+    /// # use adaptigrip_core::{Controller, Sample, Target};
+    /// struct Deadbeat { period_s: f64 }
+    /// impl Controller for Deadbeat {
+    ///     fn update(&mut self, s: &Sample, t: &Target, k: f64) -> f64 {
+    ///         (t.force_n - s.force_n) / (k * self.period_s)
+    ///     }
+    ///     fn reset(&mut self) {}
+    ///     fn period_s(&self) -> Option<f64> { Some(self.period_s) }
+    /// }
+    /// assert_eq!(Deadbeat { period_s: 0.01 }.period_s(), Some(0.01));
+    /// ```
+    fn period_s(&self) -> Option<f64> {
+        None
+    }
+}
+
+/// The host side of a loop whose force controller runs elsewhere (split mode: on the
+/// gripper's microcontroller). It commands nothing: a [`ClosedLoop`](crate::ClosedLoop) with
+/// it is used through [`ClosedLoop::estimate`](crate::ClosedLoop::estimate), which hands the
+/// target and k̂ to whoever closes the loop.
+///
+/// ```
+/// use adaptigrip_core::{Controller, RemoteController, Sample, Target};
+/// assert_eq!(RemoteController.update(&Sample::new(0.0, 1.0, 0.0), &Target::now(2.0), 1.0), 0.0);
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RemoteController;
+
+impl Controller for RemoteController {
+    fn update(&mut self, _: &Sample, _: &Target<'_>, _: f64) -> f64 {
+        0.0
+    }
+    fn reset(&mut self) {}
 }
 
 macro_rules! forward_plant {
@@ -147,6 +203,7 @@ macro_rules! forward_estimator {
         impl<E: StiffnessEstimator + ?Sized> StiffnessEstimator for $ty {
             fn update(&mut self, sample: &Sample) -> f64 { (**self).update(sample) }
             fn reset(&mut self) { (**self).reset() }
+            fn period_s(&self) -> Option<f64> { (**self).period_s() }
         }
     )*};
 }
@@ -159,6 +216,7 @@ macro_rules! forward_controller {
             }
             fn reset(&mut self) { (**self).reset() }
             fn preview_steps(&self) -> usize { (**self).preview_steps() }
+            fn period_s(&self) -> Option<f64> { (**self).period_s() }
         }
     )*};
 }

@@ -4,7 +4,7 @@
 //! [`adaptigrip_core::StiffnessEstimator`]:
 //!
 //! * [`Lsm`]: least-squares slope of the last n (x, F) points with the paper's hold rule
-//!   (section 3). It is the physical heuristic the LSTM corrects, and runs in the firmware.
+//!   (section 3). It is the physical heuristic the LSTM corrects.
 //! * [`LstmEstimator`] (feature `lstm`): the paper's LSTM residual estimator, an ONNX model
 //!   run one step per period with ONNX Runtime, correcting the LSM estimate.
 //! * [`Kalman`]: a Kalman filter on compliance 1/k and drift over the increments
@@ -15,8 +15,11 @@
 //!
 //! The main design decision: every estimator returns a finite, positive k̂ within its
 //! configured bounds for *any* sample, including NaN, infinite and spiking readings, because
-//! the stiffness-scaled controller divides by it. All but the LSTM build without `std` so
-//! the firmware runs the very same code.
+//! the stiffness-scaled controller divides by it. All but the LSTM build without `std`, so
+//! they can run on a microcontroller unchanged.
+//!
+//! [`parity`] (feature `lstm`) compares the Rust estimator with the PyTorch training side on
+//! a fixture the training export writes.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
 
@@ -25,6 +28,8 @@ mod kalman;
 mod lsm;
 #[cfg(feature = "lstm")]
 mod lstm;
+#[cfg(feature = "lstm")]
+pub mod parity;
 
 pub use fixed::{Fixed, Oracle};
 pub use kalman::{Kalman, KalmanSettings};

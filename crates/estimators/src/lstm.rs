@@ -455,6 +455,16 @@ impl StiffnessEstimator for LstmEstimator {
         self.estimate_n_per_mm
     }
 
+    /// The period of the sequences the network was trained on (its dataset manifest's
+    /// `period_s`): its inputs are per-period differences, so another period feeds it
+    /// signals it has never seen.
+    fn period_s(&self) -> Option<f64> {
+        self.metadata
+            .dataset
+            .get("period_s")
+            .and_then(|p| p.as_f64())
+    }
+
     fn reset(&mut self) {
         self.lsm.reset();
         self.state_h.fill(0.0);

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 pub enum GripperError {
     /// The byte link failed.
     #[error("link error: {0}")]
-    Io(#[from] std::io::Error),
+    Io(std::io::Error),
     /// No valid frame from the gripper for the link timeout.
     #[error("no telemetry from the gripper for {0:?}: link lost (stop sent)")]
     LinkLost(Duration),
@@ -39,6 +39,14 @@ pub enum GripperError {
     /// A value handed to the driver was unusable.
     #[error("invalid command: {0}")]
     InvalidCommand(&'static str),
+}
+
+// Not `#[from]`: that would also return the I/O error as `source()`, and an error chain
+// (`{:#}`) would print it twice.
+impl From<std::io::Error> for GripperError {
+    fn from(error: std::io::Error) -> Self {
+        Self::Io(error)
+    }
 }
 
 /// How the driver talks to the gripper.

@@ -29,4 +29,8 @@ pub mod host;
 pub mod link;
 pub mod protocol;
 #[cfg(feature = "std")]
+pub mod qemu;
+#[cfg(feature = "std")]
+pub mod runner;
+#[cfg(feature = "std")]
 pub mod session;

@@ -57,10 +57,12 @@ impl ByteLink for std::net::TcpStream {
 }
 
 /// A serial port (the real gripper's USB-UART).
+#[cfg(feature = "serial")]
 pub struct SerialLink {
     port: Box<dyn serialport::SerialPort>,
 }
 
+#[cfg(feature = "serial")]
 impl SerialLink {
     /// Opens `path` at `baud` (8N1).
     pub fn open(path: &str, baud: u32) -> io::Result<Self> {
@@ -72,6 +74,7 @@ impl SerialLink {
     }
 }
 
+#[cfg(feature = "serial")]
 impl ByteLink for SerialLink {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
         self.port.write_all(bytes)

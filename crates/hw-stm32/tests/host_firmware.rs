@@ -221,3 +221,101 @@ fn a_refused_configuration_is_reported_before_connecting() {
         Ok(_) => panic!("connected with watchdog_ms = 0"),
     }
 }
+
+/// A link whose device side stops transmitting after `die_after` host frames.
+struct DyingLink {
+    inner: EmulatedLink,
+    sent: usize,
+    die_after: usize,
+}
+
+impl ByteLink for DyingLink {
+    fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.sent += 1;
+        if self.sent == self.die_after {
+            self.inner.go_silent();
+        }
+        self.inner.send(bytes)
+    }
+    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> std::io::Result<usize> {
+        self.inner.recv(buf, timeout)
+    }
+}
+
+/// The error and its whole `source()` chain, as `{:#}` of anyhow or eyre prints it.
+fn chain(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(e) = source {
+        text.push_str(": ");
+        text.push_str(&e.to_string());
+        source = e.source();
+    }
+    text
+}
+
+#[test]
+fn a_link_lost_mid_run_is_reported_once_through_every_layer() {
+    let dying = DyingLink {
+        inner: link(EmulatedObject::default()),
+        sent: 0,
+        die_after: 300,
+    };
+    let mut gripper = Stm32Gripper::connect(dying, settings(Mode::Host)).unwrap();
+    let lsm = Lsm::new(LsmSettings::default()).unwrap();
+    let pi = StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap();
+    let error = ClosedLoop::new(
+        &mut gripper,
+        lsm,
+        pi,
+        Trapezoid::default(),
+        loop_settings(20.0),
+    )
+    .run()
+    .unwrap_err();
+    let text = chain(&error);
+    assert_eq!(text.matches("link lost").count(), 1, "{text}");
+    assert!(text.contains("plant error at t ="), "{text}");
+
+    // And through the run report's error, which adds the combination and the mode.
+    let dying = DyingLink {
+        inner: link(EmulatedObject::default()),
+        sent: 0,
+        die_after: 300,
+    };
+    let lsm = Lsm::new(LsmSettings::default()).unwrap();
+    let pi = StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap();
+    let settings = adaptigrip_hw_stm32::runner::RunSettings::default();
+    let error =
+        adaptigrip_hw_stm32::runner::run_host(dying, "lsm+pi", lsm, pi, &settings).unwrap_err();
+    let text = chain(&error);
+    assert_eq!(text.matches("link lost").count(), 1, "{text}");
+    assert!(
+        text.starts_with("lsm+pi on the gripper (host mode)"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_controller_built_for_another_period_is_refused_before_the_motor_moves() {
+    let mut gripper =
+        Stm32Gripper::connect(link(EmulatedObject::default()), settings(Mode::Host)).unwrap();
+    let lsm = Lsm::new(LsmSettings::default()).unwrap();
+    let pi = StiffnessScaledPi::new(PiSettings::for_period(0.001)).unwrap();
+    let error = ClosedLoop::new(
+        &mut gripper,
+        lsm,
+        pi,
+        Trapezoid::default(),
+        loop_settings(5.0),
+    )
+    .run()
+    .unwrap_err();
+    let text = error.to_string();
+    assert!(
+        text.contains("0.001 s") && text.contains("0.01 s"),
+        "{text}"
+    );
+    let board = gripper.link().firmware().board();
+    assert_eq!(board.duty(), 0.0, "the motor was driven");
+}

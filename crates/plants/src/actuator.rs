@@ -11,7 +11,7 @@ use crate::PlantsError;
 pub const MAX_INNER_STEPS: usize = 1_000_000;
 
 /// The inner velocity loop that turns the commanded velocity v_d into finger motion. `Default`
-/// is the benchmark condition of DESIGN.md: a 1 kHz loop, 5 ms first-order lag, 100 mm/s
+/// is the benchmark condition: a 1 kHz loop, 5 ms first-order lag, 100 mm/s
 /// saturation, no gain error, no velocity noise.
 ///
 /// ```

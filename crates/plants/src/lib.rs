@@ -10,6 +10,11 @@
 //! ([`SimulatedPlant`]) that presses any of them through a fingertip spring, an inner
 //! velocity loop ([`Actuator`]) and noisy sensors, behind [`adaptigrip_core::Plant`].
 //!
+//! Scenario files ([`scenario`]: conditions, reference and objects in TOML, every error
+//! naming the file, the object and the key) and the built-in object library ([`library`]:
+//! the paper's 14 Table I objects and its grasp objects as documented physical models) live
+//! here too, because they are descriptions of plants.
+//!
 //! The main design decision: **an object is only a force response to compression**
 //! ([`ObjectModel`]: "advance by dt with this compression, return the force"). It knows no
 //! finger, fingertip, actuator, sensor or ground truth. [`SimulatedPlant`] composes the
@@ -48,11 +53,13 @@ mod error;
 pub mod generalized;
 pub mod hertz;
 pub mod kelvin_voigt;
+pub mod library;
 pub mod lift;
 pub mod linear;
 pub mod object;
 pub mod physical;
 pub mod piecewise;
+pub mod scenario;
 pub mod sensor;
 pub mod simulated;
 pub mod standard_linear_solid;
@@ -73,6 +80,9 @@ pub use linear::LinearObject;
 pub use object::ObjectModel;
 pub use physical::{MAX_COMPRESSION_MM, MAX_PARAMETER, MAX_STEP_S, MIN_PARAMETER, MIN_STEP_S};
 pub use piecewise::PiecewiseObject;
+pub use scenario::{
+    Conditions, DriftSpec, ModelSpec, ObjectSpec, ReferenceSpec, Scenario, ScenarioError,
+};
 pub use sensor::SensorSettings;
 pub use simulated::{
     SimulatedPlant, SimulationSettings, ZeroForceDrift, MIN_REPORTED_STIFFNESS_N_PER_MM,

@@ -8,7 +8,7 @@ use crate::error::check_non_negative;
 use crate::PlantsError;
 
 /// The force sensor and the position encoder. `Default` is the benchmark condition of
-/// DESIGN.md: 0.02 N force noise, 0.001 mm position quantum.
+/// The benchmark condition: 0.02 N force noise, 0.001 mm position quantum.
 ///
 /// ```
 /// use adaptigrip_plants::SensorSettings;

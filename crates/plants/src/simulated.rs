@@ -57,7 +57,7 @@ impl ZeroForceDrift {
 }
 
 /// Everything about a simulated gripper except the object. `Default` is the benchmark
-/// condition of DESIGN.md: T = 0.01 s, the default actuator (1 kHz, 5 ms lag, 100 mm/s) and
+/// condition: T = 0.01 s, the default actuator (1 kHz, 5 ms lag, 100 mm/s) and
 /// sensor (0.02 N, 0.001 mm), an 8 N/mm fingertip, no drift, finger touching the object.
 ///
 /// ```

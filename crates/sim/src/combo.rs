@@ -7,14 +7,14 @@
 //! `mpc` (model-predictive control over the previewed target, solved with clarabel),
 //! `mifren` (the MiFREN baseline).
 
-use crate::scenario::Conditions;
-use adaptigrip_controllers::{
-    Mifren, MifrenSettings, Mpc, MpcSettings, PiSettings, StiffnessScaledPi,
-};
+use adaptigrip_controllers::{Mifren, MifrenSettings, PiSettings, StiffnessScaledPi};
+#[cfg(feature = "mpc")]
+use adaptigrip_controllers::{Mpc, MpcSettings};
 use adaptigrip_core::{Controller, StiffnessEstimator};
-use adaptigrip_estimators::{
-    Fixed, Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator, Oracle,
-};
+#[cfg(feature = "lstm")]
+use adaptigrip_estimators::LstmEstimator;
+use adaptigrip_estimators::{Fixed, Kalman, KalmanSettings, Lsm, LsmSettings, Oracle};
+use adaptigrip_plants::Conditions;
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -29,14 +29,14 @@ pub struct ComboError {
     pub message: String,
 }
 
-/// The shipped LSTM model: `$ADAPTIGRIP_MODEL` if set, else `models/lstm.onnx` of this
-/// source tree.
+/// The shipped LSTM model: `$ADAPTIGRIP_MODEL` if set, else `models/lstm.onnx` of the
+/// adaptigrip checkout this crate was built from.
 pub fn default_model_path() -> PathBuf {
     std::env::var_os("ADAPTIGRIP_MODEL")
         .map(PathBuf::from)
         .unwrap_or_else(|| {
             Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("models")
+                .join("../../models")
                 .join("lstm.onnx")
         })
 }
@@ -72,7 +72,7 @@ pub enum ControllerKind {
 /// A parsed `ESTIMATOR+CONTROLLER` combination.
 ///
 /// ```
-/// use adaptigrip::combo::{Combo, EstimatorKind};
+/// use adaptigrip_sim::combo::{Combo, EstimatorKind};
 /// let c: Combo = "fixed:0.8+pi".parse().unwrap();
 /// assert_eq!(c.estimator, EstimatorKind::Fixed(0.8));
 /// assert_eq!(c.to_string(), "fixed:0.8+pi");
@@ -169,7 +169,7 @@ impl Combo {
     /// Parses a comma-separated list of combinations.
     ///
     /// ```
-    /// let list = adaptigrip::combo::Combo::parse_list("lsm+pi, fixed:5+pi").unwrap();
+    /// let list = adaptigrip_sim::Combo::parse_list("lsm+pi, fixed:5+pi").unwrap();
     /// assert_eq!(list.len(), 2);
     /// ```
     pub fn parse_list(text: &str) -> Result<Vec<Self>, ComboError> {
@@ -190,9 +190,16 @@ impl Combo {
             message,
         };
         Ok(match &self.estimator {
+            #[cfg(feature = "lstm")]
             EstimatorKind::Lstm(path) => {
                 let path = path.clone().unwrap_or_else(default_model_path);
                 Box::new(LstmEstimator::load(&path).map_err(|e| err(e.to_string()))?)
+            }
+            #[cfg(not(feature = "lstm"))]
+            EstimatorKind::Lstm(_) => {
+                return Err(err(
+                    "this build has no LSTM estimator (enable the `lstm` feature)".into(),
+                ))
             }
             EstimatorKind::Lsm => {
                 Box::new(Lsm::new(LsmSettings::default()).map_err(|e| err(e.to_string()))?)
@@ -225,6 +232,13 @@ impl Combo {
                 };
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
             }
+            #[cfg(not(feature = "mpc"))]
+            ControllerKind::Mpc => {
+                return Err(err(
+                    "this build has no MPC controller (enable the `mpc` feature)".into(),
+                ))
+            }
+            #[cfg(feature = "mpc")]
             ControllerKind::Mpc => {
                 let settings = MpcSettings {
                     period_s: conditions.period_s,

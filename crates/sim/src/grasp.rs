@@ -3,13 +3,12 @@
 //! (`F_d = max(1.2 F_T / mu, 1 N)`) and track it. A grasp fails when the object slips
 //! (`F < F_T / mu`) or is damaged (`F > break_force_n`).
 
-use crate::combo::Combo;
-use crate::scenario::{Conditions, ObjectSpec};
-use crate::sim::simulated_plant;
-use adaptigrip_core::{ApproachSettings, ClosedLoop, CoulombPlanner, LoopSettings, Trace};
-use adaptigrip_plants::{GraspOutcome, LiftProfile, LiftedPlant};
-use anyhow::Context;
-use rayon::prelude::*;
+use crate::{run_jobs, simulated_plant, Combination, SimError};
+use adaptigrip_core::{
+    ApproachSettings, ClosedLoop, Controller, CoulombPlanner, LoopSettings, StiffnessEstimator,
+    Trace,
+};
+use adaptigrip_plants::{Conditions, GraspOutcome, LiftProfile, LiftedPlant, ObjectSpec};
 use serde::Serialize;
 
 /// How a grasp is run; the object supplies its mass, friction and break force.
@@ -80,37 +79,66 @@ pub struct GraspResult {
     pub trace: Trace,
 }
 
-/// Why an object cannot be grasped: `grasp` needs its mass and friction.
-fn grasp_parameters(object: &ObjectSpec) -> anyhow::Result<(f64, f64)> {
-    let mass = object.mass_kg.with_context(|| {
-        format!(
-            "object \"{}\" has no `mass_kg`: grasp needs the object's mass",
+/// The object's mass (kg) and friction coefficient, which a grasp needs; the error names
+/// the object and the missing key.
+pub fn grasp_parameters(object: &ObjectSpec) -> Result<(f64, f64), SimError> {
+    let missing = |key: &str, what: &str| {
+        SimError::Invalid(format!(
+            "object \"{}\" has no `{key}`: grasp needs the {what}",
             object.name
-        )
-    })?;
-    let mu = object.friction_mu.with_context(|| {
-        format!(
-            "object \"{}\" has no `friction_mu`: grasp needs the fingertip friction",
-            object.name
-        )
-    })?;
+        ))
+    };
+    let mass = object
+        .mass_kg
+        .ok_or_else(|| missing("mass_kg", "object's mass"))?;
+    let mu = object
+        .friction_mu
+        .ok_or_else(|| missing("friction_mu", "fingertip friction"))?;
     Ok((mass, mu))
 }
 
-/// Grasps and lifts `object` with `combo` under `conditions` (its noise, actuator, fingertip
-/// and period; its tracking duration and reference are replaced by `settings`).
+/// Grasps and lifts `object` with `combination` (freshly built for `conditions`) under
+/// `conditions` (its noise, actuator, fingertip and period; its tracking duration and
+/// reference are replaced by `settings`).
 pub fn grasp(
     object: &ObjectSpec,
-    combo: &Combo,
+    combination: &Combination,
     conditions: &Conditions,
     settings: &GraspSettings,
-) -> anyhow::Result<GraspResult> {
+) -> Result<GraspResult, SimError> {
+    let (estimator, controller) =
+        combination
+            .build(conditions)
+            .map_err(|error| SimError::Build {
+                combination: combination.name().to_string(),
+                error,
+            })?;
+    grasp_parts(
+        combination.name(),
+        object,
+        estimator,
+        controller,
+        conditions,
+        settings,
+    )
+}
+
+/// [`grasp`] with parts you built yourself, named `name` in the result.
+pub fn grasp_parts<E: StiffnessEstimator, C: Controller>(
+    name: &str,
+    object: &ObjectSpec,
+    estimator: E,
+    controller: C,
+    conditions: &Conditions,
+    settings: &GraspSettings,
+) -> Result<GraspResult, SimError> {
     let (mass_kg, friction_mu) = grasp_parameters(object)?;
-    anyhow::ensure!(
-        settings.duration_s.is_finite() && settings.duration_s > 0.0,
-        "grasp duration must be a finite number of seconds > 0, got {}",
-        settings.duration_s
-    );
+    if !(settings.duration_s.is_finite() && settings.duration_s > 0.0) {
+        return Err(SimError::Invalid(format!(
+            "grasp duration must be a finite number of seconds > 0, got {}",
+            settings.duration_s
+        )));
+    }
     let plant = LiftedPlant::new(
         simulated_plant(object, conditions)?,
         mass_kg,
@@ -118,7 +146,10 @@ pub fn grasp(
         settings.contact_force_n,
         settings.lift,
     )
-    .with_context(|| format!("object \"{}\"", object.name))?;
+    .map_err(|error| SimError::Object {
+        object: object.name.clone(),
+        error,
+    })?;
     let planner = CoulombPlanner {
         friction_mu,
         safety_factor: settings.safety_factor,
@@ -132,12 +163,12 @@ pub fn grasp(
             ..ApproachSettings::default()
         }),
     };
-    let estimator = combo.build_estimator(conditions)?;
-    let controller = combo.build_controller(conditions)?;
     let mut closed_loop = ClosedLoop::new(plant, estimator, controller, planner, loop_settings);
-    let trace = closed_loop
-        .run()
-        .with_context(|| format!("{combo} grasping \"{}\"", object.name))?;
+    let trace = closed_loop.run().map_err(|error| SimError::Loop {
+        combination: name.to_string(),
+        object: object.name.clone(),
+        error,
+    })?;
     let plant = closed_loop.plant();
     let outcome = plant.outcome();
     let n = trace.records.len().max(1) as f64;
@@ -150,7 +181,7 @@ pub fn grasp(
         .sqrt();
     let row = GraspRow {
         object: object.name.clone(),
-        combo: combo.to_string(),
+        combo: name.to_string(),
         slipped: outcome.slipped(settings.slip_tolerance_mm),
         damaged: plant.plant().object_damaged(),
         peak_force_n: outcome.peak_force_n,
@@ -167,53 +198,26 @@ pub fn grasp(
     })
 }
 
-/// Every object x combination in parallel, rows in object order then combination order.
-/// `keep` receives every result (for plots).
+/// Every object x combination (in parallel with the `parallel` feature), rows in object
+/// order then combination order. `keep` receives every result (for plots).
 pub fn grasp_all(
     objects: &[ObjectSpec],
-    combos: &[Combo],
+    combinations: &[Combination],
     conditions: &Conditions,
     settings: &GraspSettings,
     keep: &(dyn Fn(&GraspResult) + Sync),
-) -> anyhow::Result<Vec<GraspRow>> {
+) -> Result<Vec<GraspRow>, SimError> {
     for object in objects {
         grasp_parameters(object)?;
     }
     let jobs: Vec<(usize, usize)> = (0..objects.len())
-        .flat_map(|o| (0..combos.len()).map(move |c| (o, c)))
+        .flat_map(|o| (0..combinations.len()).map(move |c| (o, c)))
         .collect();
-    jobs.par_iter()
-        .map(|&(o, c)| {
-            let result = grasp(&objects[o], &combos[c], conditions, settings)?;
-            keep(&result);
-            Ok(result.row)
-        })
-        .collect()
-}
-
-/// The rows as a fixed-width table.
-pub fn grasp_table(rows: &[GraspRow]) -> String {
-    use std::fmt::Write as _;
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "{:<16} {:<14} {:>7} {:>7} {:>8} {:>8} {:>9} {:>7} {:>7}",
-        "object", "combo", "slipped", "damaged", "peak_N", "rmse_N", "slip_mm", "slip_s", "F_T_N"
-    );
-    for r in rows {
-        let _ = writeln!(
-            out,
-            "{:<16} {:<14} {:>7} {:>7} {:>8.3} {:>8.4} {:>9.3} {:>7.2} {:>7.3}",
-            r.object,
-            r.combo,
-            if r.slipped { "SLIP" } else { "no" },
-            if r.damaged { "DAMAGE" } else { "no" },
-            r.peak_force_n,
-            r.rmse_n,
-            r.slip_mm,
-            r.slip_s,
-            r.peak_tangential_force_n
-        );
-    }
-    out
+    run_jobs(&jobs, |&(o, c)| {
+        let result = grasp(&objects[o], &combinations[c], conditions, settings)?;
+        keep(&result);
+        Ok(result.row)
+    })
+    .into_iter()
+    .collect()
 }

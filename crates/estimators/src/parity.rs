@@ -6,9 +6,8 @@
 //! Runtime — and the outputs are compared. The fixture also names the model file's SHA-256,
 //! so a fixture is never compared against a different model.
 
+use crate::{Lsm, LstmError, LstmEstimator};
 use adaptigrip_core::{Sample, StiffnessEstimator};
-use adaptigrip_estimators::LstmEstimator;
-use anyhow::{ensure, Context};
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 use std::path::Path;
@@ -45,8 +44,11 @@ pub struct ParityReport {
 }
 
 /// Hex SHA-256 of a file.
-pub fn sha256_hex(path: &Path) -> anyhow::Result<String> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+pub fn sha256_hex(path: &Path) -> Result<String, LstmError> {
+    let bytes = std::fs::read(path).map_err(|e| LstmError::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
     Ok(Sha256::digest(&bytes)
         .iter()
         .map(|b| format!("{b:02x}"))
@@ -56,29 +58,38 @@ pub fn sha256_hex(path: &Path) -> anyhow::Result<String> {
 /// Runs the fixture's sequences through the Rust estimator and compares with PyTorch.
 /// PyTorch's outputs are clamped to the model's stiffness bounds first, as the estimator
 /// clamps its own.
-pub fn check_parity(model: &Path, fixture_path: &Path) -> anyhow::Result<ParityReport> {
-    let text = std::fs::read_to_string(fixture_path)
-        .with_context(|| format!("cannot read {}", fixture_path.display()))?;
+pub fn check_parity(model: &Path, fixture_path: &Path) -> Result<ParityReport, LstmError> {
+    let mismatch = |path: &Path, message: String| LstmError::Mismatch {
+        path: path.to_path_buf(),
+        message,
+    };
+    let text = std::fs::read_to_string(fixture_path).map_err(|e| LstmError::Io {
+        path: fixture_path.to_path_buf(),
+        message: e.to_string(),
+    })?;
     let fixture: Fixture = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a parity fixture", fixture_path.display()))?;
-    ensure!(
-        fixture.format == FIXTURE_FORMAT,
-        "{}: format {}, expected {FIXTURE_FORMAT}",
-        fixture_path.display(),
-        fixture.format
-    );
+        .map_err(|e| mismatch(fixture_path, format!("not a parity fixture: {e}")))?;
+    if fixture.format != FIXTURE_FORMAT {
+        return Err(mismatch(
+            fixture_path,
+            format!("format {}, expected {FIXTURE_FORMAT}", fixture.format),
+        ));
+    }
     let sha = sha256_hex(model)?;
-    ensure!(
-        sha == fixture.model_sha256,
-        "{} was made for a model with SHA-256 {}, but {} has {}",
-        fixture_path.display(),
-        fixture.model_sha256,
-        model.display(),
-        sha
-    );
+    if sha != fixture.model_sha256 {
+        return Err(mismatch(
+            fixture_path,
+            format!(
+                "made for a model with SHA-256 {}, but {} has {sha}",
+                fixture.model_sha256,
+                model.display()
+            ),
+        ));
+    }
     let mut estimator = LstmEstimator::load(model)?;
     let [lo, hi] = estimator.metadata().stiffness_bounds_n_per_mm;
-    let mut lsm = adaptigrip_estimators::Lsm::new(*estimator.lsm_settings())?;
+    let mut lsm =
+        Lsm::new(*estimator.lsm_settings()).map_err(|e| mismatch(model, e.to_string()))?;
     let mut report = ParityReport {
         sequences: 0,
         steps: 0,
@@ -87,13 +98,15 @@ pub fn check_parity(model: &Path, fixture_path: &Path) -> anyhow::Result<ParityR
     };
     for (index, s) in fixture.data.iter().enumerate() {
         let n = s.force_n.len();
-        ensure!(
-            s.position_mm.len() == n
-                && s.stiffness_n_per_mm.len() == n
-                && s.lsm_n_per_mm.len() == n,
-            "{}: sequence {index} has arrays of unequal length",
-            fixture_path.display()
-        );
+        if !(s.position_mm.len() == n
+            && s.stiffness_n_per_mm.len() == n
+            && s.lsm_n_per_mm.len() == n)
+        {
+            return Err(mismatch(
+                fixture_path,
+                format!("sequence {index} has arrays of unequal length"),
+            ));
+        }
         estimator.reset();
         lsm.reset();
         for t in 0..n {
@@ -111,10 +124,11 @@ pub fn check_parity(model: &Path, fixture_path: &Path) -> anyhow::Result<ParityR
         report.sequences += 1;
         report.steps += n;
     }
-    ensure!(
-        estimator.runtime_failures() == 0,
-        "ONNX Runtime failed on {} steps",
-        estimator.runtime_failures()
-    );
+    if estimator.runtime_failures() != 0 {
+        return Err(LstmError::Runtime(format!(
+            "failed on {} steps of the fixture",
+            estimator.runtime_failures()
+        )));
+    }
     Ok(report)
 }

@@ -1,4 +1,7 @@
-//! Property-testing helpers for your own estimators and controllers (feature `testing`).
+//! # adaptigrip-testing
+//!
+//! Property-testing helpers for your own estimators and controllers (the facade's feature
+//! `testing`).
 //!
 //! These are the strategies and the convergence checker adaptigrip's own tests use:
 //! random generalized-stiffness objects, linear stiffnesses over the paper's range, estimate
@@ -6,10 +9,10 @@
 //! simulated object and reports how the force error ended.
 //!
 //! ```
-//! use adaptigrip::testing::{check_convergence, ConvergenceCheck};
-//! use adaptigrip::estimators::Oracle;
-//! use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
-//! use adaptigrip::plants::LinearObject;
+//! use adaptigrip_testing::{check_convergence, ConvergenceCheck};
+//! use adaptigrip_estimators::Oracle;
+//! use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+//! use adaptigrip_plants::LinearObject;
 //!
 //! let report = check_convergence(
 //!     Box::new(LinearObject::new(0.7).unwrap()),
@@ -73,7 +76,7 @@ pub fn eta_sequence(len: usize, lo: f64, hi: f64) -> impl Strategy<Value = Vec<f
 /// (multiplicatively): [lo (1 + margin), hi / (1 + margin)].
 ///
 /// ```
-/// let (lo, hi) = adaptigrip::testing::interval_with_margin(0.0);
+/// let (lo, hi) = adaptigrip_testing::interval_with_margin(0.0);
 /// assert!((lo - 0.634).abs() < 1e-3 && (hi - 2.366).abs() < 1e-3);
 /// ```
 pub fn interval_with_margin(margin: f64) -> (f64, f64) {
@@ -105,8 +108,8 @@ pub fn disturbance() -> impl Strategy<Value = Disturbance> {
 /// the "time-varying η(t)" of the stability analysis, as an estimator.
 ///
 /// ```
-/// use adaptigrip::core::{Sample, StiffnessEstimator};
-/// let mut e = adaptigrip::testing::ScheduledOracle::new(vec![1.0, 2.0]);
+/// use adaptigrip_core::{Sample, StiffnessEstimator};
+/// let mut e = adaptigrip_testing::ScheduledOracle::new(vec![1.0, 2.0]);
 /// let s = Sample::new(0.0, 1.0, 0.0).with_true_stiffness(3.0);
 /// assert_eq!(e.update(&s), 3.0);
 /// assert_eq!(e.update(&s), 6.0);

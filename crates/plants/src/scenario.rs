@@ -24,12 +24,12 @@
 //! serde derive, so that every error names the file, the object and the key (serde's
 //! messages name neither the object nor, for tagged enums, the key).
 
-use adaptigrip_core::{Reference, Sine, Step, Trapezoid};
-use adaptigrip_plants::{
+use crate::{
     BreakableObject, BurgersObject, ElastoplasticObject, GeneralizedObject, GeneratorSettings,
     HertzObject, KelvinVoigtObject, LinearObject, ObjectModel, PiecewiseObject, PlantsError,
     StandardLinearSolid, ZeroForceDrift,
 };
+use adaptigrip_core::{Reference, Sine, Step, Trapezoid};
 use serde::Serialize;
 use std::fmt;
 use std::path::Path;
@@ -47,7 +47,7 @@ pub struct ScenarioError {
     pub message: String,
 }
 
-/// The conditions a run is simulated under (DESIGN.md's benchmark defaults), recorded in
+/// The conditions a run is simulated under (the benchmark defaults of `docs/architecture.md`), recorded in
 /// every result.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Conditions {

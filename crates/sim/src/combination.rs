@@ -1,0 +1,136 @@
+//! A named estimator + controller factory: what every runner takes.
+
+use crate::combo::{Combo, ComboError};
+use adaptigrip_core::{Controller, StiffnessEstimator};
+use adaptigrip_plants::Conditions;
+use std::fmt;
+use std::str::FromStr;
+use std::sync::Arc;
+
+/// What a factory may fail with: any error, described by its message.
+pub type BuildError = Box<dyn std::error::Error + Send + Sync>;
+
+/// A freshly built estimator and controller, boxed.
+pub type BoxedParts = (
+    Box<dyn StiffnessEstimator + Send>,
+    Box<dyn Controller + Send>,
+);
+
+type Factory = dyn Fn(&Conditions) -> Result<BoxedParts, BuildError> + Send + Sync;
+
+/// A name and a factory that builds a fresh estimator and controller for each run.
+///
+/// The factory is handed the run's [`Conditions`], so parts that depend on the control
+/// period (the PI's gains, the MPC's model) are built for the period they will run at; the
+/// loop refuses parts whose declared period differs from the plant's.
+///
+/// ```
+/// use adaptigrip_sim::{Combination, Combo, Conditions};
+/// use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+/// use adaptigrip_estimators::{Lsm, LsmSettings};
+///
+/// let mine = Combination::new("my-lsm+pi", |c| {
+///     Ok((Lsm::new(LsmSettings::default())?, StiffnessScaledPi::new(PiSettings::for_period(c.period_s))?))
+/// });
+/// assert_eq!(mine.name(), "my-lsm+pi");
+/// assert!(mine.build(&Conditions::default()).is_ok());
+///
+/// let builtin = Combination::from("fixed:5+pi".parse::<Combo>().unwrap());
+/// assert_eq!(builtin.name(), "fixed:5+pi");
+/// ```
+#[derive(Clone)]
+pub struct Combination {
+    name: String,
+    factory: Arc<Factory>,
+}
+
+impl Combination {
+    /// A combination called `name` whose parts `factory` builds.
+    pub fn new<E, C, F>(name: impl Into<String>, factory: F) -> Self
+    where
+        E: StiffnessEstimator + Send + 'static,
+        C: Controller + Send + 'static,
+        F: Fn(&Conditions) -> Result<(E, C), BuildError> + Send + Sync + 'static,
+    {
+        Self {
+            name: name.into(),
+            factory: Arc::new(move |conditions| {
+                let (estimator, controller) = factory(conditions)?;
+                Ok((
+                    Box::new(estimator) as Box<dyn StiffnessEstimator + Send>,
+                    Box::new(controller) as Box<dyn Controller + Send>,
+                ))
+            }),
+        }
+    }
+
+    /// The name reports and tables show.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Builds a fresh estimator and controller for a run under `conditions`.
+    pub fn build(&self, conditions: &Conditions) -> Result<BoxedParts, BuildError> {
+        (self.factory)(conditions)
+    }
+}
+
+impl fmt::Debug for Combination {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Combination")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+impl fmt::Display for Combination {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.name)
+    }
+}
+
+impl From<Combo> for Combination {
+    fn from(combo: Combo) -> Self {
+        let name = combo.to_string();
+        Self {
+            name,
+            factory: Arc::new(move |conditions| {
+                // A ComboError names the combination, which the runner's error names too.
+                let parts = combo
+                    .build_estimator(conditions)
+                    .and_then(|e| Ok((e, combo.build_controller(conditions)?)));
+                parts.map_err(|e| e.message.into())
+            }),
+        }
+    }
+}
+
+/// A built-in combination by its `ESTIMATOR+CONTROLLER` name (see [`Combo`]).
+///
+/// ```
+/// let c: adaptigrip_sim::Combination = "kalman+pi".parse().unwrap();
+/// assert_eq!(c.name(), "kalman+pi");
+/// assert!("kalman+pid".parse::<adaptigrip_sim::Combination>().is_err());
+/// ```
+impl FromStr for Combination {
+    type Err = ComboError;
+
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        Ok(name.parse::<Combo>()?.into())
+    }
+}
+
+impl Combination {
+    /// Built-in combinations from a comma-separated list of names.
+    ///
+    /// ```
+    /// let list = adaptigrip_sim::Combination::parse_list("lsm+pi, fixed:5+pi").unwrap();
+    /// assert_eq!(list[1].name(), "fixed:5+pi");
+    /// ```
+    pub fn parse_list(text: &str) -> Result<Vec<Self>, ComboError> {
+        Ok(Combo::parse_list(text)?
+            .into_iter()
+            .map(Self::from)
+            .collect())
+    }
+}

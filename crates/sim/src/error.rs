@@ -1,0 +1,39 @@
+//! Why a simulation could not run.
+
+use adaptigrip_core::LoopError;
+use adaptigrip_plants::PlantsError;
+
+/// Why a run, a benchmark or a grasp could not be carried out. Each variant names the
+/// object and the combination it happened to.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The object's model or the simulated plant rejected its parameters.
+    #[error("object \"{object}\": {error}")]
+    Object {
+        /// The object's name.
+        object: String,
+        /// What the plant said.
+        error: PlantsError,
+    },
+    /// The combination's factory could not build its parts.
+    #[error("{combination}: {error}")]
+    Build {
+        /// The combination's name.
+        combination: String,
+        /// What the factory said.
+        error: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// The closed loop ended with an error.
+    #[error("{combination} on \"{object}\": {error}")]
+    Loop {
+        /// The combination's name.
+        combination: String,
+        /// The object's name.
+        object: String,
+        /// What the loop said.
+        error: LoopError,
+    },
+    /// A setting of the runner is out of range.
+    #[error("{0}")]
+    Invalid(String),
+}

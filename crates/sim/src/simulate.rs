@@ -1,0 +1,285 @@
+//! One simulated run, and the benchmark: every object x combination x seed.
+
+use crate::{run_jobs, Combination, SimError};
+use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
+use adaptigrip_core::{
+    ApproachSettings, ClosedLoop, Controller, LoopSettings, StiffnessEstimator, Trace,
+};
+use adaptigrip_plants::{
+    ActuatorSettings, Conditions, ObjectSpec, ReferenceSpec, Scenario, SensorSettings,
+    SimulatedPlant, SimulationSettings,
+};
+use serde::Serialize;
+
+/// One simulated run and its metrics.
+#[derive(Debug, Clone)]
+pub struct SimulationResult {
+    /// The object's name.
+    pub object: String,
+    /// The combination's name.
+    pub combo: String,
+    /// Per-period records.
+    pub trace: Trace,
+    /// The paper's metrics of the trace.
+    pub metrics: TrackingMetrics,
+}
+
+/// The simulated plant's settings for `conditions` and `object`.
+///
+/// ```
+/// use adaptigrip_plants::{library, Conditions};
+/// let tofu = library::paper_objects().into_iter().find(|o| o.name == "tofu").unwrap();
+/// let s = adaptigrip_sim::simulation_settings(&Conditions::default(), &tofu);
+/// assert_eq!(s.period_s, 0.01);
+/// ```
+pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> SimulationSettings {
+    SimulationSettings {
+        period_s: conditions.period_s,
+        actuator: ActuatorSettings {
+            lag_s: conditions.velocity_lag_s,
+            max_velocity_mm_s: conditions.max_velocity_mm_s,
+            ..ActuatorSettings::default()
+        },
+        sensor: SensorSettings {
+            force_noise_n: conditions.force_noise_n,
+            position_quantum_mm: conditions.position_quantum_mm,
+        },
+        fingertip_n_per_mm: Some(
+            object
+                .fingertip_n_per_mm
+                .unwrap_or(conditions.fingertip_n_per_mm),
+        ),
+        zero_force_drift: object.drift.map(|d| d.to_plant()),
+        initial_gap_mm: 0.0,
+        seed: conditions.seed,
+    }
+}
+
+/// The simulated plant of `object` under `conditions`; errors name the object.
+pub fn simulated_plant(
+    object: &ObjectSpec,
+    conditions: &Conditions,
+) -> Result<SimulatedPlant, SimError> {
+    let named = |error| SimError::Object {
+        object: object.name.clone(),
+        error,
+    };
+    let model = object.build().map_err(named)?;
+    SimulatedPlant::new(model, simulation_settings(conditions, object)).map_err(named)
+}
+
+/// The metrics settings that go with a reference (its cycle is the sliding-RMSE window).
+pub fn metrics_settings(reference: &ReferenceSpec) -> MetricsSettings {
+    MetricsSettings {
+        cycle_s: reference.cycle_s(MetricsSettings::default().cycle_s),
+        ..MetricsSettings::default()
+    }
+}
+
+/// The loop settings of a benchmark run under `conditions`: approach at the conditions'
+/// velocity until their contact force, then track for their duration.
+pub fn loop_settings(conditions: &Conditions) -> LoopSettings {
+    LoopSettings {
+        duration_s: conditions.duration_s,
+        approach: Some(ApproachSettings {
+            velocity_mm_s: conditions.approach_velocity_mm_s,
+            contact_force_n: conditions.contact_force_n,
+            ..ApproachSettings::default()
+        }),
+    }
+}
+
+/// Runs `estimator` and `controller` (named `name` in the result) on `object` under
+/// `conditions`, tracking `reference` after the approach. This is the run every benchmark
+/// cell makes; use it directly for parts you build yourself.
+pub fn simulate_parts<E: StiffnessEstimator, C: Controller>(
+    name: &str,
+    object: &ObjectSpec,
+    estimator: E,
+    controller: C,
+    conditions: &Conditions,
+    reference: &ReferenceSpec,
+) -> Result<SimulationResult, SimError> {
+    let plant = simulated_plant(object, conditions)?;
+    let mut closed_loop = ClosedLoop::new(
+        plant,
+        estimator,
+        controller,
+        reference.build(),
+        loop_settings(conditions),
+    );
+    let trace = closed_loop.run().map_err(|error| SimError::Loop {
+        combination: name.to_string(),
+        object: object.name.clone(),
+        error,
+    })?;
+    let metrics = evaluate(&trace.records, trace.period_s, &metrics_settings(reference));
+    Ok(SimulationResult {
+        object: object.name.clone(),
+        combo: name.to_string(),
+        trace,
+        metrics,
+    })
+}
+
+/// Runs `combination` (freshly built for `conditions`) on `object`, tracking `reference`.
+///
+/// ```
+/// use adaptigrip_sim::{simulate, Combination, Combo, Conditions, ReferenceSpec};
+/// use adaptigrip_plants::{ModelSpec, ObjectSpec};
+///
+/// let foam = ObjectSpec::new("foam", ModelSpec::Linear { stiffness_n_per_mm: 0.4 });
+/// let combo: Combination = "lsm+pi".parse::<Combo>().unwrap().into();
+/// let conditions = Conditions { duration_s: 16.0, ..Conditions::default() };
+/// let r = simulate(&foam, &combo, &conditions, &ReferenceSpec::default()).unwrap();
+/// assert!(r.metrics.asymptotic_error_n < 0.1);
+/// ```
+pub fn simulate(
+    object: &ObjectSpec,
+    combination: &Combination,
+    conditions: &Conditions,
+    reference: &ReferenceSpec,
+) -> Result<SimulationResult, SimError> {
+    let (estimator, controller) =
+        combination
+            .build(conditions)
+            .map_err(|error| SimError::Build {
+                combination: combination.name().to_string(),
+                error,
+            })?;
+    simulate_parts(
+        combination.name(),
+        object,
+        estimator,
+        controller,
+        conditions,
+        reference,
+    )
+}
+
+/// One benchmark cell: an object under a combination, averaged over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRow {
+    /// Object name.
+    pub object: String,
+    /// Combination name.
+    pub combo: String,
+    /// Mean asymptotic error over seeds, in newtons.
+    pub asymptotic_error_n: f64,
+    /// Mean probing time over seeds, in seconds.
+    pub probing_time_s: f64,
+    /// Largest force over seeds, in newtons.
+    pub max_force_n: f64,
+    /// Mean overshoot over seeds, in newtons.
+    pub overshoot_n: f64,
+    /// Seeds whose sliding RMSE had not settled at the end.
+    pub unsettled_runs: usize,
+}
+
+/// The average of one combination over all objects.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchAverage {
+    /// Combination name.
+    pub combo: String,
+    /// Mean asymptotic error, in newtons.
+    pub asymptotic_error_n: f64,
+    /// Mean probing time, in seconds.
+    pub probing_time_s: f64,
+}
+
+/// A whole benchmark: every object x combination.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// The conditions of every run.
+    pub conditions: Conditions,
+    /// Noise seeds per cell.
+    pub seeds: u64,
+    /// Cells, objects in scenario order, combinations in the order given.
+    pub rows: Vec<BenchRow>,
+    /// Per-combination averages over objects.
+    pub averages: Vec<BenchAverage>,
+}
+
+/// Runs every object x combination x seed (in parallel with the `parallel` feature). Seed i
+/// uses noise seed `conditions.seed + i`, the same for every combination, so combinations
+/// are compared on the same noise; results do not depend on thread scheduling. `on_done` is
+/// called after each run (for a progress bar), `keep` receives the first seed's result of
+/// every cell (for plots).
+pub fn bench(
+    scenario: &Scenario,
+    combinations: &[Combination],
+    seeds: u64,
+    on_done: &(dyn Fn() + Sync),
+    keep: &(dyn Fn(&SimulationResult) + Sync),
+) -> Result<BenchReport, SimError> {
+    let seeds = seeds.max(1);
+    let mut names = std::collections::HashSet::new();
+    for c in combinations {
+        if !names.insert(c.name()) {
+            return Err(SimError::Invalid(format!(
+                "combination \"{}\" is named twice: every column needs its own name",
+                c.name()
+            )));
+        }
+    }
+    let jobs: Vec<(usize, usize, u64)> = (0..scenario.objects.len())
+        .flat_map(|o| (0..combinations.len()).flat_map(move |c| (0..seeds).map(move |s| (o, c, s))))
+        .collect();
+    let results: Vec<Result<TrackingMetrics, SimError>> = run_jobs(&jobs, |&(o, c, s)| {
+        let conditions = Conditions {
+            seed: scenario.conditions.seed.wrapping_add(s),
+            ..scenario.conditions
+        };
+        let result = simulate(
+            &scenario.objects[o],
+            &combinations[c],
+            &conditions,
+            &scenario.reference,
+        );
+        on_done();
+        let result = result?;
+        if s == 0 {
+            keep(&result);
+        }
+        Ok(result.metrics)
+    });
+    let mut rows = Vec::new();
+    let mut results = results.into_iter();
+    for object in &scenario.objects {
+        for combination in combinations {
+            let mut metrics = Vec::new();
+            for result in results.by_ref().take(seeds as usize) {
+                metrics.push(result?);
+            }
+            let n = metrics.len() as f64;
+            rows.push(BenchRow {
+                object: object.name.clone(),
+                combo: combination.name().to_string(),
+                asymptotic_error_n: metrics.iter().map(|m| m.asymptotic_error_n).sum::<f64>() / n,
+                probing_time_s: metrics.iter().map(|m| m.probing_time_s).sum::<f64>() / n,
+                max_force_n: metrics.iter().map(|m| m.max_force_n).fold(0.0, f64::max),
+                overshoot_n: metrics.iter().map(|m| m.overshoot_n).sum::<f64>() / n,
+                unsettled_runs: metrics.iter().filter(|m| !m.settled).count(),
+            });
+        }
+    }
+    let averages = combinations
+        .iter()
+        .map(|combination| {
+            let name = combination.name();
+            let cells: Vec<&BenchRow> = rows.iter().filter(|r| r.combo == name).collect();
+            let n = cells.len().max(1) as f64;
+            BenchAverage {
+                combo: name.to_string(),
+                asymptotic_error_n: cells.iter().map(|r| r.asymptotic_error_n).sum::<f64>() / n,
+                probing_time_s: cells.iter().map(|r| r.probing_time_s).sum::<f64>() / n,
+            }
+        })
+        .collect();
+    Ok(BenchReport {
+        conditions: scenario.conditions,
+        seeds,
+        rows,
+        averages,
+    })
+}
