@@ -25,7 +25,7 @@ NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-contr
 FIRMWARE_DIR := crates/hw-stm32/firmware
 FIRMWARE_ELF := $(FIRMWARE_DIR)/target/$(EMBEDDED_TARGET)/release/adaptigrip-firmware
 
-.PHONY: bench test build lint fmt unit no-std examples criterion setup onnxruntime train train-clean train-noisy test-training firmware e2e qemu
+.PHONY: bench test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-clean train-noisy test-training firmware e2e qemu
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
@@ -35,8 +35,9 @@ bench: onnxruntime
 onnxruntime:
 	@ADAPTIGRIP_CACHE="$(CACHE)" tools/provision-onnxruntime.sh
 
-## Build, formatting, lints, every test, the no_std build and the examples.
-test: setup fmt lint unit no-std examples e2e
+## Build, formatting, lints, every test (all features, and the lean library build), the
+## no_std build, the examples, the docs, the packages and the end-to-end tests.
+test: setup fmt lint unit lean no-std examples docs package e2e
 
 setup:
 	@rustup target list --installed 2>/dev/null | grep -q $(EMBEDDED_TARGET) || rustup target add $(EMBEDDED_TARGET)
@@ -58,6 +59,21 @@ lint:
 unit: onnxruntime
 	$(CARGO) test --workspace --all-features
 
+## The library as a user who turns the command line off gets it: the facade with only the
+## property-test helpers, and the runners without rayon, ONNX Runtime or clarabel.
+lean:
+	$(CARGO) test -p adaptigrip --no-default-features --features testing
+	$(CARGO) test -p adaptigrip-sim --no-default-features
+
+## The API docs, warnings as errors (broken links, missing docs).
+docs:
+	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --workspace --no-deps --all-features
+
+## Every crate packages as it would be published (training/ and build output left out).
+package:
+	$(CARGO) package --workspace --no-verify --allow-dirty --quiet
+	@for f in target/package/*.crate; do printf '%s: ' $$f; tar tzf $$f | wc -l; done
+
 no-std:
 	$(CARGO) build $(NO_STD_CRATES) --no-default-features --target $(EMBEDDED_TARGET)
 
@@ -77,8 +93,9 @@ e2e: firmware qemu onnxruntime
 	$(CARGO) test --release --test e2e -- --test-threads=1
 
 examples: onnxruntime
-	$(CARGO) run --quiet --example compose
-	$(CARGO) run --quiet --example custom_estimator --features testing
+	$(CARGO) run --quiet --example compose --features sim
+	$(CARGO) run --quiet --example custom_estimator --no-default-features --features testing
+	$(CARGO) run --release --quiet --example bench_custom
 
 ## Criterion benchmarks: closed-loop steps per second; estimator update and control-step
 ## latency (median, then p99 of single calls).

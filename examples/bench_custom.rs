@@ -6,14 +6,21 @@
 //! [`Combination`] (a name and a factory), beside the built-in `lsm+pi` and `lstm+pi`, on the
 //! paper's 14 objects under the default conditions.
 //!
+//! Given a directory, it also writes there what `adaptigrip bench --out DIR` writes: each
+//! run's trace as CSV, one comparison plot per object, `summary.svg` and `bench.json`.
+//!
 //! ```sh
 //! cargo run --release --example bench_custom
+//! cargo run --release --example bench_custom -- /tmp/bench_custom_out
 //! ```
 
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::plants::library::builtin_scenario;
-use adaptigrip::sim::{bench, bench_table, Combination, Combo};
+use adaptigrip::report::write_bench;
+use adaptigrip::sim::{bench, bench_table, Combination, Combo, SimulationResult};
+use std::path::PathBuf;
+use std::sync::Mutex;
 
 /// Exponential moving average of the ten-sample secant slope dF/dx, in N/mm.
 struct Ema {
@@ -83,8 +90,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for name in ["lsm+pi", "lstm+pi"] {
         combinations.push(name.parse::<Combo>()?.into());
     }
+    let out: Option<PathBuf> = std::env::args_os().nth(1).map(PathBuf::from);
     let scenario = builtin_scenario();
-    let report = bench(&scenario, &combinations, 1, &|| {}, &|_| {})?;
+    // `bench` hands the first seed's run of every object x combination to `keep`.
+    let kept: Mutex<Vec<SimulationResult>> = Mutex::new(Vec::new());
+    let report = bench(&scenario, &combinations, 1, &|| {}, &|run| {
+        if out.is_some() {
+            kept.lock()
+                .expect("no panics while holding the lock")
+                .push(run.clone());
+        }
+    })?;
     println!(
         "{} objects x {} combinations, {} s per run, noise {} N",
         scenario.objects.len(),
@@ -93,5 +109,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         scenario.conditions.force_noise_n
     );
     print!("{}", bench_table(&report));
+    if let Some(dir) = &out {
+        let runs = kept.into_inner().expect("no panics while holding the lock");
+        write_bench(dir, &scenario, &report, &runs)?;
+        println!(
+            "wrote {} runs' CSVs, OBJECT.svg, summary.svg and bench.json to {}",
+            runs.len(),
+            dir.display()
+        );
+    }
     Ok(())
 }

@@ -17,6 +17,7 @@
 //! | [`plants`] | `adaptigrip-plants` | always | the generalized-stiffness model, physical object models, actuator, sensor, lift, scenario files, the built-in object library |
 //! | `testing` | `adaptigrip-testing` | `testing` | proptest strategies and the convergence checker for your own parts |
 //! | `sim` | `adaptigrip-sim` | `sim`; `parallel` | simulate, bench (Table I), grasp over built-in or your own parts |
+//! | `report` | `adaptigrip-report` | `plots` | trace CSVs, SVG plots of runs and per-object comparisons, the `bench --out` directory, for your own results too |
 //! | `hardware` | `adaptigrip-hw-stm32` | `hardware`; `serial` | the STM32 gripper: wire protocol, firmware core, host driver, QEMU boot, run report |
 //!
 //! ```toml
@@ -49,6 +50,8 @@ pub use adaptigrip_estimators as estimators;
 #[cfg(feature = "hardware")]
 pub use adaptigrip_hw_stm32 as hardware;
 pub use adaptigrip_plants as plants;
+#[cfg(feature = "plots")]
+pub use adaptigrip_report as report;
 #[cfg(feature = "sim")]
 pub use adaptigrip_sim as sim;
 #[cfg(feature = "testing")]

@@ -1,9 +1,8 @@
 //! `adaptigrip bench`.
 
 use super::{load_scenario, out_dir};
-use crate::plot::grouped_bars;
-use crate::report::{bench_table, write_object_comparison, write_trace_csv};
-use adaptigrip::sim::{bench, metrics_settings, Combination, SimulationResult};
+use adaptigrip::report::write_bench;
+use adaptigrip::sim::{bench, bench_table, Combination, SimulationResult};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -73,42 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     if let Some(dir) = out {
         let kept = kept.into_inner().expect("no panics while holding the lock");
-        let cycle_s = metrics_settings(&scenario.reference).cycle_s;
-        for object in &scenario.objects {
-            let mut runs: Vec<&SimulationResult> =
-                kept.iter().filter(|r| r.object == object.name).collect();
-            runs.sort_by_key(|r| combos.iter().position(|c| c.name() == r.combo));
-            for r in &runs {
-                let file = format!("{}__{}.csv", r.object, r.combo.replace([':', '+'], "_"));
-                write_trace_csv(&dir.join(file), &r.trace)?;
-            }
-            write_object_comparison(
-                &dir.join(format!("{}.svg", object.name)),
-                &object.name,
-                &runs,
-                cycle_s,
-            )?;
-        }
-        let labels: Vec<String> = report.averages.iter().map(|a| a.combo.clone()).collect();
-        grouped_bars(
-            &dir.join("summary.svg"),
-            "Average over objects",
-            "value",
-            &[
-                "asymptotic error (N)".to_string(),
-                "probing time / 10 (s)".to_string(),
-            ],
-            &labels,
-            &report
-                .averages
-                .iter()
-                .map(|a| vec![a.asymptotic_error_n, a.probing_time_s / 10.0])
-                .collect::<Vec<_>>(),
-        )?;
-        std::fs::write(
-            dir.join("bench.json"),
-            serde_json::to_string_pretty(&report)?,
-        )?;
+        write_bench(dir, &scenario, &report, &kept)?;
     }
 
     if args.json {

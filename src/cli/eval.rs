@@ -2,8 +2,8 @@
 
 use crate::dataset::{make_split, read_split, DatasetSettings, Split};
 use crate::evaluation::{estimate_all, score};
-use crate::plot::{line_chart, Series};
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
+use adaptigrip::report::plot::{line_chart, Series};
 use adaptigrip::sim::combo::default_model_path;
 use indicatif::{ProgressBar, ProgressDrawTarget};
 use serde_json::json;

@@ -1,10 +1,10 @@
 //! `adaptigrip grasp`.
 
 use super::out_dir;
-use crate::plot::{stacked_line_charts, Series};
-use crate::report::write_trace_csv;
 use adaptigrip::plants::library::{grasp_objects, library_scenario};
 use adaptigrip::plants::scenario::Scenario;
+use adaptigrip::report::plot::{stacked_line_charts, Series};
+use adaptigrip::report::write_trace_csv;
 use adaptigrip::sim::{grasp_all, grasp_table, Combination, GraspResult, GraspSettings};
 use anyhow::Context;
 use serde_json::json;

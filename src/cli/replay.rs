@@ -1,9 +1,9 @@
 //! `adaptigrip replay`.
 
 use crate::dataset::sequence_loss;
-use crate::plot::{stacked_line_charts, Series};
 use crate::replay::{read_log, replay};
 use adaptigrip::plants::scenario::Conditions;
+use adaptigrip::report::plot::{stacked_line_charts, Series};
 use adaptigrip::sim::combo::{Combo, ControllerKind, EstimatorKind};
 use serde_json::json;
 use std::path::PathBuf;

@@ -2,12 +2,12 @@
 //! under QEMU with `--emulated`).
 
 use super::out_dir;
-use crate::report::write_trace_csv;
 use adaptigrip::hardware::link::ByteLink;
 use adaptigrip::hardware::link::SerialLink;
 use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper};
 use adaptigrip::hardware::runner::{run_host, run_split, RunReport, RunSettings};
 use adaptigrip::plants::Conditions;
+use adaptigrip::report::write_trace_csv;
 use adaptigrip::sim::combo::{Combo, ControllerKind};
 use serde_json::json;
 use std::path::PathBuf;

@@ -1,7 +1,7 @@
 //! `adaptigrip simulate`.
 
 use super::{load_library, out_dir};
-use crate::report::write_run;
+use adaptigrip::report::write_run;
 use adaptigrip::sim::combo::Combo;
 use adaptigrip::sim::{metrics_settings, simulate};
 use anyhow::Context;

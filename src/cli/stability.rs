@@ -1,7 +1,7 @@
 //! `adaptigrip stability`.
 
-use crate::plot::heatmap;
 use adaptigrip::core::stability::{constant_eta_bound, stable_interval, NormGrid};
+use adaptigrip::report::plot::heatmap;
 use serde_json::json;
 use std::path::PathBuf;
 

@@ -340,7 +340,8 @@ where
         for (part, period) in parts {
             if let Some(part_period_s) = period {
                 let tolerance = 1e-9 * plant_period_s.max(part_period_s.abs());
-                if !((part_period_s - plant_period_s).abs() <= tolerance) {
+                let matches = (part_period_s - plant_period_s).abs() <= tolerance;
+                if !matches {
                     return Err(LoopError::PeriodMismatch {
                         part,
                         part_period_s,

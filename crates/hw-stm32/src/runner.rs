@@ -227,7 +227,7 @@ where
         None => split_session(
             &mut gripper,
             &mut estimator,
-            &reference,
+            reference,
             &loop_settings,
             |_, _| {},
         )

@@ -83,7 +83,7 @@ fn split_mode_tracks_the_trapezoid_with_the_firmware_pi() {
     let trace = run_split(
         &mut gripper,
         &mut lsm,
-        &Trapezoid::default(),
+        Trapezoid::default(),
         &loop_settings(24.0),
         |_, _| {},
     )

@@ -1,17 +1,23 @@
-//! Writing results: trace CSVs, per-run plots, the benchmark table.
+//! One run's files: the trace as CSV, its force, stiffness and sliding-RMSE plots, and one
+//! object's comparison across combinations.
 
 use crate::plot::{line_chart, stacked_line_charts, Series};
-use adaptigrip::core::metrics::sliding_rmse;
-use adaptigrip::core::Trace;
-use adaptigrip::sim::{BenchReport, SimulationResult};
-use anyhow::Context;
-use std::fmt::Write as _;
+use crate::ReportError;
+use adaptigrip_core::metrics::sliding_rmse;
+use adaptigrip_core::{StepRecord, Trace};
+use adaptigrip_sim::SimulationResult;
 use std::path::Path;
 
-/// Writes a trace as CSV with one row per control period and a header naming units.
-pub fn write_trace_csv(path: &Path, trace: &Trace) -> anyhow::Result<()> {
-    let mut w = csv::Writer::from_path(path)
-        .with_context(|| format!("cannot create {}", path.display()))?;
+/// Writes a trace as CSV with one row per control period and a header naming units:
+/// `time_s`, `force_n`, `target_force_n`, `position_mm`, `tangential_force_n`,
+/// `stiffness_estimate_n_per_mm`, `true_stiffness_n_per_mm` (empty where the plant does not
+/// know it) and `velocity_command_mm_s`.
+pub fn write_trace_csv(path: &Path, trace: &Trace) -> Result<(), ReportError> {
+    let named = |error| ReportError::Csv {
+        path: path.to_path_buf(),
+        error,
+    };
+    let mut w = csv::Writer::from_path(path).map_err(named)?;
     w.write_record([
         "time_s",
         "force_n",
@@ -21,7 +27,8 @@ pub fn write_trace_csv(path: &Path, trace: &Trace) -> anyhow::Result<()> {
         "stiffness_estimate_n_per_mm",
         "true_stiffness_n_per_mm",
         "velocity_command_mm_s",
-    ])?;
+    ])
+    .map_err(named)?;
     for r in &trace.records {
         w.write_record([
             r.time_s.to_string(),
@@ -34,14 +41,18 @@ pub fn write_trace_csv(path: &Path, trace: &Trace) -> anyhow::Result<()> {
                 .map(|k| k.to_string())
                 .unwrap_or_default(),
             r.velocity_command_mm_s.to_string(),
-        ])?;
+        ])
+        .map_err(named)?;
     }
-    w.flush()
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    w.flush().map_err(|error| ReportError::Write {
+        path: path.to_path_buf(),
+        error,
+    })
 }
 
-/// The sliding RMSE of a trace as (t, RMSE) points.
+/// The sliding RMSE of a trace over windows of `cycle_s` seconds, as (t, RMSE) points (the
+/// curve the probing time is read from; see `adaptigrip_sim::metrics_settings` for the
+/// cycle that goes with a reference).
 pub fn sliding_rmse_points(trace: &Trace, cycle_s: f64) -> Vec<(f64, f64)> {
     let errors: Vec<f64> = trace.records.iter().map(|r| r.error_n()).collect();
     let window = (cycle_s / trace.period_s).round().max(1.0) as usize;
@@ -53,13 +64,14 @@ pub fn sliding_rmse_points(trace: &Trace, cycle_s: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// Writes `trace.csv`, `force.svg`, `stiffness.svg` and `rmse.svg` of one run into `dir`.
-pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+/// Writes `trace.csv`, `force.svg`, `stiffness.svg` and `rmse.svg` of one run into `dir`
+/// (created if missing); `cycle_s` is the sliding-RMSE window.
+pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> Result<(), ReportError> {
+    create_dir(dir)?;
     write_trace_csv(&dir.join("trace.csv"), &result.trace)?;
     let title = format!("{} on {}", result.combo, result.object);
     let records = &result.trace.records;
-    let pick = |f: fn(&adaptigrip::core::StepRecord) -> f64| -> Vec<(f64, f64)> {
+    let pick = |f: fn(&StepRecord) -> f64| -> Vec<(f64, f64)> {
         records.iter().map(|r| (r.time_s, f(r))).collect()
     };
     line_chart(
@@ -113,13 +125,16 @@ pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> anyhow:
 }
 
 /// Writes one object's comparison across combinations: force tracking, k̂ against the truth
-/// and sliding RMSE, one panel each (the paper's Figs. 7-10).
+/// and sliding RMSE, one panel each (the paper's Figs. 7-10), into the SVG file `path`.
+///
+/// `runs` are the object's runs, one per combination, in legend order; the target and the
+/// true stiffness are taken from the first. `cycle_s` is the sliding-RMSE window.
 pub fn write_object_comparison(
     path: &Path,
     object: &str,
     runs: &[&SimulationResult],
     cycle_s: f64,
-) -> anyhow::Result<()> {
+) -> Result<(), ReportError> {
     let mut force = Vec::new();
     let mut stiffness = Vec::new();
     let mut rmse = Vec::new();
@@ -192,71 +207,10 @@ pub fn write_object_comparison(
     )
 }
 
-/// The benchmark as a text table in the layout of the paper's Table I: one row per object,
-/// asymptotic error and probing time per combination, and the average row.
-pub fn bench_table(report: &BenchReport) -> String {
-    let combos: Vec<&str> = report.averages.iter().map(|a| a.combo.as_str()).collect();
-    let objects: Vec<&str> = {
-        let mut seen = Vec::new();
-        for r in &report.rows {
-            if !seen.contains(&r.object.as_str()) {
-                seen.push(r.object.as_str());
-            }
-        }
-        seen
-    };
-    let name_width = objects.iter().map(|o| o.len()).max().unwrap_or(6).max(7);
-    let cell = 17;
-    let mut out = String::new();
-    let _ = write!(out, "{:name_width$}", "");
-    for c in &combos {
-        let _ = write!(out, " | {c:^cell$}");
-    }
-    out.push('\n');
-    let _ = write!(out, "{:name_width$}", "object");
-    for _ in &combos {
-        let _ = write!(out, " | {:>8} {:>8}", "error N", "probe s");
-    }
-    out.push('\n');
-    let rule = "-".repeat(name_width + combos.len() * (cell + 3));
-    out.push_str(&rule);
-    out.push('\n');
-    for object in &objects {
-        let _ = write!(out, "{object:name_width$}");
-        for combo in &combos {
-            match report
-                .rows
-                .iter()
-                .find(|r| &r.object == object && &r.combo == combo)
-            {
-                Some(r) => {
-                    let mark = if r.unsettled_runs > 0 { "*" } else { " " };
-                    let _ = write!(
-                        out,
-                        " | {:>8.3} {:>7.2}{mark}",
-                        r.asymptotic_error_n, r.probing_time_s
-                    );
-                }
-                None => {
-                    let _ = write!(out, " | {:>17}", "-");
-                }
-            }
-        }
-        out.push('\n');
-    }
-    out.push_str(&rule);
-    out.push('\n');
-    let _ = write!(out, "{:name_width$}", "Average");
-    for a in &report.averages {
-        let _ = write!(
-            out,
-            " | {:>8.3} {:>7.2} ",
-            a.asymptotic_error_n, a.probing_time_s
-        );
-    }
-    out.push('\n');
-    if report.rows.iter().any(|r| r.unsettled_runs > 0) {
-        out.push_str("* sliding RMSE still outside the 70 % band at the end of the run: probing time = run length\n");
-    }
-    out
+/// Creates `dir` and its parents if missing.
+pub(crate) fn create_dir(dir: &Path) -> Result<(), ReportError> {
+    std::fs::create_dir_all(dir).map_err(|error| ReportError::CreateDir {
+        path: dir.to_path_buf(),
+        error,
+    })
 }

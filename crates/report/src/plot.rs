@@ -13,11 +13,13 @@ use std::ops::Range;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
 
-use anyhow::{anyhow, Context, Result};
 use plotters::coord::Shift;
+use plotters::drawing::DrawingAreaErrorKind;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use crate::ReportError;
 
 /// One named line of a chart.
 ///
@@ -47,7 +49,7 @@ pub fn line_chart(
     x_label: &str,
     y_label: &str,
     series: &[Series<'_>],
-) -> Result<()> {
+) -> Result<(), ReportError> {
     let entries = line_legend(series);
     let legend_w = legend_width(&entries);
     let height = LINE_HEIGHT.max(legend_height(&entries) + 120);
@@ -81,7 +83,7 @@ pub fn stacked_line_charts(
     path: &Path,
     x_label: &str,
     panels: &[(&str, &str, Vec<Series<'_>>)],
-) -> Result<()> {
+) -> Result<(), ReportError> {
     if panels.is_empty() {
         return note_chart(path, "", "no panels to plot");
     }
@@ -155,8 +157,12 @@ pub fn heatmap(
     z: &[Vec<f64>],
     z_range: (f64, f64),
     contour_level: f64,
-) -> Result<()> {
-    let fail = |why: String| anyhow!("cannot draw heat map {}: {why}", path.display());
+) -> Result<(), ReportError> {
+    let fail = |message: String| ReportError::Draw {
+        path: path.to_path_buf(),
+        chart: "heat map",
+        message,
+    };
     if z.len() != y_values.len() {
         return Err(fail(format!(
             "z has {} rows but y_values has {} values",
@@ -303,8 +309,12 @@ pub fn grouped_bars(
     categories: &[String],
     series_labels: &[String],
     values: &[Vec<f64>],
-) -> Result<()> {
-    let fail = |why: String| anyhow!("cannot draw bar chart {}: {why}", path.display());
+) -> Result<(), ReportError> {
+    let fail = |message: String| ReportError::Draw {
+        path: path.to_path_buf(),
+        chart: "bar chart",
+        message,
+    };
     if values.len() != series_labels.len() {
         return Err(fail(format!(
             "values has {} rows but there are {} series labels",
@@ -538,6 +548,19 @@ fn cell_colour(v: f64, lo: f64, hi: f64) -> RGBColor {
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
+/// Why drawing into the in-memory SVG failed, as plotters describes it; [`render_to_file`]
+/// turns it into a [`ReportError::Draw`] naming the file.
+struct DrawFailure(String);
+
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawFailure {
+    fn from(error: DrawingAreaErrorKind<E>) -> Self {
+        Self(error.to_string())
+    }
+}
+
+/// What drawing into an area gives.
+type Drawn = Result<(), DrawFailure>;
+
 /// Renders an SVG of `size` pixels in memory with `draw`, then writes it to `path`.
 ///
 /// A panic inside plotters (it has a few asserts on its inputs) is turned into an error as a
@@ -545,25 +568,32 @@ type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 fn render_to_file(
     path: &Path,
     size: (u32, u32),
-    draw: impl FnOnce(&Area<'_>) -> Result<()>,
-) -> Result<()> {
+    draw: impl FnOnce(&Area<'_>) -> Drawn,
+) -> Result<(), ReportError> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
-        let drawn = catch_unwind(AssertUnwindSafe(|| -> Result<()> {
+        let drawn = catch_unwind(AssertUnwindSafe(|| -> Drawn {
             root.fill(&WHITE)?;
             draw(&root)?;
             root.present()?;
             Ok(())
         }))
-        .unwrap_or_else(|_| Err(anyhow!("the plotting library panicked")));
-        drawn.with_context(|| format!("cannot draw chart {}", path.display()))?;
+        .unwrap_or_else(|_| Err(DrawFailure("the plotting library panicked".into())));
+        drawn.map_err(|DrawFailure(message)| ReportError::Draw {
+            path: path.to_path_buf(),
+            chart: "chart",
+            message,
+        })?;
     }
-    std::fs::write(path, svg).with_context(|| format!("cannot write chart {}", path.display()))
+    std::fs::write(path, svg).map_err(|error| ReportError::Write {
+        path: path.to_path_buf(),
+        error,
+    })
 }
 
 /// Writes an SVG holding only `title` and a centred `message`, for charts without data.
-fn note_chart(path: &Path, title: &str, message: &str) -> Result<()> {
+fn note_chart(path: &Path, title: &str, message: &str) -> Result<(), ReportError> {
     render_to_file(path, (LINE_PLOT_WIDTH, 300), |root| {
         let body = root.titled(title, title_style())?;
         let (w, h) = body.dim_in_pixel();
@@ -584,7 +614,7 @@ struct LinePanel<'s, 'a> {
 }
 
 /// Draws one line chart into `plot` and its legend into `legend`.
-fn draw_line_panel(plot: &Area<'_>, legend: &Area<'_>, panel: &LinePanel<'_, '_>) -> Result<()> {
+fn draw_line_panel(plot: &Area<'_>, legend: &Area<'_>, panel: &LinePanel<'_, '_>) -> Drawn {
     let y_bounds = finite_bounds(series_points(panel.series).map(|p| p.1));
     let y_range = padded_range(y_bounds, 0.05);
     let x_range = panel.x_range.clone();
@@ -691,7 +721,7 @@ fn legend_height(entries: &[LegendEntry]) -> u32 {
 }
 
 /// Draws a framed legend at the top left of `area` (the column right of a plot).
-fn draw_legend(area: &Area<'_>, entries: &[LegendEntry]) -> Result<()> {
+fn draw_legend(area: &Area<'_>, entries: &[LegendEntry]) -> Drawn {
     if entries.is_empty() {
         return Ok(());
     }
@@ -923,7 +953,7 @@ fn finite_runs(points: &[(f64, f64)]) -> Vec<Vec<(f64, f64)>> {
 
 /// Edges of the cells around the grid values `v` (midpoints, extended by half a step at the
 /// ends); `v` must be finite and strictly monotonic.
-fn cell_edges(v: &[f64]) -> std::result::Result<Vec<f64>, String> {
+fn cell_edges(v: &[f64]) -> Result<Vec<f64>, String> {
     if let Some(i) = v
         .iter()
         .position(|x| !x.is_finite() || x.abs() > AXIS_LIMIT)
