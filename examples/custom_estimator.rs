@@ -6,7 +6,7 @@
 //! strategies and the convergence checker of `adaptigrip::testing`: on any linear object of
 //! the paper's range it must drive a step error below 1 mN with the stiffness-scaled PI.
 //!
-//! Run with `cargo run --example custom_estimator --features testing`.
+//! Run with `cargo run --example custom_estimator --no-default-features --features testing`.
 
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};

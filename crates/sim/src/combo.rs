@@ -29,16 +29,41 @@ pub struct ComboError {
     pub message: String,
 }
 
-/// The shipped LSTM model: `$ADAPTIGRIP_MODEL` if set, else `models/lstm.onnx` of the
-/// adaptigrip checkout this crate was built from.
+/// Where the shipped LSTM model is looked for, in order: `$ADAPTIGRIP_MODEL` if set (and
+/// nothing else then); `models/lstm.onnx` beside the running executable (an installation);
+/// `models/lstm.onnx` under the current directory (a checkout); the `models/` of the
+/// checkout this crate was compiled in.
+pub fn model_candidates() -> Vec<PathBuf> {
+    if let Some(path) = std::env::var_os("ADAPTIGRIP_MODEL") {
+        return vec![PathBuf::from(path)];
+    }
+    let shipped = Path::new("models").join("lstm.onnx");
+    let mut candidates = Vec::new();
+    if let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|exe| exe.parent().map(Path::to_path_buf))
+    {
+        candidates.push(dir.join(&shipped));
+    }
+    candidates.push(shipped.clone());
+    candidates.push(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../..")
+            .join(&shipped),
+    );
+    candidates
+}
+
+/// The shipped LSTM model: the first of [`model_candidates`] that exists, or the first
+/// candidate (so that the error names where it was expected).
 pub fn default_model_path() -> PathBuf {
-    std::env::var_os("ADAPTIGRIP_MODEL")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../../models")
-                .join("lstm.onnx")
-        })
+    let candidates = model_candidates();
+    candidates
+        .iter()
+        .find(|p| p.is_file())
+        .or(candidates.first())
+        .cloned()
+        .unwrap_or_else(|| PathBuf::from("models/lstm.onnx"))
 }
 
 /// Which stiffness estimator.
@@ -192,7 +217,18 @@ impl Combo {
         Ok(match &self.estimator {
             #[cfg(feature = "lstm")]
             EstimatorKind::Lstm(path) => {
+                let explicit = path.is_some();
                 let path = path.clone().unwrap_or_else(default_model_path);
+                if !explicit && !path.is_file() {
+                    let looked: Vec<String> = model_candidates()
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect();
+                    return Err(err(format!(
+                        "no LSTM model found (looked at {}); set ADAPTIGRIP_MODEL to a model file or name one with lstm:PATH.onnx",
+                        looked.join(", ")
+                    )));
+                }
                 Box::new(LstmEstimator::load(&path).map_err(|e| err(e.to_string()))?)
             }
             #[cfg(not(feature = "lstm"))]
