@@ -125,6 +125,34 @@ pub struct StepRecord {
 }
 
 impl StepRecord {
+    /// The record of a tracking period `time_s` after contact: what was measured, what the
+    /// estimator half decided, and the velocity commanded (or, where the device closes the
+    /// loop, the velocity it reported).
+    ///
+    /// ```
+    /// use adaptigrip_core::{Estimate, Sample, StepRecord};
+    /// let e = Estimate { target_force_n: 2.0, stiffness_n_per_mm: 0.5, preview_steps: 0 };
+    /// let r = StepRecord::of_period(0.1, &Sample::new(5.0, 1.5, 3.0), &e, 10.0);
+    /// assert_eq!((r.time_s, r.error_n(), r.velocity_command_mm_s), (0.1, 0.5, 10.0));
+    /// ```
+    pub fn of_period(
+        time_s: f64,
+        sample: &Sample,
+        estimate: &Estimate,
+        velocity_command_mm_s: f64,
+    ) -> Self {
+        Self {
+            time_s,
+            force_n: sample.force_n,
+            target_force_n: estimate.target_force_n,
+            position_mm: sample.position_mm,
+            tangential_force_n: sample.tangential_force_n,
+            stiffness_estimate_n_per_mm: estimate.stiffness_n_per_mm,
+            true_stiffness_n_per_mm: sample.true_stiffness_n_per_mm,
+            velocity_command_mm_s,
+        }
+    }
+
     /// Tracking error F_d - F, in newtons.
     ///
     /// ```
@@ -440,16 +468,7 @@ where
         let velocity_mm_s = self
             .controller
             .update(sample, &target, estimate.stiffness_n_per_mm);
-        StepRecord {
-            time_s,
-            force_n: sample.force_n,
-            target_force_n: estimate.target_force_n,
-            position_mm: sample.position_mm,
-            tangential_force_n: sample.tangential_force_n,
-            stiffness_estimate_n_per_mm: estimate.stiffness_n_per_mm,
-            true_stiffness_n_per_mm: sample.true_stiffness_n_per_mm,
-            velocity_command_mm_s: velocity_mm_s,
-        }
+        StepRecord::of_period(time_s, sample, &estimate, velocity_mm_s)
     }
 
     /// The approach phase over the plant, from the first sample to contact: returns the

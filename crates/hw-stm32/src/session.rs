@@ -54,18 +54,10 @@ where
             gripper
                 .send_split(estimate.target_force_n, estimate.stiffness_n_per_mm)
                 .map_err(|error| LoopError::Plant { time_s, error })?;
-            let record = StepRecord {
-                time_s,
-                force_n: sample.force_n,
-                target_force_n: estimate.target_force_n,
-                position_mm: sample.position_mm,
-                tangential_force_n: sample.tangential_force_n,
-                stiffness_estimate_n_per_mm: estimate.stiffness_n_per_mm,
-                true_stiffness_n_per_mm: None,
-                velocity_command_mm_s: gripper
-                    .latest()
-                    .map_or(f64::NAN, |t| t.velocity_mm_s as f64),
-            };
+            let reported_velocity_mm_s = gripper
+                .latest()
+                .map_or(f64::NAN, |t| t.velocity_mm_s as f64);
+            let record = StepRecord::of_period(time_s, &sample, &estimate, reported_velocity_mm_s);
             on_step(&record, gripper);
             records.push(record);
         }

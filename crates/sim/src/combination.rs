@@ -1,6 +1,7 @@
 //! A named estimator + controller factory: what every runner takes.
 
 use crate::combo::{Combo, ComboError};
+use crate::SimError;
 use adaptigrip_core::{Controller, StiffnessEstimator};
 use adaptigrip_plants::Conditions;
 use std::fmt;
@@ -72,6 +73,14 @@ impl Combination {
     /// Builds a fresh estimator and controller for a run under `conditions`.
     pub fn build(&self, conditions: &Conditions) -> Result<BoxedParts, BuildError> {
         (self.factory)(conditions)
+    }
+
+    /// [`build`](Self::build), with a failure named after the combination.
+    pub(crate) fn build_for_run(&self, conditions: &Conditions) -> Result<BoxedParts, SimError> {
+        self.build(conditions).map_err(|error| SimError::Build {
+            combination: self.name.clone(),
+            error,
+        })
     }
 }
 

@@ -106,13 +106,7 @@ pub fn grasp(
     conditions: &Conditions,
     settings: &GraspSettings,
 ) -> Result<GraspResult, SimError> {
-    let (estimator, controller) =
-        combination
-            .build(conditions)
-            .map_err(|error| SimError::Build {
-                combination: combination.name().to_string(),
-                error,
-            })?;
+    let (estimator, controller) = combination.build_for_run(conditions)?;
     grasp_parts(
         combination.name(),
         object,

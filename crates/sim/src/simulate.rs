@@ -140,13 +140,7 @@ pub fn simulate(
     conditions: &Conditions,
     reference: &ReferenceSpec,
 ) -> Result<SimulationResult, SimError> {
-    let (estimator, controller) =
-        combination
-            .build(conditions)
-            .map_err(|error| SimError::Build {
-                combination: combination.name().to_string(),
-                error,
-            })?;
+    let (estimator, controller) = combination.build_for_run(conditions)?;
     simulate_parts(
         combination.name(),
         object,
