@@ -7,6 +7,10 @@
 //!   (section 3). It is the physical heuristic the LSTM corrects.
 //! * [`LstmEstimator`] (feature `lstm`): the paper's LSTM residual estimator, an ONNX model
 //!   run one step per period with ONNX Runtime, correcting the LSM estimate.
+//! * [`NativeLstmEstimator`]: the same network without ONNX Runtime, written on `f32`
+//!   arrays, `no_std` and allocation-free, its weights read in place from a compact blob
+//!   ([`native_lstm`] documents the format; [`onnx_import`], feature `lstm`, writes one from
+//!   an ONNX model). Both LSTM estimators compute their inputs with [`lstm_features`].
 //! * [`Kalman`]: a Kalman filter on compliance 1/k and drift over the increments
 //!   dx = dF/k + drift, written on nalgebra.
 //! * [`Fixed`]: a constant k̂, the paper's ablation (hand-tuned PI gains).
@@ -15,11 +19,12 @@
 //!
 //! The main design decision: every estimator returns a finite, positive k̂ within its
 //! configured bounds for *any* sample, including NaN, infinite and spiking readings, because
-//! the stiffness-scaled controller divides by it. All but the LSTM build without `std`, so
-//! they can run on a microcontroller unchanged.
+//! the stiffness-scaled controller divides by it. All but the ONNX Runtime LSTM build
+//! without `std` (the native LSTM included), so they can run on a microcontroller
+//! unchanged.
 //!
-//! [`parity`] (feature `lstm`) compares the Rust estimator with the PyTorch training side on
-//! a fixture the training export writes.
+//! [`parity`] (feature `lstm`) compares the Rust estimators (ONNX Runtime and native) with
+//! the PyTorch training side on a fixture the training export writes.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
 
@@ -28,6 +33,10 @@ mod kalman;
 mod lsm;
 #[cfg(feature = "lstm")]
 mod lstm;
+pub mod lstm_features;
+pub mod native_lstm;
+#[cfg(feature = "lstm")]
+pub mod onnx_import;
 #[cfg(feature = "lstm")]
 pub mod parity;
 
@@ -36,9 +45,15 @@ pub use kalman::{Kalman, KalmanSettings};
 pub use lsm::{Lsm, LsmSettings, MAX_LSM_WINDOW};
 #[cfg(feature = "lstm")]
 pub use lstm::{
-    onnxruntime_library_path, Architecture, LstmError, LstmEstimator, LstmMetadata, FEATURES,
-    FEATURE_VERSION, MODEL_FORMAT, ONNXRUNTIME_VERSION,
+    onnxruntime_library_path, Architecture, LstmError, LstmEstimator, LstmMetadata, MODEL_FORMAT,
+    ONNXRUNTIME_VERSION,
 };
+pub use lstm_features::{
+    FeatureNormalization, LstmFrontEnd, LstmInputs, FEATURES, FEATURE_VERSION, N_FEATURES,
+};
+#[cfg(feature = "std")]
+pub use native_lstm::{encode_blob, NativeWeights};
+pub use native_lstm::{BlobError, NativeHeader, NativeLstm, NativeLstmEstimator, NativeModel};
 
 /// A setting that is out of range; the message names it.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

@@ -15,7 +15,8 @@
 //! path in `ORT_DYLIB_PATH` if set, otherwise the copy `make onnxruntime` extracts from the
 //! `onnxruntime==1.31.1` wheel into `$ADAPTIGRIP_CACHE` (default `~/.cache/adaptigrip`).
 
-use crate::{Lsm, LsmSettings};
+use crate::lstm_features::{FeatureNormalization, LstmFrontEnd, FEATURES, FEATURE_VERSION};
+use crate::LsmSettings;
 use adaptigrip_core::{Sample, StiffnessEstimator};
 use ort::session::Session;
 use ort::value::TensorRef;
@@ -25,15 +26,6 @@ use std::sync::OnceLock;
 
 /// The metadata format this estimator reads.
 pub const MODEL_FORMAT: &str = "adaptigrip-lstm-v1";
-/// The feature definition this estimator computes.
-pub const FEATURE_VERSION: &str = "adaptigrip-features-v1";
-/// The features, in input order (must match the metadata exactly).
-pub const FEATURES: [&str; 4] = [
-    "force_n/10",
-    "asinh(dforce_n/0.01)",
-    "asinh(dposition_mm/0.01)",
-    "ln(lsm_n_per_mm)",
-];
 /// The ONNX Runtime release whose shared library is loaded.
 pub const ONNXRUNTIME_VERSION: &str = "1.31.1";
 
@@ -97,6 +89,42 @@ pub struct Architecture {
     pub layers: usize,
     /// Hidden units per layer.
     pub hidden: usize,
+    /// `residual`: the bound R of the log-space correction R·tanh(FC(h)).
+    #[serde(default)]
+    pub residual_bound: Option<f64>,
+    /// `residual`: the sharpness of the soft clamp to the stiffness bounds.
+    #[serde(default)]
+    pub clamp_beta: Option<f64>,
+}
+
+impl LstmMetadata {
+    /// Reads a metadata file and checks it against what this build computes (format,
+    /// feature list and version, normalization, bounds, architecture).
+    pub fn read(path: &Path) -> Result<Self, LstmError> {
+        let text = std::fs::read_to_string(path).map_err(|e| LstmError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let metadata: LstmMetadata = serde_json::from_str(&text)
+            .map_err(|e| mismatch(path, format!("not valid model metadata: {e}")))?;
+        LstmEstimator::check_metadata(&metadata, path)?;
+        Ok(metadata)
+    }
+
+    /// The feature standardization (`feature_mean`, `feature_std`); a missing value is NaN,
+    /// which [`LstmFrontEnd::new`] refuses.
+    pub fn normalization(&self) -> FeatureNormalization {
+        let at = |v: &[f64], i: usize| v.get(i).copied().unwrap_or(f64::NAN);
+        FeatureNormalization {
+            mean: std::array::from_fn(|i| at(&self.feature_mean, i)),
+            std: std::array::from_fn(|i| at(&self.feature_std, i)),
+        }
+    }
+
+    /// The period of the training sequences (the dataset manifest's `period_s`), in seconds.
+    pub fn period_s(&self) -> Option<f64> {
+        self.dataset.get("period_s").and_then(|p| p.as_f64())
+    }
 }
 
 static RUNTIME: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
@@ -153,10 +181,9 @@ pub struct LstmEstimator {
     session: Session,
     metadata: LstmMetadata,
     model_path: PathBuf,
-    lsm: Lsm,
+    front: LstmFrontEnd,
     state_h: Vec<f32>,
     state_c: Vec<f32>,
-    previous: Option<(f64, f64)>,
     estimate_n_per_mm: f64,
     runtime_failures: u64,
 }
@@ -179,7 +206,10 @@ fn mismatch(path: &Path, message: impl Into<String>) -> LstmError {
 }
 
 /// The LSM settings recorded in a dataset manifest.
-fn lsm_from_manifest(manifest: &serde_json::Value, path: &Path) -> Result<LsmSettings, LstmError> {
+pub(crate) fn lsm_from_manifest(
+    manifest: &serde_json::Value,
+    path: &Path,
+) -> Result<LsmSettings, LstmError> {
     let lsm = &manifest["lsm"];
     let number = |key: &str| {
         lsm[key]
@@ -208,15 +238,12 @@ impl LstmEstimator {
 
     /// Loads a model and the given metadata file, checking that they agree.
     pub fn load_with_metadata(model: &Path, metadata_path: &Path) -> Result<Self, LstmError> {
-        let text = std::fs::read_to_string(metadata_path).map_err(|e| LstmError::Io {
-            path: metadata_path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        let metadata: LstmMetadata = serde_json::from_str(&text)
-            .map_err(|e| mismatch(metadata_path, format!("not valid model metadata: {e}")))?;
-        Self::check_metadata(&metadata, metadata_path)?;
-        let lsm = Lsm::new(lsm_from_manifest(&metadata.dataset, metadata_path)?)
-            .map_err(|e| mismatch(metadata_path, e.to_string()))?;
+        let metadata = LstmMetadata::read(metadata_path)?;
+        let front = LstmFrontEnd::new(
+            lsm_from_manifest(&metadata.dataset, metadata_path)?,
+            metadata.normalization(),
+        )
+        .map_err(|e| mismatch(metadata_path, e.to_string()))?;
         let bytes = std::fs::read(model).map_err(|e| LstmError::Io {
             path: model.to_path_buf(),
             message: e.to_string(),
@@ -231,15 +258,14 @@ impl LstmEstimator {
         let (layers, hidden) = (metadata.architecture.layers, metadata.architecture.hidden);
         Self::check_session(&session, layers, hidden, model)?;
         let state_len = layers * hidden;
-        let initial = lsm.estimate_n_per_mm();
+        let initial = front.initial_estimate_n_per_mm();
         Ok(Self {
             session,
             metadata,
             model_path: model.to_path_buf(),
-            lsm,
+            front,
             state_h: vec![0.0; state_len],
             state_c: vec![0.0; state_len],
-            previous: None,
             estimate_n_per_mm: initial,
             runtime_failures: 0,
         })
@@ -367,7 +393,7 @@ impl LstmEstimator {
     /// The LSM settings the model was trained with (from its dataset manifest), which this
     /// estimator's own LSM uses.
     pub fn lsm_settings(&self) -> &LsmSettings {
-        self.lsm.settings()
+        self.front.lsm_settings()
     }
 
     /// The model file this estimator runs.
@@ -379,25 +405,6 @@ impl LstmEstimator {
     /// was used instead and the recurrent state was cleared).
     pub fn runtime_failures(&self) -> u64 {
         self.runtime_failures
-    }
-
-    /// The standardized input features of one step.
-    fn features(&self, sample: &Sample, lsm_n_per_mm: f64) -> [f32; 4] {
-        let (d_force, d_position) = match self.previous {
-            Some((f, x)) => (sample.force_n - f, sample.position_mm - x),
-            None => (0.0, 0.0),
-        };
-        let raw = [
-            sample.force_n / 10.0,
-            (d_force / 0.01).asinh(),
-            (d_position / 0.01).asinh(),
-            lsm_n_per_mm.ln(),
-        ];
-        let mut z = [0.0f32; 4];
-        for (i, r) in raw.iter().enumerate() {
-            z[i] = ((r - self.metadata.feature_mean[i]) / self.metadata.feature_std[i]) as f32;
-        }
-        z
     }
 
     fn step(&mut self, features: [f32; 4], lsm_n_per_mm: f64) -> Result<f64, String> {
@@ -436,12 +443,10 @@ impl LstmEstimator {
 
 impl StiffnessEstimator for LstmEstimator {
     fn update(&mut self, sample: &Sample) -> f64 {
-        if !(sample.force_n.is_finite() && sample.position_mm.is_finite()) {
+        let Some(inputs) = self.front.step(sample) else {
             return self.estimate_n_per_mm;
-        }
-        let lsm_n_per_mm = self.lsm.update(sample);
-        let features = self.features(sample, lsm_n_per_mm);
-        self.previous = Some((sample.force_n, sample.position_mm));
+        };
+        let (features, lsm_n_per_mm) = (inputs.features, inputs.lsm_n_per_mm);
         let [lo, hi] = self.metadata.stiffness_bounds_n_per_mm;
         self.estimate_n_per_mm = match self.step(features, lsm_n_per_mm) {
             Ok(k) if k > 0.0 => k.clamp(lo, hi),
@@ -459,17 +464,13 @@ impl StiffnessEstimator for LstmEstimator {
     /// `period_s`): its inputs are per-period differences, so another period feeds it
     /// signals it has never seen.
     fn period_s(&self) -> Option<f64> {
-        self.metadata
-            .dataset
-            .get("period_s")
-            .and_then(|p| p.as_f64())
+        self.metadata.period_s()
     }
 
     fn reset(&mut self) {
-        self.lsm.reset();
+        self.front.reset();
         self.state_h.fill(0.0);
         self.state_c.fill(0.0);
-        self.previous = None;
-        self.estimate_n_per_mm = self.lsm.estimate_n_per_mm();
+        self.estimate_n_per_mm = self.front.initial_estimate_n_per_mm();
     }
 }

@@ -1,12 +1,16 @@
-//! Parity between the PyTorch training side and the Rust/ONNX Runtime estimator.
+//! Parity between the PyTorch training side and the Rust estimators (ONNX Runtime and
+//! native).
 //!
 //! `training/export.py` writes a fixture: a few validation sequences (the stored float32 F
 //! and x, the LSM estimate, and PyTorch's step-by-step output from zero state). Here the very
-//! same F and x go through [`LstmEstimator`] — its own LSM, its own feature computation, ONNX
-//! Runtime — and the outputs are compared. The fixture also names the model file's SHA-256,
-//! so a fixture is never compared against a different model.
+//! same F and x go through [`LstmEstimator`] ([`check_parity`]: its own LSM, the shared
+//! feature computation, ONNX Runtime) or [`NativeLstmEstimator`] ([`check_native_parity`]:
+//! the same front end, the native network) and the outputs are compared. The fixture also
+//! names the ONNX model file's SHA-256, so a fixture is never compared against a different
+//! model: the ONNX file's own hash, or the hash a native blob records of the model it was
+//! written from.
 
-use crate::{Lsm, LstmError, LstmEstimator};
+use crate::{Lsm, LsmSettings, LstmError, LstmEstimator, NativeLstmEstimator, NativeModel};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
@@ -55,14 +59,16 @@ pub fn sha256_hex(path: &Path) -> Result<String, LstmError> {
         .collect())
 }
 
-/// Runs the fixture's sequences through the Rust estimator and compares with PyTorch.
-/// PyTorch's outputs are clamped to the model's stiffness bounds first, as the estimator
-/// clamps its own.
-pub fn check_parity(model: &Path, fixture_path: &Path) -> Result<ParityReport, LstmError> {
-    let mismatch = |path: &Path, message: String| LstmError::Mismatch {
+fn mismatch(path: &Path, message: String) -> LstmError {
+    LstmError::Mismatch {
         path: path.to_path_buf(),
         message,
-    };
+    }
+}
+
+/// Reads a fixture and checks that it was made for the model whose SHA-256 is `sha`
+/// (`model` names it in the error).
+fn read_fixture(fixture_path: &Path, sha: &str, model: &Path) -> Result<Fixture, LstmError> {
     let text = std::fs::read_to_string(fixture_path).map_err(|e| LstmError::Io {
         path: fixture_path.to_path_buf(),
         message: e.to_string(),
@@ -75,7 +81,6 @@ pub fn check_parity(model: &Path, fixture_path: &Path) -> Result<ParityReport, L
             format!("format {}, expected {FIXTURE_FORMAT}", fixture.format),
         ));
     }
-    let sha = sha256_hex(model)?;
     if sha != fixture.model_sha256 {
         return Err(mismatch(
             fixture_path,
@@ -86,10 +91,20 @@ pub fn check_parity(model: &Path, fixture_path: &Path) -> Result<ParityReport, L
             ),
         ));
     }
-    let mut estimator = LstmEstimator::load(model)?;
-    let [lo, hi] = estimator.metadata().stiffness_bounds_n_per_mm;
-    let mut lsm =
-        Lsm::new(*estimator.lsm_settings()).map_err(|e| mismatch(model, e.to_string()))?;
+    Ok(fixture)
+}
+
+/// Runs the fixture's sequences through `estimator` (and an LSM of `lsm` settings beside
+/// it) and compares with PyTorch's outputs clamped to `[lo, hi]`.
+fn compare(
+    estimator: &mut dyn StiffnessEstimator,
+    lsm: LsmSettings,
+    [lo, hi]: [f64; 2],
+    fixture: &Fixture,
+    fixture_path: &Path,
+    model: &Path,
+) -> Result<ParityReport, LstmError> {
+    let mut lsm = Lsm::new(lsm).map_err(|e| mismatch(model, e.to_string()))?;
     let mut report = ParityReport {
         sequences: 0,
         steps: 0,
@@ -124,11 +139,67 @@ pub fn check_parity(model: &Path, fixture_path: &Path) -> Result<ParityReport, L
         report.sequences += 1;
         report.steps += n;
     }
+    Ok(report)
+}
+
+/// Runs the fixture's sequences through the ONNX Runtime estimator and compares with
+/// PyTorch. PyTorch's outputs are clamped to the model's stiffness bounds first, as the
+/// estimator clamps its own.
+pub fn check_parity(model: &Path, fixture_path: &Path) -> Result<ParityReport, LstmError> {
+    let fixture = read_fixture(fixture_path, &sha256_hex(model)?, model)?;
+    let mut estimator = LstmEstimator::load(model)?;
+    let bounds = estimator.metadata().stiffness_bounds_n_per_mm;
+    let lsm = *estimator.lsm_settings();
+    let report = compare(&mut estimator, lsm, bounds, &fixture, fixture_path, model)?;
     if estimator.runtime_failures() != 0 {
         return Err(LstmError::Runtime(format!(
             "failed on {} steps of the fixture",
             estimator.runtime_failures()
         )));
+    }
+    Ok(report)
+}
+
+/// The same comparison for the native estimator on a blob (`.bin`). The fixture must have
+/// been made for the ONNX model the blob was written from (the blob's `source_sha256`).
+pub fn check_native_parity(blob: &Path, fixture_path: &Path) -> Result<ParityReport, LstmError> {
+    let bytes = std::fs::read(blob).map_err(|e| LstmError::Io {
+        path: blob.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let model = NativeModel::parse(&bytes)
+        .map_err(|e| mismatch(blob, format!("not a valid native LSTM blob: {e}")))?;
+    let header = *model.header();
+    if header.source_sha256 == [0; 32] {
+        return Err(mismatch(
+            blob,
+            "the blob records no source model (source_sha256 is zero)".into(),
+        ));
+    }
+    let sha: String = header
+        .source_sha256
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let fixture = read_fixture(fixture_path, &sha, blob)?;
+    let mut estimator: NativeLstmEstimator =
+        NativeLstmEstimator::new(model).map_err(|e| mismatch(blob, e.to_string()))?;
+    let report = compare(
+        &mut estimator,
+        header.lsm,
+        header.stiffness_bounds_n_per_mm,
+        &fixture,
+        fixture_path,
+        blob,
+    )?;
+    if estimator.failures() != 0 {
+        return Err(mismatch(
+            blob,
+            format!(
+                "non-finite output on {} steps of the fixture",
+                estimator.failures()
+            ),
+        ));
     }
     Ok(report)
 }

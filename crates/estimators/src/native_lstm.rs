@@ -1,0 +1,1282 @@
+//! The LSTM residual estimator without ONNX Runtime: the network written out on `f32`
+//! arrays, `no_std` and allocation-free, reading its weights from a compact blob.
+//!
+//! [`NativeLstmEstimator`] computes what the exported ONNX graph computes (see
+//! `training/common.py`, `ResidualLSTM`): the same front end as
+//! [`LstmEstimator`](crate::LstmEstimator) ([`LstmFrontEnd`]: its own LSM and the features
+//! z), then `LAYERS` PyTorch LSTM cells of `HIDDEN` units, then the residual head
+//!
+//! ```text
+//! r = R · tanh(w·h_top + b)
+//! u = ln k̂_E + r
+//! k̂ = exp(softclamp(u, ln k_min, ln k_max, β)),
+//! softclamp(u) = hi − softplus(β (hi − y)) / β,  y = lo + softplus(β (u − lo)) / β
+//! ```
+//!
+//! and the result, as `f64`, clamped to the stiffness bounds.
+//!
+//! **Why `f32`.** The network was trained and exported in `f32`, and ONNX Runtime runs it in
+//! `f32`, so `f32` is what reproduces it (parity with PyTorch is checked to 1e-4 relative on
+//! the shipped fixture; the measured figure is about 1e-6). The Cortex-M4F's FPU is single
+//! precision only: `f64` there is software floating point, an order of magnitude slower,
+//! for accuracy the weights do not have. The front end (LSM and features) stays in `f64`, as
+//! in training, and casts z to `f32` as the contract says.
+//!
+//! **Storage.** The estimator borrows the blob (`&'a [u8]`, e.g. `include_bytes!` in flash)
+//! and reads the little-endian weights in place; its own state is `2 · LAYERS · HIDDEN`
+//! floats (1 KiB for the shipped 2 × 64), fixed by the const generics. The shipped model's
+//! blob is 205,288 bytes.
+//!
+//! # The blob format (`format_version` 1)
+//!
+//! Every number is little-endian. The header is 224 bytes, so the weights start 8-byte
+//! aligned relative to the blob.
+//!
+//! | offset | size | type | field |
+//! | ---: | ---: | --- | --- |
+//! | 0 | 8 | bytes | `magic`: `ADGLSTM\0` ([`MAGIC`]) |
+//! | 8 | 2 | u16 | `format_version`: 1 ([`FORMAT_VERSION`]) |
+//! | 10 | 2 | u16 | `head`: 1 = residual ([`HEAD_RESIDUAL`]) |
+//! | 12 | 32 | ASCII | `feature_version`, zero-padded: [`FEATURE_VERSION`] |
+//! | 44 | 2 | u16 | `inputs`: features per step, 4 |
+//! | 46 | 2 | u16 | `layers` L (1..=16) |
+//! | 48 | 2 | u16 | `hidden` H (1..=1024) |
+//! | 50 | 2 | u16 | `lsm.window` |
+//! | 52 | 4 | u32 | `parameters`: the number of f32 weights that follow |
+//! | 56 | 32 | 4 × f64 | `feature_mean` |
+//! | 88 | 32 | 4 × f64 | `feature_std` |
+//! | 120 | 16 | 2 × f64 | `stiffness_bounds`: k_min, k_max in N/mm |
+//! | 136 | 8 | f64 | `lsm.hold_threshold_n` |
+//! | 144 | 8 | f64 | `lsm.min_force_span_n` |
+//! | 152 | 8 | f64 | `lsm.min_stiffness_n_per_mm` |
+//! | 160 | 8 | f64 | `lsm.max_stiffness_n_per_mm` |
+//! | 168 | 8 | f64 | `lsm.initial_stiffness_n_per_mm` |
+//! | 176 | 8 | f64 | `period_s`: the training period |
+//! | 184 | 4 | f32 | `residual_bound` R |
+//! | 188 | 4 | f32 | `clamp_beta` β |
+//! | 192 | 32 | bytes | `source_sha256`: SHA-256 of the ONNX model the weights are from (zeros: unknown) |
+//! | 224 | 4 · P | f32 | the weights, below |
+//! | 224 + 4P | 4 | u32 | `crc32`: CRC-32 (ISO-HDLC, zlib's) of every byte before it |
+//!
+//! The weights, with PyTorch's names and layouts (row-major, gate rows in PyTorch's order
+//! i, f, g, o), for each layer l in 0..L with input width n_0 = 4, n_l = H:
+//! `lstm.weight_ih_l{l}` `[4H × n_l]`, `lstm.weight_hh_l{l}` `[4H × H]`, `lstm.bias_ih_l{l}`
+//! `[4H]`, `lstm.bias_hh_l{l}` `[4H]`; then `fc.weight` `[H]` and `fc.bias` `[1]`. So
+//! P = Σ_l 4H (n_l + H + 2) + H + 1 (51,265 for 2 × 64).
+//!
+//! [`NativeModel::parse`] checks, in this order: the magic, the format version, the header's
+//! length, the head, the feature version, the dimensions and the parameter count, the total
+//! length, the CRC, then every field's value (finite, in range, valid LSM settings) and that
+//! every weight is finite. Any failure is a [`BlobError`] naming the field; parsing never
+//! panics, whatever the bytes.
+//!
+//! ```
+//! use adaptigrip_core::{Sample, StiffnessEstimator};
+//! use adaptigrip_estimators::{NativeLstmEstimator, NativeModel};
+//! # fn blob() -> Vec<u8> {
+//! #     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/lstm.bin");
+//! #     std::fs::read(path).unwrap()
+//! # }
+//! let bytes: Vec<u8> = blob(); // models/lstm.bin; on a device: include_bytes!
+//! let mut lstm: NativeLstmEstimator = NativeLstmEstimator::new(NativeModel::parse(&bytes)?)?;
+//! let k = lstm.update(&Sample::new(0.0, 0.5, 0.1));
+//! assert!(k > 0.0 && lstm.period_s() == Some(0.01));
+//! # Ok::<(), adaptigrip_estimators::BlobError>(())
+//! ```
+
+use crate::lstm_features::{FeatureNormalization, LstmFrontEnd, FEATURE_VERSION, N_FEATURES};
+use crate::LsmSettings;
+use adaptigrip_core::{Sample, StiffnessEstimator};
+
+/// The blob's first 8 bytes.
+pub const MAGIC: [u8; 8] = *b"ADGLSTM\0";
+/// The blob format this build reads and writes.
+pub const FORMAT_VERSION: u16 = 1;
+/// `head` of the residual architecture (the shipped one).
+pub const HEAD_RESIDUAL: u16 = 1;
+/// Bytes before the weights.
+pub const HEADER_LEN: usize = 224;
+/// Most layers a blob may declare.
+pub const MAX_LAYERS: usize = 16;
+/// Most hidden units per layer a blob may declare.
+pub const MAX_HIDDEN: usize = 1024;
+
+const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// Why a blob is refused. Each variant names the field that is wrong.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum BlobError {
+    /// The blob ends inside `field`.
+    #[error("blob truncated: {len} bytes, {field} needs {needed}")]
+    Truncated {
+        /// The field that does not fit.
+        field: &'static str,
+        /// Bytes the blob needs to hold it.
+        needed: usize,
+        /// Bytes the blob has.
+        len: usize,
+    },
+    /// The first bytes are not [`MAGIC`].
+    #[error("magic is not ADGLSTM\\0: not an adaptigrip native LSTM blob")]
+    Magic,
+    /// A format version this build does not read.
+    #[error("format_version is {found}, this build reads {FORMAT_VERSION}")]
+    FormatVersion {
+        /// The blob's version.
+        found: u16,
+    },
+    /// An output head this build does not compute.
+    #[error("head is {found}, this build computes only {HEAD_RESIDUAL} (residual)")]
+    Head {
+        /// The blob's head.
+        found: u16,
+    },
+    /// The features the network was trained on are not the ones this build computes.
+    #[error("feature_version is not \"{FEATURE_VERSION}\", which this build computes")]
+    FeatureVersion,
+    /// A dimension (`inputs`, `layers`, `hidden`, `parameters`) out of range or inconsistent.
+    #[error("{field} is {found}: {rule}")]
+    Dimension {
+        /// The dimension.
+        field: &'static str,
+        /// Its value.
+        found: u64,
+        /// What it must be.
+        rule: &'static str,
+    },
+    /// The blob's length is not what its dimensions imply.
+    #[error("length is {found} bytes, the dimensions imply {expected}")]
+    Length {
+        /// The blob's length.
+        found: usize,
+        /// Header, weights and CRC.
+        expected: usize,
+    },
+    /// The CRC does not match: the blob is corrupt.
+    #[error("crc32 is {stored:#010x}, the bytes give {computed:#010x}: the blob is corrupt")]
+    Crc {
+        /// The CRC stored at the end.
+        stored: u32,
+        /// The CRC of the bytes before it.
+        computed: u32,
+    },
+    /// A header field's value is out of range.
+    #[error("{field} = {value}: {rule}")]
+    Field {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must satisfy.
+        rule: &'static str,
+    },
+    /// A weight is NaN or infinite.
+    #[error("{tensor} of layer {layer}: element {index} is not finite")]
+    Weight {
+        /// Which tensor (`weight_ih`, `weight_hh`, `bias_ih`, `bias_hh`, `fc.weight`,
+        /// `fc.bias`; the head's tensors count as layer L).
+        tensor: &'static str,
+        /// Its layer.
+        layer: usize,
+        /// The element's index within the tensor.
+        index: usize,
+    },
+    /// The model's shape is not the one the estimator was built for.
+    #[error("the model is {layers} x {hidden}, this estimator is built for {want_layers} x {want_hidden}")]
+    Shape {
+        /// The model's layers.
+        layers: usize,
+        /// The model's hidden units.
+        hidden: usize,
+        /// The estimator's `LAYERS`.
+        want_layers: usize,
+        /// The estimator's `HIDDEN`.
+        want_hidden: usize,
+    },
+}
+
+/// Everything in a blob but the weights.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NativeHeader {
+    /// LSTM layers.
+    pub layers: usize,
+    /// Hidden units per layer.
+    pub hidden: usize,
+    /// The feature standardization.
+    pub normalization: FeatureNormalization,
+    /// The clamp of the output, `[k_min, k_max]` in N/mm; also the soft clamp's bounds.
+    pub stiffness_bounds_n_per_mm: [f64; 2],
+    /// The settings of the LSM the network corrects (those of its training data).
+    pub lsm: LsmSettings,
+    /// The period of the training sequences, in seconds.
+    pub period_s: f64,
+    /// The bound R of the log-space correction.
+    pub residual_bound: f32,
+    /// The sharpness β of the soft clamp.
+    pub clamp_beta: f32,
+    /// SHA-256 of the ONNX model the weights come from (all zeros when unknown).
+    pub source_sha256: [u8; 32],
+}
+
+impl NativeHeader {
+    /// The number of f32 weights of a `layers` × `hidden` network, if it fits in `u32`.
+    pub fn parameter_count(layers: usize, hidden: usize) -> Option<usize> {
+        let mut total = hidden.checked_add(1)?;
+        for l in 0..layers {
+            let inputs = if l == 0 { N_FEATURES } else { hidden };
+            let per_layer = hidden
+                .checked_mul(4)?
+                .checked_mul(inputs.checked_add(hidden)?.checked_add(2)?)?;
+            total = total.checked_add(per_layer)?;
+        }
+        u32::try_from(total).ok().map(|_| total)
+    }
+
+    /// The blob's length for this header: header, weights and CRC.
+    pub fn blob_len(&self) -> Option<usize> {
+        Self::parameter_count(self.layers, self.hidden)?
+            .checked_mul(4)?
+            .checked_add(HEADER_LEN + 4)
+    }
+}
+
+/// Reads fixed-size fields without panicking.
+struct Reader<'a> {
+    bytes: &'a [u8],
+}
+
+impl<'a> Reader<'a> {
+    fn take<const N: usize>(&self, at: usize, field: &'static str) -> Result<[u8; N], BlobError> {
+        let truncated = BlobError::Truncated {
+            field,
+            needed: at.saturating_add(N),
+            len: self.bytes.len(),
+        };
+        let slice = self
+            .bytes
+            .get(at..at.checked_add(N).ok_or(truncated.clone())?)
+            .ok_or(truncated.clone())?;
+        slice.try_into().map_err(|_| truncated)
+    }
+    fn u16(&self, at: usize, field: &'static str) -> Result<u16, BlobError> {
+        self.take(at, field).map(u16::from_le_bytes)
+    }
+    fn u32(&self, at: usize, field: &'static str) -> Result<u32, BlobError> {
+        self.take(at, field).map(u32::from_le_bytes)
+    }
+    fn f32(&self, at: usize, field: &'static str) -> Result<f32, BlobError> {
+        self.take(at, field).map(f32::from_le_bytes)
+    }
+    fn f64(&self, at: usize, field: &'static str) -> Result<f64, BlobError> {
+        self.take(at, field).map(f64::from_le_bytes)
+    }
+}
+
+fn field_rule(
+    ok: bool,
+    field: &'static str,
+    value: f64,
+    rule: &'static str,
+) -> Result<(), BlobError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(BlobError::Field { field, value, rule })
+    }
+}
+
+/// The blob's field name for an [`LsmSettings`] field.
+fn lsm_field(setting: &'static str) -> &'static str {
+    match setting {
+        "window" => "lsm.window",
+        "hold_threshold_n" => "lsm.hold_threshold_n",
+        "min_force_span_n" => "lsm.min_force_span_n",
+        "min_stiffness_n_per_mm" => "lsm.min_stiffness_n_per_mm",
+        "max_stiffness_n_per_mm" => "lsm.max_stiffness_n_per_mm",
+        "initial_stiffness_n_per_mm" => "lsm.initial_stiffness_n_per_mm",
+        _ => "lsm",
+    }
+}
+
+/// The weights of one LSTM layer, borrowed from the blob (little-endian f32).
+#[derive(Clone, Copy, Debug)]
+pub struct LayerWeights<'a> {
+    inputs: usize,
+    weight_ih: &'a [u8],
+    weight_hh: &'a [u8],
+    bias_ih: &'a [u8],
+    bias_hh: &'a [u8],
+}
+
+impl LayerWeights<'_> {
+    /// The layer's input width (4 for the first layer, `hidden` after it).
+    pub fn inputs(&self) -> usize {
+        self.inputs
+    }
+}
+
+/// A parsed, validated blob: the header and the weights, borrowed.
+#[derive(Clone, Copy, Debug)]
+pub struct NativeModel<'a> {
+    header: NativeHeader,
+    weights: &'a [u8],
+}
+
+impl<'a> NativeModel<'a> {
+    /// Parses and validates a blob (see the [module docs](self) for the format and the
+    /// checks). Never panics.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, BlobError> {
+        let r = Reader { bytes };
+        if r.take::<8>(0, "magic")? != MAGIC {
+            return Err(BlobError::Magic);
+        }
+        let version = r.u16(8, "format_version")?;
+        if version != FORMAT_VERSION {
+            return Err(BlobError::FormatVersion { found: version });
+        }
+        r.take::<HEADER_LEN>(0, "header")?;
+        let head = r.u16(10, "head")?;
+        if head != HEAD_RESIDUAL {
+            return Err(BlobError::Head { found: head });
+        }
+        let feature_version = r.take::<32>(12, "feature_version")?;
+        let mut expected = [0u8; 32];
+        expected[..FEATURE_VERSION.len()].copy_from_slice(FEATURE_VERSION.as_bytes());
+        if feature_version != expected {
+            return Err(BlobError::FeatureVersion);
+        }
+        let inputs = r.u16(44, "inputs")?;
+        if usize::from(inputs) != N_FEATURES {
+            return Err(BlobError::Dimension {
+                field: "inputs",
+                found: inputs.into(),
+                rule: "must be 4 (the features of adaptigrip-features-v1)",
+            });
+        }
+        let layers = usize::from(r.u16(46, "layers")?);
+        if !(1..=MAX_LAYERS).contains(&layers) {
+            return Err(BlobError::Dimension {
+                field: "layers",
+                found: layers as u64,
+                rule: "must be in 1..=16",
+            });
+        }
+        let hidden = usize::from(r.u16(48, "hidden")?);
+        if !(1..=MAX_HIDDEN).contains(&hidden) {
+            return Err(BlobError::Dimension {
+                field: "hidden",
+                found: hidden as u64,
+                rule: "must be in 1..=1024",
+            });
+        }
+        let window = r.u16(50, "lsm.window")?;
+        let parameters = r.u32(52, "parameters")?;
+        let expected_parameters =
+            NativeHeader::parameter_count(layers, hidden).ok_or(BlobError::Dimension {
+                field: "parameters",
+                found: parameters.into(),
+                rule: "layers x hidden overflow",
+            })?;
+        if parameters as usize != expected_parameters {
+            return Err(BlobError::Dimension {
+                field: "parameters",
+                found: parameters.into(),
+                rule: "must equal the count the layers and hidden units imply",
+            });
+        }
+        let weights_len = expected_parameters * 4;
+        let expected_len = HEADER_LEN + weights_len + 4;
+        if bytes.len() != expected_len {
+            return Err(BlobError::Length {
+                found: bytes.len(),
+                expected: expected_len,
+            });
+        }
+        let stored = r.u32(expected_len - 4, "crc32")?;
+        let computed = CRC32.checksum(bytes.get(..expected_len - 4).unwrap_or_default());
+        if stored != computed {
+            return Err(BlobError::Crc { stored, computed });
+        }
+
+        let f64_array = |at: usize, field: &'static str| -> Result<[f64; 4], BlobError> {
+            Ok([
+                r.f64(at, field)?,
+                r.f64(at + 8, field)?,
+                r.f64(at + 16, field)?,
+                r.f64(at + 24, field)?,
+            ])
+        };
+        let normalization = FeatureNormalization {
+            mean: f64_array(56, "feature_mean")?,
+            std: f64_array(88, "feature_std")?,
+        };
+        for m in normalization.mean {
+            field_rule(m.is_finite(), "feature_mean", m, "must be finite")?;
+        }
+        for s in normalization.std {
+            field_rule(
+                s.is_finite() && s > 0.0,
+                "feature_std",
+                s,
+                "must be finite and > 0",
+            )?;
+        }
+        let lo = r.f64(120, "stiffness_bounds")?;
+        let hi = r.f64(128, "stiffness_bounds")?;
+        field_rule(
+            lo.is_finite() && lo > 0.0,
+            "stiffness_bounds",
+            lo,
+            "k_min must be finite and > 0",
+        )?;
+        field_rule(
+            hi.is_finite() && hi > lo,
+            "stiffness_bounds",
+            hi,
+            "k_max must be finite and > k_min",
+        )?;
+        let lsm = LsmSettings {
+            window: usize::from(window),
+            hold_threshold_n: r.f64(136, "lsm.hold_threshold_n")?,
+            min_force_span_n: r.f64(144, "lsm.min_force_span_n")?,
+            min_stiffness_n_per_mm: r.f64(152, "lsm.min_stiffness_n_per_mm")?,
+            max_stiffness_n_per_mm: r.f64(160, "lsm.max_stiffness_n_per_mm")?,
+            initial_stiffness_n_per_mm: r.f64(168, "lsm.initial_stiffness_n_per_mm")?,
+        };
+        lsm.validate().map_err(|e| match e {
+            crate::EstimatorError::InvalidSetting {
+                setting,
+                value,
+                rule,
+            } => BlobError::Field {
+                field: lsm_field(setting),
+                value,
+                rule,
+            },
+        })?;
+        let period_s = r.f64(176, "period_s")?;
+        field_rule(
+            period_s.is_finite() && period_s > 0.0,
+            "period_s",
+            period_s,
+            "must be finite and > 0",
+        )?;
+        let residual_bound = r.f32(184, "residual_bound")?;
+        field_rule(
+            residual_bound.is_finite() && residual_bound > 0.0,
+            "residual_bound",
+            residual_bound.into(),
+            "must be finite and > 0",
+        )?;
+        let clamp_beta = r.f32(188, "clamp_beta")?;
+        field_rule(
+            clamp_beta.is_finite() && clamp_beta > 0.0,
+            "clamp_beta",
+            clamp_beta.into(),
+            "must be finite and > 0",
+        )?;
+        let source_sha256 = r.take::<32>(192, "source_sha256")?;
+        let weights =
+            bytes
+                .get(HEADER_LEN..HEADER_LEN + weights_len)
+                .ok_or(BlobError::Truncated {
+                    field: "weights",
+                    needed: HEADER_LEN + weights_len,
+                    len: bytes.len(),
+                })?;
+        let model = Self {
+            header: NativeHeader {
+                layers,
+                hidden,
+                normalization,
+                stiffness_bounds_n_per_mm: [lo, hi],
+                lsm,
+                period_s,
+                residual_bound,
+                clamp_beta,
+                source_sha256,
+            },
+            weights,
+        };
+        model.check_weights()?;
+        Ok(model)
+    }
+
+    /// Every tensor, in blob order: (name, layer, bytes).
+    fn tensors(&self) -> impl Iterator<Item = (&'static str, usize, &'a [u8])> + '_ {
+        let layers = (0..self.header.layers).flat_map(move |l| {
+            let w = self.layer(l);
+            [
+                ("weight_ih", l, w.weight_ih),
+                ("weight_hh", l, w.weight_hh),
+                ("bias_ih", l, w.bias_ih),
+                ("bias_hh", l, w.bias_hh),
+            ]
+        });
+        let (fc_weight, fc_bias) = self.head();
+        let l = self.header.layers;
+        layers.chain([("fc.weight", l, fc_weight), ("fc.bias", l, fc_bias)])
+    }
+
+    fn check_weights(&self) -> Result<(), BlobError> {
+        for (tensor, layer, bytes) in self.tensors() {
+            if let Some(index) = floats(bytes).position(|v| !v.is_finite()) {
+                return Err(BlobError::Weight {
+                    tensor,
+                    layer,
+                    index,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The header.
+    pub fn header(&self) -> &NativeHeader {
+        &self.header
+    }
+
+    /// The number of f32 weights.
+    pub fn parameters(&self) -> usize {
+        self.weights.len() / 4
+    }
+
+    /// A sub-slice of the weights; empty if out of range (never, for a parsed blob).
+    fn slice(&self, start: usize, len: usize) -> &'a [u8] {
+        self.weights
+            .get(start * 4..(start + len) * 4)
+            .unwrap_or_default()
+    }
+
+    /// Offset (in floats) of layer `l`'s first weight.
+    fn layer_offset(&self, l: usize) -> usize {
+        let h = self.header.hidden;
+        (0..l)
+            .map(|k| 4 * h * (if k == 0 { N_FEATURES } else { h } + h + 2))
+            .sum()
+    }
+
+    /// Layer `l`'s weights (`l` < layers; a layer past the last is empty).
+    pub fn layer(&self, l: usize) -> LayerWeights<'a> {
+        let h = self.header.hidden;
+        let inputs = if l == 0 { N_FEATURES } else { h };
+        let mut at = self.layer_offset(l);
+        let mut next = |len: usize| {
+            let s = if l < self.header.layers {
+                self.slice(at, len)
+            } else {
+                &[]
+            };
+            at += len;
+            s
+        };
+        LayerWeights {
+            inputs,
+            weight_ih: next(4 * h * inputs),
+            weight_hh: next(4 * h * h),
+            bias_ih: next(4 * h),
+            bias_hh: next(4 * h),
+        }
+    }
+
+    /// The output head's `fc.weight` `[H]` and `fc.bias` `[1]`, as little-endian bytes.
+    fn head(&self) -> (&'a [u8], &'a [u8]) {
+        let at = self.layer_offset(self.header.layers);
+        let h = self.header.hidden;
+        (self.slice(at, h), self.slice(at + h, 1))
+    }
+}
+
+/// The little-endian f32 values of `bytes`.
+fn floats(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
+    bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+}
+
+/// `Σ w_i x_i` over a row of little-endian weights, with four partial sums (the order ONNX
+/// Runtime sums in is its own as well; the difference is far below the parity tolerance).
+#[inline]
+fn dot(row: &[u8], x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 4];
+    let mut chunks = row.chunks_exact(16).zip(x.chunks_exact(4));
+    for (w, v) in &mut chunks {
+        for k in 0..4 {
+            let b = &w[4 * k..4 * k + 4];
+            acc[k] += f32::from_le_bytes([b[0], b[1], b[2], b[3]]) * v[k];
+        }
+    }
+    let done = (x.len() / 4) * 4;
+    let tail: f32 = floats(row.get(done * 4..).unwrap_or_default())
+        .zip(x.get(done..).unwrap_or_default())
+        .map(|(w, v)| w * v)
+        .sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+fn weight(bytes: &[u8], i: usize) -> f32 {
+    match bytes.get(4 * i..4 * i + 4) {
+        Some(b) => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+        None => 0.0,
+    }
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + libm::expf(-x))
+}
+
+/// ln(1 + eˣ) without overflow.
+fn softplus(x: f32) -> f32 {
+    if x > 0.0 {
+        x + libm::log1pf(libm::expf(-x))
+    } else {
+        libm::log1pf(libm::expf(x))
+    }
+}
+
+/// The network: LSTM cells and the residual head over a parsed blob, with its recurrent
+/// state in fixed arrays (`LAYERS` × `HIDDEN`).
+#[derive(Clone, Debug)]
+pub struct NativeLstm<'a, const LAYERS: usize = 2, const HIDDEN: usize = 64> {
+    model: NativeModel<'a>,
+    layers: [LayerWeights<'a>; LAYERS],
+    fc_weight: &'a [u8],
+    fc_bias: f32,
+    log_bounds: [f32; 2],
+    h: [[f32; HIDDEN]; LAYERS],
+    c: [[f32; HIDDEN]; LAYERS],
+}
+
+impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN> {
+    /// The network of `model`, from zero state; the model must be `LAYERS` × `HIDDEN`.
+    pub fn new(model: NativeModel<'a>) -> Result<Self, BlobError> {
+        let header = model.header();
+        if header.layers != LAYERS || header.hidden != HIDDEN {
+            return Err(BlobError::Shape {
+                layers: header.layers,
+                hidden: header.hidden,
+                want_layers: LAYERS,
+                want_hidden: HIDDEN,
+            });
+        }
+        let (fc_weight, fc_bias) = model.head();
+        let [lo, hi] = header.stiffness_bounds_n_per_mm;
+        Ok(Self {
+            layers: core::array::from_fn(|l| model.layer(l)),
+            fc_weight,
+            fc_bias: weight(fc_bias, 0),
+            // As the exported graph: the bounds' logarithms in f64, stored as f32 constants.
+            log_bounds: [libm::log(lo) as f32, libm::log(hi) as f32],
+            h: [[0.0; HIDDEN]; LAYERS],
+            c: [[0.0; HIDDEN]; LAYERS],
+            model,
+        })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &NativeModel<'a> {
+        &self.model
+    }
+
+    /// Zero state, as at the start of a sequence.
+    pub fn reset(&mut self) {
+        self.h = [[0.0; HIDDEN]; LAYERS];
+        self.c = [[0.0; HIDDEN]; LAYERS];
+    }
+
+    /// The hidden states h, one row per layer.
+    pub fn hidden_state(&self) -> &[[f32; HIDDEN]; LAYERS] {
+        &self.h
+    }
+
+    /// The cell states c, one row per layer.
+    pub fn cell_state(&self) -> &[[f32; HIDDEN]; LAYERS] {
+        &self.c
+    }
+
+    /// One step: the features z and the LSM estimate k̂_E in, k̂ out (N/mm, not yet
+    /// clamped; non-finite only if the state has become so). Allocation-free.
+    pub fn step(&mut self, features: &[f32; N_FEATURES], lsm_n_per_mm: f32) -> f32 {
+        let mut input = [0.0f32; HIDDEN];
+        for l in 0..LAYERS {
+            let w = self.layers[l];
+            let x: &[f32] = if l == 0 { features } else { &input };
+            let h_prev = self.h[l];
+            let mut h_new = [0.0f32; HIDDEN];
+            let n = w.inputs;
+            for (j, h_out) in h_new.iter_mut().enumerate() {
+                let mut pre = [0.0f32; 4];
+                for (g, p) in pre.iter_mut().enumerate() {
+                    let row = g * HIDDEN + j;
+                    let ih = w.weight_ih.get(row * n * 4..(row + 1) * n * 4);
+                    let hh = w.weight_hh.get(row * HIDDEN * 4..(row + 1) * HIDDEN * 4);
+                    *p = dot(ih.unwrap_or_default(), x)
+                        + weight(w.bias_ih, row)
+                        + (dot(hh.unwrap_or_default(), &h_prev) + weight(w.bias_hh, row));
+                }
+                let i = sigmoid(pre[0]);
+                let f = sigmoid(pre[1]);
+                let g = libm::tanhf(pre[2]);
+                let o = sigmoid(pre[3]);
+                let c = f * self.c[l][j] + i * g;
+                self.c[l][j] = c;
+                *h_out = o * libm::tanhf(c);
+            }
+            self.h[l] = h_new;
+            input = h_new;
+        }
+        let top = &self.h[LAYERS - 1];
+        let y = dot(self.fc_weight, top) + self.fc_bias;
+        let header = self.model.header();
+        let r = header.residual_bound * libm::tanhf(y);
+        let u = libm::logf(lsm_n_per_mm) + r;
+        let [lo, hi] = self.log_bounds;
+        let beta = header.clamp_beta;
+        let y = lo + softplus(beta * (u - lo)) / beta;
+        let log_k = hi - softplus(beta * (hi - y)) / beta;
+        libm::expf(log_k)
+    }
+
+    fn state_is_finite(&self) -> bool {
+        self.h
+            .iter()
+            .chain(self.c.iter())
+            .all(|row| row.iter().all(|v| v.is_finite()))
+    }
+}
+
+/// The LSTM residual estimator on the native network: what
+/// [`LstmEstimator`](crate::LstmEstimator) computes with ONNX Runtime, without it, `no_std`
+/// and without allocation (see the [module docs](self)).
+///
+/// A step whose output or state is not finite (never seen on the shipped model) falls back
+/// to the LSM estimate and clears the state, as the ONNX Runtime estimator does on a
+/// runtime failure; [`failures`](Self::failures) counts them.
+#[derive(Clone, Debug)]
+pub struct NativeLstmEstimator<'a, const LAYERS: usize = 2, const HIDDEN: usize = 64> {
+    front: LstmFrontEnd,
+    net: NativeLstm<'a, LAYERS, HIDDEN>,
+    estimate_n_per_mm: f64,
+    failures: u64,
+}
+
+impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstmEstimator<'a, LAYERS, HIDDEN> {
+    /// The estimator of a parsed model, which must be `LAYERS` × `HIDDEN`.
+    pub fn new(model: NativeModel<'a>) -> Result<Self, BlobError> {
+        let header = *model.header();
+        let front = LstmFrontEnd::new(header.lsm, header.normalization).map_err(|e| match e {
+            crate::EstimatorError::InvalidSetting {
+                setting,
+                value,
+                rule,
+            } => BlobError::Field {
+                field: setting,
+                value,
+                rule,
+            },
+        })?;
+        Ok(Self {
+            estimate_n_per_mm: front.initial_estimate_n_per_mm(),
+            front,
+            net: NativeLstm::new(model)?,
+            failures: 0,
+        })
+    }
+
+    /// Parses `blob` and builds the estimator.
+    pub fn from_blob(blob: &'a [u8]) -> Result<Self, BlobError> {
+        Self::new(NativeModel::parse(blob)?)
+    }
+
+    /// The model's header.
+    pub fn header(&self) -> &NativeHeader {
+        self.net.model().header()
+    }
+
+    /// The network.
+    pub fn network(&self) -> &NativeLstm<'a, LAYERS, HIDDEN> {
+        &self.net
+    }
+
+    /// Steps whose output or state was not finite (the LSM estimate was used instead and
+    /// the state was cleared).
+    pub fn failures(&self) -> u64 {
+        self.failures
+    }
+}
+
+impl<const LAYERS: usize, const HIDDEN: usize> StiffnessEstimator
+    for NativeLstmEstimator<'_, LAYERS, HIDDEN>
+{
+    fn update(&mut self, sample: &Sample) -> f64 {
+        let Some(inputs) = self.front.step(sample) else {
+            return self.estimate_n_per_mm;
+        };
+        let [lo, hi] = self.header().stiffness_bounds_n_per_mm;
+        let k = f64::from(self.net.step(&inputs.features, inputs.lsm_n_per_mm as f32));
+        self.estimate_n_per_mm = if k.is_finite() && k > 0.0 && self.net.state_is_finite() {
+            k.clamp(lo, hi)
+        } else {
+            self.failures += 1;
+            self.net.reset();
+            inputs.lsm_n_per_mm.clamp(lo, hi)
+        };
+        self.estimate_n_per_mm
+    }
+
+    fn reset(&mut self) {
+        self.front.reset();
+        self.net.reset();
+        self.estimate_n_per_mm = self.front.initial_estimate_n_per_mm();
+    }
+
+    /// The period of the sequences the network was trained on (the blob's `period_s`).
+    fn period_s(&self) -> Option<f64> {
+        Some(self.header().period_s)
+    }
+}
+
+/// The weights of a network, owned, in blob order (the input of [`encode_blob`]).
+#[cfg(feature = "std")]
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NativeWeights {
+    /// Per layer: `weight_ih` `[4H × n_l]`, `weight_hh` `[4H × H]`, `bias_ih` `[4H]`,
+    /// `bias_hh` `[4H]`, row-major, gates in PyTorch's order i, f, g, o.
+    pub layers: Vec<[Vec<f32>; 4]>,
+    /// `fc.weight` `[H]`.
+    pub fc_weight: Vec<f32>,
+    /// `fc.bias` `[1]`.
+    pub fc_bias: f32,
+}
+
+/// Writes a blob of `header` and `weights` (the [module docs](self) give the format), and
+/// checks it by parsing it back. Fails if a tensor's length does not match the header's
+/// dimensions (`parameters`) or the parse refuses a field.
+#[cfg(feature = "std")]
+pub fn encode_blob(header: &NativeHeader, weights: &NativeWeights) -> Result<Vec<u8>, BlobError> {
+    let (l, h) = (header.layers, header.hidden);
+    let dimension = |field, found: usize, rule| BlobError::Dimension {
+        field,
+        found: found as u64,
+        rule,
+    };
+    if weights.layers.len() != l {
+        return Err(dimension(
+            "layers",
+            weights.layers.len(),
+            "the weights have another number of layers than the header",
+        ));
+    }
+    for (k, tensors) in weights.layers.iter().enumerate() {
+        let n = if k == 0 { N_FEATURES } else { h };
+        let want = [4 * h * n, 4 * h * h, 4 * h, 4 * h];
+        for (t, w) in tensors.iter().zip(want) {
+            if t.len() != w {
+                return Err(dimension(
+                    "parameters",
+                    t.len(),
+                    "a layer's tensor does not have the length the header implies",
+                ));
+            }
+        }
+    }
+    if weights.fc_weight.len() != h {
+        return Err(dimension(
+            "parameters",
+            weights.fc_weight.len(),
+            "fc.weight must have `hidden` elements",
+        ));
+    }
+    let parameters = NativeHeader::parameter_count(l, h).ok_or(dimension(
+        "parameters",
+        0,
+        "layers x hidden overflow",
+    ))?;
+    let narrow = |field, v: usize| {
+        u16::try_from(v).map_err(|_| dimension(field, v, "does not fit in 16 bits"))
+    };
+    let mut out = Vec::with_capacity(HEADER_LEN + 4 * parameters + 4);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&HEAD_RESIDUAL.to_le_bytes());
+    let mut feature_version = [0u8; 32];
+    feature_version[..FEATURE_VERSION.len()].copy_from_slice(FEATURE_VERSION.as_bytes());
+    out.extend_from_slice(&feature_version);
+    for (field, v) in [
+        ("inputs", N_FEATURES),
+        ("layers", l),
+        ("hidden", h),
+        ("lsm.window", header.lsm.window),
+    ] {
+        out.extend_from_slice(&narrow(field, v)?.to_le_bytes());
+    }
+    out.extend_from_slice(&(parameters as u32).to_le_bytes());
+    let n = &header.normalization;
+    let lsm = &header.lsm;
+    for v in n
+        .mean
+        .iter()
+        .chain(&n.std)
+        .chain(&header.stiffness_bounds_n_per_mm)
+    {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    for v in [
+        lsm.hold_threshold_n,
+        lsm.min_force_span_n,
+        lsm.min_stiffness_n_per_mm,
+        lsm.max_stiffness_n_per_mm,
+        lsm.initial_stiffness_n_per_mm,
+        header.period_s,
+    ] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out.extend_from_slice(&header.residual_bound.to_le_bytes());
+    out.extend_from_slice(&header.clamp_beta.to_le_bytes());
+    out.extend_from_slice(&header.source_sha256);
+    debug_assert_eq!(out.len(), HEADER_LEN);
+    let tensors = weights
+        .layers
+        .iter()
+        .flatten()
+        .chain([&weights.fc_weight])
+        .flatten()
+        .chain([&weights.fc_bias]);
+    for v in tensors {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    let crc = CRC32.checksum(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
+    NativeModel::parse(&out)?;
+    Ok(out)
+}
+
+#[cfg(all(test, feature = "std"))]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A small random network (layers × hidden) with weights from `seed`.
+    fn weights(layers: usize, hidden: usize, seed: u64) -> NativeWeights {
+        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            ((state >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 0.6
+        };
+        let mut v = |n: usize| (0..n).map(|_| next()).collect::<Vec<f32>>();
+        NativeWeights {
+            layers: (0..layers)
+                .map(|l| {
+                    let n = if l == 0 { 4 } else { hidden };
+                    [
+                        v(4 * hidden * n),
+                        v(4 * hidden * hidden),
+                        v(4 * hidden),
+                        v(4 * hidden),
+                    ]
+                })
+                .collect(),
+            fc_weight: v(hidden),
+            fc_bias: 0.1,
+        }
+    }
+
+    fn header(layers: usize, hidden: usize) -> NativeHeader {
+        NativeHeader {
+            layers,
+            hidden,
+            normalization: FeatureNormalization {
+                mean: [0.5, 0.1, 0.15, -0.5],
+                std: [0.3, 1.4, 2.0, 1.2],
+            },
+            stiffness_bounds_n_per_mm: [0.05, 8.0],
+            lsm: LsmSettings::default(),
+            period_s: 0.01,
+            residual_bound: 4.0,
+            clamp_beta: 8.0,
+            source_sha256: [7; 32],
+        }
+    }
+
+    fn blob(layers: usize, hidden: usize) -> Vec<u8> {
+        encode_blob(&header(layers, hidden), &weights(layers, hidden, 3)).unwrap()
+    }
+
+    /// The PyTorch cell and head written plainly (separate loops, f64), to check the
+    /// optimised step against.
+    fn reference_step(
+        w: &NativeWeights,
+        hd: &NativeHeader,
+        h: &mut [Vec<f64>],
+        c: &mut [Vec<f64>],
+        z: &[f32; 4],
+        lsm: f32,
+    ) -> f64 {
+        let hid = hd.hidden;
+        let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
+        let mut x: Vec<f64> = z.iter().map(|&v| v.into()).collect();
+        for (l, [wih, whh, bih, bhh]) in w.layers.iter().enumerate() {
+            let n = x.len();
+            let gate = |r: usize| -> f64 {
+                let a: f64 = (0..n).map(|k| f64::from(wih[r * n + k]) * x[k]).sum();
+                let b: f64 = (0..hid)
+                    .map(|k| f64::from(whh[r * hid + k]) * h[l][k])
+                    .sum();
+                a + b + f64::from(bih[r]) + f64::from(bhh[r])
+            };
+            let pre: Vec<f64> = (0..4 * hid).map(gate).collect();
+            for j in 0..hid {
+                let (i, f, g, o) = (
+                    sig(pre[j]),
+                    sig(pre[hid + j]),
+                    pre[2 * hid + j].tanh(),
+                    sig(pre[3 * hid + j]),
+                );
+                c[l][j] = f * c[l][j] + i * g;
+                h[l][j] = o * c[l][j].tanh();
+            }
+            x = h[l].clone();
+        }
+        let y: f64 = (0..hid)
+            .map(|k| f64::from(w.fc_weight[k]) * x[k])
+            .sum::<f64>()
+            + f64::from(w.fc_bias);
+        let sp = |v: f64| v.max(0.0) + (-v.abs()).exp().ln_1p();
+        let (lo, hi) = (0.05f64.ln(), 8.0f64.ln());
+        let beta = f64::from(hd.clamp_beta);
+        let u = f64::from(lsm).ln() + f64::from(hd.residual_bound) * y.tanh();
+        let yy = lo + sp(beta * (u - lo)) / beta;
+        (hi - sp(beta * (hi - yy)) / beta).exp()
+    }
+
+    #[test]
+    fn the_step_is_the_pytorch_lstm_and_the_residual_head() {
+        let (layers, hidden) = (2, 5);
+        let (hd, w) = (header(layers, hidden), weights(layers, hidden, 9));
+        let bytes = encode_blob(&hd, &w).unwrap();
+        let mut net = NativeLstm::<2, 5>::new(NativeModel::parse(&bytes).unwrap()).unwrap();
+        let mut h = vec![vec![0.0; hidden]; layers];
+        let mut c = h.clone();
+        for t in 0..50 {
+            let s = t as f32 * 0.1;
+            let z = [s.sin(), (2.0 * s).cos(), 0.3 * s - 1.0, (0.5 * s).sin()];
+            let lsm = 0.2 + 0.1 * t as f32;
+            let got = f64::from(net.step(&z, lsm));
+            let want = reference_step(&w, &hd, &mut h, &mut c, &z, lsm);
+            assert!(
+                ((got - want) / want).abs() < 1e-5,
+                "step {t}: {got} vs {want}"
+            );
+            for (l, row) in net.hidden_state().iter().enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    assert!((f64::from(*v) - h[l][j]).abs() < 1e-5);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_blob_round_trips() {
+        let bytes = blob(2, 3);
+        assert_eq!(
+            bytes.len(),
+            header(2, 3).blob_len().unwrap(),
+            "length formula"
+        );
+        let model = NativeModel::parse(&bytes).unwrap();
+        assert_eq!(*model.header(), header(2, 3));
+        assert_eq!(
+            model.parameters(),
+            NativeHeader::parameter_count(2, 3).unwrap()
+        );
+        assert_eq!(NativeHeader::parameter_count(2, 64), Some(51_265));
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        let good = blob(1, 3);
+        let with_crc = |mut b: Vec<u8>| {
+            let n = b.len() - 4;
+            let crc = CRC32.checksum(&b[..n]);
+            b[n..].copy_from_slice(&crc.to_le_bytes());
+            b
+        };
+        let patched = |at: usize, bytes: &[u8]| {
+            let mut b = good.clone();
+            b[at..at + bytes.len()].copy_from_slice(bytes);
+            with_crc(b)
+        };
+        let err = |b: &[u8]| NativeModel::parse(b).unwrap_err();
+        assert_eq!(
+            err(&good[..5]),
+            BlobError::Truncated {
+                field: "magic",
+                needed: 8,
+                len: 5
+            }
+        );
+        assert_eq!(err(&patched(0, b"X")), BlobError::Magic);
+        assert_eq!(
+            err(&patched(8, &2u16.to_le_bytes())),
+            BlobError::FormatVersion { found: 2 }
+        );
+        assert!(matches!(
+            err(&good[..100]),
+            BlobError::Truncated {
+                field: "header",
+                ..
+            }
+        ));
+        assert_eq!(
+            err(&patched(10, &2u16.to_le_bytes())),
+            BlobError::Head { found: 2 }
+        );
+        assert_eq!(
+            err(&patched(12, b"adaptigrip-features-v2")),
+            BlobError::FeatureVersion
+        );
+        for (at, field) in [
+            (44, "inputs"),
+            (46, "layers"),
+            (48, "hidden"),
+            (52, "parameters"),
+        ] {
+            let e = err(&patched(at, &0u16.to_le_bytes()));
+            assert!(
+                matches!(e, BlobError::Dimension { field: f, .. } if f == field),
+                "{e}"
+            );
+        }
+        assert!(matches!(
+            err(&good[..good.len() - 1]),
+            BlobError::Length { .. }
+        ));
+        let mut flipped = good.clone();
+        flipped[HEADER_LEN] ^= 1;
+        assert!(matches!(err(&flipped), BlobError::Crc { .. }));
+        for (at, field) in [
+            (56, "feature_mean"),
+            (88 + 8, "feature_std"),
+            (120, "stiffness_bounds"),
+            (128, "stiffness_bounds"),
+            (136, "lsm.hold_threshold_n"),
+            (152, "lsm.min_stiffness_n_per_mm"),
+            (168, "lsm.initial_stiffness_n_per_mm"),
+            (176, "period_s"),
+        ] {
+            let e = err(&patched(at, &f64::NAN.to_le_bytes()));
+            assert!(e.to_string().starts_with(field), "{field}: {e}");
+        }
+        let e = err(&patched(50, &1u16.to_le_bytes()));
+        assert!(e.to_string().starts_with("lsm.window"), "{e}");
+        for (at, field) in [(184, "residual_bound"), (188, "clamp_beta")] {
+            let e = err(&patched(at, &(-1.0f32).to_le_bytes()));
+            assert!(e.to_string().starts_with(field), "{field}: {e}");
+        }
+        let e = err(&patched(HEADER_LEN + 8, &f32::INFINITY.to_le_bytes()));
+        assert_eq!(
+            e,
+            BlobError::Weight {
+                tensor: "weight_ih",
+                layer: 0,
+                index: 2
+            }
+        );
+        let e = NativeLstmEstimator::<2, 3>::from_blob(&good).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                BlobError::Shape {
+                    layers: 1,
+                    hidden: 3,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn writer_refuses_weights_that_do_not_fit_the_header() {
+        let mut w = weights(1, 3, 1);
+        w.fc_weight.pop();
+        assert!(encode_blob(&header(1, 3), &w).is_err());
+        let mut w = weights(1, 3, 1);
+        w.layers[0][1].push(0.0);
+        assert!(encode_blob(&header(1, 3), &w).is_err());
+        assert!(encode_blob(&header(2, 3), &weights(1, 3, 1)).is_err());
+    }
+
+    #[test]
+    fn estimator_is_bounded_and_resets() {
+        let bytes = blob(2, 4);
+        let mut e = NativeLstmEstimator::<2, 4>::from_blob(&bytes).unwrap();
+        assert_eq!(e.period_s(), Some(0.01));
+        let run = |e: &mut NativeLstmEstimator<'_, 2, 4>| -> Vec<f64> {
+            (0..200)
+                .map(|i| {
+                    let x = 0.01 * i as f64;
+                    e.update(&Sample::new(x, 2.0 * x + 0.01 * (i % 3) as f64, x))
+                })
+                .collect()
+        };
+        let first = run(&mut e);
+        assert!(first.iter().all(|k| (0.05..=8.0).contains(k)));
+        assert!(e.update(&Sample::new(3.0, f64::NAN, 1.0)) == *first.last().unwrap());
+        e.reset();
+        assert_eq!(first, run(&mut e));
+        assert_eq!(e.failures(), 0);
+    }
+
+    fn reading() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            6 => -1.0..12.0f64,
+            1 => prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-1e12), Just(1e12)],
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
+            let _ = NativeModel::parse(&bytes);
+            let mut with_magic = MAGIC.to_vec();
+            with_magic.extend_from_slice(&1u16.to_le_bytes());
+            with_magic.extend_from_slice(&bytes);
+            let _ = NativeModel::parse(&with_magic);
+        }
+
+        #[test]
+        fn truncations_are_refused(cut in 0usize..1000) {
+            let good = blob(1, 3);
+            let cut = cut % good.len();
+            prop_assert!(NativeModel::parse(&good[..cut]).is_err());
+        }
+
+        /// A corrupted byte with a recomputed CRC reaches the field checks: accepted or
+        /// refused, never a panic, and an accepted blob's estimate stays in its bounds.
+        #[test]
+        fn corrupted_fields_never_panic(
+            at in 0usize..HEADER_LEN + 64,
+            value in any::<u8>(),
+            readings in proptest::collection::vec((reading(), reading()), 1..40),
+        ) {
+            let mut b = blob(1, 3);
+            let at = at % (b.len() - 4);
+            b[at] = value;
+            let n = b.len() - 4;
+            let crc = CRC32.checksum(&b[..n]);
+            b[n..].copy_from_slice(&crc.to_le_bytes());
+            if let Ok(mut e) = NativeLstmEstimator::<1, 3>::from_blob(&b) {
+                let [lo, hi] = e.header().stiffness_bounds_n_per_mm;
+                for (i, (f, x)) in readings.iter().enumerate() {
+                    let k = e.update(&Sample::new(i as f64 * 0.01, *f, *x));
+                    prop_assert!(k.is_finite() && k >= lo && k <= hi, "k = {k}");
+                }
+            }
+        }
+    }
+}
