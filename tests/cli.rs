@@ -350,3 +350,36 @@ fn objects_toml_round_trips_through_the_scenario_reader() {
             && parsed.object("doll").unwrap().drift.is_some()
     );
 }
+
+#[test]
+fn check_model_json_reports_both_estimators_within_tolerance() {
+    let v = json(&[
+        "check-model",
+        "--model",
+        "models/lstm.onnx",
+        "--fixture",
+        "models/fixture.json",
+        "--json",
+    ]);
+    for key in ["ort", "native"] {
+        let e = v[key]["max_rel_error"].as_f64().unwrap();
+        assert!(e <= 1e-4, "{key}: {e}");
+        assert!(v[key]["steps"].as_u64().unwrap() >= 900);
+    }
+}
+
+#[test]
+fn export_native_writes_the_committed_blob() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m.bin");
+    let (ok, stdout, stderr) = adaptigrip(&[
+        "export-native",
+        "--model",
+        "models/lstm.onnx",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("51265 parameters"), "{stdout}");
+    assert!(std::fs::read(&out).unwrap() == std::fs::read("models/lstm.bin").unwrap());
+}

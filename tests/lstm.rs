@@ -2,8 +2,11 @@
 //! LSTM combinations in the loop.
 
 use adaptigrip::core::{Sample, StiffnessEstimator};
-use adaptigrip::estimators::parity::check_parity;
-use adaptigrip::estimators::{LstmError, LstmEstimator};
+use adaptigrip::estimators::onnx_import::blob_from_onnx;
+use adaptigrip::estimators::parity::{check_native_parity, check_parity};
+use adaptigrip::estimators::{
+    BlobError, LstmError, LstmEstimator, NativeLstmEstimator, NativeModel,
+};
 use adaptigrip::sim::combo::default_model_path;
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
@@ -22,6 +25,64 @@ fn rust_reproduces_pytorch_on_the_committed_fixture() {
         report.max_lsm_relative_error <= 1e-6,
         "the Rust LSM is not the one the data was made with: {report:?}"
     );
+}
+
+fn blob() -> Vec<u8> {
+    std::fs::read(model().with_extension("bin")).unwrap()
+}
+
+#[test]
+fn the_native_lstm_reproduces_pytorch_on_the_committed_fixture() {
+    let fixture = model().with_file_name("fixture.json");
+    let report = check_native_parity(&model().with_extension("bin"), &fixture).unwrap();
+    assert!(report.sequences >= 3 && report.steps >= 900, "{report:?}");
+    assert!(report.max_relative_error <= 1e-4, "{report:?}");
+    assert!(report.max_lsm_relative_error <= 1e-6, "{report:?}");
+}
+
+#[test]
+fn the_committed_blob_is_the_export_of_the_shipped_model() {
+    let fresh = blob_from_onnx(&model(), &model().with_extension("json")).unwrap();
+    assert!(
+        fresh == blob(),
+        "models/lstm.bin is stale: run `adaptigrip export-native --model models/lstm.onnx`"
+    );
+    let m = NativeModel::parse(&fresh).unwrap();
+    let meta = LstmEstimator::load(&model()).unwrap().metadata().clone();
+    assert_eq!(m.parameters() as u64, meta.parameters);
+    assert_eq!(m.header().period_s, meta.period_s().unwrap());
+    assert!(fresh.len() < 256 << 10, "{} bytes", fresh.len());
+}
+
+#[test]
+fn a_truncated_or_corrupt_shipped_blob_is_refused() {
+    let good = blob();
+    for cut in [0, 7, 9, 100, 223, 224, 1000, good.len() - 5, good.len() - 1] {
+        assert!(NativeModel::parse(&good[..cut]).is_err(), "cut at {cut}");
+    }
+    let mut bad = good.clone();
+    bad[5000] ^= 0x40;
+    assert!(matches!(
+        NativeModel::parse(&bad),
+        Err(BlobError::Crc { .. })
+    ));
+    // The shipped model is 2 x 64: an estimator of another shape refuses it.
+    assert!(matches!(
+        NativeLstmEstimator::<1, 64>::from_blob(&good),
+        Err(BlobError::Shape { .. })
+    ));
+}
+
+#[test]
+fn an_onnx_file_that_is_not_a_model_is_refused_by_the_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let onnx = dir.path().join("m.onnx");
+    std::fs::write(&onnx, b"not an onnx graph").unwrap();
+    let meta = model().with_extension("json");
+    let e = blob_from_onnx(&onnx, &meta).unwrap_err();
+    assert!(e.to_string().contains("m.onnx"), "{e}");
+    let e = blob_from_onnx(Path::new("/nonexistent/m.onnx"), &meta).unwrap_err();
+    assert!(e.to_string().contains("cannot read"), "{e}");
 }
 
 #[test]
@@ -125,6 +186,22 @@ fn reading() -> impl Strategy<Value = f64> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(16))]
 
+    /// The native estimator follows the ONNX Runtime one step by step, on any readings.
+    #[test]
+    fn native_and_onnx_runtime_agree(
+        readings in proptest::collection::vec((reading(), reading()), 1..200),
+    ) {
+        let mut ort = LstmEstimator::load(&model()).unwrap();
+        let bytes = blob();
+        let mut native: NativeLstmEstimator = NativeLstmEstimator::from_blob(&bytes).unwrap();
+        for (i, (f, x)) in readings.iter().enumerate() {
+            let s = Sample::new(i as f64 * 0.01, *f, *x);
+            let (a, b) = (ort.update(&s), native.update(&s));
+            prop_assert!(((a - b) / a).abs() <= 1e-4, "step {i}: ort {a}, native {b}");
+        }
+        prop_assert_eq!(native.failures(), ort.runtime_failures());
+    }
+
     #[test]
     fn lstm_estimate_is_always_finite_and_within_bounds(
         readings in proptest::collection::vec((reading(), reading()), 1..200),
@@ -136,6 +213,28 @@ proptest! {
             prop_assert!(k.is_finite() && k >= lo && k <= hi, "k = {k}");
         }
     }
+}
+
+#[test]
+fn native_reset_restores_the_initial_state_and_the_period_is_the_training_one() {
+    let bytes = blob();
+    let mut e: NativeLstmEstimator = NativeLstmEstimator::from_blob(&bytes).unwrap();
+    let ort = LstmEstimator::load(&model()).unwrap();
+    assert_eq!(e.period_s(), ort.period_s());
+    let run = |e: &mut NativeLstmEstimator| -> Vec<f64> {
+        (0..100)
+            .map(|i| {
+                e.update(&Sample::new(
+                    i as f64 * 0.01,
+                    0.1 + 0.02 * i as f64,
+                    0.01 * i as f64,
+                ))
+            })
+            .collect()
+    };
+    let first = run(&mut e);
+    e.reset();
+    assert_eq!(first, run(&mut e));
 }
 
 #[test]

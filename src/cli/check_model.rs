@@ -1,7 +1,7 @@
 //! `adaptigrip check-model`.
 
-use adaptigrip::estimators::parity::check_parity;
-use adaptigrip::estimators::LstmEstimator;
+use adaptigrip::estimators::parity::{check_native_parity, check_parity, ParityReport};
+use adaptigrip::estimators::{LstmEstimator, NativeModel};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -9,34 +9,109 @@ pub struct Args {
     /// The model (.onnx; its metadata .json beside it).
     #[arg(long, value_name = "FILE.onnx")]
     model: PathBuf,
+    /// The native estimator's blob (default: the model's path with the extension .bin, if
+    /// that file exists).
+    #[arg(long, value_name = "FILE.bin")]
+    native: Option<PathBuf>,
     /// A parity fixture from training/export.py.
     #[arg(long, value_name = "FILE.json")]
     fixture: Option<PathBuf>,
     /// Largest relative difference accepted against PyTorch.
     #[arg(long, default_value_t = 1e-4)]
     tolerance: f64,
+    /// Print the parity figures as one JSON object (needs --fixture).
+    #[arg(long, requires = "fixture")]
+    json: bool,
+}
+
+fn parity_json(r: &ParityReport) -> serde_json::Value {
+    serde_json::json!({
+        "max_rel_error": r.max_relative_error,
+        "lsm_max_rel_error": r.max_lsm_relative_error,
+        "sequences": r.sequences,
+        "steps": r.steps,
+    })
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let estimator = LstmEstimator::load(&args.model)?;
     let m = estimator.metadata();
-    println!(
-        "{}: {} LSTM {} x {}, {} parameters, metadata agrees with the graph",
-        args.model.display(),
-        m.architecture.arch,
-        m.architecture.layers,
-        m.architecture.hidden,
-        m.parameters
-    );
-    if let Some(fixture) = &args.fixture {
-        let r = check_parity(&args.model, fixture)?;
+    let native = args.native.clone().or_else(|| {
+        let beside = args.model.with_extension("bin");
+        beside.exists().then_some(beside)
+    });
+    let blob = native.as_ref().map(std::fs::read).transpose()?;
+    if let (Some(path), Some(bytes)) = (&native, &blob) {
+        let model =
+            NativeModel::parse(bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let h = model.header();
+        if !args.json {
+            println!(
+                "{}: native LSTM {} x {}, {} parameters, {} bytes",
+                path.display(),
+                h.layers,
+                h.hidden,
+                model.parameters(),
+                bytes.len()
+            );
+        }
+    }
+    if !args.json {
         println!(
-            "parity: {} sequences, {} steps, max relative error {:.3e} (LSM {:.3e}), tolerance {:.1e}",
-            r.sequences, r.steps, r.max_relative_error, r.max_lsm_relative_error, args.tolerance
+            "{}: {} LSTM {} x {}, {} parameters, metadata agrees with the graph",
+            args.model.display(),
+            m.architecture.arch,
+            m.architecture.layers,
+            m.architecture.hidden,
+            m.parameters
         );
+    }
+    let Some(fixture) = &args.fixture else {
+        return Ok(());
+    };
+    let ort = check_parity(&args.model, fixture)?;
+    let native_report = native
+        .as_ref()
+        .map(|path| check_native_parity(path, fixture))
+        .transpose()?;
+    if args.json {
+        let mut out = serde_json::json!({
+            "model": args.model,
+            "fixture": fixture,
+            "tolerance": args.tolerance,
+            "ort": parity_json(&ort),
+            "native": native_report.as_ref().map(parity_json),
+        });
+        if let (Some(path), Some(serde_json::Value::Object(o))) = (&native, out.get_mut("native")) {
+            o.insert("blob".into(), serde_json::json!(path));
+        }
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        let line = |name: &str, r: &ParityReport| {
+            println!(
+                "parity {name}: {} sequences, {} steps, max relative error {:.3e} (LSM {:.3e}), tolerance {:.1e}",
+                r.sequences, r.steps, r.max_relative_error, r.max_lsm_relative_error, args.tolerance
+            )
+        };
+        line("ONNX Runtime", &ort);
+        match &native_report {
+            Some(r) => line("native", r),
+            None => println!(
+                "parity native: no blob (write one with `adaptigrip export-native --model {}`)",
+                args.model.display()
+            ),
+        }
+    }
+    anyhow::ensure!(
+        ort.max_relative_error <= args.tolerance,
+        "Rust/ONNX Runtime differs from PyTorch by {:.3e} > {:.1e}",
+        ort.max_relative_error,
+        args.tolerance
+    );
+    if let Some(r) = &native_report {
         anyhow::ensure!(
             r.max_relative_error <= args.tolerance,
-            "Rust/ONNX Runtime differs from PyTorch by {:.3e} > {:.1e}",
+            "the native LSTM differs from PyTorch by {:.3e} > {:.1e}",
             r.max_relative_error,
             args.tolerance
         );

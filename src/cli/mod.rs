@@ -3,6 +3,7 @@
 mod bench;
 mod check_model;
 mod eval;
+mod export_native;
 mod gen_data;
 mod grasp;
 mod replay;
@@ -36,8 +37,11 @@ enum Command {
     GenData(gen_data::Args),
     /// Accuracy of the stiffness estimators on generated sequences (the paper's validation).
     EvalEstimators(eval::Args),
-    /// Check an LSTM model: metadata against the graph, and parity with PyTorch on a fixture.
+    /// Check an LSTM model: metadata against the graph, and parity of the ONNX Runtime and native
+    /// estimators with PyTorch on a fixture.
     CheckModel(check_model::Args),
+    /// Write the native (ONNX Runtime-free, no_std) LSTM's weights blob of an ONNX model.
+    ExportNative(export_native::Args),
     /// Grasp and lift objects (the paper's section 5): slip, damage, peak force, tracking.
     Grasp(grasp::Args),
     /// Run a combination on the STM32 gripper (a serial port, or the firmware under QEMU).
@@ -60,6 +64,7 @@ pub fn main() -> ExitCode {
         Command::Stability(args) => stability::run(args),
         Command::GenData(args) => gen_data::run(args),
         Command::CheckModel(args) => check_model::run(args),
+        Command::ExportNative(args) => export_native::run(args),
         Command::EvalEstimators(args) => eval::run(args),
         Command::Grasp(args) => grasp::run(args),
         Command::Run(args) => run::run(args),
