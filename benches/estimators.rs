@@ -1,12 +1,15 @@
-//! Latency of one estimator update (lsm, kalman, lstm) and of one full lstm+pi control step
-//! (plant read, LSTM update, PI update, plant actuate).
+//! Latency of one estimator update (lsm, kalman, lstm on ONNX Runtime, lstm-native on the
+//! blob `models/lstm.bin`) and of one full lstm+pi control step (plant read, LSTM update, PI
+//! update, plant actuate).
 //!
 //! Criterion reports the median; after it, a plain timing loop prints the median and p99 of
 //! single updates, which criterion's batched iterations cannot show.
 
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Controller, Plant, Sample, StiffnessEstimator, Target};
-use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
+use adaptigrip::estimators::{
+    Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator, NativeLstmEstimator,
+};
 use adaptigrip::plants::{
     generate_sequence, GeneralizedObject, GeneratorSettings, SimulatedPlant, SimulationSettings,
 };
@@ -23,8 +26,14 @@ fn samples() -> Vec<Sample> {
         .collect()
 }
 
+/// The shipped model's native blob (beside the ONNX model).
+fn native_blob() -> Vec<u8> {
+    std::fs::read(default_model_path().with_extension("bin")).unwrap()
+}
+
 fn estimator_updates(c: &mut Criterion) {
     let samples = samples();
+    let blob = native_blob();
     let mut group = c.benchmark_group("estimator update");
     let mut bench = |name: &str, e: &mut dyn StiffnessEstimator| {
         let mut i = 0;
@@ -47,6 +56,8 @@ fn estimator_updates(c: &mut Criterion) {
         "lstm",
         &mut LstmEstimator::load(&default_model_path()).unwrap(),
     );
+    let mut native: NativeLstmEstimator = NativeLstmEstimator::from_blob(&blob).unwrap();
+    bench("lstm-native", &mut native);
     group.finish();
 }
 
@@ -101,6 +112,11 @@ fn single_call_percentiles() {
     let mut lstm = LstmEstimator::load(&default_model_path()).unwrap();
     percentiles("lstm update", |i| {
         black_box(lstm.update(&samples[i % samples.len()]));
+    });
+    let blob = native_blob();
+    let mut native: NativeLstmEstimator = NativeLstmEstimator::from_blob(&blob).unwrap();
+    percentiles("lstm-native update", |i| {
+        black_box(native.update(&samples[i % samples.len()]));
     });
 }
 

@@ -1,4 +1,5 @@
-"""Python-side self check of an exported model: metadata, ONNX I/O names and shapes, and a
+"""Python-side self check of an exported model: metadata, ONNX I/O names and shapes, the native
+blob beside it (lstm.bin holds the graph's weights, byte for byte), and a
 replay of the parity fixture through ONNX Runtime with the features recomputed from the raw
 force/position/LSM values step by step (as the Rust side does). Exits non-zero on any mismatch.
 
@@ -18,6 +19,7 @@ import onnx
 import onnxruntime as ort
 
 import common
+import native_blob
 
 REQUIRED_META = ["format", "feature_version", "features", "feature_mean", "feature_std", "inputs",
                  "outputs", "architecture", "parameters", "training", "dataset", "validation",
@@ -95,6 +97,17 @@ def check(onnx_path, fixture_path, rtol):
         errors.append(f"I/O names {list(got_in)} -> {list(got_out)}")
     if meta["inputs"].get("h0") != want_state or meta["outputs"].get("cn") != want_state:
         errors.append(f"state shape != {want_state}")
+    # The native blob beside the model must hold the graph's weights (residual models).
+    bin_path = os.path.splitext(onnx_path)[0] + ".bin"
+    if meta["architecture"].get("arch") == "residual":
+        if not os.path.exists(bin_path):
+            errors.append(f"{bin_path} missing (export.py writes it for residual models)")
+        else:
+            with open(bin_path, "rb") as f:
+                blob = f.read()
+            want = native_blob.blob_bytes(native_blob.tensors_from_onnx(m, L, H), meta, sha)
+            if blob != want:
+                errors.append(f"{bin_path} does not hold the weights of {onnx_path}")
     if errors:
         return errors, None
 

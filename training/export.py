@@ -1,5 +1,7 @@
 """Export a trained checkpoint (best.pt from train.py) to ONNX for single-step inference with
-explicit recurrent state, write its metadata JSON beside it, and optionally a parity fixture.
+explicit recurrent state, write its metadata JSON beside it, the native LSTM's weights blob
+(lstm.bin, for the Rust estimator without ONNX Runtime; see native_blob.py) for the residual
+architecture, and optionally a parity fixture.
 
     python export.py OUT_DIR/best.pt --out OUT_DIR/lstm.onnx [--data DATA_DIR]
                      [--fixture OUT_DIR/fixture.json --fixture-sequences 3 --fixture-steps 300]
@@ -26,6 +28,7 @@ import onnxruntime as ort
 import torch
 
 import common
+import native_blob
 
 PARITY_RTOL = 1e-5
 
@@ -160,6 +163,13 @@ def export_checkpoint(ckpt_path, onnx_path, data_dir=None, opset=common.ONNX_OPS
     meta_path = os.path.splitext(onnx_path)[0] + ".json"
     common.write_json(meta_path, meta)
     print(f"export: wrote {onnx_path} and {meta_path}")
+    if arch["arch"] == "residual":
+        bin_path = os.path.splitext(onnx_path)[0] + ".bin"
+        tensors = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
+        size = native_blob.write_blob(bin_path, tensors, meta, meta["model_sha256"])
+        print(f"export: wrote {bin_path} ({size} bytes, the native LSTM's weights)")
+    else:
+        print(f"export: no native blob for the {arch['arch']} architecture (residual only)")
     return meta
 
 
