@@ -73,6 +73,34 @@ fn a_truncated_or_corrupt_shipped_blob_is_refused() {
     ));
 }
 
+/// A 1 x 8 model with random weights (tests/data/make_tiny_lstm.py): the export reads another
+/// shape, and the native estimator, at its exact size or with a larger capacity, follows
+/// ONNX Runtime on it.
+#[test]
+fn a_smaller_model_exports_and_runs_natively_like_onnx_runtime() {
+    let onnx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny_lstm.onnx");
+    let bytes = blob_from_onnx(&onnx, &onnx.with_extension("json")).unwrap();
+    assert_eq!(NativeModel::parse(&bytes).unwrap().parameters(), 457);
+    let mut ort = LstmEstimator::load(&onnx).unwrap();
+    let mut exact = NativeLstmEstimator::<1, 8>::from_blob(&bytes).unwrap();
+    let mut roomy: NativeLstmEstimator = NativeLstmEstimator::from_blob(&bytes).unwrap();
+    let (mut f, mut x) = (0.0f64, 0.0f64);
+    for i in 0..2000 {
+        let r = ((i * 7919) % 1000) as f64 / 1000.0;
+        x += 0.02 * r;
+        f = (f + 0.05 * (r - 0.3)).max(0.0);
+        let s = Sample::new(i as f64 * 0.01, f + 0.3 * x, x);
+        let a = ort.update(&s);
+        for b in [exact.update(&s), roomy.update(&s)] {
+            assert!(((a - b) / a).abs() <= 1e-4, "step {i}: ort {a}, native {b}");
+        }
+    }
+    assert_eq!(
+        exact.failures() + roomy.failures() + ort.runtime_failures(),
+        0
+    );
+}
+
 #[test]
 fn an_onnx_file_that_is_not_a_model_is_refused_by_the_export() {
     let dir = tempfile::tempdir().unwrap();

@@ -4,7 +4,9 @@
 //! [`NativeLstmEstimator`] computes what the exported ONNX graph computes (see
 //! `training/common.py`, `ResidualLSTM`): the same front end as
 //! [`LstmEstimator`](crate::LstmEstimator) ([`LstmFrontEnd`]: its own LSM and the features
-//! z), then `LAYERS` PyTorch LSTM cells of `HIDDEN` units, then the residual head
+//! z), then the model's PyTorch LSTM cells (at most `LAYERS` layers of `HIDDEN` units, the
+//! estimator's const-generic capacity; 2 × 64 by default, the shipped model), then the
+//! residual head
 //!
 //! ```text
 //! r = R · tanh(w·h_top + b)
@@ -24,7 +26,7 @@
 //!
 //! **Storage.** The estimator borrows the blob (`&'a [u8]`, e.g. `include_bytes!` in flash)
 //! and reads the little-endian weights in place; its own state is `2 · LAYERS · HIDDEN`
-//! floats (1 KiB for the shipped 2 × 64), fixed by the const generics. The shipped model's
+//! floats (1 KiB for the default 2 × 64), fixed by the const generics. The shipped model's
 //! blob is 205,288 bytes.
 //!
 //! # The blob format (`format_version` 1)
@@ -181,16 +183,16 @@ pub enum BlobError {
         /// The element's index within the tensor.
         index: usize,
     },
-    /// The model's shape is not the one the estimator was built for.
-    #[error("the model is {layers} x {hidden}, this estimator is built for {want_layers} x {want_hidden}")]
+    /// The model is larger than the estimator's capacity.
+    #[error("the model is {layers} x {hidden}, this estimator holds at most {want_layers} x {want_hidden}")]
     Shape {
         /// The model's layers.
         layers: usize,
         /// The model's hidden units.
         hidden: usize,
-        /// The estimator's `LAYERS`.
+        /// The estimator's capacity `LAYERS`.
         want_layers: usize,
-        /// The estimator's `HIDDEN`.
+        /// The estimator's capacity `HIDDEN`.
         want_hidden: usize,
     },
 }
@@ -594,24 +596,31 @@ fn floats(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
 }
 
-/// `Σ w_i x_i` over a row of little-endian weights, with four partial sums (the order ONNX
-/// Runtime sums in is its own as well; the difference is far below the parity tolerance).
+/// `Σ w_i x_i` over a row of little-endian weights, with eight partial sums (which the
+/// compiler keeps in vector registers on the host; ONNX Runtime's summation order is its own
+/// as well, and the difference is far below the parity tolerance).
 #[inline]
 fn dot(row: &[u8], x: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 4];
-    let mut chunks = row.chunks_exact(16).zip(x.chunks_exact(4));
-    for (w, v) in &mut chunks {
-        for k in 0..4 {
-            let b = &w[4 * k..4 * k + 4];
-            acc[k] += f32::from_le_bytes([b[0], b[1], b[2], b[3]]) * v[k];
+    const LANES: usize = 8;
+    let mut acc = [0.0f32; LANES];
+    for (w, v) in row.chunks_exact(4 * LANES).zip(x.chunks_exact(LANES)) {
+        let w: &[u8; 4 * LANES] = w.try_into().unwrap_or(&[0; 4 * LANES]);
+        let v: &[f32; LANES] = v.try_into().unwrap_or(&[0.0; LANES]);
+        for k in 0..LANES {
+            let b = [w[4 * k], w[4 * k + 1], w[4 * k + 2], w[4 * k + 3]];
+            acc[k] += f32::from_le_bytes(b) * v[k];
         }
     }
-    let done = (x.len() / 4) * 4;
+    let done = (x.len() / LANES) * LANES;
     let tail: f32 = floats(row.get(done * 4..).unwrap_or_default())
         .zip(x.get(done..).unwrap_or_default())
         .map(|(w, v)| w * v)
         .sum();
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+    let mut half = [0.0f32; LANES / 2];
+    for (k, h) in half.iter_mut().enumerate() {
+        *h = acc[k] + acc[k + LANES / 2];
+    }
+    (half[0] + half[2]) + (half[1] + half[3]) + tail
 }
 
 fn weight(bytes: &[u8], i: usize) -> f32 {
@@ -635,7 +644,8 @@ fn softplus(x: f32) -> f32 {
 }
 
 /// The network: LSTM cells and the residual head over a parsed blob, with its recurrent
-/// state in fixed arrays (`LAYERS` × `HIDDEN`).
+/// state in fixed arrays of capacity `LAYERS` × `HIDDEN` (the model's own layers and hidden
+/// units may be fewer; the defaults are the shipped 2 × 64).
 #[derive(Clone, Debug)]
 pub struct NativeLstm<'a, const LAYERS: usize = 2, const HIDDEN: usize = 64> {
     model: NativeModel<'a>,
@@ -648,10 +658,11 @@ pub struct NativeLstm<'a, const LAYERS: usize = 2, const HIDDEN: usize = 64> {
 }
 
 impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN> {
-    /// The network of `model`, from zero state; the model must be `LAYERS` × `HIDDEN`.
+    /// The network of `model`, from zero state; the model must have at most `LAYERS`
+    /// layers of at most `HIDDEN` units.
     pub fn new(model: NativeModel<'a>) -> Result<Self, BlobError> {
         let header = model.header();
-        if header.layers != LAYERS || header.hidden != HIDDEN {
+        if header.layers > LAYERS || header.hidden > HIDDEN {
             return Err(BlobError::Shape {
                 layers: header.layers,
                 hidden: header.hidden,
@@ -684,35 +695,47 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
         self.c = [[0.0; HIDDEN]; LAYERS];
     }
 
-    /// The hidden states h, one row per layer.
-    pub fn hidden_state(&self) -> &[[f32; HIDDEN]; LAYERS] {
-        &self.h
+    /// The hidden state h of layer `l` (the model's `hidden` units; empty past its layers).
+    pub fn hidden_state(&self, l: usize) -> &[f32] {
+        self.state(&self.h, l)
     }
 
-    /// The cell states c, one row per layer.
-    pub fn cell_state(&self) -> &[[f32; HIDDEN]; LAYERS] {
-        &self.c
+    /// The cell state c of layer `l` (the model's `hidden` units; empty past its layers).
+    pub fn cell_state(&self, l: usize) -> &[f32] {
+        self.state(&self.c, l)
+    }
+
+    fn state<'s>(&self, s: &'s [[f32; HIDDEN]; LAYERS], l: usize) -> &'s [f32] {
+        let header = self.model.header();
+        match s.get(l) {
+            Some(row) if l < header.layers => row.get(..header.hidden).unwrap_or_default(),
+            _ => &[],
+        }
     }
 
     /// One step: the features z and the LSM estimate k̂_E in, k̂ out (N/mm, not yet
     /// clamped; non-finite only if the state has become so). Allocation-free.
     pub fn step(&mut self, features: &[f32; N_FEATURES], lsm_n_per_mm: f32) -> f32 {
+        let header = *self.model.header();
+        // `new` checked layers <= LAYERS and hidden <= HIDDEN.
+        let (layers, hidden) = (header.layers.min(LAYERS), header.hidden.min(HIDDEN));
         let mut input = [0.0f32; HIDDEN];
-        for l in 0..LAYERS {
+        for l in 0..layers {
             let w = self.layers[l];
-            let x: &[f32] = if l == 0 { features } else { &input };
-            let h_prev = self.h[l];
-            let mut h_new = [0.0f32; HIDDEN];
             let n = w.inputs;
-            for (j, h_out) in h_new.iter_mut().enumerate() {
+            let x: &[f32] = if l == 0 { features } else { &input[..hidden] };
+            let h_prev = self.h[l];
+            let h_prev = &h_prev[..hidden];
+            let mut h_new = [0.0f32; HIDDEN];
+            for (j, h_out) in h_new[..hidden].iter_mut().enumerate() {
                 let mut pre = [0.0f32; 4];
                 for (g, p) in pre.iter_mut().enumerate() {
-                    let row = g * HIDDEN + j;
+                    let row = g * hidden + j;
                     let ih = w.weight_ih.get(row * n * 4..(row + 1) * n * 4);
-                    let hh = w.weight_hh.get(row * HIDDEN * 4..(row + 1) * HIDDEN * 4);
+                    let hh = w.weight_hh.get(row * hidden * 4..(row + 1) * hidden * 4);
                     *p = dot(ih.unwrap_or_default(), x)
                         + weight(w.bias_ih, row)
-                        + (dot(hh.unwrap_or_default(), &h_prev) + weight(w.bias_hh, row));
+                        + (dot(hh.unwrap_or_default(), h_prev) + weight(w.bias_hh, row));
                 }
                 let i = sigmoid(pre[0]);
                 let f = sigmoid(pre[1]);
@@ -725,9 +748,7 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
             self.h[l] = h_new;
             input = h_new;
         }
-        let top = &self.h[LAYERS - 1];
-        let y = dot(self.fc_weight, top) + self.fc_bias;
-        let header = self.model.header();
+        let y = dot(self.fc_weight, &input[..hidden]) + self.fc_bias;
         let r = header.residual_bound * libm::tanhf(y);
         let u = libm::logf(lsm_n_per_mm) + r;
         let [lo, hi] = self.log_bounds;
@@ -738,10 +759,12 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
     }
 
     fn state_is_finite(&self) -> bool {
-        self.h
-            .iter()
-            .chain(self.c.iter())
-            .all(|row| row.iter().all(|v| v.is_finite()))
+        (0..self.model.header().layers).all(|l| {
+            self.hidden_state(l)
+                .iter()
+                .chain(self.cell_state(l))
+                .all(|v| v.is_finite())
+        })
     }
 }
 
@@ -761,7 +784,7 @@ pub struct NativeLstmEstimator<'a, const LAYERS: usize = 2, const HIDDEN: usize 
 }
 
 impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstmEstimator<'a, LAYERS, HIDDEN> {
-    /// The estimator of a parsed model, which must be `LAYERS` × `HIDDEN`.
+    /// The estimator of a parsed model of at most `LAYERS` layers of `HIDDEN` units.
     pub fn new(model: NativeModel<'a>) -> Result<Self, BlobError> {
         let header = *model.header();
         let front = LstmFrontEnd::new(header.lsm, header.normalization).map_err(|e| match e {
@@ -1069,11 +1092,13 @@ mod tests {
                 ((got - want) / want).abs() < 1e-5,
                 "step {t}: {got} vs {want}"
             );
-            for (l, row) in net.hidden_state().iter().enumerate() {
+            for (l, row) in h.iter().enumerate() {
                 for (j, v) in row.iter().enumerate() {
-                    assert!((f64::from(*v) - h[l][j]).abs() < 1e-5);
+                    assert!((f64::from(net.hidden_state(l)[j]) - v).abs() < 1e-5);
+                    assert!((f64::from(net.cell_state(l)[j]) - c[l][j]).abs() < 1e-5);
                 }
             }
+            assert!(net.hidden_state(2).is_empty());
         }
     }
 
@@ -1184,7 +1209,7 @@ mod tests {
                 index: 2
             }
         );
-        let e = NativeLstmEstimator::<2, 3>::from_blob(&good).unwrap_err();
+        let e = NativeLstmEstimator::<1, 2>::from_blob(&good).unwrap_err();
         assert!(
             matches!(
                 e,
@@ -1196,6 +1221,10 @@ mod tests {
             ),
             "{e}"
         );
+        let e = NativeLstmEstimator::<0, 3>::from_blob(&good).unwrap_err();
+        assert!(matches!(e, BlobError::Shape { .. }), "{e}");
+        // A capacity larger than the model is fine.
+        assert!(NativeLstmEstimator::<2, 8>::from_blob(&good).is_ok());
     }
 
     #[test]

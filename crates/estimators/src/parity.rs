@@ -10,6 +10,7 @@
 //! model: the ONNX file's own hash, or the hash a native blob records of the model it was
 //! written from.
 
+use crate::native_lstm::{MAX_HIDDEN, MAX_LAYERS};
 use crate::{Lsm, LsmSettings, LstmError, LstmEstimator, NativeLstmEstimator, NativeModel};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 use serde::Deserialize;
@@ -182,10 +183,13 @@ pub fn check_native_parity(blob: &Path, fixture_path: &Path) -> Result<ParityRep
         .map(|b| format!("{b:02x}"))
         .collect();
     let fixture = read_fixture(fixture_path, &sha, blob)?;
-    let mut estimator: NativeLstmEstimator =
-        NativeLstmEstimator::new(model).map_err(|e| mismatch(blob, e.to_string()))?;
+    // Any shape a blob may declare (the state lives on the heap here, 128 KiB).
+    let mut estimator = Box::new(
+        NativeLstmEstimator::<'_, MAX_LAYERS, MAX_HIDDEN>::new(model)
+            .map_err(|e| mismatch(blob, e.to_string()))?,
+    );
     let report = compare(
-        &mut estimator,
+        estimator.as_mut(),
         header.lsm,
         header.stiffness_bounds_n_per_mm,
         &fixture,
