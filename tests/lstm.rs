@@ -249,37 +249,28 @@ fn native_reset_restores_the_initial_state_and_the_period_is_the_training_one() 
     let mut e: NativeLstmEstimator = NativeLstmEstimator::from_blob(&bytes).unwrap();
     let ort = LstmEstimator::load(&model()).unwrap();
     assert_eq!(e.period_s(), ort.period_s());
-    let run = |e: &mut NativeLstmEstimator| -> Vec<f64> {
-        (0..100)
-            .map(|i| {
-                e.update(&Sample::new(
-                    i as f64 * 0.01,
-                    0.1 + 0.02 * i as f64,
-                    0.01 * i as f64,
-                ))
-            })
-            .collect()
-    };
-    let first = run(&mut e);
+    let first = ramp_estimates(&mut e);
     e.reset();
-    assert_eq!(first, run(&mut e));
+    assert_eq!(first, ramp_estimates(&mut e));
 }
 
 #[test]
 fn reset_restores_the_initial_state() {
     let mut e = LstmEstimator::load(&model()).unwrap();
-    let run = |e: &mut LstmEstimator| -> Vec<f64> {
-        (0..100)
-            .map(|i| {
-                e.update(&Sample::new(
-                    i as f64 * 0.01,
-                    0.1 + 0.02 * i as f64,
-                    0.01 * i as f64,
-                ))
-            })
-            .collect()
-    };
-    let first = run(&mut e);
+    let first = ramp_estimates(&mut e);
     e.reset();
-    assert_eq!(first, run(&mut e));
+    assert_eq!(first, ramp_estimates(&mut e));
+}
+
+/// The estimates over a 1 s force ramp (0.1 N to 2.1 N over 1 mm).
+fn ramp_estimates(e: &mut dyn StiffnessEstimator) -> Vec<f64> {
+    (0..100)
+        .map(|i| {
+            e.update(&Sample::new(
+                i as f64 * 0.01,
+                0.1 + 0.02 * i as f64,
+                0.01 * i as f64,
+            ))
+        })
+        .collect()
 }
