@@ -4,7 +4,7 @@ use super::out_dir;
 use adaptigrip::plants::library::{grasp_objects, library_scenario};
 use adaptigrip::plants::scenario::Scenario;
 use adaptigrip::report::plot::{stacked_line_charts, Series};
-use adaptigrip::report::write_trace_csv;
+use adaptigrip::report::{stiffness_series, write_trace_csv};
 use adaptigrip::sim::{grasp_all, grasp_table, Combination, GraspResult, GraspSettings};
 use anyhow::Context;
 use serde_json::json;
@@ -154,18 +154,7 @@ fn write_grasp_run(dir: &std::path::Path, result: &GraspResult) -> anyhow::Resul
             (
                 "stiffness estimate",
                 "stiffness (N/mm)",
-                vec![
-                    Series {
-                        label: "true k",
-                        points: pick(|r| r.true_stiffness_n_per_mm.unwrap_or(f64::NAN)),
-                        dashed: true,
-                    },
-                    Series {
-                        label: "estimate k̂",
-                        points: pick(|r| r.stiffness_estimate_n_per_mm),
-                        dashed: false,
-                    },
-                ],
+                stiffness_series(records).into(),
             ),
         ],
     )?;

@@ -323,8 +323,57 @@ where
     /// Runs the approach and the tracking, handing every tracking record to `sink`, and
     /// stops the plant at the end and on every error. Allocation-free (the records go to
     /// `sink`, not to a buffer), so a real-time host can record without a heap.
-    pub fn run_with(&mut self, mut sink: impl FnMut(&StepRecord)) -> Result<RunSummary, LoopError> {
-        let result = self.run_inner(&mut sink);
+    pub fn run_with(&mut self, sink: impl FnMut(&StepRecord)) -> Result<RunSummary, LoopError> {
+        self.run_periods(
+            |lp, time_s, period_s, sample, preview| {
+                lp.tracking_step(time_s, period_s, sample, preview)
+            },
+            |lp, record| lp.actuate(record.time_s, record.velocity_command_mm_s),
+            sink,
+        )
+    }
+
+    /// A whole run whose tracking periods the caller shapes: [`check`](Self::check), the
+    /// [`approach`](Self::approach), then each period a sample, `decide` (which returns the
+    /// period's record), `sink` (which receives it) and `command` (which carries it out);
+    /// the plant is stopped at the end and on every error. [`run_with`](Self::run_with) is
+    /// this with [`tracking_step`](Self::tracking_step) and [`actuate`](Self::actuate); split
+    /// mode decides with [`estimate`](Self::estimate) and commands by sending the target and
+    /// k̂ to the device.
+    pub fn run_periods(
+        &mut self,
+        mut decide: impl FnMut(
+            &mut Self,
+            f64,
+            f64,
+            &Sample,
+            &mut [f64; MAX_PREVIEW_STEPS],
+        ) -> StepRecord,
+        mut command: impl FnMut(&mut Self, &StepRecord) -> Result<(), LoopError>,
+        mut sink: impl FnMut(&StepRecord),
+    ) -> Result<RunSummary, LoopError> {
+        let result = (|| {
+            let period_s = self.check()?;
+            let start = self.read(0.0)?;
+            let mut sample = self.approach(start)?;
+            let contact_time_s = sample.time_s;
+            let steps = libm::round(self.settings.duration_s / period_s) as usize;
+            let mut preview = [0.0_f64; MAX_PREVIEW_STEPS];
+            for step in 0..steps {
+                let time_s = step as f64 * period_s;
+                if step > 0 {
+                    sample = self.read(time_s)?;
+                }
+                let record = decide(self, time_s, period_s, &sample, &mut preview);
+                sink(&record);
+                command(self, &record)?;
+            }
+            Ok(RunSummary {
+                steps,
+                approach_s: contact_time_s - start.time_s,
+                contact_time_s,
+            })
+        })();
         let stopped = self.plant.stop();
         match (result, stopped) {
             (Err(e), _) => Err(e),
@@ -490,34 +539,6 @@ where
     /// The loop's settings.
     pub fn settings(&self) -> &LoopSettings {
         &self.settings
-    }
-
-    /// Tracking periods of a run at `period_s`.
-    pub fn tracking_steps(&self, period_s: f64) -> usize {
-        libm::round(self.settings.duration_s / period_s) as usize
-    }
-
-    fn run_inner(&mut self, sink: &mut impl FnMut(&StepRecord)) -> Result<RunSummary, LoopError> {
-        let period_s = self.check()?;
-        let start = self.read(0.0)?;
-        let mut sample = self.approach(start)?;
-        let contact_time_s = sample.time_s;
-        let steps = self.tracking_steps(period_s);
-        let mut preview = [0.0_f64; MAX_PREVIEW_STEPS];
-        for step in 0..steps {
-            let time_s = step as f64 * period_s;
-            if step > 0 {
-                sample = self.read(time_s)?;
-            }
-            let record = self.tracking_step(time_s, period_s, &sample, &mut preview);
-            sink(&record);
-            self.actuate(time_s, record.velocity_command_mm_s)?;
-        }
-        Ok(RunSummary {
-            steps,
-            approach_s: contact_time_s - start.time_s,
-            contact_time_s,
-        })
     }
 }
 

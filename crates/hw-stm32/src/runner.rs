@@ -10,8 +10,8 @@ use crate::protocol::{Config, Mode};
 use crate::session::run_split as split_session;
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
 use adaptigrip_core::{
-    ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, StiffnessEstimator, Trace,
-    Trapezoid,
+    ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, RemoteController,
+    StiffnessEstimator, Trace, Trapezoid,
 };
 use serde::Serialize;
 use std::time::Instant;
@@ -150,24 +150,7 @@ where
     L: ByteLink,
     E: StiffnessEstimator,
 {
-    run::<L, E, NoController>(link, name, estimator, None, settings)
-}
-
-/// The controller type of a split-mode run, which has none on the host.
-enum NoController {}
-
-impl Controller for NoController {
-    fn update(
-        &mut self,
-        _: &adaptigrip_core::Sample,
-        _: &adaptigrip_core::Target<'_>,
-        _: f64,
-    ) -> f64 {
-        match *self {}
-    }
-    fn reset(&mut self) {
-        match *self {}
-    }
+    run::<L, E, RemoteController>(link, name, estimator, None, settings)
 }
 
 fn run<L, E, C>(
@@ -224,14 +207,8 @@ where
         )
         .run()
         .map_err(loop_error)?,
-        None => split_session(
-            &mut gripper,
-            &mut estimator,
-            reference,
-            &loop_settings,
-            |_, _| {},
-        )
-        .map_err(loop_error)?,
+        None => split_session(&mut gripper, &mut estimator, reference, &loop_settings)
+            .map_err(loop_error)?,
     };
     let metrics = evaluate(&trace.records, trace.period_s, &MetricsSettings::default());
     let silence = settings

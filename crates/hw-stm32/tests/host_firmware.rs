@@ -85,7 +85,6 @@ fn split_mode_tracks_the_trapezoid_with_the_firmware_pi() {
         &mut lsm,
         Trapezoid::default(),
         &loop_settings(24.0),
-        |_, _| {},
     )
     .unwrap();
     let e = asymptotic_error(&trace);

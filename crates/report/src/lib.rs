@@ -43,4 +43,6 @@ mod report;
 
 pub use bench::{bench_csv_name, write_bench};
 pub use error::ReportError;
-pub use report::{sliding_rmse_points, write_object_comparison, write_run, write_trace_csv};
+pub use report::{
+    sliding_rmse_points, stiffness_series, write_object_comparison, write_run, write_trace_csv,
+};

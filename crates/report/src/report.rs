@@ -50,6 +50,26 @@ pub fn write_trace_csv(path: &Path, trace: &Trace) -> Result<(), ReportError> {
     })
 }
 
+/// The two lines of a stiffness panel: the true k (dashed; NaN where the plant does not
+/// know it) and the estimate k̂, against time.
+pub fn stiffness_series(records: &[StepRecord]) -> [Series<'static>; 2] {
+    let pick = |f: fn(&StepRecord) -> f64| -> Vec<(f64, f64)> {
+        records.iter().map(|r| (r.time_s, f(r))).collect()
+    };
+    [
+        Series {
+            label: "true k",
+            points: pick(|r| r.true_stiffness_n_per_mm.unwrap_or(f64::NAN)),
+            dashed: true,
+        },
+        Series {
+            label: "estimate k̂",
+            points: pick(|r| r.stiffness_estimate_n_per_mm),
+            dashed: false,
+        },
+    ]
+}
+
 /// The sliding RMSE of a trace over windows of `cycle_s` seconds, as (t, RMSE) points (the
 /// curve the probing time is read from; see `adaptigrip_sim::metrics_settings` for the
 /// cycle that goes with a reference).
@@ -97,18 +117,7 @@ pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> Result<
         &format!("Stiffness estimate: {title}"),
         "time (s)",
         "stiffness (N/mm)",
-        &[
-            Series {
-                label: "true k",
-                points: pick(|r| r.true_stiffness_n_per_mm.unwrap_or(f64::NAN)),
-                dashed: true,
-            },
-            Series {
-                label: "estimate k̂",
-                points: pick(|r| r.stiffness_estimate_n_per_mm),
-                dashed: false,
-            },
-        ],
+        &stiffness_series(records),
     )?;
     line_chart(
         &dir.join("rmse.svg"),
