@@ -267,6 +267,8 @@ pub struct ClosedLoop<P, E, C, R> {
     controller: C,
     reference: R,
     settings: LoopSettings,
+    /// The controller's preview length, capped at [`MAX_PREVIEW_STEPS`] (asked once).
+    preview_steps: usize,
 }
 
 impl<P, E, C, R> ClosedLoop<P, E, C, R>
@@ -286,12 +288,14 @@ where
         reference: R,
         settings: LoopSettings,
     ) -> Self {
+        let preview_steps = controller.preview_steps().min(MAX_PREVIEW_STEPS);
         Self {
             plant,
             estimator,
             controller,
             reference,
             settings,
+            preview_steps,
         }
     }
 
@@ -487,7 +491,7 @@ where
         sample: &Sample,
         preview: &mut [f64; MAX_PREVIEW_STEPS],
     ) -> Estimate {
-        let preview_steps = self.controller.preview_steps().min(MAX_PREVIEW_STEPS);
+        let preview_steps = self.preview_steps;
         let target_force_n = self.reference.target_force_n(time_s, sample);
         self.reference
             .preview_n(time_s, period_s, sample, &mut preview[..preview_steps]);
