@@ -5,7 +5,7 @@ use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::estimators::onnx_import::blob_from_onnx;
 use adaptigrip::estimators::parity::{check_native_parity, check_parity};
 use adaptigrip::estimators::{
-    BlobError, LstmError, LstmEstimator, NativeLstmEstimator, NativeModel,
+    BlobError, LstmError, LstmEstimator, LstmMetadata, NativeLstmEstimator, NativeModel,
 };
 use adaptigrip::sim::combo::default_model_path;
 use proptest::prelude::*;
@@ -48,7 +48,7 @@ fn the_committed_blob_is_the_export_of_the_shipped_model() {
         "models/lstm.bin is stale: run `adaptigrip export-native --model models/lstm.onnx`"
     );
     let m = NativeModel::parse(&fresh).unwrap();
-    let meta = LstmEstimator::load(&model()).unwrap().metadata().clone();
+    let meta = LstmMetadata::read(&model().with_extension("json")).unwrap();
     assert_eq!(m.parameters() as u64, meta.parameters);
     assert_eq!(m.header().period_s, meta.period_s().unwrap());
     assert!(fresh.len() < 256 << 10, "{} bytes", fresh.len());

@@ -1,6 +1,8 @@
 //! `adaptigrip check-model`.
 
-use adaptigrip::estimators::parity::{check_native_parity, check_parity, ParityReport};
+use adaptigrip::estimators::parity::{
+    check_loaded_parity, check_native_model_parity, ParityFixture, ParityReport,
+};
 use adaptigrip::estimators::{LstmEstimator, NativeModel};
 use std::path::PathBuf;
 
@@ -34,28 +36,45 @@ fn parity_json(r: &ParityReport) -> serde_json::Value {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let estimator = LstmEstimator::load(&args.model)?;
-    let m = estimator.metadata();
+    // Each file is read and checked once: the model's bytes give both the session and the
+    // SHA-256 the fixture is checked against, the blob is parsed once.
+    let model_bytes = std::fs::read(&args.model)
+        .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", args.model.display()))?;
+    let mut estimator = LstmEstimator::from_memory(
+        &args.model,
+        &model_bytes,
+        &args.model.with_extension("json"),
+    )?;
     let native = args.native.clone().or_else(|| {
         let beside = args.model.with_extension("bin");
         beside.exists().then_some(beside)
     });
-    let blob = native.as_ref().map(std::fs::read).transpose()?;
-    if let (Some(path), Some(bytes)) = (&native, &blob) {
-        let model =
-            NativeModel::parse(bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let h = model.header();
-        if !args.json {
-            println!(
-                "{}: native LSTM {} x {}, {} parameters, {} bytes",
-                path.display(),
-                h.layers,
-                h.hidden,
-                model.parameters(),
-                bytes.len()
-            );
+    let blob = native
+        .as_ref()
+        .map(|path| {
+            std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
+        })
+        .transpose()?;
+    let native_model = match (&native, &blob) {
+        (Some(path), Some(bytes)) => {
+            let model = NativeModel::parse(bytes)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let h = model.header();
+            if !args.json {
+                println!(
+                    "{}: native LSTM {} x {}, {} parameters, {} bytes",
+                    path.display(),
+                    h.layers,
+                    h.hidden,
+                    model.parameters(),
+                    bytes.len()
+                );
+            }
+            Some((path, model))
         }
-    }
+        _ => None,
+    };
+    let m = estimator.metadata();
     if !args.json {
         println!(
             "{}: {} LSTM {} x {}, {} parameters, metadata agrees with the graph",
@@ -69,10 +88,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let Some(fixture) = &args.fixture else {
         return Ok(());
     };
-    let ort = check_parity(&args.model, fixture)?;
-    let native_report = native
-        .as_ref()
-        .map(|path| check_native_parity(path, fixture))
+    let fixture_data = ParityFixture::read(fixture)?;
+    let ort = check_loaded_parity(&mut estimator, &model_bytes, &fixture_data)?;
+    let native_report = native_model
+        .map(|(path, model)| check_native_model_parity(model, path, &fixture_data))
         .transpose()?;
     if args.json {
         let mut out = serde_json::json!({

@@ -101,12 +101,7 @@ impl LstmMetadata {
     /// Reads a metadata file and checks it against what this build computes (format,
     /// feature list and version, normalization, bounds, architecture).
     pub fn read(path: &Path) -> Result<Self, LstmError> {
-        let text = std::fs::read_to_string(path).map_err(|e| LstmError::Io {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        let metadata: LstmMetadata = serde_json::from_str(&text)
-            .map_err(|e| mismatch(path, format!("not valid model metadata: {e}")))?;
+        let metadata: LstmMetadata = read_json(path, "not valid model metadata")?;
         LstmEstimator::check_metadata(&metadata, path)?;
         Ok(metadata)
     }
@@ -198,11 +193,34 @@ impl std::fmt::Debug for LstmEstimator {
     }
 }
 
-fn mismatch(path: &Path, message: impl Into<String>) -> LstmError {
+pub(crate) fn mismatch(path: &Path, message: impl Into<String>) -> LstmError {
     LstmError::Mismatch {
         path: path.to_path_buf(),
         message: message.into(),
     }
+}
+
+/// The [`LstmError::Io`] of a failed read of `path`.
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> LstmError + '_ {
+    move |e| LstmError::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// The bytes of a file.
+pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>, LstmError> {
+    std::fs::read(path).map_err(io_error(path))
+}
+
+/// A JSON file, decoded; `what` heads the message if it does not decode (e.g. "not valid
+/// model metadata").
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    what: &str,
+) -> Result<T, LstmError> {
+    let text = std::fs::read_to_string(path).map_err(io_error(path))?;
+    serde_json::from_str(&text).map_err(|e| mismatch(path, format!("{what}: {e}")))
 }
 
 /// The LSM settings recorded in a dataset manifest.
@@ -238,22 +256,47 @@ impl LstmEstimator {
 
     /// Loads a model and the given metadata file, checking that they agree.
     pub fn load_with_metadata(model: &Path, metadata_path: &Path) -> Result<Self, LstmError> {
+        let (metadata, front) = Self::read_metadata(metadata_path)?;
+        let bytes = read_bytes(model)?;
+        Self::with_session(model, &bytes, metadata, front)
+    }
+
+    /// [`load_with_metadata`](Self::load_with_metadata) for a model already read: `bytes`
+    /// is the content of the file `model` (which names it in messages and is
+    /// [`model_path`](Self::model_path)).
+    pub fn from_memory(
+        model: &Path,
+        bytes: &[u8],
+        metadata_path: &Path,
+    ) -> Result<Self, LstmError> {
+        let (metadata, front) = Self::read_metadata(metadata_path)?;
+        Self::with_session(model, bytes, metadata, front)
+    }
+
+    /// The checked metadata and the front end it configures.
+    fn read_metadata(metadata_path: &Path) -> Result<(LstmMetadata, LstmFrontEnd), LstmError> {
         let metadata = LstmMetadata::read(metadata_path)?;
         let front = LstmFrontEnd::new(
             lsm_from_manifest(&metadata.dataset, metadata_path)?,
             metadata.normalization(),
         )
         .map_err(|e| mismatch(metadata_path, e.to_string()))?;
-        let bytes = std::fs::read(model).map_err(|e| LstmError::Io {
-            path: model.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        Ok((metadata, front))
+    }
+
+    /// The ONNX Runtime session of `bytes`, checked against `metadata`.
+    fn with_session(
+        model: &Path,
+        bytes: &[u8],
+        metadata: LstmMetadata,
+        front: LstmFrontEnd,
+    ) -> Result<Self, LstmError> {
         let environment = runtime()?;
         let session = Session::builder(environment)
             .map_err(|e| mismatch(model, format!("session: {e}")))?
             .with_intra_threads(1)
             .map_err(|e| mismatch(model, format!("session options: {e}")))?
-            .commit_from_memory(&bytes)
+            .commit_from_memory(bytes)
             .map_err(|e| mismatch(model, format!("not a loadable ONNX model: {e}")))?;
         let (layers, hidden) = (metadata.architecture.layers, metadata.architecture.hidden);
         Self::check_session(&session, layers, hidden, model)?;

@@ -45,10 +45,16 @@ pub struct FeatureNormalization {
 }
 
 impl FeatureNormalization {
-    /// Whether every mean is finite and every standard deviation finite and > 0.
-    pub fn is_valid(&self) -> bool {
-        self.mean.iter().all(|m| m.is_finite())
-            && self.std.iter().all(|s| s.is_finite() && *s > 0.0)
+    /// Checks that every mean is finite and every standard deviation finite and > 0 (the
+    /// error names `feature_mean` or `feature_std`).
+    pub fn validate(&self) -> Result<(), crate::EstimatorError> {
+        for m in self.mean {
+            crate::require(m.is_finite(), "feature_mean", m, "must be finite")?;
+        }
+        for s in self.std {
+            crate::require_positive("feature_std", s)?;
+        }
+        Ok(())
     }
 }
 
@@ -87,12 +93,7 @@ impl LstmFrontEnd {
         lsm: LsmSettings,
         normalization: FeatureNormalization,
     ) -> Result<Self, crate::EstimatorError> {
-        for m in normalization.mean {
-            crate::require(m.is_finite(), "feature_mean", m, "must be finite")?;
-        }
-        for s in normalization.std {
-            crate::require_positive("feature_std", s)?;
-        }
+        normalization.validate()?;
         Ok(Self {
             lsm: Lsm::new(lsm)?,
             normalization,

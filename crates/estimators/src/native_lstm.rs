@@ -249,16 +249,33 @@ struct Reader<'a> {
 
 impl<'a> Reader<'a> {
     fn take<const N: usize>(&self, at: usize, field: &'static str) -> Result<[u8; N], BlobError> {
-        let truncated = BlobError::Truncated {
-            field,
-            needed: at.saturating_add(N),
-            len: self.bytes.len(),
-        };
-        let slice = self
-            .bytes
-            .get(at..at.checked_add(N).ok_or(truncated.clone())?)
-            .ok_or(truncated.clone())?;
-        slice.try_into().map_err(|_| truncated)
+        at.checked_add(N)
+            .and_then(|end| self.bytes.get(at..end))
+            .and_then(|slice| slice.try_into().ok())
+            .ok_or(BlobError::Truncated {
+                field,
+                needed: at.saturating_add(N),
+                len: self.bytes.len(),
+            })
+    }
+    /// A `u16` dimension that must lie in `range`.
+    fn dimension(
+        &self,
+        at: usize,
+        field: &'static str,
+        range: core::ops::RangeInclusive<usize>,
+        rule: &'static str,
+    ) -> Result<usize, BlobError> {
+        let value = usize::from(self.u16(at, field)?);
+        if range.contains(&value) {
+            Ok(value)
+        } else {
+            Err(BlobError::Dimension {
+                field,
+                found: value as u64,
+                rule,
+            })
+        }
     }
     fn u16(&self, at: usize, field: &'static str) -> Result<u16, BlobError> {
         self.take(at, field).map(u16::from_le_bytes)
@@ -274,30 +291,31 @@ impl<'a> Reader<'a> {
     }
 }
 
-fn field_rule(
-    ok: bool,
-    field: &'static str,
-    value: f64,
-    rule: &'static str,
-) -> Result<(), BlobError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(BlobError::Field { field, value, rule })
-    }
-}
-
-/// The blob's field name for an [`LsmSettings`] field.
-fn lsm_field(setting: &'static str) -> &'static str {
-    match setting {
+/// A setting check's failure ([`crate::require`] and the settings' `validate`) as the blob
+/// field's: an [`LsmSettings`] field gets its `lsm.` prefix, any other keeps its name.
+fn field_error(e: crate::EstimatorError) -> BlobError {
+    let crate::EstimatorError::InvalidSetting {
+        setting,
+        value,
+        rule,
+    } = e;
+    let field = match setting {
         "window" => "lsm.window",
         "hold_threshold_n" => "lsm.hold_threshold_n",
         "min_force_span_n" => "lsm.min_force_span_n",
         "min_stiffness_n_per_mm" => "lsm.min_stiffness_n_per_mm",
         "max_stiffness_n_per_mm" => "lsm.max_stiffness_n_per_mm",
         "initial_stiffness_n_per_mm" => "lsm.initial_stiffness_n_per_mm",
-        _ => "lsm",
-    }
+        other => other,
+    };
+    BlobError::Field { field, value, rule }
+}
+
+/// The `feature_version` field: [`FEATURE_VERSION`], zero-padded to 32 bytes.
+fn feature_version_field() -> [u8; 32] {
+    let mut field = [0u8; 32];
+    field[..FEATURE_VERSION.len()].copy_from_slice(FEATURE_VERSION.as_bytes());
+    field
 }
 
 /// The weights of one LSTM layer, borrowed from the blob (little-endian f32).
@@ -341,36 +359,17 @@ impl<'a> NativeModel<'a> {
         if head != HEAD_RESIDUAL {
             return Err(BlobError::Head { found: head });
         }
-        let feature_version = r.take::<32>(12, "feature_version")?;
-        let mut expected = [0u8; 32];
-        expected[..FEATURE_VERSION.len()].copy_from_slice(FEATURE_VERSION.as_bytes());
-        if feature_version != expected {
+        if r.take::<32>(12, "feature_version")? != feature_version_field() {
             return Err(BlobError::FeatureVersion);
         }
-        let inputs = r.u16(44, "inputs")?;
-        if usize::from(inputs) != N_FEATURES {
-            return Err(BlobError::Dimension {
-                field: "inputs",
-                found: inputs.into(),
-                rule: "must be 4 (the features of adaptigrip-features-v1)",
-            });
-        }
-        let layers = usize::from(r.u16(46, "layers")?);
-        if !(1..=MAX_LAYERS).contains(&layers) {
-            return Err(BlobError::Dimension {
-                field: "layers",
-                found: layers as u64,
-                rule: "must be in 1..=16",
-            });
-        }
-        let hidden = usize::from(r.u16(48, "hidden")?);
-        if !(1..=MAX_HIDDEN).contains(&hidden) {
-            return Err(BlobError::Dimension {
-                field: "hidden",
-                found: hidden as u64,
-                rule: "must be in 1..=1024",
-            });
-        }
+        r.dimension(
+            44,
+            "inputs",
+            N_FEATURES..=N_FEATURES,
+            "must be 4 (the features of adaptigrip-features-v1)",
+        )?;
+        let layers = r.dimension(46, "layers", 1..=MAX_LAYERS, "must be in 1..=16")?;
+        let hidden = r.dimension(48, "hidden", 1..=MAX_HIDDEN, "must be in 1..=1024")?;
         let window = r.u16(50, "lsm.window")?;
         let parameters = r.u32(52, "parameters")?;
         let expected_parameters =
@@ -412,31 +411,23 @@ impl<'a> NativeModel<'a> {
             mean: f64_array(56, "feature_mean")?,
             std: f64_array(88, "feature_std")?,
         };
-        for m in normalization.mean {
-            field_rule(m.is_finite(), "feature_mean", m, "must be finite")?;
-        }
-        for s in normalization.std {
-            field_rule(
-                s.is_finite() && s > 0.0,
-                "feature_std",
-                s,
-                "must be finite and > 0",
-            )?;
-        }
+        normalization.validate().map_err(field_error)?;
         let lo = r.f64(120, "stiffness_bounds")?;
         let hi = r.f64(128, "stiffness_bounds")?;
-        field_rule(
+        crate::require(
             lo.is_finite() && lo > 0.0,
             "stiffness_bounds",
             lo,
             "k_min must be finite and > 0",
-        )?;
-        field_rule(
+        )
+        .map_err(field_error)?;
+        crate::require(
             hi.is_finite() && hi > lo,
             "stiffness_bounds",
             hi,
             "k_max must be finite and > k_min",
-        )?;
+        )
+        .map_err(field_error)?;
         let lsm = LsmSettings {
             window: usize::from(window),
             hold_threshold_n: r.f64(136, "lsm.hold_threshold_n")?,
@@ -445,38 +436,13 @@ impl<'a> NativeModel<'a> {
             max_stiffness_n_per_mm: r.f64(160, "lsm.max_stiffness_n_per_mm")?,
             initial_stiffness_n_per_mm: r.f64(168, "lsm.initial_stiffness_n_per_mm")?,
         };
-        lsm.validate().map_err(|e| match e {
-            crate::EstimatorError::InvalidSetting {
-                setting,
-                value,
-                rule,
-            } => BlobError::Field {
-                field: lsm_field(setting),
-                value,
-                rule,
-            },
-        })?;
+        lsm.validate().map_err(field_error)?;
         let period_s = r.f64(176, "period_s")?;
-        field_rule(
-            period_s.is_finite() && period_s > 0.0,
-            "period_s",
-            period_s,
-            "must be finite and > 0",
-        )?;
+        crate::require_positive("period_s", period_s).map_err(field_error)?;
         let residual_bound = r.f32(184, "residual_bound")?;
-        field_rule(
-            residual_bound.is_finite() && residual_bound > 0.0,
-            "residual_bound",
-            residual_bound.into(),
-            "must be finite and > 0",
-        )?;
+        crate::require_positive("residual_bound", residual_bound.into()).map_err(field_error)?;
         let clamp_beta = r.f32(188, "clamp_beta")?;
-        field_rule(
-            clamp_beta.is_finite() && clamp_beta > 0.0,
-            "clamp_beta",
-            clamp_beta.into(),
-            "must be finite and > 0",
-        )?;
+        crate::require_positive("clamp_beta", clamp_beta.into()).map_err(field_error)?;
         let source_sha256 = r.take::<32>(192, "source_sha256")?;
         let weights =
             bytes
@@ -590,7 +556,7 @@ impl<'a> NativeModel<'a> {
 }
 
 /// The little-endian f32 values of `bytes`.
-fn floats(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
+pub(crate) fn floats(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
     bytes
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
@@ -716,17 +682,18 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
     /// One step: the features z and the LSM estimate k̂_E in, k̂ out (N/mm, not yet
     /// clamped; non-finite only if the state has become so). Allocation-free.
     pub fn step(&mut self, features: &[f32; N_FEATURES], lsm_n_per_mm: f32) -> f32 {
-        let header = *self.model.header();
+        let header = self.model.header();
         // `new` checked layers <= LAYERS and hidden <= HIDDEN.
         let (layers, hidden) = (header.layers.min(LAYERS), header.hidden.min(HIDDEN));
+        // The layer's input (the previous layer's new h) and its new h; only the model's
+        // `hidden` units are touched, whatever the capacity.
         let mut input = [0.0f32; HIDDEN];
+        let mut h_new = [0.0f32; HIDDEN];
         for l in 0..layers {
             let w = self.layers[l];
             let n = w.inputs;
             let x: &[f32] = if l == 0 { features } else { &input[..hidden] };
-            let h_prev = self.h[l];
-            let h_prev = &h_prev[..hidden];
-            let mut h_new = [0.0f32; HIDDEN];
+            let h_prev = &self.h[l][..hidden];
             for (j, h_out) in h_new[..hidden].iter_mut().enumerate() {
                 let mut pre = [0.0f32; 4];
                 for (g, p) in pre.iter_mut().enumerate() {
@@ -745,8 +712,8 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
                 self.c[l][j] = c;
                 *h_out = o * libm::tanhf(c);
             }
-            self.h[l] = h_new;
-            input = h_new;
+            self.h[l][..hidden].copy_from_slice(&h_new[..hidden]);
+            core::mem::swap(&mut input, &mut h_new);
         }
         let y = dot(self.fc_weight, &input[..hidden]) + self.fc_bias;
         let r = header.residual_bound * libm::tanhf(y);
@@ -787,17 +754,7 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstmEstimator<'a, LAYER
     /// The estimator of a parsed model of at most `LAYERS` layers of `HIDDEN` units.
     pub fn new(model: NativeModel<'a>) -> Result<Self, BlobError> {
         let header = *model.header();
-        let front = LstmFrontEnd::new(header.lsm, header.normalization).map_err(|e| match e {
-            crate::EstimatorError::InvalidSetting {
-                setting,
-                value,
-                rule,
-            } => BlobError::Field {
-                field: setting,
-                value,
-                rule,
-            },
-        })?;
+        let front = LstmFrontEnd::new(header.lsm, header.normalization).map_err(field_error)?;
         Ok(Self {
             estimate_n_per_mm: front.initial_estimate_n_per_mm(),
             front,
@@ -922,9 +879,7 @@ pub fn encode_blob(header: &NativeHeader, weights: &NativeWeights) -> Result<Vec
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&HEAD_RESIDUAL.to_le_bytes());
-    let mut feature_version = [0u8; 32];
-    feature_version[..FEATURE_VERSION.len()].copy_from_slice(FEATURE_VERSION.as_bytes());
-    out.extend_from_slice(&feature_version);
+    out.extend_from_slice(&feature_version_field());
     for (field, v) in [
         ("inputs", N_FEATURES),
         ("layers", l),

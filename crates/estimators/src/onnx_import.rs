@@ -15,8 +15,8 @@
 //! i, f, g, o and splits `B` into `bias_ih` and `bias_hh`, so the blob holds exactly the
 //! PyTorch parameters `export.py` writes from the checkpoint.
 
-use crate::lstm::lsm_from_manifest;
-use crate::native_lstm::{encode_blob, BlobError, NativeHeader, NativeWeights};
+use crate::lstm::{lsm_from_manifest, mismatch, read_bytes};
+use crate::native_lstm::{encode_blob, floats, BlobError, NativeHeader, NativeWeights};
 use crate::{LstmError, LstmMetadata};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -51,8 +51,6 @@ pub enum OnnxImportError {
 mod proto {
     #[derive(Clone, PartialEq, prost::Message)]
     pub struct ModelProto {
-        #[prost(int64, tag = "1")]
-        pub ir_version: i64,
         #[prost(message, optional, tag = "7")]
         pub graph: Option<GraphProto>,
     }
@@ -83,8 +81,6 @@ mod proto {
     pub struct AttributeProto {
         #[prost(string, tag = "1")]
         pub name: String,
-        #[prost(float, tag = "2")]
-        pub f: f32,
         #[prost(int64, tag = "3")]
         pub i: i64,
         #[prost(bytes = "vec", tag = "4")]
@@ -133,10 +129,7 @@ fn tensor(t: &proto::TensorProto) -> Result<Tensor, String> {
         if !t.raw_data.len().is_multiple_of(4) {
             return Err(format!("initializer {} has a partial float", t.name));
         }
-        t.raw_data
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect()
+        floats(&t.raw_data).collect()
     };
     let count = t
         .dims
@@ -305,31 +298,29 @@ pub fn blob_from_onnx(model: &Path, metadata: &Path) -> Result<Vec<u8>, OnnxImpo
         message,
     };
     let meta = LstmMetadata::read(metadata)?;
-    let mismatch = |message: String| LstmError::Mismatch {
-        path: metadata.to_path_buf(),
-        message,
-    };
     let arch = &meta.architecture;
     if arch.arch != "residual" {
-        return Err(mismatch(format!(
-            "architecture.arch is \"{}\": the native estimator computes the residual head only",
-            arch.arch
-        ))
+        return Err(mismatch(
+            metadata,
+            format!(
+                "architecture.arch is \"{}\": the native estimator computes the residual head only",
+                arch.arch
+            ),
+        )
         .into());
     }
     let (Some(residual_bound), Some(clamp_beta)) = (arch.residual_bound, arch.clamp_beta) else {
-        return Err(
-            mismatch("architecture.residual_bound and .clamp_beta are needed".into()).into(),
-        );
+        return Err(mismatch(
+            metadata,
+            "architecture.residual_bound and .clamp_beta are needed",
+        )
+        .into());
     };
     let period_s = meta
         .period_s()
-        .ok_or_else(|| mismatch("dataset.period_s missing or not a number".into()))?;
+        .ok_or_else(|| mismatch(metadata, "dataset.period_s missing or not a number"))?;
     let lsm = lsm_from_manifest(&meta.dataset, metadata)?;
-    let bytes = std::fs::read(model).map_err(|e| LstmError::Io {
-        path: model.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    let bytes = read_bytes(model)?;
     let decoded = <proto::ModelProto as prost::Message>::decode(bytes.as_slice())
         .map_err(|e| graph_error(format!("not an ONNX model: {e}")))?;
     let graph = decoded
