@@ -23,7 +23,11 @@ LOOP_ARGS ?= --threads 1 --epochs 12 --lr 1e-3 --max-minutes 40
 MODEL_FILES := lstm.onnx lstm.json lstm.bin fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
 FIRMWARE_DIR := crates/hw-stm32/firmware
-FIRMWARE_ELF := $(FIRMWARE_DIR)/target/$(EMBEDDED_TARGET)/release/adaptigrip-firmware
+FIRMWARE_OUT := $(FIRMWARE_DIR)/target/$(EMBEDDED_TARGET)/release
+FIRMWARE_BOARD_OUT := $(FIRMWARE_DIR)/target/board/$(EMBEDDED_TARGET)/release
+FIRMWARE_IMAGES := adaptigrip-firmware-lsm-pi adaptigrip-firmware-kalman-pi adaptigrip-firmware-lstm-pi
+TEMPLATE_DIR := examples/firmware-custom
+TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
 
 .PHONY: bench test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-clean train-noisy test-training firmware e2e qemu
 
@@ -50,11 +54,13 @@ build:
 fmt:
 	$(CARGO) fmt --all -- --check
 	cd $(FIRMWARE_DIR) && $(CARGO) fmt -- --check
+	cd $(TEMPLATE_DIR) && $(CARGO) fmt -- --check
 
 lint:
 	$(CARGO) clippy --workspace --all-targets --all-features -- -D warnings
 	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet -- -D warnings
 	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet --no-default-features --target-dir target/board -- -D warnings
+	cd $(TEMPLATE_DIR) && $(CARGO) clippy --release --quiet -- -D warnings
 
 unit: onnxruntime
 	$(CARGO) test --workspace --all-features
@@ -77,13 +83,21 @@ package:
 no-std:
 	$(CARGO) build $(NO_STD_CRATES) --no-default-features --target $(EMBEDDED_TARGET)
 
-## The gripper firmware for the STM32F405: the emulation build (run under QEMU by `run
-## --emulated` and the end-to-end tests) and the real-board build; prints flash and RAM use.
+## The gripper firmware for the STM32F405: one image per built-in combination (lsm+pi,
+## kalman+pi, lstm+pi, the LSTM's weights compiled in from models/lstm.bin) for the emulated
+## board (run under QEMU by `run --emulated` and the end-to-end tests) and for the real
+## board, and the template of a user's own image (examples/firmware-custom). Prints flash
+## (text + data) and static RAM (data + bss) of each, and fails if the LSTM image exceeds
+## its budgets (512 KiB flash, 64 KiB static RAM).
 firmware: setup
 	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet
 	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet --no-default-features --target-dir target/board
-	@echo "emulation build (flash = text + data, static RAM = data + bss):"; size $(FIRMWARE_ELF)
-	@echo "real-board build:"; size $(FIRMWARE_DIR)/target/board/$(EMBEDDED_TARGET)/release/adaptigrip-firmware
+	cd $(TEMPLATE_DIR) && $(CARGO) build --release --quiet
+	@printf '%-44s %12s %16s\n' image "flash (B)" "static RAM (B)"
+	@for f in $(FIRMWARE_IMAGES:%=$(FIRMWARE_OUT)/%) $(FIRMWARE_IMAGES:%=$(FIRMWARE_BOARD_OUT)/%) $(TEMPLATE_ELF); do \
+	  size $$f | awk -v name=$$(echo $$f | sed 's|.*/target/board/.*/|board: |; s|.*/||') \
+	    'NR == 2 { printf "%-44s %12d %16d\n", name, $$1 + $$2, $$2 + $$3 }'; done
+	@size $(FIRMWARE_OUT)/adaptigrip-firmware-lstm-pi | awk 'NR == 2 && ($$1 + $$2 > 512 * 1024 || $$2 + $$3 > 64 * 1024) { print "the lstm+pi image exceeds its budget"; exit 1 }'
 
 qemu:
 	@tools/provision-qemu.sh

@@ -1,18 +1,48 @@
-//! End to end on the real firmware binary: `make firmware` builds it, QEMU's netduinoplus2
-//! (an STM32F405) runs it, and the host driver talks to it over the emulated USART1 through a
-//! local TCP socket. Run by `make e2e` (part of `make test`), one test at a time: each boots
-//! its own QEMU and runs in real time.
+//! End to end on the real firmware images: `make firmware` builds one per built-in
+//! combination, QEMU's netduinoplus2 (an STM32F405) runs it, and the host driver talks to it
+//! over the emulated USART1 through a local TCP socket, in host, split and onboard mode. Run
+//! by `make e2e` (part of `make test`), one test at a time: each boots its own QEMU and runs
+//! in real time.
 
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::estimators::{Lsm, LsmSettings};
 use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper};
-use adaptigrip::hardware::runner::{run_host, run_split, RunReport, RunSettings};
+use adaptigrip::hardware::runner::{run_host, run_onboard, run_split, RunReport, RunSettings};
+use adaptigrip::plants::Conditions;
+use adaptigrip::sim::combo::Combo;
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 enum Mode {
     Host,
     Split,
+    Onboard,
+}
+
+/// Boots the `make firmware` image of `combo` under QEMU.
+fn boot(combo: &str) -> (EmulatedGripper, std::net::TcpStream) {
+    let firmware = find_firmware(None, combo).unwrap_or_else(|e| panic!("{e}"));
+    EmulatedGripper::boot(&firmware).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A built-in combination on its own image, in `mode` (host mode builds its parts here).
+fn run_combo(combo: &str, mode: Mode, settings: &RunSettings) -> RunReport {
+    let (_qemu, stream) = boot(combo);
+    let parsed: Combo = combo.parse().unwrap();
+    let conditions = Conditions::default();
+    let estimator = || parsed.build_estimator(&conditions).unwrap();
+    match mode {
+        Mode::Host => run_host(
+            stream,
+            combo,
+            estimator(),
+            parsed.build_controller(&conditions).unwrap(),
+            settings,
+        ),
+        Mode::Split => run_split(stream, combo, estimator(), settings),
+        Mode::Onboard => run_onboard(stream, Some(combo), settings),
+    }
+    .unwrap_or_else(|e| panic!("{combo} in {mode:?} mode: {e}"))
 }
 
 /// A user's own estimator, written here and not in the library: the LSM, with every
@@ -33,8 +63,10 @@ impl StiffnessEstimator for CountingLsm {
 }
 
 fn run(mode: Mode, settings: RunSettings) -> RunReport {
-    let firmware = find_firmware(None).unwrap_or_else(|e| panic!("{e}"));
-    let (_qemu, stream) = EmulatedGripper::boot(&firmware).unwrap_or_else(|e| panic!("{e}"));
+    if let Mode::Onboard = mode {
+        return run_combo("lsm+pi", mode, &settings);
+    }
+    let (_qemu, stream) = boot("lsm+pi");
     let updates = std::rc::Rc::new(std::cell::Cell::new(0));
     let estimator = CountingLsm {
         lsm: Lsm::new(LsmSettings::default()).unwrap(),
@@ -46,6 +78,7 @@ fn run(mode: Mode, settings: RunSettings) -> RunReport {
             run_host(stream, "counting-lsm+pi", estimator, pi, &settings)
         }
         Mode::Split => run_split(stream, "counting-lsm+pi", estimator, &settings),
+        Mode::Onboard => unreachable!("returned above"),
     }
     .unwrap_or_else(|e| panic!("{e}"));
     assert!(
@@ -108,25 +141,92 @@ fn corrupt_bytes_are_counted_and_dropped_and_the_run_completes() {
     assert!(r.metrics.asymptotic_error_n < 0.2, "{:?}", r.metrics);
 }
 
+/// In every mode the host falls silent 5 s in: the device's watchdog stops the motor within
+/// its 50 ms, and the fingers come to rest.
 #[test]
 fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
+    for mode in [Mode::Host, Mode::Split, Mode::Onboard] {
+        watchdog_in(mode);
+    }
+}
+
+fn watchdog_in(mode: Mode) {
     let r = run(
-        Mode::Host,
+        mode,
         RunSettings {
             fault_host_silence_at_s: Some(5.0),
             duration_s: 8.0,
             ..RunSettings::default()
         },
     );
-    assert!(r.watchdog_tripped);
+    assert!(r.watchdog_tripped, "{mode:?}: {:?}", r.faults);
     assert_eq!(r.max_force_limit_n, 15.0);
     let latency = r.watchdog_latency_ms.expect("watchdog fault reported");
-    assert!(latency <= 60.0, "watchdog after {latency} ms");
+    assert!(latency <= 60.0, "{mode:?}: watchdog after {latency} ms");
+    // 50 ms of timeout and a tick, the motor's 5 ms time constant, the 10 ms between the
+    // telemetry records that see it.
     let stop = r.stop_latency_ms.expect("fingers came to rest");
-    assert!(stop <= 80.0, "at rest {stop} ms after the last command");
+    assert!(
+        stop <= 90.0,
+        "{mode:?}: at rest {stop} ms after the last command"
+    );
     let peak = r.max_force_after_silence_n.unwrap();
-    assert!(peak <= r.max_force_limit_n, "{peak} N after silence");
+    assert!(
+        peak <= r.max_force_limit_n,
+        "{mode:?}: {peak} N after silence"
+    );
     assert!(r.metrics.max_force_n <= r.max_force_limit_n);
+}
+
+/// In every mode the trapezoid asks for 6 N under a 3 N limit: the device backs off at the
+/// limit, reports it, and the force never goes far past it.
+#[test]
+fn the_force_limit_holds_in_every_mode() {
+    for mode in [Mode::Host, Mode::Split, Mode::Onboard] {
+        let mut s = settings(6.0);
+        s.config.max_force_n = 3.0;
+        let r = run(mode, s);
+        assert!(
+            r.faults.iter().any(|f| f.kind == "force_limit"),
+            "{mode:?}: {:?}",
+            r.faults
+        );
+        // The measured peak: the limit, plus what the finger adds while the motor stops
+        // (5 ms time constant at a few mm/s into 0.47 N/mm) and 3 sigma of the 0.02 N noise.
+        assert!(
+            r.metrics.max_force_n <= 3.0 + 0.25,
+            "{mode:?}: peak {} N",
+            r.metrics.max_force_n
+        );
+    }
+}
+
+/// Onboard, each built-in combination runs on its own image and tracks within 1.5x of the
+/// same combination in host mode on the same emulated board; the device's step cost is
+/// reported. (lstm+pi's comparison is in the `run --mode onboard` test below.)
+#[test]
+fn onboard_lsm_and_kalman_track_like_host_mode() {
+    for combo in ["lsm+pi", "kalman+pi"] {
+        onboard_against_host(combo);
+    }
+}
+
+fn onboard_against_host(combo: &str) -> (RunReport, RunReport) {
+    let s = settings(16.0);
+    let host = run_combo(combo, Mode::Host, &s);
+    let onboard = run_combo(combo, Mode::Onboard, &s);
+    let (h, o) = (
+        host.metrics.asymptotic_error_n,
+        onboard.metrics.asymptotic_error_n,
+    );
+    println!("{combo}: asymptotic error host {h:.4} N, onboard {o:.4} N");
+    assert!(o <= 1.5 * h, "{combo}: onboard {o} N, host {h} N");
+    assert_eq!(onboard.device.combo, combo);
+    let step = onboard.device_step.expect("step cost reported");
+    assert!(step.steps >= 1500 && step.median_cycles > 0, "{step:?}");
+    println!("{combo}: device step {step:?}");
+    assert!(onboard.faults.is_empty(), "{:?}", onboard.faults);
+    (host, onboard)
 }
 
 #[test]
@@ -162,4 +262,101 @@ fn run_emulated_json_reports_link_and_faults() {
         .iter()
         .any(|f| f["kind"] == "watchdog"));
     assert!(dir.path().join("trace.csv").exists());
+}
+
+/// The command: `run --emulated --mode onboard --combo lstm+pi --duration 20 --json`
+/// boots the lstm+pi image; it tracks within 1.5x of lstm+pi in host mode (ONNX Runtime on
+/// the host, the native network on the device, one model) and reports the tracking metrics,
+/// the link counters and the device's step cost, which fits in 20 % of the 10 ms period.
+#[test]
+fn run_emulated_onboard_lstm_reports_metrics_link_and_step_cost() {
+    let host = run_combo("lstm+pi", Mode::Host, &settings(20.0));
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args([
+            "run",
+            "--emulated",
+            "--mode",
+            "onboard",
+            "--combo",
+            "lstm+pi",
+        ])
+        .args([
+            "--duration",
+            "20",
+            "--watchdog-ms",
+            "200",
+            "--json",
+            "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{v}");
+    assert_eq!(v["mode"], "onboard");
+    assert_eq!(v["firmware"]["combo"], "lstm+pi");
+    let (h, o) = (
+        host.metrics.asymptotic_error_n,
+        v["asymptotic_error_n"].as_f64().unwrap(),
+    );
+    println!("lstm+pi: asymptotic error host {h:.4} N, onboard {o:.4} N");
+    assert!(o <= 1.5 * h, "onboard {o} N, host {h} N");
+    for key in ["frames_ok", "frames_dropped", "crc_errors", "timeouts"] {
+        assert!(v["link"][key].is_u64(), "link lacks {key}: {v}");
+    }
+    // The device's cost of a step in instructions (QEMU counts them), and the time that
+    // implies on the 168 MHz Cortex-M4 at one cycle per instruction: within 20 % of 10 ms.
+    let step = &v["device_step"];
+    let max_instructions = step["max_instructions"].as_u64().unwrap();
+    assert!(max_instructions > 10_000, "{step}");
+    let implied_us = step["max_us_at_168_mhz"].as_f64().unwrap();
+    assert!(
+        (implied_us - max_instructions as f64 / 168.0).abs() < 1.0,
+        "{step}"
+    );
+    assert!(
+        implied_us < 0.2 * 10_000.0,
+        "the LSTM step implies {implied_us} µs"
+    );
+    let trace = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
+    assert!(
+        trace.lines().count() >= 2000,
+        "{} lines",
+        trace.lines().count()
+    );
+}
+
+/// A user's own firmware: the template crate `examples/firmware-custom` (its own estimator
+/// and controller, written there, on the same board glue; built by `make firmware`) runs
+/// onboard with `run --emulated --firmware ELF --mode onboard`, and tracks.
+#[test]
+fn the_template_firmware_runs_its_own_combination_onboard() {
+    let elf = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/firmware-custom/target/thumbv7em-none-eabihf/release/firmware-custom");
+    assert!(
+        elf.is_file(),
+        "{} missing: run `make firmware`",
+        elf.display()
+    );
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args(["run", "--emulated", "--mode", "onboard", "--firmware"])
+        .arg(&elf)
+        .args(["--duration", "16", "--watchdog-ms", "200", "--json"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{v}");
+    assert_eq!(v["firmware"]["combo"], "ema+ffp");
+    assert_eq!(v["combo"], "ema+ffp");
+    let e = v["asymptotic_error_n"].as_f64().unwrap();
+    assert!(
+        e < 0.15,
+        "the template's combination: asymptotic error {e} N"
+    );
+    assert!(v["faults"].as_array().unwrap().is_empty(), "{v}");
 }

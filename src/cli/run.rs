@@ -4,20 +4,25 @@
 use super::out_dir;
 use adaptigrip::hardware::link::ByteLink;
 use adaptigrip::hardware::link::SerialLink;
-use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper};
-use adaptigrip::hardware::runner::{run_host, run_split, RunReport, RunSettings};
+use adaptigrip::hardware::qemu::{
+    find_firmware, EmulatedGripper, QemuError, DEFAULT_COMBO, NS_PER_INSTRUCTION,
+};
+use adaptigrip::hardware::runner::{run_host, run_onboard, run_split, RunReport, RunSettings};
 use adaptigrip::plants::Conditions;
 use adaptigrip::report::write_trace_csv;
-use adaptigrip::sim::combo::{Combo, ControllerKind};
+use adaptigrip::sim::combo::Combo;
 use serde_json::json;
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum ModeArg {
-    /// The host sends velocity commands at 100 Hz.
+    /// The host runs estimator and controller and sends velocity commands every period.
     Host,
-    /// The host sends F_d and k̂; the firmware runs the PI at 1 kHz.
+    /// The host runs the estimator and sends F_d and k̂; the firmware runs the controller.
     Split,
+    /// The firmware runs estimator and controller; the host sends the plan, then only
+    /// heartbeats, and logs.
+    Onboard,
 }
 
 #[derive(clap::Args)]
@@ -33,15 +38,16 @@ pub struct Args {
     /// Boot the firmware binary under qemu-system-arm instead of using a port.
     #[arg(long)]
     emulated: bool,
-    /// The firmware ELF for --emulated (default: the `make firmware` build).
+    /// The firmware ELF for --emulated (default: the `make firmware` image of the combo).
     #[arg(long, value_name = "ELF")]
     firmware: Option<PathBuf>,
     /// Serial baud rate.
     #[arg(long, default_value_t = 115_200)]
     baud: u32,
-    /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, lstm+pi.
-    #[arg(long)]
-    combo: Combo,
+    /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, lstm+pi. Onboard: the combination the firmware
+    /// must run (any name an image reports; optional with --firmware).
+    #[arg(long, required_unless_present = "firmware")]
+    combo: Option<String>,
     /// Who runs the force loop.
     #[arg(long, value_enum, default_value = "host")]
     mode: ModeArg,
@@ -86,13 +92,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let out = out_dir(&args.out)?;
-    if matches!(args.mode, ModeArg::Split) {
-        anyhow::ensure!(
-            args.combo.controller == ControllerKind::Pi,
-            "split mode runs the firmware's stiffness-scaled PI: combo {} must end in +pi",
-            args.combo
-        );
-    }
+    // Host and split mode run the combination's parts here, so it must be a built-in one.
+    let combo: Option<Combo> = match (&args.mode, &args.combo) {
+        (ModeArg::Onboard, _) => None,
+        (_, None) => anyhow::bail!("--combo is required in host and split mode"),
+        (_, Some(name)) => Some(name.parse::<Combo>().map_err(anyhow::Error::msg)?),
+    };
     let mut settings = RunSettings {
         duration_s: args.duration,
         fault_corrupt: args.fault_corrupt,
@@ -103,9 +108,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.watchdog_ms > 0, "--watchdog-ms must be > 0");
     settings.config.watchdog_ms = args.watchdog_ms;
     let (report, device) = if args.emulated {
-        let firmware = find_firmware(args.firmware.as_deref())?;
+        let firmware = emulated_image(&args)?;
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
-        let report = run_combo(stream, &args, &settings)?;
+        let report = run_combo(stream, &args, combo.as_ref(), &settings)?;
         drop(qemu);
         (
             report,
@@ -115,9 +120,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let port = args
             .port
             .as_deref()
-            .expect("clap requires --port without --emulated");
+            .ok_or_else(|| anyhow::anyhow!("--port PATH or --emulated is required"))?;
         let link = SerialLink::open(port, args.baud)?;
-        (run_combo(link, &args, &settings)?, port.to_string())
+        let report = run_combo(link, &args, combo.as_ref(), &settings)?;
+        (report, port.to_string())
+    };
+    let step = report.device_step;
+    // Under QEMU every instruction takes NS_PER_INSTRUCTION of device time: the counter's
+    // cycles say how many instructions a step executed.
+    let instructions = |cycles: u32, hz: u32| {
+        (cycles as f64 / (hz as f64 * NS_PER_INSTRUCTION * 1e-9)).round() as u64
     };
     if let Some(dir) = out {
         write_trace_csv(&dir.join("trace.csv"), &report.trace)?;
@@ -144,6 +156,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "watchdog_latency_ms": report.watchdog_latency_ms,
                 "stop_latency_ms": report.stop_latency_ms,
                 "max_force_after_silence_n": report.max_force_after_silence_n,
+                "firmware": report.device,
+                "device_step": step.map(|c| {
+                    let mut v = json!(c);
+                    if args.emulated {
+                        // QEMU's counter measures emulated time; the instructions it counted,
+                        // at one cycle each on the 168 MHz Cortex-M4, are the device figure.
+                        let (median, max) = (
+                            instructions(c.median_cycles, c.cycle_hz),
+                            instructions(c.max_cycles, c.cycle_hz),
+                        );
+                        v["median_instructions"] = json!(median);
+                        v["max_instructions"] = json!(max);
+                        v["median_us_at_168_mhz"] = json!(median as f64 / 168.0);
+                        v["max_us_at_168_mhz"] = json!(max as f64 / 168.0);
+                    }
+                    v
+                }),
                 "wall_s": report.wall_s,
             })
         );
@@ -173,28 +202,68 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(ms) = report.stop_latency_ms {
             println!("stop              fingers at rest {ms:.1} ms after the last command");
         }
+        println!(
+            "firmware          {} (control period {} µs, state {} bytes)",
+            report.device.combo, report.device.control_period_us, report.device.state_bytes
+        );
+        if let Some(c) = step {
+            print!(
+                "device step       median {} cycles ({:.1} µs at {:.0} MHz), max {} ({:.1} µs), {} steps",
+                c.median_cycles,
+                c.median_us,
+                c.cycle_hz as f64 / 1e6,
+                c.max_cycles,
+                c.max_us,
+                c.steps
+            );
+            if args.emulated {
+                let median = instructions(c.median_cycles, c.cycle_hz);
+                print!(
+                    "; {median} instructions median (QEMU icount): {:.0} µs at 168 MHz, one cycle each",
+                    median as f64 / 168.0
+                );
+            }
+            println!();
+        }
         println!("wall time         {:.1} s", report.wall_s);
     }
     Ok(())
 }
 
-/// Builds the combination for the gripper's control period and runs it in the chosen mode.
+/// The image to boot: `--firmware`, or the `make firmware` image of the combination (host
+/// mode, which does not use the image's parts, falls back to the default image).
+fn emulated_image(args: &Args) -> anyhow::Result<PathBuf> {
+    let combo = args.combo.as_deref().unwrap_or(DEFAULT_COMBO);
+    match find_firmware(args.firmware.as_deref(), combo) {
+        Err(QemuError::NoFirmware { .. }) if matches!(args.mode, ModeArg::Host) => {
+            Ok(find_firmware(args.firmware.as_deref(), DEFAULT_COMBO)?)
+        }
+        other => Ok(other?),
+    }
+}
+
+/// Builds the combination for the gripper's control period and runs it in the chosen mode
+/// (onboard: the firmware's own, which must be `--combo` when given).
 fn run_combo(
     link: impl ByteLink,
     args: &Args,
+    combo: Option<&Combo>,
     settings: &RunSettings,
 ) -> anyhow::Result<RunReport> {
+    let Some(combo) = combo else {
+        return Ok(run_onboard(link, args.combo.as_deref(), settings)?);
+    };
     let conditions = Conditions {
         period_s: settings.period_s,
         ..Conditions::default()
     };
-    let name = args.combo.to_string();
-    let estimator = args.combo.build_estimator(&conditions)?;
+    let name = combo.to_string();
+    let estimator = combo.build_estimator(&conditions)?;
     Ok(match args.mode {
-        ModeArg::Host => {
-            let controller = args.combo.build_controller(&conditions)?;
+        ModeArg::Split => run_split(link, &name, estimator, settings)?,
+        _ => {
+            let controller = combo.build_controller(&conditions)?;
             run_host(link, &name, estimator, controller, settings)?
         }
-        ModeArg::Split => run_split(link, &name, estimator, settings)?,
     })
 }

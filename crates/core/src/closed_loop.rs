@@ -319,6 +319,16 @@ where
         &self.controller
     }
 
+    /// The estimator, mutably (e.g. to reset it after an interruption).
+    pub fn estimator_mut(&mut self) -> &mut E {
+        &mut self.estimator
+    }
+
+    /// The controller, mutably (e.g. to reset its integrator after a force-limit back-off).
+    pub fn controller_mut(&mut self) -> &mut C {
+        &mut self.controller
+    }
+
     /// Gives the parts back.
     pub fn into_parts(self) -> (P, E, C, R) {
         (self.plant, self.estimator, self.controller, self.reference)
@@ -514,14 +524,43 @@ where
         preview: &mut [f64; MAX_PREVIEW_STEPS],
     ) -> StepRecord {
         let estimate = self.estimate(time_s, period_s, sample, preview);
+        let velocity_mm_s = self.control(sample, &estimate, preview);
+        StepRecord::of_period(time_s, sample, &estimate, velocity_mm_s)
+    }
+
+    /// The controller half of a tracking period: the velocity command for `sample` given an
+    /// [`Estimate`] (the target, k̂ and the preview's length in `preview`), made here or
+    /// received from elsewhere. Split mode runs it on the device with the host's estimate.
+    pub fn control(
+        &mut self,
+        sample: &Sample,
+        estimate: &Estimate,
+        preview: &[f64; MAX_PREVIEW_STEPS],
+    ) -> f64 {
+        let steps = estimate.preview_steps.min(self.preview_steps);
         let target = Target {
             force_n: estimate.target_force_n,
-            preview_n: &preview[..estimate.preview_steps],
+            preview_n: &preview[..steps],
         };
-        let velocity_mm_s = self
-            .controller
-            .update(sample, &target, estimate.stiffness_n_per_mm);
-        StepRecord::of_period(time_s, sample, &estimate, velocity_mm_s)
+        self.controller
+            .update(sample, &target, estimate.stiffness_n_per_mm)
+    }
+
+    /// The controller's preview length (capped at [`MAX_PREVIEW_STEPS`]), as
+    /// [`estimate`](Self::estimate) fills it.
+    pub fn preview_steps(&self) -> usize {
+        self.preview_steps
+    }
+
+    /// Prepares a new run with the same parts: a new reference and settings, estimator and
+    /// controller reset. A device that runs one combination for many grasps (onboard mode)
+    /// keeps one loop and restarts it per grasp.
+    pub fn restart(&mut self, reference: R, settings: LoopSettings) {
+        self.reference = reference;
+        self.settings = settings;
+        self.estimator.reset();
+        self.controller.reset();
+        self.preview_steps = self.controller.preview_steps().min(MAX_PREVIEW_STEPS);
     }
 
     /// The approach phase over the plant, from the first sample to contact: returns the

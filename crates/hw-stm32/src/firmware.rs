@@ -1,15 +1,38 @@
 //! The firmware's logic, independent of the chip: the 1 kHz loop, the motor's velocity loop,
-//! the watchdog, the force limit, split mode and the protocol session. The board glue
+//! the watchdog, the force limit, the three modes and the protocol session. The board glue
 //! (`firmware/` for the STM32F405) only moves bytes between the UART and [`Firmware::receive`]
 //! / [`Firmware::pop_tx`] and calls [`Firmware::tick`] from its 1 kHz timer; everything that
 //! decides what the motor does is here, tested on the host.
+//!
+//! `Firmware<B, E, C>` is generic over the board and over the combination it runs: any
+//! `no_std` [`StiffnessEstimator`] and [`Controller`], the built-in ones or a user's. Its
+//! control step is `adaptigrip_core::ClosedLoop`'s step API, the same code a simulated or
+//! host-mode run executes:
+//!
+//! - **host** mode: the host runs the combination and sends a velocity command every period;
+//!   the device only closes the velocity loop and supervises.
+//! - **split** mode: the host sends F_d and k̂ every period; every control period the device
+//!   runs [`ClosedLoop::control`] (its controller) on the newest sample.
+//! - **onboard** mode: after [`HostMessage::Start`] the device runs
+//!   [`ClosedLoop::approach_step`] until contact, then [`ClosedLoop::tracking_step`]
+//!   (estimator and controller) every control period for the plan's duration, and holds. The
+//!   host sends only heartbeats; if they stop for the watchdog timeout, the device stops the
+//!   motor (the fingers hold their position: the lead screw does not back-drive), reports a
+//!   `Watchdog` fault and ends the run ([`Phase::Done`]).
+//!
+//! In every mode the velocity loop runs every tick (1 kHz) and the supervision comes first:
+//! the watchdog, the force limit (back off while above it) and the NaN policy (a non-finite
+//! sensor reading stops the motor) override whatever a controller asks.
 
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::protocol::{
-    status, Config, DeviceMessage, FaultKind, HostMessage, Mode, Telemetry, PROTOCOL_VERSION,
+    status, ComboName, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan,
+    OnboardReference, Phase, Telemetry, PROTOCOL_VERSION,
 };
-use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
-use adaptigrip_core::{Controller, Sample, Target};
+use adaptigrip_core::{
+    Approach, ApproachSettings, ClosedLoop, Controller, Estimate, LoopSettings, Plant, PlantError,
+    Reference, Sample, Step, StiffnessEstimator, Trapezoid, MAX_PREVIEW_STEPS,
+};
 
 /// One reading of the board's sensors.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -29,6 +52,15 @@ pub trait Board {
     fn read_sensors(&mut self) -> SensorReading;
     /// Sets the motor drive, a duty cycle in [-1, 1] (positive closes).
     fn set_motor_duty(&mut self, duty: f32);
+    /// A free-running cycle counter (wrapping), to measure the control step's cost; `None`
+    /// (the default) where the board has none.
+    fn cycles(&mut self) -> Option<u32> {
+        None
+    }
+    /// The frequency of [`cycles`](Self::cycles), in Hz (0 without a counter).
+    fn cycle_hz(&self) -> u32 {
+        0
+    }
 }
 
 /// Settings of the firmware loop (compiled in; the host changes only [`Config`]).
@@ -36,6 +68,9 @@ pub trait Board {
 pub struct FirmwareSettings {
     /// Loop rate, in Hz.
     pub tick_hz: f32,
+    /// The control period in ticks: split and onboard mode run the combination every this
+    /// many ticks (10 at 1 kHz: the 10 ms its parts are built for).
+    pub control_every_ticks: u16,
     /// Feed-forward of the velocity loop: duty per mm/s (1 / the motor's no-load speed).
     pub duty_per_mm_s: f32,
     /// Proportional gain of the velocity loop, duty per mm/s of error.
@@ -46,30 +81,161 @@ pub struct FirmwareSettings {
     pub backoff_mm_s: f32,
     /// Fraction of `max_force_n` below which a force-limit event ends.
     pub force_release_fraction: f32,
-    /// Split-mode PI: proportional gain K_P, in 1/s.
-    pub split_kp_per_s: f32,
-    /// Split-mode PI: integral gain per 1 kHz tick (K_I T_host / T_tick scaled: see
-    /// [`FirmwareSettings::default`]).
-    pub split_ki_per_s: f32,
 }
 
 impl Default for FirmwareSettings {
-    /// A 1 kHz loop for a motor of 125 mm/s no-load speed. The split-mode gains are the
-    /// paper's (K_P = 1/T, K_I = 1/(2T) for the host's T = 10 ms) rewritten for the 1 ms tick,
-    /// so the same continuous-time law runs: K_P = 100 /s, and the integral's per-tick weight
-    /// is 50 /s x (1 ms / 10 ms) = 5 /s.
+    /// A 1 kHz loop with a 10 ms control period, for a motor of 125 mm/s no-load speed.
     fn default() -> Self {
         Self {
             tick_hz: 1000.0,
+            control_every_ticks: 10,
             duty_per_mm_s: 1.0 / 125.0,
             velocity_kp: 0.004,
             velocity_ki: 0.2,
             backoff_mm_s: 5.0,
             force_release_fraction: 0.9,
-            split_kp_per_s: 100.0,
-            split_ki_per_s: 5.0,
         }
     }
+}
+
+impl FirmwareSettings {
+    /// The control period, in s.
+    pub fn control_period_s(&self) -> f64 {
+        self.control_every_ticks as f64 / self.tick_hz as f64
+    }
+}
+
+/// The combination a firmware image runs in split and onboard mode, with its name.
+///
+/// ```
+/// use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+/// use adaptigrip_estimators::{Lsm, LsmSettings};
+/// use adaptigrip_hw_stm32::firmware::DeviceParts;
+/// let parts = DeviceParts {
+///     name: "lsm+pi",
+///     estimator: Lsm::new(LsmSettings::default()).unwrap(),
+///     controller: StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
+/// };
+/// assert_eq!(parts.name, "lsm+pi");
+/// ```
+pub struct DeviceParts<E, C> {
+    /// The name reported at the handshake (at most 24 bytes), e.g. `lsm+pi`.
+    pub name: &'static str,
+    /// The estimator (onboard mode).
+    pub estimator: E,
+    /// The controller (split and onboard mode).
+    pub controller: C,
+}
+
+/// The plant the device's `ClosedLoop` sees: the newest sensor sample, and the velocity it
+/// was last asked for. The loop never blocks on it; the firmware feeds it every period.
+#[derive(Clone, Copy, Debug)]
+pub struct DevicePlant {
+    period_s: f64,
+    sample: Sample,
+    velocity_mm_s: f64,
+}
+
+impl Plant for DevicePlant {
+    fn period_s(&self) -> f64 {
+        self.period_s
+    }
+    fn read(&mut self) -> Result<Sample, PlantError> {
+        Ok(self.sample)
+    }
+    fn actuate(&mut self, velocity_mm_s: f64) -> Result<(), PlantError> {
+        self.velocity_mm_s = velocity_mm_s;
+        Ok(())
+    }
+    fn stop(&mut self) -> Result<(), PlantError> {
+        self.velocity_mm_s = 0.0;
+        Ok(())
+    }
+}
+
+/// The reference of an onboard run: the core references the protocol can name.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DeviceReference {
+    /// A trapezoid.
+    Trapezoid(Trapezoid),
+    /// A step.
+    Step(Step),
+}
+
+impl From<OnboardReference> for DeviceReference {
+    fn from(r: OnboardReference) -> Self {
+        match r {
+            OnboardReference::Trapezoid {
+                low_n,
+                high_n,
+                rise_s,
+                hold_high_s,
+                fall_s,
+                hold_low_s,
+            } => Self::Trapezoid(Trapezoid {
+                low_n: low_n as f64,
+                high_n: high_n as f64,
+                rise_s: rise_s as f64,
+                hold_high_s: hold_high_s as f64,
+                fall_s: fall_s as f64,
+                hold_low_s: hold_low_s as f64,
+            }),
+            OnboardReference::Step {
+                before_n,
+                after_n,
+                at_s,
+            } => Self::Step(Step {
+                before_n: before_n as f64,
+                after_n: after_n as f64,
+                at_s: at_s as f64,
+            }),
+        }
+    }
+}
+
+impl Reference for DeviceReference {
+    fn target_force_n(&self, time_s: f64, sample: &Sample) -> f64 {
+        match self {
+            Self::Trapezoid(r) => r.target_force_n(time_s, sample),
+            Self::Step(r) => r.target_force_n(time_s, sample),
+        }
+    }
+}
+
+/// Where the onboard run is.
+#[derive(Clone, Copy, Debug)]
+enum Onboard {
+    Idle,
+    /// Started; the approach state begins at the first control period.
+    Approach(Option<Approach>),
+    Tracking {
+        step: u32,
+        steps: u32,
+    },
+    Done,
+}
+
+impl Onboard {
+    fn phase(&self) -> Phase {
+        match self {
+            Self::Idle => Phase::Idle,
+            Self::Approach(_) => Phase::Approach,
+            Self::Tracking { .. } => Phase::Tracking,
+            Self::Done => Phase::Done,
+        }
+    }
+    fn active(&self) -> bool {
+        matches!(self, Self::Approach(_) | Self::Tracking { .. })
+    }
+}
+
+/// What the last control step decided (reported in telemetry).
+#[derive(Clone, Copy, Debug, Default)]
+struct ControlReport {
+    control_step: u32,
+    target_force_n: f32,
+    stiffness_n_per_mm: f32,
+    step_cycles: u32,
 }
 
 /// Bytes waiting for the UART; when full, the oldest whole frames are not overwritten: the
@@ -114,12 +280,24 @@ impl TxQueue {
     }
 }
 
-/// The firmware: protocol session, safety supervision and the two control loops.
+/// The device's closed loop: [`DevicePlant`], the image's parts and the onboard reference.
+type DeviceLoop<E, C> = ClosedLoop<DevicePlant, E, C, DeviceReference>;
+
+/// The firmware: protocol session, safety supervision, the velocity loop and the
+/// combination's control step.
 ///
 /// ```
+/// use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+/// use adaptigrip_estimators::{Lsm, LsmSettings};
 /// use adaptigrip_hw_stm32::emulation::{EmulatedBoard, EmulatedObject};
-/// use adaptigrip_hw_stm32::firmware::{Firmware, FirmwareSettings};
-/// let mut fw = Firmware::new(EmulatedBoard::new(EmulatedObject::default(), 1), FirmwareSettings::default());
+/// use adaptigrip_hw_stm32::firmware::{DeviceParts, Firmware, FirmwareSettings};
+/// let parts = DeviceParts {
+///     name: "lsm+pi",
+///     estimator: Lsm::new(LsmSettings::default()).unwrap(),
+///     controller: StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
+/// };
+/// let board = EmulatedBoard::new(EmulatedObject::default(), 1);
+/// let mut fw = Firmware::new(board, FirmwareSettings::default(), parts);
 /// for t in 0..20u64 {
 ///     fw.tick(t * 1000);
 /// }
@@ -127,9 +305,14 @@ impl TxQueue {
 /// assert_eq!(fw.board().duty(), 0.0);
 /// assert!(fw.pop_tx().is_some());
 /// ```
-pub struct Firmware<B: Board> {
+pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     board: B,
     settings: FirmwareSettings,
+    name: ComboName,
+    control: DeviceLoop<E, C>,
+    preview: [f64; MAX_PREVIEW_STEPS],
+    onboard: Onboard,
+    report: ControlReport,
     decoder: FrameDecoder<HostMessage>,
     tx: TxQueue,
     version_ok: bool,
@@ -138,7 +321,6 @@ pub struct Firmware<B: Board> {
     velocity_setpoint_mm_s: f32,
     split_target_n: f32,
     split_stiffness_n_per_mm: f32,
-    split_pi: Option<StiffnessScaledPi>,
     split_active: bool,
     last_command_us: u64,
     last_command_seq: u32,
@@ -153,12 +335,34 @@ pub struct Firmware<B: Board> {
     now_us: u64,
 }
 
-impl<B: Board> Firmware<B> {
-    /// Firmware on `board`, unconfigured, motor off.
-    pub fn new(board: B, settings: FirmwareSettings) -> Self {
+impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
+    /// Firmware on `board` running `parts` in split and onboard mode; unconfigured, motor
+    /// off.
+    pub fn new(board: B, settings: FirmwareSettings, parts: DeviceParts<E, C>) -> Self {
+        let plant = DevicePlant {
+            period_s: settings.control_period_s(),
+            sample: Sample::new(0.0, 0.0, 0.0),
+            velocity_mm_s: 0.0,
+        };
+        let control = ClosedLoop::new(
+            plant,
+            parts.estimator,
+            parts.controller,
+            DeviceReference::Step(Step {
+                before_n: 0.0,
+                after_n: 0.0,
+                at_s: 0.0,
+            }),
+            LoopSettings::default(),
+        );
         Self {
             board,
             settings,
+            name: ComboName::new(parts.name),
+            control,
+            preview: [0.0; MAX_PREVIEW_STEPS],
+            onboard: Onboard::Idle,
+            report: ControlReport::default(),
             decoder: FrameDecoder::new(),
             tx: TxQueue::new(),
             version_ok: false,
@@ -167,7 +371,6 @@ impl<B: Board> Firmware<B> {
             velocity_setpoint_mm_s: 0.0,
             split_target_n: 0.0,
             split_stiffness_n_per_mm: 1.0,
-            split_pi: None,
             split_active: false,
             last_command_us: 0,
             last_command_seq: 0,
@@ -191,6 +394,16 @@ impl<B: Board> Firmware<B> {
     /// The configuration in force, if any.
     pub fn config(&self) -> Option<&Config> {
         self.config.as_ref()
+    }
+
+    /// The onboard run's phase.
+    pub fn phase(&self) -> Phase {
+        self.onboard.phase()
+    }
+
+    /// The combination's closed loop (its estimator and controller).
+    pub fn control_loop(&self) -> &DeviceLoop<E, C> {
+        &self.control
     }
 
     /// Frames received, dropped for a bad CRC, and otherwise malformed.
@@ -248,13 +461,20 @@ impl<B: Board> Firmware<B> {
         if self.split_active {
             s |= status::SPLIT;
         }
+        if self.onboard.active() {
+            s |= status::ONBOARD;
+        }
         s
     }
 
+    /// Stops the motor (the fingers hold position) and ends a split or onboard run.
     fn stop_motor(&mut self) {
         self.motor_active = false;
         self.split_active = false;
         self.velocity_setpoint_mm_s = 0.0;
+        if self.onboard.active() {
+            self.onboard = Onboard::Done;
+        }
     }
 
     /// A valid command from the host: feeds the watchdog and re-arms it.
@@ -266,15 +486,28 @@ impl<B: Board> Firmware<B> {
         }
     }
 
+    /// Whether the image's parts were built for the device's control period (a part that
+    /// declares another is refused before anything moves, as on the host).
+    fn parts_fit_the_period(&self) -> bool {
+        self.control.check().is_ok()
+    }
+
     fn handle(&mut self, message: HostMessage) {
         match message {
             HostMessage::Hello { version } => {
                 self.version_ok = version == PROTOCOL_VERSION;
                 self.config = None;
                 self.stop_motor();
+                self.onboard = Onboard::Idle;
+                let control_period_us = (self.settings.control_period_s() * 1e6) as u32;
+                let cycle_hz = self.board.cycle_hz();
                 self.send(&DeviceMessage::Hello {
                     version: PROTOCOL_VERSION,
                     accepted: self.version_ok,
+                    combo: self.name,
+                    control_period_us,
+                    cycle_hz,
+                    state_bytes: core::mem::size_of::<Self>() as u32,
                 });
                 if !self.version_ok {
                     self.fault(FaultKind::VersionMismatch);
@@ -283,19 +516,17 @@ impl<B: Board> Firmware<B> {
             HostMessage::Ping { nonce } => self.send(&DeviceMessage::Pong { nonce }),
             _ if !self.version_ok => self.fault(FaultKind::NotConfigured),
             HostMessage::Configure(config) => {
-                if config.problem().is_some() {
+                let device_modes_fit = config.mode == Mode::Host
+                    || (self.parts_fit_the_period()
+                        && (config.mode != Mode::Onboard
+                            || config.telemetry_every_ticks == self.settings.control_every_ticks));
+                if config.problem().is_some() || !device_modes_fit {
                     self.fault(FaultKind::BadConfig);
                     return;
                 }
-                let pi = StiffnessScaledPi::new(PiSettings {
-                    period_s: 1.0 / self.settings.tick_hz as f64,
-                    proportional_gain_per_s: self.settings.split_kp_per_s as f64,
-                    integral_gain_per_s: self.settings.split_ki_per_s as f64,
-                    max_velocity_mm_s: config.max_velocity_mm_s as f64,
-                });
-                self.split_pi = pi.ok();
                 self.config = Some(config);
                 self.stop_motor();
+                self.onboard = Onboard::Idle;
                 self.commanded(None);
                 self.send(&DeviceMessage::Configured(config));
             }
@@ -310,15 +541,17 @@ impl<B: Board> Firmware<B> {
                     return;
                 }
                 let limit = self.config.map_or(0.0, |c| c.max_velocity_mm_s);
+                self.stop_motor();
                 self.velocity_setpoint_mm_s = -velocity_mm_s.min(limit);
                 self.motor_active = true;
                 self.commanded(None);
             }
-            // Accepted in both modes: split mode approaches the object by velocity commands
-            // before it hands the force loop to the firmware.
+            // Accepted in every mode but during an onboard run (the device drives then):
+            // split mode approaches the object by velocity commands before it hands the
+            // force loop to the device.
             HostMessage::Velocity { seq, velocity_mm_s } => {
                 let Some(config) = self.config else { return };
-                if !velocity_mm_s.is_finite() {
+                if !velocity_mm_s.is_finite() || self.onboard.active() {
                     self.fault(FaultKind::BadCommand);
                     return;
                 }
@@ -326,6 +559,7 @@ impl<B: Board> Firmware<B> {
                 self.velocity_setpoint_mm_s = velocity_mm_s.clamp(-limit, limit);
                 self.motor_active = true;
                 self.split_active = false;
+                self.report = ControlReport::default();
                 self.commanded(Some(seq));
             }
             HostMessage::Split {
@@ -344,9 +578,7 @@ impl<B: Board> Firmware<B> {
                     return;
                 }
                 if !self.split_active {
-                    if let Some(pi) = self.split_pi.as_mut() {
-                        pi.reset();
-                    }
+                    self.control.controller_mut().reset();
                 }
                 self.split_target_n = target_force_n;
                 self.split_stiffness_n_per_mm = stiffness_n_per_mm;
@@ -354,17 +586,158 @@ impl<B: Board> Firmware<B> {
                 self.split_active = true;
                 self.commanded(Some(seq));
             }
+            HostMessage::Start { seq, plan } => {
+                let Some(config) = self.config else { return };
+                if config.mode != Mode::Onboard
+                    || self.onboard.active()
+                    || plan.problem(&config).is_some()
+                {
+                    self.fault(FaultKind::BadCommand);
+                    return;
+                }
+                self.start_onboard(&plan);
+                self.commanded(Some(seq));
+            }
+            HostMessage::Heartbeat { seq } => {
+                let onboard = self.config.is_some_and(|c| c.mode == Mode::Onboard);
+                if !onboard {
+                    // In host and split mode only commands keep the motor going.
+                    self.fault(FaultKind::BadCommand);
+                    return;
+                }
+                self.commanded(Some(seq));
+            }
+        }
+    }
+
+    fn start_onboard(&mut self, plan: &OnboardPlan) {
+        let settings = LoopSettings {
+            duration_s: plan.duration_s as f64,
+            approach: Some(ApproachSettings {
+                velocity_mm_s: plan.approach_velocity_mm_s as f64,
+                contact_force_n: plan.contact_force_n as f64,
+                timeout_s: plan.approach_timeout_s as f64,
+            }),
+        };
+        self.control.restart(plan.reference.into(), settings);
+        self.onboard = Onboard::Approach(None);
+        self.report = ControlReport::default();
+        self.split_active = false;
+        self.motor_active = true;
+        self.velocity_setpoint_mm_s = 0.0;
+    }
+
+    /// The cycle counter now (0 without one).
+    fn cycles(&mut self) -> u32 {
+        self.board.cycles().unwrap_or(0)
+    }
+
+    /// The control step of split and onboard mode, once per control period, on `sample`.
+    fn control_period(&mut self, sample: Sample) {
+        let Some(config) = self.config else { return };
+        let limit = config.max_velocity_mm_s;
+        if self.split_active && self.motor_active {
+            let started = self.cycles();
+            let estimate = Estimate {
+                target_force_n: self.split_target_n as f64,
+                stiffness_n_per_mm: self.split_stiffness_n_per_mm as f64,
+                preview_steps: self.control.preview_steps(),
+            };
+            // The device knows only the newest target: the preview holds it.
+            self.preview = [estimate.target_force_n; MAX_PREVIEW_STEPS];
+            let v = self.control.control(&sample, &estimate, &self.preview);
+            let cycles = self.cycles().wrapping_sub(started);
+            self.report = ControlReport {
+                control_step: self.report.control_step.wrapping_add(1),
+                target_force_n: self.split_target_n,
+                stiffness_n_per_mm: self.split_stiffness_n_per_mm,
+                step_cycles: cycles,
+            };
+            self.command(v, limit);
+            return;
+        }
+        if !(self.onboard.active() && self.motor_active) {
+            return;
+        }
+        self.control.plant_mut().sample = sample;
+        let started = self.cycles();
+        let Ok(sample) = self.control.read(sample.time_s) else {
+            self.stop_motor();
+            return;
+        };
+        if let Onboard::Approach(state) = self.onboard {
+            let mut approach = state.unwrap_or_else(|| {
+                let settings = self.control.settings().approach.unwrap_or_default();
+                Approach::new(settings, &sample)
+            });
+            match self.control.approach_step(&mut approach, &sample) {
+                Ok(Some(v)) => {
+                    self.onboard = Onboard::Approach(Some(approach));
+                    self.report.step_cycles = self.cycles().wrapping_sub(started);
+                    self.command(v, limit);
+                    return;
+                }
+                Ok(None) => {
+                    let period_s = self.settings.control_period_s();
+                    let duration_s = self.control.settings().duration_s;
+                    let steps = libm::round(duration_s / period_s) as u32;
+                    self.onboard = Onboard::Tracking { step: 0, steps };
+                }
+                Err(_) => {
+                    self.stop_motor();
+                    self.fault(FaultKind::ContactNotReached);
+                    return;
+                }
+            }
+        }
+        if let Onboard::Tracking { step, steps } = self.onboard {
+            if step >= steps {
+                // The plan's duration is tracked: hold, and say so.
+                self.stop_motor();
+                return;
+            }
+            let period_s = self.settings.control_period_s();
+            let time_s = step as f64 * period_s;
+            let record = self
+                .control
+                .tracking_step(time_s, period_s, &sample, &mut self.preview);
+            let v = record.velocity_command_mm_s;
+            let _ = self.control.actuate(time_s, v);
+            self.report = ControlReport {
+                control_step: step,
+                target_force_n: record.target_force_n as f32,
+                stiffness_n_per_mm: record.stiffness_estimate_n_per_mm as f32,
+                step_cycles: self.cycles().wrapping_sub(started),
+            };
+            self.command(v, limit);
+            if let Onboard::Tracking { step, .. } = &mut self.onboard {
+                *step += 1;
+            }
+        }
+    }
+
+    /// Applies a controller's velocity command, within the limit; a non-finite one stops
+    /// the motor and is reported.
+    fn command(&mut self, velocity_mm_s: f64, limit_mm_s: f32) {
+        if velocity_mm_s.is_finite() {
+            self.velocity_setpoint_mm_s = (velocity_mm_s as f32).clamp(-limit_mm_s, limit_mm_s);
+        } else {
+            self.stop_motor();
+            self.fault(FaultKind::ControlFailed);
         }
     }
 
     /// One period of the 1 kHz loop at device time `now_us`: read the sensors, supervise,
-    /// compute the velocity set-point, close the velocity loop, and queue telemetry.
+    /// run the control step when a control period is complete, close the velocity loop, and
+    /// queue telemetry.
     pub fn tick(&mut self, now_us: u64) {
         self.now_us = now_us;
         let dt_s = 1.0 / self.settings.tick_hz;
         let reading = self.board.read_sensors();
         self.last_reading = reading;
-        let finite = reading.force_n.is_finite() && reading.position_mm.is_finite();
+        let finite = reading.force_n.is_finite()
+            && reading.position_mm.is_finite()
+            && reading.tangential_force_n.is_finite();
         // Velocity from encoder differences, lightly filtered (2 ms).
         if let (Some(prev), true) = (self.previous_position_mm, finite) {
             let raw = (reading.position_mm - prev) / dt_s;
@@ -373,6 +746,7 @@ impl<B: Board> Firmware<B> {
         if finite {
             self.previous_position_mm = Some(reading.position_mm);
         }
+        self.ticks += 1;
 
         if let Some(config) = self.config {
             // Watchdog: host silent longer than the timeout stops the motor.
@@ -391,28 +765,25 @@ impl<B: Board> Firmware<B> {
                 && reading.force_n < config.max_force_n * self.settings.force_release_fraction
             {
                 self.force_limited = false;
-                if let Some(pi) = self.split_pi.as_mut() {
-                    pi.reset();
-                }
+                // The controller's integrator wound up while the device backed off.
+                self.control.controller_mut().reset();
             }
             if !finite {
                 // A sensor that reads NaN cannot be controlled on: hold still.
                 self.stop_motor();
             }
-            if self.motor_active && self.split_active {
-                if let Some(pi) = self.split_pi.as_mut() {
-                    let sample = Sample::new(
-                        now_us as f64 * 1e-6,
-                        reading.force_n as f64,
-                        reading.position_mm as f64,
-                    );
-                    let v = pi.update(
-                        &sample,
-                        &Target::now(self.split_target_n as f64),
-                        self.split_stiffness_n_per_mm as f64,
-                    );
-                    self.velocity_setpoint_mm_s = v as f32;
-                }
+            // The control step runs on its clock even while the force limit backs off (whose
+            // opening velocity overrides the command below): an onboard run keeps its
+            // duration, and the estimator keeps seeing the samples.
+            let every = self.settings.control_every_ticks.max(1) as u64;
+            if finite && self.ticks.is_multiple_of(every) {
+                let sample = Sample::new(
+                    now_us as f64 * 1e-6,
+                    reading.force_n as f64,
+                    reading.position_mm as f64,
+                )
+                .with_tangential_force(reading.tangential_force_n as f64);
+                self.control_period(sample);
             }
         }
 
@@ -435,7 +806,6 @@ impl<B: Board> Firmware<B> {
         };
         self.board.set_motor_duty(duty.clamp(-1.0, 1.0));
 
-        self.ticks += 1;
         let every = self.config.map_or(10, |c| c.telemetry_every_ticks) as u64;
         if self.ticks.is_multiple_of(every) {
             let telemetry = Telemetry {
@@ -447,6 +817,16 @@ impl<B: Board> Firmware<B> {
                 velocity_mm_s: self.velocity_mm_s,
                 last_command_seq: self.last_command_seq,
                 status: self.status(),
+                phase: self.onboard.phase(),
+                control_step: self.report.control_step,
+                target_force_n: self.report.target_force_n,
+                stiffness_n_per_mm: self.report.stiffness_n_per_mm,
+                velocity_command_mm_s: if self.motor_active {
+                    self.velocity_setpoint_mm_s
+                } else {
+                    0.0
+                },
+                step_cycles: self.report.step_cycles,
             };
             self.telemetry_seq = self.telemetry_seq.wrapping_add(1);
             self.send(&DeviceMessage::Telemetry(telemetry));
@@ -458,6 +838,18 @@ impl<B: Board> Firmware<B> {
 mod tests {
     use super::*;
     use crate::frame::{encode, MAX_FRAME};
+    use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+    use adaptigrip_estimators::{Lsm, LsmSettings};
+
+    type TestFirmware = Firmware<FakeBoard, Lsm, StiffnessScaledPi>;
+
+    fn parts() -> DeviceParts<Lsm, StiffnessScaledPi> {
+        DeviceParts {
+            name: "lsm+pi",
+            estimator: Lsm::new(LsmSettings::default()).unwrap(),
+            controller: StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
+        }
+    }
 
     /// A board whose force sensor reads `force_n` (NaN to fake a broken sensor).
     struct FakeBoard {
@@ -478,7 +870,7 @@ mod tests {
         }
     }
 
-    fn send(fw: &mut Firmware<FakeBoard>, m: &HostMessage) {
+    fn send(fw: &mut TestFirmware, m: &HostMessage) {
         let mut buf = [0u8; MAX_FRAME];
         let n = encode(m, &mut buf).unwrap();
         for &b in &buf[..n] {
@@ -486,10 +878,11 @@ mod tests {
         }
     }
 
-    fn configured(force_n: f32) -> Firmware<FakeBoard> {
+    fn configured(force_n: f32) -> TestFirmware {
         let mut fw = Firmware::new(
             FakeBoard { force_n, duty: 0.0 },
             FirmwareSettings::default(),
+            parts(),
         );
         send(
             &mut fw,
@@ -541,6 +934,7 @@ mod tests {
                 duty: 0.0,
             },
             FirmwareSettings::default(),
+            parts(),
         );
         send(
             &mut fw,
@@ -589,7 +983,8 @@ mod tests {
             fw.tick(1000);
             assert_eq!(fw.board().duty, 0.0, "acted on target {target}, k {k}");
         }
-        // A valid one moves the finger toward the target (1.5 N > 1 N measured).
+        // A valid one moves the finger toward the target (1.5 N > 1 N measured) from the
+        // next control period on.
         send(
             &mut fw,
             &HostMessage::Split {
@@ -598,7 +993,185 @@ mod tests {
                 stiffness_n_per_mm: 1.0,
             },
         );
-        fw.tick(2000);
+        for t in 2..=11 {
+            fw.tick(t * 1000);
+        }
         assert!(fw.board().duty > 0.0);
+    }
+
+    fn onboard(force_n: f32) -> TestFirmware {
+        let mut fw = configured(force_n);
+        let config = Config {
+            mode: Mode::Onboard,
+            ..Config::default()
+        };
+        send(&mut fw, &HostMessage::Configure(config));
+        assert_eq!(fw.config().map(|c| c.mode), Some(Mode::Onboard));
+        fw
+    }
+
+    fn plan() -> OnboardPlan {
+        OnboardPlan {
+            reference: OnboardReference::Step {
+                before_n: 2.0,
+                after_n: 2.0,
+                at_s: 0.0,
+            },
+            approach_velocity_mm_s: 2.0,
+            contact_force_n: 0.5,
+            approach_timeout_s: 5.0,
+            duration_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn an_onboard_run_approaches_tracks_for_its_duration_and_holds() {
+        // The fake sensor reads 1 N: contact (0.5 N) at the first control period, then 1 s
+        // of tracking toward 2 N, then the motor stops.
+        let mut fw = onboard(1.0);
+        send(
+            &mut fw,
+            &HostMessage::Start {
+                seq: 1,
+                plan: plan(),
+            },
+        );
+        assert_eq!(fw.phase(), Phase::Approach);
+        let mut t = 0;
+        let beat = |fw: &mut TestFirmware, t: u64| {
+            fw.tick(t * 1000);
+            send(fw, &HostMessage::Heartbeat { seq: 2 + t as u32 });
+        };
+        for _ in 0..10 {
+            t += 1;
+            beat(&mut fw, t);
+        }
+        assert_eq!(fw.phase(), Phase::Tracking);
+        assert!(fw.board().duty > 0.0, "closing toward 2 N");
+        for _ in 0..1000 {
+            t += 1;
+            beat(&mut fw, t);
+        }
+        assert_eq!(fw.phase(), Phase::Done);
+        assert_eq!(fw.board().duty, 0.0);
+    }
+
+    #[test]
+    fn onboard_host_silence_stops_the_motor_and_ends_the_run() {
+        let mut fw = onboard(1.0);
+        send(
+            &mut fw,
+            &HostMessage::Start {
+                seq: 1,
+                plan: plan(),
+            },
+        );
+        // No heartbeat: the 50 ms watchdog fires at tick 51.
+        for t in 1..=50 {
+            fw.tick(t * 1000);
+        }
+        assert!(fw.board().duty > 0.0);
+        fw.tick(51_000);
+        assert_eq!(fw.phase(), Phase::Done);
+        assert_eq!(fw.board().duty, 0.0);
+    }
+
+    #[test]
+    fn onboard_commands_out_of_place_are_refused() {
+        let mut fw = configured(1.0);
+        // Start in host mode: refused, nothing moves.
+        send(
+            &mut fw,
+            &HostMessage::Start {
+                seq: 1,
+                plan: plan(),
+            },
+        );
+        assert_eq!(fw.phase(), Phase::Idle);
+        // Heartbeats do not keep a host-mode velocity alive past the watchdog.
+        send(
+            &mut fw,
+            &HostMessage::Velocity {
+                seq: 2,
+                velocity_mm_s: 10.0,
+            },
+        );
+        for t in 1..=60 {
+            fw.tick(t * 1000);
+            send(&mut fw, &HostMessage::Heartbeat { seq: 3 });
+        }
+        assert_eq!(fw.board().duty, 0.0, "heartbeats fed a host-mode watchdog");
+        // In onboard mode, a plan with a non-finite level is refused; during a run, a velocity
+        // command is refused.
+        let mut fw = onboard(1.0);
+        let mut nonsense = plan();
+        nonsense.reference = OnboardReference::Step {
+            before_n: f32::NAN,
+            after_n: 1.0,
+            at_s: 0.0,
+        };
+        send(
+            &mut fw,
+            &HostMessage::Start {
+                seq: 1,
+                plan: nonsense,
+            },
+        );
+        assert_eq!(fw.phase(), Phase::Idle);
+        send(
+            &mut fw,
+            &HostMessage::Start {
+                seq: 2,
+                plan: plan(),
+            },
+        );
+        send(
+            &mut fw,
+            &HostMessage::Velocity {
+                seq: 3,
+                velocity_mm_s: -50.0,
+            },
+        );
+        for t in 1..=10 {
+            fw.tick(t * 1000);
+        }
+        assert!(
+            fw.board().duty > 0.0,
+            "the refused opening command was applied"
+        );
+    }
+
+    #[test]
+    fn parts_built_for_another_period_refuse_split_and_onboard_configuration() {
+        let mut fw = Firmware::new(
+            FakeBoard {
+                force_n: 1.0,
+                duty: 0.0,
+            },
+            FirmwareSettings::default(),
+            DeviceParts {
+                name: "lsm+pi@1ms",
+                estimator: Lsm::new(LsmSettings::default()).unwrap(),
+                controller: StiffnessScaledPi::new(PiSettings::for_period(0.001)).unwrap(),
+            },
+        );
+        send(
+            &mut fw,
+            &HostMessage::Hello {
+                version: PROTOCOL_VERSION,
+            },
+        );
+        for mode in [Mode::Split, Mode::Onboard] {
+            send(
+                &mut fw,
+                &HostMessage::Configure(Config {
+                    mode,
+                    ..Config::default()
+                }),
+            );
+            assert!(fw.config().is_none(), "{mode:?} accepted");
+        }
+        send(&mut fw, &HostMessage::Configure(Config::default()));
+        assert_eq!(fw.config().map(|c| c.mode), Some(Mode::Host));
     }
 }

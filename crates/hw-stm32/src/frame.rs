@@ -16,7 +16,7 @@ const CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
 pub const CRC_BYTES: usize = 4;
 
 /// The largest postcard body a frame carries (every message fits with room to spare).
-pub const MAX_BODY: usize = 48;
+pub const MAX_BODY: usize = 96;
 
 /// The largest frame on the wire: COBS of body + CRC, plus the delimiter.
 pub const MAX_FRAME: usize = cobs::max_encoding_length(MAX_BODY + CRC_BYTES) + 1;
@@ -180,7 +180,10 @@ impl<T: DeserializeOwned> FrameDecoder<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::{Config, DeviceMessage, HostMessage, Telemetry};
+    use crate::protocol::{
+        ComboName, Config, DeviceMessage, HostMessage, OnboardPlan, OnboardReference, Phase,
+        Telemetry,
+    };
     use proptest::prelude::*;
 
     fn frame<T: Serialize>(m: &T) -> Vec<u8> {
@@ -209,6 +212,12 @@ mod tests {
             velocity_mm_s: -100.0,
             last_command_seq: u32::MAX,
             status: 0xff,
+            phase: Phase::Tracking,
+            control_step: u32::MAX,
+            target_force_n: 6.0,
+            stiffness_n_per_mm: 0.47,
+            velocity_command_mm_s: -100.0,
+            step_cycles: u32::MAX,
         })
     }
 
@@ -229,14 +238,46 @@ mod tests {
             },
             HostMessage::Stop,
             HostMessage::Open { velocity_mm_s: 5.0 },
+            HostMessage::Start {
+                seq: u32::MAX,
+                plan: OnboardPlan {
+                    reference: OnboardReference::Trapezoid {
+                        low_n: 1.0,
+                        high_n: 6.0,
+                        rise_s: 2.0,
+                        hold_high_s: 2.0,
+                        fall_s: 2.0,
+                        hold_low_s: 2.0,
+                    },
+                    approach_velocity_mm_s: 2.0,
+                    contact_force_n: 0.5,
+                    approach_timeout_s: 30.0,
+                    duration_s: 20.0,
+                },
+            },
+            HostMessage::Heartbeat { seq: u32::MAX },
         ];
         for m in host {
             let f = frame(&m);
             assert!(f.len() <= MAX_FRAME);
             assert_eq!(decode_all::<HostMessage>(&f).0, vec![m]);
         }
-        let m = telemetry(u32::MAX);
-        assert_eq!(decode_all::<DeviceMessage>(&frame(&m)).0, vec![m]);
+        let device = [
+            telemetry(u32::MAX),
+            DeviceMessage::Hello {
+                version: u16::MAX,
+                accepted: true,
+                combo: ComboName::new("a-combination-name-of-24"),
+                control_period_us: u32::MAX,
+                cycle_hz: u32::MAX,
+                state_bytes: u32::MAX,
+            },
+        ];
+        for m in device {
+            let f = frame(&m);
+            assert!(f.len() <= MAX_FRAME);
+            assert_eq!(decode_all::<DeviceMessage>(&f).0, vec![m]);
+        }
     }
 
     #[test]

@@ -7,7 +7,8 @@
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::link::ByteLink;
 use crate::protocol::{
-    status, Config, DeviceMessage, FaultKind, HostMessage, Mode, Telemetry, PROTOCOL_VERSION,
+    status, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan, Phase, Telemetry,
+    PROTOCOL_VERSION,
 };
 use adaptigrip_core::{Plant, PlantError, Sample};
 use serde::Serialize;
@@ -39,6 +40,30 @@ pub enum GripperError {
     /// A value handed to the driver was unusable.
     #[error("invalid command: {0}")]
     InvalidCommand(&'static str),
+    /// The firmware's control period is not the host's.
+    #[error("the gripper's control period is {device_us} µs, the host's {host_us} µs: the parts on both sides must be built for one period")]
+    PeriodMismatch {
+        /// The device's control period, in µs.
+        device_us: u32,
+        /// The host's, in µs.
+        host_us: u32,
+    },
+}
+
+/// The most control-step costs a driver keeps (hours of a 100 Hz run).
+const MAX_STEP_COSTS: usize = 1 << 20;
+
+/// What the gripper said about itself at the handshake.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct DeviceInfo {
+    /// The combination its image runs in split and onboard mode.
+    pub combo: String,
+    /// Its control period, in µs.
+    pub control_period_us: u32,
+    /// The frequency of its cycle counter, in Hz (0: none; step costs are then 0).
+    pub cycle_hz: u32,
+    /// Bytes of its firmware state (in RAM beside statics and call stack).
+    pub state_bytes: u32,
 }
 
 // Not `#[from]`: that would also return the I/O error as `source()`, and an error chain
@@ -111,6 +136,8 @@ fn fault_name(kind: FaultKind) -> &'static str {
         FaultKind::VersionMismatch => "version_mismatch",
         FaultKind::BadConfig => "bad_config",
         FaultKind::BadCommand => "bad_command",
+        FaultKind::ContactNotReached => "contact_not_reached",
+        FaultKind::ControlFailed => "control_failed",
     }
 }
 
@@ -130,6 +157,9 @@ pub struct Stm32Gripper<L: ByteLink> {
     silent: bool,
     first_read_s: Option<f64>,
     last_command_s: Option<f64>,
+    device: DeviceInfo,
+    step_cycles: Vec<u32>,
+    last_control_step: Option<u32>,
 }
 
 impl<L: ByteLink> Stm32Gripper<L> {
@@ -151,6 +181,14 @@ impl<L: ByteLink> Stm32Gripper<L> {
             silent: false,
             first_read_s: None,
             last_command_s: None,
+            device: DeviceInfo {
+                combo: String::new(),
+                control_period_us: 0,
+                cycle_hz: 0,
+                state_bytes: 0,
+            },
+            step_cycles: Vec::new(),
+            last_control_step: None,
         };
         // Requests are repeated every 100 ms: a gripper still booting (its UART not yet
         // enabled) drops what arrives before it listens, and a corrupted frame is dropped.
@@ -162,7 +200,23 @@ impl<L: ByteLink> Stm32Gripper<L> {
             timeout,
             "the handshake",
             |m| match m {
-                DeviceMessage::Hello { version, accepted } => Some((*version, *accepted)),
+                DeviceMessage::Hello {
+                    version,
+                    accepted,
+                    combo,
+                    control_period_us,
+                    cycle_hz,
+                    state_bytes,
+                } => Some((
+                    *version,
+                    *accepted,
+                    DeviceInfo {
+                        combo: combo.as_str().to_string(),
+                        control_period_us: *control_period_us,
+                        cycle_hz: *cycle_hz,
+                        state_bytes: *state_bytes,
+                    },
+                )),
                 _ => None,
             },
         )?;
@@ -170,6 +224,14 @@ impl<L: ByteLink> Stm32Gripper<L> {
             return Err(GripperError::VersionMismatch {
                 device: hello.0,
                 host: PROTOCOL_VERSION,
+            });
+        }
+        g.device = hello.2;
+        let host_us = (settings.period_s * 1e6).round() as u32;
+        if settings.config.mode != Mode::Host && g.device.control_period_us != host_us {
+            return Err(GripperError::PeriodMismatch {
+                device_us: g.device.control_period_us,
+                host_us,
             });
         }
         let configured = g.request(
@@ -205,6 +267,17 @@ impl<L: ByteLink> Stm32Gripper<L> {
             crc_errors: d.crc_errors,
             ..self.stats
         }
+    }
+
+    /// The cycle counts of the device's control steps reported so far (one per step, in
+    /// split and onboard mode; at most the first million).
+    pub fn step_cycles(&self) -> &[u32] {
+        &self.step_cycles
+    }
+
+    /// What the gripper said about itself at the handshake.
+    pub fn device(&self) -> &DeviceInfo {
+        &self.device
     }
 
     /// Faults the gripper reported so far.
@@ -307,6 +380,15 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     self.stats.telemetry_gaps += (ahead - 1) as u64;
                 }
                 self.latest = Some(t);
+                // One cost per control step of the force loop (the approach's are not).
+                let controlling = t.phase == Phase::Tracking || t.status & status::SPLIT != 0;
+                let new_step = self.last_control_step != Some(t.control_step);
+                if controlling && new_step {
+                    if t.step_cycles > 0 && self.step_cycles.len() < MAX_STEP_COSTS {
+                        self.step_cycles.push(t.step_cycles);
+                    }
+                    self.last_control_step = Some(t.control_step);
+                }
                 true
             }
             DeviceMessage::Fault {
@@ -379,6 +461,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
             if let Some(t) = self.latest {
                 if self.last_read_seq != Some(t.seq) {
                     self.last_read_seq = Some(t.seq);
+                    self.first_read_s.get_or_insert(t.time_us as f64 * 1e-6);
                     return Ok(t);
                 }
             }
@@ -414,6 +497,41 @@ impl<L: ByteLink> Stm32Gripper<L> {
         self.send_command(&message)
     }
 
+    /// Onboard mode: starts the device's run of `plan`.
+    pub fn start_onboard(&mut self, plan: OnboardPlan) -> Result<(), PlantError> {
+        if self.settings.config.mode != Mode::Onboard {
+            return Err(PlantError::Device(
+                "start is an onboard-mode command; configure Mode::Onboard".into(),
+            ));
+        }
+        if let Some(problem) = plan.problem(&self.settings.config) {
+            return Err(PlantError::Device(format!(
+                "onboard plan refused: {problem}"
+            )));
+        }
+        self.command_seq = self.command_seq.wrapping_add(1);
+        let message = HostMessage::Start {
+            seq: self.command_seq,
+            plan,
+        };
+        self.send_command(&message)
+    }
+
+    /// Onboard mode: tells the device the host is alive (feeds its watchdog).
+    pub fn heartbeat(&mut self) -> Result<(), PlantError> {
+        self.command_seq = self.command_seq.wrapping_add(1);
+        let message = HostMessage::Heartbeat {
+            seq: self.command_seq,
+        };
+        self.send_command(&message)
+    }
+
+    /// The next telemetry record (waiting for one newer than the last read, at most the link
+    /// timeout; a lost link sends `Stop` and is an error).
+    pub fn next_telemetry(&mut self) -> Result<Telemetry, PlantError> {
+        self.fresh_telemetry().map_err(|e| self.fail(e))
+    }
+
     /// Opens the fingers at `velocity_mm_s`.
     pub fn open(&mut self, velocity_mm_s: f64) -> Result<(), PlantError> {
         self.send_command(&HostMessage::Open {
@@ -436,7 +554,6 @@ impl<L: ByteLink> Plant for Stm32Gripper<L> {
                     t.position_mm as f64,
                 )
                 .with_tangential_force(t.tangential_force_n as f64);
-                self.first_read_s.get_or_insert(sample.time_s);
                 if t.status & status::CONFIGURED == 0 {
                     return Err(
                         self.fail(GripperError::Refused("the gripper lost its configuration"))

@@ -1,6 +1,6 @@
 //! The STM32 gripper of the paper's rig (section 5.A), for real: an STM32 reads the force
-//! sensor and the encoder at 1 kHz and runs the motor's velocity loop; the host reads F and x
-//! at 100 Hz, runs estimator and controller, and sends commands.
+//! sensor and the encoder at 1 kHz and runs the motor's velocity loop; the estimator and the
+//! controller run on the host, split across host and device, or on the device alone.
 //!
 //! The main design decision: **one crate for both ends of the wire.** The protocol
 //! ([`protocol`], [`frame`]), the firmware's logic ([`firmware`]) and its emulated board
@@ -10,9 +10,18 @@
 //! ([`link`]). Host and firmware therefore cannot disagree on a message layout, and the
 //! firmware's supervision (watchdog, force limit) is tested on the host before it is flashed.
 //!
-//! Two modes: in host mode the host sends a velocity command every period; in split mode it
-//! sends the target force and its stiffness estimate, and the firmware runs the same
-//! stiffness-scaled PI (`adaptigrip-controllers`, no_std) at 1 kHz.
+//! Three modes, one loop: `Firmware<B, E, C>` runs any `no_std` estimator and controller
+//! through `adaptigrip_core::ClosedLoop`'s step API, as the host does.
+//! - **host**: the host runs both parts and sends a velocity command every period
+//!   ([`runner::run_host`]);
+//! - **split**: the host runs the estimator and sends F_d and k̂; the device runs its
+//!   controller on the newest sample every control period ([`runner::run_split`]);
+//! - **onboard**: the device runs both, from a plan (reference and approach) the host sends;
+//!   the host supervises with heartbeats and logs ([`runner::run_onboard`]). A gripper with
+//!   no PC in the loop uses the same firmware core without a host session.
+//!
+//! Telemetry carries the device's k̂, F_d and v_d, and the cycles of its control step, in
+//! every mode.
 //!
 //! Porting to another board or force sensor: implement [`firmware::Board`] (three
 //! conversions: ADC counts to newtons, encoder counts to millimetres, duty to the PWM compare

@@ -4,6 +4,7 @@
 
 use crate::emulation::EmulatedBoard;
 use crate::firmware::Firmware;
+use adaptigrip_core::{Controller, StiffnessEstimator};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::io::{self, Read, Write};
@@ -95,15 +96,15 @@ impl ByteLink for SerialLink {
 /// advances the firmware by one 1 ms tick, so a host reading at 100 Hz sees 10 ticks per
 /// telemetry record, in lockstep and reproducibly. `go_silent` makes the device stop talking
 /// (for link-loss tests).
-pub struct EmulatedLink {
-    firmware: Firmware<EmulatedBoard>,
+pub struct EmulatedLink<E: StiffnessEstimator, C: Controller> {
+    firmware: Firmware<EmulatedBoard, E, C>,
     now_us: u64,
     silent: bool,
 }
 
-impl EmulatedLink {
+impl<E: StiffnessEstimator, C: Controller> EmulatedLink<E, C> {
     /// A link to `firmware`, at device time 0.
-    pub fn new(firmware: Firmware<EmulatedBoard>) -> Self {
+    pub fn new(firmware: Firmware<EmulatedBoard, E, C>) -> Self {
         Self {
             firmware,
             now_us: 0,
@@ -112,7 +113,7 @@ impl EmulatedLink {
     }
 
     /// The firmware (to inspect the emulated object).
-    pub fn firmware(&self) -> &Firmware<EmulatedBoard> {
+    pub fn firmware(&self) -> &Firmware<EmulatedBoard, E, C> {
         &self.firmware
     }
 
@@ -127,7 +128,7 @@ impl EmulatedLink {
     }
 }
 
-impl ByteLink for EmulatedLink {
+impl<E: StiffnessEstimator, C: Controller> ByteLink for EmulatedLink<E, C> {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
         for &b in bytes {
             self.firmware.receive(b);

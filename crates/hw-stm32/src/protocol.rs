@@ -8,16 +8,161 @@
 use serde::{Deserialize, Serialize};
 
 /// The protocol version. A peer with another version is refused at the handshake.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Who computes the velocity command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Mode {
     /// The host runs estimator and controller at 100 Hz and sends velocity commands.
     Host,
-    /// The host sends the target force and its stiffness estimate; the firmware runs the
-    /// stiffness-scaled PI at 1 kHz with the latest of both.
+    /// The host sends the target force and its stiffness estimate every control period; the
+    /// firmware runs its combination's controller with the latest of both.
     Split,
+    /// The firmware runs estimator and controller itself, on the reference and approach of
+    /// an [`OnboardPlan`] sent with [`HostMessage::Start`]; the host only supervises (its
+    /// [`HostMessage::Heartbeat`]s feed the watchdog) and logs the telemetry.
+    Onboard,
+}
+
+/// The force profile an onboard run tracks, as parameters (the device evaluates it).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum OnboardReference {
+    /// `adaptigrip_core::Trapezoid`: low, ramp up, hold high, ramp down, hold low, repeated.
+    Trapezoid {
+        /// Low level, in N.
+        low_n: f32,
+        /// High level, in N.
+        high_n: f32,
+        /// Ramp-up duration, in s.
+        rise_s: f32,
+        /// Time at the high level, in s.
+        hold_high_s: f32,
+        /// Ramp-down duration, in s.
+        fall_s: f32,
+        /// Time at the low level, in s.
+        hold_low_s: f32,
+    },
+    /// `adaptigrip_core::Step`: `before_n` until `at_s`, then `after_n`.
+    Step {
+        /// Level before the step, in N.
+        before_n: f32,
+        /// Level after the step, in N.
+        after_n: f32,
+        /// Time of the step after contact, in s.
+        at_s: f32,
+    },
+}
+
+/// What an onboard run does: approach until the contact force, then track the reference for
+/// `duration_s`, then hold position (motor stopped) and report [`Phase::Done`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OnboardPlan {
+    /// The target force profile.
+    pub reference: OnboardReference,
+    /// Closing velocity of the approach, in mm/s.
+    pub approach_velocity_mm_s: f32,
+    /// Force at which contact counts as made and tracking starts, in N.
+    pub contact_force_n: f32,
+    /// Longest approach before the run is abandoned, in s.
+    pub approach_timeout_s: f32,
+    /// Tracking duration after contact, in s.
+    pub duration_s: f32,
+}
+
+impl OnboardPlan {
+    /// Why the plan is unusable on a gripper configured with `config`, or `None`.
+    pub fn problem(&self, config: &Config) -> Option<&'static str> {
+        let positive = |v: f32| v.is_finite() && v > 0.0;
+        // Levels above the force limit are allowed: the device's limit, not the plan, keeps
+        // the force in bounds (and a plan is no way around it).
+        let force = |v: f32| v.is_finite() && v >= 0.0;
+        match self.reference {
+            OnboardReference::Trapezoid {
+                low_n,
+                high_n,
+                rise_s,
+                hold_high_s,
+                fall_s,
+                hold_low_s,
+            } => {
+                if !(force(low_n) && force(high_n)) {
+                    return Some("trapezoid levels must be finite and >= 0");
+                }
+                let times = [rise_s, hold_high_s, fall_s, hold_low_s];
+                if !times.iter().all(|t| t.is_finite() && *t >= 0.0)
+                    || !positive(rise_s + hold_high_s + fall_s + hold_low_s)
+                {
+                    return Some("trapezoid durations must be finite, >= 0, with a cycle > 0");
+                }
+            }
+            OnboardReference::Step {
+                before_n,
+                after_n,
+                at_s,
+            } => {
+                if !(force(before_n) && force(after_n)) {
+                    return Some("step levels must be finite and >= 0");
+                }
+                if !(at_s.is_finite() && at_s >= 0.0) {
+                    return Some("step time must be finite and >= 0");
+                }
+            }
+        }
+        if !(positive(self.approach_velocity_mm_s)
+            && self.approach_velocity_mm_s <= config.max_velocity_mm_s)
+        {
+            return Some("approach velocity must be in (0, max_velocity_mm_s]");
+        }
+        if !(positive(self.contact_force_n) && self.contact_force_n < config.max_force_n) {
+            return Some("contact force must be in (0, max_force_n)");
+        }
+        if !(positive(self.approach_timeout_s) && positive(self.duration_s)) {
+            return Some("approach timeout and duration must be finite and > 0");
+        }
+        None
+    }
+}
+
+/// Where an onboard run is (reported in every [`Telemetry`]; `Idle` outside onboard runs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Phase {
+    /// No onboard run (host or split mode, or before [`HostMessage::Start`]).
+    #[default]
+    Idle,
+    /// Closing until the contact force.
+    Approach,
+    /// Tracking the reference; [`Telemetry::control_step`] counts the periods since contact.
+    Tracking,
+    /// The run ended (its duration, a fault, the watchdog or a `Stop`): motor stopped.
+    Done,
+}
+
+/// The name of the combination a firmware image runs (e.g. `lstm+pi`): at most 24 bytes of
+/// UTF-8, zero-padded. Reported at the handshake so the host cannot run onboard or split mode
+/// against another combination than it asked for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ComboName([u8; 24]);
+
+impl ComboName {
+    /// `name`, cut at 24 bytes (at a character boundary).
+    pub fn new(name: &str) -> Self {
+        let mut bytes = [0u8; 24];
+        let mut end = name.len().min(24);
+        while !name.is_char_boundary(end) {
+            end -= 1;
+        }
+        bytes[..end].copy_from_slice(&name.as_bytes()[..end]);
+        Self(bytes)
+    }
+
+    /// The name (what is valid UTF-8 of it).
+    pub fn as_str(&self) -> &str {
+        let end = self.0.iter().position(|&b| b == 0).unwrap_or(24);
+        match core::str::from_utf8(&self.0[..end]) {
+            Ok(s) => s,
+            Err(e) => core::str::from_utf8(&self.0[..e.valid_up_to()]).unwrap_or(""),
+        }
+    }
 }
 
 /// The gripper's configuration; sent by the host before it starts a run.
@@ -90,6 +235,19 @@ pub enum HostMessage {
         /// Finger velocity, in mm/s (positive closes).
         velocity_mm_s: f32,
     },
+    /// Onboard mode: start the approach and tracking of `plan` (answered by telemetry whose
+    /// phase is `Approach`, or a `BadCommand` fault naming nothing more).
+    Start {
+        /// The command's sequence number.
+        seq: u32,
+        /// What to run.
+        plan: OnboardPlan,
+    },
+    /// Onboard mode: the host is alive (feeds the watchdog; carries no command).
+    Heartbeat {
+        /// The message's sequence number.
+        seq: u32,
+    },
     /// Split mode: the target force and the host's stiffness estimate.
     Split {
         /// The command's sequence number.
@@ -118,8 +276,10 @@ pub mod status {
     pub const WATCHDOG: u8 = 1 << 2;
     /// The force exceeded the configured maximum; the firmware is backing off.
     pub const FORCE_LIMIT: u8 = 1 << 3;
-    /// The firmware's split-mode PI is closing the force loop.
+    /// The firmware's controller is closing the force loop on the host's estimate (split).
     pub const SPLIT: u8 = 1 << 4;
+    /// The firmware's estimator and controller are closing the force loop (onboard).
+    pub const ONBOARD: u8 = 1 << 5;
 }
 
 /// One telemetry record (100 Hz by default).
@@ -141,6 +301,23 @@ pub struct Telemetry {
     pub last_command_seq: u32,
     /// [`status`] bits.
     pub status: u8,
+    /// The onboard run's phase.
+    pub phase: Phase,
+    /// Tracking periods since contact (onboard); the record's time after contact is this
+    /// times the control period.
+    pub control_step: u32,
+    /// The target force F_d the device's controller worked to, in N (0 in host mode).
+    pub target_force_n: f32,
+    /// The stiffness estimate k̂ the device's controller used, in N/mm: the device's own in
+    /// onboard mode, the host's in split mode, 0 in host mode (where only the host has it).
+    pub stiffness_n_per_mm: f32,
+    /// The velocity command v_d in force, in mm/s: the host's in host mode, the device
+    /// controller's in split and onboard mode. While [`status::FORCE_LIMIT`] is set the
+    /// device opens at its back-off speed instead.
+    pub velocity_command_mm_s: f32,
+    /// Cycles of the last control step (estimator and controller) as the board's cycle
+    /// counter measured them; 0 where the board has none or no step ran.
+    pub step_cycles: u32,
 }
 
 /// What went wrong on the device.
@@ -158,6 +335,10 @@ pub enum FaultKind {
     BadConfig,
     /// A command carried a non-finite or out-of-range value and was ignored.
     BadCommand,
+    /// Onboard: the contact force was not reached within the plan's approach timeout.
+    ContactNotReached,
+    /// The device's controller or estimator produced a non-finite value: motor stopped.
+    ControlFailed,
 }
 
 /// Gripper to host.
@@ -169,6 +350,15 @@ pub enum DeviceMessage {
         version: u16,
         /// Whether the host's version matched.
         accepted: bool,
+        /// The combination the firmware image runs in split and onboard mode.
+        combo: ComboName,
+        /// The device's control period, in µs (its parts were built for it).
+        control_period_us: u32,
+        /// The frequency of the cycle counter behind [`Telemetry::step_cycles`], in Hz.
+        cycle_hz: u32,
+        /// Bytes of the firmware's state (session, supervision, the combination's parts and
+        /// their buffers): what the image needs in RAM beside its statics and call stack.
+        state_bytes: u32,
     },
     /// Answer to [`HostMessage::Ping`].
     Pong {

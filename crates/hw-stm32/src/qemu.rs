@@ -1,25 +1,51 @@
 //! Booting the gripper's firmware binary under QEMU (`qemu-system-arm -M netduinoplus2`, an
 //! STM32F405) with its USART1 on a local TCP socket: the emulated gripper `run --emulated`
-//! and the end-to-end tests drive over a real serial byte stream.
+//! and the end-to-end tests drive over a real serial byte stream. QEMU counts instructions
+//! (`-icount`, see [`NS_PER_INSTRUCTION`]), so the control-step cost the firmware measures is
+//! a count of the work it did.
 
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// The firmware file name `make firmware` builds.
-pub const FIRMWARE_NAME: &str = "adaptigrip-firmware";
+/// The file name of a combination's firmware image: `adaptigrip-firmware-` and the
+/// combination with every character but letters and digits as `-` (`lsm+pi` ->
+/// `adaptigrip-firmware-lsm-pi`), as `make firmware` names the images it builds.
+///
+/// ```
+/// assert_eq!(adaptigrip_hw_stm32::qemu::image_name("lstm+pi"), "adaptigrip-firmware-lstm-pi");
+/// ```
+pub fn image_name(combo: &str) -> String {
+    let slug: String = combo
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    format!("adaptigrip-firmware-{slug}")
+}
 
-/// Where a checkout's `make firmware` puts the emulation build, relative to the checkout.
-pub const CHECKOUT_FIRMWARE: &str =
-    "crates/hw-stm32/firmware/target/thumbv7em-none-eabihf/release/adaptigrip-firmware";
+/// The combination whose image serves host mode when no other is asked for (host mode does
+/// not use the image's parts).
+pub const DEFAULT_COMBO: &str = "lsm+pi";
+
+/// Where a checkout's `make firmware` puts the emulation images, relative to the checkout.
+pub const CHECKOUT_FIRMWARE_DIR: &str =
+    "crates/hw-stm32/firmware/target/thumbv7em-none-eabihf/release";
+
+/// QEMU's virtual time per guest instruction under `-icount shift=3`, in ns. Every run
+/// counts instructions this way, so that device time and the device's cycle counter
+/// (SysTick at the modelled 168 MHz) measure work done, not how fast the host emulates:
+/// a step's SysTick cycles divided by 1.344 (8 ns x 168 MHz) are its instruction count.
+pub const NS_PER_INSTRUCTION: f64 = 8.0;
 
 /// Why the emulated gripper could not be started.
 #[derive(Debug, thiserror::Error)]
 pub enum QemuError {
     /// No firmware binary was found; the message says what to build and where it is looked for.
-    #[error("no firmware binary found (looked at {looked}); build it in an adaptigrip checkout with `make firmware` and pass `--firmware PATH` or set ADAPTIGRIP_FIRMWARE to {CHECKOUT_FIRMWARE} of that checkout")]
+    #[error("no firmware image for {combo} found (looked at {looked}); `make firmware` in an adaptigrip checkout builds the images of lsm+pi, kalman+pi and lstm+pi (a combination of your own needs an image of your own: see examples/firmware-custom); pass `--firmware ELF` or set ADAPTIGRIP_FIRMWARE")]
     NoFirmware {
+        /// The combination asked for.
+        combo: String,
         /// The places searched, comma-separated.
         looked: String,
     },
@@ -28,30 +54,33 @@ pub enum QemuError {
     Qemu(String),
 }
 
-/// The firmware ELF to boot: `explicit` if given, else `$ADAPTIGRIP_FIRMWARE`, else
-/// `adaptigrip-firmware` beside the running executable (where an installation puts it), else
-/// the `make firmware` build of the checkout in the current directory. Nothing here depends
-/// on where the crate's source was compiled.
-pub fn find_firmware(explicit: Option<&Path>) -> Result<PathBuf, QemuError> {
+/// The firmware ELF to boot for `combo`: `explicit` if given, else `$ADAPTIGRIP_FIRMWARE`,
+/// else [`image_name`]`(combo)` beside the running executable (where an installation puts
+/// the images), else in the `make firmware` build of the checkout in the current directory.
+/// Nothing here depends on where the crate's source was compiled. (The handshake checks the
+/// combination the image reports, so a wrong explicit image is refused, not run.)
+pub fn find_firmware(explicit: Option<&Path>, combo: &str) -> Result<PathBuf, QemuError> {
     let mut candidates: Vec<PathBuf> = Vec::new();
     if let Some(p) = explicit {
         candidates.push(p.to_path_buf());
     } else if let Some(p) = std::env::var_os("ADAPTIGRIP_FIRMWARE") {
         candidates.push(PathBuf::from(p));
     } else {
+        let name = image_name(combo);
         if let Some(dir) = std::env::current_exe()
             .ok()
             .and_then(|e| e.parent().map(Path::to_path_buf))
         {
-            candidates.push(dir.join(FIRMWARE_NAME));
+            candidates.push(dir.join(&name));
         }
-        candidates.push(PathBuf::from(CHECKOUT_FIRMWARE));
+        candidates.push(Path::new(CHECKOUT_FIRMWARE_DIR).join(&name));
     }
     candidates
         .iter()
         .find(|p| p.is_file())
         .cloned()
         .ok_or_else(|| QemuError::NoFirmware {
+            combo: combo.to_string(),
             looked: candidates
                 .iter()
                 .map(|p| p.display().to_string())
@@ -76,6 +105,7 @@ impl EmulatedGripper {
         let fail = |what: String| QemuError::Qemu(what);
         if !firmware.is_file() {
             return Err(QemuError::NoFirmware {
+                combo: "the image given".to_string(),
                 looked: firmware.display().to_string(),
             });
         }
@@ -85,6 +115,7 @@ impl EmulatedGripper {
             .port();
         let child = Command::new("qemu-system-arm")
             .args(["-M", "netduinoplus2", "-nographic", "-monitor", "none"])
+            .args(["-icount", "shift=3"])
             .arg("-serial")
             .arg(format!("tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on"))
             .arg("-kernel")

@@ -1,17 +1,21 @@
 //! Running an estimator and a controller on the STM32 gripper with the paper's protocol
 //! (close slowly until 0.5 N, then track the trapezoid), over any [`ByteLink`]: a serial
-//! port, the firmware under QEMU ([`crate::qemu`]), or the in-memory emulated link. The
-//! report carries the paper's metrics with the link counters, the faults the gripper
-//! reported and the watchdog's latencies.
+//! port, the firmware under QEMU ([`crate::qemu`]), or the in-memory emulated link, in the
+//! three modes: [`run_host`] (the host runs both parts), [`run_split`] (the host runs the
+//! estimator, the device its controller) and [`run_onboard`] (the device runs both; the host
+//! supervises and logs). The report carries the paper's metrics with the link counters, the
+//! faults the gripper reported, the watchdog's latencies and the device's control-step cost.
 
-use crate::host::{DriverSettings, GripperError, LinkStats, ReportedFault, Stm32Gripper};
+use crate::host::{
+    DeviceInfo, DriverSettings, GripperError, LinkStats, ReportedFault, Stm32Gripper,
+};
 use crate::link::{ByteLink, CorruptingLink, InjectedFaults};
-use crate::protocol::{Config, Mode};
+use crate::protocol::{Config, Mode, OnboardPlan, OnboardReference, Phase};
 use crate::session::run_split as split_session;
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
 use adaptigrip_core::{
-    ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, RemoteController,
-    StiffnessEstimator, Trace, Trapezoid,
+    ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, PlantError,
+    RemoteController, RunSummary, StepRecord, StiffnessEstimator, Trace, Trapezoid,
 };
 use serde::Serialize;
 use std::time::Instant;
@@ -25,12 +29,20 @@ pub enum RunError {
     /// Handshake or configuration failed.
     #[error("connecting to the gripper: {0}")]
     Connect(GripperError),
+    /// The firmware image runs another combination than the one asked for.
+    #[error("the gripper's firmware runs {device}, not {asked}: boot or flash the image built for {asked} (`make firmware` builds adaptigrip-firmware-<estimator>-<controller> for the built-in combinations)")]
+    WrongImage {
+        /// The combination asked for.
+        asked: String,
+        /// The one the firmware reported.
+        device: String,
+    },
     /// The closed loop ended with an error (the gripper has been stopped).
     #[error("{name} on the gripper ({mode} mode): {error}")]
     Loop {
         /// The combination's name.
         name: String,
-        /// "host" or "split".
+        /// "host", "split" or "onboard".
         mode: &'static str,
         /// What the loop said.
         error: LoopError,
@@ -72,8 +84,14 @@ impl Default for RunSettings {
 pub struct RunReport {
     /// The combination.
     pub combo: String,
-    /// "host" or "split".
+    /// "host", "split" or "onboard".
     pub mode: &'static str,
+    /// What the gripper said about itself at the handshake.
+    pub device: DeviceInfo,
+    /// The cost of the device's control step (split: its controller; onboard: estimator
+    /// and controller), from the cycle counts in the telemetry; `None` in host mode or
+    /// without a cycle counter.
+    pub device_step: Option<StepCost>,
     /// The paper's metrics of the tracked part.
     pub metrics: TrackingMetrics,
     /// Link counters.
@@ -99,6 +117,46 @@ pub struct RunReport {
     /// The trace (not serialized; written as CSV with `--out`).
     #[serde(skip)]
     pub trace: Trace,
+}
+
+/// The device's control-step cost over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StepCost {
+    /// Control steps measured.
+    pub steps: usize,
+    /// The frequency of the device's cycle counter, in Hz.
+    pub cycle_hz: u32,
+    /// Median cycles per step.
+    pub median_cycles: u32,
+    /// Most cycles of any step.
+    pub max_cycles: u32,
+    /// The median in µs at `cycle_hz`.
+    pub median_us: f64,
+    /// The maximum in µs at `cycle_hz`.
+    pub max_us: f64,
+}
+
+impl StepCost {
+    /// The cost of `cycles` (one entry per step) on a counter of `cycle_hz`; `None` without
+    /// steps or counter.
+    pub fn of(cycles: &[u32], cycle_hz: u32) -> Option<Self> {
+        if cycles.is_empty() || cycle_hz == 0 {
+            return None;
+        }
+        let mut sorted = cycles.to_vec();
+        sorted.sort_unstable();
+        let median_cycles = sorted[sorted.len() / 2];
+        let max_cycles = sorted[sorted.len() - 1];
+        let us = |c: u32| c as f64 / cycle_hz as f64 * 1e6;
+        Some(Self {
+            steps: sorted.len(),
+            cycle_hz,
+            median_cycles,
+            max_cycles,
+            median_us: us(median_cycles),
+            max_us: us(max_cycles),
+        })
+    }
 }
 
 /// [`InjectedFaults`] for JSON.
@@ -138,8 +196,10 @@ where
 }
 
 /// Runs `estimator` (named `name` in the report) on the gripper behind `link` in split mode:
-/// the host sends the target and k̂ every period, the firmware's stiffness-scaled PI closes
-/// the force loop at 1 kHz.
+/// the host sends the target and k̂ every period, the firmware's controller closes the force
+/// loop on the newest sample every control period. The firmware's combination must have the
+/// controller of `name` (`lsm+pi` runs on any `…+pi` image; [`RunError::WrongImage`]
+/// otherwise).
 pub fn run_split<L, E>(
     link: L,
     name: &str,
@@ -151,6 +211,199 @@ where
     E: StiffnessEstimator,
 {
     run::<L, E, RemoteController>(link, name, estimator, None, settings)
+}
+
+/// Runs the combination compiled into the gripper's firmware (onboard mode): the host sends
+/// the trapezoid and the approach as an [`OnboardPlan`], then only heartbeats, and records the
+/// device's telemetry (its k̂, v_d and F_d in every record) as the trace. `combo`, when given,
+/// must be the combination the firmware reports at the handshake
+/// ([`RunError::WrongImage`] otherwise). The gripper is stopped at the end and on every error.
+pub fn run_onboard<L: ByteLink>(
+    link: L,
+    combo: Option<&str>,
+    settings: &RunSettings,
+) -> Result<RunReport, RunError> {
+    let started = Instant::now();
+    let mut gripper = connect(link, Mode::Onboard, settings)?;
+    let name = gripper.device().combo.clone();
+    if let Some(asked) = combo {
+        if asked != name {
+            return Err(RunError::WrongImage {
+                asked: asked.to_string(),
+                device: name,
+            });
+        }
+    }
+    let loop_error = |error| RunError::Loop {
+        name: name.clone(),
+        mode: "onboard",
+        error,
+    };
+    let result = onboard_session(&mut gripper, settings);
+    let stopped = adaptigrip_core::Plant::stop(&mut gripper);
+    let (trace, log) = result.map_err(loop_error)?;
+    stopped.map_err(|error| {
+        loop_error(LoopError::Plant {
+            time_s: trace.duration_s(),
+            error,
+        })
+    })?;
+    Ok(report(
+        &gripper, &name, "onboard", trace, &log, settings, started,
+    ))
+}
+
+/// The trapezoid and the paper's approach, for the device.
+fn onboard_plan(settings: &RunSettings) -> OnboardPlan {
+    let t = Trapezoid::default();
+    let a = ApproachSettings::default();
+    OnboardPlan {
+        reference: OnboardReference::Trapezoid {
+            low_n: t.low_n as f32,
+            high_n: t.high_n as f32,
+            rise_s: t.rise_s as f32,
+            hold_high_s: t.hold_high_s as f32,
+            fall_s: t.fall_s as f32,
+            hold_low_s: t.hold_low_s as f32,
+        },
+        approach_velocity_mm_s: a.velocity_mm_s as f32,
+        contact_force_n: a.contact_force_n as f32,
+        approach_timeout_s: a.timeout_s as f32,
+        duration_s: settings.duration_s as f32,
+    }
+}
+
+/// One telemetry sample as the latency analysis reads it: device time in s, position in mm,
+/// force in N.
+type LoggedSample = (f64, f64, f64);
+
+/// Device time the host keeps reading after the device ends its run, to see the fingers
+/// come to rest, in s.
+const AFTER_RUN_S: f64 = 0.2;
+
+/// Starts the onboard run and follows it to its end: returns the trace (one record per
+/// tracking period, from the telemetry) and every telemetry sample as (device time, position,
+/// force).
+fn onboard_session<L: ByteLink>(
+    gripper: &mut Stm32Gripper<L>,
+    settings: &RunSettings,
+) -> Result<(Trace, Vec<LoggedSample>), LoopError> {
+    let plan = onboard_plan(settings);
+    let period_s = settings.period_s;
+    let plant_error = |time_s: f64| move |error| LoopError::Plant { time_s, error };
+    gripper.start_onboard(plan).map_err(plant_error(0.0))?;
+    let mut records: Vec<StepRecord> = Vec::new();
+    let mut log = Vec::new();
+    let mut first_s: Option<f64> = None;
+    let mut contact_s: Option<f64> = None;
+    let mut started = false;
+    let mut done_at_s: Option<f64> = None;
+    let mut max_force_n = f64::NEG_INFINITY;
+    // The device ends the run itself; this bounds a device that never does.
+    let bound_s = (plan.approach_timeout_s + plan.duration_s) as f64 + 2.0;
+    loop {
+        let t = gripper
+            .next_telemetry()
+            .map_err(plant_error(records.len() as f64 * period_s))?;
+        let now_s = t.time_us as f64 * 1e-6;
+        let first = *first_s.get_or_insert(now_s);
+        log.push((now_s, t.position_mm as f64, t.force_n as f64));
+        max_force_n = max_force_n.max(t.force_n as f64);
+        if let Some(done) = done_at_s {
+            if now_s - done >= AFTER_RUN_S {
+                break;
+            }
+            continue;
+        }
+        gripper
+            .heartbeat()
+            .map_err(plant_error(records.len() as f64 * period_s))?;
+        match t.phase {
+            Phase::Idle if !started && now_s - first > 1.0 => {
+                return Err(LoopError::Plant {
+                    time_s: 0.0,
+                    error: PlantError::Device(
+                        "the gripper did not start the onboard run within 1 s".into(),
+                    ),
+                });
+            }
+            Phase::Idle => {}
+            Phase::Approach => started = true,
+            Phase::Tracking => {
+                started = true;
+                let time_s = t.control_step as f64 * period_s;
+                contact_s.get_or_insert(now_s - time_s);
+                let fresh = records
+                    .last()
+                    .is_none_or(|r| time_s > r.time_s + 0.5 * period_s);
+                if fresh {
+                    records.push(StepRecord {
+                        time_s,
+                        force_n: t.force_n as f64,
+                        target_force_n: t.target_force_n as f64,
+                        position_mm: t.position_mm as f64,
+                        tangential_force_n: t.tangential_force_n as f64,
+                        stiffness_estimate_n_per_mm: t.stiffness_n_per_mm as f64,
+                        true_stiffness_n_per_mm: None,
+                        velocity_command_mm_s: t.velocity_command_mm_s as f64,
+                    });
+                }
+            }
+            Phase::Done if started => done_at_s = Some(now_s),
+            Phase::Done => {}
+        }
+        if now_s - first > bound_s {
+            return Err(LoopError::Plant {
+                time_s: records.len() as f64 * period_s,
+                error: PlantError::Device(format!(
+                    "the onboard run did not end within {bound_s:.1} s of device time"
+                )),
+            });
+        }
+    }
+    if gripper
+        .faults()
+        .iter()
+        .any(|f| f.kind == "contact_not_reached")
+    {
+        return Err(LoopError::ContactNotReached {
+            timeout_s: plan.approach_timeout_s as f64,
+            force_n: max_force_n,
+        });
+    }
+    let first_s = first_s.unwrap_or(0.0);
+    let contact_time_s = contact_s.unwrap_or(first_s);
+    Ok((
+        Trace {
+            period_s,
+            summary: RunSummary {
+                steps: records.len(),
+                approach_s: contact_time_s - first_s,
+                contact_time_s,
+            },
+            records,
+        },
+        log,
+    ))
+}
+
+fn connect<L: ByteLink>(
+    link: L,
+    mode: Mode,
+    settings: &RunSettings,
+) -> Result<Stm32Gripper<CorruptingLink<L>>, RunError> {
+    let link = CorruptingLink::new(link, settings.fault_corrupt, settings.seed)
+        .map_err(RunError::FaultInjection)?;
+    let driver = DriverSettings {
+        config: Config {
+            mode,
+            ..settings.config
+        },
+        period_s: settings.period_s,
+        silence_at_s: settings.fault_host_silence_at_s,
+        ..DriverSettings::default()
+    };
+    Stm32Gripper::connect(link, driver).map_err(RunError::Connect)
 }
 
 fn run<L, E, C>(
@@ -166,27 +419,22 @@ where
     C: Controller,
 {
     let started = Instant::now();
-    let mode = if controller.is_some() {
-        Mode::Host
-    } else {
-        Mode::Split
+    let (mode, mode_name) = match controller {
+        Some(_) => (Mode::Host, "host"),
+        None => (Mode::Split, "split"),
     };
-    let mode_name = match mode {
-        Mode::Host => "host",
-        Mode::Split => "split",
-    };
-    let link = CorruptingLink::new(link, settings.fault_corrupt, settings.seed)
-        .map_err(RunError::FaultInjection)?;
-    let driver = DriverSettings {
-        config: Config {
-            mode,
-            ..settings.config
-        },
-        period_s: settings.period_s,
-        silence_at_s: settings.fault_host_silence_at_s,
-        ..DriverSettings::default()
-    };
-    let mut gripper = Stm32Gripper::connect(link, driver).map_err(RunError::Connect)?;
+    let mut gripper = connect(link, mode, settings)?;
+    if mode == Mode::Split {
+        // The device runs its image's controller on the host's estimate: it must be the
+        // combination's.
+        let device = &gripper.device().combo;
+        if controller_of(device) != controller_of(name) {
+            return Err(RunError::WrongImage {
+                asked: name.to_string(),
+                device: device.clone(),
+            });
+        }
+    }
     let reference = Trapezoid::default();
     let loop_settings = LoopSettings {
         duration_s: settings.duration_s,
@@ -210,6 +458,33 @@ where
         None => split_session(&mut gripper, &mut estimator, reference, &loop_settings)
             .map_err(loop_error)?,
     };
+    let contact = trace.summary.contact_time_s;
+    let log: Vec<LoggedSample> = trace
+        .records
+        .iter()
+        .map(|r| (r.time_s + contact, r.position_mm, r.force_n))
+        .collect();
+    Ok(report(
+        &gripper, name, mode_name, trace, &log, settings, started,
+    ))
+}
+
+/// The controller half of a combination's name (`lsm+pi` -> `pi`).
+fn controller_of(combo: &str) -> &str {
+    combo.rsplit_once('+').map_or(combo, |(_, c)| c)
+}
+
+/// The report of a finished run: the metrics of `trace`, and the watchdog's latencies from
+/// `log` (device time, position, force of every sample the host saw).
+fn report<L: ByteLink>(
+    gripper: &Stm32Gripper<CorruptingLink<L>>,
+    name: &str,
+    mode_name: &'static str,
+    trace: Trace,
+    log: &[LoggedSample],
+    settings: &RunSettings,
+    started: Instant,
+) -> RunReport {
     let metrics = evaluate(&trace.records, trace.period_s, &MetricsSettings::default());
     let silence = settings
         .fault_host_silence_at_s
@@ -221,31 +496,29 @@ where
             .find(|f| f.kind == "watchdog" && f.time_s >= last)
             .map(|f| (f.time_s - last) * 1000.0)
     });
-    let contact = trace.summary.contact_time_s;
     let stop_latency_ms = silence
         .zip(watchdog_latency_ms)
         .and_then(|(last, fault_ms)| {
             let tripped_s = last + fault_ms / 1000.0;
-            trace
-                .records
-                .windows(2)
+            log.windows(2)
                 .find(|w| {
-                    w[1].time_s + contact >= tripped_s
-                        && ((w[1].position_mm - w[0].position_mm) / trace.period_s).abs() < 0.5
+                    w[1].0 >= tripped_s && ((w[1].1 - w[0].1) / (w[1].0 - w[0].0)).abs() < 0.5
                 })
-                .map(|w| (w[1].time_s + contact - last) * 1000.0)
+                .map(|w| (w[1].0 - last) * 1000.0)
         });
     let max_force_after_silence_n = silence.map(|last| {
-        trace
-            .records
-            .iter()
-            .filter(|r| r.time_s + contact >= last)
-            .map(|r| r.force_n)
+        log.iter()
+            .filter(|r| r.0 >= last)
+            .map(|r| r.2)
             .fold(f64::NEG_INFINITY, f64::max)
     });
-    Ok(RunReport {
+    let device = gripper.device().clone();
+    let device_step = StepCost::of(gripper.step_cycles(), device.cycle_hz);
+    RunReport {
         combo: name.to_string(),
         mode: mode_name,
+        device,
+        device_step,
         metrics,
         link: gripper.link_stats(),
         injected: gripper.link().injected().into(),
@@ -257,5 +530,5 @@ where
         max_force_after_silence_n,
         wall_s: started.elapsed().as_secs_f64(),
         trace,
-    })
+    }
 }

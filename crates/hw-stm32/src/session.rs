@@ -1,5 +1,6 @@
-//! The paper's protocol on the gripper in split mode: the host estimates k̂ at 100 Hz and sends
-//! it with the target; the firmware closes the force loop at 1 kHz. (Host mode needs nothing
+//! The paper's protocol on the gripper in split mode: the host estimates k̂ every period and
+//! sends it with the target; the firmware's controller closes the force loop on the newest
+//! sample. (Host mode needs nothing
 //! here: [`Stm32Gripper`] is a `Plant`, so `adaptigrip_core::ClosedLoop` runs it.)
 //!
 //! Built on core's `ClosedLoop::run_periods`, so the checks, the approach, the stop on every
@@ -16,7 +17,7 @@ use adaptigrip_core::{
 /// Approaches as `ClosedLoop` does (velocity commands until the contact force), then for
 /// `settings.duration_s` sends `(F_d, k̂)` every period and records what the gripper reports.
 /// The gripper is stopped at the end and on every error. The records' `velocity_command_mm_s`
-/// is the finger velocity the gripper reports, since its own PI makes the command.
+/// is the command the device's controller made, as its telemetry reports it.
 pub fn run_split<L, E, R>(
     gripper: &mut Stm32Gripper<L>,
     estimator: E,
@@ -35,11 +36,11 @@ where
     let summary = closed_loop.run_periods(
         |lp, time_s, period_s, sample, preview| {
             let estimate = lp.estimate(time_s, period_s, sample, preview);
-            let reported_velocity_mm_s = lp
+            let device_command_mm_s = lp
                 .plant()
                 .latest()
-                .map_or(f64::NAN, |t| t.velocity_mm_s as f64);
-            StepRecord::of_period(time_s, sample, &estimate, reported_velocity_mm_s)
+                .map_or(0.0, |t| t.velocity_command_mm_s as f64);
+            StepRecord::of_period(time_s, sample, &estimate, device_command_mm_s)
         },
         |lp, record| {
             lp.plant_mut()

@@ -1,25 +1,55 @@
-//! The host driver against the firmware core over an in-memory link, in simulated time: both
-//! modes track the paper's trapezoid; corrupt bytes are dropped and counted; the watchdog,
-//! the force limit and link-loss detection stop the motor.
+//! The host driver against the firmware core over an in-memory link, in simulated time: the
+//! three modes track the paper's trapezoid (onboard with each built-in combination); corrupt
+//! bytes are dropped and counted; the watchdog, the force limit and link-loss detection stop
+//! the motor.
 
 use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip_core::metrics::{evaluate, MetricsSettings};
 use adaptigrip_core::{ClosedLoop, LoopSettings, Plant, PlantError, Trapezoid};
-use adaptigrip_estimators::{Lsm, LsmSettings};
+use adaptigrip_core::{Controller, StiffnessEstimator};
+use adaptigrip_estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, NativeLstmEstimator};
 use adaptigrip_hw_stm32::emulation::{EmulatedBoard, EmulatedObject};
-use adaptigrip_hw_stm32::firmware::{Firmware, FirmwareSettings};
+use adaptigrip_hw_stm32::firmware::{DeviceParts, Firmware, FirmwareSettings};
 use adaptigrip_hw_stm32::frame::{encode, FrameDecoder, MAX_FRAME};
 use adaptigrip_hw_stm32::host::{DriverSettings, GripperError, Stm32Gripper};
 use adaptigrip_hw_stm32::link::{ByteLink, CorruptingLink, EmulatedLink};
+use adaptigrip_hw_stm32::protocol::PROTOCOL_VERSION;
 use adaptigrip_hw_stm32::protocol::{status, Config, DeviceMessage, HostMessage, Mode};
+use adaptigrip_hw_stm32::runner::{run_host, run_onboard, RunError, RunSettings};
 use adaptigrip_hw_stm32::session::run_split;
 use std::time::Duration;
 
-fn link(object: EmulatedObject) -> EmulatedLink {
+fn pi() -> StiffnessScaledPi {
+    StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap()
+}
+
+fn lsm() -> Lsm {
+    Lsm::new(LsmSettings::default()).unwrap()
+}
+
+/// The shipped model's native blob, as the `lstm+pi` firmware image compiles it in.
+static MODEL: &[u8] = include_bytes!("../../../models/lstm.bin");
+
+fn device<E: StiffnessEstimator, C: Controller>(
+    object: EmulatedObject,
+    name: &'static str,
+    estimator: E,
+    controller: C,
+) -> EmulatedLink<E, C> {
+    let parts = DeviceParts {
+        name,
+        estimator,
+        controller,
+    };
     EmulatedLink::new(Firmware::new(
         EmulatedBoard::new(object, 7),
         FirmwareSettings::default(),
+        parts,
     ))
+}
+
+fn link(object: EmulatedObject) -> EmulatedLink<Lsm, StiffnessScaledPi> {
+    device(object, "lsm+pi", lsm(), pi())
 }
 
 fn settings(mode: Mode) -> DriverSettings {
@@ -178,10 +208,16 @@ fn a_silent_device_is_a_lost_link_and_the_stop_is_sent() {
 
 #[test]
 fn a_peer_with_another_protocol_version_is_refused() {
-    // The firmware refuses a host speaking version 2 ...
+    // The firmware refuses a host speaking another version ...
     let mut l = link(EmulatedObject::default());
     let mut buf = [0u8; MAX_FRAME];
-    let n = encode(&HostMessage::Hello { version: 2 }, &mut buf).unwrap();
+    let n = encode(
+        &HostMessage::Hello {
+            version: PROTOCOL_VERSION + 1,
+        },
+        &mut buf,
+    )
+    .unwrap();
     l.send(&buf[..n]).unwrap();
     let n = encode(&HostMessage::Configure(Config::default()), &mut buf).unwrap();
     l.send(&buf[..n]).unwrap();
@@ -198,10 +234,14 @@ fn a_peer_with_another_protocol_version_is_refused() {
         );
     }
     assert!(
-        replies.contains(&DeviceMessage::Hello {
-            version: 1,
-            accepted: false
-        }),
+        replies.iter().any(|m| matches!(
+            m,
+            DeviceMessage::Hello {
+                version: PROTOCOL_VERSION,
+                accepted: false,
+                ..
+            }
+        )),
         "{replies:?}"
     );
     assert!(
@@ -223,7 +263,7 @@ fn a_refused_configuration_is_reported_before_connecting() {
 
 /// A link whose device side stops transmitting after `die_after` host frames.
 struct DyingLink {
-    inner: EmulatedLink,
+    inner: EmulatedLink<Lsm, StiffnessScaledPi>,
     sent: usize,
     die_after: usize,
 }
@@ -284,9 +324,8 @@ fn a_link_lost_mid_run_is_reported_once_through_every_layer() {
     };
     let lsm = Lsm::new(LsmSettings::default()).unwrap();
     let pi = StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap();
-    let settings = adaptigrip_hw_stm32::runner::RunSettings::default();
-    let error =
-        adaptigrip_hw_stm32::runner::run_host(dying, "lsm+pi", lsm, pi, &settings).unwrap_err();
+    let settings = RunSettings::default();
+    let error = run_host(dying, "lsm+pi", lsm, pi, &settings).unwrap_err();
     let text = chain(&error);
     assert_eq!(text.matches("link lost").count(), 1, "{text}");
     assert!(
@@ -317,4 +356,145 @@ fn a_controller_built_for_another_period_is_refused_before_the_motor_moves() {
     );
     let board = gripper.link().firmware().board();
     assert_eq!(board.duty(), 0.0, "the motor was driven");
+}
+
+fn run_settings(duration_s: f64) -> RunSettings {
+    RunSettings {
+        duration_s,
+        ..RunSettings::default()
+    }
+}
+
+/// Onboard against host mode on the same emulated board: the device's own run of each
+/// built-in combination tracks within 1.5x of the host's asymptotic error, reports its k̂,
+/// v_d and F_d in every record, and ends the run itself (motor stopped).
+#[test]
+fn onboard_mode_tracks_like_host_mode_for_each_built_in_combination() {
+    let object = EmulatedObject {
+        hertz: true,
+        stiffness: 1.0,
+        ..EmulatedObject::default()
+    };
+    let lstm = || NativeLstmEstimator::<2, 64>::from_blob(MODEL).unwrap();
+    let kalman = || Kalman::new(KalmanSettings::default()).unwrap();
+    let settings = run_settings(16.0);
+    let pairs = [
+        (
+            "lsm+pi",
+            run_host(link(object), "lsm+pi", lsm(), pi(), &settings),
+            run_onboard(link(object), Some("lsm+pi"), &settings),
+        ),
+        (
+            "kalman+pi",
+            run_host(
+                device(object, "kalman+pi", kalman(), pi()),
+                "kalman+pi",
+                kalman(),
+                pi(),
+                &settings,
+            ),
+            run_onboard(
+                device(object, "kalman+pi", kalman(), pi()),
+                Some("kalman+pi"),
+                &settings,
+            ),
+        ),
+        (
+            "lstm+pi",
+            run_host(
+                device(object, "lstm+pi", lstm(), pi()),
+                "lstm+pi",
+                lstm(),
+                pi(),
+                &settings,
+            ),
+            run_onboard(
+                device(object, "lstm+pi", lstm(), pi()),
+                Some("lstm+pi"),
+                &settings,
+            ),
+        ),
+    ];
+    for (name, host, onboard) in pairs {
+        let (host, onboard) = (host.unwrap(), onboard.unwrap());
+        let (h, o) = (
+            host.metrics.asymptotic_error_n,
+            onboard.metrics.asymptotic_error_n,
+        );
+        assert!(o <= 1.5 * h.max(0.01), "{name}: onboard {o} N, host {h} N");
+        assert_eq!(onboard.combo, name);
+        assert_eq!(onboard.mode, "onboard");
+        assert!(onboard.faults.is_empty(), "{name}: {:?}", onboard.faults);
+        let records = &onboard.trace.records;
+        assert_eq!(records.len(), 1600, "{name}: one record per period");
+        assert!(records.iter().all(|r| r.stiffness_estimate_n_per_mm > 0.0
+            && r.target_force_n >= 1.0
+            && r.velocity_command_mm_s.is_finite()));
+        assert!(records.iter().any(|r| r.velocity_command_mm_s != 0.0));
+        assert!(
+            (records[400].time_s - 4.0).abs() < 1e-9,
+            "{name}: record times are periods since contact"
+        );
+    }
+}
+
+/// The host falls silent during an onboard run: the device stops the motor (holds) within
+/// the watchdog timeout, reports it, and ends its run; the report carries the latencies.
+#[test]
+fn onboard_host_silence_holds_position_and_is_reported() {
+    let settings = RunSettings {
+        fault_host_silence_at_s: Some(3.0),
+        ..run_settings(8.0)
+    };
+    let r = run_onboard(link(EmulatedObject::default()), None, &settings).unwrap();
+    assert!(r.watchdog_tripped, "{:?}", r.faults);
+    let latency = r.watchdog_latency_ms.unwrap();
+    assert!(latency <= 60.0, "watchdog after {latency} ms");
+    // 50 ms of timeout and a tick, the motor's 5 ms time constant, and the 10 ms between
+    // telemetry records that see it.
+    let stop = r.stop_latency_ms.expect("fingers came to rest");
+    assert!(stop <= 90.0, "at rest {stop} ms after the last heartbeat");
+    assert!(
+        r.trace.duration_s() < 8.0,
+        "tracking went on without the host"
+    );
+    let end = r.trace.records.last().unwrap();
+    assert!(
+        end.force_n > 0.3,
+        "the grasp was dropped: {} N",
+        end.force_n
+    );
+}
+
+#[test]
+fn an_onboard_run_against_another_image_is_refused_by_name() {
+    let error = run_onboard(
+        link(EmulatedObject::default()),
+        Some("lstm+pi"),
+        &run_settings(1.0),
+    )
+    .unwrap_err();
+    assert!(matches!(error, RunError::WrongImage { .. }), "{error}");
+    let text = error.to_string();
+    assert!(text.contains("runs lsm+pi, not lstm+pi"), "{text}");
+}
+
+/// The split mode's device controller is the image's: a MiFREN-less image runs its PI at
+/// the control period and tracks; the records carry the device's command.
+#[test]
+fn split_mode_records_carry_the_device_command() {
+    let mut gripper =
+        Stm32Gripper::connect(link(EmulatedObject::default()), settings(Mode::Split)).unwrap();
+    let trace = run_split(
+        &mut gripper,
+        lsm(),
+        Trapezoid::default(),
+        &loop_settings(8.0),
+    )
+    .unwrap();
+    assert!(trace.records[100..]
+        .iter()
+        .any(|r| r.velocity_command_mm_s.abs() > 0.01));
+    assert!(!gripper.step_cycles().is_empty() || gripper.device().cycle_hz == 0);
+    assert_eq!(gripper.device().combo, "lsm+pi");
 }

@@ -1,5 +1,9 @@
 //! Board glue for the STM32F405: USART1 at 115200 8N1 (PA9 TX, PA10 RX) carries the protocol,
-//! SysTick paces the 1 kHz loop, and everything else is `adaptigrip_hw_stm32::firmware`.
+//! SysTick paces the 1 kHz loop and counts the control step's cycles, and everything else is
+//! `adaptigrip_hw_stm32::firmware`. [`run`] runs any `no_std` estimator and controller on it:
+//! each image in `src/bin/` (one per combination: `lsm+pi`, `kalman+pi`, `lstm+pi`) is a
+//! few lines that build its parts and call it, and so is a user's own image (the template in
+//! `examples/firmware-custom/` of the adaptigrip repository).
 //!
 //! Registers are written directly (no HAL): the glue needs five of them, and a HAL's clock
 //! set-up waits on RCC ready flags that QEMU's `netduinoplus2` does not model. The core runs
@@ -13,23 +17,31 @@
 //! a real serial link. Without it, `board::Stm32Board` reads the force ADC and the encoder
 //! timer and drives the motor PWM.
 #![no_std]
-#![no_main]
 
 use core::cell::RefCell;
 use core::ptr::{read_volatile, write_volatile};
 use core::sync::atomic::{AtomicU32, Ordering};
 
-use adaptigrip_hw_stm32::firmware::{Firmware, FirmwareSettings};
+use adaptigrip_core::{Controller, StiffnessEstimator};
+use adaptigrip_hw_stm32::firmware::{
+    Board, DeviceParts, Firmware, FirmwareSettings, SensorReading,
+};
 use cortex_m::interrupt::Mutex;
-use cortex_m_rt::{entry, exception};
+use cortex_m_rt::exception;
 use heapless::Deque;
 use panic_halt as _;
+
+pub use adaptigrip_controllers as controllers;
+pub use adaptigrip_core as core_api;
+pub use adaptigrip_estimators as estimators;
+pub use adaptigrip_hw_stm32 as hw;
+pub use cortex_m_rt::entry;
 
 #[cfg(not(feature = "emulation"))]
 mod board;
 
 /// CPU clock SysTick counts, in Hz.
-const CPU_HZ: u32 = if cfg!(feature = "emulation") {
+pub const CPU_HZ: u32 = if cfg!(feature = "emulation") {
     168_000_000
 } else {
     16_000_000
@@ -119,11 +131,51 @@ fn make_board() -> board::Stm32Board {
     board::Stm32Board::new()
 }
 
-#[entry]
-fn main() -> ! {
+/// The board with SysTick as its cycle counter: the 1 ms interrupts counted so far times the
+/// reload, plus the current count down, so a control step longer than one tick is still
+/// measured in CPU cycles (`Board::cycles`).
+struct Timed<B> {
+    board: B,
+}
+
+impl<B: Board> Board for Timed<B> {
+    fn read_sensors(&mut self) -> SensorReading {
+        self.board.read_sensors()
+    }
+    fn set_motor_duty(&mut self, duty: f32) {
+        self.board.set_motor_duty(duty)
+    }
+    fn cycles(&mut self) -> Option<u32> {
+        let reload = CPU_HZ / TICK_HZ;
+        // Read the tick count around the counter so that a wrap between the two reads is
+        // seen (and the pair re-read).
+        loop {
+            let before = TICKS.load(Ordering::Relaxed);
+            let current = cortex_m::peripheral::SYST::get_current();
+            if TICKS.load(Ordering::Relaxed) == before {
+                return Some(
+                    before
+                        .wrapping_mul(reload)
+                        .wrapping_add(reload - 1 - current.min(reload - 1)),
+                );
+            }
+        }
+    }
+    fn cycle_hz(&self) -> u32 {
+        CPU_HZ
+    }
+}
+
+/// Runs the firmware with `parts` (the combination for split and onboard mode) forever:
+/// USART1 and SysTick set up, then every tick and every received byte handed to the
+/// firmware core, sleeping in between. Call it from the image's `#[entry]`.
+pub fn run<E: StiffnessEstimator, C: Controller>(parts: DeviceParts<E, C>) -> ! {
     let mut core = cortex_m::Peripherals::take().expect("taken once, at boot");
     uart_init();
-    let mut firmware = Firmware::new(make_board(), FirmwareSettings::default());
+    let board = Timed {
+        board: make_board(),
+    };
+    let mut firmware = Firmware::new(board, FirmwareSettings::default(), parts);
 
     let syst = &mut core.SYST;
     syst.set_clock_source(cortex_m::peripheral::syst::SystClkSource::Core);
@@ -183,4 +235,13 @@ unsafe fn DefaultHandler(irqn: i16) {
 #[exception]
 fn SysTick() {
     TICKS.fetch_add(1, Ordering::Relaxed);
+}
+
+/// The control period the images' parts are built for, in s (10 ticks of 1 ms).
+pub const CONTROL_PERIOD_S: f64 = 0.01;
+
+/// The paper's stiffness-scaled PI (K_P = 1/T, K_I = 1/(2T)) for the 10 ms control period.
+pub fn paper_pi() -> controllers::StiffnessScaledPi {
+    controllers::StiffnessScaledPi::new(controllers::PiSettings::for_period(CONTROL_PERIOD_S))
+        .expect("the paper's gains for 10 ms are valid")
 }
