@@ -644,31 +644,34 @@ fn gate_rows_f32(rows: [&[u8]; 4]) -> Option<[&[f32]; 4]> {
 /// inside the parity tolerance against PyTorch (`check-model`).
 #[inline]
 fn dot4(rows: [&[f32]; 4], x: &[f32]) -> [f32; 4] {
-    let n = x.len().min(rows.iter().map(|r| r.len()).min().unwrap_or(0));
-    let [r0, r1, r2, r3] = rows.map(|r| &r[..n]);
-    let x = &x[..n];
+    // Fixed-size chunks and zipped iterators: no bounds check inside the loop.
+    let (x2, x_tail) = x.as_chunks::<2>();
+    let [(r0, t0), (r1, t1), (r2, t2), (r3, t3)] = rows.map(|r| r.as_chunks::<2>());
     let (mut a0, mut a1, mut a2, mut a3) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
     let (mut b0, mut b1, mut b2, mut b3) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-    let pairs = n / 2;
-    for k in 0..pairs {
-        let (i, i1) = (2 * k, 2 * k + 1);
-        let (v, v1) = (x[i], x[i1]);
-        a0 += r0[i] * v;
-        a1 += r1[i] * v;
-        a2 += r2[i] * v;
-        a3 += r3[i] * v;
-        b0 += r0[i1] * v1;
-        b1 += r1[i1] * v1;
-        b2 += r2[i1] * v1;
-        b3 += r3[i1] * v1;
+    let chunks = x2.iter().zip(r0).zip(r1).zip(r2).zip(r3);
+    for ((((v, w0), w1), w2), w3) in chunks {
+        a0 += w0[0] * v[0];
+        a1 += w1[0] * v[0];
+        a2 += w2[0] * v[0];
+        a3 += w3[0] * v[0];
+        b0 += w0[1] * v[1];
+        b1 += w1[1] * v[1];
+        b2 += w2[1] * v[1];
+        b3 += w3[1] * v[1];
     }
-    if n % 2 == 1 {
-        let i = n - 1;
-        let v = x[i];
-        a0 += r0[i] * v;
-        a1 += r1[i] * v;
-        a2 += r2[i] * v;
-        a3 += r3[i] * v;
+    // An odd input width (the rows have the input's width): the last term.
+    if let (Some(v), Some(w0), Some(w1), Some(w2), Some(w3)) = (
+        x_tail.first(),
+        t0.first(),
+        t1.first(),
+        t2.first(),
+        t3.first(),
+    ) {
+        a0 += w0 * v;
+        a1 += w1 * v;
+        a2 += w2 * v;
+        a3 += w3 * v;
     }
     [a0 + b0, a1 + b1, a2 + b2, a3 + b3]
 }

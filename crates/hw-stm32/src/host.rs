@@ -473,7 +473,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
         }
     }
 
-    /// Split mode: the target force and the stiffness estimate for the firmware's 1 kHz PI.
+    /// Split mode: the target force and the stiffness estimate for the device's controller.
     pub fn send_split(
         &mut self,
         target_force_n: f64,
