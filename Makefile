@@ -95,7 +95,7 @@ firmware: setup
 	cd $(TEMPLATE_DIR) && $(CARGO) build --release --quiet
 	@printf '%-44s %12s %16s\n' image "flash (B)" "static RAM (B)"
 	@for f in $(FIRMWARE_IMAGES:%=$(FIRMWARE_OUT)/%) $(FIRMWARE_IMAGES:%=$(FIRMWARE_BOARD_OUT)/%) $(TEMPLATE_ELF); do \
-	  size $$f | awk -v name=$$(echo $$f | sed 's|.*/target/board/.*/|board: |; s|.*/||') \
+	  size $$f | awk -v name="$$(echo $$f | sed 's|.*/target/board/.*/|board: |; s|.*/||')" \
 	    'NR == 2 { printf "%-44s %12d %16d\n", name, $$1 + $$2, $$2 + $$3 }'; done
 	@size $(FIRMWARE_OUT)/adaptigrip-firmware-lstm-pi | awk 'NR == 2 && ($$1 + $$2 > 512 * 1024 || $$2 + $$3 > 64 * 1024) { print "the lstm+pi image exceeds its budget"; exit 1 }'
 

@@ -379,3 +379,62 @@ pub enum DeviceMessage {
         force_n: f32,
     },
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn combo_names_round_trip_and_cut_at_a_character_boundary() {
+        assert_eq!(ComboName::new("lstm+pi").as_str(), "lstm+pi");
+        assert_eq!(ComboName::new("").as_str(), "");
+        let long = "a-name-that-is-longer-than-24-bytes";
+        assert_eq!(ComboName::new(long).as_str(), &long[..24]);
+        // 23 ASCII bytes and a two-byte character: the character does not fit, and is left
+        // out whole.
+        let name = format!("{}é", "x".repeat(23));
+        assert_eq!(ComboName::new(&name).as_str(), "x".repeat(23));
+    }
+
+    #[test]
+    fn onboard_plans_out_of_range_name_what_is_wrong() {
+        let config = Config::default();
+        let plan = OnboardPlan {
+            reference: OnboardReference::Trapezoid {
+                low_n: 1.0,
+                high_n: 6.0,
+                rise_s: 2.0,
+                hold_high_s: 2.0,
+                fall_s: 2.0,
+                hold_low_s: 2.0,
+            },
+            approach_velocity_mm_s: 2.0,
+            contact_force_n: 0.5,
+            approach_timeout_s: 30.0,
+            duration_s: 20.0,
+        };
+        assert_eq!(plan.problem(&config), None);
+        let fast = OnboardPlan {
+            approach_velocity_mm_s: 1e3,
+            ..plan
+        };
+        assert!(fast.problem(&config).unwrap().contains("approach velocity"));
+        let endless = OnboardPlan {
+            duration_s: f32::INFINITY,
+            ..plan
+        };
+        assert!(endless.problem(&config).unwrap().contains("duration"));
+        let flat = OnboardPlan {
+            reference: OnboardReference::Trapezoid {
+                low_n: 1.0,
+                high_n: 6.0,
+                rise_s: 0.0,
+                hold_high_s: 0.0,
+                fall_s: 0.0,
+                hold_low_s: 0.0,
+            },
+            ..plan
+        };
+        assert!(flat.problem(&config).unwrap().contains("cycle"));
+    }
+}
