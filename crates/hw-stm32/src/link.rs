@@ -56,28 +56,64 @@ impl ByteLink for std::net::TcpStream {
     }
 }
 
+/// How long [`SerialLink::send`] waits for the port to take its bytes: far longer than a
+/// USB-UART's buffer is ever full for at 100 commands per second, and shorter than the host's
+/// link timeout, so a port that stopped draining is reported, not waited on.
+#[cfg(feature = "serial")]
+pub const SERIAL_SEND_TIMEOUT: Duration = Duration::from_millis(100);
+
 /// A serial port (the real gripper's USB-UART).
 #[cfg(feature = "serial")]
 pub struct SerialLink {
     port: Box<dyn serialport::SerialPort>,
+    path: String,
 }
 
 #[cfg(feature = "serial")]
 impl SerialLink {
-    /// Opens `path` at `baud` (8N1).
+    /// Opens `path` at `baud` (8N1, raw).
     pub fn open(path: &str, baud: u32) -> io::Result<Self> {
         let port = serialport::new(path, baud)
-            .timeout(Duration::from_millis(10))
+            .timeout(SERIAL_SEND_TIMEOUT)
             .open()
             .map_err(|e| io::Error::other(format!("cannot open serial port {path}: {e}")))?;
-        Ok(Self { port })
+        Ok(Self {
+            port,
+            path: path.to_string(),
+        })
+    }
+
+    /// `e` from `doing` on the port, with the port named; a hang-up (the port's other end
+    /// closed: the gripper unplugged, or the emulator gone) reads as the end of the stream.
+    fn port_error(&self, doing: &str, e: io::Error) -> io::Error {
+        if e.kind() == io::ErrorKind::BrokenPipe {
+            io::Error::new(
+                io::ErrorKind::UnexpectedEof,
+                format!(
+                    "serial port {} hung up (the gripper was unplugged or its emulator exited)",
+                    self.path
+                ),
+            )
+        } else {
+            io::Error::new(
+                e.kind(),
+                format!("cannot {doing} serial port {}: {e}", self.path),
+            )
+        }
     }
 }
 
 #[cfg(feature = "serial")]
 impl ByteLink for SerialLink {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
-        self.port.write_all(bytes)
+        // The port has a single timeout, for reads and writes alike: without this the write
+        // would wait only as long as the last `recv` was allowed (as little as 100 µs) and fail
+        // half-written whenever the port's buffer is full for a moment.
+        self.port
+            .set_timeout(SERIAL_SEND_TIMEOUT)
+            .map_err(io::Error::other)?;
+        let written = self.port.write_all(bytes);
+        written.map_err(|e| self.port_error("write to", e))
     }
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
         self.port
@@ -86,7 +122,7 @@ impl ByteLink for SerialLink {
         match self.port.read(buf) {
             Ok(n) => Ok(n),
             Err(e) if e.kind() == io::ErrorKind::TimedOut => Ok(0),
-            Err(e) => Err(e),
+            Err(e) => Err(self.port_error("read from", e)),
         }
     }
 }
@@ -232,5 +268,85 @@ impl<L: ByteLink> ByteLink for CorruptingLink<L> {
         let n = self.inner.recv(buf, timeout)?;
         self.counts.corrupted_to_host += Self::corrupt(&mut self.rng, self.rate, &mut buf[..n]);
         Ok(n)
+    }
+}
+
+#[cfg(all(test, feature = "serial", target_os = "linux"))]
+mod serial_tests {
+    use super::*;
+    use serialport::SerialPort;
+
+    /// A pseudo-terminal pair: the master (the "device" end) and the path of the slave, with
+    /// the pair's own slave handle closed so that [`SerialLink::open`] is its only user.
+    fn pty() -> (serialport::TTYPort, String) {
+        let (master, slave) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
+        let path = slave.name().expect("the slave's path");
+        drop(slave);
+        (master, path)
+    }
+
+    #[test]
+    fn bytes_pass_both_ways_and_an_empty_wait_is_no_error() {
+        let (mut master, path) = pty();
+        let mut link = SerialLink::open(&path, 115_200).unwrap();
+        let mut buf = [0u8; 16];
+        assert_eq!(link.recv(&mut buf, Duration::from_millis(5)).unwrap(), 0);
+        // Raw mode: CR, LF, ^C and zero bytes pass unchanged.
+        let bytes = [0x00, 0x0d, 0x0a, 0x03, 0x11, 0x13, 0xff];
+        link.send(&bytes).unwrap();
+        let mut got = [0u8; 7];
+        master.read_exact(&mut got).unwrap();
+        assert_eq!(got, bytes);
+        master.write_all(&bytes).unwrap();
+        let mut got = Vec::new();
+        while got.len() < bytes.len() {
+            let n = link.recv(&mut buf, Duration::from_millis(500)).unwrap();
+            assert!(n > 0, "nothing came back after {got:?}");
+            got.extend_from_slice(&buf[..n]);
+        }
+        assert_eq!(got, bytes);
+    }
+
+    #[test]
+    fn a_send_waits_for_a_full_port_longer_than_the_last_receive_did() {
+        let (mut master, path) = pty();
+        let mut link = SerialLink::open(&path, 115_200).unwrap();
+        // Fill the port's buffers (about 19 KiB on Linux) a byte at a time, until a send
+        // times out: no one reads the master yet.
+        let mut queued = 0;
+        while link.send(&[0x55]).is_ok() {
+            queued += 1;
+            assert!(queued < 1 << 24, "the port never filled");
+        }
+        // The shortest receive wait there is, then a send to the full port: it must wait for
+        // the reader, which starts 10 ms later, not give up after the receive's 100 µs.
+        let mut buf = [0u8; 16];
+        assert_eq!(link.recv(&mut buf, Duration::ZERO).unwrap(), 0);
+        let reader = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(10));
+            master.set_timeout(Duration::from_secs(5)).unwrap();
+            let mut got = Vec::new();
+            let mut chunk = [0u8; 4096];
+            while got.len() < queued + 3 {
+                let n = master.read(&mut chunk).unwrap();
+                got.extend_from_slice(&chunk[..n]);
+            }
+            got
+        });
+        link.send(&[1, 2, 3]).unwrap();
+        let got = reader.join().unwrap();
+        assert_eq!(got.len(), queued + 3);
+        assert_eq!(got[queued..], [1, 2, 3]);
+    }
+
+    #[test]
+    fn a_hang_up_is_reported_as_the_end_of_the_stream() {
+        let (master, path) = pty();
+        let mut link = SerialLink::open(&path, 115_200).unwrap();
+        drop(master);
+        let mut buf = [0u8; 16];
+        let e = link.recv(&mut buf, Duration::from_millis(50)).unwrap_err();
+        assert_eq!(e.kind(), io::ErrorKind::UnexpectedEof, "{e}");
+        assert!(e.to_string().contains(&path), "{e}");
     }
 }
