@@ -1,7 +1,9 @@
 //! Booting the gripper's firmware binary under QEMU (`qemu-system-arm -M netduinoplus2`, an
 //! STM32F405) with its USART1 on a local TCP socket: the emulated gripper `run --emulated`
-//! and the end-to-end tests drive over a real serial byte stream.
+//! and the end-to-end tests drive over a real serial byte stream. [`EmulatedGripper::boot_pty`]
+//! puts USART1 on a pseudo-terminal instead, for the serial-port path (`run --port`).
 
+use std::io::{BufRead, BufReader, Read};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -63,7 +65,8 @@ pub fn find_firmware(explicit: Option<&Path>) -> Result<PathBuf, QemuError> {
 /// A QEMU process running the firmware; killed on drop.
 pub struct EmulatedGripper {
     child: Child,
-    /// The TCP port QEMU's USART1 listens on.
+    /// The TCP port QEMU's USART1 listens on; 0 for a gripper booted with
+    /// [`EmulatedGripper::boot_pty`], whose USART1 is a pseudo-terminal instead.
     pub port: u16,
 }
 
@@ -132,5 +135,164 @@ impl Drop for EmulatedGripper {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+/// How long [`EmulatedGripper::boot_pty`] waits for QEMU to name its pseudo-terminal.
+const PTY_ANNOUNCE_TIMEOUT: Duration = Duration::from_secs(10);
+
+impl EmulatedGripper {
+    /// Boots `firmware` under `qemu-system-arm -M netduinoplus2` with USART1 on a
+    /// pseudo-terminal (`-serial pty`) and returns the terminal's path (`/dev/pts/N`): the
+    /// gripper as a serial port, for the code path a real one takes (`run --port PATH`,
+    /// `SerialLink`: termios, `poll`, `read` and `write` on a tty).
+    ///
+    /// QEMU names the terminal in a line `char device redirected to /dev/pts/N (label
+    /// serial0)`, on stdout since QEMU 4 (on stderr before), so both are searched; both pipes
+    /// stay drained afterwards, so that QEMU never blocks writing to them.
+    ///
+    /// Unlike [`EmulatedGripper::boot`], QEMU starts the CPU at once, and QEMU 7.2 behaves
+    /// as follows (measured). What the firmware sends while no one has the terminal open is
+    /// dropped; the first bytes read after the open start a whole frame (a frame leaves in a
+    /// burst of microseconds, so a cut one is possible but rare). Output flows at once after
+    /// the open, but QEMU starts reading what the host sends only when its once-a-second
+    /// reconnect poll notices the open, so the host's first requests wait up to about 1 s:
+    /// the handshake, repeating its requests every 100 ms within its 2 s timeout, absorbs it.
+    /// Once the terminal is open it must be read: about 19 KiB queue in the kernel, then QEMU
+    /// stalls the whole guest, its clock and its watchdog included, until the reader catches
+    /// up (a real UART would drop the bytes instead). QEMU's USART does not model the baud
+    /// rate: bytes pass as fast as both sides move them, and the terminal's baud setting is
+    /// accepted and ignored.
+    pub fn boot_pty(firmware: &Path) -> Result<(Self, PathBuf), QemuError> {
+        let fail = |what: String| QemuError::Qemu(what);
+        if !firmware.is_file() {
+            return Err(QemuError::NoFirmware {
+                looked: firmware.display().to_string(),
+            });
+        }
+        let mut child = Command::new("qemu-system-arm")
+            .args(["-M", "netduinoplus2", "-nographic", "-monitor", "none"])
+            .args(["-serial", "pty", "-kernel"])
+            .arg(firmware)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| {
+                fail(format!(
+                    "cannot start qemu-system-arm (install Debian's qemu-system-arm): {e}"
+                ))
+            })?;
+        let (lines_tx, lines) = std::sync::mpsc::channel::<String>();
+        let stdout = child.stdout.take();
+        let stderr = child.stderr.take();
+        let mut guard = Self { child, port: 0 };
+        forward_lines("stdout", stdout, &lines_tx)?;
+        forward_lines("stderr", stderr, &lines_tx)?;
+        drop(lines_tx);
+        // The last lines QEMU printed, for the error message if it never names the terminal.
+        let mut said: Vec<String> = Vec::new();
+        let said_text = |said: &[String]| match said {
+            [] => "it printed nothing".to_string(),
+            lines => format!("it printed: {}", lines.join(" | ")),
+        };
+        let start = Instant::now();
+        loop {
+            let left = PTY_ANNOUNCE_TIMEOUT.saturating_sub(start.elapsed());
+            match lines.recv_timeout(left) {
+                Ok(line) => {
+                    if let Some(path) = announced_pty(&line) {
+                        return Ok((guard, path));
+                    }
+                    if said.len() == 8 {
+                        said.remove(0);
+                    }
+                    said.push(line.trim_end().to_string());
+                }
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                    return Err(fail(format!(
+                        "qemu-system-arm did not name its pseudo-terminal within {} s; {}",
+                        PTY_ANNOUNCE_TIMEOUT.as_secs(),
+                        said_text(&said)
+                    )));
+                }
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                    // Both pipes closed: QEMU is gone or going; give it a moment to exit (the
+                    // guard kills it if it does not).
+                    let closed = Instant::now();
+                    let status = loop {
+                        let status = guard
+                            .child
+                            .try_wait()
+                            .map_err(|e| fail(format!("cannot watch qemu-system-arm: {e}")))?;
+                        match status {
+                            Some(status) => break status.to_string(),
+                            None if closed.elapsed() < Duration::from_secs(2) => {
+                                std::thread::sleep(Duration::from_millis(20));
+                            }
+                            None => break "still running, its output closed".to_string(),
+                        }
+                    };
+                    return Err(fail(format!(
+                        "qemu-system-arm stopped ({status}) before naming its pseudo-terminal; {}",
+                        said_text(&said)
+                    )));
+                }
+            }
+        }
+    }
+}
+
+/// Starts a thread that sends each line of QEMU's `name` pipe to `lines` (lossily decoded)
+/// and then keeps reading to the end even when no one listens any more, so that QEMU never
+/// blocks on a full pipe.
+fn forward_lines<R: Read + Send + 'static>(
+    name: &str,
+    pipe: Option<R>,
+    lines: &std::sync::mpsc::Sender<String>,
+) -> Result<(), QemuError> {
+    let pipe =
+        pipe.ok_or_else(|| QemuError::Qemu(format!("qemu-system-arm has no {name} pipe")))?;
+    let lines = lines.clone();
+    std::thread::Builder::new()
+        .name(format!("qemu-{name}"))
+        .spawn(move || {
+            let mut reader = BufReader::new(pipe);
+            let mut line = Vec::new();
+            loop {
+                line.clear();
+                match reader.read_until(b'\n', &mut line) {
+                    Ok(0) | Err(_) => return,
+                    Ok(_) => {
+                        // A closed receiver only means the terminal was found (or the boot
+                        // failed): keep draining.
+                        let _ = lines.send(String::from_utf8_lossy(&line).into_owned());
+                    }
+                }
+            }
+        })
+        // Detached: the thread ends when QEMU exits and its pipe closes.
+        .map(drop)
+        .map_err(|e| QemuError::Qemu(format!("cannot start a thread to read QEMU's {name}: {e}")))
+}
+
+/// The terminal path in QEMU's `char device redirected to PATH (label LABEL)` line.
+fn announced_pty(line: &str) -> Option<PathBuf> {
+    let (_, rest) = line.split_once("char device redirected to ")?;
+    rest.split_whitespace().next().map(PathBuf::from)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pty_path_is_read_from_qemus_announcement() {
+        assert_eq!(
+            announced_pty("char device redirected to /dev/pts/7 (label serial0)\n"),
+            Some(PathBuf::from("/dev/pts/7"))
+        );
+        assert_eq!(announced_pty("qemu-system-arm: warning: something\n"), None);
+        assert_eq!(announced_pty("char device redirected to \n"), None);
     }
 }
