@@ -88,9 +88,10 @@ firmware: setup
 qemu:
 	@tools/provision-qemu.sh
 
-## End-to-end: the host driver against the firmware binary booted in QEMU, one at a time.
+## End-to-end: the host driver against the firmware binary booted in QEMU (over a TCP socket
+## and over a pseudo-terminal, the serial-port path), one test at a time.
 e2e: firmware qemu onnxruntime
-	$(CARGO) test --release --test e2e -- --test-threads=1
+	$(CARGO) test --release --test e2e --test e2e_serial -- --test-threads=1
 
 examples: onnxruntime
 	$(CARGO) run --quiet --example compose --features sim

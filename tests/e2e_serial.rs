@@ -1,0 +1,98 @@
+//! End to end over the serial-port code path: QEMU's netduinoplus2 runs the firmware binary
+//! with its USART1 on a pseudo-terminal (`-serial pty`), and the `adaptigrip` binary drives
+//! it with `run --port /dev/pts/N`, that is through `SerialLink` and the serialport crate
+//! (termios, `poll`, `read` and `write` on a tty), the path a real gripper's USB-UART takes.
+//! Run by `make e2e` (part of `make test`), one test at a time: each boots its own QEMU and
+//! runs in real time.
+
+use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper};
+use serde_json::Value;
+use std::process::Command;
+use std::time::Instant;
+
+/// Tracking duration after contact, in s.
+const DURATION_S: f64 = 6.0;
+
+/// Boots the firmware on a pseudo-terminal, runs `adaptigrip run --port PTY --combo lsm+pi
+/// --mode MODE` on it for [`DURATION_S`] (plus `extra_args`), checks that the run went over
+/// that port, prints the figures and returns the run's JSON report. The watchdog allows the
+/// host 200 ms of silence, as in tests/e2e.rs: QEMU, its I/O thread and the host share two
+/// cores in CI.
+fn run_over_pty(mode: &str, extra_args: &[&str]) -> Value {
+    let firmware = find_firmware(None).unwrap_or_else(|e| panic!("{e}"));
+    let (_qemu, pty) = EmulatedGripper::boot_pty(&firmware).unwrap_or_else(|e| panic!("{e}"));
+    let started = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .arg("run")
+        .arg("--port")
+        .arg(&pty)
+        .args(["--combo", "lsm+pi", "--mode", mode])
+        .args(["--duration", &DURATION_S.to_string()])
+        .args(["--json", "--watchdog-ms", "200"])
+        .args(extra_args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run adaptigrip: {e}"));
+    let elapsed_s = started.elapsed().as_secs_f64();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "adaptigrip run --port {} failed ({}): {stderr}",
+        pty.display(),
+        out.status
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "adaptigrip run --json printed no JSON ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    });
+    assert_eq!(
+        v["device"].as_str(),
+        Some(pty.to_str().expect("QEMU names its terminal in UTF-8")),
+        "the run did not go over the pseudo-terminal: {v}"
+    );
+    assert_eq!(v["mode"], mode, "{v}");
+    println!(
+        "{mode} mode over {}: asymptotic error {} N, link {}, faults {}, wall {} s (process {elapsed_s:.1} s)",
+        pty.display(),
+        v["asymptotic_error_n"],
+        v["link"],
+        v["faults"],
+        v["wall_s"],
+    );
+    v
+}
+
+/// What a tracking run over the serial port must show: the error settles under 0.1 N, no
+/// fault, and the link carried the telemetry (100 Hz for the whole tracking time) with at
+/// most one frame lost: a frame QEMU was sending when the terminal was opened loses its head
+/// (rare: none in our runs); nothing else on a pseudo-terminal drops or alters a byte.
+fn assert_tracks(v: &Value) {
+    let error = v["asymptotic_error_n"]
+        .as_f64()
+        .expect("asymptotic_error_n");
+    assert!(error < 0.1, "asymptotic error {error} N: {v}");
+    assert_eq!(v["settled"], true, "{v}");
+    assert_eq!(v["watchdog_tripped"], false, "{v}");
+    let faults = v["faults"].as_array().expect("faults");
+    assert!(faults.is_empty(), "faults reported: {v}");
+    let link = &v["link"];
+    let count = |key: &str| {
+        link[key]
+            .as_u64()
+            .unwrap_or_else(|| panic!("link lacks {key}: {v}"))
+    };
+    assert!(
+        count("frames_ok") as f64 >= DURATION_S * 100.0,
+        "too few frames: {link}"
+    );
+    assert!(count("frames_dropped") <= 1, "frames dropped: {link}");
+    assert!(count("telemetry_gaps") <= 1, "telemetry lost: {link}");
+}
+
+// One test per mode: `assert_tracks(&run_over_pty(MODE, &[]))`.
+
+#[test]
+fn host_mode_tracks_the_trapezoid_over_a_serial_port() {
+    assert_tracks(&run_over_pty("host", &[]));
+}
