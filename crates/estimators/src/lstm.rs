@@ -301,7 +301,9 @@ impl LstmEstimator {
         let (layers, hidden) = (metadata.architecture.layers, metadata.architecture.hidden);
         Self::check_session(&session, layers, hidden, model)?;
         let state_len = layers * hidden;
-        let initial = front.initial_estimate_n_per_mm();
+        // Before the first usable sample: the LSM's initial value, within the model's bounds.
+        let [lo, hi] = metadata.stiffness_bounds_n_per_mm;
+        let initial = front.initial_estimate_n_per_mm().clamp(lo, hi);
         Ok(Self {
             session,
             metadata,
@@ -514,6 +516,7 @@ impl StiffnessEstimator for LstmEstimator {
         self.front.reset();
         self.state_h.fill(0.0);
         self.state_c.fill(0.0);
-        self.estimate_n_per_mm = self.front.initial_estimate_n_per_mm();
+        let [lo, hi] = self.metadata.stiffness_bounds_n_per_mm;
+        self.estimate_n_per_mm = self.front.initial_estimate_n_per_mm().clamp(lo, hi);
     }
 }

@@ -890,8 +890,11 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstmEstimator<'a, LAYER
     pub fn new(model: NativeModel<'a>) -> Result<Self, BlobError> {
         let header = *model.header();
         let front = LstmFrontEnd::new(header.lsm, header.normalization).map_err(field_error)?;
+        let [lo, hi] = header.stiffness_bounds_n_per_mm;
         Ok(Self {
-            estimate_n_per_mm: front.initial_estimate_n_per_mm(),
+            // Before the first usable sample the LSM's initial value, within the bounds every
+            // later estimate keeps.
+            estimate_n_per_mm: front.initial_estimate_n_per_mm().clamp(lo, hi),
             front,
             net: NativeLstm::new(model)?,
             failures: 0,
@@ -942,7 +945,8 @@ impl<const LAYERS: usize, const HIDDEN: usize> StiffnessEstimator
     fn reset(&mut self) {
         self.front.reset();
         self.net.reset();
-        self.estimate_n_per_mm = self.front.initial_estimate_n_per_mm();
+        let [lo, hi] = self.header().stiffness_bounds_n_per_mm;
+        self.estimate_n_per_mm = self.front.initial_estimate_n_per_mm().clamp(lo, hi);
     }
 
     /// The period of the sequences the network was trained on (the blob's `period_s`).
@@ -1354,6 +1358,21 @@ mod tests {
             6 => -1.0..12.0f64,
             1 => prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-1e12), Just(1e12)],
         ]
+    }
+
+    /// A blob whose k_min lies above the LSM's initial 1 N/mm: before its first usable
+    /// sample (a NaN reading) the estimator still answers within the bounds.
+    #[test]
+    fn the_estimate_before_the_first_sample_is_within_the_bounds() {
+        let mut b = blob(1, 3);
+        b[120..128].copy_from_slice(&1.5f64.to_le_bytes());
+        let n = b.len() - 4;
+        let crc = CRC32.checksum(&b[..n]);
+        b[n..].copy_from_slice(&crc.to_le_bytes());
+        let mut e = NativeLstmEstimator::<1, 3>::from_blob(&b).unwrap();
+        assert_eq!(e.update(&Sample::new(0.0, f64::NAN, 0.0)), 1.5);
+        e.reset();
+        assert_eq!(e.update(&Sample::new(0.0, f64::NAN, 0.0)), 1.5);
     }
 
     proptest! {
