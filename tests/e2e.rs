@@ -163,11 +163,12 @@ fn watchdog_in(mode: Mode) {
     assert_eq!(r.max_force_limit_n, 15.0);
     let latency = r.watchdog_latency_ms.expect("watchdog fault reported");
     assert!(latency <= 60.0, "{mode:?}: watchdog after {latency} ms");
-    // 50 ms of timeout and a tick, the motor's 5 ms time constant, the 10 ms between the
-    // telemetry records that see it.
+    // 50 ms of timeout and a tick, then the device brakes and reports the finger at rest
+    // the tick it is: the stop at the fingers within 60 ms of the last command.
     let stop = r.stop_latency_ms.expect("fingers came to rest");
+    println!("{mode:?}: watchdog {latency:.1} ms, at rest {stop:.1} ms after the last command");
     assert!(
-        stop <= 90.0,
+        stop <= 60.0,
         "{mode:?}: at rest {stop} ms after the last command"
     );
     let peak = r.max_force_after_silence_n.unwrap();
@@ -359,4 +360,54 @@ fn the_template_firmware_runs_its_own_combination_onboard() {
         "the template's combination: asymptotic error {e} N"
     );
     assert!(v["faults"].as_array().unwrap().is_empty(), "{v}");
+}
+
+/// The board owns its force limit: `--max-force` above it is refused at the handshake, with
+/// the valid range, before anything moves, and the exit code says so.
+#[test]
+fn run_emulated_refuses_a_force_limit_above_the_boards() {
+    for max_force in ["1e30", "20.5"] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+            .args(["run", "--emulated", "--combo", "lsm+pi", "--duration", "1"])
+            .args(["--max-force", max_force])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "--max-force {max_force} accepted");
+        assert!(
+            stderr.contains("--max-force must be in (0, 20] N"),
+            "--max-force {max_force}: {stderr}"
+        );
+    }
+}
+
+/// A run that fails part-way (5 % of the bytes corrupted: the link is lost) still writes
+/// what it recorded, the trace so far and `report.json` with the link counters, the faults
+/// and the error, and exits non-zero.
+#[test]
+fn a_failed_run_leaves_its_record_and_a_failing_exit_code() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args(["run", "--emulated", "--combo", "lsm+pi", "--duration", "10"])
+        .args(["--fault-corrupt", "0.05", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a lost link exited 0: {stderr}");
+    assert!(stderr.contains("link lost"), "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+            .unwrap();
+    assert!(
+        report["error"].as_str().unwrap().contains("link lost"),
+        "{report}"
+    );
+    assert!(
+        report["link"]["crc_errors"].as_u64().unwrap() > 0,
+        "{report}"
+    );
+    assert!(report["injected_corruptions"]["to_host"].as_u64().unwrap() > 0);
+    let trace = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
+    assert!(trace.starts_with("time_s,force_n"), "{trace}");
 }

@@ -7,11 +7,17 @@ use adaptigrip::hardware::link::SerialLink;
 use adaptigrip::hardware::qemu::{
     find_firmware, EmulatedGripper, QemuError, DEFAULT_COMBO, NS_PER_INSTRUCTION,
 };
-use adaptigrip::hardware::runner::{run_host, run_onboard, run_split, RunReport, RunSettings};
+use adaptigrip::hardware::runner::{
+    run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
+};
 use adaptigrip::plants::Conditions;
 use adaptigrip::report::write_trace_csv;
 use adaptigrip::sim::combo::Combo;
 use serde_json::json;
+
+/// The longest run on the gripper, in s (the onboard plan's bound, for every mode: the
+/// record of a run is bounded).
+const MAX_DURATION_S: f64 = adaptigrip::hardware::protocol::OnboardPlan::MAX_DURATION_S as f64;
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -76,8 +82,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
-        args.duration.is_finite() && args.duration > 0.0,
-        "--duration must be a finite number of seconds > 0, got {}",
+        args.duration > 0.0 && args.duration <= MAX_DURATION_S,
+        "--duration must be in (0, {MAX_DURATION_S}] s, got {}",
         args.duration
     );
     anyhow::ensure!(
@@ -107,13 +113,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     settings.config.max_force_n = args.max_force as f32;
     anyhow::ensure!(args.watchdog_ms > 0, "--watchdog-ms must be > 0");
     settings.config.watchdog_ms = args.watchdog_ms;
-    let (report, device) = if args.emulated {
+    let (outcome, device) = if args.emulated {
         let firmware = emulated_image(&args)?;
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
-        let report = run_combo(stream, &args, combo.as_ref(), &settings)?;
+        let outcome = run_combo(stream, &args, combo.as_ref(), &settings)?;
         drop(qemu);
         (
-            report,
+            outcome,
             format!("qemu-system-arm -M netduinoplus2 ({})", firmware.display()),
         )
     } else {
@@ -122,8 +128,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .as_deref()
             .ok_or_else(|| anyhow::anyhow!("--port PATH or --emulated is required"))?;
         let link = SerialLink::open(port, args.baud)?;
-        let report = run_combo(link, &args, combo.as_ref(), &settings)?;
-        (report, port.to_string())
+        let outcome = run_combo(link, &args, combo.as_ref(), &settings)?;
+        (outcome, port.to_string())
+    };
+    // A run that failed part-way still has a record: it is written and printed like a
+    // finished one (with the error), and the exit code says it failed.
+    let (report, failure) = match outcome {
+        Ok(report) => (report, None),
+        Err(RunError::Loop {
+            report,
+            error,
+            name,
+            mode,
+        }) => {
+            let failure =
+                anyhow::Error::new(error).context(format!("{name} on the gripper ({mode} mode)"));
+            (*report, Some(failure))
+        }
+        Err(other) => return Err(other.into()),
     };
     let step = report.device_step;
     // Under QEMU every instruction takes NS_PER_INSTRUCTION of device time: the counter's
@@ -131,51 +153,60 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let instructions = |cycles: u32, hz: u32| {
         (cycles as f64 / (hz as f64 * NS_PER_INSTRUCTION * 1e-9)).round() as u64
     };
+    let m = &report.metrics;
+    let summary = json!({
+        "device": device,
+        "combo": report.combo,
+        "mode": report.mode,
+        "duration_s": args.duration,
+        "asymptotic_error_n": m.asymptotic_error_n,
+        "probing_time_s": m.probing_time_s,
+        "settled": m.settled,
+        "max_force_n": m.max_force_n,
+        "rmse_n": m.rmse_n,
+        "link": report.link,
+        "injected_corruptions": report.injected,
+        "faults": report.faults,
+        "max_force_limit_n": report.max_force_limit_n,
+        "watchdog_tripped": report.watchdog_tripped,
+        "watchdog_latency_ms": report.watchdog_latency_ms,
+        "stop_latency_ms": report.stop_latency_ms,
+        "max_force_after_silence_n": report.max_force_after_silence_n,
+        "firmware": report.device,
+        "device_step": step.map(|c| {
+            let mut v = json!(c);
+            if args.emulated {
+                // QEMU's counter measures emulated time; the instructions it counted,
+                // at one cycle each on the 168 MHz Cortex-M4, are the device figure.
+                let (median, max) = (
+                    instructions(c.median_cycles, c.cycle_hz),
+                    instructions(c.max_cycles, c.cycle_hz),
+                );
+                v["median_instructions"] = json!(median);
+                v["max_instructions"] = json!(max);
+                v["median_us_at_168_mhz"] = json!(median as f64 / 168.0);
+                v["max_us_at_168_mhz"] = json!(max as f64 / 168.0);
+            }
+            v
+        }),
+        "wall_s": report.wall_s,
+        "error": failure.as_ref().map(|e| format!("{e:#}")),
+    });
+    // Keys of what did not happen (no silence injected, no device step in host mode, no
+    // error) are left out rather than printed as null.
+    let mut summary = summary;
+    if let Some(object) = summary.as_object_mut() {
+        object.retain(|_, v| !v.is_null());
+    }
     if let Some(dir) = out {
         write_trace_csv(&dir.join("trace.csv"), &report.trace)?;
+        let text = serde_json::to_string_pretty(&summary)?;
+        let path = dir.join("report.json");
+        std::fs::write(&path, text + "\n")
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
     }
-    let m = &report.metrics;
     if args.json {
-        println!(
-            "{}",
-            json!({
-                "device": device,
-                "combo": report.combo,
-                "mode": report.mode,
-                "duration_s": args.duration,
-                "asymptotic_error_n": m.asymptotic_error_n,
-                "probing_time_s": m.probing_time_s,
-                "settled": m.settled,
-                "max_force_n": m.max_force_n,
-                "rmse_n": m.rmse_n,
-                "link": report.link,
-                "injected_corruptions": report.injected,
-                "faults": report.faults,
-                "max_force_limit_n": report.max_force_limit_n,
-                "watchdog_tripped": report.watchdog_tripped,
-                "watchdog_latency_ms": report.watchdog_latency_ms,
-                "stop_latency_ms": report.stop_latency_ms,
-                "max_force_after_silence_n": report.max_force_after_silence_n,
-                "firmware": report.device,
-                "device_step": step.map(|c| {
-                    let mut v = json!(c);
-                    if args.emulated {
-                        // QEMU's counter measures emulated time; the instructions it counted,
-                        // at one cycle each on the 168 MHz Cortex-M4, are the device figure.
-                        let (median, max) = (
-                            instructions(c.median_cycles, c.cycle_hz),
-                            instructions(c.max_cycles, c.cycle_hz),
-                        );
-                        v["median_instructions"] = json!(median);
-                        v["max_instructions"] = json!(max);
-                        v["median_us_at_168_mhz"] = json!(median as f64 / 168.0);
-                        v["max_us_at_168_mhz"] = json!(max as f64 / 168.0);
-                    }
-                    v
-                }),
-                "wall_s": report.wall_s,
-            })
-        );
+        println!("{summary}");
     } else {
         println!("device            {device}");
         println!("combo             {} ({} mode)", report.combo, report.mode);
@@ -227,7 +258,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         println!("wall time         {:.1} s", report.wall_s);
     }
-    Ok(())
+    match failure {
+        Some(error) => Err(error),
+        None => Ok(()),
+    }
 }
 
 /// The image to boot: `--firmware`, or the `make firmware` image of the combination (host
@@ -243,15 +277,16 @@ fn emulated_image(args: &Args) -> anyhow::Result<PathBuf> {
 }
 
 /// Builds the combination for the gripper's control period and runs it in the chosen mode
-/// (onboard: the firmware's own, which must be `--combo` when given).
+/// (onboard: the firmware's own, which must be `--combo` when given). The outer error is a
+/// part that could not be built; the inner one the run's.
 fn run_combo(
     link: impl ByteLink,
     args: &Args,
     combo: Option<&Combo>,
     settings: &RunSettings,
-) -> anyhow::Result<RunReport> {
+) -> anyhow::Result<Result<RunReport, RunError>> {
     let Some(combo) = combo else {
-        return Ok(run_onboard(link, args.combo.as_deref(), settings)?);
+        return Ok(run_onboard(link, args.combo.as_deref(), settings));
     };
     let conditions = Conditions {
         period_s: settings.period_s,
@@ -260,10 +295,10 @@ fn run_combo(
     let name = combo.to_string();
     let estimator = combo.build_estimator(&conditions)?;
     Ok(match args.mode {
-        ModeArg::Split => run_split(link, &name, estimator, settings)?,
+        ModeArg::Split => run_split(link, &name, estimator, settings),
         _ => {
             let controller = combo.build_controller(&conditions)?;
-            run_host(link, &name, estimator, controller, settings)?
+            run_host(link, &name, estimator, controller, settings)
         }
     })
 }

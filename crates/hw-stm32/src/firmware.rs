@@ -81,10 +81,19 @@ pub struct FirmwareSettings {
     pub backoff_mm_s: f32,
     /// Fraction of `max_force_n` below which a force-limit event ends.
     pub force_release_fraction: f32,
+    /// The board's own force limit, in N: a `Configure` may set `max_force_n` below it,
+    /// never above (refused with `BadConfig`); the hardware's rating, not the host's.
+    pub hard_max_force_n: f32,
+    /// Braking after a stop: the duty opposing the finger's motion, per (mm/s of velocity x
+    /// `duty_per_mm_s`), until it is at rest (below `rest_mm_s`).
+    pub brake_gain: f32,
+    /// Speed below which the finger counts as at rest, in mm/s.
+    pub rest_mm_s: f32,
 }
 
 impl Default for FirmwareSettings {
-    /// A 1 kHz loop with a 10 ms control period, for a motor of 125 mm/s no-load speed.
+    /// A 1 kHz loop with a 10 ms control period, for a motor of 125 mm/s no-load speed and
+    /// a gripper rated for 20 N.
     fn default() -> Self {
         Self {
             tick_hz: 1000.0,
@@ -94,6 +103,9 @@ impl Default for FirmwareSettings {
             velocity_ki: 0.2,
             backoff_mm_s: 5.0,
             force_release_fraction: 0.9,
+            hard_max_force_n: 20.0,
+            brake_gain: 5.0,
+            rest_mm_s: 0.5,
         }
     }
 }
@@ -326,6 +338,10 @@ pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     last_command_seq: u32,
     watchdog_tripped: bool,
     force_limited: bool,
+    braking: bool,
+    /// A supervision event (the watchdog's trip, the finger at rest after it) to report in
+    /// this tick's telemetry instead of the next periodic one.
+    pending_event: bool,
     ticks: u64,
     telemetry_seq: u32,
     previous_position_mm: Option<f32>,
@@ -376,6 +392,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             last_command_seq: 0,
             watchdog_tripped: false,
             force_limited: false,
+            braking: false,
+            pending_event: false,
             ticks: 0,
             telemetry_seq: 0,
             previous_position_mm: None,
@@ -394,6 +412,11 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
     /// The configuration in force, if any.
     pub fn config(&self) -> Option<&Config> {
         self.config.as_ref()
+    }
+
+    /// The newest command sequence number of the session (the one telemetry echoes).
+    pub fn last_command_seq(&self) -> u32 {
+        self.last_command_seq
     }
 
     /// The onboard run's phase.
@@ -469,12 +492,26 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
 
     /// Stops the motor (the fingers hold position) and ends a split or onboard run.
     fn stop_motor(&mut self) {
+        self.braking |= self.motor_active;
         self.motor_active = false;
         self.split_active = false;
         self.velocity_setpoint_mm_s = 0.0;
         if self.onboard.active() {
             self.onboard = Onboard::Done;
         }
+    }
+
+    /// A command the device will not carry out: the motor stops (whatever drove it before is
+    /// not trusted either), and the host is told why.
+    fn refuse(&mut self, kind: FaultKind) {
+        self.stop_motor();
+        self.fault(kind);
+    }
+
+    /// Whether a command's sequence number is newer than every one this session has seen
+    /// (commands are monotonic per session: a replayed or reordered one is stale).
+    fn fresh(&self, seq: u32) -> bool {
+        seq > self.last_command_seq
     }
 
     /// A valid command from the host: feeds the watchdog and re-arms it.
@@ -499,6 +536,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 self.config = None;
                 self.stop_motor();
                 self.onboard = Onboard::Idle;
+                // A new session: its commands count from its own first sequence number.
+                self.last_command_seq = 0;
                 let control_period_us = (self.settings.control_period_s() * 1e6) as u32;
                 let cycle_hz = self.board.cycle_hz();
                 self.send(&DeviceMessage::Hello {
@@ -508,20 +547,22 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                     control_period_us,
                     cycle_hz,
                     state_bytes: core::mem::size_of::<Self>() as u32,
+                    hard_max_force_n: self.settings.hard_max_force_n,
                 });
                 if !self.version_ok {
                     self.fault(FaultKind::VersionMismatch);
                 }
             }
             HostMessage::Ping { nonce } => self.send(&DeviceMessage::Pong { nonce }),
-            _ if !self.version_ok => self.fault(FaultKind::NotConfigured),
+            _ if !self.version_ok => self.refuse(FaultKind::NotConfigured),
             HostMessage::Configure(config) => {
                 let device_modes_fit = config.mode == Mode::Host
                     || (self.parts_fit_the_period()
                         && (config.mode != Mode::Onboard
                             || config.telemetry_every_ticks == self.settings.control_every_ticks));
-                if config.problem().is_some() || !device_modes_fit {
-                    self.fault(FaultKind::BadConfig);
+                let within_board = config.max_force_n <= self.settings.hard_max_force_n;
+                if config.problem().is_some() || !device_modes_fit || !within_board {
+                    self.refuse(FaultKind::BadConfig);
                     return;
                 }
                 self.config = Some(config);
@@ -530,29 +571,37 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 self.commanded(None);
                 self.send(&DeviceMessage::Configured(config));
             }
-            _ if self.config.is_none() => self.fault(FaultKind::NotConfigured),
+            _ if self.config.is_none() => self.refuse(FaultKind::NotConfigured),
             HostMessage::Stop => {
                 self.stop_motor();
                 self.commanded(None);
             }
-            HostMessage::Open { velocity_mm_s } => {
+            HostMessage::Open { seq, velocity_mm_s } => {
+                if !self.fresh(seq) {
+                    self.refuse(FaultKind::StaleCommand);
+                    return;
+                }
                 if !(velocity_mm_s.is_finite() && velocity_mm_s > 0.0) {
-                    self.fault(FaultKind::BadCommand);
+                    self.refuse(FaultKind::BadCommand);
                     return;
                 }
                 let limit = self.config.map_or(0.0, |c| c.max_velocity_mm_s);
                 self.stop_motor();
                 self.velocity_setpoint_mm_s = -velocity_mm_s.min(limit);
                 self.motor_active = true;
-                self.commanded(None);
+                self.commanded(Some(seq));
             }
             // Accepted in every mode but during an onboard run (the device drives then):
             // split mode approaches the object by velocity commands before it hands the
             // force loop to the device.
             HostMessage::Velocity { seq, velocity_mm_s } => {
                 let Some(config) = self.config else { return };
+                if !self.fresh(seq) {
+                    self.refuse(FaultKind::StaleCommand);
+                    return;
+                }
                 if !velocity_mm_s.is_finite() || self.onboard.active() {
-                    self.fault(FaultKind::BadCommand);
+                    self.refuse(FaultKind::BadCommand);
                     return;
                 }
                 let limit = config.max_velocity_mm_s;
@@ -573,8 +622,12 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                     && target_force_n <= config.max_force_n
                     && stiffness_n_per_mm.is_finite()
                     && stiffness_n_per_mm > 0.0;
+                if !self.fresh(seq) {
+                    self.refuse(FaultKind::StaleCommand);
+                    return;
+                }
                 if config.mode != Mode::Split || !valid {
-                    self.fault(FaultKind::BadCommand);
+                    self.refuse(FaultKind::BadCommand);
                     return;
                 }
                 if !self.split_active {
@@ -588,11 +641,15 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             }
             HostMessage::Start { seq, plan } => {
                 let Some(config) = self.config else { return };
+                if !self.fresh(seq) {
+                    self.refuse(FaultKind::StaleCommand);
+                    return;
+                }
                 if config.mode != Mode::Onboard
                     || self.onboard.active()
                     || plan.problem(&config).is_some()
                 {
-                    self.fault(FaultKind::BadCommand);
+                    self.refuse(FaultKind::BadCommand);
                     return;
                 }
                 self.start_onboard(&plan);
@@ -600,9 +657,13 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             }
             HostMessage::Heartbeat { seq } => {
                 let onboard = self.config.is_some_and(|c| c.mode == Mode::Onboard);
+                if !self.fresh(seq) {
+                    self.refuse(FaultKind::StaleCommand);
+                    return;
+                }
                 if !onboard {
                     // In host and split mode only commands keep the motor going.
-                    self.fault(FaultKind::BadCommand);
+                    self.refuse(FaultKind::BadCommand);
                     return;
                 }
                 self.commanded(Some(seq));
@@ -755,6 +816,9 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 self.stop_motor();
                 self.watchdog_tripped = true;
                 self.fault(FaultKind::Watchdog);
+                // Reported at once, not at the next 10 ms record: the stop is observed to
+                // the tick (and again when the finger is at rest, below).
+                self.pending_event = true;
             }
             // Force limit: back off until the force is clearly below the maximum.
             if finite && reading.force_n > config.max_force_n && !self.force_limited {
@@ -795,19 +859,30 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             0.0
         };
         let duty = if self.motor_active || self.force_limited {
+            self.braking = false;
             let error = setpoint - self.velocity_mm_s;
             self.velocity_error_sum = (self.velocity_error_sum + error * dt_s).clamp(-5.0, 5.0);
             setpoint * self.settings.duty_per_mm_s
                 + self.settings.velocity_kp * error
                 + self.settings.velocity_ki * self.velocity_error_sum
+        } else if self.braking && finite && self.velocity_mm_s.abs() > self.settings.rest_mm_s {
+            // A stop brakes (the duty opposes the motion) until the finger is at rest, so
+            // that it stops within a few ms instead of coasting on the motor's inertia.
+            self.velocity_error_sum = 0.0;
+            -self.settings.brake_gain * self.velocity_mm_s * self.settings.duty_per_mm_s
         } else {
+            if self.braking && self.watchdog_tripped {
+                self.pending_event = true; // at rest after the watchdog: reported at once
+            }
+            self.braking = false;
             self.velocity_error_sum = 0.0;
             0.0
         };
         self.board.set_motor_duty(duty.clamp(-1.0, 1.0));
 
         let every = self.config.map_or(10, |c| c.telemetry_every_ticks) as u64;
-        if self.ticks.is_multiple_of(every) {
+        let event = core::mem::take(&mut self.pending_event);
+        if self.ticks.is_multiple_of(every) || event {
             let telemetry = Telemetry {
                 seq: self.telemetry_seq,
                 time_us: now_us,
@@ -840,6 +915,7 @@ mod tests {
     use crate::frame::{encode, MAX_FRAME};
     use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
     use adaptigrip_estimators::{Lsm, LsmSettings};
+    use proptest::prelude::*;
 
     type TestFirmware = Firmware<FakeBoard, Lsm, StiffnessScaledPi>;
 
@@ -1102,7 +1178,7 @@ mod tests {
         }
         assert_eq!(fw.board().duty, 0.0, "heartbeats fed a host-mode watchdog");
         // In onboard mode, a plan with a non-finite level is refused; during a run, a velocity
-        // command is refused.
+        // command is refused and stops the run.
         let mut fw = onboard(1.0);
         let mut nonsense = plan();
         nonsense.reference = OnboardReference::Step {
@@ -1135,9 +1211,12 @@ mod tests {
         for t in 1..=10 {
             fw.tick(t * 1000);
         }
-        assert!(
-            fw.board().duty > 0.0,
-            "the refused opening command was applied"
+        // Refused, and a refusal stops the motor: the run ends, nothing opens.
+        assert_eq!(fw.phase(), Phase::Done);
+        assert_eq!(
+            fw.board().duty,
+            0.0,
+            "a refused command left the motor running"
         );
     }
 
@@ -1173,5 +1252,107 @@ mod tests {
         }
         send(&mut fw, &HostMessage::Configure(Config::default()));
         assert_eq!(fw.config().map(|c| c.mode), Some(Mode::Host));
+    }
+
+    #[test]
+    fn a_stop_is_not_undone_by_an_older_command_and_a_refusal_stops_the_motor() {
+        let mut fw = configured(1.0);
+        let velocity = |seq, velocity_mm_s| HostMessage::Velocity { seq, velocity_mm_s };
+        send(&mut fw, &velocity(6, 10.0));
+        fw.tick(1000);
+        assert!(fw.board().duty > 0.0);
+        send(&mut fw, &HostMessage::Stop);
+        send(&mut fw, &velocity(5, 10.0));
+        fw.tick(2000);
+        assert_eq!(fw.board().duty, 0.0, "a replayed command undid the stop");
+        assert_eq!(
+            fw.last_command_seq(),
+            6,
+            "the session's newest command went backwards"
+        );
+        // A newer command drives again; a NaN one after it stops the motor at once.
+        send(&mut fw, &velocity(7, 10.0));
+        fw.tick(3000);
+        assert!(fw.board().duty > 0.0);
+        send(&mut fw, &velocity(8, f32::NAN));
+        fw.tick(4000);
+        assert_eq!(fw.board().duty, 0.0, "the previous command kept driving");
+    }
+
+    #[test]
+    fn a_force_limit_above_the_boards_own_is_refused() {
+        let mut fw = configured(1.0);
+        let hard = FirmwareSettings::default().hard_max_force_n;
+        for max_force_n in [hard * 1.01, 1e30, f32::INFINITY] {
+            let config = Config {
+                max_force_n,
+                ..Config::default()
+            };
+            send(&mut fw, &HostMessage::Configure(config));
+            // Refused: the configuration in force stays.
+            let in_force = fw.config().map(|c| c.max_force_n);
+            assert_eq!(in_force, Some(15.0), "{max_force_n} N accepted");
+        }
+        let config = Config {
+            max_force_n: hard,
+            ..Config::default()
+        };
+        send(&mut fw, &HostMessage::Configure(config));
+        assert_eq!(fw.config().map(|c| c.max_force_n), Some(hard));
+    }
+
+    /// What a host can send in a session, replays and reorderings included.
+    #[derive(Clone, Debug)]
+    enum Op {
+        Velocity { seq: u32, velocity_mm_s: f32 },
+        Stop,
+        Tick,
+    }
+
+    fn op() -> impl Strategy<Value = Op> {
+        prop_oneof![
+            4 => (0u32..12, prop_oneof![4 => -20.0f32..20.0, 1 => Just(f32::NAN)])
+                .prop_map(|(seq, velocity_mm_s)| Op::Velocity { seq, velocity_mm_s }),
+            1 => Just(Op::Stop),
+            4 => Just(Op::Tick),
+        ]
+    }
+
+    proptest! {
+        /// For any sequence of commands, replayed and reordered: the session's newest
+        /// sequence number never goes backwards, the motor never runs on a command older
+        /// than the newest seen, and never after a Stop or a refusal until a newer command.
+        #[test]
+        fn the_motor_never_runs_on_a_stale_command(ops in proptest::collection::vec(op(), 1..40)) {
+            let mut fw = configured(1.0);
+            let (mut newest, mut running) = (0u32, false);
+            let mut now_us = 0;
+            for op in ops {
+                match op {
+                    Op::Velocity { seq, velocity_mm_s } => {
+                        send(&mut fw, &HostMessage::Velocity { seq, velocity_mm_s });
+                        if seq > newest && velocity_mm_s.is_finite() {
+                            newest = seq;
+                            running = true;
+                        } else {
+                            running = false;
+                        }
+                    }
+                    Op::Stop => {
+                        send(&mut fw, &HostMessage::Stop);
+                        running = false;
+                    }
+                    Op::Tick => {
+                        // 1 ms a tick, at most 40: inside the 50 ms watchdog.
+                        now_us += 1000;
+                        fw.tick(now_us);
+                        if !running {
+                            prop_assert_eq!(fw.board().duty, 0.0);
+                        }
+                    }
+                }
+                prop_assert_eq!(fw.last_command_seq(), newest);
+            }
+        }
     }
 }

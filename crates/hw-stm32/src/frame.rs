@@ -237,7 +237,10 @@ mod tests {
                 stiffness_n_per_mm: 2.0,
             },
             HostMessage::Stop,
-            HostMessage::Open { velocity_mm_s: 5.0 },
+            HostMessage::Open {
+                seq: u32::MAX,
+                velocity_mm_s: 5.0,
+            },
             HostMessage::Start {
                 seq: u32::MAX,
                 plan: OnboardPlan {
@@ -271,6 +274,7 @@ mod tests {
                 control_period_us: u32::MAX,
                 cycle_hz: u32::MAX,
                 state_bytes: u32::MAX,
+                hard_max_force_n: f32::MAX,
             },
         ];
         for m in device {

@@ -40,6 +40,14 @@ pub enum GripperError {
     /// A value handed to the driver was unusable.
     #[error("invalid command: {0}")]
     InvalidCommand(&'static str),
+    /// The force limit asked for exceeds the board's own.
+    #[error("a force limit of {asked_n} N is above this gripper's own limit: --max-force must be in (0, {board_n}] N")]
+    ForceLimitAboveBoard {
+        /// The limit asked for, in N.
+        asked_n: f32,
+        /// The board's, in N.
+        board_n: f32,
+    },
     /// The firmware's control period is not the host's.
     #[error("the gripper's control period is {device_us} µs, the host's {host_us} µs: the parts on both sides must be built for one period")]
     PeriodMismatch {
@@ -50,11 +58,11 @@ pub enum GripperError {
     },
 }
 
-/// The most control-step costs a driver keeps (hours of a 100 Hz run).
+/// The most control-step costs and telemetry records a driver keeps (hours of a 100 Hz run).
 const MAX_STEP_COSTS: usize = 1 << 20;
 
 /// What the gripper said about itself at the handshake.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct DeviceInfo {
     /// The combination its image runs in split and onboard mode.
     pub combo: String,
@@ -64,6 +72,8 @@ pub struct DeviceInfo {
     pub cycle_hz: u32,
     /// Bytes of its firmware state (in RAM beside statics and call stack).
     pub state_bytes: u32,
+    /// Its own force limit, in N (a configuration may only lower it).
+    pub hard_max_force_n: f32,
 }
 
 // Not `#[from]`: that would also return the I/O error as `source()`, and an error chain
@@ -96,7 +106,7 @@ impl Default for DriverSettings {
             config: Config::default(),
             period_s: 0.01,
             link_timeout_s: 0.2,
-            handshake_timeout_s: 2.0,
+            handshake_timeout_s: 5.0,
             silence_at_s: None,
         }
     }
@@ -136,6 +146,7 @@ fn fault_name(kind: FaultKind) -> &'static str {
         FaultKind::VersionMismatch => "version_mismatch",
         FaultKind::BadConfig => "bad_config",
         FaultKind::BadCommand => "bad_command",
+        FaultKind::StaleCommand => "stale_command",
         FaultKind::ContactNotReached => "contact_not_reached",
         FaultKind::ControlFailed => "control_failed",
     }
@@ -160,6 +171,18 @@ pub struct Stm32Gripper<L: ByteLink> {
     device: DeviceInfo,
     step_cycles: Vec<u32>,
     last_control_step: Option<u32>,
+    log: Vec<LoggedTelemetry>,
+}
+
+/// What the driver keeps of every telemetry record, for the latency analysis of a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoggedTelemetry {
+    /// Device time, in s.
+    pub time_s: f64,
+    /// Normal force, in N.
+    pub force_n: f64,
+    /// The finger velocity the device measured, in mm/s.
+    pub velocity_mm_s: f64,
 }
 
 impl<L: ByteLink> Stm32Gripper<L> {
@@ -186,9 +209,11 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 control_period_us: 0,
                 cycle_hz: 0,
                 state_bytes: 0,
+                hard_max_force_n: 0.0,
             },
             step_cycles: Vec::new(),
             last_control_step: None,
+            log: Vec::new(),
         };
         // Requests are repeated every 100 ms: a gripper still booting (its UART not yet
         // enabled) drops what arrives before it listens, and a corrupted frame is dropped.
@@ -207,6 +232,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     control_period_us,
                     cycle_hz,
                     state_bytes,
+                    hard_max_force_n,
                 } => Some((
                     *version,
                     *accepted,
@@ -215,6 +241,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
                         control_period_us: *control_period_us,
                         cycle_hz: *cycle_hz,
                         state_bytes: *state_bytes,
+                        hard_max_force_n: *hard_max_force_n,
                     },
                 )),
                 _ => None,
@@ -227,6 +254,13 @@ impl<L: ByteLink> Stm32Gripper<L> {
             });
         }
         g.device = hello.2;
+        let board_limit_n = g.device.hard_max_force_n;
+        if settings.config.max_force_n > board_limit_n {
+            return Err(GripperError::ForceLimitAboveBoard {
+                asked_n: settings.config.max_force_n,
+                board_n: board_limit_n,
+            });
+        }
         let host_us = (settings.period_s * 1e6).round() as u32;
         if settings.config.mode != Mode::Host && g.device.control_period_us != host_us {
             return Err(GripperError::PeriodMismatch {
@@ -273,6 +307,11 @@ impl<L: ByteLink> Stm32Gripper<L> {
     /// split and onboard mode; at most the first million).
     pub fn step_cycles(&self) -> &[u32] {
         &self.step_cycles
+    }
+
+    /// Every telemetry record received so far (at most the first million), in order.
+    pub fn telemetry_log(&self) -> &[LoggedTelemetry] {
+        &self.log
     }
 
     /// What the gripper said about itself at the handshake.
@@ -380,6 +419,13 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     self.stats.telemetry_gaps += (ahead - 1) as u64;
                 }
                 self.latest = Some(t);
+                if self.log.len() < MAX_STEP_COSTS {
+                    self.log.push(LoggedTelemetry {
+                        time_s: t.time_us as f64 * 1e-6,
+                        force_n: t.force_n as f64,
+                        velocity_mm_s: t.velocity_mm_s as f64,
+                    });
+                }
                 // One cost per control step of the force loop (the approach's are not).
                 let controlling = t.phase == Phase::Tracking || t.status & status::SPLIT != 0;
                 let new_step = self.last_control_step != Some(t.control_step);
@@ -534,7 +580,9 @@ impl<L: ByteLink> Stm32Gripper<L> {
 
     /// Opens the fingers at `velocity_mm_s`.
     pub fn open(&mut self, velocity_mm_s: f64) -> Result<(), PlantError> {
+        self.command_seq = self.command_seq.wrapping_add(1);
         self.send_command(&HostMessage::Open {
+            seq: self.command_seq,
             velocity_mm_s: velocity_mm_s as f32,
         })
     }

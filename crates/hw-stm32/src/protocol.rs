@@ -70,6 +70,12 @@ pub struct OnboardPlan {
 }
 
 impl OnboardPlan {
+    /// The longest tracking duration a plan may ask for, in s (an hour: a run's record is
+    /// bounded, and a grasp held longer is a different application).
+    pub const MAX_DURATION_S: f32 = 3600.0;
+    /// The longest approach a plan may allow, in s.
+    pub const MAX_APPROACH_S: f32 = 600.0;
+
     /// Why the plan is unusable on a gripper configured with `config`, or `None`.
     pub fn problem(&self, config: &Config) -> Option<&'static str> {
         let positive = |v: f32| v.is_finite() && v > 0.0;
@@ -116,8 +122,11 @@ impl OnboardPlan {
         if !(positive(self.contact_force_n) && self.contact_force_n < config.max_force_n) {
             return Some("contact force must be in (0, max_force_n)");
         }
-        if !(positive(self.approach_timeout_s) && positive(self.duration_s)) {
-            return Some("approach timeout and duration must be finite and > 0");
+        if !(positive(self.approach_timeout_s) && self.approach_timeout_s <= Self::MAX_APPROACH_S) {
+            return Some("approach timeout must be in (0, 600] s");
+        }
+        if !(positive(self.duration_s) && self.duration_s <= Self::MAX_DURATION_S) {
+            return Some("duration must be in (0, 3600] s");
         }
         None
     }
@@ -261,6 +270,8 @@ pub enum HostMessage {
     Stop,
     /// Open the fingers at this speed (a release), in mm/s.
     Open {
+        /// The command's sequence number.
+        seq: u32,
         /// Opening speed, in mm/s (> 0).
         velocity_mm_s: f32,
     },
@@ -333,8 +344,12 @@ pub enum FaultKind {
     VersionMismatch,
     /// A configuration was refused (see the firmware's documentation of [`Config::problem`]).
     BadConfig,
-    /// A command carried a non-finite or out-of-range value and was ignored.
+    /// A command carried a non-finite or out-of-range value, or does not belong in the
+    /// mode: refused, and the motor stopped.
     BadCommand,
+    /// A command whose sequence number is not newer than every one of the session
+    /// (replayed, reordered or from an old session): refused, and the motor stopped.
+    StaleCommand,
     /// Onboard: the contact force was not reached within the plan's approach timeout.
     ContactNotReached,
     /// The device's controller or estimator produced a non-finite value: motor stopped.
@@ -359,6 +374,8 @@ pub enum DeviceMessage {
         /// Bytes of the firmware's state (session, supervision, the combination's parts and
         /// their buffers): what the image needs in RAM beside its statics and call stack.
         state_bytes: u32,
+        /// The board's own force limit, in N: `Config::max_force_n` may not exceed it.
+        hard_max_force_n: f32,
     },
     /// Answer to [`HostMessage::Ping`].
     Pong {

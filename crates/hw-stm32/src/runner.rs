@@ -11,7 +11,7 @@ use crate::host::{
 };
 use crate::link::{ByteLink, CorruptingLink, InjectedFaults};
 use crate::protocol::{Config, Mode, OnboardPlan, OnboardReference, Phase};
-use crate::session::run_split as split_session;
+use crate::session::run_split_with as split_session;
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
 use adaptigrip_core::{
     ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, PlantError,
@@ -37,7 +37,8 @@ pub enum RunError {
         /// The one the firmware reported.
         device: String,
     },
-    /// The closed loop ended with an error (the gripper has been stopped).
+    /// The closed loop ended with an error (the gripper has been stopped). What the run
+    /// recorded up to then is in `report`: the trace, the link counters, the faults.
     #[error("{name} on the gripper ({mode} mode): {error}")]
     Loop {
         /// The combination's name.
@@ -46,6 +47,8 @@ pub enum RunError {
         mode: &'static str,
         /// What the loop said.
         error: LoopError,
+        /// The report of the run up to the error.
+        report: Box<RunReport>,
     },
 }
 
@@ -234,23 +237,48 @@ pub fn run_onboard<L: ByteLink>(
             });
         }
     }
-    let loop_error = |error| RunError::Loop {
-        name: name.clone(),
-        mode: "onboard",
-        error,
-    };
-    let result = onboard_session(&mut gripper, settings);
+    let mut records = Vec::new();
+    let result = onboard_session(&mut gripper, settings, &mut records);
     let stopped = adaptigrip_core::Plant::stop(&mut gripper);
-    let (trace, log) = result.map_err(loop_error)?;
-    stopped.map_err(|error| {
-        loop_error(LoopError::Plant {
-            time_s: trace.duration_s(),
+    let duration_s = records.len() as f64 * settings.period_s;
+    let result = result.and_then(|summary| {
+        stopped.map(|()| summary).map_err(|error| LoopError::Plant {
+            time_s: duration_s,
             error,
         })
-    })?;
-    Ok(report(
-        &gripper, &name, "onboard", trace, &log, settings, started,
-    ))
+    });
+    finish(
+        &gripper, &name, "onboard", records, result, settings, started,
+    )
+}
+
+/// The report of a run whose loop ended with `result`: the report itself, or the loop's
+/// error carrying the report of what was recorded up to it.
+fn finish<L: ByteLink>(
+    gripper: &Stm32Gripper<CorruptingLink<L>>,
+    name: &str,
+    mode: &'static str,
+    records: Vec<StepRecord>,
+    result: Result<RunSummary, LoopError>,
+    settings: &RunSettings,
+    started: Instant,
+) -> Result<RunReport, RunError> {
+    let summary = result.as_ref().copied().unwrap_or_default();
+    let trace = Trace {
+        period_s: settings.period_s,
+        records,
+        summary,
+    };
+    let report = report(gripper, name, mode, trace, settings, started);
+    match result {
+        Ok(_) => Ok(report),
+        Err(error) => Err(RunError::Loop {
+            name: name.to_string(),
+            mode,
+            error,
+            report: Box::new(report),
+        }),
+    }
 }
 
 /// The trapezoid and the paper's approach, for the device.
@@ -273,27 +301,21 @@ fn onboard_plan(settings: &RunSettings) -> OnboardPlan {
     }
 }
 
-/// One telemetry sample as the latency analysis reads it: device time in s, position in mm,
-/// force in N.
-type LoggedSample = (f64, f64, f64);
-
 /// Device time the host keeps reading after the device ends its run, to see the fingers
 /// come to rest, in s.
 const AFTER_RUN_S: f64 = 0.2;
 
-/// Starts the onboard run and follows it to its end: returns the trace (one record per
-/// tracking period, from the telemetry) and every telemetry sample as (device time, position,
-/// force).
+/// Starts the onboard run and follows it to its end, pushing one record per tracking period
+/// (from the telemetry) to `records`.
 fn onboard_session<L: ByteLink>(
     gripper: &mut Stm32Gripper<L>,
     settings: &RunSettings,
-) -> Result<(Trace, Vec<LoggedSample>), LoopError> {
+    records: &mut Vec<StepRecord>,
+) -> Result<RunSummary, LoopError> {
     let plan = onboard_plan(settings);
     let period_s = settings.period_s;
     let plant_error = |time_s: f64| move |error| LoopError::Plant { time_s, error };
     gripper.start_onboard(plan).map_err(plant_error(0.0))?;
-    let mut records: Vec<StepRecord> = Vec::new();
-    let mut log = Vec::new();
     let mut first_s: Option<f64> = None;
     let mut contact_s: Option<f64> = None;
     let mut started = false;
@@ -307,7 +329,6 @@ fn onboard_session<L: ByteLink>(
             .map_err(plant_error(records.len() as f64 * period_s))?;
         let now_s = t.time_us as f64 * 1e-6;
         let first = *first_s.get_or_insert(now_s);
-        log.push((now_s, t.position_mm as f64, t.force_n as f64));
         max_force_n = max_force_n.max(t.force_n as f64);
         if let Some(done) = done_at_s {
             if now_s - done >= AFTER_RUN_S {
@@ -373,18 +394,11 @@ fn onboard_session<L: ByteLink>(
     }
     let first_s = first_s.unwrap_or(0.0);
     let contact_time_s = contact_s.unwrap_or(first_s);
-    Ok((
-        Trace {
-            period_s,
-            summary: RunSummary {
-                steps: records.len(),
-                approach_s: contact_time_s - first_s,
-                contact_time_s,
-            },
-            records,
-        },
-        log,
-    ))
+    Ok(RunSummary {
+        steps: records.len(),
+        approach_s: contact_time_s - first_s,
+        contact_time_s,
+    })
 }
 
 fn connect<L: ByteLink>(
@@ -440,12 +454,9 @@ where
         duration_s: settings.duration_s,
         approach: Some(ApproachSettings::default()),
     };
-    let loop_error = |error| RunError::Loop {
-        name: name.to_string(),
-        mode: mode_name,
-        error,
-    };
-    let trace = match controller {
+    let mut records = Vec::new();
+    let sink = |record: &StepRecord| records.push(*record);
+    let result = match controller {
         Some(controller) => ClosedLoop::new(
             &mut gripper,
             &mut estimator,
@@ -453,20 +464,18 @@ where
             reference,
             loop_settings,
         )
-        .run()
-        .map_err(loop_error)?,
-        None => split_session(&mut gripper, &mut estimator, reference, &loop_settings)
-            .map_err(loop_error)?,
+        .run_with(sink),
+        None => split_session(
+            &mut gripper,
+            &mut estimator,
+            reference,
+            &loop_settings,
+            sink,
+        ),
     };
-    let contact = trace.summary.contact_time_s;
-    let log: Vec<LoggedSample> = trace
-        .records
-        .iter()
-        .map(|r| (r.time_s + contact, r.position_mm, r.force_n))
-        .collect();
-    Ok(report(
-        &gripper, name, mode_name, trace, &log, settings, started,
-    ))
+    finish(
+        &gripper, name, mode_name, records, result, settings, started,
+    )
 }
 
 /// The controller half of a combination's name (`lsm+pi` -> `pi`).
@@ -475,13 +484,13 @@ fn controller_of(combo: &str) -> &str {
 }
 
 /// The report of a finished run: the metrics of `trace`, and the watchdog's latencies from
-/// `log` (device time, position, force of every sample the host saw).
+/// every telemetry record the host received (the device sends one at the watchdog's trip
+/// and one when the finger is at rest, so both are seen to the millisecond).
 fn report<L: ByteLink>(
     gripper: &Stm32Gripper<CorruptingLink<L>>,
     name: &str,
     mode_name: &'static str,
     trace: Trace,
-    log: &[LoggedSample],
     settings: &RunSettings,
     started: Instant,
 ) -> RunReport {
@@ -496,20 +505,21 @@ fn report<L: ByteLink>(
             .find(|f| f.kind == "watchdog" && f.time_s >= last)
             .map(|f| (f.time_s - last) * 1000.0)
     });
+    let log = gripper.telemetry_log();
+    // At rest: the device's own velocity measurement (1 kHz encoder differences, filtered)
+    // below 0.5 mm/s.
     let stop_latency_ms = silence
         .zip(watchdog_latency_ms)
         .and_then(|(last, fault_ms)| {
             let tripped_s = last + fault_ms / 1000.0;
-            log.windows(2)
-                .find(|w| {
-                    w[1].0 >= tripped_s && ((w[1].1 - w[0].1) / (w[1].0 - w[0].0)).abs() < 0.5
-                })
-                .map(|w| (w[1].0 - last) * 1000.0)
+            log.iter()
+                .find(|r| r.time_s >= tripped_s && r.velocity_mm_s.abs() < 0.5)
+                .map(|r| (r.time_s - last) * 1000.0)
         });
     let max_force_after_silence_n = silence.map(|last| {
         log.iter()
-            .filter(|r| r.0 >= last)
-            .map(|r| r.2)
+            .filter(|r| r.time_s >= last)
+            .map(|r| r.force_n)
             .fold(f64::NEG_INFINITY, f64::max)
     });
     let device = gripper.device().clone();

@@ -10,8 +10,8 @@
 use crate::host::Stm32Gripper;
 use crate::link::ByteLink;
 use adaptigrip_core::{
-    ClosedLoop, LoopError, LoopSettings, Plant, Reference, RemoteController, StepRecord,
-    StiffnessEstimator, Trace,
+    ClosedLoop, LoopError, LoopSettings, Plant, Reference, RemoteController, RunSummary,
+    StepRecord, StiffnessEstimator, Trace,
 };
 
 /// Approaches as `ClosedLoop` does (velocity commands until the contact force), then for
@@ -30,10 +30,34 @@ where
     R: Reference,
 {
     let period_s = gripper.period_s();
+    let mut records = Vec::new();
+    let summary = run_split_with(gripper, estimator, reference, settings, |record| {
+        records.push(*record)
+    })?;
+    Ok(Trace {
+        period_s,
+        records,
+        summary,
+    })
+}
+
+/// [`run_split`], handing each period's record to `sink` as it is made: a caller keeps
+/// what was recorded when the run fails.
+pub fn run_split_with<L, E, R>(
+    gripper: &mut Stm32Gripper<L>,
+    estimator: E,
+    reference: R,
+    settings: &LoopSettings,
+    sink: impl FnMut(&StepRecord),
+) -> Result<RunSummary, LoopError>
+where
+    L: ByteLink,
+    E: StiffnessEstimator,
+    R: Reference,
+{
     let mut closed_loop =
         ClosedLoop::new(gripper, estimator, RemoteController, reference, *settings);
-    let mut records = Vec::new();
-    let summary = closed_loop.run_periods(
+    closed_loop.run_periods(
         |lp, time_s, period_s, sample, preview| {
             let estimate = lp.estimate(time_s, period_s, sample, preview);
             let device_command_mm_s = lp
@@ -50,11 +74,6 @@ where
                     error,
                 })
         },
-        |record| records.push(*record),
-    )?;
-    Ok(Trace {
-        period_s,
-        records,
-        summary,
-    })
+        sink,
+    )
 }

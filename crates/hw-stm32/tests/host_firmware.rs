@@ -450,10 +450,11 @@ fn onboard_host_silence_holds_position_and_is_reported() {
     assert!(r.watchdog_tripped, "{:?}", r.faults);
     let latency = r.watchdog_latency_ms.unwrap();
     assert!(latency <= 60.0, "watchdog after {latency} ms");
-    // 50 ms of timeout and a tick, the motor's 5 ms time constant, and the 10 ms between
-    // telemetry records that see it.
+    // 50 ms of timeout and a tick, then the braking: the device reports the finger at rest
+    // the tick it is, so the stop is seen to the millisecond.
     let stop = r.stop_latency_ms.expect("fingers came to rest");
-    assert!(stop <= 90.0, "at rest {stop} ms after the last heartbeat");
+    println!("watchdog {latency} ms, at rest {stop} ms after the last heartbeat");
+    assert!(stop <= 60.0, "at rest {stop} ms after the last heartbeat");
     assert!(
         r.trace.duration_s() < 8.0,
         "tracking went on without the host"
