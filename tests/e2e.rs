@@ -161,7 +161,12 @@ fn watchdog_in(mode: Mode) {
     );
     assert!(r.watchdog_tripped, "{mode:?}: {:?}", r.faults);
     assert_eq!(r.max_force_limit_n, 15.0);
-    let latency = r.watchdog_latency_ms.expect("watchdog fault reported");
+    let latency = r.watchdog_latency_ms.unwrap_or_else(|| {
+        panic!(
+            "{mode:?}: no watchdog fault after the last command at {:?} s: {:?}",
+            r.trace.summary, r.faults
+        )
+    });
     assert!(latency <= 60.0, "{mode:?}: watchdog after {latency} ms");
     // 50 ms of timeout and a tick, then the device brakes and reports the finger at rest
     // the tick it is: the stop at the fingers within 60 ms of the last command.
