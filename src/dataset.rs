@@ -82,6 +82,47 @@ pub struct DatasetSettings {
     pub lsm: LsmSettings,
 }
 
+/// The most sequences a split may have (the whole split is held in memory, 32 kB a
+/// sequence at the paper's 2000 steps).
+pub const MAX_SEQUENCES: usize = 100_000;
+/// The largest force-noise standard deviation a dataset may be made with, in N (the forces
+/// are at most 10 N; the bench's sensor noise is 0.02 N).
+pub const MAX_NOISE_N: f64 = 1.0;
+
+impl DatasetSettings {
+    /// Checks every setting (the messages name the `gen-data` flags): at least one training
+    /// and one validation sequence, at most [`MAX_SEQUENCES`] each, noise levels in
+    /// [0, [`MAX_NOISE_N`]], a closed-loop fraction in [0, 1], valid generator and LSM.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        for (flag, count) in [("--train", self.train), ("--val", self.val)] {
+            ensure!(
+                (1..=MAX_SEQUENCES).contains(&count),
+                "{flag} must be 1 to {MAX_SEQUENCES} sequences, got {count} (a dataset needs both splits)"
+            );
+        }
+        ensure!(
+            self.noise_n.is_finite() && (0.0..=MAX_NOISE_N).contains(&self.noise_n),
+            "--noise-n must be a number in [0, {MAX_NOISE_N}] N, got {}",
+            self.noise_n
+        );
+        if let Some(max) = self.noise_n_max {
+            ensure!(
+                max.is_finite() && max >= self.noise_n && max <= MAX_NOISE_N,
+                "--noise-n-max must be a number in [--noise-n ({}), {MAX_NOISE_N}] N, got {max}",
+                self.noise_n
+            );
+        }
+        ensure!(
+            (0.0..=1.0).contains(&self.closed_loop_fraction),
+            "--closed-loop-fraction must be in [0, 1], got {}",
+            self.closed_loop_fraction
+        );
+        self.generator.validate()?;
+        self.lsm.validate()?;
+        Ok(())
+    }
+}
+
 impl Default for DatasetSettings {
     fn default() -> Self {
         Self {
@@ -320,32 +361,147 @@ fn lsm_json(lsm: &LsmSettings) -> serde_json::Value {
     })
 }
 
+/// The files a dataset directory holds.
+fn dataset_files() -> Vec<String> {
+    let mut files = vec!["manifest.json".to_string()];
+    for split in [Split::Train, Split::Val] {
+        for (stem, _) in FIELDS {
+            files.push(format!("{}_{stem}.npy", split.prefix()));
+        }
+    }
+    files
+}
+
+/// Refuses a `dir` that must not be replaced: anything but a directory, a non-empty
+/// directory unless `replace`, and (even with `replace`) a directory holding anything but a
+/// dataset's files.
+fn check_target(dir: &Path, replace: bool) -> anyhow::Result<bool> {
+    let metadata = match std::fs::symlink_metadata(dir) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+        Err(e) => anyhow::bail!("cannot inspect {}: {e}", dir.display()),
+    };
+    ensure!(
+        metadata.is_dir(),
+        "{} exists and is not a directory; refusing to replace it",
+        dir.display()
+    );
+    let known = dataset_files();
+    let mut entries = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))? {
+        let entry = entry.with_context(|| format!("cannot read {}", dir.display()))?;
+        entries.push(entry.file_name().to_string_lossy().into_owned());
+    }
+    if entries.is_empty() {
+        return Ok(true);
+    }
+    ensure!(
+        replace,
+        "{} already exists and is not empty; refusing to overwrite it (pass --force to replace a dataset)",
+        dir.display()
+    );
+    entries.sort();
+    if let Some(other) = entries.iter().find(|e| !known.contains(e)) {
+        anyhow::bail!(
+            "{} holds {other}, which is not a dataset file; refusing to replace it even with --force",
+            dir.display()
+        );
+    }
+    Ok(true)
+}
+
+/// A fresh directory beside `dir` (same parent, hidden name), for writing or moving aside.
+fn sibling_dir(dir: &Path, tag: &str) -> anyhow::Result<std::path::PathBuf> {
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&parent)
+        .with_context(|| format!("cannot create {}", parent.display()))?;
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .with_context(|| format!("{} has no directory name", dir.display()))?;
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    for attempt in 0..100u32 {
+        let path = parent.join(format!(
+            ".{name}.{tag}-{}-{nanos}-{attempt}",
+            std::process::id()
+        ));
+        match std::fs::create_dir(&path) {
+            Ok(()) => return Ok(path),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => anyhow::bail!("cannot create {}: {e}", path.display()),
+        }
+    }
+    anyhow::bail!(
+        "cannot create a temporary directory beside {}",
+        dir.display()
+    )
+}
+
 /// Writes a whole dataset into `dir` and returns its manifest.
+///
+/// The settings are checked first ([`DatasetSettings::validate`]). An existing non-empty
+/// `dir` is refused unless `replace` (and even then it must hold only a dataset's files).
+/// The dataset is written into a temporary directory beside `dir` and renamed into place
+/// once complete, so a failed or interrupted run leaves `dir` as it was.
 pub fn write_dataset(
+    dir: &Path,
+    settings: &DatasetSettings,
+    replace: bool,
+    on_done: &(dyn Fn() + Sync),
+) -> anyhow::Result<serde_json::Value> {
+    settings.validate()?;
+    let exists = check_target(dir, replace)?;
+    // Removed on every way out (an error, a panic) until it has become `dir`.
+    let staging = Scratch(sibling_dir(dir, "partial")?);
+    let manifest = write_files(&staging.0, settings, on_done)?;
+    if exists {
+        // Move the old dataset aside (renaming a directory onto a non-empty one fails), put
+        // the new one in its place, then delete the old; on failure the old one is put back.
+        let old = Scratch(sibling_dir(dir, "old")?);
+        let aside = old.0.join("dataset");
+        std::fs::rename(dir, &aside)
+            .with_context(|| format!("cannot move the old {} aside", dir.display()))?;
+        if let Err(e) = std::fs::rename(&staging.0, dir) {
+            if std::fs::rename(&aside, dir).is_err() {
+                // Keep the old dataset where it is rather than lose it.
+                let kept = aside.display().to_string();
+                std::mem::forget(old);
+                anyhow::bail!(
+                    "cannot move the new dataset to {}: {e}; the old one is in {kept}",
+                    dir.display()
+                );
+            }
+            anyhow::bail!("cannot move the new dataset to {}: {e}", dir.display());
+        }
+    } else {
+        std::fs::rename(&staging.0, dir)
+            .with_context(|| format!("cannot move the new dataset to {}", dir.display()))?;
+    }
+    Ok(manifest)
+}
+
+/// A temporary directory, removed with everything in it when dropped (after a rename it
+/// no longer exists, and nothing is removed).
+struct Scratch(std::path::PathBuf);
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Writes the dataset's files into the (empty) directory `dir`.
+fn write_files(
     dir: &Path,
     settings: &DatasetSettings,
     on_done: &(dyn Fn() + Sync),
 ) -> anyhow::Result<serde_json::Value> {
-    settings.generator.validate()?;
-    settings.lsm.validate()?;
-    ensure!(
-        settings.noise_n.is_finite() && settings.noise_n >= 0.0,
-        "--noise-n must be a finite number >= 0, got {}",
-        settings.noise_n
-    );
-    ensure!(
-        (0.0..=1.0).contains(&settings.closed_loop_fraction),
-        "--closed-loop-fraction must be in [0, 1], got {}",
-        settings.closed_loop_fraction
-    );
-    if let Some(max) = settings.noise_n_max {
-        ensure!(
-            max.is_finite() && max >= settings.noise_n,
-            "--noise-n-max must be a finite number >= --noise-n ({}), got {max}",
-            settings.noise_n
-        );
-    }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     for (split, count) in [(Split::Train, settings.train), (Split::Val, settings.val)] {
         let sequences = make_split(settings, split, count, on_done);
         for (stem, field) in FIELDS {
@@ -376,7 +532,34 @@ pub fn write_dataset(
     Ok(manifest)
 }
 
-/// Reads one split of a dataset written by [`write_dataset`], checking shapes.
+/// The manifest's `key`, a whole number.
+fn manifest_count(manifest: &serde_json::Value, key: &str, path: &Path) -> anyhow::Result<usize> {
+    manifest[key]
+        .as_u64()
+        .and_then(|v| usize::try_from(v).ok())
+        .with_context(|| {
+            format!(
+                "{}: {key} is {}, expected a whole number",
+                path.display(),
+                manifest[key]
+            )
+        })
+}
+
+/// What a value of the array `stem` must be: force and position finite, the LSM estimate
+/// and the true stiffness finite and > 0.
+fn value_rule(stem: &str) -> (fn(f32) -> bool, &'static str) {
+    match stem {
+        "lsm_n_per_mm" | "stiffness_n_per_mm" => (|v| v.is_finite() && v > 0.0, "finite and > 0"),
+        _ => (|v| v.is_finite(), "finite"),
+    }
+}
+
+/// Reads one split of a dataset written by [`write_dataset`] and checks it: the manifest's
+/// format, `period_s` (finite, > 0), `steps` and split count against every array's shape
+/// (a file whose shape disagrees is named, or the manifest when all arrays agree with each
+/// other), and every value (force and position finite, stiffnesses finite and > 0; the
+/// error names the file, the sequence and the step).
 pub fn read_split(dir: &Path, split: Split) -> anyhow::Result<(serde_json::Value, Vec<Sequence>)> {
     let manifest_path = dir.join("manifest.json");
     let manifest: serde_json::Value = serde_json::from_str(
@@ -390,6 +573,15 @@ pub fn read_split(dir: &Path, split: Split) -> anyhow::Result<(serde_json::Value
         manifest_path.display(),
         manifest["format"]
     );
+    let period_s = manifest["period_s"].as_f64();
+    ensure!(
+        period_s.is_some_and(|p| p.is_finite() && p > 0.0 && p <= 1.0),
+        "{}: period_s is {}, expected a period in (0, 1] s",
+        manifest_path.display(),
+        manifest["period_s"]
+    );
+    let steps = manifest_count(&manifest, "steps", &manifest_path)?;
+    let count = manifest_count(&manifest, split.prefix(), &manifest_path)?;
     let mut arrays = Vec::new();
     for (stem, _) in FIELDS {
         let path = dir.join(format!("{}_{stem}.npy", split.prefix()));
@@ -397,18 +589,51 @@ pub fn read_split(dir: &Path, split: Split) -> anyhow::Result<(serde_json::Value
             .with_context(|| format!("cannot read {} as a float32 2-D array", path.display()))?;
         arrays.push(a);
     }
-    let shape = arrays[0].dim();
+    let expected = (count, steps);
+    if let Some(first) = arrays.iter().map(|a| a.dim()).find(|d| *d != expected) {
+        // All four arrays agree with each other: the manifest is what is wrong.
+        if arrays.iter().all(|a| a.dim() == first) {
+            let key = if first.0 != count {
+                split.prefix()
+            } else {
+                "steps"
+            };
+            anyhow::bail!(
+                "{}: {key} = {}, but the {} arrays are {} sequences of {} steps",
+                manifest_path.display(),
+                manifest[key],
+                split.prefix(),
+                first.0,
+                first.1
+            );
+        }
+        for (a, (stem, _)) in arrays.iter().zip(FIELDS) {
+            ensure!(
+                a.dim() == expected,
+                "{}: shape {:?}, but manifest.json ({} = {count}, steps = {steps}) implies {expected:?}",
+                dir.join(format!("{}_{stem}.npy", split.prefix())).display(),
+                a.dim(),
+                split.prefix(),
+            );
+        }
+    }
+    ensure!(
+        count > 0 && steps > 0,
+        "{}: the {} split is empty",
+        manifest_path.display(),
+        split.prefix()
+    );
     for (a, (stem, _)) in arrays.iter().zip(FIELDS) {
-        ensure!(
-            a.dim() == shape,
-            "{}_{stem}.npy has shape {:?}, expected {:?}",
-            split.prefix(),
-            a.dim(),
-            shape
-        );
+        let (ok, rule) = value_rule(stem);
+        if let Some(((i, t), v)) = a.indexed_iter().find(|(_, v)| !ok(**v)) {
+            anyhow::bail!(
+                "{}: sequence {i}, step {t}: {v} is not {rule}",
+                dir.join(format!("{}_{stem}.npy", split.prefix())).display()
+            );
+        }
     }
     let row = |a: &Array2<f32>, i: usize| a.row(i).to_vec();
-    let sequences = (0..shape.0)
+    let sequences = (0..count)
         .map(|i| Sequence {
             force_n: row(&arrays[0], i),
             position_mm: row(&arrays[1], i),
@@ -495,7 +720,273 @@ mod tests {
             ..DatasetSettings::default()
         };
         let dir = tempfile::tempdir().unwrap();
-        let e = write_dataset(dir.path(), &settings, &|| {}).unwrap_err();
+        let e = write_dataset(dir.path(), &settings, false, &|| {}).unwrap_err();
         assert!(e.to_string().contains("--closed-loop-fraction"), "{e}");
+    }
+
+    fn small() -> DatasetSettings {
+        DatasetSettings {
+            train: 1,
+            val: 2,
+            seed: 4,
+            ..DatasetSettings::default()
+        }
+    }
+
+    /// Every file of a dataset directory, by name.
+    fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+        let mut out: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| {
+                let e = e.unwrap();
+                (
+                    e.file_name().to_string_lossy().into_owned(),
+                    std::fs::read(e.path()).unwrap(),
+                )
+            })
+            .collect();
+        out.sort();
+        out
+    }
+
+    #[test]
+    fn an_existing_dataset_is_replaced_only_with_force_and_never_half_written() {
+        let parent = tempfile::tempdir().unwrap();
+        let dir = parent.path().join("data");
+        write_dataset(&dir, &small(), false, &|| {}).unwrap();
+        let first = files(&dir);
+        assert_eq!(first.len(), 9);
+        // Without --force: refused, untouched.
+        let other = DatasetSettings { seed: 5, ..small() };
+        let e = write_dataset(&dir, &other, false, &|| {}).unwrap_err();
+        assert!(e.to_string().contains("--force"), "{e}");
+        assert_eq!(files(&dir), first);
+        // An empty dataset is refused before anything is touched, with --force too.
+        for (train, val, flag) in [(0, 0, "--train"), (0, 3, "--train"), (3, 0, "--val")] {
+            let empty = DatasetSettings {
+                train,
+                val,
+                ..small()
+            };
+            let e = write_dataset(&dir, &empty, true, &|| {}).unwrap_err();
+            assert!(e.to_string().contains(flag), "{e}");
+            assert_eq!(files(&dir), first);
+        }
+        // A run that fails half way (here: a panic after the first sequence) leaves the old
+        // dataset as it was, and no partial one beside it.
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            write_dataset(&dir, &other, true, &|| panic!("interrupted"))
+        }));
+        assert!(result.is_err());
+        assert_eq!(files(&dir), first);
+        // With --force: replaced, and nothing but the dataset is left beside it.
+        write_dataset(&dir, &other, true, &|| {}).unwrap();
+        let second = files(&dir);
+        assert_eq!(second.len(), 9);
+        assert_ne!(second, first);
+        let beside: Vec<String> = std::fs::read_dir(parent.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(beside, ["data"]);
+        // A directory that holds anything else is never replaced, and a file is not a
+        // dataset directory.
+        std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+        let e = write_dataset(&dir, &small(), true, &|| {}).unwrap_err();
+        assert!(e.to_string().contains("notes.txt"), "{e}");
+        assert_eq!(std::fs::read(dir.join("notes.txt")).unwrap(), b"mine");
+        let file = parent.path().join("file");
+        std::fs::write(&file, "x").unwrap();
+        assert!(write_dataset(&file, &small(), true, &|| {}).is_err());
+        assert_eq!(std::fs::read(&file).unwrap(), b"x");
+        // An existing empty directory is filled.
+        let empty = parent.path().join("empty");
+        std::fs::create_dir(&empty).unwrap();
+        write_dataset(&empty, &small(), false, &|| {}).unwrap();
+        assert_eq!(files(&empty), first);
+    }
+
+    #[test]
+    fn settings_out_of_range_are_refused_naming_the_flag() {
+        let cases = [
+            (
+                DatasetSettings {
+                    noise_n: 1e308,
+                    ..small()
+                },
+                "--noise-n",
+            ),
+            (
+                DatasetSettings {
+                    noise_n: f64::NAN,
+                    ..small()
+                },
+                "--noise-n",
+            ),
+            (
+                DatasetSettings {
+                    noise_n: -0.1,
+                    ..small()
+                },
+                "--noise-n",
+            ),
+            (
+                DatasetSettings {
+                    noise_n: 1.5,
+                    ..small()
+                },
+                "--noise-n",
+            ),
+            (
+                DatasetSettings {
+                    noise_n_max: Some(1e308),
+                    ..small()
+                },
+                "--noise-n-max",
+            ),
+            (
+                DatasetSettings {
+                    noise_n: 0.1,
+                    noise_n_max: Some(0.05),
+                    ..small()
+                },
+                "--noise-n-max",
+            ),
+            (
+                DatasetSettings {
+                    closed_loop_fraction: f64::NAN,
+                    ..small()
+                },
+                "--closed-loop-fraction",
+            ),
+            (
+                DatasetSettings {
+                    train: MAX_SEQUENCES + 1,
+                    ..small()
+                },
+                "--train",
+            ),
+        ];
+        let parent = tempfile::tempdir().unwrap();
+        let dir = parent.path().join("data");
+        for (settings, flag) in cases {
+            let e = write_dataset(&dir, &settings, false, &|| {}).unwrap_err();
+            assert!(e.to_string().contains(flag), "{flag}: {e}");
+            assert!(!dir.exists());
+        }
+        assert_eq!(std::fs::read_dir(parent.path()).unwrap().count(), 0);
+    }
+
+    /// A small dataset on disk (its val split: 2 sequences), written once per test.
+    fn dataset() -> tempfile::TempDir {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("d");
+        write_dataset(&data, &small(), false, &|| {}).unwrap();
+        dir
+    }
+
+    fn edit_manifest(dir: &Path, edit: impl Fn(&mut serde_json::Value)) {
+        let path = dir.join("manifest.json");
+        let mut m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        edit(&mut m);
+        std::fs::write(&path, m.to_string()).unwrap();
+    }
+
+    fn read_error(dir: &Path) -> String {
+        format!("{:#}", read_split(dir, Split::Val).unwrap_err())
+    }
+
+    #[test]
+    fn a_manifest_that_disagrees_with_the_arrays_is_refused_naming_the_field() {
+        let tmp = dataset();
+        let dir = tmp.path().join("d");
+        let (_, good) = read_split(&dir, Split::Val).unwrap();
+        assert_eq!(good.len(), 2);
+        let original = std::fs::read(dir.join("manifest.json")).unwrap();
+        let cases: [(&str, serde_json::Value); 9] = [
+            ("period_s", serde_json::json!(0.0)),
+            ("period_s", serde_json::json!(-0.01)),
+            ("period_s", serde_json::json!(1e308)),
+            ("period_s", serde_json::json!("0.01")),
+            ("period_s", serde_json::Value::Null),
+            ("val", serde_json::json!(3)),
+            ("val", serde_json::json!(-1)),
+            ("steps", serde_json::json!(1999)),
+            ("steps", serde_json::Value::Null),
+        ];
+        for (key, value) in cases {
+            std::fs::write(dir.join("manifest.json"), &original).unwrap();
+            edit_manifest(&dir, |m| m[key] = value.clone());
+            let e = read_error(&dir);
+            assert!(
+                e.contains("manifest.json") && e.contains(key),
+                "{key} = {value}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn an_array_of_the_wrong_shape_is_named() {
+        for stem in [
+            "force_n",
+            "position_mm",
+            "lsm_n_per_mm",
+            "stiffness_n_per_mm",
+        ] {
+            let tmp = dataset();
+            let dir = tmp.path().join("d");
+            let path = dir.join(format!("val_{stem}.npy"));
+            let a: Array2<f32> = ndarray_npy::read_npy(&path).unwrap();
+            let cut = a.slice(ndarray::s![.., ..1999]).to_owned();
+            ndarray_npy::write_npy(&path, &cut).unwrap();
+            let e = read_error(&dir);
+            assert!(e.contains(&format!("val_{stem}.npy")), "{stem}: {e}");
+            for other in [
+                "force_n",
+                "position_mm",
+                "lsm_n_per_mm",
+                "stiffness_n_per_mm",
+            ] {
+                if other != stem {
+                    assert!(!e.contains(&format!("val_{other}.npy")), "{stem}: {e}");
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+
+        /// Every non-finite value, and every stiffness <= 0, anywhere in any array, is
+        /// refused naming the file, the sequence and the step.
+        #[test]
+        fn every_bad_value_is_refused_naming_file_sequence_and_step(
+            field in 0usize..4,
+            sequence in 0usize..2,
+            step in 0usize..2000,
+            bad in proptest::prelude::prop_oneof![
+                proptest::prelude::Just(f32::NAN),
+                proptest::prelude::Just(f32::INFINITY),
+                proptest::prelude::Just(f32::NEG_INFINITY),
+                proptest::prelude::Just(0.0f32),
+                -1e30f32..0.0,
+            ],
+        ) {
+            let stem = FIELDS[field].0;
+            let positive = matches!(stem, "lsm_n_per_mm" | "stiffness_n_per_mm");
+            if !positive && bad.is_finite() {
+                return Ok(()); // a force or position may be 0 or negative
+            }
+            let tmp = dataset();
+            let dir = tmp.path().join("d");
+            let path = dir.join(format!("val_{stem}.npy"));
+            let mut a: Array2<f32> = ndarray_npy::read_npy(&path).unwrap();
+            a[(sequence, step)] = bad;
+            ndarray_npy::write_npy(&path, &a).unwrap();
+            let e = read_error(&dir);
+            let needle = format!("val_{stem}.npy: sequence {sequence}, step {step}");
+            proptest::prop_assert!(e.contains(&needle), "{e} does not name {needle}");
+        }
     }
 }

@@ -28,14 +28,28 @@ fn column(headers: &csv::StringRecord, names: &[&str]) -> Option<usize> {
     })
 }
 
-/// Reads `path`. Errors name the file, the row and the column of anything unusable: a
-/// missing column, a value that is not a finite number, time that does not increase.
+/// Reads `path`. Errors name the file, the line (of the file, counting the header as line
+/// 1 and blank lines too) and the column of anything unusable: a missing column, a value
+/// that is not a finite number, time that does not increase, a true stiffness that is not a
+/// finite number > 0. An empty true-stiffness cell (hardware has no truth) makes the truth
+/// unavailable for the whole trace.
 pub fn read_log(path: &Path) -> anyhow::Result<Log> {
     let name = path.display();
+    let bytes = std::fs::read(path).with_context(|| format!("cannot open {name}"))?;
+    // The file line of a position: csv's own line count starts a record at the blank lines
+    // before it, so count the newlines up to its first character.
+    let line_of = |position: &csv::Position| {
+        let mut at = usize::try_from(position.byte())
+            .unwrap_or(usize::MAX)
+            .min(bytes.len());
+        while at < bytes.len() && matches!(bytes[at], b'\n' | b'\r') {
+            at += 1;
+        }
+        1 + bytes[..at].iter().filter(|&&b| b == b'\n').count()
+    };
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
-        .from_path(path)
-        .with_context(|| format!("cannot open {name}"))?;
+        .from_reader(bytes.as_slice());
     let headers = reader
         .headers()
         .with_context(|| format!("{name}: cannot read the header row"))?
@@ -57,20 +71,29 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
     let k = column(&headers, TRUTH);
     let mut samples = Vec::new();
     let mut truth = Vec::new();
-    for (i, record) in reader.records().enumerate() {
-        let row = i + 2;
-        let record = record.with_context(|| format!("{name}: row {row} is not valid CSV"))?;
+    let mut record = csv::StringRecord::new();
+    loop {
+        // The line the next record starts on, if reading it fails.
+        let next_line = line_of(reader.position());
+        let more = reader.read_record(&mut record).map_err(|e| {
+            let line = e.position().map(line_of).unwrap_or(next_line);
+            anyhow::anyhow!("{name}: line {line} is not valid CSV: {e}")
+        })?;
+        if !more {
+            break;
+        }
+        let line = record.position().map(line_of).unwrap_or(next_line);
         let number = |col: usize| -> anyhow::Result<f64> {
             let text = record.get(col).unwrap_or("");
             let v: f64 = text.parse().map_err(|_| {
                 anyhow::anyhow!(
-                    "{name}: row {row} column `{}`: \"{text}\" is not a number",
+                    "{name}: line {line} column `{}`: \"{text}\" is not a number",
                     &headers[col]
                 )
             })?;
             if !v.is_finite() {
                 bail!(
-                    "{name}: row {row} column `{}`: {v} is not finite",
+                    "{name}: line {line} column `{}`: {v} is not finite",
                     &headers[col]
                 );
             }
@@ -81,7 +104,7 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
             let prev: &Sample = prev;
             if sample.time_s <= prev.time_s {
                 bail!(
-                    "{name}: row {row}: time {} s does not increase (previous row {} s)",
+                    "{name}: line {line}: time {} s does not increase (previous sample {} s)",
                     sample.time_s,
                     prev.time_s
                 );
@@ -90,7 +113,19 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
         samples.push(sample);
         if let Some(k) = k {
             // Empty cells (real hardware has no truth) make the truth unavailable.
-            truth.push(record.get(k).and_then(|v| v.parse::<f64>().ok()));
+            let text = record.get(k).unwrap_or("");
+            truth.push(if text.is_empty() {
+                None
+            } else {
+                let v = number(k)?;
+                if v <= 0.0 {
+                    bail!(
+                        "{name}: line {line} column `{}`: {v} is not a stiffness > 0",
+                        &headers[k]
+                    );
+                }
+                Some(v)
+            });
         }
     }
     if samples.len() < 2 {
@@ -112,6 +147,7 @@ pub fn replay(log: &Log, estimator: &mut dyn StiffnessEstimator) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     fn write(text: &str) -> (tempfile::TempDir, std::path::PathBuf) {
         let dir = tempfile::tempdir().unwrap();
@@ -137,13 +173,75 @@ mod tests {
         assert!(e.contains("no position column"), "{e}");
         let (_d, p) = write("time_s,force_n,position_mm\n0,1,0\n0.01,abc,0\n");
         let e = read_log(&p).unwrap_err().to_string();
-        assert!(e.contains("row 3 column `force_n`"), "{e}");
+        assert!(e.contains("line 3 column `force_n`"), "{e}");
         let (_d, p) = write("time_s,force_n,position_mm\n0,1,0\n0.01,NaN,0\n");
         assert!(read_log(&p).unwrap_err().to_string().contains("not finite"));
+        let (_d, p) = write("time_s,force_n,position_mm\n0,1,0\n\n\n0.01,1,0\n0.02,x,0\n");
+        let e = read_log(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("line 6 column `force_n`"),
+            "blank lines count: {e}"
+        );
         let (_d, p) = write("time_s,force_n,position_mm\n0.02,1,0\n0.01,1,0\n");
         assert!(read_log(&p)
             .unwrap_err()
             .to_string()
             .contains("does not increase"));
+    }
+
+    /// A trace's truth column: a simulated trace's cells are read, an empty column (real
+    /// hardware) leaves the truth unavailable.
+    #[test]
+    fn truth_cells_are_read_or_absent() {
+        let (_d, p) = write("t,F,x,k\n0,1,0,2.5\n0.01,1,0,2.5\n");
+        assert_eq!(
+            read_log(&p).unwrap().true_stiffness_n_per_mm,
+            Some(vec![2.5, 2.5])
+        );
+        let (_d, p) = write("t,F,x,k\n0,1,0,\n0.01,1,0,\n");
+        assert_eq!(read_log(&p).unwrap().true_stiffness_n_per_mm, None);
+    }
+
+    proptest! {
+        /// Every bad truth cell (not a number, not finite, zero or negative), on any row
+        /// and after any blank lines, is refused naming its file line and column.
+        #[test]
+        fn a_bad_truth_cell_is_refused_naming_its_line_and_column(
+            rows in 2usize..12,
+            bad_row in 0usize..12,
+            blanks in proptest::collection::vec(0usize..3, 12),
+            cell in prop_oneof![
+                Just("NaN".to_string()),
+                Just("inf".to_string()),
+                Just("-inf".to_string()),
+                Just("0".to_string()),
+                Just("-0.0".to_string()),
+                (-1e6f64..0.0).prop_map(|v| v.to_string()),
+                "[a-z]{1,6}".prop_filter("a number", |s| s.parse::<f64>().is_err()),
+            ],
+        ) {
+            let bad_row = bad_row % rows;
+            let mut text = String::from("time_s,force_n,position_mm,true_stiffness_n_per_mm\n");
+            let mut line = 1;
+            let mut bad_line = 0;
+            for i in 0..rows {
+                for _ in 0..blanks[i] {
+                    text.push('\n');
+                    line += 1;
+                }
+                line += 1;
+                let k = if i == bad_row {
+                    bad_line = line;
+                    cell.clone()
+                } else {
+                    "1.5".to_string()
+                };
+                text.push_str(&format!("{},1,0,{k}\n", i as f64 * 0.01));
+            }
+            let (_d, p) = write(&text);
+            let e = read_log(&p).unwrap_err().to_string();
+            let needle = format!("line {bad_line} column `true_stiffness_n_per_mm`");
+            prop_assert!(e.contains(&needle), "{e} does not name {needle}");
+        }
     }
 }

@@ -383,3 +383,215 @@ fn export_native_writes_the_committed_blob() {
     assert!(stdout.contains("51265 parameters"), "{stdout}");
     assert!(std::fs::read(&out).unwrap() == std::fs::read("models/lstm.bin").unwrap());
 }
+
+/// A copy of the shipped model whose metadata `edit` changed, in a fresh directory.
+fn model_copy(edit: impl Fn(&mut serde_json::Value)) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let onnx = dir.path().join("lstm.onnx");
+    std::fs::copy("models/lstm.onnx", &onnx).unwrap();
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string("models/lstm.json").unwrap()).unwrap();
+    edit(&mut meta);
+    std::fs::write(onnx.with_extension("json"), meta.to_string()).unwrap();
+    (dir, onnx)
+}
+
+#[test]
+fn check_model_and_lstm_path_refuse_metadata_that_does_not_describe_the_model() {
+    let edits: [(&str, Box<dyn Fn(&mut serde_json::Value)>); 7] = [
+        (
+            "model_sha256",
+            Box::new(|m| m["model_sha256"] = "0".repeat(64).into()),
+        ),
+        (
+            "model_sha256",
+            Box::new(|m| {
+                m.as_object_mut().unwrap().remove("model_sha256");
+            }),
+        ),
+        (
+            "model_file",
+            Box::new(|m| m["model_file"] = "x.onnx".into()),
+        ),
+        (
+            "inputs.h0",
+            Box::new(|m| m["inputs"]["h0"] = serde_json::json!([3, 1, 64])),
+        ),
+        (
+            "outputs",
+            Box::new(|m| {
+                m.as_object_mut().unwrap().remove("outputs");
+            }),
+        ),
+        (
+            "feature_std[0]",
+            Box::new(|m| m["feature_std"][0] = 1e-308.into()),
+        ),
+        (
+            "feature_mean[2]",
+            Box::new(|m| m["feature_mean"][2] = 1e308.into()),
+        ),
+    ];
+    for (field, edit) in edits {
+        let (_dir, onnx) = model_copy(edit);
+        let path = onnx.to_str().unwrap();
+        let (ok, stdout, stderr) = adaptigrip(&["check-model", "--model", path]);
+        assert!(
+            !ok && stderr.contains(field) && stderr.contains("lstm.json"),
+            "check-model with a bad {field}: {stdout}{stderr}"
+        );
+        assert!(!stdout.contains("agrees"), "{stdout}");
+        let combo = format!("lstm:{path}+pi");
+        let (ok, _, stderr) = adaptigrip(&[
+            "simulate",
+            "--object",
+            "linear_1",
+            "--combo",
+            &combo,
+            "--duration",
+            "1",
+        ]);
+        assert!(
+            !ok && stderr.contains(field),
+            "{combo}, bad {field}: {stderr}"
+        );
+    }
+    // The unedited copy passes.
+    let (_dir, onnx) = model_copy(|_| {});
+    let (ok, stdout, stderr) = adaptigrip(&["check-model", "--model", onnx.to_str().unwrap()]);
+    assert!(ok && stdout.contains("agrees"), "{stdout}{stderr}");
+}
+
+#[test]
+fn check_model_refuses_a_tolerance_that_is_not_a_relative_difference() {
+    for bad in ["nan", "inf", "-1e-4", "2", "abc"] {
+        let flag = format!("--tolerance={bad}");
+        let (ok, _, stderr) = adaptigrip(&["check-model", "--model", "models/lstm.onnx", &flag]);
+        assert!(!ok && stderr.contains("--tolerance"), "{bad}: {stderr}");
+    }
+}
+
+#[test]
+fn gen_data_refuses_to_overwrite_an_empty_or_absurd_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("data");
+    let out_s = out.to_str().unwrap();
+    let gen = |extra: &[&str]| {
+        let mut args = vec!["gen-data", "--train", "2", "--val", "1", "--out", out_s];
+        args.extend_from_slice(extra);
+        adaptigrip(&args)
+    };
+    let (ok, _, stderr) = gen(&[]);
+    assert!(ok, "{stderr}");
+    let before = std::fs::read(out.join("val_force_n.npy")).unwrap();
+    // Neither an empty dataset nor another seed replaces it without --force.
+    for extra in [
+        &["--train", "0", "--val", "0"][..],
+        &["--train", "0", "--val", "0", "--force"][..],
+        &["--seed", "9"][..],
+    ] {
+        let (ok, _, stderr) = gen(extra);
+        assert!(!ok, "{extra:?} replaced the dataset");
+        assert!(
+            stderr.contains("--train") || stderr.contains("--force"),
+            "{extra:?}: {stderr}"
+        );
+        assert_eq!(std::fs::read(out.join("val_force_n.npy")).unwrap(), before);
+    }
+    for (flag, value) in [
+        ("--noise-n", "1e308"),
+        ("--noise-n", "nan"),
+        ("--noise-n-max", "1e308"),
+        ("--closed-loop-fraction", "nan"),
+        ("--val", "0"),
+    ] {
+        let (ok, _, stderr) = gen(&[flag, value, "--force"]);
+        assert!(!ok && stderr.contains(flag), "{flag} {value}: {stderr}");
+        assert_eq!(std::fs::read(out.join("val_force_n.npy")).unwrap(), before);
+    }
+    let (ok, _, stderr) = gen(&["--seed", "9", "--force"]);
+    assert!(ok, "{stderr}");
+    assert_ne!(std::fs::read(out.join("val_force_n.npy")).unwrap(), before);
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(left.len(), 1, "something was left beside the dataset");
+}
+
+#[test]
+fn eval_estimators_refuses_bad_data_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("data");
+    let (ok, _, stderr) = adaptigrip(&[
+        "gen-data",
+        "--train",
+        "1",
+        "--val",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let eval = || {
+        adaptigrip(&[
+            "eval-estimators",
+            "--data",
+            out.to_str().unwrap(),
+            "--estimators",
+            "lsm",
+            "--json",
+        ])
+    };
+    let (ok, _, stderr) = eval();
+    assert!(ok, "{stderr}");
+    // A NaN force in the second sequence, step 5 (the data follow numpy's header).
+    let path = out.join("val_force_n.npy");
+    let good = std::fs::read(&path).unwrap();
+    let mut bad = good.clone();
+    let at = good.len() - 4 * 2 * 2000 + 4 * (2000 + 5);
+    bad[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&path, &bad).unwrap();
+    let (ok, _, stderr) = eval();
+    assert!(
+        !ok && stderr.contains("val_force_n.npy") && stderr.contains("sequence 1, step 5"),
+        "{stderr}"
+    );
+    std::fs::write(&path, &good).unwrap();
+    let manifest = out.join("manifest.json");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let mut m: serde_json::Value = serde_json::from_str(&text).unwrap();
+    m["period_s"] = serde_json::json!(0.0);
+    std::fs::write(&manifest, m.to_string()).unwrap();
+    let (ok, _, stderr) = eval();
+    assert!(!ok && stderr.contains("period_s"), "{stderr}");
+}
+
+#[test]
+fn replay_names_the_file_line_of_a_bad_truth_cell() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("log.csv");
+    let mut text = String::from("time_s,force_n,position_mm,true_stiffness_n_per_mm\n");
+    for i in 0..18 {
+        text.push_str(&format!(
+            "{},{},{},1.5\n",
+            i as f64 * 0.01,
+            0.1 * i as f64,
+            0.01 * i as f64
+        ));
+        if i == 5 || i == 9 {
+            text.push('\n');
+        }
+    }
+    // File line 22 (header, 18 rows, 2 blank lines before it).
+    text.push_str("0.18,1.8,0.18,NaN\n");
+    std::fs::write(&log, text).unwrap();
+    let (ok, _, stderr) = adaptigrip(&[
+        "replay",
+        "--log",
+        log.to_str().unwrap(),
+        "--estimators",
+        "lsm",
+    ]);
+    assert!(
+        !ok && stderr.contains("line 22 column `true_stiffness_n_per_mm`"),
+        "{stderr}"
+    );
+}

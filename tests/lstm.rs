@@ -3,7 +3,7 @@
 
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::estimators::onnx_import::blob_from_onnx;
-use adaptigrip::estimators::parity::{check_native_parity, check_parity};
+use adaptigrip::estimators::parity::{check_native_parity, check_parity, sha256_hex};
 use adaptigrip::estimators::{
     BlobError, LstmError, LstmEstimator, LstmMetadata, NativeLstmEstimator, NativeModel,
 };
@@ -101,14 +101,30 @@ fn a_smaller_model_exports_and_runs_natively_like_onnx_runtime() {
     );
 }
 
+/// Writes the shipped metadata, made to describe the file `onnx` (its name and SHA-256),
+/// beside it, and returns its path.
+fn metadata_for(onnx: &Path) -> PathBuf {
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model().with_extension("json")).unwrap())
+            .unwrap();
+    meta["model_file"] = onnx.file_name().unwrap().to_str().unwrap().into();
+    meta["model_sha256"] = sha256_hex(onnx).unwrap().into();
+    let path = onnx.with_extension("json");
+    std::fs::write(&path, meta.to_string()).unwrap();
+    path
+}
+
 #[test]
 fn an_onnx_file_that_is_not_a_model_is_refused_by_the_export() {
     let dir = tempfile::tempdir().unwrap();
     let onnx = dir.path().join("m.onnx");
     std::fs::write(&onnx, b"not an onnx graph").unwrap();
-    let meta = model().with_extension("json");
+    let meta = metadata_for(&onnx);
     let e = blob_from_onnx(&onnx, &meta).unwrap_err();
-    assert!(e.to_string().contains("m.onnx"), "{e}");
+    assert!(
+        e.to_string().contains("m.onnx") && e.to_string().contains("not an ONNX model"),
+        "{e}"
+    );
     let e = blob_from_onnx(Path::new("/nonexistent/m.onnx"), &meta).unwrap_err();
     assert!(e.to_string().contains("cannot read"), "{e}");
 }
@@ -130,7 +146,7 @@ fn load_with_metadata_edit(
     edit: impl Fn(&mut serde_json::Value),
 ) -> Result<LstmEstimator, LstmError> {
     let dir = tempfile::tempdir().unwrap();
-    let onnx = dir.path().join("m.onnx");
+    let onnx = dir.path().join("lstm.onnx");
     std::fs::copy(model(), &onnx).unwrap();
     let mut meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(model().with_extension("json")).unwrap())
@@ -174,10 +190,27 @@ fn mismatched_metadata_is_refused_at_load() {
     );
     refused(
         load_with_metadata_edit(|m| {
+            // Consistent metadata of another shape: the graph refuses it.
+            let h = m["architecture"]["hidden"].as_u64().unwrap();
+            m["architecture"]["hidden"] = (h + 1).into();
+            let state = serde_json::json!([2, 1, h + 1]);
+            for (kind, name) in [
+                ("inputs", "h0"),
+                ("inputs", "c0"),
+                ("outputs", "hn"),
+                ("outputs", "cn"),
+            ] {
+                m[kind][name] = state.clone();
+            }
+        }),
+        "shape",
+    );
+    refused(
+        load_with_metadata_edit(|m| {
             let h = m["architecture"]["hidden"].as_u64().unwrap();
             m["architecture"]["hidden"] = (h + 1).into();
         }),
-        "shape",
+        "inputs.c0",
     );
     refused(
         load_with_metadata_edit(|m| m["dataset"]["lsm"]["window"] = 1.into()),
@@ -191,12 +224,183 @@ fn mismatched_metadata_is_refused_at_load() {
     );
 }
 
+fn remove(key: &'static str) -> impl Fn(&mut serde_json::Value) {
+    move |m| {
+        m.as_object_mut().unwrap().remove(key);
+    }
+}
+
+/// The metadata names the model file and its hash, the graph's inputs and outputs and a
+/// sane standardization: each is checked, and a wrong one is refused naming the field.
+#[test]
+fn metadata_that_does_not_describe_the_model_is_refused_naming_the_field() {
+    let zeros = "0".repeat(64);
+    refused(
+        load_with_metadata_edit(|m| m["model_sha256"] = zeros.as_str().into()),
+        "model_sha256",
+    );
+    refused(
+        load_with_metadata_edit(remove("model_sha256")),
+        "model_sha256",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["model_sha256"] = "abc".into()),
+        "model_sha256",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["model_file"] = "other.onnx".into()),
+        "model_file",
+    );
+    refused(load_with_metadata_edit(remove("model_file")), "model_file");
+    refused(
+        load_with_metadata_edit(|m| m["inputs"]["h0"] = serde_json::json!([3, 1, 64])),
+        "inputs.h0",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["inputs"]["features"] = serde_json::json!([1, 1, 7])),
+        "inputs.features",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["outputs"]["cn"] = serde_json::json!([2, 64])),
+        "outputs.cn",
+    );
+    refused(
+        load_with_metadata_edit(|m| {
+            m["outputs"].as_object_mut().unwrap().remove("hn");
+        }),
+        "outputs.hn",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["inputs"]["x"] = serde_json::json!([1])),
+        "inputs.x",
+    );
+    refused(load_with_metadata_edit(remove("inputs")), "inputs");
+    refused(load_with_metadata_edit(remove("outputs")), "outputs");
+    refused(
+        load_with_metadata_edit(|m| m["feature_std"][1] = 1e-308.into()),
+        "feature_std[1]",
+    );
+    refused(
+        load_with_metadata_edit(|m| m["feature_mean"][3] = 1e308.into()),
+        "feature_mean[3]",
+    );
+    // The unedited copy loads: the checks refuse only what is wrong.
+    assert!(load_with_metadata_edit(|_| {}).is_ok());
+}
+
+/// The export to a native blob checks the same metadata against the same file.
+#[test]
+fn the_export_refuses_metadata_of_another_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let onnx = dir.path().join("lstm.onnx");
+    std::fs::copy(model(), &onnx).unwrap();
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model().with_extension("json")).unwrap())
+            .unwrap();
+    meta["model_sha256"] = "f".repeat(64).into();
+    std::fs::write(onnx.with_extension("json"), meta.to_string()).unwrap();
+    let e = blob_from_onnx(&onnx, &onnx.with_extension("json")).unwrap_err();
+    assert!(e.to_string().contains("model_sha256"), "{e}");
+}
+
+/// One corruption of one metadata field and the name the refusal must carry.
+fn corruption() -> impl Strategy<Value = (String, serde_json::Value, String)> {
+    let io = prop_oneof![
+        Just(("inputs", "features", 4i64)),
+        Just(("inputs", "lsm_n_per_mm", 1)),
+        Just(("inputs", "h0", 64)),
+        Just(("inputs", "c0", 64)),
+        Just(("outputs", "stiffness_n_per_mm", 1)),
+        Just(("outputs", "hn", 64)),
+        Just(("outputs", "cn", 64)),
+    ];
+    let shape = proptest::collection::vec(-3i64..130, 0..5);
+    prop_oneof![
+        "[0-9a-f]{64}".prop_map(|h| (
+            "model_sha256".to_string(),
+            serde_json::json!(h),
+            "model_sha256".to_string()
+        )),
+        "[a-z_.]{0,12}".prop_map(|f| (
+            "model_file".to_string(),
+            serde_json::json!(f),
+            "model_file".to_string()
+        )),
+        (io, shape).prop_filter_map("the right shape", |((kind, name, last), shape)| {
+            let right = match name {
+                "h0" | "c0" | "hn" | "cn" => vec![2, 1, 64],
+                _ => vec![1, 1, last],
+            };
+            (shape != right).then(|| {
+                (
+                    format!("{kind}.{name}"),
+                    serde_json::json!(shape),
+                    format!("{kind}.{name}"),
+                )
+            })
+        }),
+        (
+            0usize..4,
+            prop_oneof![1e3f64..1e308, -1e308f64..-1e3]
+                .prop_filter("out of range", |v| v.abs() > 1e3)
+        )
+            .prop_map(|(i, v)| (
+                format!("feature_mean[{i}]"),
+                serde_json::json!(v),
+                format!("feature_mean[{i}]")
+            )),
+        (
+            0usize..4,
+            prop_oneof![-1e308f64..1e-6, Just(1e-308), Just(0.0), 1e3f64..1e308,]
+                .prop_filter("out of range", |v| !(1e-6..=1e3).contains(v))
+        )
+            .prop_map(|(i, v)| (
+                format!("feature_std[{i}]"),
+                serde_json::json!(v),
+                format!("feature_std[{i}]")
+            )),
+    ]
+}
+
+/// Sets `field` (`a`, `a.b` or `a[i]`) of the metadata to `value`.
+fn set_field(m: &mut serde_json::Value, field: &str, value: serde_json::Value) {
+    if let Some((key, index)) = field.strip_suffix(']').and_then(|f| f.split_once('[')) {
+        m[key][index.parse::<usize>().unwrap()] = value;
+    } else if let Some((a, b)) = field.split_once('.') {
+        m[a][b] = value;
+    } else {
+        m[field] = value;
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// For every corruption of model_file, model_sha256, a graph input's or output's shape
+    /// or the standardization, the model is refused naming the field.
+    #[test]
+    fn every_corrupted_metadata_field_is_refused_naming_it(
+        (field, value, needle) in corruption(),
+    ) {
+        if field == "model_file" && value == "lstm.onnx" {
+            return Ok(());
+        }
+        match load_with_metadata_edit(|m| set_field(m, &field, value.clone())) {
+            Ok(_) => prop_assert!(false, "{field} = {value} was accepted"),
+            Err(e) => prop_assert!(
+                e.to_string().contains(&needle),
+                "{field} = {value}: {e} does not name {needle}"
+            ),
+        }
+    }
+}
+
 #[test]
 fn a_file_that_is_not_a_model_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let onnx = dir.path().join("m.onnx");
     std::fs::write(&onnx, b"not an onnx graph").unwrap();
-    std::fs::copy(model().with_extension("json"), onnx.with_extension("json")).unwrap();
+    metadata_for(&onnx);
     refused(LstmEstimator::load(&onnx), "not a loadable ONNX model");
     refused(
         LstmEstimator::load(Path::new("/nonexistent/m.onnx")),

@@ -21,7 +21,7 @@ import onnxruntime as ort
 import common
 import native_blob
 
-REQUIRED_META = ["format", "feature_version", "features", "feature_mean", "feature_std", "inputs",
+REQUIRED_META = ["format", "model_file", "model_sha256", "feature_version", "features", "feature_mean", "feature_std", "inputs",
                  "outputs", "architecture", "parameters", "training", "dataset", "validation",
                  "onnx", "stiffness_bounds_n_per_mm"]
 
@@ -64,12 +64,19 @@ def check(onnx_path, fixture_path, rtol):
         v = meta.get(key, [])
         if len(v) != 4 or not all(isinstance(x, float) and math.isfinite(x) for x in v):
             errors.append(f"{key} must be 4 finite floats: {v!r}")
-    if not all(s > 0 for s in meta.get("feature_std", [1])):
-        errors.append("feature_std must be positive")
+    # The ranges the Rust loaders accept (crates/estimators/src/lstm_features.rs).
+    if not all(isinstance(m, float) and abs(m) <= common.FEATURE_MEAN_LIMIT
+               for m in meta.get("feature_mean", [0.0])):
+        errors.append(f"feature_mean must be within [-{common.FEATURE_MEAN_LIMIT}, {common.FEATURE_MEAN_LIMIT}]")
+    lo, hi = common.FEATURE_STD_RANGE
+    if not all(isinstance(s, float) and lo <= s <= hi for s in meta.get("feature_std", [1.0])):
+        errors.append(f"feature_std must be within [{lo}, {hi}]")
+    if meta.get("model_file") != os.path.basename(onnx_path):
+        errors.append(f"metadata model_file {meta.get('model_file')!r} is not {os.path.basename(onnx_path)!r}")
     if meta.get("stiffness_bounds_n_per_mm") != common.STIFFNESS_BOUNDS:
         errors.append(f"stiffness_bounds_n_per_mm {meta.get('stiffness_bounds_n_per_mm')!r}")
     sha = common.sha256_file(onnx_path)
-    if meta.get("model_sha256") not in (None, sha):
+    if meta.get("model_sha256") != sha:
         errors.append("metadata model_sha256 differs from the model file")
 
     m = onnx.load(onnx_path)

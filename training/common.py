@@ -37,6 +37,10 @@ N_FEATURES = len(FEATURES)
 K_MIN = 0.05  # N/mm
 K_MAX = 8.0  # N/mm
 STIFFNESS_BOUNDS = [K_MIN, K_MAX]
+# The standardization the Rust loaders accept (FEATURE_MEAN_LIMIT and FEATURE_STD_RANGE in
+# crates/estimators/src/lstm_features.rs): |mean| <= 1e3, 1e-6 <= std <= 1e3.
+FEATURE_MEAN_LIMIT = 1e3
+FEATURE_STD_RANGE = (1e-6, 1e3)
 LOG_ETA_CLAMP = 10.0
 ONNX_OPSET = 17
 ONNX_IR_VERSION = 10
@@ -145,7 +149,9 @@ def feature_stats(split: Split, chunk: int = 256) -> tuple[np.ndarray, np.ndarra
                          split.lsm_n_per_mm[i:i + chunk]).reshape(-1, N_FEATURES)
         s2 += ((r - mean) ** 2).sum(axis=0)
     std = np.sqrt(s2 / n)
-    std = np.where(std > 1e-12, std, 1.0)
+    # A (nearly) constant feature is divided by 1; the Rust loaders refuse a std outside
+    # FEATURE_STD_RANGE.
+    std = np.where(std >= FEATURE_STD_RANGE[0], std, 1.0)
     return mean, std
 
 

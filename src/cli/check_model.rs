@@ -18,12 +18,25 @@ pub struct Args {
     /// A parity fixture from training/export.py.
     #[arg(long, value_name = "FILE.json")]
     fixture: Option<PathBuf>,
-    /// Largest relative difference accepted against PyTorch.
-    #[arg(long, default_value_t = 1e-4)]
+    /// Largest relative difference accepted against PyTorch (a number in [0, 1]).
+    #[arg(long, default_value_t = 1e-4, value_parser = tolerance)]
     tolerance: f64,
     /// Print the parity figures as one JSON object (needs --fixture).
     #[arg(long, requires = "fixture")]
     json: bool,
+}
+
+/// A `--tolerance`: a finite relative difference in [0, 1] (NaN would accept any model).
+fn tolerance(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("\"{text}\" is not a number"))?;
+    if v.is_finite() && (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} is not a relative difference in [0, 1]"))
+    }
 }
 
 fn parity_json(r: &ParityReport) -> serde_json::Value {

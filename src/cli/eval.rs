@@ -1,6 +1,6 @@
 //! `adaptigrip eval-estimators`.
 
-use crate::dataset::{make_split, read_split, DatasetSettings, Split};
+use crate::dataset::{make_split, read_split, DatasetSettings, Split, MAX_NOISE_N, MAX_SEQUENCES};
 use crate::evaluation::{estimate_all, score};
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
 use adaptigrip::report::plot::{line_chart, Series};
@@ -48,7 +48,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "--noise-n applies to fresh sequences; --data sequences carry their own noise"
             );
             let (manifest, sequences) = read_split(dir, Split::Val)?;
-            let period_s = manifest["period_s"].as_f64().unwrap_or(0.01);
+            // Checked by read_split: finite, in (0, 1] s.
+            let period_s = manifest["period_s"]
+                .as_f64()
+                .ok_or_else(|| anyhow::anyhow!("{}: no period_s", dir.display()))?;
             (
                 period_s,
                 sequences,
@@ -57,8 +60,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         None => {
             anyhow::ensure!(
-                args.noise_n.is_finite() && args.noise_n >= 0.0,
-                "--noise-n must be finite and >= 0"
+                args.noise_n.is_finite() && (0.0..=MAX_NOISE_N).contains(&args.noise_n),
+                "--noise-n must be a number in [0, {MAX_NOISE_N}] N, got {}",
+                args.noise_n
+            );
+            anyhow::ensure!(
+                args.count <= MAX_SEQUENCES,
+                "--count must be at most {MAX_SEQUENCES}, got {}",
+                args.count
             );
             let settings = DatasetSettings {
                 seed: args.seed,

@@ -7,28 +7,34 @@ use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Training sequences.
+    /// Training sequences (1 to 100000).
     #[arg(long, default_value_t = 8000)]
     train: usize,
-    /// Validation sequences.
+    /// Validation sequences (1 to 100000).
     #[arg(long, default_value_t = 2000)]
     val: usize,
     /// Dataset seed (sequence seeds are derived from it).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Standard deviation of noise added to the measured force, in N.
+    /// Standard deviation of noise added to the measured force, in N (0 to 1).
     #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
     noise_n: f64,
-    /// Draw each sequence's noise level uniformly from [--noise-n, SIGMA_MAX], in N.
+    /// Draw each sequence's noise level uniformly from [--noise-n, SIGMA_MAX], in N
+    /// (SIGMA_MAX at most 1).
     #[arg(long = "noise-n-max", value_name = "SIGMA_MAX")]
     noise_n_max: Option<f64>,
     /// Fraction of sequences recorded in closed loop (the PI tracking the profile through the
     /// simulated actuator and sensor) instead of open loop.
     #[arg(long = "closed-loop-fraction", value_name = "P", default_value_t = 0.0)]
     closed_loop_fraction: f64,
-    /// Output directory.
+    /// Output directory. It must not exist or be empty, unless --force; the dataset is
+    /// written beside it and moved into place once complete.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// Replace the dataset already in --out (a directory holding anything else is never
+    /// replaced).
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -41,6 +47,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         closed_loop_fraction: args.closed_loop_fraction,
         ..DatasetSettings::default()
     };
+    // Refuse bad settings before the progress bar shows.
+    settings.validate()?;
     let bar = ProgressBar::with_draw_target(
         Some((args.train + args.val) as u64),
         ProgressDrawTarget::stderr(),
@@ -52,7 +60,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .expect("static template"),
     );
     let started = Instant::now();
-    write_dataset(&args.out, &settings, &|| bar.inc(1))?;
+    write_dataset(&args.out, &settings, args.force, &|| bar.inc(1))?;
     bar.finish_and_clear();
     println!(
         "wrote {} training + {} validation sequences of {} steps to {} in {:.1} s",

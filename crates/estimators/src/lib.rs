@@ -49,7 +49,8 @@ pub use lstm::{
     ONNXRUNTIME_VERSION,
 };
 pub use lstm_features::{
-    FeatureNormalization, LstmFrontEnd, LstmInputs, FEATURES, FEATURE_VERSION, N_FEATURES,
+    FeatureNormalization, LstmFrontEnd, LstmInputs, FEATURES, FEATURE_MEAN_LIMIT,
+    FEATURE_STD_RANGE, FEATURE_VERSION, N_FEATURES,
 };
 #[cfg(feature = "std")]
 pub use native_lstm::{encode_blob, NativeWeights};

@@ -21,6 +21,8 @@ use adaptigrip_core::{Sample, StiffnessEstimator};
 use ort::session::Session;
 use ort::value::TensorRef;
 use serde::Deserialize;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -59,6 +61,10 @@ pub enum LstmError {
 pub struct LstmMetadata {
     /// Must be [`MODEL_FORMAT`].
     pub format: String,
+    /// The model's file name (the metadata describes this file and no other).
+    pub model_file: String,
+    /// The SHA-256 of the model file, 64 hexadecimal digits.
+    pub model_sha256: String,
     /// Must be [`FEATURE_VERSION`].
     pub feature_version: String,
     /// Must equal [`FEATURES`].
@@ -67,6 +73,10 @@ pub struct LstmMetadata {
     pub feature_mean: Vec<f64>,
     /// Per-feature standard deviation divided by.
     pub feature_std: Vec<f64>,
+    /// The graph's inputs and their shapes (`features`, `lsm_n_per_mm`, `h0`, `c0`).
+    pub inputs: BTreeMap<String, Vec<i64>>,
+    /// The graph's outputs and their shapes (`stiffness_n_per_mm`, `hn`, `cn`).
+    pub outputs: BTreeMap<String, Vec<i64>>,
     /// Network shape.
     pub architecture: Architecture,
     /// Trainable parameter count.
@@ -120,6 +130,62 @@ impl LstmMetadata {
     pub fn period_s(&self) -> Option<f64> {
         self.dataset.get("period_s").and_then(|p| p.as_f64())
     }
+
+    /// Checks that this metadata (read from `metadata_path`) describes the model file
+    /// `model` whose content is `bytes`: `model_file` is its file name and `model_sha256`
+    /// its SHA-256.
+    pub fn check_model_file(
+        &self,
+        model: &Path,
+        bytes: &[u8],
+        metadata_path: &Path,
+    ) -> Result<(), LstmError> {
+        let name = model.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if self.model_file != name {
+            return Err(mismatch(
+                metadata_path,
+                format!(
+                    "model_file is \"{}\", but the model is {} (this metadata describes another file)",
+                    self.model_file,
+                    model.display()
+                ),
+            ));
+        }
+        let digest = sha256_hex(bytes);
+        if !self.model_sha256.eq_ignore_ascii_case(&digest) {
+            return Err(mismatch(
+                metadata_path,
+                format!(
+                    "model_sha256 is {}, but {} hashes to {digest}: the model or its metadata was changed",
+                    self.model_sha256,
+                    model.display()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The SHA-256 of `bytes`, as 64 lowercase hexadecimal digits.
+pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// The input and output shapes of a `layers` x `hidden` model, by name.
+fn io_shapes(layers: usize, hidden: usize) -> [(&'static str, &'static str, Vec<i64>); 7] {
+    let state = vec![layers as i64, 1, hidden as i64];
+    [
+        ("inputs", "features", vec![1, 1, FEATURES.len() as i64]),
+        ("inputs", "lsm_n_per_mm", vec![1, 1, 1]),
+        ("inputs", "h0", state.clone()),
+        ("inputs", "c0", state.clone()),
+        ("outputs", "stiffness_n_per_mm", vec![1, 1, 1]),
+        ("outputs", "hn", state.clone()),
+        ("outputs", "cn", state),
+    ]
 }
 
 static RUNTIME: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
@@ -258,6 +324,7 @@ impl LstmEstimator {
     pub fn load_with_metadata(model: &Path, metadata_path: &Path) -> Result<Self, LstmError> {
         let (metadata, front) = Self::read_metadata(metadata_path)?;
         let bytes = read_bytes(model)?;
+        metadata.check_model_file(model, &bytes, metadata_path)?;
         Self::with_session(model, &bytes, metadata, front)
     }
 
@@ -270,6 +337,7 @@ impl LstmEstimator {
         metadata_path: &Path,
     ) -> Result<Self, LstmError> {
         let (metadata, front) = Self::read_metadata(metadata_path)?;
+        metadata.check_model_file(model, bytes, metadata_path)?;
         Self::with_session(model, bytes, metadata, front)
     }
 
@@ -344,12 +412,16 @@ impl LstmEstimator {
                 "feature_mean and feature_std need one value per feature",
             ));
         }
-        if m.feature_mean.iter().any(|v| !v.is_finite())
-            || m.feature_std.iter().any(|v| !(v.is_finite() && *v > 0.0))
-        {
+        if let Err((field, i, value, rule)) = m.normalization().check() {
+            return Err(mismatch(path, format!("{field}[{i}] = {value:e}: {rule}")));
+        }
+        if !(m.model_sha256.len() == 64 && m.model_sha256.bytes().all(|b| b.is_ascii_hexdigit())) {
             return Err(mismatch(
                 path,
-                "feature_mean must be finite and feature_std finite and > 0",
+                format!(
+                    "model_sha256 is \"{}\": expected the model file's SHA-256, 64 hexadecimal digits",
+                    m.model_sha256
+                ),
             ));
         }
         let [lo, hi] = m.stiffness_bounds_n_per_mm;
@@ -367,6 +439,42 @@ impl LstmEstimator {
                 path,
                 "architecture.layers and .hidden must be positive and sane",
             ));
+        }
+        let (layers, hidden) = (m.architecture.layers, m.architecture.hidden);
+        let expected = io_shapes(layers, hidden);
+        for (kind, table) in [("inputs", &m.inputs), ("outputs", &m.outputs)] {
+            for (name, shape) in table {
+                match expected.iter().find(|(k, n, _)| *k == kind && n == name) {
+                    None => {
+                        let names: Vec<&str> = expected
+                            .iter()
+                            .filter(|(k, _, _)| *k == kind)
+                            .map(|(_, n, _)| *n)
+                            .collect();
+                        return Err(mismatch(
+                            path,
+                            format!("{kind}.{name} is not one of the model's {kind} {names:?}"),
+                        ));
+                    }
+                    Some((_, _, want)) if shape != want => {
+                        return Err(mismatch(
+                            path,
+                            format!(
+                                "{kind}.{name} is {shape:?}, but a {layers} x {hidden} model (architecture) has {want:?}"
+                            ),
+                        ));
+                    }
+                    Some(_) => {}
+                }
+            }
+            for (k, name, want) in &expected {
+                if *k == kind && !table.contains_key(*name) {
+                    return Err(mismatch(
+                        path,
+                        format!("{kind}.{name} is missing (expected shape {want:?})"),
+                    ));
+                }
+            }
         }
         Ok(())
     }

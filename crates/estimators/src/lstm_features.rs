@@ -44,15 +44,45 @@ pub struct FeatureNormalization {
     pub std: [f64; N_FEATURES],
 }
 
+/// The largest |mean| a feature's standardization may have: every raw feature is of order
+/// 1 to 10 (see the table above), so a mean beyond this is a corrupt file, not a training run.
+pub const FEATURE_MEAN_LIMIT: f64 = 1e3;
+/// The range a feature's standard deviation must lie in. Training replaces a standard
+/// deviation below the lower end by 1 (a constant feature); one beyond either end would turn
+/// every input into 0 or into values the network has never seen.
+pub const FEATURE_STD_RANGE: [f64; 2] = [1e-6, 1e3];
+
 impl FeatureNormalization {
-    /// Checks that every mean is finite and every standard deviation finite and > 0 (the
-    /// error names `feature_mean` or `feature_std`).
+    /// Checks that every mean is finite with |mean| <= [`FEATURE_MEAN_LIMIT`] and every
+    /// standard deviation finite and within [`FEATURE_STD_RANGE`] (the error names
+    /// `feature_mean` or `feature_std`).
     pub fn validate(&self) -> Result<(), crate::EstimatorError> {
-        for m in self.mean {
-            crate::require(m.is_finite(), "feature_mean", m, "must be finite")?;
+        self.check().map_err(
+            |(setting, _, value, rule)| crate::EstimatorError::InvalidSetting {
+                setting,
+                value,
+                rule,
+            },
+        )
+    }
+
+    /// The first value out of range: its field, index, value and the rule it breaks.
+    pub(crate) fn check(&self) -> Result<(), (&'static str, usize, f64, &'static str)> {
+        for (i, &m) in self.mean.iter().enumerate() {
+            if !(m.is_finite() && m.abs() <= FEATURE_MEAN_LIMIT) {
+                return Err((
+                    "feature_mean",
+                    i,
+                    m,
+                    "must be finite and within [-1e3, 1e3]",
+                ));
+            }
         }
-        for s in self.std {
-            crate::require_positive("feature_std", s)?;
+        let [lo, hi] = FEATURE_STD_RANGE;
+        for (i, &s) in self.std.iter().enumerate() {
+            if !(s.is_finite() && (lo..=hi).contains(&s)) {
+                return Err(("feature_std", i, s, "must be finite and within [1e-6, 1e3]"));
+            }
         }
         Ok(())
     }

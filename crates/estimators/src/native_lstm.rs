@@ -1014,6 +1014,8 @@ pub fn encode_blob(header: &NativeHeader, weights: &NativeWeights) -> Result<Vec
     let narrow = |field, v: usize| {
         u16::try_from(v).map_err(|_| dimension(field, v, "does not fit in 16 bits"))
     };
+    // A blob the reader would refuse is not written.
+    header.normalization.validate().map_err(field_error)?;
     let mut out = Vec::with_capacity(HEADER_LEN + 4 * parameters + 4);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
@@ -1319,6 +1321,36 @@ mod tests {
         assert!(matches!(e, BlobError::Shape { .. }), "{e}");
         // A capacity larger than the model is fine.
         assert!(NativeLstmEstimator::<2, 8>::from_blob(&good).is_ok());
+    }
+
+    /// A normalization that is finite but absurd (a standard deviation of 1e-308 turns
+    /// every input into an overflow, a mean of 1e308 into a constant) is refused naming the
+    /// field, as a NaN is.
+    #[test]
+    fn an_absurd_normalization_is_refused_naming_the_field() {
+        let good = blob(1, 3);
+        let patched = |at: usize, v: f64| {
+            let mut b = good.clone();
+            b[at..at + 8].copy_from_slice(&v.to_le_bytes());
+            let n = b.len() - 4;
+            let crc = CRC32.checksum(&b[..n]);
+            b[n..].copy_from_slice(&crc.to_le_bytes());
+            b
+        };
+        for i in 0..4 {
+            for v in [1e308, -1e308, 1e4, f64::INFINITY, f64::NAN] {
+                let e = NativeModel::parse(&patched(56 + 8 * i, v)).unwrap_err();
+                assert!(e.to_string().starts_with("feature_mean"), "{v}: {e}");
+            }
+            for v in [1e-308, 0.0, -1.0, 1e-7, 1e4, f64::INFINITY, f64::NAN] {
+                let e = NativeModel::parse(&patched(88 + 8 * i, v)).unwrap_err();
+                assert!(e.to_string().starts_with("feature_std"), "{v}: {e}");
+            }
+        }
+        // The ends of the ranges are accepted.
+        assert!(NativeModel::parse(&patched(56, -1e3)).is_ok());
+        assert!(NativeModel::parse(&patched(88, 1e-6)).is_ok());
+        assert!(NativeModel::parse(&patched(96, 1e3)).is_ok());
     }
 
     #[test]

@@ -321,6 +321,7 @@ pub fn blob_from_onnx(model: &Path, metadata: &Path) -> Result<Vec<u8>, OnnxImpo
         .ok_or_else(|| mismatch(metadata, "dataset.period_s missing or not a number"))?;
     let lsm = lsm_from_manifest(&meta.dataset, metadata)?;
     let bytes = read_bytes(model)?;
+    meta.check_model_file(model, &bytes, metadata)?;
     let decoded = <proto::ModelProto as prost::Message>::decode(bytes.as_slice())
         .map_err(|e| graph_error(format!("not an ONNX model: {e}")))?;
     let graph = decoded
