@@ -224,8 +224,8 @@ mod tests {
             let mut text = String::from("time_s,force_n,position_mm,true_stiffness_n_per_mm\n");
             let mut line = 1;
             let mut bad_line = 0;
-            for i in 0..rows {
-                for _ in 0..blanks[i] {
+            for (i, &blank) in blanks.iter().enumerate().take(rows) {
+                for _ in 0..blank {
                     text.push('\n');
                     line += 1;
                 }

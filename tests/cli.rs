@@ -398,7 +398,8 @@ fn model_copy(edit: impl Fn(&mut serde_json::Value)) -> (tempfile::TempDir, std:
 
 #[test]
 fn check_model_and_lstm_path_refuse_metadata_that_does_not_describe_the_model() {
-    let edits: [(&str, Box<dyn Fn(&mut serde_json::Value)>); 7] = [
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let edits: [(&str, Edit); 7] = [
         (
             "model_sha256",
             Box::new(|m| m["model_sha256"] = "0".repeat(64).into()),
