@@ -69,7 +69,7 @@ impl FeatureNormalization {
     /// The first value out of range: its field, index, value and the rule it breaks.
     pub(crate) fn check(&self) -> Result<(), (&'static str, usize, f64, &'static str)> {
         for (i, &m) in self.mean.iter().enumerate() {
-            if !(m.is_finite() && m.abs() <= FEATURE_MEAN_LIMIT) {
+            if !(-FEATURE_MEAN_LIMIT..=FEATURE_MEAN_LIMIT).contains(&m) {
                 return Err((
                     "feature_mean",
                     i,
