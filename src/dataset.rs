@@ -102,19 +102,19 @@ impl DatasetSettings {
         }
         ensure!(
             self.noise_n.is_finite() && (0.0..=MAX_NOISE_N).contains(&self.noise_n),
-            "--noise-n must be a number in [0, {MAX_NOISE_N}] N, got {}",
+            "--noise-n must be a number in [0, {MAX_NOISE_N}] N, got {:e}",
             self.noise_n
         );
         if let Some(max) = self.noise_n_max {
             ensure!(
                 max.is_finite() && max >= self.noise_n && max <= MAX_NOISE_N,
-                "--noise-n-max must be a number in [--noise-n ({}), {MAX_NOISE_N}] N, got {max}",
+                "--noise-n-max must be a number in [--noise-n ({}), {MAX_NOISE_N}] N, got {max:e}",
                 self.noise_n
             );
         }
         ensure!(
             (0.0..=1.0).contains(&self.closed_loop_fraction),
-            "--closed-loop-fraction must be in [0, 1], got {}",
+            "--closed-loop-fraction must be in [0, 1], got {:e}",
             self.closed_loop_fraction
         );
         self.generator.validate()?;

@@ -61,7 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => {
             anyhow::ensure!(
                 args.noise_n.is_finite() && (0.0..=MAX_NOISE_N).contains(&args.noise_n),
-                "--noise-n must be a number in [0, {MAX_NOISE_N}] N, got {}",
+                "--noise-n must be a number in [0, {MAX_NOISE_N}] N, got {:e}",
                 args.noise_n
             );
             anyhow::ensure!(
