@@ -248,6 +248,137 @@ fn bad_inputs_fail_with_messages_that_say_where() {
     assert!(!ok && stderr.contains("fixed"), "{stderr}");
 }
 
+/// Settings outside their documented range are refused before anything runs, with the
+/// flag or key and the range (a run that would never end is refused at once, not run).
+#[test]
+fn out_of_range_settings_are_refused_with_the_range() {
+    let refused = |args: &[&str], needles: &[&str]| {
+        let (ok, stdout, stderr) = adaptigrip(args);
+        assert!(!ok, "{args:?} ran: {stdout}");
+        for n in needles {
+            assert!(stderr.contains(n), "{args:?}: no {n:?} in {stderr}");
+        }
+        assert!(!stdout.contains("null"), "{args:?}: {stdout}");
+    };
+    let simulate = ["simulate", "--object", "linear_1", "--combo", "lsm+pi"];
+    let with = |extra: &[&'static str]| -> Vec<&'static str> {
+        simulate.iter().chain(extra).copied().collect()
+    };
+    refused(
+        &with(&["--duration", "1e9"]),
+        &["--duration", "(0, 3600] s", "got 1e9"],
+    );
+    refused(
+        &with(&["--duration", "nan"]),
+        &["--duration", "(0, 3600] s", "got NaN"],
+    );
+    refused(
+        &with(&["--duration", "0.05"]),
+        &["--duration", "at least 10"],
+    );
+    refused(
+        &["bench", "--combos", "lsm+pi", "--duration", "1e9"],
+        &["--duration", "(0, 3600] s"],
+    );
+    refused(
+        &["bench", "--combos", "lsm+pi", "--seeds", "1000000"],
+        &["--seeds", "[1, 1000]"],
+    );
+    refused(
+        &["grasp", "--duration", "1e9"],
+        &["--duration", "(0, 3600] s"],
+    );
+    for combo in ["fixed:1e-308+pi", "fixed:1e200+pi", "oracle:1e-308+pi"] {
+        refused(
+            &["simulate", "--object", "linear_1", "--combo", combo],
+            &[combo, "must be a finite number in"],
+        );
+    }
+
+    let dir = tempfile::tempdir().unwrap();
+    let files = [
+        ("[conditions]\nperiod_s = 10\nduration_s = 5\n", "[conditions] key `period_s`", "[1e-4, 1] s"),
+        ("[conditions]\nperiod_s = 1e-9\n", "[conditions] key `period_s`", "[1e-4, 1] s"),
+        ("[conditions]\nduration_s = 1e9\n", "[conditions] key `duration_s`", "(0, 3600] s"),
+        ("[conditions]\nposition_quantum_mm = 1e308\n", "key `position_quantum_mm`", "[0, 1] mm"),
+        ("[reference]\nlow_n = 1e308\nhigh_n = 1e308\n", "[reference] key `low_n`", "(0, 1e4] N"),
+        ("[reference]\nkind = \"sine\"\nmean_n = 3\nperiod_s = 1e-308\n", "[reference] key `period_s`", "[1e-4, 3600] s"),
+        ("[[object]]\nname = \"steel\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e200\n", "object \"steel\" key `stiffness_n_per_mm`", "[1e-9, 1e9] N/mm"),
+        ("[[object]]\nname = \"steel\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e11\n", "object \"steel\" key `stiffness_n_per_mm`", "[1e-9, 1e9] N/mm"),
+        ("[[object]]\nname = \"steel\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1\ndrift_mm = 1e308\ndrift_period_s = 3\n", "key `drift_mm`", "(0, 10] mm"),
+        ("[[object]]\nname = \"steel\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1\nfriction_mu = 1e-308\n", "key `friction_mu`", "[0.01, 10]"),
+    ];
+    for (i, (text, place, range)) in files.iter().enumerate() {
+        let path = dir.path().join(format!("s{i}.toml"));
+        std::fs::write(
+            &path,
+            format!(
+                "{text}[[object]]\nname = \"ok\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1\n"
+            ),
+        )
+        .unwrap();
+        let file = path.to_str().unwrap();
+        refused(
+            &["bench", "--objects", file, "--combos", "lsm+pi", "--json"],
+            &[file, place, range],
+        );
+        refused(
+            &[
+                "simulate",
+                "--objects",
+                file,
+                "--object",
+                "ok",
+                "--combo",
+                "lsm+pi",
+                "--json",
+            ],
+            &[file, place, range],
+        );
+    }
+}
+
+/// The stiffest and softest objects of the range run to the end with finite metrics: the
+/// series-fingertip solve holds over the whole stiffness range.
+#[test]
+fn the_stiffness_range_runs_end_to_end_with_finite_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("extremes.toml");
+    std::fs::write(
+        &path,
+        "[conditions]\nduration_s = 16\n[[object]]\nname = \"stiffest\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e9\n[[object]]\nname = \"stiff-hertz\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1e9\n[[object]]\nname = \"stiff-tip\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e9\nfingertip_n_per_mm = 1e9\n",
+    )
+    .unwrap();
+    let v = json(&[
+        "bench",
+        "--objects",
+        path.to_str().unwrap(),
+        "--combos",
+        "lsm+pi,fixed:1e9+pi,fixed:1e-9+pi",
+        "--json",
+    ]);
+    for row in v["rows"].as_array().unwrap() {
+        for key in [
+            "asymptotic_error_n",
+            "probing_time_s",
+            "max_force_n",
+            "overshoot_n",
+        ] {
+            assert!(row[key].as_f64().is_some_and(f64::is_finite), "{row}");
+        }
+    }
+    for a in v["averages"].as_array().unwrap() {
+        assert!(
+            a["asymptotic_error_n"].as_f64().is_some_and(f64::is_finite),
+            "{a}"
+        );
+        assert!(
+            a["probing_time_s"].as_f64().is_some_and(f64::is_finite),
+            "{a}"
+        );
+    }
+}
+
 #[test]
 fn gen_data_is_the_same_bytes_for_the_same_seed() {
     let dir = tempfile::tempdir().unwrap();

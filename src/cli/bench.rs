@@ -1,6 +1,7 @@
 //! `adaptigrip bench`.
 
 use super::{load_scenario, out_dir};
+use adaptigrip::plants::ranges;
 use adaptigrip::report::write_bench;
 use adaptigrip::sim::{bench, bench_table, Combination, SimulationResult};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -38,12 +39,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut scenario = load_scenario(args.objects.as_deref())?;
     if let Some(d) = args.duration {
         anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--duration must be a finite number of seconds > 0, got {d}"
+            ranges::DURATION_S.contains(d),
+            "--duration {}",
+            ranges::DURATION_S.message(d)
         );
         scenario.conditions.duration_s = d;
+        ranges::check_steps("--duration", d, scenario.conditions.period_s)
+            .map_err(anyhow::Error::msg)?;
     }
-    anyhow::ensure!(args.seeds >= 1, "--seeds must be at least 1");
+    anyhow::ensure!(
+        ranges::BENCH_SEEDS.contains(args.seeds as f64),
+        "--seeds {}",
+        ranges::BENCH_SEEDS.message(args.seeds as f64)
+    );
     anyhow::ensure!(
         !scenario.objects.is_empty(),
         "the scenario has no [[object]]"

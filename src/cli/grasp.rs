@@ -2,6 +2,7 @@
 
 use super::out_dir;
 use adaptigrip::plants::library::{grasp_objects, library_scenario};
+use adaptigrip::plants::ranges;
 use adaptigrip::plants::scenario::Scenario;
 use adaptigrip::report::plot::{stacked_line_charts, Series};
 use adaptigrip::report::{stiffness_series, write_trace_csv};
@@ -73,9 +74,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut settings = GraspSettings::default();
     if let Some(d) = args.duration {
         anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--duration must be a finite number of seconds > 0, got {d}"
+            ranges::DURATION_S.contains(d),
+            "--duration {}",
+            ranges::DURATION_S.message(d)
         );
+        ranges::check_steps("--duration", d, conditions.period_s).map_err(anyhow::Error::msg)?;
         settings.duration_s = d;
     }
     if let Some(a) = args.lift_acceleration {

@@ -1,6 +1,7 @@
 //! `adaptigrip simulate`.
 
 use super::{load_library, out_dir};
+use adaptigrip::plants::ranges;
 use adaptigrip::report::write_run;
 use adaptigrip::sim::combo::Combo;
 use adaptigrip::sim::{metrics_settings, simulate};
@@ -37,10 +38,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut scenario = load_library(args.objects.as_deref())?;
     if let Some(d) = args.duration {
         anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--duration must be a finite number of seconds > 0, got {d}"
+            ranges::DURATION_S.contains(d),
+            "--duration {}",
+            ranges::DURATION_S.message(d)
         );
         scenario.conditions.duration_s = d;
+        ranges::check_steps("--duration", d, scenario.conditions.period_s)
+            .map_err(anyhow::Error::msg)?;
     }
     if let Some(s) = args.seed {
         scenario.conditions.seed = s;

@@ -5,6 +5,11 @@ use crate::{Controller, LoopError, Plant, Reference, Sample, StiffnessEstimator,
 /// The longest target preview the loop hands a controller, in periods.
 pub const MAX_PREVIEW_STEPS: usize = 64;
 
+/// The most periods a run may take, tracking and approach each (`duration_s / period` and
+/// `approach.timeout_s / period`): every run's work is bounded, and a recorded
+/// [`Trace`] stays below about 1 GB.
+pub const MAX_RUN_STEPS: f64 = 1e7;
+
 /// How the finger finds the object before tracking starts (the paper: close slowly until
 /// 0.5 N).
 ///
@@ -423,6 +428,18 @@ where
             return Err(LoopError::InvalidSettings(
                 "plant period must be finite and > 0",
             ));
+        }
+        if libm::round(self.settings.duration_s / plant_period_s) > MAX_RUN_STEPS {
+            return Err(LoopError::InvalidSettings(
+                "duration_s must be at most 1e7 plant periods",
+            ));
+        }
+        if let Some(a) = self.settings.approach {
+            if a.timeout_s / plant_period_s > MAX_RUN_STEPS {
+                return Err(LoopError::InvalidSettings(
+                    "approach.timeout_s must be at most 1e7 plant periods",
+                ));
+            }
         }
         let parts = [
             ("estimator", self.estimator.period_s()),

@@ -45,7 +45,7 @@ mod traits;
 pub use closed_loop::Trace;
 pub use closed_loop::{
     Approach, ApproachSettings, ClosedLoop, Estimate, LoopSettings, RunSummary, StepRecord,
-    MAX_PREVIEW_STEPS,
+    MAX_PREVIEW_STEPS, MAX_RUN_STEPS,
 };
 pub use error::{LoopError, PlantError};
 pub use reference::{CoulombPlanner, Reference, Sine, Step, Trapezoid};

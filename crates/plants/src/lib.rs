@@ -59,6 +59,7 @@ pub mod linear;
 pub mod object;
 pub mod physical;
 pub mod piecewise;
+pub mod ranges;
 pub mod scenario;
 pub mod sensor;
 pub mod simulated;
@@ -80,6 +81,7 @@ pub use linear::LinearObject;
 pub use object::ObjectModel;
 pub use physical::{MAX_COMPRESSION_MM, MAX_PARAMETER, MAX_STEP_S, MIN_PARAMETER, MIN_STEP_S};
 pub use piecewise::PiecewiseObject;
+pub use ranges::{Range, RangeError};
 pub use scenario::{
     Conditions, DriftSpec, ModelSpec, ObjectSpec, ReferenceSpec, Scenario, ScenarioError,
 };

@@ -1,6 +1,6 @@
 //! The linear spring: the simplest object, with a known answer.
 
-use crate::error::check_positive;
+use crate::physical::check_parameter;
 use crate::{ObjectModel, PlantsError};
 
 /// A linear spring: F = k x for compression x > 0, 0 otherwise. Stateless and time-invariant;
@@ -20,9 +20,9 @@ pub struct LinearObject {
 }
 
 impl LinearObject {
-    /// A spring of `stiffness_n_per_mm` (finite, > 0), in N/mm.
+    /// A spring of `stiffness_n_per_mm` (finite, in [`MIN_PARAMETER`](crate::MIN_PARAMETER), [`MAX_PARAMETER`](crate::MAX_PARAMETER)]), in N/mm.
     pub fn new(stiffness_n_per_mm: f64) -> Result<Self, PlantsError> {
-        check_positive("stiffness_n_per_mm", stiffness_n_per_mm)?;
+        check_parameter("stiffness_n_per_mm", stiffness_n_per_mm)?;
         Ok(Self { stiffness_n_per_mm })
     }
 

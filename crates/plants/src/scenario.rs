@@ -24,6 +24,7 @@
 //! serde derive, so that every error names the file, the object and the key (serde's
 //! messages name neither the object nor, for tagged enums, the key).
 
+use crate::ranges::{self as r, Range};
 use crate::{
     BreakableObject, BurgersObject, ElastoplasticObject, GeneralizedObject, GeneratorSettings,
     HertzObject, KelvinVoigtObject, LinearObject, ObjectModel, PiecewiseObject, PlantsError,
@@ -90,6 +91,54 @@ impl Default for Conditions {
     }
 }
 
+impl Conditions {
+    /// Checks every field against its documented range ([`crate::ranges`]) and the run's
+    /// length in periods ([`ranges::TRACKING_STEPS`](crate::ranges::TRACKING_STEPS)); the
+    /// message names the field and the range.
+    ///
+    /// ```
+    /// use adaptigrip_plants::Conditions;
+    /// assert!(Conditions::default().validate().is_ok());
+    /// let long = Conditions { duration_s: 1e9, ..Conditions::default() };
+    /// assert!(long.validate().unwrap_err().contains("(0, 3600] s"));
+    /// let slow = Conditions { period_s: 10.0, duration_s: 5.0, ..Conditions::default() };
+    /// assert!(slow.validate().unwrap_err().contains("[1e-4, 1] s"));
+    /// ```
+    pub fn validate(&self) -> Result<(), String> {
+        let checks = [
+            ("period_s", self.period_s, r::PERIOD_S),
+            ("duration_s", self.duration_s, r::DURATION_S),
+            ("force_noise_n", self.force_noise_n, r::FORCE_NOISE_N),
+            (
+                "position_quantum_mm",
+                self.position_quantum_mm,
+                r::POSITION_QUANTUM_MM,
+            ),
+            ("velocity_lag_s", self.velocity_lag_s, r::VELOCITY_LAG_S),
+            (
+                "max_velocity_mm_s",
+                self.max_velocity_mm_s,
+                r::MAX_VELOCITY_MM_S,
+            ),
+            (
+                "fingertip_n_per_mm",
+                self.fingertip_n_per_mm,
+                r::STIFFNESS_N_PER_MM,
+            ),
+            ("contact_force_n", self.contact_force_n, r::FORCE_N),
+            (
+                "approach_velocity_mm_s",
+                self.approach_velocity_mm_s,
+                r::APPROACH_VELOCITY_MM_S,
+            ),
+        ];
+        for (key, value, range) in checks {
+            range.check(key, value).map_err(|e| e.to_string())?;
+        }
+        r::check_steps("duration_s", self.duration_s, self.period_s)
+    }
+}
+
 /// The target-force profile of a scenario.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -115,6 +164,54 @@ impl ReferenceSpec {
             Self::Trapezoid(r) => Box::new(r),
             Self::Step(r) => Box::new(r),
             Self::Sine(r) => Box::new(r),
+        }
+    }
+
+    /// Checks every field against its documented range ([`crate::ranges`]); the message
+    /// names the field and the range.
+    ///
+    /// ```
+    /// use adaptigrip_core::Sine;
+    /// use adaptigrip_plants::ReferenceSpec;
+    /// assert!(ReferenceSpec::default().validate().is_ok());
+    /// let fast = ReferenceSpec::Sine(Sine { mean_n: 3.0, amplitude_n: 1.0, period_s: 1e-308 });
+    /// assert!(fast.validate().unwrap_err().contains("period_s"));
+    /// ```
+    pub fn validate(&self) -> Result<(), String> {
+        let checks: Vec<(&str, f64, Range)> = match *self {
+            Self::Trapezoid(t) => vec![
+                ("low_n", t.low_n, r::FORCE_N),
+                ("high_n", t.high_n, r::FORCE_N),
+                ("rise_s", t.rise_s, r::REFERENCE_RAMP_S),
+                ("hold_high_s", t.hold_high_s, r::REFERENCE_HOLD_S),
+                ("fall_s", t.fall_s, r::REFERENCE_RAMP_S),
+                ("hold_low_s", t.hold_low_s, r::REFERENCE_HOLD_S),
+            ],
+            Self::Step(t) => vec![
+                ("before_n", t.before_n, r::FORCE_N),
+                ("after_n", t.after_n, r::FORCE_N),
+                ("at_s", t.at_s, r::REFERENCE_HOLD_S),
+            ],
+            Self::Sine(t) => vec![
+                ("mean_n", t.mean_n, r::FORCE_N),
+                ("amplitude_n", t.amplitude_n, r::FORCE_AMPLITUDE_N),
+                ("period_s", t.period_s, r::REFERENCE_RAMP_S),
+            ],
+        };
+        for (key, value, range) in checks {
+            range
+                .check(key, value)
+                .map_err(|e| format!("reference {e}"))?;
+        }
+        match *self {
+            Self::Trapezoid(t) if t.high_n < t.low_n => {
+                Err(format!("reference `high_n` must be >= low_n ({})", t.low_n))
+            }
+            Self::Sine(t) if t.amplitude_n >= t.mean_n => Err(
+                "reference `amplitude_n` must be below mean_n: the target force must stay positive"
+                    .into(),
+            ),
+            _ => Ok(()),
         }
     }
 
@@ -314,6 +411,100 @@ impl ObjectSpec {
         }
     }
 
+    /// Checks every parameter against its documented range ([`crate::ranges`]); the message
+    /// names the key and the range (the object's name is the caller's to add).
+    ///
+    /// ```
+    /// use adaptigrip_plants::{ModelSpec, ObjectSpec};
+    /// let stiff = ObjectSpec::new("steel", ModelSpec::Linear { stiffness_n_per_mm: 1e200 });
+    /// assert!(stiff.validate().unwrap_err().contains("[1e-9, 1e9] N/mm"));
+    /// ```
+    pub fn validate(&self) -> Result<(), String> {
+        use ModelSpec::*;
+        let k = r::STIFFNESS_N_PER_MM;
+        let c = r::DAMPING_N_S_PER_MM;
+        let mut checks: Vec<(&str, f64, Range)> = match &self.model {
+            Linear { stiffness_n_per_mm } => vec![("stiffness_n_per_mm", *stiffness_n_per_mm, k)],
+            Generalized { .. } => vec![],
+            Hertz { k_n_per_mm1_5 } => {
+                vec![("k_n_per_mm1_5", *k_n_per_mm1_5, r::HERTZ_K_N_PER_MM1_5)]
+            }
+            KelvinVoigt {
+                stiffness_n_per_mm,
+                damping_n_s_per_mm,
+            } => vec![
+                ("stiffness_n_per_mm", *stiffness_n_per_mm, k),
+                ("damping_n_s_per_mm", *damping_n_s_per_mm, c),
+            ],
+            StandardLinearSolid {
+                k_inf_n_per_mm,
+                k_maxwell_n_per_mm,
+                damping_n_s_per_mm,
+            } => vec![
+                ("k_inf_n_per_mm", *k_inf_n_per_mm, k),
+                ("k_maxwell_n_per_mm", *k_maxwell_n_per_mm, k),
+                ("damping_n_s_per_mm", *damping_n_s_per_mm, c),
+            ],
+            Burgers {
+                k_maxwell_n_per_mm,
+                c_maxwell_n_s_per_mm,
+                k_kelvin_n_per_mm,
+                c_kelvin_n_s_per_mm,
+            } => vec![
+                ("k_maxwell_n_per_mm", *k_maxwell_n_per_mm, k),
+                ("c_maxwell_n_s_per_mm", *c_maxwell_n_s_per_mm, c),
+                ("k_kelvin_n_per_mm", *k_kelvin_n_per_mm, k),
+                ("c_kelvin_n_s_per_mm", *c_kelvin_n_s_per_mm, c),
+            ],
+            Elastoplastic {
+                stiffness_n_per_mm,
+                yield_force_n,
+                hardening_n_per_mm,
+            } => vec![
+                ("stiffness_n_per_mm", *stiffness_n_per_mm, k),
+                ("yield_force_n", *yield_force_n, r::FORCE_N),
+                (
+                    "hardening_n_per_mm",
+                    *hardening_n_per_mm,
+                    r::HARDENING_N_PER_MM,
+                ),
+            ],
+            Piecewise {
+                breakpoints_mm,
+                stiffness_n_per_mm,
+            } => breakpoints_mm
+                .iter()
+                .map(|b| ("breakpoints_mm", *b, r::BREAKPOINT_MM))
+                .chain(
+                    stiffness_n_per_mm
+                        .iter()
+                        .map(|s| ("stiffness_n_per_mm", *s, k)),
+                )
+                .collect(),
+        };
+        let optional = [
+            ("fingertip_n_per_mm", self.fingertip_n_per_mm, k),
+            ("drift_mm", self.drift.map(|d| d.drift_mm), r::DRIFT_MM),
+            (
+                "drift_period_s",
+                self.drift.map(|d| d.drift_period_s),
+                r::DRIFT_PERIOD_S,
+            ),
+            ("break_force_n", self.break_force_n, r::FORCE_N),
+            ("friction_mu", self.friction_mu, r::FRICTION_MU),
+            ("mass_kg", self.mass_kg, r::MASS_KG),
+        ];
+        checks.extend(
+            optional
+                .into_iter()
+                .filter_map(|(key, value, range)| value.map(|v| (key, v, range))),
+        );
+        for (key, value, range) in checks {
+            range.check(key, value).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
     /// The object's model, ready for a simulated plant (wrapped to record damage when it has
     /// a break force).
     pub fn build(&self) -> Result<Box<dyn ObjectModel>, PlantsError> {
@@ -481,40 +672,31 @@ impl<'a> Fields<'a> {
         }
     }
 
-    fn number(&self, key: &str) -> Result<Option<f64>, ScenarioError> {
-        match self.table.get(key) {
-            None => Ok(None),
-            Some(Value::Float(v)) => {
-                if v.is_finite() {
-                    Ok(Some(*v))
-                } else {
-                    Err(self.err(key, format!("must be a finite number, got {v}")))
-                }
-            }
-            Some(Value::Integer(v)) => Ok(Some(*v as f64)),
+    /// The number at `key`, if present, checked against `range` (NaN and infinities
+    /// included: they are outside every range); the error names the key and the range.
+    fn ranged(&self, key: &str, range: &Range) -> Result<Option<f64>, ScenarioError> {
+        let v = match self.table.get(key) {
+            None => return Ok(None),
+            Some(Value::Float(v)) => *v,
+            Some(Value::Integer(v)) => *v as f64,
             Some(other) => {
-                Err(self.err(key, format!("must be a number, got {}", other.type_str())))
+                return Err(self.err(
+                    key,
+                    format!("must be a number in {range}, got {}", other.type_str()),
+                ))
             }
+        };
+        if range.contains(v) {
+            Ok(Some(v))
+        } else {
+            Err(self.err(key, range.message(v)))
         }
     }
 
-    fn positive(&self, key: &str) -> Result<Option<f64>, ScenarioError> {
-        match self.number(key)? {
-            Some(v) if v <= 0.0 => Err(self.err(key, format!("must be > 0, got {v}"))),
-            other => Ok(other),
-        }
-    }
-
-    fn non_negative(&self, key: &str) -> Result<Option<f64>, ScenarioError> {
-        match self.number(key)? {
-            Some(v) if v < 0.0 => Err(self.err(key, format!("must be >= 0, got {v}"))),
-            other => Ok(other),
-        }
-    }
-
-    fn required_positive(&self, key: &str) -> Result<f64, ScenarioError> {
-        self.positive(key)?
-            .ok_or_else(|| self.err(key, "is required"))
+    /// [`ranged`](Self::ranged), and the key must be there.
+    fn required(&self, key: &str, range: &Range) -> Result<f64, ScenarioError> {
+        self.ranged(key, range)?
+            .ok_or_else(|| self.err(key, format!("is required (a number in {range})")))
     }
 
     fn unsigned(&self, key: &str) -> Result<Option<u64>, ScenarioError> {
@@ -528,29 +710,42 @@ impl<'a> Fields<'a> {
         }
     }
 
-    fn numbers(&self, key: &str) -> Result<Vec<f64>, ScenarioError> {
+    fn numbers(&self, key: &str, range: &Range) -> Result<Vec<f64>, ScenarioError> {
         let list = match self.table.get(key) {
-            None => return Err(self.err(key, "is required")),
+            None => return Err(self.err(key, format!("is required (numbers in {range})"))),
             Some(Value::Array(list)) => list,
             Some(other) => {
                 return Err(self.err(
                     key,
-                    format!("must be an array of numbers, got {}", other.type_str()),
+                    format!(
+                        "must be an array of numbers in {range}, got {}",
+                        other.type_str()
+                    ),
                 ))
             }
         };
         list.iter()
             .enumerate()
-            .map(|(i, v)| match v {
-                Value::Float(x) if x.is_finite() => Ok(*x),
-                Value::Integer(x) => Ok(*x as f64),
-                Value::Float(x) => {
-                    Err(self.err(key, format!("entry {} must be finite, got {x}", i + 1)))
+            .map(|(i, v)| {
+                let x = match v {
+                    Value::Float(x) => *x,
+                    Value::Integer(x) => *x as f64,
+                    other => {
+                        return Err(self.err(
+                            key,
+                            format!(
+                                "entry {} must be a number in {range}, got {}",
+                                i + 1,
+                                other.type_str()
+                            ),
+                        ))
+                    }
+                };
+                if range.contains(x) {
+                    Ok(x)
+                } else {
+                    Err(self.err(key, format!("entry {} {}", i + 1, range.message(x))))
                 }
-                other => Err(self.err(
-                    key,
-                    format!("entry {} must be a number, got {}", i + 1, other.type_str()),
-                )),
             })
             .collect()
     }
@@ -597,28 +792,43 @@ fn parse_conditions(table: &Table, file: &str) -> Result<Conditions, ScenarioErr
         "seed",
     ])?;
     let d = Conditions::default();
-    Ok(Conditions {
-        period_s: f.positive("period_s")?.unwrap_or(d.period_s),
-        duration_s: f.positive("duration_s")?.unwrap_or(d.duration_s),
-        force_noise_n: f.non_negative("force_noise_n")?.unwrap_or(d.force_noise_n),
+    let conditions = Conditions {
+        period_s: f.ranged("period_s", &r::PERIOD_S)?.unwrap_or(d.period_s),
+        duration_s: f
+            .ranged("duration_s", &r::DURATION_S)?
+            .unwrap_or(d.duration_s),
+        force_noise_n: f
+            .ranged("force_noise_n", &r::FORCE_NOISE_N)?
+            .unwrap_or(d.force_noise_n),
         position_quantum_mm: f
-            .non_negative("position_quantum_mm")?
+            .ranged("position_quantum_mm", &r::POSITION_QUANTUM_MM)?
             .unwrap_or(d.position_quantum_mm),
         velocity_lag_s: f
-            .non_negative("velocity_lag_s")?
+            .ranged("velocity_lag_s", &r::VELOCITY_LAG_S)?
             .unwrap_or(d.velocity_lag_s),
         max_velocity_mm_s: f
-            .positive("max_velocity_mm_s")?
+            .ranged("max_velocity_mm_s", &r::MAX_VELOCITY_MM_S)?
             .unwrap_or(d.max_velocity_mm_s),
         fingertip_n_per_mm: f
-            .positive("fingertip_n_per_mm")?
+            .ranged("fingertip_n_per_mm", &r::STIFFNESS_N_PER_MM)?
             .unwrap_or(d.fingertip_n_per_mm),
-        contact_force_n: f.positive("contact_force_n")?.unwrap_or(d.contact_force_n),
+        contact_force_n: f
+            .ranged("contact_force_n", &r::FORCE_N)?
+            .unwrap_or(d.contact_force_n),
         approach_velocity_mm_s: f
-            .positive("approach_velocity_mm_s")?
+            .ranged("approach_velocity_mm_s", &r::APPROACH_VELOCITY_MM_S)?
             .unwrap_or(d.approach_velocity_mm_s),
         seed: f.unsigned("seed")?.unwrap_or(d.seed),
-    })
+    };
+    // The run's length in periods bounds its work and memory.
+    let key = if table.contains_key("duration_s") || !table.contains_key("period_s") {
+        "duration_s"
+    } else {
+        "period_s"
+    };
+    r::check_steps("duration_s", conditions.duration_s, conditions.period_s)
+        .map_err(|message| f.err(key, message))?;
+    Ok(conditions)
 }
 
 fn parse_reference(table: &Table, file: &str) -> Result<ReferenceSpec, ScenarioError> {
@@ -641,12 +851,20 @@ fn parse_reference(table: &Table, file: &str) -> Result<ReferenceSpec, ScenarioE
             ])?;
             let d = Trapezoid::default();
             let r = Trapezoid {
-                low_n: f.positive("low_n")?.unwrap_or(d.low_n),
-                high_n: f.positive("high_n")?.unwrap_or(d.high_n),
-                rise_s: f.positive("rise_s")?.unwrap_or(d.rise_s),
-                hold_high_s: f.non_negative("hold_high_s")?.unwrap_or(d.hold_high_s),
-                fall_s: f.positive("fall_s")?.unwrap_or(d.fall_s),
-                hold_low_s: f.non_negative("hold_low_s")?.unwrap_or(d.hold_low_s),
+                low_n: f.ranged("low_n", &r::FORCE_N)?.unwrap_or(d.low_n),
+                high_n: f.ranged("high_n", &r::FORCE_N)?.unwrap_or(d.high_n),
+                rise_s: f
+                    .ranged("rise_s", &r::REFERENCE_RAMP_S)?
+                    .unwrap_or(d.rise_s),
+                hold_high_s: f
+                    .ranged("hold_high_s", &r::REFERENCE_HOLD_S)?
+                    .unwrap_or(d.hold_high_s),
+                fall_s: f
+                    .ranged("fall_s", &r::REFERENCE_RAMP_S)?
+                    .unwrap_or(d.fall_s),
+                hold_low_s: f
+                    .ranged("hold_low_s", &r::REFERENCE_HOLD_S)?
+                    .unwrap_or(d.hold_low_s),
             };
             if r.high_n < r.low_n {
                 return Err(f.err("high_n", format!("must be >= low_n ({})", r.low_n)));
@@ -656,17 +874,19 @@ fn parse_reference(table: &Table, file: &str) -> Result<ReferenceSpec, ScenarioE
         "step" => {
             f.only(&["kind", "before_n", "after_n", "at_s"])?;
             Ok(ReferenceSpec::Step(Step {
-                before_n: f.positive("before_n")?.unwrap_or(1.0),
-                after_n: f.required_positive("after_n")?,
-                at_s: f.non_negative("at_s")?.unwrap_or(0.0),
+                before_n: f.ranged("before_n", &r::FORCE_N)?.unwrap_or(1.0),
+                after_n: f.required("after_n", &r::FORCE_N)?,
+                at_s: f.ranged("at_s", &r::REFERENCE_HOLD_S)?.unwrap_or(0.0),
             }))
         }
         "sine" => {
             f.only(&["kind", "mean_n", "amplitude_n", "period_s"])?;
             let r = Sine {
-                mean_n: f.required_positive("mean_n")?,
-                amplitude_n: f.non_negative("amplitude_n")?.unwrap_or(0.0),
-                period_s: f.required_positive("period_s")?,
+                mean_n: f.required("mean_n", &r::FORCE_N)?,
+                amplitude_n: f
+                    .ranged("amplitude_n", &r::FORCE_AMPLITUDE_N)?
+                    .unwrap_or(0.0),
+                period_s: f.required("period_s", &r::REFERENCE_RAMP_S)?,
             };
             if r.amplitude_n >= r.mean_n {
                 return Err(f.err(
@@ -717,7 +937,7 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
         "linear" => {
             f.only(&with_common(&["stiffness_n_per_mm"]))?;
             ModelSpec::Linear {
-                stiffness_n_per_mm: f.required_positive("stiffness_n_per_mm")?,
+                stiffness_n_per_mm: f.required("stiffness_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
             }
         }
         "generalized" => {
@@ -730,21 +950,21 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
         }
         "hertz" => {
             f.only(&with_common(&["k_n_per_mm1_5"]))?;
-            ModelSpec::Hertz { k_n_per_mm1_5: f.required_positive("k_n_per_mm1_5")? }
+            ModelSpec::Hertz { k_n_per_mm1_5: f.required("k_n_per_mm1_5", &r::HERTZ_K_N_PER_MM1_5)? }
         }
         "kelvin_voigt" => {
             f.only(&with_common(&["stiffness_n_per_mm", "damping_n_s_per_mm"]))?;
             ModelSpec::KelvinVoigt {
-                stiffness_n_per_mm: f.required_positive("stiffness_n_per_mm")?,
-                damping_n_s_per_mm: f.required_positive("damping_n_s_per_mm")?,
+                stiffness_n_per_mm: f.required("stiffness_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
+                damping_n_s_per_mm: f.required("damping_n_s_per_mm", &r::DAMPING_N_S_PER_MM)?,
             }
         }
         "standard_linear_solid" => {
             f.only(&with_common(&["k_inf_n_per_mm", "k_maxwell_n_per_mm", "damping_n_s_per_mm"]))?;
             ModelSpec::StandardLinearSolid {
-                k_inf_n_per_mm: f.required_positive("k_inf_n_per_mm")?,
-                k_maxwell_n_per_mm: f.required_positive("k_maxwell_n_per_mm")?,
-                damping_n_s_per_mm: f.required_positive("damping_n_s_per_mm")?,
+                k_inf_n_per_mm: f.required("k_inf_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
+                k_maxwell_n_per_mm: f.required("k_maxwell_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
+                damping_n_s_per_mm: f.required("damping_n_s_per_mm", &r::DAMPING_N_S_PER_MM)?,
             }
         }
         "burgers" => {
@@ -755,43 +975,35 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
                 "c_kelvin_n_s_per_mm",
             ]))?;
             ModelSpec::Burgers {
-                k_maxwell_n_per_mm: f.required_positive("k_maxwell_n_per_mm")?,
-                c_maxwell_n_s_per_mm: f.required_positive("c_maxwell_n_s_per_mm")?,
-                k_kelvin_n_per_mm: f.required_positive("k_kelvin_n_per_mm")?,
-                c_kelvin_n_s_per_mm: f.required_positive("c_kelvin_n_s_per_mm")?,
+                k_maxwell_n_per_mm: f.required("k_maxwell_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
+                c_maxwell_n_s_per_mm: f.required("c_maxwell_n_s_per_mm", &r::DAMPING_N_S_PER_MM)?,
+                k_kelvin_n_per_mm: f.required("k_kelvin_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
+                c_kelvin_n_s_per_mm: f.required("c_kelvin_n_s_per_mm", &r::DAMPING_N_S_PER_MM)?,
             }
         }
         "elastoplastic" => {
             f.only(&with_common(&["stiffness_n_per_mm", "yield_force_n", "hardening_n_per_mm"]))?;
             ModelSpec::Elastoplastic {
-                stiffness_n_per_mm: f.required_positive("stiffness_n_per_mm")?,
-                yield_force_n: f.required_positive("yield_force_n")?,
-                hardening_n_per_mm: f
-                    .non_negative("hardening_n_per_mm")?
-                    .ok_or_else(|| f.err("hardening_n_per_mm", "is required"))?,
+                stiffness_n_per_mm: f.required("stiffness_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
+                yield_force_n: f.required("yield_force_n", &r::FORCE_N)?,
+                hardening_n_per_mm: f.required("hardening_n_per_mm", &r::HARDENING_N_PER_MM)?,
             }
         }
         "piecewise" => {
             f.only(&with_common(&["breakpoints_mm", "stiffness_n_per_mm"]))?;
-            let breakpoints_mm = f.numbers("breakpoints_mm")?;
-            let stiffness_n_per_mm = f.numbers("stiffness_n_per_mm")?;
+            let breakpoints_mm = f.numbers("breakpoints_mm", &r::BREAKPOINT_MM)?;
+            let stiffness_n_per_mm = f.numbers("stiffness_n_per_mm", &r::STIFFNESS_N_PER_MM)?;
             if let Some(i) = breakpoints_mm.windows(2).position(|w| w[1] <= w[0]) {
                 return Err(f.err(
                     "breakpoints_mm",
                     format!("must be strictly ascending: entry {} ({}) is not above entry {} ({})", i + 2, breakpoints_mm[i + 1], i + 1, breakpoints_mm[i]),
                 ));
             }
-            if let Some(b) = breakpoints_mm.iter().find(|b| **b <= 0.0) {
-                return Err(f.err("breakpoints_mm", format!("must all be > 0, got {b}")));
-            }
             if stiffness_n_per_mm.len() != breakpoints_mm.len() + 1 {
                 return Err(f.err(
                     "stiffness_n_per_mm",
                     format!("needs one more entry than breakpoints_mm: {} breakpoints, {} stiffnesses", breakpoints_mm.len(), stiffness_n_per_mm.len()),
                 ));
-            }
-            if let Some(k) = stiffness_n_per_mm.iter().find(|k| **k <= 0.0) {
-                return Err(f.err("stiffness_n_per_mm", format!("must all be > 0, got {k}")));
             }
             ModelSpec::Piecewise { breakpoints_mm, stiffness_n_per_mm }
         }
@@ -802,7 +1014,10 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
             ))
         }
     };
-    let drift = match (f.positive("drift_mm")?, f.positive("drift_period_s")?) {
+    let drift = match (
+        f.ranged("drift_mm", &r::DRIFT_MM)?,
+        f.ranged("drift_period_s", &r::DRIFT_PERIOD_S)?,
+    ) {
         (Some(drift_mm), Some(drift_period_s)) => Some(DriftSpec {
             drift_mm,
             drift_period_s,
@@ -811,15 +1026,15 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
         (Some(_), None) => return Err(f.err("drift_period_s", "is required with drift_mm")),
         (None, Some(_)) => return Err(f.err("drift_mm", "is required with drift_period_s")),
     };
-    let friction_mu = f.positive("friction_mu")?;
+    let friction_mu = f.ranged("friction_mu", &r::FRICTION_MU)?;
     let spec = ObjectSpec {
         name,
         model,
-        fingertip_n_per_mm: f.positive("fingertip_n_per_mm")?,
+        fingertip_n_per_mm: f.ranged("fingertip_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
         drift,
-        break_force_n: f.positive("break_force_n")?,
+        break_force_n: f.ranged("break_force_n", &r::FORCE_N)?,
         friction_mu,
-        mass_kg: f.positive("mass_kg")?,
+        mass_kg: f.ranged("mass_kg", &r::MASS_KG)?,
     };
     // Anything the plants crate still refuses (e.g. a parameter beyond its range) is
     // reported here, at load time, rather than when the simulation starts.
@@ -870,24 +1085,37 @@ mod tests {
     #[test]
     fn errors_name_file_object_and_key() {
         let cases = [
-            ("[[object]]\nname = \"x\"\nmodel = \"linear\"\nstiffness_n_per_mm = nan\n", "object \"x\" key `stiffness_n_per_mm`", "finite"),
-            ("[[object]]\nname = \"x\"\nmodel = \"linear\"\nstiffness_n_per_mm = -1\n", "object \"x\" key `stiffness_n_per_mm`", "> 0"),
+            ("[[object]]\nname = \"x\"\nmodel = \"linear\"\nstiffness_n_per_mm = nan\n", "object \"x\" key `stiffness_n_per_mm`", "finite number in [1e-9, 1e9] N/mm, got NaN"),
+            ("[[object]]\nname = \"x\"\nmodel = \"linear\"\nstiffness_n_per_mm = -1\n", "object \"x\" key `stiffness_n_per_mm`", "in [1e-9, 1e9] N/mm, got -1"),
+            ("[[object]]\nname = \"x\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e200\n", "object \"x\" key `stiffness_n_per_mm`", "in [1e-9, 1e9] N/mm, got 1e200"),
+            ("[[object]]\nname = \"x\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e11\n", "object \"x\" key `stiffness_n_per_mm`", "in [1e-9, 1e9] N/mm"),
             ("[[object]]\nname = \"x\"\nmodel = \"linear\"\n", "object \"x\" key `stiffness_n_per_mm`", "required"),
             ("[[object]]\nname = \"x\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1\nstifness = 2\n", "object \"x\" key `stifness`", "unknown key"),
             ("[[object]]\nname = \"x\"\nmodel = \"jelly\"\n", "object \"x\" key `model`", "unknown model"),
             ("[[object]]\nmodel = \"linear\"\n", "object #1 key `name`", "required"),
-            ("[conditions]\nperiod_s = 0\n", "[conditions] key `period_s`", "> 0"),
+            ("[conditions]\nperiod_s = 0\n", "[conditions] key `period_s`", "in [1e-4, 1] s, got 0"),
+            ("[conditions]\nperiod_s = 1e-9\n", "[conditions] key `period_s`", "in [1e-4, 1] s, got 1e-9"),
+            ("[conditions]\nperiod_s = 10\nduration_s = 5\n", "[conditions] key `period_s`", "in [1e-4, 1] s, got 10"),
+            ("[conditions]\nperiod_s = 1\nduration_s = 5\n", "[conditions] key `duration_s`", "at least 10"),
+            ("[conditions]\nperiod_s = 1e-4\nduration_s = 200\n", "[conditions] key `duration_s`", "at most 1e6"),
+            ("[conditions]\nduration_s = 1e9\n", "[conditions] key `duration_s`", "in (0, 3600] s, got 1e9"),
+            ("[conditions]\nposition_quantum_mm = 1e308\n", "[conditions] key `position_quantum_mm`", "in [0, 1] mm, got 1e308"),
+            ("[reference]\nlow_n = 1e308\nhigh_n = 1e308\n", "[reference] key `low_n`", "in (0, 1e4] N, got 1e308"),
+            ("[reference]\nkind = \"sine\"\nmean_n = 3\nperiod_s = 1e-308\n", "[reference] key `period_s`", "in [1e-4, 3600] s, got 1e-308"),
+            ("[[object]]\nname = \"h\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1\ndrift_mm = 1e308\ndrift_period_s = 3\n", "object \"h\" key `drift_mm`", "in (0, 10] mm, got 1e308"),
+            ("[[object]]\nname = \"h\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1\nfriction_mu = 1e-308\n", "object \"h\" key `friction_mu`", "in [0.01, 10], got 1e-308"),
+            ("[[object]]\nname = \"h\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1\nmass_kg = \"heavy\"\n", "object \"h\" key `mass_kg`", "must be a number in (0, 100] kg, got string"),
             ("[conditions]\nfoo = 1\n", "[conditions] key `foo`", "unknown key"),
-            ("[conditions]\nforce_noise_n = inf\n", "[conditions] key `force_noise_n`", "finite"),
+            ("[conditions]\nforce_noise_n = inf\n", "[conditions] key `force_noise_n`", "finite number in [0, 10] N, got inf"),
             ("[reference]\nkind = \"saw\"\n", "[reference] key `kind`", "unknown reference kind"),
             ("[[object]]\nname = \"x\"\nmodel = \"generalized\"\nseed = -3\n", "object \"x\" key `seed`", "non-negative integer"),
             ("[[object]]\nname = \"p\"\nmodel = \"piecewise\"\nbreakpoints_mm = [1.0, 0.5]\nstiffness_n_per_mm = [1, 2, 3]\n", "object \"p\" key `breakpoints_mm`", "strictly ascending"),
             ("[[object]]\nname = \"p\"\nmodel = \"piecewise\"\nbreakpoints_mm = [1.0]\nstiffness_n_per_mm = [1, 2, 3]\n", "object \"p\" key `stiffness_n_per_mm`", "one more entry"),
-            ("[[object]]\nname = \"p\"\nmodel = \"piecewise\"\nbreakpoints_mm = [1.0, nan]\nstiffness_n_per_mm = [1, 2, 3]\n", "object \"p\" key `breakpoints_mm`", "entry 2 must be finite"),
+            ("[[object]]\nname = \"p\"\nmodel = \"piecewise\"\nbreakpoints_mm = [1.0, nan]\nstiffness_n_per_mm = [1, 2, 3]\n", "object \"p\" key `breakpoints_mm`", "entry 2 must be a finite number in (0, 1000] mm, got NaN"),
             ("[[object]]\nname = \"b\"\nmodel = \"burgers\"\nk_maxwell_n_per_mm = 1\nc_maxwell_n_s_per_mm = 1\nk_kelvin_n_per_mm = 1\n", "object \"b\" key `c_kelvin_n_s_per_mm`", "required"),
-            ("[[object]]\nname = \"e\"\nmodel = \"elastoplastic\"\nstiffness_n_per_mm = 1\nyield_force_n = 2\nhardening_n_per_mm = -1\n", "object \"e\" key `hardening_n_per_mm`", ">= 0"),
+            ("[[object]]\nname = \"e\"\nmodel = \"elastoplastic\"\nstiffness_n_per_mm = 1\nyield_force_n = 2\nhardening_n_per_mm = -1\n", "object \"e\" key `hardening_n_per_mm`", "in [0, 1e9] N/mm, got -1"),
             ("[[object]]\nname = \"h\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1\ndrift_mm = 0.1\n", "object \"h\" key `drift_period_s`", "required with drift_mm"),
-            ("[[object]]\nname = \"h\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1\nbreak_force_n = 0\n", "object \"h\" key `break_force_n`", "> 0"),
+            ("[[object]]\nname = \"h\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1\nbreak_force_n = 0\n", "object \"h\" key `break_force_n`", "in (0, 1e4] N, got 0"),
         ];
         for (text, place, message) in cases {
             let e = parse(text).unwrap_err();

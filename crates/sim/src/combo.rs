@@ -2,8 +2,9 @@
 //! `fixed:5+pi`, `oracle:1.3+pi`.
 //!
 //! Estimators: `lstm` (the shipped model, or `lstm:PATH.onnx`), `lsm`, `kalman`, `fixed:K`
-//! (k̂ = K N/mm), `oracle:ETA` (k̂ = ETA x true k; simulation only), `none` (with model-free
-//! controllers). Controllers: `pi` (the stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)),
+//! (k̂ = K N/mm, K in [1e-9, 1e9]: [`ranges::STIFFNESS_N_PER_MM`]), `oracle:ETA` (k̂ = ETA x
+//! true k, ETA in [1e-3, 1e3]: [`ranges::ORACLE_ETA`]; simulation only), `none` (with
+//! model-free controllers). Controllers: `pi` (the stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)),
 //! `mpc` (model-predictive control over the previewed target, solved with clarabel),
 //! `mifren` (the MiFREN baseline).
 
@@ -14,7 +15,7 @@ use adaptigrip_core::{Controller, StiffnessEstimator};
 #[cfg(feature = "lstm")]
 use adaptigrip_estimators::LstmEstimator;
 use adaptigrip_estimators::{Fixed, Kalman, KalmanSettings, Lsm, LsmSettings, Oracle};
-use adaptigrip_plants::Conditions;
+use adaptigrip_plants::{ranges, Conditions, Range};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -123,16 +124,14 @@ impl FromStr for Combo {
             .trim()
             .split_once('+')
             .ok_or_else(|| err("expected ESTIMATOR+CONTROLLER, e.g. lsm+pi".into()))?;
-        let parameter = |name: &str, value: &str| -> Result<f64, ComboError> {
+        let parameter = |name: &str, value: &str, range: &Range| -> Result<f64, ComboError> {
             let v: f64 = value
                 .parse()
-                .map_err(|_| err(format!("{name} needs a number, got \"{value}\"")))?;
-            if v.is_finite() && v > 0.0 {
+                .map_err(|_| err(format!("{name} needs a number in {range}, got \"{value}\"")))?;
+            if range.contains(v) {
                 Ok(v)
             } else {
-                Err(err(format!(
-                    "{name} needs a finite number > 0, got {value}"
-                )))
+                Err(err(format!("{name} {}", range.message(v))))
             }
         };
         let estimator = match estimator.split_once(':') {
@@ -141,8 +140,12 @@ impl FromStr for Combo {
             None if estimator == "none" => EstimatorKind::None,
             None if estimator == "lstm" => EstimatorKind::Lstm(None),
             Some(("lstm", path)) if !path.is_empty() => EstimatorKind::Lstm(Some(PathBuf::from(path))),
-            Some(("fixed", k)) => EstimatorKind::Fixed(parameter("fixed", k)?),
-            Some(("oracle", eta)) => EstimatorKind::Oracle(parameter("oracle", eta)?),
+            Some(("fixed", k)) => {
+                EstimatorKind::Fixed(parameter("fixed:K", k, &ranges::STIFFNESS_N_PER_MM)?)
+            }
+            Some(("oracle", eta)) => {
+                EstimatorKind::Oracle(parameter("oracle:ETA", eta, &ranges::ORACLE_ETA)?)
+            }
             _ => {
                 return Err(err(format!(
                     "unknown estimator \"{estimator}\" (expected lstm, lstm:PATH, lsm, kalman, fixed:K or oracle:ETA)"
@@ -295,5 +298,47 @@ impl Combo {
                 Box::new(Mifren::new(settings).map_err(|e| err(e.to_string()))?)
             }
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parameters_outside_their_range_are_refused_with_it() {
+        let cases = [
+            (
+                "fixed:1e-308+pi",
+                "fixed:K must be a finite number in [1e-9, 1e9] N/mm, got 1e-308",
+            ),
+            ("fixed:1e200+pi", "[1e-9, 1e9] N/mm, got 1e200"),
+            ("fixed:nan+pi", "got NaN"),
+            ("fixed:inf+pi", "got inf"),
+            ("fixed:-5+pi", "got -5"),
+            ("fixed:abc+pi", "needs a number in [1e-9, 1e9] N/mm"),
+            (
+                "oracle:1e-308+pi",
+                "oracle:ETA must be a finite number in [1e-3, 1e3], got 1e-308",
+            ),
+            ("oracle:1e4+pi", "[1e-3, 1e3], got 1e4"),
+        ];
+        for (text, message) in cases {
+            let e = text.parse::<Combo>().unwrap_err();
+            assert_eq!(e.combo, text);
+            assert!(e.message.contains(message), "{text}: {}", e.message);
+        }
+    }
+
+    #[test]
+    fn parameters_at_the_bounds_are_accepted() {
+        for text in [
+            "fixed:1e-9+pi",
+            "fixed:1e9+pi",
+            "oracle:0.001+pi",
+            "oracle:1000+mpc",
+        ] {
+            assert!(text.parse::<Combo>().is_ok(), "{text}");
+        }
     }
 }

@@ -33,6 +33,19 @@ pub enum SimError {
         /// What the loop said.
         error: LoopError,
     },
+    /// A run finished but a metric of it is not a finite number (NaN or infinite): reported
+    /// as an error rather than written as `null`.
+    #[error("{combination} on \"{object}\": the run's {metric} is not finite ({value}); the object or the conditions are outside what the models represent")]
+    NonFinite {
+        /// The combination's name.
+        combination: String,
+        /// The object's name.
+        object: String,
+        /// Which metric.
+        metric: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// A setting of the runner is out of range.
     #[error("{0}")]
     Invalid(String),

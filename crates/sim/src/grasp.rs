@@ -8,7 +8,7 @@ use adaptigrip_core::{
     ApproachSettings, ClosedLoop, Controller, CoulombPlanner, LoopSettings, StiffnessEstimator,
     Trace,
 };
-use adaptigrip_plants::{Conditions, GraspOutcome, LiftProfile, LiftedPlant, ObjectSpec};
+use adaptigrip_plants::{ranges, Conditions, GraspOutcome, LiftProfile, LiftedPlant, ObjectSpec};
 use serde::Serialize;
 
 /// How a grasp is run; the object supplies its mass, friction and break force.
@@ -127,12 +127,14 @@ pub fn grasp_parts<E: StiffnessEstimator, C: Controller>(
     settings: &GraspSettings,
 ) -> Result<GraspResult, SimError> {
     let (mass_kg, friction_mu) = grasp_parameters(object)?;
-    if !(settings.duration_s.is_finite() && settings.duration_s > 0.0) {
+    if !ranges::DURATION_S.contains(settings.duration_s) {
         return Err(SimError::Invalid(format!(
-            "grasp duration must be a finite number of seconds > 0, got {}",
-            settings.duration_s
+            "grasp duration {}",
+            ranges::DURATION_S.message(settings.duration_s)
         )));
     }
+    ranges::check_steps("grasp duration", settings.duration_s, conditions.period_s)
+        .map_err(SimError::Invalid)?;
     let plant = LiftedPlant::new(
         simulated_plant(object, conditions)?,
         mass_kg,
@@ -173,6 +175,17 @@ pub fn grasp_parts<E: StiffnessEstimator, C: Controller>(
         .sum::<f64>()
         / n)
         .sqrt();
+    crate::simulate::check_finite(
+        name,
+        &object.name,
+        &[
+            ("peak force", outcome.peak_force_n),
+            ("rmse", rmse_n),
+            ("slip", outcome.slip_mm),
+            ("slip time", outcome.slip_s),
+            ("peak tangential force", outcome.peak_tangential_force_n),
+        ],
+    )?;
     let row = GraspRow {
         object: object.name.clone(),
         combo: name.to_string(),

@@ -6,7 +6,7 @@ use adaptigrip_core::{
     ApproachSettings, ClosedLoop, Controller, LoopSettings, StiffnessEstimator, Trace,
 };
 use adaptigrip_plants::{
-    ActuatorSettings, Conditions, ObjectSpec, ReferenceSpec, Scenario, SensorSettings,
+    ranges, ActuatorSettings, Conditions, ObjectSpec, ReferenceSpec, Scenario, SensorSettings,
     SimulatedPlant, SimulationSettings,
 };
 use serde::Serialize;
@@ -55,11 +55,18 @@ pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> Simu
     }
 }
 
-/// The simulated plant of `object` under `conditions`; errors name the object.
+/// The simulated plant of `object` under `conditions`, after checking both against their
+/// documented ranges ([`adaptigrip_plants::ranges`]); errors name the object.
 pub fn simulated_plant(
     object: &ObjectSpec,
     conditions: &Conditions,
 ) -> Result<SimulatedPlant, SimError> {
+    conditions
+        .validate()
+        .map_err(|e| SimError::Invalid(format!("conditions: {e}")))?;
+    object
+        .validate()
+        .map_err(|e| SimError::Invalid(format!("object \"{}\": {e}", object.name)))?;
     let named = |error| SimError::Object {
         object: object.name.clone(),
         error,
@@ -100,6 +107,7 @@ pub fn simulate_parts<E: StiffnessEstimator, C: Controller>(
     conditions: &Conditions,
     reference: &ReferenceSpec,
 ) -> Result<SimulationResult, SimError> {
+    reference.validate().map_err(SimError::Invalid)?;
     let plant = simulated_plant(object, conditions)?;
     let mut closed_loop = ClosedLoop::new(
         plant,
@@ -114,12 +122,41 @@ pub fn simulate_parts<E: StiffnessEstimator, C: Controller>(
         error,
     })?;
     let metrics = evaluate(&trace.records, trace.period_s, &metrics_settings(reference));
+    check_finite(
+        name,
+        &object.name,
+        &[
+            ("asymptotic error", metrics.asymptotic_error_n),
+            ("probing time", metrics.probing_time_s),
+            ("max force", metrics.max_force_n),
+            ("overshoot", metrics.overshoot_n),
+            ("rmse", metrics.rmse_n),
+        ],
+    )?;
     Ok(SimulationResult {
         object: object.name.clone(),
         combo: name.to_string(),
         trace,
         metrics,
     })
+}
+
+/// `Ok` when every metric of the run of `combination` on `object` is finite, else the error
+/// naming the run and the first metric that is not.
+pub(crate) fn check_finite(
+    combination: &str,
+    object: &str,
+    metrics: &[(&'static str, f64)],
+) -> Result<(), SimError> {
+    match metrics.iter().find(|(_, v)| !v.is_finite()) {
+        Some(&(metric, value)) => Err(SimError::NonFinite {
+            combination: combination.to_string(),
+            object: object.to_string(),
+            metric,
+            value,
+        }),
+        None => Ok(()),
+    }
 }
 
 /// Runs `combination` (freshly built for `conditions`) on `object`, tracking `reference`.
@@ -207,6 +244,22 @@ pub fn bench(
     keep: &(dyn Fn(&SimulationResult) + Sync),
 ) -> Result<BenchReport, SimError> {
     let seeds = seeds.max(1);
+    if !ranges::BENCH_SEEDS.contains(seeds as f64) {
+        return Err(SimError::Invalid(format!(
+            "seeds {}",
+            ranges::BENCH_SEEDS.message(seeds as f64)
+        )));
+    }
+    scenario
+        .conditions
+        .validate()
+        .map_err(|e| SimError::Invalid(format!("conditions: {e}")))?;
+    scenario.reference.validate().map_err(SimError::Invalid)?;
+    for object in &scenario.objects {
+        object
+            .validate()
+            .map_err(|e| SimError::Invalid(format!("object \"{}\": {e}", object.name)))?;
+    }
     let mut names = std::collections::HashSet::new();
     for c in combinations {
         if !names.insert(c.name()) {

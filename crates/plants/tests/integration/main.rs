@@ -3,6 +3,7 @@
 mod generalized;
 mod physical;
 mod plant;
+mod ranges;
 mod settings;
 
 use adaptigrip_plants::ObjectModel;
