@@ -346,7 +346,7 @@ fn the_stiffness_range_runs_end_to_end_with_finite_metrics() {
     let path = dir.path().join("extremes.toml");
     std::fs::write(
         &path,
-        "[conditions]\nduration_s = 16\n[[object]]\nname = \"stiffest\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e9\n[[object]]\nname = \"stiff-hertz\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1e9\n[[object]]\nname = \"stiff-tip\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e9\nfingertip_n_per_mm = 1e9\n",
+        "[conditions]\nduration_s = 16\n[[object]]\nname = \"stiffest\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e9\n[[object]]\nname = \"stiff-hertz\"\nmodel = \"hertz\"\nk_n_per_mm1_5 = 1e9\n[[object]]\nname = \"stiff-tip\"\nmodel = \"linear\"\nstiffness_n_per_mm = 1e9\nfingertip_n_per_mm = 100\n",
     )
     .unwrap();
     let v = json(&[

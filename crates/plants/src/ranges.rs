@@ -17,8 +17,9 @@
 //! | `position_quantum_mm` | [0, 1] mm | an encoder coarser than 1 mm cannot resolve a grasp |
 //! | `velocity_lag_s` | [0, 1] s | the inner velocity loop's time constant |
 //! | `max_velocity_mm_s` | [1e-3, 1e4] mm/s | up to 10 m/s finger speed |
-//! | `approach_velocity_mm_s` | [1e-3, 1e3] mm/s | the closing speed before contact |
-//! | stiffnesses (`*_n_per_mm`, `k_n_per_mm1_5`, fingertip, `fixed:K`) | [1e-9, 1e9] | the physical models' parameter bounds; the series solve converges over all of it |
+//! | `approach_velocity_mm_s` | [1e-3, 1000] mm/s | the closing speed before contact |
+//! | stiffnesses (`*_n_per_mm`, `k_n_per_mm1_5`, `fixed:K`) | [1e-9, 1e9] | the physical models' parameter bounds; the series solve converges over all of it |
+//! | `fingertip_n_per_mm` | [0.1, 100] N/mm | a fingertip pad; it bounds the stiffness the loop sees, so one period's motion at contact moves the force by newtons |
 //! | `hardening_n_per_mm` | [0, 1e9] N/mm | 0 is perfectly plastic |
 //! | dampings (`*_n_s_per_mm`) | [1e-9, 1e9] N s/mm | the physical models' parameter bounds |
 //! | forces (`contact_force_n`, targets, `yield_force_n`, `break_force_n`) | (0, 1e4] N | 10 kN is beyond any gripper; keeps every force and metric finite |
@@ -30,7 +31,7 @@
 //! | `drift_period_s` | [0.01, 3600] s | slow against the control loop |
 //! | `friction_mu` | [0.01, 10] | the grasp planner divides by mu: F_d = 1.2 F_T / mu |
 //! | `mass_kg` | (0, 100] kg | what a gripper lifts |
-//! | `oracle:ETA` | [1e-3, 1e3] | k̂ / k, a ratio around the stable interval (0.63, 2.37) |
+//! | `oracle:ETA` | [1e-3, 1000] | k̂ / k, a ratio around the stable interval (0.63, 2.37) |
 //! | `bench --seeds` | [1, 1000] | bounds the benchmark's work |
 
 use std::fmt;
@@ -129,7 +130,7 @@ struct Short(f64);
 impl fmt::Display for Short {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let v = self.0;
-        if v.is_finite() && v != 0.0 && (v.abs() >= 1e4 || v.abs() < 1e-3) {
+        if v.is_finite() && v != 0.0 && (v.abs() >= 1e4 || v.abs() < 1e-2) {
             write!(f, "{v:e}")
         } else {
             write!(f, "{v}")
@@ -219,12 +220,20 @@ pub const APPROACH_VELOCITY_MM_S: Range = Range::closed(
     "from a micrometre per second to 1 m/s closing speed",
 );
 
-/// Every stiffness: objects' springs, the fingertip, `fixed:K`.
+/// Every stiffness of an object's model, and `fixed:K`.
 pub const STIFFNESS_N_PER_MM: Range = Range::closed(
     crate::MIN_PARAMETER,
     crate::MAX_PARAMETER,
     "N/mm",
     "the physical models' parameter bounds; the series-fingertip solve converges over all of it",
+);
+
+/// The fingertip's stiffness, in series with every object.
+pub const FINGERTIP_N_PER_MM: Range = Range::closed(
+    0.1,
+    100.0,
+    "N/mm",
+    "a fingertip pad, soft silicone to hard rubber; it bounds the stiffness the loop sees, so one period's motion at contact changes the force by newtons, not meganewtons",
 );
 
 /// The Hertzian contact constant K of F = K x^1.5.
@@ -334,7 +343,8 @@ pub const TABLE: &[(&str, Range)] = &[
     ("velocity_lag_s", VELOCITY_LAG_S),
     ("max_velocity_mm_s", MAX_VELOCITY_MM_S),
     ("approach_velocity_mm_s", APPROACH_VELOCITY_MM_S),
-    ("stiffness (N/mm), fingertip, fixed:K", STIFFNESS_N_PER_MM),
+    ("stiffness (N/mm), fixed:K", STIFFNESS_N_PER_MM),
+    ("fingertip_n_per_mm", FINGERTIP_N_PER_MM),
     ("k_n_per_mm1_5", HERTZ_K_N_PER_MM1_5),
     ("hardening_n_per_mm", HARDENING_N_PER_MM),
     ("damping (N s/mm)", DAMPING_N_S_PER_MM),

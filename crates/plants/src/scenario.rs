@@ -123,7 +123,7 @@ impl Conditions {
             (
                 "fingertip_n_per_mm",
                 self.fingertip_n_per_mm,
-                r::STIFFNESS_N_PER_MM,
+                r::FINGERTIP_N_PER_MM,
             ),
             ("contact_force_n", self.contact_force_n, r::FORCE_N),
             (
@@ -483,7 +483,11 @@ impl ObjectSpec {
                 .collect(),
         };
         let optional = [
-            ("fingertip_n_per_mm", self.fingertip_n_per_mm, k),
+            (
+                "fingertip_n_per_mm",
+                self.fingertip_n_per_mm,
+                r::FINGERTIP_N_PER_MM,
+            ),
             ("drift_mm", self.drift.map(|d| d.drift_mm), r::DRIFT_MM),
             (
                 "drift_period_s",
@@ -810,7 +814,7 @@ fn parse_conditions(table: &Table, file: &str) -> Result<Conditions, ScenarioErr
             .ranged("max_velocity_mm_s", &r::MAX_VELOCITY_MM_S)?
             .unwrap_or(d.max_velocity_mm_s),
         fingertip_n_per_mm: f
-            .ranged("fingertip_n_per_mm", &r::STIFFNESS_N_PER_MM)?
+            .ranged("fingertip_n_per_mm", &r::FINGERTIP_N_PER_MM)?
             .unwrap_or(d.fingertip_n_per_mm),
         contact_force_n: f
             .ranged("contact_force_n", &r::FORCE_N)?
@@ -1030,7 +1034,7 @@ fn parse_object(table: &Table, index: usize, file: &str) -> Result<ObjectSpec, S
     let spec = ObjectSpec {
         name,
         model,
-        fingertip_n_per_mm: f.ranged("fingertip_n_per_mm", &r::STIFFNESS_N_PER_MM)?,
+        fingertip_n_per_mm: f.ranged("fingertip_n_per_mm", &r::FINGERTIP_N_PER_MM)?,
         drift,
         break_force_n: f.ranged("break_force_n", &r::FORCE_N)?,
         friction_mu,

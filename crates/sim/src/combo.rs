@@ -319,9 +319,9 @@ mod tests {
             ("fixed:abc+pi", "needs a number in [1e-9, 1e9] N/mm"),
             (
                 "oracle:1e-308+pi",
-                "oracle:ETA must be a finite number in [1e-3, 1e3], got 1e-308",
+                "oracle:ETA must be a finite number in [1e-3, 1000], got 1e-308",
             ),
-            ("oracle:1e4+pi", "[1e-3, 1e3], got 1e4"),
+            ("oracle:1e4+pi", "[1e-3, 1000], got 1e4"),
         ];
         for (text, message) in cases {
             let e = text.parse::<Combo>().unwrap_err();

@@ -330,3 +330,32 @@ pub fn bench(
         averages,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_non_finite_metric_is_an_error_naming_the_run() {
+        assert!(check_finite("lsm+pi", "foam", &[("rmse", 0.1)]).is_ok());
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let err =
+                check_finite("lsm+pi", "foam", &[("rmse", 0.1), ("max force", bad)]).unwrap_err();
+            assert!(
+                matches!(
+                    err,
+                    SimError::NonFinite {
+                        metric: "max force",
+                        ..
+                    }
+                ),
+                "{err}"
+            );
+            let text = err.to_string();
+            assert!(
+                text.contains("lsm+pi on \"foam\"") && text.contains("max force"),
+                "{text}"
+            );
+        }
+    }
+}

@@ -117,3 +117,208 @@ fn user_parts_grasp_like_built_in_parts() {
     // The paper's ablation: hand-tuned stiff gains let the water balloon slip.
     assert!(mine.row.slipped, "{:?}", mine.row);
 }
+
+/// A scenario built in code gets the same ranges as a scenario file: out-of-range
+/// conditions, references and objects are refused before anything runs, naming what and
+/// the range.
+#[test]
+fn the_runners_refuse_settings_outside_the_documented_ranges() {
+    use adaptigrip_core::Sine;
+    use adaptigrip_plants::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
+    use adaptigrip_sim::simulate;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    let foam = ObjectSpec::new(
+        "foam",
+        ModelSpec::Linear {
+            stiffness_n_per_mm: 0.4,
+        },
+    );
+    let combo: Combination = "lsm+pi".parse().unwrap();
+    let refused = |object: &ObjectSpec,
+                   conditions: Conditions,
+                   reference: ReferenceSpec,
+                   needles: &[&str]| {
+        let err = simulate(object, &combo, &conditions, &reference).unwrap_err();
+        assert!(matches!(err, SimError::Invalid(_)), "{err}");
+        for n in needles {
+            assert!(err.to_string().contains(n), "no {n:?} in {err}");
+        }
+    };
+    let d = Conditions::default();
+    let r = ReferenceSpec::default();
+    refused(
+        &foam,
+        Conditions {
+            duration_s: 1e9,
+            ..d
+        },
+        r,
+        &["duration_s", "(0, 3600] s"],
+    );
+    refused(
+        &foam,
+        Conditions {
+            period_s: 1e-9,
+            ..d
+        },
+        r,
+        &["period_s", "[1e-4, 1] s"],
+    );
+    refused(
+        &foam,
+        Conditions {
+            period_s: 10.0,
+            duration_s: 5.0,
+            ..d
+        },
+        r,
+        &["period_s", "[1e-4, 1] s"],
+    );
+    refused(
+        &foam,
+        Conditions {
+            period_s: 1.0,
+            duration_s: 5.0,
+            ..d
+        },
+        r,
+        &["duration_s", "at least 10"],
+    );
+    refused(
+        &foam,
+        Conditions {
+            position_quantum_mm: 1e308,
+            ..d
+        },
+        r,
+        &["position_quantum_mm", "[0, 1] mm"],
+    );
+    refused(
+        &foam,
+        Conditions {
+            force_noise_n: f64::NAN,
+            ..d
+        },
+        r,
+        &["force_noise_n", "got NaN"],
+    );
+    let fast = ReferenceSpec::Sine(Sine {
+        mean_n: 3.0,
+        amplitude_n: 1.0,
+        period_s: 1e-308,
+    });
+    refused(&foam, d, fast, &["period_s", "[1e-4, 3600] s"]);
+    let steel = ObjectSpec::new(
+        "steel",
+        ModelSpec::Linear {
+            stiffness_n_per_mm: 1e200,
+        },
+    );
+    refused(
+        &steel,
+        d,
+        r,
+        &["object \"steel\"", "stiffness_n_per_mm", "[1e-9, 1e9] N/mm"],
+    );
+    let slippery = ObjectSpec {
+        friction_mu: Some(1e-308),
+        ..foam.clone()
+    };
+    refused(
+        &slippery,
+        d,
+        r,
+        &["object \"foam\"", "friction_mu", "[0.01, 10]"],
+    );
+    let rigid = ObjectSpec {
+        fingertip_n_per_mm: Some(1e9),
+        ..foam.clone()
+    };
+    refused(&rigid, d, r, &["fingertip_n_per_mm", "[0.1, 100] N/mm"]);
+    refused(
+        &foam,
+        Conditions {
+            fingertip_n_per_mm: 1e9,
+            ..d
+        },
+        r,
+        &["fingertip_n_per_mm", "[0.1, 100] N/mm"],
+    );
+
+    // One bad object refuses the whole benchmark before any run, not a `null` average.
+    let mut scenario = short_scenario(2);
+    scenario.objects.push(steel);
+    let runs = AtomicUsize::new(0);
+    let err = bench(
+        &scenario,
+        &[combo.clone()],
+        1,
+        &|| {
+            runs.fetch_add(1, Ordering::Relaxed);
+        },
+        &|_| {},
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("object \"steel\""), "{err}");
+    assert_eq!(runs.load(Ordering::Relaxed), 0);
+    let err = bench(&short_scenario(1), &[combo], 1001, &|| {}, &|_| {}).unwrap_err();
+    assert!(err.to_string().contains("[1, 1000]"), "{err}");
+}
+
+/// The ends of the stiffness range: the stiffest objects track with finite metrics and
+/// forces of the reference's size (the series-fingertip solve holds at 1e9 N/mm), and the
+/// softest is an honest error (contact is never reached), never a wrong result.
+#[test]
+fn the_ends_of_the_stiffness_range_give_finite_results_or_an_honest_error() {
+    use adaptigrip_plants::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
+    use adaptigrip_sim::simulate;
+
+    let combo: Combination = "lsm+pi".parse().unwrap();
+    let conditions = Conditions {
+        duration_s: 16.0,
+        ..Conditions::default()
+    };
+    let stiff = [
+        ObjectSpec::new(
+            "linear",
+            ModelSpec::Linear {
+                stiffness_n_per_mm: 1e9,
+            },
+        ),
+        ObjectSpec::new("hertz", ModelSpec::Hertz { k_n_per_mm1_5: 1e9 }),
+        ObjectSpec {
+            fingertip_n_per_mm: Some(100.0),
+            ..ObjectSpec::new(
+                "hard-tip",
+                ModelSpec::Linear {
+                    stiffness_n_per_mm: 1e9,
+                },
+            )
+        },
+    ];
+    for object in &stiff {
+        let r = simulate(object, &combo, &conditions, &ReferenceSpec::default())
+            .unwrap_or_else(|e| panic!("{}: {e}", object.name));
+        let m = r.metrics;
+        for v in [
+            m.asymptotic_error_n,
+            m.probing_time_s,
+            m.max_force_n,
+            m.overshoot_n,
+            m.rmse_n,
+        ] {
+            assert!(v.is_finite(), "{}: {m:?}", object.name);
+        }
+        assert!(m.max_force_n < 100.0, "{}: {m:?}", object.name);
+    }
+    let soft = ObjectSpec::new(
+        "soft",
+        ModelSpec::Linear {
+            stiffness_n_per_mm: 1e-9,
+        },
+    );
+    let err = simulate(&soft, &combo, &conditions, &ReferenceSpec::default()).unwrap_err();
+    assert!(matches!(err, SimError::Loop { .. }), "{err}");
+    assert!(err.to_string().contains("\"soft\""), "{err}");
+}
