@@ -438,3 +438,53 @@ fn a_pi_built_for_another_period_is_refused_naming_both_periods() {
         "{error}"
     );
 }
+
+/// Every runner is bounded: a run of more than 1e7 periods is refused before the plant
+/// moves, naming the setting (1e9 s at 100 Hz would otherwise run for days, its trace
+/// growing all the while).
+#[test]
+fn a_run_of_more_than_1e7_periods_is_refused_before_anything_moves() {
+    for (settings, field) in [
+        (
+            LoopSettings {
+                duration_s: 1e9,
+                approach: None,
+            },
+            "duration_s",
+        ),
+        (
+            LoopSettings {
+                duration_s: 1.0,
+                approach: Some(adaptigrip::core::ApproachSettings {
+                    timeout_s: 1e9,
+                    ..Default::default()
+                }),
+            },
+            "approach.timeout_s",
+        ),
+    ] {
+        let plant = adaptigrip::plants::SimulatedPlant::new(
+            Box::new(LinearObject::new(1.0).unwrap()),
+            Default::default(),
+        )
+        .unwrap();
+        let step = Step {
+            before_n: 1.0,
+            after_n: 1.0,
+            at_s: 0.0,
+        };
+        let mut closed_loop = ClosedLoop::new(
+            plant,
+            Lsm::new(LsmSettings::default()).unwrap(),
+            pi(),
+            step,
+            settings,
+        );
+        let err = closed_loop.run().unwrap_err();
+        assert!(
+            matches!(err, LoopError::InvalidSettings(m) if m.contains(field) && m.contains("1e7")),
+            "{err}"
+        );
+        assert_eq!(closed_loop.plant().finger_position_mm(), 0.0);
+    }
+}

@@ -252,7 +252,7 @@ fn the_runners_refuse_settings_outside_the_documented_ranges() {
     let runs = AtomicUsize::new(0);
     let err = bench(
         &scenario,
-        &[combo.clone()],
+        std::slice::from_ref(&combo),
         1,
         &|| {
             runs.fetch_add(1, Ordering::Relaxed);
