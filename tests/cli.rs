@@ -727,3 +727,32 @@ fn replay_names_the_file_line_of_a_bad_truth_cell() {
         "{stderr}"
     );
 }
+
+/// `run` bounds its work before it touches a gripper: a duration beyond an hour, a
+/// non-finite one, a NaN force limit or a corruption rate outside [0, 1] are refused with
+/// the valid range, and no QEMU is booted or port opened for them.
+#[test]
+fn run_refuses_unbounded_or_meaningless_settings_before_connecting() {
+    let base = ["run", "--port", "/nonexistent/tty", "--combo", "lsm+pi"];
+    for (extra, needle) in [
+        (
+            &["--duration", "1e9"][..],
+            "--duration must be in (0, 3600] s",
+        ),
+        (
+            &["--duration", "nan"][..],
+            "--duration must be in (0, 3600] s",
+        ),
+        (&["--max-force", "nan"][..], "--max-force must be"),
+        (&["--fault-corrupt", "2"][..], "[0, 1]"),
+    ] {
+        let args: Vec<&str> = base.iter().chain(extra).copied().collect();
+        let (ok, _, stderr) = adaptigrip(&args);
+        assert!(!ok, "{args:?} accepted");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(
+            !stderr.contains("/nonexistent/tty"),
+            "{args:?} opened the port: {stderr}"
+        );
+    }
+}

@@ -91,6 +91,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--max-force must be a finite number of newtons > 0, got {}",
         args.max_force
     );
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&args.fault_corrupt),
+        "--fault-corrupt must be a probability in [0, 1], got {}",
+        args.fault_corrupt
+    );
     if let Some(t) = args.fault_host_silence_at {
         anyhow::ensure!(
             t.is_finite() && t >= 0.0,
