@@ -5,21 +5,16 @@ CARGO ?= cargo
 EMBEDDED_TARGET := thumbv7em-none-eabihf
 # Downloads and datasets live outside the checkout.
 CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
-DATA_DIR ?= $(CACHE)/data/paper-seed1
-NOISY_DATA_DIR ?= $(CACHE)/data/paper-seed4-noise0-0.04
-LOOP_DATA_DIR ?= $(CACHE)/data/paper-seed6-noise0-0.04-closed0.5
-CLEAN_OUT ?= $(CACHE)/train-clean
-NOISY_OUT ?= $(CACHE)/train-out
-TRAIN_OUT ?= $(CACHE)/train-loop
-# The settings the shipped model was trained with (one torch thread: two threads spin-wait
-# badly when anything else runs on a 2-core machine). Stage 1 learns the clean protocol;
-# stage 2 fine-tunes it on sequences whose force noise is drawn per sequence from
-# [0, 0.04] N, so the shipped model holds up under the bench's 0.02 N sensor noise; stage 3
-# fine-tunes that on a dataset half of whose sequences are recorded in closed loop (the PI
-# tracking the profile through the simulated actuator), the signals it sees when deployed.
-TRAIN_ARGS ?= --threads 1 --epochs 30 --max-minutes 78
-FINETUNE_ARGS ?= --threads 1 --epochs 28 --lr 1e-3 --max-minutes 75
-LOOP_ARGS ?= --threads 1 --epochs 12 --lr 1e-3 --max-minutes 40
+# The training set of the shipped model: the paper's protocol, each sequence with its own
+# force-noise level drawn from [0, 0.04] N, 30 % of the sequences recorded in closed loop (the
+# PI tracking the profile through the simulated actuator after an approach: the signals the
+# estimator sees when deployed). The features (adaptigrip-features-v2) are stored with it.
+DATA_DIR ?= $(CACHE)/data/v2-seed11-noise0-0.04-closed0.3
+TRAIN_OUT ?= $(CACHE)/train-v2
+GEN_DATA_ARGS ?= --train 8000 --val 1000 --seed 11 --noise-n 0 --noise-n-max 0.04 --closed-loop-fraction 0.3
+# One torch thread: two threads spin-wait badly when anything else runs on a 2-core machine.
+# On a GPU machine: TRAIN_ARGS="--device cuda --epochs 40"; on several, see training/README.md.
+TRAIN_ARGS ?= --threads 1 --epochs 30 --max-minutes 85
 MODEL_FILES := lstm.onnx lstm.json lstm.bin fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
 FIRMWARE_DIR := crates/hw-stm32/firmware
@@ -29,7 +24,7 @@ FIRMWARE_IMAGES := adaptigrip-firmware-lsm-pi adaptigrip-firmware-kalman-pi adap
 TEMPLATE_DIR := examples/firmware-custom
 TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
 
-.PHONY: bench test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-clean train-noisy test-training firmware e2e qemu
+.PHONY: bench test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train test-training firmware e2e qemu
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
@@ -118,36 +113,22 @@ criterion: onnxruntime
 	$(CARGO) bench --bench closed_loop
 	$(CARGO) bench --bench estimators
 
-## Train the shipped LSTM on the paper's protocol (8000 + 2000 sequences per stage) and copy
-## it into models/: stage 1 on clean data (seed 1, TRAIN_ARGS), stage 2 fine-tuned from it on
-## noisy data (seed 4, FINETUNE_ARGS), stage 3 fine-tuned from that on half closed-loop data
-## (seed 6, LOOP_ARGS). A stage reruns only when its best.pt is missing (`make train-clean`,
-## `make train-noisy` force them).
-train: onnxruntime $(NOISY_OUT)/best.pt
+## Train the shipped LSTM (gated 2 x 64 on adaptigrip-features-v2) on DATA_DIR (generated
+## once with GEN_DATA_ARGS) and copy it into models/.
+train: onnxruntime
 	$(CARGO) build --release --quiet
-	test -f $(LOOP_DATA_DIR)/manifest.json || target/release/adaptigrip gen-data --train 8000 --val 2000 --seed 6 --noise-n 0 --noise-n-max 0.04 --closed-loop-fraction 0.5 --out $(LOOP_DATA_DIR)
-	training/train_full.sh $(LOOP_DATA_DIR) $(TRAIN_OUT) --init $(NOISY_OUT)/best.pt $(LOOP_ARGS)
+	test -f $(DATA_DIR)/manifest.json || target/release/adaptigrip gen-data $(GEN_DATA_ARGS) --out $(DATA_DIR)
+	training/train_full.sh $(DATA_DIR) $(TRAIN_OUT) $(TRAIN_ARGS)
 	for f in $(MODEL_FILES); do cp $(TRAIN_OUT)/$$f models/$$f; done
 	target/release/adaptigrip check-model --model models/lstm.onnx --fixture models/fixture.json
 
-$(NOISY_OUT)/best.pt: | $(CLEAN_OUT)/best.pt
-	$(MAKE) train-noisy
-train-noisy: onnxruntime
-	$(CARGO) build --release --quiet
-	test -f $(NOISY_DATA_DIR)/manifest.json || target/release/adaptigrip gen-data --train 8000 --val 2000 --seed 4 --noise-n 0 --noise-n-max 0.04 --out $(NOISY_DATA_DIR)
-	training/train_full.sh $(NOISY_DATA_DIR) $(NOISY_OUT) --init $(CLEAN_OUT)/best.pt $(FINETUNE_ARGS)
-
-$(CLEAN_OUT)/best.pt:
-	$(MAKE) train-clean
-train-clean: onnxruntime
-	$(CARGO) build --release --quiet
-	test -f $(DATA_DIR)/manifest.json || target/release/adaptigrip gen-data --train 8000 --val 2000 --seed 1 --out $(DATA_DIR)
-	training/train_full.sh $(DATA_DIR) $(CLEAN_OUT) $(TRAIN_ARGS)
-
-## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity.
+## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity;
+## then the same under torchrun with 2 processes (DistributedDataParallel, gloo on CPU).
 test-training: onnxruntime
 	$(CARGO) build --release --quiet
 	rm -rf $(CACHE)/smoke && mkdir -p $(CACHE)/smoke
 	target/release/adaptigrip gen-data --train 48 --val 24 --seed 3 --out $(CACHE)/smoke/data
 	training/smoke.sh $(CACHE)/smoke/data $(CACHE)/smoke/model
 	target/release/adaptigrip check-model --model $(CACHE)/smoke/model/lstm.onnx --fixture $(CACHE)/smoke/model/fixture.json
+	training/smoke_ddp.sh $(CACHE)/smoke/data $(CACHE)/smoke/ddp
+	target/release/adaptigrip check-model --model $(CACHE)/smoke/ddp/lstm.onnx --fixture $(CACHE)/smoke/ddp/fixture.json

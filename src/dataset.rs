@@ -9,22 +9,25 @@
 //! On disk a dataset is a directory of `.npy` files (float32, C order, shape
 //! [sequences, steps]) that numpy reads directly — `{train,val}_force_n.npy`,
 //! `{train,val}_position_mm.npy`, `{train,val}_lsm_n_per_mm.npy`,
-//! `{train,val}_stiffness_n_per_mm.npy` — and `manifest.json`, the generator settings and
-//! seed. The stored F and x are the float32 values the LSM was run on (they are rounded to
-//! float32 first), so feeding them back through the Rust LSM reproduces k̂_E bit for bit.
+//! `{train,val}_stiffness_n_per_mm.npy` — the LSTM's raw input features of every step
+//! (`{train,val}_features.npy`, float32 [sequences, steps, 13], the feature set
+//! [`DATASET_FEATURES`] computed by the estimators' own front end, so the training side never
+//! reimplements them), and `manifest.json`, the generator settings, seed and feature
+//! version. The stored F and x are the float32 values the LSM was run on (they are rounded
+//! to float32 first), so feeding them back through the Rust LSM reproduces k̂_E bit for bit.
 //!
 //! Every sequence's seed is derived from the dataset seed, the split and the index, so a
 //! dataset is the same bytes for the same seed whatever the thread count.
 
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Controller, Plant, Sample, StiffnessEstimator, Target};
-use adaptigrip::estimators::{Lsm, LsmSettings};
+use adaptigrip::estimators::{FeatureNormalization, FeatureSet, Lsm, LsmSettings, LstmFrontEnd};
 use adaptigrip::plants::{
     generate_sequence, GeneralizedObject, GeneratorSettings, SensorSettings, SimulatedPlant,
     SimulationSettings,
 };
 use anyhow::{ensure, Context};
-use ndarray::Array2;
+use ndarray::{Array2, Array3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, StandardUniform};
@@ -33,7 +36,11 @@ use serde_json::json;
 use std::path::Path;
 
 /// The dataset format written into `manifest.json`.
-pub const DATASET_FORMAT: &str = "adaptigrip-dataset-v1";
+pub const DATASET_FORMAT: &str = "adaptigrip-dataset-v2";
+/// The formats [`read_split`] reads: v1 lacks only the features file, which it does not read.
+pub const READABLE_DATASET_FORMATS: [&str; 2] = ["adaptigrip-dataset-v1", DATASET_FORMAT];
+/// The feature set a dataset's features file holds.
+pub const DATASET_FEATURES: FeatureSet = FeatureSet::V2;
 
 /// Which part of a dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -312,6 +319,26 @@ fn closed_loop_sequence(
     out
 }
 
+/// The LSTM's raw input features of `sequence` ([`DATASET_FEATURES`], unstandardized),
+/// steps × features row-major, as the estimators' front end computes them online from the
+/// stored samples with the LSM `lsm`.
+pub fn sequence_features(
+    sequence: &Sequence,
+    lsm: LsmSettings,
+    period_s: f64,
+) -> anyhow::Result<Vec<f32>> {
+    let set = DATASET_FEATURES;
+    let mut front = LstmFrontEnd::new(lsm, FeatureNormalization::identity(set))?;
+    let mut out = Vec::with_capacity(sequence.force_n.len() * set.len());
+    for (t, sample) in sequence.samples(period_s).enumerate() {
+        let inputs = front
+            .step(&sample)
+            .with_context(|| format!("step {t}: the sample is not finite"))?;
+        out.extend_from_slice(inputs.features());
+    }
+    Ok(out)
+}
+
 /// Generates `count` sequences of `split` in parallel, in index order.
 pub fn make_split(
     settings: &DatasetSettings,
@@ -368,6 +395,7 @@ fn dataset_files() -> Vec<String> {
         for (stem, _) in FIELDS {
             files.push(format!("{}_{stem}.npy", split.prefix()));
         }
+        files.push(format!("{}_features.npy", split.prefix()));
     }
     files
 }
@@ -510,9 +538,22 @@ fn write_files(
             ndarray_npy::write_npy(&path, &array)
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
+        let features: Vec<Vec<f32>> = sequences
+            .par_iter()
+            .map(|s| sequence_features(s, settings.lsm, settings.generator.period_s))
+            .collect::<anyhow::Result<_>>()?;
+        let steps = settings.generator.steps();
+        let width = DATASET_FEATURES.len();
+        let array = Array3::from_shape_vec((count, steps, width), features.concat())
+            .context("features of unequal length")?;
+        let path = dir.join(format!("{}_features.npy", split.prefix()));
+        ndarray_npy::write_npy(&path, &array)
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     let manifest = json!({
         "format": DATASET_FORMAT,
+        "feature_version": DATASET_FEATURES.version(),
+        "features": DATASET_FEATURES.names(),
         "seed": settings.seed,
         "train": settings.train,
         "val": settings.val,
@@ -568,8 +609,10 @@ pub fn read_split(dir: &Path, split: Split) -> anyhow::Result<(serde_json::Value
     )
     .with_context(|| format!("{} is not JSON", manifest_path.display()))?;
     ensure!(
-        manifest["format"] == DATASET_FORMAT,
-        "{}: format is {}, expected {DATASET_FORMAT}",
+        READABLE_DATASET_FORMATS
+            .iter()
+            .any(|f| manifest["format"] == *f),
+        "{}: format is {}, expected one of {READABLE_DATASET_FORMATS:?}",
         manifest_path.display(),
         manifest["format"]
     );
@@ -755,7 +798,7 @@ mod tests {
         let dir = parent.path().join("data");
         write_dataset(&dir, &small(), false, &|| {}).unwrap();
         let first = files(&dir);
-        assert_eq!(first.len(), 9);
+        assert_eq!(first.len(), 11);
         // Without --force: refused, untouched.
         let other = DatasetSettings { seed: 5, ..small() };
         let e = write_dataset(&dir, &other, false, &|| {}).unwrap_err();
@@ -782,7 +825,7 @@ mod tests {
         // With --force: replaced, and nothing but the dataset is left beside it.
         write_dataset(&dir, &other, true, &|| {}).unwrap();
         let second = files(&dir);
-        assert_eq!(second.len(), 9);
+        assert_eq!(second.len(), 11);
         assert_ne!(second, first);
         let beside: Vec<String> = std::fs::read_dir(parent.path())
             .unwrap()
@@ -987,6 +1030,38 @@ mod tests {
             let e = read_error(&dir);
             let needle = format!("val_{stem}.npy: sequence {sequence}, step {step}");
             proptest::prop_assert!(e.contains(&needle), "{e} does not name {needle}");
+        }
+    }
+
+    /// The features file holds, for every step, what the estimators' front end computes
+    /// online from the stored samples: the training side reads exactly the deployed inputs.
+    #[test]
+    fn the_features_file_is_the_front_end_on_the_stored_samples() {
+        let parent = tempfile::tempdir().unwrap();
+        let dir = parent.path().join("data");
+        let settings = small();
+        let manifest = write_dataset(&dir, &settings, false, &|| {}).unwrap();
+        assert_eq!(manifest["feature_version"], DATASET_FEATURES.version());
+        let features: Array3<f32> = ndarray_npy::read_npy(dir.join("val_features.npy")).unwrap();
+        let (_, sequences) = read_split(&dir, Split::Val).unwrap();
+        let width = DATASET_FEATURES.len();
+        assert_eq!(
+            features.dim(),
+            (sequences.len(), settings.generator.steps(), width)
+        );
+        let period_s = settings.generator.period_s;
+        for (i, s) in sequences.iter().enumerate() {
+            let mut front = LstmFrontEnd::new(
+                settings.lsm,
+                FeatureNormalization::identity(DATASET_FEATURES),
+            )
+            .unwrap();
+            for (t, sample) in s.samples(period_s).enumerate() {
+                let online = front.step(&sample).unwrap();
+                let stored: Vec<f32> = (0..width).map(|j| features[[i, t, j]]).collect();
+                assert_eq!(online.features(), &stored[..], "sequence {i}, step {t}");
+                assert_eq!(online.lsm_n_per_mm as f32, s.lsm_n_per_mm[t]);
+            }
         }
     }
 }

@@ -1,10 +1,30 @@
 //! Estimator accuracy on the paper's validation protocol: per-sequence loss
-//! mean_t(η² + 1/η² − 2), η = k̂/k, then its mean and variance over sequences.
+//! mean_t(η² + 1/η² − 2), η = k̂/k, then its mean and variance over sequences (the paper's
+//! figures), its median and 90th percentile; and, because the loss is heavy-tailed and the
+//! first steps after contact are where an estimator knows least, the per-step loss after the
+//! first [`SETTLED_AFTER_STEPS`] steps of every sequence: its mean, median and 90th percentile.
 
 use crate::dataset::{sequence_loss, Sequence};
 use adaptigrip::core::StiffnessEstimator;
 use rayon::prelude::*;
 use serde::Serialize;
+
+/// Steps at the start of every sequence that the settled figures leave out.
+pub const SETTLED_AFTER_STEPS: usize = 100;
+
+/// Per-step loss figures over the steps after the first [`SETTLED_AFTER_STEPS`] of every
+/// sequence, pooled over sequences.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepLoss {
+    /// Steps pooled.
+    pub steps: usize,
+    /// Their mean loss.
+    pub mean_loss: f64,
+    /// Their median loss.
+    pub median_loss: f64,
+    /// Their 90th-percentile loss.
+    pub p90_loss: f64,
+}
 
 /// One estimator's figures.
 #[derive(Debug, Clone, Serialize)]
@@ -17,6 +37,10 @@ pub struct EstimatorScore {
     pub var_loss: f64,
     /// Median of the per-sequence loss (robust to the few hopeless sequences).
     pub median_loss: f64,
+    /// 90th percentile of the per-sequence loss.
+    pub p90_loss: f64,
+    /// The per-step loss after the first [`SETTLED_AFTER_STEPS`] steps.
+    pub after_100_steps: StepLoss,
     /// Trainable parameters (the LSTM only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub params: Option<u64>,
@@ -46,7 +70,16 @@ where
         .collect()
 }
 
-/// Mean, variance and median of the per-sequence losses of `estimates`.
+/// The `q`-quantile (0..=1) of sorted values, nearest rank; 0 for none.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let rank = (q * (sorted.len() - 1) as f64).round() as usize;
+    sorted[rank.min(sorted.len() - 1)]
+}
+
+/// The figures of the per-sequence losses of `estimates`.
 pub fn score(
     name: &str,
     sequences: &[Sequence],
@@ -66,11 +99,72 @@ pub fn score(
     let var = losses.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / n;
     losses.sort_by(f64::total_cmp);
     let median = losses.get(losses.len() / 2).copied().unwrap_or(0.0);
+    let mut settled: Vec<f64> = sequences
+        .iter()
+        .zip(estimates)
+        .flat_map(|(s, e)| {
+            e.iter()
+                .zip(&s.stiffness_n_per_mm)
+                .skip(SETTLED_AFTER_STEPS)
+                .map(|(k_hat, &k)| {
+                    let eta = k_hat / f64::from(k);
+                    eta * eta + 1.0 / (eta * eta) - 2.0
+                })
+        })
+        .collect();
+    let settled_mean = settled.iter().sum::<f64>() / settled.len().max(1) as f64;
+    settled.sort_by(f64::total_cmp);
     EstimatorScore {
         name: name.to_string(),
         mean_loss: mean,
         var_loss: var,
         median_loss: median,
+        p90_loss: quantile(&losses, 0.9),
+        after_100_steps: StepLoss {
+            steps: settled.len(),
+            mean_loss: settled_mean,
+            median_loss: quantile(&settled, 0.5),
+            p90_loss: quantile(&settled, 0.9),
+        },
         params,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sequence(truth: f32, steps: usize) -> Sequence {
+        Sequence {
+            force_n: vec![1.0; steps],
+            position_mm: vec![1.0; steps],
+            lsm_n_per_mm: vec![1.0; steps],
+            stiffness_n_per_mm: vec![truth; steps],
+        }
+    }
+
+    /// An estimate off by 2x for the first 100 steps and exact after: the per-sequence
+    /// figures see the start, the settled ones do not.
+    #[test]
+    fn settled_figures_leave_out_the_first_steps() {
+        let sequences: Vec<Sequence> = (0..10).map(|_| sequence(1.0, 200)).collect();
+        let estimates: Vec<Vec<f64>> = (0..10)
+            .map(|i| {
+                (0..200)
+                    .map(|t| if t < 100 { 2.0 } else { 1.0 + 0.1 * i as f64 })
+                    .collect()
+            })
+            .collect();
+        let s = score("x", &sequences, &estimates, None);
+        assert_eq!(s.after_100_steps.steps, 10 * 100);
+        // Per step after 100: eta = 1 + 0.1 i; the loss of eta 1.0 .. 1.9.
+        let loss = |eta: f64| eta * eta + 1.0 / (eta * eta) - 2.0;
+        let mean = (0..10).map(|i| loss(1.0 + 0.1 * i as f64)).sum::<f64>() / 10.0;
+        assert!((s.after_100_steps.mean_loss - mean).abs() < 1e-12);
+        assert!((s.after_100_steps.p90_loss - loss(1.8)).abs() < 1e-12);
+        // Per sequence, the first 100 steps' loss of 2.25 counts half.
+        let first = 0.5 * loss(2.0);
+        assert!((s.median_loss - (first + 0.5 * loss(1.5))).abs() < 1e-12);
+        assert!((s.p90_loss - (first + 0.5 * loss(1.8))).abs() < 1e-12);
     }
 }

@@ -1,7 +1,9 @@
 """Python-side self check of an exported model: metadata, ONNX I/O names and shapes, the native
 blob beside it (lstm.bin holds the graph's weights, byte for byte), and a
-replay of the parity fixture through ONNX Runtime with the features recomputed from the raw
-force/position/LSM values step by step (as the Rust side does). Exits non-zero on any mismatch.
+replay of the parity fixture's standardized features through ONNX Runtime step by step against
+PyTorch's outputs. The features themselves are checked by `adaptigrip check-model`, which
+recomputes them from the fixture's raw force and position with the Rust front end (the one
+implementation of the features) and compares the outputs. Exits non-zero on any mismatch.
 
     python check_export.py OUT_DIR/lstm.onnx [--fixture OUT_DIR/fixture.json] [--rtol 1e-4]
 """
@@ -26,26 +28,6 @@ REQUIRED_META = ["format", "model_file", "model_sha256", "feature_version", "fea
                  "onnx", "stiffness_bounds_n_per_mm"]
 
 
-class StreamingFeatures:
-    """The feature contract, one step at a time, in float64 (a mirror of the Rust side)."""
-
-    def __init__(self, mean, std):
-        self.mean = [float(v) for v in mean]
-        self.std = [float(v) for v in std]
-        self.prev = None
-
-    def step(self, force_n: float, position_mm: float, lsm: float) -> np.ndarray:
-        if self.prev is None:
-            df = dx = 0.0
-        else:
-            df = force_n - self.prev[0]
-            dx = position_mm - self.prev[1]
-        self.prev = (force_n, position_mm)
-        raw = [force_n / 10.0, math.asinh(df / 0.01), math.asinh(dx / 0.01), math.log(lsm)]
-        return np.array([(r - m) / s for r, m, s in zip(raw, self.mean, self.std)],
-                        dtype=np.float64).astype(np.float32)
-
-
 def check(onnx_path, fixture_path, rtol):
     errors = []
     meta_path = os.path.splitext(onnx_path)[0] + ".json"
@@ -62,8 +44,8 @@ def check(onnx_path, fixture_path, rtol):
         errors.append(f"features {meta.get('features')!r}")
     for key in ("feature_mean", "feature_std"):
         v = meta.get(key, [])
-        if len(v) != 4 or not all(isinstance(x, float) and math.isfinite(x) for x in v):
-            errors.append(f"{key} must be 4 finite floats: {v!r}")
+        if len(v) != common.N_FEATURES or not all(isinstance(x, float) and math.isfinite(x) for x in v):
+            errors.append(f"{key} must be {common.N_FEATURES} finite floats: {v!r}")
     # The ranges the Rust loaders accept (crates/estimators/src/lstm_features.rs).
     if not all(isinstance(m, float) and abs(m) <= common.FEATURE_MEAN_LIMIT
                for m in meta.get("feature_mean", [0.0])):
@@ -106,13 +88,15 @@ def check(onnx_path, fixture_path, rtol):
         errors.append(f"state shape != {want_state}")
     # The native blob beside the model must hold the graph's weights (residual models).
     bin_path = os.path.splitext(onnx_path)[0] + ".bin"
-    if meta["architecture"].get("arch") == "residual":
+    arch = meta["architecture"].get("arch")
+    if arch in native_blob.HEADS:
         if not os.path.exists(bin_path):
-            errors.append(f"{bin_path} missing (export.py writes it for residual models)")
+            errors.append(f"{bin_path} missing (export.py writes it for residual and gated models)")
         else:
             with open(bin_path, "rb") as f:
                 blob = f.read()
-            want = native_blob.blob_bytes(native_blob.tensors_from_onnx(m, L, H), meta, sha)
+            outputs = native_blob.HEADS[arch][1]
+            want = native_blob.blob_bytes(native_blob.tensors_from_onnx(m, L, H, outputs), meta, sha)
             if blob != want:
                 errors.append(f"{bin_path} does not hold the weights of {onnx_path}")
     if errors:
@@ -125,16 +109,12 @@ def check(onnx_path, fixture_path, rtol):
                       f"this one {sha[:12]}...)")
     worst = 0.0
     for seq in fx["data"]:
-        feats = StreamingFeatures(meta["feature_mean"], meta["feature_std"])
         h = np.zeros(want_state, np.float32)
         c = np.zeros(want_state, np.float32)
         for t, (fo, xo, lsm, ref) in enumerate(zip(seq["force_n"], seq["position_mm"],
                                                     seq["lsm_n_per_mm"], seq["stiffness_n_per_mm"])):
-            z = feats.step(fo, xo, lsm)
-            if "features" in seq and not np.allclose(z, seq["features"][t], rtol=1e-6, atol=1e-6):
-                errors.append(f"sequence {seq['index']} step {t}: features {z} != fixture {seq['features'][t]}")
-                break
-            k, h, c = sess.run(None, {"features": z.reshape(1, 1, 4),
+            z = np.asarray(seq["features"][t], np.float32)
+            k, h, c = sess.run(None, {"features": z.reshape(1, 1, -1),
                                       "lsm_n_per_mm": np.full((1, 1, 1), lsm, np.float32),
                                       "h0": h, "c0": c})
             k = float(k.reshape(()))

@@ -1,15 +1,15 @@
 """Shared pieces of the adaptigrip LSTM training side: dataset I/O, the feature contract, the
 models and the loss.
 
-The feature contract (must match the Rust side exactly; see README.md):
+The features (adaptigrip-features-v2, 13 per step; defined in
+crates/estimators/src/lstm_features.rs) are computed by the Rust front end itself: `adaptigrip
+gen-data` stores the raw features of every step as `{split}_features.npy` beside the samples,
+so the training side reads exactly what the estimator computes online. Here they are only
+standardized:
 
-    raw[0] = F / 10
-    raw[1] = asinh((F_t - F_{t-1}) / 0.01)
-    raw[2] = asinh((x_t - x_{t-1}) / 0.01)
-    raw[3] = ln(lsm_t)
     z = (raw - mean) / std            (float64, then cast to float32)
 
-with the difference taken as 0 at t = 0 and mean/std per feature over the training split.
+with mean/std per feature over the training split.
 """
 
 from __future__ import annotations
@@ -24,14 +24,23 @@ import numpy as np
 import torch
 from torch import nn
 
-DATASET_FORMAT = "adaptigrip-dataset-v1"
+DATASET_FORMAT = "adaptigrip-dataset-v2"
 MODEL_FORMAT = "adaptigrip-lstm-v1"
-FEATURE_VERSION = "adaptigrip-features-v1"
+FEATURE_VERSION = "adaptigrip-features-v2"
 FEATURES = [
     "force_n/10",
     "asinh(dforce_n/0.01)",
     "asinh(dposition_mm/0.01)",
     "ln(lsm_n_per_mm)",
+    "asinh(dforce10_n/0.01)",
+    "asinh(dposition10_mm/0.01)",
+    "asinh(contact_displacement_mm/0.1)",
+    "ln(secant_n_per_mm)",
+    "ln(1+steps_since_fit)",
+    "asinh(dforce_since_fit_n/0.1)",
+    "ln(slope100_n_per_mm)",
+    "asinh(spread100_mm/0.01)",
+    "ln(noise_n+1e-3)",
 ]
 N_FEATURES = len(FEATURES)
 K_MIN = 0.05  # N/mm
@@ -57,12 +66,14 @@ OUTPUT_NAMES = ["stiffness_n_per_mm", "hn", "cn"]
 
 @dataclass
 class Split:
-    """One split of a dataset, memory-mapped float32 arrays of shape [sequences, steps]."""
+    """One split of a dataset, memory-mapped float32 arrays of shape [sequences, steps], and
+    the raw features [sequences, steps, features]."""
 
     force_n: np.ndarray
     position_mm: np.ndarray
     lsm_n_per_mm: np.ndarray
     stiffness_n_per_mm: np.ndarray
+    features: np.ndarray
 
     @property
     def sequences(self) -> int:
@@ -75,7 +86,14 @@ class Split:
     def head(self, n: int | None) -> "Split":
         if n is None or n >= self.sequences:
             return self
-        return Split(*(getattr(self, a)[:n] for a in ARRAYS))
+        return Split(*(getattr(self, a)[:n] for a in ARRAYS + ("features",)))
+
+    def take(self, index) -> "Split":
+        """The sequences at `index` (a slice or an index array), as in-memory arrays."""
+        return Split(*(np.asarray(getattr(self, a)[index]) for a in ARRAYS + ("features",)))
+
+    def first_steps(self, steps: int) -> "Split":
+        return Split(*(getattr(self, a)[:, :steps] for a in ARRAYS + ("features",)))
 
 
 def load_manifest(data_dir: str) -> dict:
@@ -84,7 +102,12 @@ def load_manifest(data_dir: str) -> dict:
     if manifest.get("format") != DATASET_FORMAT:
         raise ValueError(
             f"{data_dir}/manifest.json: format is {manifest.get('format')!r}, "
-            f"expected {DATASET_FORMAT!r}"
+            f"expected {DATASET_FORMAT!r} (regenerate it with `adaptigrip gen-data --force`)"
+        )
+    if manifest.get("feature_version") != FEATURE_VERSION or manifest.get("features") != FEATURES:
+        raise ValueError(
+            f"{data_dir}/manifest.json: feature_version {manifest.get('feature_version')!r} "
+            f"with features {manifest.get('features')}, expected {FEATURE_VERSION!r} {FEATURES}"
         )
     return manifest
 
@@ -108,28 +131,22 @@ def load_split(data_dir: str, split: str, manifest: dict | None = None) -> Split
     want = (int(manifest[split]), int(manifest["steps"]))
     if shape != want:
         raise ValueError(f"{data_dir}: {split} arrays have shape {shape}, manifest says {want}")
-    return Split(*arrays)
+    path = os.path.join(data_dir, f"{split}_features.npy")
+    features = np.load(path, mmap_mode="r")
+    if (features.dtype != np.float32 or features.shape != want + (N_FEATURES,)
+            or not features.flags.c_contiguous):
+        raise ValueError(f"{path}: expected C-order float32 {want + (N_FEATURES,)}, got "
+                         f"{features.dtype} {features.shape}")
+    return Split(*arrays, features)
 
 
 # --------------------------------------------------------------------------------------------
 # Features
 
 
-def raw_features(force_n: np.ndarray, position_mm: np.ndarray, lsm_n_per_mm: np.ndarray) -> np.ndarray:
-    """Raw (unstandardized) features, float64, shape [..., steps, 4], from [..., steps] arrays."""
-    f = np.asarray(force_n, dtype=np.float64)
-    x = np.asarray(position_mm, dtype=np.float64)
-    k = np.asarray(lsm_n_per_mm, dtype=np.float64)
-    df = np.zeros_like(f)
-    dx = np.zeros_like(x)
-    df[..., 1:] = f[..., 1:] - f[..., :-1]
-    dx[..., 1:] = x[..., 1:] - x[..., :-1]
-    out = np.empty(f.shape + (N_FEATURES,), dtype=np.float64)
-    out[..., 0] = f / 10.0
-    out[..., 1] = np.arcsinh(df / 0.01)
-    out[..., 2] = np.arcsinh(dx / 0.01)
-    out[..., 3] = np.log(k)
-    return out
+def raw_features(split: Split, start: int, stop: int) -> np.ndarray:
+    """Raw (unstandardized) features of sequences start..stop, float64 [n, steps, F]."""
+    return np.asarray(split.features[start:stop], dtype=np.float64)
 
 
 def feature_stats(split: Split, chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
@@ -139,14 +156,12 @@ def feature_stats(split: Split, chunk: int = 256) -> tuple[np.ndarray, np.ndarra
     s2 = np.zeros(N_FEATURES)
     # Two passes (mean, then centred second moment) for accuracy.
     for i in range(0, split.sequences, chunk):
-        r = raw_features(split.force_n[i:i + chunk], split.position_mm[i:i + chunk],
-                         split.lsm_n_per_mm[i:i + chunk]).reshape(-1, N_FEATURES)
+        r = raw_features(split, i, i + chunk).reshape(-1, N_FEATURES)
         s1 += r.sum(axis=0)
         n += r.shape[0]
     mean = s1 / n
     for i in range(0, split.sequences, chunk):
-        r = raw_features(split.force_n[i:i + chunk], split.position_mm[i:i + chunk],
-                         split.lsm_n_per_mm[i:i + chunk]).reshape(-1, N_FEATURES)
+        r = raw_features(split, i, i + chunk).reshape(-1, N_FEATURES)
         s2 += ((r - mean) ** 2).sum(axis=0)
     std = np.sqrt(s2 / n)
     # A (nearly) constant feature is divided by 1; the Rust loaders refuse a std outside
@@ -160,8 +175,7 @@ def standardized_features(split: Split, mean: np.ndarray, std: np.ndarray,
     """z = (raw - mean) / std computed in float64, returned as float32 [sequences, steps, 4]."""
     out = np.empty((split.sequences, split.steps, N_FEATURES), dtype=np.float32)
     for i in range(0, split.sequences, chunk):
-        r = raw_features(split.force_n[i:i + chunk], split.position_mm[i:i + chunk],
-                         split.lsm_n_per_mm[i:i + chunk])
+        r = raw_features(split, i, i + chunk)
         out[i:i + chunk] = ((r - mean) / std).astype(np.float32)
     return out
 
@@ -216,6 +230,56 @@ class ResidualLSTM(nn.Module):
         }
 
 
+class GatedLSTM(nn.Module):
+    """ln k = softclamp(g * (ln k_E + R tanh(a)) + (1 - g) * (c + w tanh(b)), [ln 0.05, ln 8])
+
+    with (a, g_logit, b) = FC(LSTM(z)), g = sigmoid(g_logit), c and w the centre and
+    half-width of [ln 0.05, ln 8]. The gate lets the network leave the LSM where the LSM has
+    nothing to say (at contact, before its first fit, while its fit is stale) and answer on
+    its own within the stiffness range. The FC starts at zero with the gate's bias at +3, so
+    an untrained net returns 95 % the LSM's log-estimate.
+    """
+
+    def __init__(self, layers: int = 2, hidden: int = 64, residual_bound: float = 4.0,
+                 clamp_beta: float = 8.0):
+        super().__init__()
+        self.layers = layers
+        self.hidden = hidden
+        self.residual_bound = residual_bound
+        self.clamp_beta = clamp_beta
+        self.lstm = nn.LSTM(N_FEATURES, hidden, num_layers=layers, batch_first=True)
+        self.fc = nn.Linear(hidden, 3)
+        nn.init.zeros_(self.fc.weight)
+        with torch.no_grad():
+            self.fc.bias.copy_(torch.tensor([0.0, 3.0, 0.0]))
+        lo, hi = math.log(K_MIN), math.log(K_MAX)
+        self.centre = 0.5 * (lo + hi)
+        self.half = 0.5 * (hi - lo)
+
+    def forward(self, z: torch.Tensor, lsm: torch.Tensor, state=None):
+        out, state = self.lstm(z, state)
+        y = self.fc(out)
+        residual = torch.log(lsm) + self.residual_bound * torch.tanh(y[..., 0:1])
+        gate = torch.sigmoid(y[..., 1:2])
+        free = self.centre + self.half * torch.tanh(y[..., 2:3])
+        u = gate * residual + (1.0 - gate) * free
+        log_k = soft_clamp(u, math.log(K_MIN), math.log(K_MAX), self.clamp_beta)
+        return torch.exp(log_k), state
+
+    def architecture(self) -> dict:
+        return {
+            "arch": "gated",
+            "layers": self.layers,
+            "hidden": self.hidden,
+            "residual_bound": self.residual_bound,
+            "clamp_beta": self.clamp_beta,
+            "formula": "(a, g, b) = FC(LSTM(features)); k = exp(softclamp(sigmoid(g) * "
+                       "(ln(lsm) + residual_bound*tanh(a)) + (1 - sigmoid(g)) * "
+                       "(c + w*tanh(b)), ln 0.05, ln 8, clamp_beta)), c, w the centre and "
+                       "half-width of [ln 0.05, ln 8]",
+        }
+
+
 class PaperLSTM(nn.Module):
     """The paper's network: k = sigmoid(FC(LSTM(z))) * ReLU(FC_1x1(k_E))."""
 
@@ -249,6 +313,8 @@ class PaperLSTM(nn.Module):
 def build_model(arch: str, layers: int, hidden: int, **kw) -> nn.Module:
     if arch == "residual":
         return ResidualLSTM(layers, hidden, **kw)
+    if arch == "gated":
+        return GatedLSTM(layers, hidden, **kw)
     if arch == "paper":
         return PaperLSTM(layers, hidden)
     raise ValueError(f"unknown arch {arch!r}")
@@ -257,6 +323,8 @@ def build_model(arch: str, layers: int, hidden: int, **kw) -> nn.Module:
 def model_from_architecture(a: dict) -> nn.Module:
     if a["arch"] == "residual":
         return ResidualLSTM(a["layers"], a["hidden"], a["residual_bound"], a["clamp_beta"])
+    if a["arch"] == "gated":
+        return GatedLSTM(a["layers"], a["hidden"], a["residual_bound"], a["clamp_beta"])
     return PaperLSTM(a["layers"], a["hidden"])
 
 

@@ -1,13 +1,13 @@
 """Export a trained checkpoint (best.pt from train.py) to ONNX for single-step inference with
 explicit recurrent state, write its metadata JSON beside it, the native LSTM's weights blob
 (lstm.bin, for the Rust estimator without ONNX Runtime; see native_blob.py) for the residual
-architecture, and optionally a parity fixture.
+and gated architectures, and optionally a parity fixture.
 
     python export.py OUT_DIR/best.pt --out OUT_DIR/lstm.onnx [--data DATA_DIR]
                      [--fixture OUT_DIR/fixture.json --fixture-sequences 3 --fixture-steps 300]
 
 ONNX I/O (fixed shapes, L layers, H hidden):
-    inputs   features [1,1,4] f32, lsm_n_per_mm [1,1,1] f32, h0 [L,1,H] f32, c0 [L,1,H] f32
+    inputs   features [1,1,13] f32, lsm_n_per_mm [1,1,1] f32, h0 [L,1,H] f32, c0 [L,1,H] f32
     outputs  stiffness_n_per_mm [1,1,1] f32, hn [L,1,H] f32, cn [L,1,H] f32
 Start a sequence with h0 = c0 = 0 and feed hn/cn back as the next step's h0/c0.
 
@@ -57,7 +57,7 @@ def ort_session(path):
 
 
 def ort_run_sequence(sess, z, lsm, layers, hidden):
-    """Run the ONNX model one step at a time; z [T,4] f32, lsm [T] f32 -> k [T] f32."""
+    """Run the ONNX model one step at a time; z [T,F] f32, lsm [T] f32 -> k [T] f32."""
     h = np.zeros((layers, 1, hidden), np.float32)
     c = np.zeros((layers, 1, hidden), np.float32)
     out = np.empty(len(lsm), np.float32)
@@ -73,11 +73,11 @@ def ort_run_sequence(sess, z, lsm, layers, hidden):
 
 
 def val_sequences(ckpt, data_dir, n, steps=None):
-    """First n validation sequences: (split, standardized features [n, T, 4] f32)."""
+    """First n validation sequences: (split, standardized features [n, T, F] f32)."""
     manifest = common.load_manifest(data_dir)
     val = common.load_split(data_dir, "val", manifest).head(n)
     if steps is not None:
-        val = common.Split(*(getattr(val, a)[:, :steps] for a in common.ARRAYS))
+        val = val.first_steps(steps)
     z = common.standardized_features(val, np.asarray(ckpt["feature_mean"]), np.asarray(ckpt["feature_std"]))
     return val, z
 
@@ -163,13 +163,13 @@ def export_checkpoint(ckpt_path, onnx_path, data_dir=None, opset=common.ONNX_OPS
     meta_path = os.path.splitext(onnx_path)[0] + ".json"
     common.write_json(meta_path, meta)
     print(f"export: wrote {onnx_path} and {meta_path}")
-    if arch["arch"] == "residual":
+    if arch["arch"] in native_blob.HEADS:
         bin_path = os.path.splitext(onnx_path)[0] + ".bin"
         tensors = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
         size = native_blob.write_blob(bin_path, tensors, meta, meta["model_sha256"])
         print(f"export: wrote {bin_path} ({size} bytes, the native LSTM's weights)")
     else:
-        print(f"export: no native blob for the {arch['arch']} architecture (residual only)")
+        print(f"export: no native blob for the {arch['arch']} architecture (residual and gated only)")
     return meta
 
 

@@ -1,10 +1,10 @@
 """The native LSTM's weights blob (`lstm.bin`), written from PyTorch parameters.
 
-The format is documented in crates/estimators/src/native_lstm.rs (format_version 1); this writer
+The format is documented in crates/estimators/src/native_lstm.rs (format_version 2); this writer
 produces the same bytes as `adaptigrip export-native` does from the exported ONNX graph. Needs
 only numpy and the standard library, so it can be checked without torch.
 
-Layout (little-endian): a 224-byte header, then the f32 weights in PyTorch's names and layouts
+Layout (little-endian): a 416-byte header, then the f32 weights in PyTorch's names and layouts
 (per layer l: lstm.weight_ih_l{l}, lstm.weight_hh_l{l}, lstm.bias_ih_l{l}, lstm.bias_hh_l{l};
 then fc.weight, fc.bias), then the CRC-32 (zlib's) of everything before it.
 """
@@ -18,10 +18,11 @@ import zlib
 import numpy as np
 
 MAGIC = b"ADGLSTM\0"
-FORMAT_VERSION = 1
-HEAD_RESIDUAL = 1
-HEADER_LEN = 224
-N_INPUTS = 4
+FORMAT_VERSION = 2
+# The output heads by `architecture.arch`: blob code and FC outputs.
+HEADS = {"residual": (1, 1), "gated": (2, 3)}
+HEADER_LEN = 416
+MAX_FEATURES = 16
 
 
 def tensor_names(layers: int) -> list[str]:
@@ -33,21 +34,21 @@ def tensor_names(layers: int) -> list[str]:
     return names + ["fc.weight", "fc.bias"]
 
 
-def expected_shapes(layers: int, hidden: int) -> dict[str, tuple[int, ...]]:
+def expected_shapes(inputs: int, layers: int, hidden: int, outputs: int) -> dict[str, tuple[int, ...]]:
     shapes = {}
     for l in range(layers):
-        n = N_INPUTS if l == 0 else hidden
+        n = inputs if l == 0 else hidden
         shapes[f"lstm.weight_ih_l{l}"] = (4 * hidden, n)
         shapes[f"lstm.weight_hh_l{l}"] = (4 * hidden, hidden)
         shapes[f"lstm.bias_ih_l{l}"] = (4 * hidden,)
         shapes[f"lstm.bias_hh_l{l}"] = (4 * hidden,)
-    shapes["fc.weight"] = (1, hidden)
-    shapes["fc.bias"] = (1,)
+    shapes["fc.weight"] = (outputs, hidden)
+    shapes["fc.bias"] = (outputs,)
     return shapes
 
 
 def blob_bytes(tensors: dict, meta: dict, source_sha256: str | None) -> bytes:
-    """The blob of a residual model.
+    """The blob of a residual or gated model.
 
     tensors: PyTorch parameter name -> array (the model's state_dict as numpy);
     meta: the model metadata (lstm.json's fields: architecture, feature_mean, feature_std,
@@ -55,9 +56,13 @@ def blob_bytes(tensors: dict, meta: dict, source_sha256: str | None) -> bytes:
     source_sha256: hex SHA-256 of the ONNX model the weights were exported to (or None).
     """
     arch = meta["architecture"]
-    if arch["arch"] != "residual":
-        raise ValueError(f"the native blob holds the residual architecture, not {arch['arch']!r}")
+    if arch["arch"] not in HEADS:
+        raise ValueError(f"the native blob holds the residual and gated heads, not {arch['arch']!r}")
+    head, outputs = HEADS[arch["arch"]]
     layers, hidden = int(arch["layers"]), int(arch["hidden"])
+    inputs = len(meta["features"])
+    if not (len(meta["feature_mean"]) == len(meta["feature_std"]) == inputs <= MAX_FEATURES):
+        raise ValueError("feature_mean and feature_std need one value per feature (at most 16)")
     lsm = meta["dataset"]["lsm"]
     feature_version = meta["feature_version"].encode("ascii")
     if len(feature_version) > 32:
@@ -65,7 +70,7 @@ def blob_bytes(tensors: dict, meta: dict, source_sha256: str | None) -> bytes:
     sha = bytes.fromhex(source_sha256) if source_sha256 else bytes(32)
     if len(sha) != 32:
         raise ValueError("source_sha256 must be 32 bytes of hex")
-    shapes = expected_shapes(layers, hidden)
+    shapes = expected_shapes(inputs, layers, hidden, outputs)
     arrays = []
     for name in tensor_names(layers):
         a = np.asarray(tensors[name], dtype=np.float32)
@@ -77,11 +82,11 @@ def blob_bytes(tensors: dict, meta: dict, source_sha256: str | None) -> bytes:
     weights = np.concatenate(arrays).astype("<f4")
     header = b"".join([
         MAGIC,
-        struct.pack("<HH", FORMAT_VERSION, HEAD_RESIDUAL),
+        struct.pack("<HH", FORMAT_VERSION, head),
         feature_version.ljust(32, b"\0"),
-        struct.pack("<HHHHI", N_INPUTS, layers, hidden, int(lsm["window"]), weights.size),
-        struct.pack("<4d", *map(float, meta["feature_mean"])),
-        struct.pack("<4d", *map(float, meta["feature_std"])),
+        struct.pack("<HHHHI", inputs, layers, hidden, int(lsm["window"]), weights.size),
+        struct.pack("<16d", *(list(map(float, meta["feature_mean"])) + [0.0] * (MAX_FEATURES - inputs))),
+        struct.pack("<16d", *(list(map(float, meta["feature_std"])) + [1.0] * (MAX_FEATURES - inputs))),
         struct.pack("<2d", *map(float, meta["stiffness_bounds_n_per_mm"])),
         struct.pack("<6d", float(lsm["hold_threshold_n"]), float(lsm["min_force_span_n"]),
                     float(lsm["min_stiffness_n_per_mm"]), float(lsm["max_stiffness_n_per_mm"]),
@@ -109,9 +114,9 @@ def write_blob(path: str, tensors: dict, meta: dict, source_sha256: str | None) 
 ONNX_BLOCK = [0, 2, 3, 1]
 
 
-def tensors_from_onnx(model, layers: int, hidden: int) -> dict:
+def tensors_from_onnx(model, layers: int, hidden: int, outputs: int = 1) -> dict:
     """The PyTorch parameters recovered from an exported graph (an onnx.ModelProto): the
-    LSTM nodes' W, R, B initializers with the gates reordered, and the head's MatMul [H, 1]
+    LSTM nodes' W, R, B initializers with the gates reordered, and the head's MatMul [H, m]
     and Add initializers. Used to check that lstm.bin and lstm.onnx hold the same weights."""
     from onnx import numpy_helper
 
@@ -132,11 +137,11 @@ def tensors_from_onnx(model, layers: int, hidden: int) -> dict:
         out[f"lstm.bias_ih_l{l}"] = torch_order(b[0, :4 * hidden])
         out[f"lstm.bias_hh_l{l}"] = torch_order(b[0, 4 * hidden:])
     matmul = [n for n in model.graph.node if n.op_type == "MatMul" and n.input[1] in inits
-              and inits[n.input[1]].shape == (hidden, 1)]
+              and inits[n.input[1]].shape == (hidden, outputs)]
     if len(matmul) != 1:
-        raise ValueError("expected one MatMul by a [H, 1] initializer (the head)")
+        raise ValueError(f"expected one MatMul by a [H, {outputs}] initializer (the head)")
     add = [n for n in model.graph.node if n.op_type == "Add" and matmul[0].output[0] in n.input]
     bias = [i for i in add[0].input if i != matmul[0].output[0]][0]
     out["fc.weight"] = inits[matmul[0].input[1]].T
-    out["fc.bias"] = inits[bias].reshape(1)
+    out["fc.bias"] = inits[bias].reshape(outputs)
     return out

@@ -1,11 +1,20 @@
-"""Train the adaptigrip LSTM stiffness estimator on an `adaptigrip-dataset-v1` directory.
+"""Train the adaptigrip LSTM stiffness estimator on an `adaptigrip-dataset-v2` directory.
 
-    python train.py DATA_DIR --out OUT_DIR [--arch residual|paper] [--layers L] [--hidden H]
-                    [--epochs N] [--lr LR] [--batch 24] [--max-minutes M] ...
+    python train.py DATA_DIR --out OUT_DIR [--arch gated|residual|paper] [--layers L] [--hidden H]
+                    [--epochs N] [--lr LR] [--batch 24] [--max-minutes M] [--device auto|cpu|cuda]
+
+    torchrun --nproc_per_node N train.py DATA_DIR --out OUT_DIR ...   (data parallel)
+
+The same script runs on one CPU, on one GPU (`--device auto` picks CUDA when it is there), and
+under torchrun with DistributedDataParallel: gloo on CPU, nccl on GPUs, one process per GPU.
+Each process takes its share of every epoch's batches (--batch is per process, so the global
+batch is N x --batch; scale --lr with it if you change N); gradients are averaged across the
+processes on every optimizer step, and rank 0 alone evaluates, checkpoints and exports.
 
 Writes into OUT_DIR, updated after every epoch: history.json (per-epoch train/val loss),
 loss_curve.svg, best.pt (best-by-validation checkpoint). At the end (unless --no-export) the best
-checkpoint is exported: lstm.onnx, lstm.json (metadata), fixture.json (Rust parity fixture).
+checkpoint is exported: lstm.onnx, lstm.json (metadata), lstm.bin (native blob), fixture.json
+(Rust parity fixture).
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ from common import eta_loss, eta_loss_np
 
 ARCH_DEFAULTS = {
     # arch: (layers, hidden, lr)
+    "gated": (2, 64, 3e-3),
     "residual": (2, 64, 3e-3),
     "paper": (5, 512, 1e-4),
 }
@@ -33,11 +43,13 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("data_dir")
     ap.add_argument("--out", required=True, help="output directory")
-    ap.add_argument("--arch", choices=sorted(ARCH_DEFAULTS), default="residual")
+    ap.add_argument("--arch", choices=sorted(ARCH_DEFAULTS), default="gated")
     ap.add_argument("--layers", type=int, help="LSTM layers (residual 2, paper 5)")
     ap.add_argument("--hidden", type=int, help="LSTM hidden size (residual 64, paper 512)")
     ap.add_argument("--residual-bound", type=float, default=4.0,
-                    help="residual: |ln k - ln k_E| <= this before the clamp (default 4)")
+                    help="residual, gated: |ln k - ln k_E| <= this before the clamp (default 4)")
+    ap.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                    help="auto: CUDA if available (one GPU per process under torchrun), else CPU")
     ap.add_argument("--epochs", type=int, default=300)
     ap.add_argument("--lr", type=float, help="Adam learning rate (residual 3e-3, paper 1e-4)")
     ap.add_argument("--lr-final", type=float, default=0.05,
@@ -57,7 +69,7 @@ def parse_args(argv=None):
     ap.add_argument("--init", metavar="CKPT", default=None,
                     help="start from this best.pt (same architecture) and keep its input "
                          "normalization: fine-tuning, e.g. on noisy data after a clean run")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads per process")
     ap.add_argument("--no-export", action="store_true")
     ap.add_argument("--fixture-sequences", type=int, default=3)
     ap.add_argument("--fixture-steps", type=int, default=300)
@@ -70,18 +82,69 @@ def parse_args(argv=None):
     return a
 
 
+RANK = 0
+
+
 def log(msg):
-    print(msg, flush=True)
+    if RANK == 0:
+        print(msg, flush=True)
+
+
+class Distributed:
+    """The process group when run under torchrun (WORLD_SIZE set), else a single process."""
+
+    def __init__(self, device_choice: str):
+        import torch.distributed as dist
+        self.dist = dist
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        cuda = torch.cuda.is_available() and device_choice != "cpu"
+        if device_choice == "cuda" and not torch.cuda.is_available():
+            sys.exit("train.py: --device cuda, but torch sees no CUDA device")
+        self.device = torch.device(f"cuda:{self.local_rank}" if cuda else "cpu")
+        if cuda:
+            torch.cuda.set_device(self.device)
+        self.backend = ("nccl" if cuda else "gloo") if self.world > 1 else None
+        if self.world > 1:
+            dist.init_process_group(backend=self.backend)
+
+    @property
+    def enabled(self) -> bool:
+        return self.world > 1
+
+    def all_min(self, flag: bool) -> bool:
+        """True on every process iff it is true on all of them."""
+        if not self.enabled:
+            return flag
+        t = torch.tensor([1.0 if flag else 0.0], device=self.device)
+        self.dist.all_reduce(t, op=self.dist.ReduceOp.MIN)
+        return bool(t.item() > 0.5)
+
+    def all_sum(self, values: list[float]) -> list[float]:
+        if not self.enabled:
+            return values
+        t = torch.tensor(values, dtype=torch.float64, device=self.device)
+        self.dist.all_reduce(t, op=self.dist.ReduceOp.SUM)
+        return t.tolist()
+
+    def barrier(self):
+        if self.enabled:
+            self.dist.barrier()
+
+    def close(self):
+        if self.enabled:
+            self.dist.destroy_process_group()
 
 
 @torch.no_grad()
-def evaluate(model, z, lsm, k, batch):
+def evaluate(model, z, lsm, k, batch, device):
     """Per-sequence mean loss over the steps, float64 [sequences]."""
     model.eval()
     per_seq = []
     for i in range(0, z.shape[0], batch):
-        k_hat, _ = model(z[i:i + batch], lsm[i:i + batch])
-        per_seq.append(eta_loss(k_hat, k[i:i + batch]).double().mean(dim=(1, 2)))
+        k_hat, _ = model(z[i:i + batch].to(device), lsm[i:i + batch].to(device))
+        per_seq.append(eta_loss(k_hat, k[i:i + batch].to(device)).double().mean(dim=(1, 2)).cpu())
     model.train()
     return torch.cat(per_seq).numpy()
 
@@ -113,12 +176,19 @@ def plot_history(history, path):
 
 
 def main(argv=None):
+    global RANK
     a = parse_args(argv)
     torch.set_num_threads(a.threads)
+    # The same seed on every process: the same initial weights and the same epoch
+    # permutations, of which each process takes its share.
     torch.manual_seed(a.seed)
     rng = np.random.default_rng(a.seed)
+    dd = Distributed(a.device)
+    RANK = dd.rank
     os.makedirs(a.out, exist_ok=True)
     t_start = time.monotonic()
+    log(f"device: {dd.device}; processes: {dd.world}"
+        f"{f' ({dd.backend})' if dd.enabled else ''}")
 
     manifest = common.load_manifest(a.data_dir)
     train = common.load_split(a.data_dir, "train", manifest).head(a.train_limit)
@@ -148,7 +218,7 @@ def main(argv=None):
     lsm_train = eta_loss_np(train.lsm_n_per_mm, train.stiffness_n_per_mm).mean()
     log(f"LSM input: val mean loss {lsm_val.mean():.4g} var {lsm_val.var():.4g}; train mean {lsm_train:.4g}")
 
-    kw = {"residual_bound": a.residual_bound} if a.arch == "residual" else {}
+    kw = {"residual_bound": a.residual_bound} if a.arch in ("residual", "gated") else {}
     model = common.build_model(a.arch, a.layers, a.hidden, **kw)
     if init is not None:
         if init["architecture"] != model.architecture():
@@ -159,6 +229,12 @@ def main(argv=None):
             f"val mean loss {init['validation']['mean_loss']:.4g} on its own data)")
     n_params = common.parameter_count(model)
     log(f"model: {a.arch} {a.layers}x{a.hidden}, {n_params} parameters")
+    model.to(dd.device)
+    core = model  # the module itself: what is evaluated, saved and exported
+    if dd.enabled:
+        from torch.nn.parallel import DistributedDataParallel
+        model = DistributedDataParallel(
+            model, device_ids=[dd.local_rank] if dd.device.type == "cuda" else None)
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)
 
     def lr_at(epoch):  # epoch 0-based; cosine from lr to lr*lr_final over a.epochs
@@ -205,6 +281,10 @@ def main(argv=None):
             "train_sequences": int(train.sequences),
             "mean_batch_s": float(np.mean(batch_times)) if batch_times else None,
             "threads": a.threads,
+            "device": str(dd.device),
+            "processes": dd.world,
+            "backend": dd.backend,
+            "global_batch": a.batch * dd.world,
             "initialized_from": None if init is None else {
                 "checkpoint": os.path.abspath(a.init),
                 "data_dir": init.get("data_dir"),
@@ -221,11 +301,15 @@ def main(argv=None):
         t_ep = time.monotonic()
         perm = rng.permutation(train.sequences)
         total, count, nonfinite = 0.0, 0, 0
-        n_batches = (len(perm) + a.batch - 1) // a.batch
+        # Every process runs the same number of batches (DDP synchronises each backward
+        # pass), so the global batches are cut to a multiple of the process count.
+        n_global = (len(perm) + a.batch - 1) // a.batch
+        n_batches = max(1, n_global // dd.world) if dd.enabled else n_global
         for bi in range(n_batches):
             tb = time.monotonic()
-            idx = torch.from_numpy(np.sort(perm[bi * a.batch:(bi + 1) * a.batch]))
-            z, lsm, k = tz[idx], tl[idx], tk[idx]
+            g = bi * dd.world + dd.rank
+            idx = torch.from_numpy(np.sort(perm[g * a.batch:(g + 1) * a.batch]))
+            z, lsm, k = (t[idx].to(dd.device) for t in (tz, tl, tk))
             state = None
             for c0 in range(0, steps, chunk):
                 c1 = min(steps, c0 + chunk)
@@ -234,7 +318,9 @@ def main(argv=None):
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 state = tuple(s.detach() for s in state)
-                if not torch.isfinite(loss):
+                # Skip the step on every process if any saw a non-finite loss, so the
+                # replicas never diverge.
+                if not dd.all_min(bool(torch.isfinite(loss))):
                     nonfinite += 1
                     continue
                 torch.nn.utils.clip_grad_norm_(model.parameters(), a.clip)
@@ -246,12 +332,19 @@ def main(argv=None):
             if not a.quiet and (bi % 20 == 0 or bi == n_batches - 1):
                 log(f"  epoch {epoch + 1} batch {bi + 1}/{n_batches} loss {loss.item():.4g} "
                     f"({batch_times[-1]:.2f} s/batch)")
-            if deadline and time.monotonic() > deadline:
+            # Every process stops at the same batch.
+            if deadline and not dd.all_min(time.monotonic() <= deadline):
                 stopped_early = True
                 break
+        total, count = dd.all_sum([total, float(count)])
         train_loss = total / max(count, 1)
         t_val = time.monotonic()
-        per_seq = evaluate(model, vz, vl, vk, a.val_batch)
+        if dd.rank != 0:
+            dd.barrier()
+            if stopped_early:
+                break
+            continue
+        per_seq = evaluate(core, vz, vl, vk, a.val_batch, dd.device)
         val_mean, val_var = float(per_seq.mean()), float(per_seq.var())
         rec = {
             "epoch": epoch + 1,
@@ -272,8 +365,8 @@ def main(argv=None):
         if improved:
             best = (val_mean, epoch + 1)
             torch.save({
-                "state_dict": model.state_dict(),
-                "architecture": model.architecture(),
+                "state_dict": {k: v.cpu() for k, v in core.state_dict().items()},
+                "architecture": core.architecture(),
                 "feature_mean": mean.tolist(),
                 "feature_std": std.tolist(),
                 "manifest": manifest,
@@ -297,10 +390,14 @@ def main(argv=None):
         log(f"epoch {epoch + 1}/{a.epochs}: train {train_loss:.4g} val {val_mean:.4g} "
             f"(var {val_var:.4g}) lr {lr_at(epoch):.3g} {rec['epoch_s']:.1f}+{rec['val_s']:.1f} s"
             f"{' *' if improved else ''}")
+        dd.barrier()
         if stopped_early:
             log(f"stopping: --max-minutes {a.max_minutes} reached")
             break
 
+    if dd.rank != 0:
+        dd.close()
+        return
     wall = time.monotonic() - t_start
     if best[1] is None:
         sys.exit("train.py: no finite validation loss; nothing saved")
@@ -319,6 +416,7 @@ def main(argv=None):
         export.export_checkpoint(ckpt_path, onnx_path, data_dir=a.data_dir)
         export.write_fixture(ckpt_path, onnx_path, os.path.join(a.out, "fixture.json"),
                              a.data_dir, a.fixture_sequences, a.fixture_steps)
+    dd.close()
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ data="$1"; out="$2"; shift 2
 venv="$("$here/setup_venv.sh" | tail -n 1)"
 py="$venv/bin/python"
 mkdir -p "$out"
-"$py" "$here/train.py" "$data" --out "$out" --arch residual --layers 2 --hidden 64 \
+"$py" "$here/train.py" "$data" --out "$out" --arch gated --layers 2 --hidden 64 \
     --lr 3e-3 --lr-final 0.05 --batch 24 --chunk 500 --epochs 40 --seed 0 --quiet "$@" \
     2>&1 | tee "$out/train.log"
 "$py" "$here/check_export.py" "$out/lstm.onnx" --fixture "$out/fixture.json"

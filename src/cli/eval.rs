@@ -172,19 +172,33 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             sequences[0].force_n.len()
         );
         println!(
-            "{:<8} {:>14} {:>16} {:>12} {:>10}",
-            "estimator", "mean loss", "var loss", "median", "params"
+            "{:<8} {:>12} {:>14} {:>10} {:>10} | {:>10} {:>10} {:>10} {:>8}",
+            "estimator",
+            "mean loss",
+            "var loss",
+            "median",
+            "p90",
+            "mean>100",
+            "median>100",
+            "p90>100",
+            "params"
         );
         for s in &scores {
+            let a = &s.after_100_steps;
             println!(
-                "{:<8} {:>14.4} {:>16.4} {:>12.4} {:>10}",
+                "{:<8} {:>12.4} {:>14.4} {:>10.4} {:>10.4} | {:>10.4} {:>10.4} {:>10.4} {:>8}",
                 s.name,
                 s.mean_loss,
                 s.var_loss,
                 s.median_loss,
+                s.p90_loss,
+                a.mean_loss,
+                a.median_loss,
+                a.p90_loss,
                 s.params.map(|p| p.to_string()).unwrap_or_default()
             );
         }
+        println!("per-sequence loss (the paper's mean, variance) | per-step loss after the first 100 steps");
         if let Some(p) = &args.plot {
             println!("wrote {}", p.display());
         }

@@ -49,12 +49,14 @@ pub use lstm::{
     ONNXRUNTIME_VERSION,
 };
 pub use lstm_features::{
-    FeatureNormalization, LstmFrontEnd, LstmInputs, FEATURES, FEATURE_MEAN_LIMIT,
-    FEATURE_STD_RANGE, FEATURE_VERSION, N_FEATURES,
+    FeatureNormalization, FeatureSet, LstmFrontEnd, LstmInputs, CONTACT_FORCE_N, FEATURES_V1,
+    FEATURES_V2, FEATURE_MEAN_LIMIT, FEATURE_STD_RANGE, FEATURE_VERSION, MAX_FEATURES,
 };
 #[cfg(feature = "std")]
 pub use native_lstm::{encode_blob, NativeWeights};
-pub use native_lstm::{BlobError, NativeHeader, NativeLstm, NativeLstmEstimator, NativeModel};
+pub use native_lstm::{
+    BlobError, Head, NativeHeader, NativeLstm, NativeLstmEstimator, NativeModel,
+};
 
 /// A setting that is out of range; the message names it.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

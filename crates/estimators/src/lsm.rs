@@ -109,6 +109,7 @@ pub struct Lsm {
     next: usize,
     last_force_n: Option<f64>,
     estimate_n_per_mm: f64,
+    fitted: bool,
 }
 
 impl Lsm {
@@ -123,6 +124,7 @@ impl Lsm {
             next: 0,
             last_force_n: None,
             estimate_n_per_mm: settings.initial_stiffness_n_per_mm,
+            fitted: false,
         })
     }
 
@@ -134,6 +136,21 @@ impl Lsm {
     /// The current estimate, in N/mm, without taking a sample.
     pub fn estimate_n_per_mm(&self) -> f64 {
         self.estimate_n_per_mm
+    }
+
+    /// Whether the last [`update`](StiffnessEstimator::update) fitted a new slope (false
+    /// while the estimate is held, before the first fit and after a non-finite sample).
+    /// The LSTM's features count the steps since the last fit.
+    ///
+    /// ```
+    /// use adaptigrip_core::{Sample, StiffnessEstimator};
+    /// use adaptigrip_estimators::{Lsm, LsmSettings};
+    /// let mut lsm = Lsm::new(LsmSettings::default()).unwrap();
+    /// lsm.update(&Sample::new(0.0, 0.0, 0.0));
+    /// assert!(!lsm.fitted());
+    /// ```
+    pub fn fitted(&self) -> bool {
+        self.fitted
     }
 
     fn push(&mut self, position_mm: f64, force_n: f64) {
@@ -174,6 +191,7 @@ impl Lsm {
 
 impl StiffnessEstimator for Lsm {
     fn update(&mut self, sample: &Sample) -> f64 {
+        self.fitted = false;
         if !(sample.force_n.is_finite() && sample.position_mm.is_finite()) {
             return self.estimate_n_per_mm;
         }
@@ -187,6 +205,7 @@ impl StiffnessEstimator for Lsm {
             return self.estimate_n_per_mm;
         }
         if let Some(slope) = self.fit() {
+            self.fitted = true;
             self.estimate_n_per_mm = slope.clamp(
                 self.settings.min_stiffness_n_per_mm,
                 self.settings.max_stiffness_n_per_mm,
@@ -200,6 +219,7 @@ impl StiffnessEstimator for Lsm {
         self.next = 0;
         self.last_force_n = None;
         self.estimate_n_per_mm = self.settings.initial_stiffness_n_per_mm;
+        self.fitted = false;
     }
 }
 

@@ -15,7 +15,7 @@
 //! path in `ORT_DYLIB_PATH` if set, otherwise the copy `make onnxruntime` extracts from the
 //! `onnxruntime==1.31.1` wheel into `$ADAPTIGRIP_CACHE` (default `~/.cache/adaptigrip`).
 
-use crate::lstm_features::{FeatureNormalization, LstmFrontEnd, FEATURES, FEATURE_VERSION};
+use crate::lstm_features::{FeatureNormalization, FeatureSet, LstmFrontEnd};
 use crate::LsmSettings;
 use adaptigrip_core::{Sample, StiffnessEstimator};
 use ort::session::Session;
@@ -65,9 +65,9 @@ pub struct LstmMetadata {
     pub model_file: String,
     /// The SHA-256 of the model file, 64 hexadecimal digits.
     pub model_sha256: String,
-    /// Must be [`FEATURE_VERSION`].
+    /// A feature set this build computes ([`FeatureSet::from_version`]).
     pub feature_version: String,
-    /// Must equal [`FEATURES`].
+    /// Must equal that set's [`names`](FeatureSet::names).
     pub features: Vec<String>,
     /// Per-feature mean subtracted before the network.
     pub feature_mean: Vec<f64>,
@@ -93,7 +93,7 @@ pub struct LstmMetadata {
 /// The recurrent part of the network.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Architecture {
-    /// `residual` or `paper`.
+    /// `residual`, `gated` or `paper`.
     pub arch: String,
     /// LSTM layers.
     pub layers: usize,
@@ -116,14 +116,22 @@ impl LstmMetadata {
         Ok(metadata)
     }
 
-    /// The feature standardization (`feature_mean`, `feature_std`); a missing value is NaN,
-    /// which [`LstmFrontEnd::new`] refuses.
-    pub fn normalization(&self) -> FeatureNormalization {
-        let at = |v: &[f64], i: usize| v.get(i).copied().unwrap_or(f64::NAN);
-        FeatureNormalization {
-            mean: std::array::from_fn(|i| at(&self.feature_mean, i)),
-            std: std::array::from_fn(|i| at(&self.feature_std, i)),
-        }
+    /// The feature set `feature_version` names, if this build computes it.
+    pub fn feature_set(&self) -> Option<FeatureSet> {
+        FeatureSet::from_version(&self.feature_version)
+    }
+
+    /// The feature standardization (`feature_mean`, `feature_std`), checked: a length other
+    /// than the set's or a value out of range is an error naming the field.
+    pub fn normalization(&self) -> Result<FeatureNormalization, crate::EstimatorError> {
+        let set = self
+            .feature_set()
+            .ok_or(crate::EstimatorError::InvalidSetting {
+                setting: "feature_version",
+                value: f64::NAN,
+                rule: "must name a feature set this build computes",
+            })?;
+        FeatureNormalization::new(set, &self.feature_mean, &self.feature_std)
     }
 
     /// The period of the training sequences (the dataset manifest's `period_s`), in seconds.
@@ -175,10 +183,14 @@ pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
 }
 
 /// The input and output shapes of a `layers` x `hidden` model, by name.
-fn io_shapes(layers: usize, hidden: usize) -> [(&'static str, &'static str, Vec<i64>); 7] {
+fn io_shapes(
+    features: usize,
+    layers: usize,
+    hidden: usize,
+) -> [(&'static str, &'static str, Vec<i64>); 7] {
     let state = vec![layers as i64, 1, hidden as i64];
     [
-        ("inputs", "features", vec![1, 1, FEATURES.len() as i64]),
+        ("inputs", "features", vec![1, 1, features as i64]),
         ("inputs", "lsm_n_per_mm", vec![1, 1, 1]),
         ("inputs", "h0", state.clone()),
         ("inputs", "c0", state.clone()),
@@ -344,9 +356,12 @@ impl LstmEstimator {
     /// The checked metadata and the front end it configures.
     fn read_metadata(metadata_path: &Path) -> Result<(LstmMetadata, LstmFrontEnd), LstmError> {
         let metadata = LstmMetadata::read(metadata_path)?;
+        let normalization = metadata
+            .normalization()
+            .map_err(|e| mismatch(metadata_path, e.to_string()))?;
         let front = LstmFrontEnd::new(
             lsm_from_manifest(&metadata.dataset, metadata_path)?,
-            metadata.normalization(),
+            normalization,
         )
         .map_err(|e| mismatch(metadata_path, e.to_string()))?;
         Ok((metadata, front))
@@ -367,7 +382,8 @@ impl LstmEstimator {
             .commit_from_memory(bytes)
             .map_err(|e| mismatch(model, format!("not a loadable ONNX model: {e}")))?;
         let (layers, hidden) = (metadata.architecture.layers, metadata.architecture.hidden);
-        Self::check_session(&session, layers, hidden, model)?;
+        let features = front.normalization().features().len();
+        Self::check_session(&session, features, layers, hidden, model)?;
         let state_len = layers * hidden;
         // Before the first usable sample: the LSM's initial value, within the model's bounds.
         let [lo, hi] = metadata.stiffness_bounds_n_per_mm;
@@ -391,28 +407,36 @@ impl LstmEstimator {
                 format!("format is \"{}\", expected \"{MODEL_FORMAT}\"", m.format),
             ));
         }
-        if m.feature_version != FEATURE_VERSION {
+        let Some(set) = m.feature_set() else {
+            let known: Vec<&str> = FeatureSet::ALL.iter().map(|s| s.version()).collect();
             return Err(mismatch(
                 path,
                 format!(
-                    "feature_version is \"{}\", this build computes \"{FEATURE_VERSION}\"",
+                    "feature_version is \"{}\", this build computes {known:?}",
                     m.feature_version
                 ),
             ));
-        }
-        if m.features != FEATURES {
+        };
+        if m.features != set.names() {
             return Err(mismatch(
                 path,
-                format!("features are {:?}, expected {FEATURES:?}", m.features),
+                format!(
+                    "features are {:?}, but {} has {:?}",
+                    m.features,
+                    set.version(),
+                    set.names()
+                ),
             ));
         }
-        if m.feature_mean.len() != FEATURES.len() || m.feature_std.len() != FEATURES.len() {
+        if m.feature_mean.len() != set.len() || m.feature_std.len() != set.len() {
             return Err(mismatch(
                 path,
                 "feature_mean and feature_std need one value per feature",
             ));
         }
-        if let Err((field, i, value, rule)) = m.normalization().check() {
+        if let Err((field, i, value, rule)) =
+            crate::lstm_features::check_values(&m.feature_mean, &m.feature_std)
+        {
             return Err(mismatch(path, format!("{field}[{i}] = {value:e}: {rule}")));
         }
         if !(m.model_sha256.len() == 64 && m.model_sha256.bytes().all(|b| b.is_ascii_hexdigit())) {
@@ -441,7 +465,7 @@ impl LstmEstimator {
             ));
         }
         let (layers, hidden) = (m.architecture.layers, m.architecture.hidden);
-        let expected = io_shapes(layers, hidden);
+        let expected = io_shapes(set.len(), layers, hidden);
         for (kind, table) in [("inputs", &m.inputs), ("outputs", &m.outputs)] {
             for (name, shape) in table {
                 match expected.iter().find(|(k, n, _)| *k == kind && n == name) {
@@ -481,13 +505,14 @@ impl LstmEstimator {
 
     fn check_session(
         session: &Session,
+        features: usize,
         layers: usize,
         hidden: usize,
         path: &Path,
     ) -> Result<(), LstmError> {
         let state = [layers as i64, 1, hidden as i64];
         let expect_inputs: [(&str, &[i64]); 4] = [
-            ("features", &[1, 1, FEATURES.len() as i64]),
+            ("features", &[1, 1, features as i64]),
             ("lsm_n_per_mm", &[1, 1, 1]),
             ("h0", &state),
             ("c0", &state),
@@ -560,7 +585,7 @@ impl LstmEstimator {
         self.runtime_failures
     }
 
-    fn step(&mut self, features: [f32; 4], lsm_n_per_mm: f64) -> Result<f64, String> {
+    fn step(&mut self, features: &[f32], lsm_n_per_mm: f64) -> Result<f64, String> {
         let (layers, hidden) = (
             self.metadata.architecture.layers,
             self.metadata.architecture.hidden,
@@ -569,7 +594,7 @@ impl LstmEstimator {
         // Views over the estimator's own buffers: no copy of the state on the way in.
         let lsm = [lsm_n_per_mm as f32];
         let inputs = ort::inputs![
-            "features" => TensorRef::from_array_view(([1usize, 1, 4], &features[..])).map_err(|e| e.to_string())?,
+            "features" => TensorRef::from_array_view(([1usize, 1, features.len()], features)).map_err(|e| e.to_string())?,
             "lsm_n_per_mm" => TensorRef::from_array_view(([1usize, 1, 1], &lsm[..])).map_err(|e| e.to_string())?,
             "h0" => TensorRef::from_array_view((state_shape, &self.state_h[..])).map_err(|e| e.to_string())?,
             "c0" => TensorRef::from_array_view((state_shape, &self.state_c[..])).map_err(|e| e.to_string())?,
@@ -599,7 +624,7 @@ impl StiffnessEstimator for LstmEstimator {
         let Some(inputs) = self.front.step(sample) else {
             return self.estimate_n_per_mm;
         };
-        let (features, lsm_n_per_mm) = (inputs.features, inputs.lsm_n_per_mm);
+        let (features, lsm_n_per_mm) = (inputs.features(), inputs.lsm_n_per_mm);
         let [lo, hi] = self.metadata.stiffness_bounds_n_per_mm;
         self.estimate_n_per_mm = match self.step(features, lsm_n_per_mm) {
             Ok(k) if k > 0.0 => k.clamp(lo, hi),

@@ -6,7 +6,7 @@
 //! [`LstmEstimator`](crate::LstmEstimator) ([`LstmFrontEnd`]: its own LSM and the features
 //! z), then the model's PyTorch LSTM cells (at most `LAYERS` layers of `HIDDEN` units, the
 //! estimator's const-generic capacity; 2 × 64 by default, the shipped model), then the
-//! residual head
+//! output head. The residual head (`head` 1, [`Head::Residual`]) is
 //!
 //! ```text
 //! r = R · tanh(w·h_top + b)
@@ -26,45 +26,55 @@
 //!
 //! **Storage.** The estimator borrows the blob (`&'a [u8]`, e.g. `include_bytes!` in flash)
 //! and reads the little-endian weights in place; its own state is `2 · LAYERS · HIDDEN`
-//! floats (1 KiB for the default 2 × 64), fixed by the const generics. The shipped model's
-//! blob is 205,288 bytes.
+//! floats (1 KiB for the default 2 × 64), fixed by the const generics.
 //!
-//! # The blob format (`format_version` 1)
+//! With the gated head (`head` 2, [`Head::Gated`]) the FC has three outputs (a, g, b) and
 //!
-//! Every number is little-endian. The header is 224 bytes, so the weights start 8-byte
+//! ```text
+//! u_res  = ln k̂_E + R · tanh(a)                  the residual on the LSM
+//! u_free = (lo + hi)/2 + (hi − lo)/2 · tanh(b)    a free estimate within the bounds
+//! u      = σ(g) · u_res + (1 − σ(g)) · u_free      the network leaves the LSM where it knows better
+//! ```
+//!
+//! before the same soft clamp (lo, hi = ln k_min, ln k_max).
+//!
+//! # The blob format (`format_version` 2)
+//!
+//! Every number is little-endian. The header is 416 bytes, so the weights start 8-byte
 //! aligned relative to the blob.
 //!
 //! | offset | size | type | field |
 //! | ---: | ---: | --- | --- |
 //! | 0 | 8 | bytes | `magic`: `ADGLSTM\0` ([`MAGIC`]) |
-//! | 8 | 2 | u16 | `format_version`: 1 ([`FORMAT_VERSION`]) |
-//! | 10 | 2 | u16 | `head`: 1 = residual ([`HEAD_RESIDUAL`]) |
-//! | 12 | 32 | ASCII | `feature_version`, zero-padded: [`FEATURE_VERSION`] |
-//! | 44 | 2 | u16 | `inputs`: features per step, 4 |
+//! | 8 | 2 | u16 | `format_version`: 2 ([`FORMAT_VERSION`]) |
+//! | 10 | 2 | u16 | `head`: 1 = residual, 2 = gated ([`Head`]) |
+//! | 12 | 32 | ASCII | `feature_version`, zero-padded: a [`FeatureSet`]'s version |
+//! | 44 | 2 | u16 | `inputs` n: features per step, the feature set's count |
 //! | 46 | 2 | u16 | `layers` L (1..=16) |
 //! | 48 | 2 | u16 | `hidden` H (1..=1024) |
 //! | 50 | 2 | u16 | `lsm.window` |
 //! | 52 | 4 | u32 | `parameters`: the number of f32 weights that follow |
-//! | 56 | 32 | 4 × f64 | `feature_mean` |
-//! | 88 | 32 | 4 × f64 | `feature_std` |
-//! | 120 | 16 | 2 × f64 | `stiffness_bounds`: k_min, k_max in N/mm |
-//! | 136 | 8 | f64 | `lsm.hold_threshold_n` |
-//! | 144 | 8 | f64 | `lsm.min_force_span_n` |
-//! | 152 | 8 | f64 | `lsm.min_stiffness_n_per_mm` |
-//! | 160 | 8 | f64 | `lsm.max_stiffness_n_per_mm` |
-//! | 168 | 8 | f64 | `lsm.initial_stiffness_n_per_mm` |
-//! | 176 | 8 | f64 | `period_s`: the training period |
-//! | 184 | 4 | f32 | `residual_bound` R |
-//! | 188 | 4 | f32 | `clamp_beta` β |
-//! | 192 | 32 | bytes | `source_sha256`: SHA-256 of the ONNX model the weights are from (zeros: unknown) |
-//! | 224 | 4 · P | f32 | the weights, below |
-//! | 224 + 4P | 4 | u32 | `crc32`: CRC-32 (ISO-HDLC, zlib's) of every byte before it |
+//! | 56 | 128 | 16 × f64 | `feature_mean` (the first n used, the rest 0) |
+//! | 184 | 128 | 16 × f64 | `feature_std` (the first n used, the rest 1) |
+//! | 312 | 16 | 2 × f64 | `stiffness_bounds`: k_min, k_max in N/mm |
+//! | 328 | 8 | f64 | `lsm.hold_threshold_n` |
+//! | 336 | 8 | f64 | `lsm.min_force_span_n` |
+//! | 344 | 8 | f64 | `lsm.min_stiffness_n_per_mm` |
+//! | 352 | 8 | f64 | `lsm.max_stiffness_n_per_mm` |
+//! | 360 | 8 | f64 | `lsm.initial_stiffness_n_per_mm` |
+//! | 368 | 8 | f64 | `period_s`: the training period |
+//! | 376 | 4 | f32 | `residual_bound` R |
+//! | 380 | 4 | f32 | `clamp_beta` β |
+//! | 384 | 32 | bytes | `source_sha256`: SHA-256 of the ONNX model the weights are from (zeros: unknown) |
+//! | 416 | 4 · P | f32 | the weights, below |
+//! | 416 + 4P | 4 | u32 | `crc32`: CRC-32 (ISO-HDLC, zlib's) of every byte before it |
 //!
 //! The weights, with PyTorch's names and layouts (row-major, gate rows in PyTorch's order
-//! i, f, g, o), for each layer l in 0..L with input width n_0 = 4, n_l = H:
+//! i, f, g, o), for each layer l in 0..L with input width n_0 = n, n_l = H:
 //! `lstm.weight_ih_l{l}` `[4H × n_l]`, `lstm.weight_hh_l{l}` `[4H × H]`, `lstm.bias_ih_l{l}`
-//! `[4H]`, `lstm.bias_hh_l{l}` `[4H]`; then `fc.weight` `[H]` and `fc.bias` `[1]`. So
-//! P = Σ_l 4H (n_l + H + 2) + H + 1 (51,265 for 2 × 64).
+//! `[4H]`, `lstm.bias_hh_l{l}` `[4H]`; then `fc.weight` `[m × H]` and `fc.bias` `[m]`, m the
+//! head's outputs (1 residual, 3 gated). So P = Σ_l 4H (n_l + H + 2) + m(H + 1) (51,265 for
+//! the residual 2 × 64 on 4 features).
 //!
 //! [`NativeModel::parse`] checks, in this order: the magic, the format version, the header's
 //! length, the head, the feature version, the dimensions and the parameter count, the total
@@ -86,18 +96,69 @@
 //! # Ok::<(), adaptigrip_estimators::BlobError>(())
 //! ```
 
-use crate::lstm_features::{FeatureNormalization, LstmFrontEnd, FEATURE_VERSION, N_FEATURES};
+use crate::lstm_features::{FeatureNormalization, FeatureSet, LstmFrontEnd, MAX_FEATURES};
 use crate::LsmSettings;
 use adaptigrip_core::{Sample, StiffnessEstimator};
 
 /// The blob's first 8 bytes.
 pub const MAGIC: [u8; 8] = *b"ADGLSTM\0";
 /// The blob format this build reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
-/// `head` of the residual architecture (the shipped one).
-pub const HEAD_RESIDUAL: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 /// Bytes before the weights.
-pub const HEADER_LEN: usize = 224;
+pub const HEADER_LEN: usize = 416;
+
+/// The network's output head: how the FC's outputs and k̂_E make ln k̂ (see the
+/// [module docs](self)).
+///
+/// ```
+/// use adaptigrip_estimators::Head;
+/// assert_eq!(Head::Gated.outputs(), 3);
+/// assert_eq!(Head::from_code(1), Some(Head::Residual));
+/// assert_eq!(Head::from_arch("gated"), Some(Head::Gated));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Head {
+    /// `ln k̂ = softclamp(ln k̂_E + R tanh(a))`: a bounded correction of the LSM.
+    Residual,
+    /// A gated blend of the residual and a free estimate within the bounds.
+    Gated,
+}
+
+impl Head {
+    /// The blob's `head` code.
+    pub const fn code(self) -> u16 {
+        match self {
+            Head::Residual => 1,
+            Head::Gated => 2,
+        }
+    }
+
+    /// The head of a blob's `head` code, if this build computes it.
+    pub const fn from_code(code: u16) -> Option<Self> {
+        match code {
+            1 => Some(Head::Residual),
+            2 => Some(Head::Gated),
+            _ => None,
+        }
+    }
+
+    /// The head of a model metadata's `architecture.arch` (`residual`, `gated`).
+    pub fn from_arch(arch: &str) -> Option<Self> {
+        match arch {
+            "residual" => Some(Head::Residual),
+            "gated" => Some(Head::Gated),
+            _ => None,
+        }
+    }
+
+    /// How many values the FC feeds it.
+    pub const fn outputs(self) -> usize {
+        match self {
+            Head::Residual => 1,
+            Head::Gated => 3,
+        }
+    }
+}
 /// Most layers a blob may declare.
 pub const MAX_LAYERS: usize = 16;
 /// Most hidden units per layer a blob may declare.
@@ -128,13 +189,13 @@ pub enum BlobError {
         found: u16,
     },
     /// An output head this build does not compute.
-    #[error("head is {found}, this build computes only {HEAD_RESIDUAL} (residual)")]
+    #[error("head is {found}, this build computes 1 (residual) and 2 (gated)")]
     Head {
         /// The blob's head.
         found: u16,
     },
     /// The features the network was trained on are not the ones this build computes.
-    #[error("feature_version is not \"{FEATURE_VERSION}\", which this build computes")]
+    #[error("feature_version is not one this build computes (adaptigrip-features-v1, -v2)")]
     FeatureVersion,
     /// A dimension (`inputs`, `layers`, `hidden`, `parameters`) out of range or inconsistent.
     #[error("{field} is {found}: {rule}")]
@@ -200,11 +261,13 @@ pub enum BlobError {
 /// Everything in a blob but the weights.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NativeHeader {
+    /// The output head.
+    pub head: Head,
     /// LSTM layers.
     pub layers: usize,
     /// Hidden units per layer.
     pub hidden: usize,
-    /// The feature standardization.
+    /// The feature set and its standardization.
     pub normalization: FeatureNormalization,
     /// The clamp of the output, `[k_min, k_max]` in N/mm; also the soft clamp's bounds.
     pub stiffness_bounds_n_per_mm: [f64; 2],
@@ -221,11 +284,18 @@ pub struct NativeHeader {
 }
 
 impl NativeHeader {
-    /// The number of f32 weights of a `layers` × `hidden` network, if it fits in `u32`.
-    pub fn parameter_count(layers: usize, hidden: usize) -> Option<usize> {
-        let mut total = hidden.checked_add(1)?;
+    /// The number of f32 weights of a `layers` × `hidden` network on `inputs` features
+    /// with `head`, if it fits in `u32`.
+    pub fn parameter_count(
+        inputs: usize,
+        layers: usize,
+        hidden: usize,
+        head: Head,
+    ) -> Option<usize> {
+        let mut total = hidden.checked_add(1)?.checked_mul(head.outputs())?;
+        let features = inputs;
         for l in 0..layers {
-            let inputs = if l == 0 { N_FEATURES } else { hidden };
+            let inputs = if l == 0 { features } else { hidden };
             let per_layer = hidden
                 .checked_mul(4)?
                 .checked_mul(inputs.checked_add(hidden)?.checked_add(2)?)?;
@@ -234,9 +304,14 @@ impl NativeHeader {
         u32::try_from(total).ok().map(|_| total)
     }
 
+    /// Features per step.
+    pub fn inputs(&self) -> usize {
+        self.normalization.features().len()
+    }
+
     /// The blob's length for this header: header, weights and CRC.
     pub fn blob_len(&self) -> Option<usize> {
-        Self::parameter_count(self.layers, self.hidden)?
+        Self::parameter_count(self.inputs(), self.layers, self.hidden, self.head)?
             .checked_mul(4)?
             .checked_add(HEADER_LEN + 4)
     }
@@ -311,10 +386,11 @@ fn field_error(e: crate::EstimatorError) -> BlobError {
     BlobError::Field { field, value, rule }
 }
 
-/// The `feature_version` field: [`FEATURE_VERSION`], zero-padded to 32 bytes.
-fn feature_version_field() -> [u8; 32] {
+/// The `feature_version` field of `set`: its version, zero-padded to 32 bytes.
+fn feature_version_field(set: FeatureSet) -> [u8; 32] {
     let mut field = [0u8; 32];
-    field[..FEATURE_VERSION.len()].copy_from_slice(FEATURE_VERSION.as_bytes());
+    let version = set.version().as_bytes();
+    field[..version.len()].copy_from_slice(version);
     field
 }
 
@@ -329,7 +405,7 @@ pub struct LayerWeights<'a> {
 }
 
 impl LayerWeights<'_> {
-    /// The layer's input width (4 for the first layer, `hidden` after it).
+    /// The layer's input width (the features for the first layer, `hidden` after it).
     pub fn inputs(&self) -> usize {
         self.inputs
     }
@@ -355,25 +431,26 @@ impl<'a> NativeModel<'a> {
             return Err(BlobError::FormatVersion { found: version });
         }
         r.take::<HEADER_LEN>(0, "header")?;
-        let head = r.u16(10, "head")?;
-        if head != HEAD_RESIDUAL {
-            return Err(BlobError::Head { found: head });
-        }
-        if r.take::<32>(12, "feature_version")? != feature_version_field() {
-            return Err(BlobError::FeatureVersion);
-        }
+        let code = r.u16(10, "head")?;
+        let head = Head::from_code(code).ok_or(BlobError::Head { found: code })?;
+        let version = r.take::<32>(12, "feature_version")?;
+        let features = FeatureSet::ALL
+            .into_iter()
+            .find(|&set| feature_version_field(set) == version)
+            .ok_or(BlobError::FeatureVersion)?;
+        let inputs = features.len();
         r.dimension(
             44,
             "inputs",
-            N_FEATURES..=N_FEATURES,
-            "must be 4 (the features of adaptigrip-features-v1)",
+            inputs..=inputs,
+            "must be the feature set's number of features",
         )?;
         let layers = r.dimension(46, "layers", 1..=MAX_LAYERS, "must be in 1..=16")?;
         let hidden = r.dimension(48, "hidden", 1..=MAX_HIDDEN, "must be in 1..=1024")?;
         let window = r.u16(50, "lsm.window")?;
         let parameters = r.u32(52, "parameters")?;
-        let expected_parameters =
-            NativeHeader::parameter_count(layers, hidden).ok_or(BlobError::Dimension {
+        let expected_parameters = NativeHeader::parameter_count(inputs, layers, hidden, head)
+            .ok_or(BlobError::Dimension {
                 field: "parameters",
                 found: parameters.into(),
                 rule: "layers x hidden overflow",
@@ -399,21 +476,16 @@ impl<'a> NativeModel<'a> {
             return Err(BlobError::Crc { stored, computed });
         }
 
-        let f64_array = |at: usize, field: &'static str| -> Result<[f64; 4], BlobError> {
-            Ok([
-                r.f64(at, field)?,
-                r.f64(at + 8, field)?,
-                r.f64(at + 16, field)?,
-                r.f64(at + 24, field)?,
-            ])
-        };
-        let normalization = FeatureNormalization {
-            mean: f64_array(56, "feature_mean")?,
-            std: f64_array(88, "feature_std")?,
-        };
-        normalization.validate().map_err(field_error)?;
-        let lo = r.f64(120, "stiffness_bounds")?;
-        let hi = r.f64(128, "stiffness_bounds")?;
+        let mut mean = [0.0f64; MAX_FEATURES];
+        let mut std = [0.0f64; MAX_FEATURES];
+        for i in 0..inputs {
+            mean[i] = r.f64(56 + 8 * i, "feature_mean")?;
+            std[i] = r.f64(184 + 8 * i, "feature_std")?;
+        }
+        let normalization = FeatureNormalization::new(features, &mean[..inputs], &std[..inputs])
+            .map_err(field_error)?;
+        let lo = r.f64(312, "stiffness_bounds")?;
+        let hi = r.f64(320, "stiffness_bounds")?;
         crate::require(
             lo.is_finite() && lo > 0.0,
             "stiffness_bounds",
@@ -430,20 +502,20 @@ impl<'a> NativeModel<'a> {
         .map_err(field_error)?;
         let lsm = LsmSettings {
             window: usize::from(window),
-            hold_threshold_n: r.f64(136, "lsm.hold_threshold_n")?,
-            min_force_span_n: r.f64(144, "lsm.min_force_span_n")?,
-            min_stiffness_n_per_mm: r.f64(152, "lsm.min_stiffness_n_per_mm")?,
-            max_stiffness_n_per_mm: r.f64(160, "lsm.max_stiffness_n_per_mm")?,
-            initial_stiffness_n_per_mm: r.f64(168, "lsm.initial_stiffness_n_per_mm")?,
+            hold_threshold_n: r.f64(328, "lsm.hold_threshold_n")?,
+            min_force_span_n: r.f64(336, "lsm.min_force_span_n")?,
+            min_stiffness_n_per_mm: r.f64(344, "lsm.min_stiffness_n_per_mm")?,
+            max_stiffness_n_per_mm: r.f64(352, "lsm.max_stiffness_n_per_mm")?,
+            initial_stiffness_n_per_mm: r.f64(360, "lsm.initial_stiffness_n_per_mm")?,
         };
         lsm.validate().map_err(field_error)?;
-        let period_s = r.f64(176, "period_s")?;
+        let period_s = r.f64(368, "period_s")?;
         crate::require_positive("period_s", period_s).map_err(field_error)?;
-        let residual_bound = r.f32(184, "residual_bound")?;
+        let residual_bound = r.f32(376, "residual_bound")?;
         crate::require_positive("residual_bound", residual_bound.into()).map_err(field_error)?;
-        let clamp_beta = r.f32(188, "clamp_beta")?;
+        let clamp_beta = r.f32(380, "clamp_beta")?;
         crate::require_positive("clamp_beta", clamp_beta.into()).map_err(field_error)?;
-        let source_sha256 = r.take::<32>(192, "source_sha256")?;
+        let source_sha256 = r.take::<32>(384, "source_sha256")?;
         let weights =
             bytes
                 .get(HEADER_LEN..HEADER_LEN + weights_len)
@@ -454,6 +526,7 @@ impl<'a> NativeModel<'a> {
                 })?;
         let model = Self {
             header: NativeHeader {
+                head,
                 layers,
                 hidden,
                 normalization,
@@ -519,15 +592,16 @@ impl<'a> NativeModel<'a> {
     /// Offset (in floats) of layer `l`'s first weight.
     fn layer_offset(&self, l: usize) -> usize {
         let h = self.header.hidden;
+        let n = self.header.inputs();
         (0..l)
-            .map(|k| 4 * h * (if k == 0 { N_FEATURES } else { h } + h + 2))
+            .map(|k| 4 * h * (if k == 0 { n } else { h } + h + 2))
             .sum()
     }
 
     /// Layer `l`'s weights (`l` < layers; a layer past the last is empty).
     pub fn layer(&self, l: usize) -> LayerWeights<'a> {
         let h = self.header.hidden;
-        let inputs = if l == 0 { N_FEATURES } else { h };
+        let inputs = if l == 0 { self.header.inputs() } else { h };
         let mut at = self.layer_offset(l);
         let mut next = |len: usize| {
             let s = if l < self.header.layers {
@@ -547,11 +621,12 @@ impl<'a> NativeModel<'a> {
         }
     }
 
-    /// The output head's `fc.weight` `[H]` and `fc.bias` `[1]`, as little-endian bytes.
+    /// The output head's `fc.weight` `[m × H]` and `fc.bias` `[m]`, as little-endian bytes.
     fn head(&self) -> (&'a [u8], &'a [u8]) {
         let at = self.layer_offset(self.header.layers);
         let h = self.header.hidden;
-        (self.slice(at, h), self.slice(at + h, 1))
+        let m = self.header.head.outputs();
+        (self.slice(at, m * h), self.slice(at + m * h, m))
     }
 }
 
@@ -738,8 +813,10 @@ pub struct NativeLstm<'a, const LAYERS: usize = 2, const HIDDEN: usize = 64> {
     model: NativeModel<'a>,
     layers: [LayerWeights<'a>; LAYERS],
     fc_weight: &'a [u8],
-    fc_bias: f32,
+    fc_bias: [f32; 3],
     log_bounds: [f32; 2],
+    /// The gated head's free estimate's centre and half-width, (lo + hi)/2 and (hi − lo)/2.
+    free_centre_half: [f32; 2],
     h: [[f32; HIDDEN]; LAYERS],
     c: [[f32; HIDDEN]; LAYERS],
 }
@@ -759,12 +836,18 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
         }
         let (fc_weight, fc_bias) = model.head();
         let [lo, hi] = header.stiffness_bounds_n_per_mm;
+        let m = header.head.outputs();
+        let (log_lo, log_hi) = (libm::log(lo), libm::log(hi));
         Ok(Self {
             layers: core::array::from_fn(|l| model.layer(l)),
             fc_weight,
-            fc_bias: weight(fc_bias, 0),
+            fc_bias: core::array::from_fn(|i| if i < m { weight(fc_bias, i) } else { 0.0 }),
             // As the exported graph: the bounds' logarithms in f64, stored as f32 constants.
-            log_bounds: [libm::log(lo) as f32, libm::log(hi) as f32],
+            log_bounds: [log_lo as f32, log_hi as f32],
+            free_centre_half: [
+                (0.5 * (log_lo + log_hi)) as f32,
+                (0.5 * (log_hi - log_lo)) as f32,
+            ],
             h: [[0.0; HIDDEN]; LAYERS],
             c: [[0.0; HIDDEN]; LAYERS],
             model,
@@ -800,9 +883,15 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
         }
     }
 
-    /// One step: the features z and the LSM estimate k̂_E in, k̂ out (N/mm, not yet
-    /// clamped; non-finite only if the state has become so). Allocation-free.
-    pub fn step(&mut self, features: &[f32; N_FEATURES], lsm_n_per_mm: f32) -> f32 {
+    /// One step: the features z (the model's feature count; missing ones read as 0) and
+    /// the LSM estimate k̂_E in, k̂ out (N/mm, not yet clamped; non-finite only if the state
+    /// has become so). Allocation-free.
+    pub fn step(&mut self, features: &[f32], lsm_n_per_mm: f32) -> f32 {
+        let mut first = [0.0f32; MAX_FEATURES];
+        let n0 = self.model.header().inputs().min(MAX_FEATURES);
+        for (z, v) in first[..n0].iter_mut().zip(features) {
+            *z = *v;
+        }
         let header = self.model.header();
         // `new` checked layers <= LAYERS and hidden <= HIDDEN.
         let (layers, hidden) = (header.layers.min(LAYERS), header.hidden.min(HIDDEN));
@@ -813,7 +902,11 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
         for l in 0..layers {
             let w = self.layers[l];
             let n = w.inputs;
-            let x: &[f32] = if l == 0 { features } else { &input[..hidden] };
+            let x: &[f32] = if l == 0 {
+                &first[..n0]
+            } else {
+                &input[..hidden]
+            };
             let h_prev = &self.h[l][..hidden];
             for (j, h_out) in h_new[..hidden].iter_mut().enumerate() {
                 let mut pre = [0.0f32; 4];
@@ -850,9 +943,24 @@ impl<'a, const LAYERS: usize, const HIDDEN: usize> NativeLstm<'a, LAYERS, HIDDEN
             self.h[l][..hidden].copy_from_slice(&h_new[..hidden]);
             core::mem::swap(&mut input, &mut h_new);
         }
-        let y = dot(self.fc_weight, &input[..hidden]) + self.fc_bias;
-        let r = header.residual_bound * libm::tanhf(y);
-        let u = libm::logf(lsm_n_per_mm) + r;
+        let top = &input[..hidden];
+        let fc = |i: usize| {
+            let row = self
+                .fc_weight
+                .get(i * hidden * 4..(i + 1) * hidden * 4)
+                .unwrap_or_default();
+            dot(row, top) + self.fc_bias[i]
+        };
+        let residual = libm::logf(lsm_n_per_mm) + header.residual_bound * libm::tanhf(fc(0));
+        let u = match header.head {
+            Head::Residual => residual,
+            Head::Gated => {
+                let gate = sigmoid(fc(1));
+                let [centre, half] = self.free_centre_half;
+                let free = centre + half * libm::tanhf(fc(2));
+                gate * residual + (1.0 - gate) * free
+            }
+        };
         let [lo, hi] = self.log_bounds;
         let beta = header.clamp_beta;
         let y = lo + softplus(beta * (u - lo)) / beta;
@@ -931,7 +1039,7 @@ impl<const LAYERS: usize, const HIDDEN: usize> StiffnessEstimator
             return self.estimate_n_per_mm;
         };
         let [lo, hi] = self.header().stiffness_bounds_n_per_mm;
-        let k = f64::from(self.net.step(&inputs.features, inputs.lsm_n_per_mm as f32));
+        let k = f64::from(self.net.step(inputs.features(), inputs.lsm_n_per_mm as f32));
         self.estimate_n_per_mm = if k.is_finite() && k > 0.0 && self.net.state_is_finite() {
             k.clamp(lo, hi)
         } else {
@@ -962,10 +1070,10 @@ pub struct NativeWeights {
     /// Per layer: `weight_ih` `[4H × n_l]`, `weight_hh` `[4H × H]`, `bias_ih` `[4H]`,
     /// `bias_hh` `[4H]`, row-major, gates in PyTorch's order i, f, g, o.
     pub layers: Vec<[Vec<f32>; 4]>,
-    /// `fc.weight` `[H]`.
+    /// `fc.weight` `[m × H]`, m the head's outputs.
     pub fc_weight: Vec<f32>,
-    /// `fc.bias` `[1]`.
-    pub fc_bias: f32,
+    /// `fc.bias` `[m]`.
+    pub fc_bias: Vec<f32>,
 }
 
 /// Writes a blob of `header` and `weights` (the [module docs](self) give the format), and
@@ -987,7 +1095,7 @@ pub fn encode_blob(header: &NativeHeader, weights: &NativeWeights) -> Result<Vec
         ));
     }
     for (k, tensors) in weights.layers.iter().enumerate() {
-        let n = if k == 0 { N_FEATURES } else { h };
+        let n = if k == 0 { header.inputs() } else { h };
         let want = [4 * h * n, 4 * h * h, 4 * h, 4 * h];
         for (t, w) in tensors.iter().zip(want) {
             if t.len() != w {
@@ -999,18 +1107,16 @@ pub fn encode_blob(header: &NativeHeader, weights: &NativeWeights) -> Result<Vec
             }
         }
     }
-    if weights.fc_weight.len() != h {
+    let m = header.head.outputs();
+    if weights.fc_weight.len() != m * h || weights.fc_bias.len() != m {
         return Err(dimension(
             "parameters",
             weights.fc_weight.len(),
-            "fc.weight must have `hidden` elements",
+            "fc.weight must have outputs x hidden elements and fc.bias one per output",
         ));
     }
-    let parameters = NativeHeader::parameter_count(l, h).ok_or(dimension(
-        "parameters",
-        0,
-        "layers x hidden overflow",
-    ))?;
+    let parameters = NativeHeader::parameter_count(header.inputs(), l, h, header.head)
+        .ok_or(dimension("parameters", 0, "layers x hidden overflow"))?;
     let narrow = |field, v: usize| {
         u16::try_from(v).map_err(|_| dimension(field, v, "does not fit in 16 bits"))
     };
@@ -1019,10 +1125,10 @@ pub fn encode_blob(header: &NativeHeader, weights: &NativeWeights) -> Result<Vec
     let mut out = Vec::with_capacity(HEADER_LEN + 4 * parameters + 4);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-    out.extend_from_slice(&HEAD_RESIDUAL.to_le_bytes());
-    out.extend_from_slice(&feature_version_field());
+    out.extend_from_slice(&header.head.code().to_le_bytes());
+    out.extend_from_slice(&feature_version_field(header.normalization.features()));
     for (field, v) in [
-        ("inputs", N_FEATURES),
+        ("inputs", header.inputs()),
         ("layers", l),
         ("hidden", h),
         ("lsm.window", header.lsm.window),
@@ -1032,10 +1138,12 @@ pub fn encode_blob(header: &NativeHeader, weights: &NativeWeights) -> Result<Vec
     out.extend_from_slice(&(parameters as u32).to_le_bytes());
     let n = &header.normalization;
     let lsm = &header.lsm;
-    for v in n
-        .mean
+    let padded = |values: &[f64], fill: f64| -> [f64; MAX_FEATURES] {
+        core::array::from_fn(|i| values.get(i).copied().unwrap_or(fill))
+    };
+    for v in padded(n.mean(), 0.0)
         .iter()
-        .chain(&n.std)
+        .chain(&padded(n.std(), 1.0))
         .chain(&header.stiffness_bounds_n_per_mm)
     {
         out.extend_from_slice(&v.to_le_bytes());
@@ -1058,9 +1166,8 @@ pub fn encode_blob(header: &NativeHeader, weights: &NativeWeights) -> Result<Vec
         .layers
         .iter()
         .flatten()
-        .chain([&weights.fc_weight])
-        .flatten()
-        .chain([&weights.fc_bias]);
+        .chain([&weights.fc_weight, &weights.fc_bias])
+        .flatten();
     for v in tensors {
         out.extend_from_slice(&v.to_le_bytes());
     }
@@ -1077,6 +1184,17 @@ mod tests {
 
     /// A small random network (layers × hidden) with weights from `seed`.
     fn weights(layers: usize, hidden: usize, seed: u64) -> NativeWeights {
+        weights_for(Head::Residual, 4, layers, hidden, seed)
+    }
+
+    /// A small random network of `head` on `inputs` features.
+    fn weights_for(
+        head: Head,
+        inputs: usize,
+        layers: usize,
+        hidden: usize,
+        seed: u64,
+    ) -> NativeWeights {
         let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
         let mut next = move || {
             state ^= state << 13;
@@ -1088,7 +1206,7 @@ mod tests {
         NativeWeights {
             layers: (0..layers)
                 .map(|l| {
-                    let n = if l == 0 { 4 } else { hidden };
+                    let n = if l == 0 { inputs } else { hidden };
                     [
                         v(4 * hidden * n),
                         v(4 * hidden * hidden),
@@ -1097,19 +1215,24 @@ mod tests {
                     ]
                 })
                 .collect(),
-            fc_weight: v(hidden),
-            fc_bias: 0.1,
+            fc_weight: v(head.outputs() * hidden),
+            fc_bias: (0..head.outputs()).map(|i| 0.1 + 0.2 * i as f32).collect(),
         }
     }
 
     fn header(layers: usize, hidden: usize) -> NativeHeader {
+        header_for(Head::Residual, FeatureSet::V1, layers, hidden)
+    }
+
+    fn header_for(head: Head, set: FeatureSet, layers: usize, hidden: usize) -> NativeHeader {
+        let n = set.len();
+        let mean: Vec<f64> = (0..n).map(|i| 0.5 - 0.1 * i as f64).collect();
+        let std: Vec<f64> = (0..n).map(|i| 0.3 + 0.25 * i as f64).collect();
         NativeHeader {
+            head,
             layers,
             hidden,
-            normalization: FeatureNormalization {
-                mean: [0.5, 0.1, 0.15, -0.5],
-                std: [0.3, 1.4, 2.0, 1.2],
-            },
+            normalization: FeatureNormalization::new(set, &mean, &std).unwrap(),
             stiffness_bounds_n_per_mm: [0.05, 8.0],
             lsm: LsmSettings::default(),
             period_s: 0.01,
@@ -1130,7 +1253,7 @@ mod tests {
         hd: &NativeHeader,
         h: &mut [Vec<f64>],
         c: &mut [Vec<f64>],
-        z: &[f32; 4],
+        z: &[f32],
         lsm: f32,
     ) -> f64 {
         let hid = hd.hidden;
@@ -1158,29 +1281,52 @@ mod tests {
             }
             x = h[l].clone();
         }
-        let y: f64 = (0..hid)
-            .map(|k| f64::from(w.fc_weight[k]) * x[k])
-            .sum::<f64>()
-            + f64::from(w.fc_bias);
+        let fc = |o: usize| -> f64 {
+            (0..hid)
+                .map(|k| f64::from(w.fc_weight[o * hid + k]) * x[k])
+                .sum::<f64>()
+                + f64::from(w.fc_bias[o])
+        };
         let sp = |v: f64| v.max(0.0) + (-v.abs()).exp().ln_1p();
         let (lo, hi) = (0.05f64.ln(), 8.0f64.ln());
         let beta = f64::from(hd.clamp_beta);
-        let u = f64::from(lsm).ln() + f64::from(hd.residual_bound) * y.tanh();
+        let residual = f64::from(lsm).ln() + f64::from(hd.residual_bound) * fc(0).tanh();
+        let u = match hd.head {
+            Head::Residual => residual,
+            Head::Gated => {
+                let gate = sig(fc(1));
+                let free = 0.5 * (lo + hi) + 0.5 * (hi - lo) * fc(2).tanh();
+                gate * residual + (1.0 - gate) * free
+            }
+        };
         let yy = lo + sp(beta * (u - lo)) / beta;
         (hi - sp(beta * (hi - yy)) / beta).exp()
     }
 
     #[test]
-    fn the_step_is_the_pytorch_lstm_and_the_residual_head() {
+    fn the_step_is_the_pytorch_lstm_and_its_head() {
+        for (head, set) in [
+            (Head::Residual, FeatureSet::V1),
+            (Head::Gated, FeatureSet::V2),
+            (Head::Residual, FeatureSet::V2),
+        ] {
+            step_matches_reference(head, set);
+        }
+    }
+
+    fn step_matches_reference(head: Head, set: FeatureSet) {
         let (layers, hidden) = (2, 5);
-        let (hd, w) = (header(layers, hidden), weights(layers, hidden, 9));
+        let hd = header_for(head, set, layers, hidden);
+        let w = weights_for(head, set.len(), layers, hidden, 9);
         let bytes = encode_blob(&hd, &w).unwrap();
         let mut net = NativeLstm::<2, 5>::new(NativeModel::parse(&bytes).unwrap()).unwrap();
         let mut h = vec![vec![0.0; hidden]; layers];
         let mut c = h.clone();
         for t in 0..50 {
             let s = t as f32 * 0.1;
-            let z = [s.sin(), (2.0 * s).cos(), 0.3 * s - 1.0, (0.5 * s).sin()];
+            let z: Vec<f32> = (0..set.len())
+                .map(|i| (s * (1.0 + 0.3 * i as f32) + i as f32).sin())
+                .collect();
             let lsm = 0.2 + 0.1 * t as f32;
             let got = f64::from(net.step(&z, lsm));
             let want = reference_step(&w, &hd, &mut h, &mut c, &z, lsm);
@@ -1210,9 +1356,21 @@ mod tests {
         assert_eq!(*model.header(), header(2, 3));
         assert_eq!(
             model.parameters(),
-            NativeHeader::parameter_count(2, 3).unwrap()
+            NativeHeader::parameter_count(4, 2, 3, Head::Residual).unwrap()
         );
-        assert_eq!(NativeHeader::parameter_count(2, 64), Some(51_265));
+        assert_eq!(
+            NativeHeader::parameter_count(4, 2, 64, Head::Residual),
+            Some(51_265)
+        );
+        // The gated head on v2's 13 features: 9 more inputs, two more outputs.
+        assert_eq!(
+            NativeHeader::parameter_count(13, 2, 64, Head::Gated),
+            Some(51_265 + 4 * 64 * 9 + 2 * 65)
+        );
+        let gated = header_for(Head::Gated, FeatureSet::V2, 2, 3);
+        let bytes = encode_blob(&gated, &weights_for(Head::Gated, 13, 2, 3, 5)).unwrap();
+        assert_eq!(bytes.len(), gated.blob_len().unwrap());
+        assert_eq!(*NativeModel::parse(&bytes).unwrap().header(), gated);
     }
 
     #[test]
@@ -1240,8 +1398,8 @@ mod tests {
         );
         assert_eq!(err(&patched(0, b"X")), BlobError::Magic);
         assert_eq!(
-            err(&patched(8, &2u16.to_le_bytes())),
-            BlobError::FormatVersion { found: 2 }
+            err(&patched(8, &1u16.to_le_bytes())),
+            BlobError::FormatVersion { found: 1 }
         );
         assert!(matches!(
             err(&good[..100]),
@@ -1251,13 +1409,21 @@ mod tests {
             }
         ));
         assert_eq!(
-            err(&patched(10, &2u16.to_le_bytes())),
-            BlobError::Head { found: 2 }
+            err(&patched(10, &3u16.to_le_bytes())),
+            BlobError::Head { found: 3 }
         );
         assert_eq!(
-            err(&patched(12, b"adaptigrip-features-v2")),
+            err(&patched(12, b"adaptigrip-features-v9")),
             BlobError::FeatureVersion
         );
+        // Another head or feature set changes the parameter count: refused by it.
+        for (at, bytes) in [
+            (10, &2u16.to_le_bytes()[..]),
+            (12, b"adaptigrip-features-v2"),
+        ] {
+            let e = err(&patched(at, bytes));
+            assert!(matches!(e, BlobError::Dimension { .. }), "{e}");
+        }
         for (at, field) in [
             (44, "inputs"),
             (46, "layers"),
@@ -1279,20 +1445,20 @@ mod tests {
         assert!(matches!(err(&flipped), BlobError::Crc { .. }));
         for (at, field) in [
             (56, "feature_mean"),
-            (88 + 8, "feature_std"),
-            (120, "stiffness_bounds"),
-            (128, "stiffness_bounds"),
-            (136, "lsm.hold_threshold_n"),
-            (152, "lsm.min_stiffness_n_per_mm"),
-            (168, "lsm.initial_stiffness_n_per_mm"),
-            (176, "period_s"),
+            (184 + 8, "feature_std"),
+            (312, "stiffness_bounds"),
+            (320, "stiffness_bounds"),
+            (328, "lsm.hold_threshold_n"),
+            (344, "lsm.min_stiffness_n_per_mm"),
+            (360, "lsm.initial_stiffness_n_per_mm"),
+            (368, "period_s"),
         ] {
             let e = err(&patched(at, &f64::NAN.to_le_bytes()));
             assert!(e.to_string().starts_with(field), "{field}: {e}");
         }
         let e = err(&patched(50, &1u16.to_le_bytes()));
         assert!(e.to_string().starts_with("lsm.window"), "{e}");
-        for (at, field) in [(184, "residual_bound"), (188, "clamp_beta")] {
+        for (at, field) in [(376, "residual_bound"), (380, "clamp_beta")] {
             let e = err(&patched(at, &(-1.0f32).to_le_bytes()));
             assert!(e.to_string().starts_with(field), "{field}: {e}");
         }
@@ -1343,14 +1509,14 @@ mod tests {
                 assert!(e.to_string().starts_with("feature_mean"), "{v}: {e}");
             }
             for v in [1e-308, 0.0, -1.0, 1e-7, 1e4, f64::INFINITY, f64::NAN] {
-                let e = NativeModel::parse(&patched(88 + 8 * i, v)).unwrap_err();
+                let e = NativeModel::parse(&patched(184 + 8 * i, v)).unwrap_err();
                 assert!(e.to_string().starts_with("feature_std"), "{v}: {e}");
             }
         }
         // The ends of the ranges are accepted.
         assert!(NativeModel::parse(&patched(56, -1e3)).is_ok());
-        assert!(NativeModel::parse(&patched(88, 1e-6)).is_ok());
-        assert!(NativeModel::parse(&patched(96, 1e3)).is_ok());
+        assert!(NativeModel::parse(&patched(184, 1e-6)).is_ok());
+        assert!(NativeModel::parse(&patched(192, 1e3)).is_ok());
     }
 
     #[test]
@@ -1397,7 +1563,7 @@ mod tests {
     #[test]
     fn the_estimate_before_the_first_sample_is_within_the_bounds() {
         let mut b = blob(1, 3);
-        b[120..128].copy_from_slice(&1.5f64.to_le_bytes());
+        b[312..320].copy_from_slice(&1.5f64.to_le_bytes());
         let n = b.len() - 4;
         let crc = CRC32.checksum(&b[..n]);
         b[n..].copy_from_slice(&crc.to_le_bytes());
@@ -1414,7 +1580,7 @@ mod tests {
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
             let _ = NativeModel::parse(&bytes);
             let mut with_magic = MAGIC.to_vec();
-            with_magic.extend_from_slice(&1u16.to_le_bytes());
+            with_magic.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
             with_magic.extend_from_slice(&bytes);
             let _ = NativeModel::parse(&with_magic);
         }
@@ -1433,8 +1599,14 @@ mod tests {
             at in 0usize..HEADER_LEN + 64,
             value in any::<u8>(),
             readings in proptest::collection::vec((reading(), reading()), 1..40),
+            gated in any::<bool>(),
         ) {
-            let mut b = blob(1, 3);
+            let mut b = if gated {
+                let h = header_for(Head::Gated, FeatureSet::V2, 1, 3);
+                encode_blob(&h, &weights_for(Head::Gated, 13, 1, 3, 4)).unwrap()
+            } else {
+                blob(1, 3)
+            };
             let at = at % (b.len() - 4);
             b[at] = value;
             let n = b.len() - 4;

@@ -10,13 +10,14 @@
 //!
 //! The graph `training/export.py` writes (torch.onnx, constant folding) holds one `LSTM` node
 //! per layer, with `W` `[1, 4H, n]`, `R` `[1, 4H, H]` and `B` `[1, 8H]` as initializers in ONNX's
-//! gate order i, o, f, c; and the head as a `MatMul` by a `[H, 1]` initializer and an `Add` of
-//! a one-element initializer (`model.fc.bias`). The import reorders the gates to PyTorch's
+//! gate order i, o, f, c; and the head as a `MatMul` by a `[H, m]` initializer (the FC's
+//! weight transposed; m = 1 for the residual head, 3 for the gated one) and an `Add` of an
+//! m-element initializer (`model.fc.bias`). The import reorders the gates to PyTorch's
 //! i, f, g, o and splits `B` into `bias_ih` and `bias_hh`, so the blob holds exactly the
 //! PyTorch parameters `export.py` writes from the checkpoint.
 
 use crate::lstm::{lsm_from_manifest, mismatch, read_bytes};
-use crate::native_lstm::{encode_blob, floats, BlobError, NativeHeader, NativeWeights};
+use crate::native_lstm::{encode_blob, floats, BlobError, Head, NativeHeader, NativeWeights};
 use crate::{LstmError, LstmMetadata};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -162,11 +163,14 @@ fn reorder_gates(values: &[f32], rows: usize, width: usize) -> Vec<f32> {
         .collect()
 }
 
-/// The LSTM and head weights of a `layers` × `hidden` residual model's ONNX graph.
+/// The LSTM and head weights of a `layers` × `hidden` model's ONNX graph on `inputs`
+/// features with `head`.
 fn weights_from_graph(
     graph: &proto::GraphProto,
+    inputs: usize,
     layers: usize,
     hidden: usize,
+    head: Head,
 ) -> Result<NativeWeights, String> {
     let initializers: HashMap<&str, &proto::TensorProto> = graph
         .initializer
@@ -208,7 +212,7 @@ fn weights_from_graph(
                 ));
             }
         }
-        let n = if l == 0 { 4 } else { h };
+        let n = if l == 0 { inputs as i64 } else { h };
         let input = |i: usize| node.input.get(i).map(String::as_str).unwrap_or("");
         if !input(4).is_empty() {
             return Err(format!("LSTM node {l} has sequence lengths"));
@@ -239,7 +243,8 @@ fn weights_from_graph(
             reorder_gates(br, hidden, 1),
         ]);
     }
-    // The head: MatMul(h_top, fc.weightᵀ [H, 1]) then Add(fc.bias [1]).
+    // The head: MatMul(h_top, fc.weightᵀ [H, m]) then Add(fc.bias [m]).
+    let m = head.outputs();
     let matmuls: Vec<(&proto::NodeProto, Tensor)> = graph
         .node
         .iter()
@@ -247,12 +252,12 @@ fn weights_from_graph(
         .filter_map(|n| {
             let name = n.input.get(1)?;
             let t = tensor(initializers.get(name.as_str())?).ok()?;
-            (t.dims == [h, 1]).then_some((n, t))
+            (t.dims == [h, m as i64]).then_some((n, t))
         })
         .collect();
     let [(matmul, fc_weight)] = <[_; 1]>::try_from(matmuls).map_err(|found| {
         format!(
-            "expected one MatMul by a [{hidden}, 1] initializer (the output head), found {}",
+            "expected one MatMul by a [{hidden}, {m}] initializer (the output head), found {}",
             found.len()
         )
     })?;
@@ -271,22 +276,27 @@ fn weights_from_graph(
         .find(|i| *i != product)
         .ok_or("the head's Add has no bias")?;
     let bias = init(bias_name, "fc.bias")?;
-    if bias.values.len() != 1 {
+    if bias.values.len() != m {
         return Err(format!(
-            "fc.bias has {} values, expected 1",
+            "fc.bias has {} values, expected {m}",
             bias.values.len()
         ));
     }
     let sum = add.output.first().ok_or("the head's Add has no output")?;
-    if !graph
-        .node
-        .iter()
-        .any(|n| n.op_type == "Tanh" && n.input.first() == Some(sum))
+    if head == Head::Residual
+        && !graph
+            .node
+            .iter()
+            .any(|n| n.op_type == "Tanh" && n.input.first() == Some(sum))
     {
         return Err("the head's FC does not feed a Tanh: not the residual head".into());
     }
-    out.fc_weight = fc_weight.values;
-    out.fc_bias = bias.values[0];
+    // The initializer is fc.weightᵀ, [H, m] row-major: back to [m, H].
+    out.fc_weight = (0..m)
+        .flat_map(|o| (0..hidden).map(move |j| (o, j)))
+        .map(|(o, j)| fc_weight.values[j * m + o])
+        .collect();
+    out.fc_bias = bias.values;
     Ok(out)
 }
 
@@ -299,16 +309,16 @@ pub fn blob_from_onnx(model: &Path, metadata: &Path) -> Result<Vec<u8>, OnnxImpo
     };
     let meta = LstmMetadata::read(metadata)?;
     let arch = &meta.architecture;
-    if arch.arch != "residual" {
+    let Some(head) = Head::from_arch(&arch.arch) else {
         return Err(mismatch(
             metadata,
             format!(
-                "architecture.arch is \"{}\": the native estimator computes the residual head only",
+                "architecture.arch is \"{}\": the native estimator computes the residual and gated heads only",
                 arch.arch
             ),
         )
         .into());
-    }
+    };
     let (Some(residual_bound), Some(clamp_beta)) = (arch.residual_bound, arch.clamp_beta) else {
         return Err(mismatch(
             metadata,
@@ -327,11 +337,22 @@ pub fn blob_from_onnx(model: &Path, metadata: &Path) -> Result<Vec<u8>, OnnxImpo
     let graph = decoded
         .graph
         .ok_or_else(|| graph_error("the model has no graph".into()))?;
-    let weights = weights_from_graph(&graph, arch.layers, arch.hidden).map_err(graph_error)?;
+    let normalization = meta
+        .normalization()
+        .map_err(|e| mismatch(metadata, e.to_string()))?;
+    let weights = weights_from_graph(
+        &graph,
+        normalization.features().len(),
+        arch.layers,
+        arch.hidden,
+        head,
+    )
+    .map_err(graph_error)?;
     let header = NativeHeader {
+        head,
         layers: arch.layers,
         hidden: arch.hidden,
-        normalization: meta.normalization(),
+        normalization,
         stiffness_bounds_n_per_mm: meta.stiffness_bounds_n_per_mm,
         lsm,
         period_s,
