@@ -34,6 +34,10 @@ pub struct ActuatorSettings {
     pub gain_error: f64,
     /// Standard deviation of white velocity noise added every inner step, in mm/s.
     pub velocity_noise_mm_s: f64,
+    /// Lost motion between the motor and the finger at a direction reversal, in mm (0:
+    /// none): the [`SimulatedPlant`](crate::SimulatedPlant) moves the finger only once the
+    /// motor has taken up this play, and its encoder reads the motor side.
+    pub backlash_mm: f64,
 }
 
 impl Default for ActuatorSettings {
@@ -44,6 +48,7 @@ impl Default for ActuatorSettings {
             max_velocity_mm_s: 100.0,
             gain_error: 0.0,
             velocity_noise_mm_s: 0.0,
+            backlash_mm: 0.0,
         }
     }
 }
@@ -58,6 +63,7 @@ impl ActuatorSettings {
             max_velocity_mm_s: f64::INFINITY,
             gain_error: 0.0,
             velocity_noise_mm_s: 0.0,
+            backlash_mm: 0.0,
         }
     }
 
@@ -86,6 +92,7 @@ impl ActuatorSettings {
             ));
         }
         check_non_negative("actuator.velocity_noise_mm_s", self.velocity_noise_mm_s)?;
+        check_non_negative("actuator.backlash_mm", self.backlash_mm)?;
         Ok(())
     }
 

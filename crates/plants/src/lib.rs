@@ -84,6 +84,7 @@ pub use piecewise::PiecewiseObject;
 pub use ranges::{Range, RangeError};
 pub use scenario::{
     Conditions, DriftSpec, ModelSpec, ObjectSpec, ReferenceSpec, Scenario, ScenarioError,
+    CONDITION_PRESETS,
 };
 pub use sensor::SensorSettings;
 pub use simulated::{

@@ -18,6 +18,11 @@
 //! | `velocity_lag_s` | [0, 1] s | the inner velocity loop's time constant |
 //! | `max_velocity_mm_s` | [1e-3, 1e4] mm/s | up to 10 m/s finger speed |
 //! | `approach_velocity_mm_s` | [1e-3, 1000] mm/s | the closing speed before contact |
+//! | `force_delay_s` | [0, 1] s | conversion and transport of a force reading (0: none) |
+//! | `force_bandwidth_hz` | [0, 1e5] Hz | the force sensor's first-order low-pass corner (0: no filter) |
+//! | `force_bias_drift_n_per_sqrt_s` | [0, 1] N/√s | the sensor's zero drift as a random walk (0: none) |
+//! | `backlash_mm` | [0, 10] mm | lost motion of the drive at a reversal (0: none) |
+//! | `period_jitter_s` | [0, 0.1] s | the host period's standard deviation; each period is clipped to [T/2, 3T/2] (0: none) |
 //! | stiffnesses (`*_n_per_mm`, `k_n_per_mm1_5`, `fixed:K`) | [1e-9, 1e9] | the physical models' parameter bounds; the series solve converges over all of it |
 //! | `fingertip_n_per_mm` | [0.1, 100] N/mm | a fingertip pad; it bounds the stiffness the loop sees, so one period's motion at contact moves the force by newtons |
 //! | `hardening_n_per_mm` | [0, 1e9] N/mm | 0 is perfectly plastic |
@@ -333,6 +338,46 @@ pub const BENCH_SEEDS: Range = Range::closed(
     "bounds the benchmark's work: objects x combinations x seeds runs",
 );
 
+/// The force sensor's delay (a rig-like condition).
+pub const FORCE_DELAY_S: Range = Range::closed(
+    0.0,
+    1.0,
+    "s",
+    "conversion and transport of a force reading: a few ms to a few periods (0: none)",
+);
+
+/// The force sensor's bandwidth, the corner of a first-order low-pass (0: unfiltered).
+pub const FORCE_BANDWIDTH_HZ: Range = Range::closed(
+    0.0,
+    1e5,
+    "Hz",
+    "a strain-gauge amplifier's or tactile sensor's filter corner (0: no filter)",
+);
+
+/// The force sensor's bias drift, a random walk.
+pub const FORCE_BIAS_DRIFT: Range = Range::closed(
+    0.0,
+    1.0,
+    "N/sqrt(s)",
+    "the zero drift of a strain-gauge bridge (thermal, creep), as a random walk (0: none)",
+);
+
+/// Lost motion of the drive at a direction reversal.
+pub const BACKLASH_MM: Range = Range::closed(
+    0.0,
+    10.0,
+    "mm",
+    "play of a lead-screw nut and gears, within a gripper's stroke (0: none)",
+);
+
+/// Standard deviation of the host's control period around its nominal value.
+pub const PERIOD_JITTER_S: Range = Range::closed(
+    0.0,
+    0.1,
+    "s",
+    "scheduling and USB-frame jitter of a host loop; the model clips each period to T/2 .. 3T/2 (0: none)",
+);
+
 /// Every range by the name it is documented under, for listings and tests.
 pub const TABLE: &[(&str, Range)] = &[
     ("period_s", PERIOD_S),
@@ -343,6 +388,11 @@ pub const TABLE: &[(&str, Range)] = &[
     ("velocity_lag_s", VELOCITY_LAG_S),
     ("max_velocity_mm_s", MAX_VELOCITY_MM_S),
     ("approach_velocity_mm_s", APPROACH_VELOCITY_MM_S),
+    ("force_delay_s", FORCE_DELAY_S),
+    ("force_bandwidth_hz", FORCE_BANDWIDTH_HZ),
+    ("force_bias_drift_n_per_sqrt_s", FORCE_BIAS_DRIFT),
+    ("backlash_mm", BACKLASH_MM),
+    ("period_jitter_s", PERIOD_JITTER_S),
     ("stiffness (N/mm), fixed:K", STIFFNESS_N_PER_MM),
     ("fingertip_n_per_mm", FINGERTIP_N_PER_MM),
     ("k_n_per_mm1_5", HERTZ_K_N_PER_MM1_5),

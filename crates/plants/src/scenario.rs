@@ -70,9 +70,22 @@ pub struct Conditions {
     pub contact_force_n: f64,
     /// Closing velocity before contact, in mm/s.
     pub approach_velocity_mm_s: f64,
+    /// Delay of the force reading, in seconds (0: none).
+    pub force_delay_s: f64,
+    /// Corner of the force sensor's first-order low-pass, in Hz (0: unfiltered).
+    pub force_bandwidth_hz: f64,
+    /// Bias drift of the force reading (a random walk), in N/√s (0: none).
+    pub force_bias_drift_n_per_sqrt_s: f64,
+    /// Lost motion of the drive at a direction reversal, in mm (0: none).
+    pub backlash_mm: f64,
+    /// Standard deviation of the host's control period, in seconds (0: none).
+    pub period_jitter_s: f64,
     /// Seed of the sensor and actuator noise.
     pub seed: u64,
 }
+
+/// The names of the condition presets ([`Conditions::preset`]).
+pub const CONDITION_PRESETS: &[&str] = &["default", "rig"];
 
 impl Default for Conditions {
     fn default() -> Self {
@@ -86,7 +99,70 @@ impl Default for Conditions {
             fingertip_n_per_mm: 8.0,
             contact_force_n: 0.5,
             approach_velocity_mm_s: 2.0,
+            force_delay_s: 0.0,
+            force_bandwidth_hz: 0.0,
+            force_bias_drift_n_per_sqrt_s: 0.0,
+            backlash_mm: 0.0,
+            period_jitter_s: 0.0,
             seed: 1,
+        }
+    }
+}
+
+impl Conditions {
+    /// The conditions of a real lead-screw gripper with a strain-gauge or tactile force
+    /// sensor, driven by a host over USB: the effects the default conditions leave out,
+    /// each at a typical value (`docs/architecture.md`, "The rig-like conditions", has the
+    /// reasons and the datasheet figures they come from):
+    ///
+    /// | field | rig | default | typical because |
+    /// |---|---|---|---|
+    /// | `force_noise_n` | 0.05 N | 0.02 N | a 24-bit bridge amplifier on a 20-50 N strain-gauge cell, or a tactile sensor, resolves 0.02-0.1 N rms at 100 Hz |
+    /// | `force_bandwidth_hz` | 20 Hz | unfiltered | the anti-alias/averaging filter of a strain-gauge amplifier at 80-100 samples/s, or a tactile sensor's 10-100 Hz bandwidth |
+    /// | `force_delay_s` | 0.015 s | 0 | 1.5 periods: an 80 samples/s conversion (12.5 ms) plus the serial/USB transfer |
+    /// | `force_bias_drift_n_per_sqrt_s` | 0.002 N/√s | 0 | strain-gauge zero drift of about 0.02 % of full scale per °C as the motor warms: 1σ ≈ 0.018 N over an 80 s run |
+    /// | `backlash_mm` | 0.03 mm | 0 | lead-screw nut backlash is 0.01-0.05 mm for standard nuts (below 0.01 mm with anti-backlash nuts) |
+    /// | `period_jitter_s` | 0.001 s | 0 | a non-real-time host over full-speed USB (1 ms frames): about 1 ms of period jitter |
+    ///
+    /// Everything else is as in [`Default`].
+    ///
+    /// ```
+    /// use adaptigrip_plants::Conditions;
+    /// let rig = Conditions::rig();
+    /// assert_eq!(rig.backlash_mm, 0.03);
+    /// assert_eq!(rig.period_s, Conditions::default().period_s);
+    /// assert!(rig.validate().is_ok());
+    /// ```
+    pub fn rig() -> Self {
+        Self {
+            force_noise_n: 0.05,
+            force_bandwidth_hz: 20.0,
+            force_delay_s: 0.015,
+            force_bias_drift_n_per_sqrt_s: 0.002,
+            backlash_mm: 0.03,
+            period_jitter_s: 0.001,
+            ..Self::default()
+        }
+    }
+
+    /// The preset called `name` (one of [`CONDITION_PRESETS`]): `default` (the benchmark's
+    /// conditions, [`Default`]) or `rig` ([`Conditions::rig`]); an unknown name is an error
+    /// that lists the valid ones.
+    ///
+    /// ```
+    /// use adaptigrip_plants::Conditions;
+    /// assert_eq!(Conditions::preset("default").unwrap(), Conditions::default());
+    /// let err = Conditions::preset("lab").unwrap_err();
+    /// assert!(err.contains("default, rig"), "{err}");
+    /// ```
+    pub fn preset(name: &str) -> Result<Self, String> {
+        match name {
+            "default" => Ok(Self::default()),
+            "rig" => Ok(Self::rig()),
+            other => Err(format!(
+                "unknown condition preset \"{other}\" (valid: {})",
+                CONDITION_PRESETS.join(", ")
+            )),
         }
     }
 }
@@ -131,6 +207,19 @@ impl Conditions {
                 self.approach_velocity_mm_s,
                 r::APPROACH_VELOCITY_MM_S,
             ),
+            ("force_delay_s", self.force_delay_s, r::FORCE_DELAY_S),
+            (
+                "force_bandwidth_hz",
+                self.force_bandwidth_hz,
+                r::FORCE_BANDWIDTH_HZ,
+            ),
+            (
+                "force_bias_drift_n_per_sqrt_s",
+                self.force_bias_drift_n_per_sqrt_s,
+                r::FORCE_BIAS_DRIFT,
+            ),
+            ("backlash_mm", self.backlash_mm, r::BACKLASH_MM),
+            ("period_jitter_s", self.period_jitter_s, r::PERIOD_JITTER_S),
         ];
         for (key, value, range) in checks {
             range.check(key, value).map_err(|e| e.to_string())?;
@@ -793,9 +882,19 @@ fn parse_conditions(table: &Table, file: &str) -> Result<Conditions, ScenarioErr
         "fingertip_n_per_mm",
         "contact_force_n",
         "approach_velocity_mm_s",
+        "force_delay_s",
+        "force_bandwidth_hz",
+        "force_bias_drift_n_per_sqrt_s",
+        "backlash_mm",
+        "period_jitter_s",
+        "preset",
         "seed",
     ])?;
-    let d = Conditions::default();
+    // A preset is the base the other keys override.
+    let d = match f.string("preset")? {
+        Some(name) => Conditions::preset(name).map_err(|message| f.err("preset", message))?,
+        None => Conditions::default(),
+    };
     let conditions = Conditions {
         period_s: f.ranged("period_s", &r::PERIOD_S)?.unwrap_or(d.period_s),
         duration_s: f
@@ -822,6 +921,21 @@ fn parse_conditions(table: &Table, file: &str) -> Result<Conditions, ScenarioErr
         approach_velocity_mm_s: f
             .ranged("approach_velocity_mm_s", &r::APPROACH_VELOCITY_MM_S)?
             .unwrap_or(d.approach_velocity_mm_s),
+        force_delay_s: f
+            .ranged("force_delay_s", &r::FORCE_DELAY_S)?
+            .unwrap_or(d.force_delay_s),
+        force_bandwidth_hz: f
+            .ranged("force_bandwidth_hz", &r::FORCE_BANDWIDTH_HZ)?
+            .unwrap_or(d.force_bandwidth_hz),
+        force_bias_drift_n_per_sqrt_s: f
+            .ranged("force_bias_drift_n_per_sqrt_s", &r::FORCE_BIAS_DRIFT)?
+            .unwrap_or(d.force_bias_drift_n_per_sqrt_s),
+        backlash_mm: f
+            .ranged("backlash_mm", &r::BACKLASH_MM)?
+            .unwrap_or(d.backlash_mm),
+        period_jitter_s: f
+            .ranged("period_jitter_s", &r::PERIOD_JITTER_S)?
+            .unwrap_or(d.period_jitter_s),
         seed: f.unsigned("seed")?.unwrap_or(d.seed),
     };
     // The run's length in periods bounds its work and memory.

@@ -7,8 +7,15 @@ use serde::{Deserialize, Serialize};
 use crate::error::check_non_negative;
 use crate::PlantsError;
 
-/// The force sensor and the position encoder. `Default` is the benchmark condition of
-/// The benchmark condition: 0.02 N force noise, 0.001 mm position quantum.
+/// The force sensor and the position encoder. `Default` is the benchmark condition:
+/// 0.02 N force noise, 0.001 mm position quantum, and none of the rig effects (no delay,
+/// unlimited bandwidth, no bias drift).
+///
+/// The reading chain of the force, in the [`SimulatedPlant`](crate::SimulatedPlant): the
+/// true force through a first-order low-pass of corner `force_bandwidth_hz` (updated once a
+/// period, exact for a force linear over the period), delayed by `force_delay_s` (linear
+/// interpolation between period ends), plus the bias (a random walk of
+/// `force_bias_drift_n_per_sqrt_s`), plus white noise of `force_noise_n`.
 ///
 /// ```
 /// use adaptigrip_plants::SensorSettings;
@@ -22,6 +29,13 @@ pub struct SensorSettings {
     pub force_noise_n: f64,
     /// Position resolution: readings are rounded to a multiple of this, in mm (0: exact).
     pub position_quantum_mm: f64,
+    /// Delay of the force reading, in seconds (0: none).
+    pub force_delay_s: f64,
+    /// Corner frequency of the sensor's first-order low-pass, in Hz (0: unfiltered).
+    pub force_bandwidth_hz: f64,
+    /// Bias drift of the force reading, a random walk: its standard deviation grows as
+    /// this times √t, in N/√s (0: none).
+    pub force_bias_drift_n_per_sqrt_s: f64,
 }
 
 impl Default for SensorSettings {
@@ -29,6 +43,9 @@ impl Default for SensorSettings {
         Self {
             force_noise_n: 0.02,
             position_quantum_mm: 0.001,
+            force_delay_s: 0.0,
+            force_bandwidth_hz: 0.0,
+            force_bias_drift_n_per_sqrt_s: 0.0,
         }
     }
 }
@@ -39,6 +56,9 @@ impl SensorSettings {
         Self {
             force_noise_n: 0.0,
             position_quantum_mm: 0.0,
+            force_delay_s: 0.0,
+            force_bandwidth_hz: 0.0,
+            force_bias_drift_n_per_sqrt_s: 0.0,
         }
     }
 
@@ -52,6 +72,12 @@ impl SensorSettings {
     pub fn validate(&self) -> Result<(), PlantsError> {
         check_non_negative("sensor.force_noise_n", self.force_noise_n)?;
         check_non_negative("sensor.position_quantum_mm", self.position_quantum_mm)?;
+        check_non_negative("sensor.force_delay_s", self.force_delay_s)?;
+        check_non_negative("sensor.force_bandwidth_hz", self.force_bandwidth_hz)?;
+        check_non_negative(
+            "sensor.force_bias_drift_n_per_sqrt_s",
+            self.force_bias_drift_n_per_sqrt_s,
+        )?;
         Ok(())
     }
 

@@ -3,6 +3,7 @@
 use adaptigrip_core::{Plant, PlantError, Sample};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::actuator::MAX_INNER_STEPS;
@@ -83,6 +84,10 @@ pub struct SimulationSettings {
     pub zero_force_drift: Option<ZeroForceDrift>,
     /// Finger distance from the object at t = 0, in mm (negative: pressed in already).
     pub initial_gap_mm: f64,
+    /// Standard deviation of the host's period around `period_s`, in seconds (0: every
+    /// period lasts exactly `period_s`): each command is held for a period drawn from
+    /// N(period_s, jitter²) clipped to [period_s / 2, 3 period_s / 2].
+    pub period_jitter_s: f64,
     /// Seed of the actuator and sensor noise.
     pub seed: u64,
 }
@@ -96,6 +101,7 @@ impl Default for SimulationSettings {
             fingertip_n_per_mm: Some(8.0),
             zero_force_drift: None,
             initial_gap_mm: 0.0,
+            period_jitter_s: 0.0,
             seed: 0,
         }
     }
@@ -118,6 +124,7 @@ impl SimulationSettings {
             fingertip_n_per_mm: None,
             zero_force_drift: None,
             initial_gap_mm: 0.0,
+            period_jitter_s: 0.0,
             seed: 0,
         }
     }
@@ -141,6 +148,7 @@ impl SimulationSettings {
             drift.validate()?;
         }
         check_finite("initial_gap_mm", self.initial_gap_mm)?;
+        crate::error::check_non_negative("period_jitter_s", self.period_jitter_s)?;
         Ok(())
     }
 }
@@ -179,9 +187,19 @@ pub struct SimulatedPlant {
     actuator: Actuator,
     actuator_rng: ChaCha8Rng,
     sensor_rng: ChaCha8Rng,
+    /// The period jitter's and the bias drift's draws (streams of their own, so the default
+    /// conditions, which draw none, are unchanged by them).
+    timing_rng: ChaCha8Rng,
+    drift_rng: ChaCha8Rng,
     steps: u64,
     time_s: f64,
+    /// The finger's travel since t = 0.
     travel_mm: f64,
+    /// The motor's travel since t = 0 (the finger's, plus the play taken up).
+    motor_mm: f64,
+    /// The force sensor's state: low-passed force, recent (time, low-passed force) pairs
+    /// for the delay, bias.
+    sensed: SensedForce,
     compression_mm: f64,
     force_n: f64,
     stiffness_n_per_mm: f64,
@@ -219,15 +237,20 @@ impl SimulatedPlant {
         settings.validate()?;
         let actuator = Actuator::new(settings.actuator)?;
         let (actuator_rng, sensor_rng) = noise_rngs(settings.seed);
+        let (timing_rng, drift_rng) = rig_rngs(settings.seed);
         let mut plant = Self {
             object,
             settings,
             actuator,
             actuator_rng,
             sensor_rng,
+            timing_rng,
+            drift_rng,
             steps: 0,
             time_s: 0.0,
             travel_mm: 0.0,
+            motor_mm: 0.0,
+            sensed: SensedForce::default(),
             compression_mm: 0.0,
             force_n: 0.0,
             stiffness_n_per_mm: MIN_REPORTED_STIFFNESS_N_PER_MM,
@@ -241,11 +264,38 @@ impl SimulatedPlant {
         self.object.reset();
         self.actuator.reset();
         (self.actuator_rng, self.sensor_rng) = noise_rngs(self.settings.seed);
+        (self.timing_rng, self.drift_rng) = rig_rngs(self.settings.seed);
         self.steps = 0;
         self.time_s = 0.0;
         self.travel_mm = 0.0;
+        self.motor_mm = 0.0;
         self.compression_mm = self.finger_position_mm();
         self.settle(0.0, self.settings.period_s, 1.0);
+        self.sensed = SensedForce::default();
+        self.sensed.start(self.force_n);
+    }
+
+    /// The encoder's position before quantization, in mm: the finger's, or with backlash
+    /// the motor side's (which moves while the play is taken up and the finger does not).
+    fn encoder_mm(&self) -> f64 {
+        if self.settings.actuator.backlash_mm > 0.0 {
+            self.motor_mm - self.settings.initial_gap_mm
+        } else {
+            self.finger_position_mm()
+        }
+    }
+
+    /// The force the sensor reports before its white noise: the true force low-passed,
+    /// delayed and biased (the true force itself under the default conditions).
+    pub fn sensed_force_n(&self) -> f64 {
+        let sensor = &self.settings.sensor;
+        if sensor.force_delay_s <= 0.0
+            && sensor.force_bandwidth_hz <= 0.0
+            && sensor.force_bias_drift_n_per_sqrt_s <= 0.0
+        {
+            return self.force_n;
+        }
+        self.sensed.at(self.time_s - sensor.force_delay_s) + self.sensed.bias_n
     }
 
     /// Ground-truth generalized stiffness of the equivalent object (object in series with the
@@ -356,10 +406,13 @@ impl Plant for SimulatedPlant {
     /// force noise.
     fn read(&mut self) -> Result<Sample, PlantError> {
         let sensor = &self.settings.sensor;
+        let sensed = self.sensed_force_n();
+        let position_mm = sensor.quantize_mm(self.encoder_mm());
+        let sensor = &self.settings.sensor;
         Ok(Sample {
             time_s: self.time_s,
-            force_n: sensor.measure_force_n(self.force_n, &mut self.sensor_rng),
-            position_mm: sensor.quantize_mm(self.finger_position_mm()),
+            force_n: sensor.measure_force_n(sensed, &mut self.sensor_rng),
+            position_mm,
             tangential_force_n: 0.0,
             true_stiffness_n_per_mm: Some(self.stiffness_n_per_mm),
         })
@@ -371,15 +424,62 @@ impl Plant for SimulatedPlant {
         if !velocity_mm_s.is_finite() {
             return Err(PlantError::InvalidCommand { velocity_mm_s });
         }
-        let period_s = self.settings.period_s;
+        let nominal_s = self.settings.period_s;
+        let jitter_s = self.settings.period_jitter_s;
+        let period_s = if jitter_s > 0.0 {
+            let z: f64 = StandardNormal.sample(&mut self.timing_rng);
+            (nominal_s + z * jitter_s).clamp(0.5 * nominal_s, 1.5 * nominal_s)
+        } else {
+            nominal_s
+        };
         let displacement_mm = self
             .actuator
             .step(velocity_mm_s, period_s, &mut self.actuator_rng);
-        self.travel_mm += displacement_mm;
+        let backlash_mm = self.settings.actuator.backlash_mm;
+        let before_mm = self.travel_mm;
+        if backlash_mm > 0.0 {
+            // The play operator: the finger stays until the motor has crossed the play,
+            // closing pushes it at the motor's position, opening at the motor plus the play.
+            self.motor_mm += displacement_mm;
+            self.travel_mm = self
+                .travel_mm
+                .clamp(self.motor_mm, self.motor_mm + backlash_mm);
+        } else {
+            self.travel_mm += displacement_mm;
+            self.motor_mm = self.travel_mm;
+        }
         self.steps += 1;
-        self.time_s = self.steps as f64 * period_s;
-        let direction = if displacement_mm < 0.0 { -1.0 } else { 1.0 };
+        self.time_s = if jitter_s > 0.0 {
+            self.time_s + period_s
+        } else {
+            self.steps as f64 * nominal_s
+        };
+        let moved_mm = self.travel_mm - before_mm;
+        let direction = if moved_mm < 0.0 || (moved_mm == 0.0 && displacement_mm < 0.0) {
+            -1.0
+        } else {
+            1.0
+        };
         self.settle(self.time_s, period_s, direction);
+        let sensor = self.settings.sensor;
+        if sensor.force_delay_s > 0.0
+            || sensor.force_bandwidth_hz > 0.0
+            || sensor.force_bias_drift_n_per_sqrt_s > 0.0
+        {
+            let z: f64 = if sensor.force_bias_drift_n_per_sqrt_s > 0.0 {
+                StandardNormal.sample(&mut self.drift_rng)
+            } else {
+                0.0
+            };
+            self.sensed.advance(
+                self.time_s,
+                period_s,
+                self.force_n,
+                &sensor,
+                z * sensor.force_bias_drift_n_per_sqrt_s * period_s.sqrt(),
+                nominal_s,
+            );
+        }
         Ok(())
     }
 }
@@ -391,6 +491,94 @@ fn noise_rngs(seed: u64) -> (ChaCha8Rng, ChaCha8Rng) {
     let mut sensor = actuator.clone();
     sensor.set_stream(1);
     (actuator, sensor)
+}
+
+/// The jitter's and the bias drift's generators: streams 2 and 3 of the seed.
+fn rig_rngs(seed: u64) -> (ChaCha8Rng, ChaCha8Rng) {
+    let mut timing = ChaCha8Rng::seed_from_u64(seed);
+    timing.set_stream(2);
+    let mut drift = timing.clone();
+    drift.set_stream(3);
+    (timing, drift)
+}
+
+/// The force sensor's state under the rig effects: the low-pass output, a short history
+/// of it for the delay, and the bias.
+#[derive(Clone, Debug, Default)]
+struct SensedForce {
+    /// The true force at the last update (the low-pass's input).
+    input_n: f64,
+    /// The low-pass's output at the last update.
+    filtered_n: f64,
+    /// (time, filtered force) at the ends of the recent periods, oldest first.
+    history: std::collections::VecDeque<(f64, f64)>,
+    /// The bias of the reading, in N.
+    bias_n: f64,
+}
+
+impl SensedForce {
+    /// The state at t = 0 with the sensor settled on `force_n`.
+    fn start(&mut self, force_n: f64) {
+        self.input_n = force_n;
+        self.filtered_n = force_n;
+        self.history.clear();
+        self.history.push_back((0.0, force_n));
+        self.bias_n = 0.0;
+    }
+
+    /// One period of `dt_s` ending at `time_s` with the true force `force_n`: the low-pass
+    /// (exact for an input linear over the period), the history kept for the delay, the
+    /// bias moved by `bias_step_n`.
+    fn advance(
+        &mut self,
+        time_s: f64,
+        dt_s: f64,
+        force_n: f64,
+        sensor: &SensorSettings,
+        bias_step_n: f64,
+        nominal_period_s: f64,
+    ) {
+        self.filtered_n = if sensor.force_bandwidth_hz > 0.0 {
+            let tau = 1.0 / (std::f64::consts::TAU * sensor.force_bandwidth_hz);
+            let a = (-dt_s / tau).exp();
+            // y' = (u - y) / tau with u linear from input_n to force_n over dt.
+            let slope_part = (force_n - self.input_n) * (tau / dt_s) * (1.0 - a);
+            force_n - slope_part + a * (self.filtered_n - self.input_n)
+        } else {
+            force_n
+        };
+        self.input_n = force_n;
+        if !self.filtered_n.is_finite() {
+            self.filtered_n = force_n;
+        }
+        self.history.push_back((time_s, self.filtered_n));
+        // Keep what a reading `force_delay_s` back needs (periods are at least T/2 long).
+        let keep = (sensor.force_delay_s / (0.5 * nominal_period_s)).ceil() as usize + 2;
+        while self.history.len() > keep.max(2) {
+            self.history.pop_front();
+        }
+        self.bias_n += bias_step_n;
+    }
+
+    /// The filtered force at `time_s`, linearly interpolated in the history (its oldest
+    /// value before it).
+    fn at(&self, time_s: f64) -> f64 {
+        let Some(&(t_last, f_last)) = self.history.back() else {
+            return self.filtered_n;
+        };
+        if time_s >= t_last {
+            return f_last;
+        }
+        let mut later = (t_last, f_last);
+        for &(t, f) in self.history.iter().rev().skip(1) {
+            if t <= time_s {
+                let w = (time_s - t) / (later.0 - t);
+                return f + w * (later.1 - f);
+            }
+            later = (t, f);
+        }
+        later.1
+    }
 }
 
 /// A finite stiffness >= the floor.

@@ -38,11 +38,15 @@ pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> Simu
         actuator: ActuatorSettings {
             lag_s: conditions.velocity_lag_s,
             max_velocity_mm_s: conditions.max_velocity_mm_s,
+            backlash_mm: conditions.backlash_mm,
             ..ActuatorSettings::default()
         },
         sensor: SensorSettings {
             force_noise_n: conditions.force_noise_n,
             position_quantum_mm: conditions.position_quantum_mm,
+            force_delay_s: conditions.force_delay_s,
+            force_bandwidth_hz: conditions.force_bandwidth_hz,
+            force_bias_drift_n_per_sqrt_s: conditions.force_bias_drift_n_per_sqrt_s,
         },
         fingertip_n_per_mm: Some(
             object
@@ -51,6 +55,7 @@ pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> Simu
         ),
         zero_force_drift: object.drift.map(|d| d.to_plant()),
         initial_gap_mm: 0.0,
+        period_jitter_s: conditions.period_jitter_s,
         seed: conditions.seed,
     }
 }

@@ -3,6 +3,7 @@
 mod generalized;
 mod physical;
 mod plant;
+mod presets;
 mod ranges;
 mod settings;
 

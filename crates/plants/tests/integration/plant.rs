@@ -221,6 +221,7 @@ fn position_is_quantized() {
         sensor: SensorSettings {
             force_noise_n: 0.0,
             position_quantum_mm: 0.001,
+            ..SensorSettings::ideal()
         },
         ..SimulationSettings::ideal(0.01)
     };
@@ -238,6 +239,7 @@ fn force_noise_has_the_set_deviation() {
         sensor: SensorSettings {
             force_noise_n: 0.02,
             position_quantum_mm: 0.0,
+            ..SensorSettings::ideal()
         },
         ..SimulationSettings::ideal(0.01)
     };
@@ -350,4 +352,135 @@ fn stop_and_reset() {
     assert_eq!(plant.true_force_n(), 0.0);
     assert_eq!(plant.velocity_mm_s(), 0.0);
     assert!(first.force_n > 0.0);
+}
+
+/// An ideal plant on a 1 N/mm linear object with `sensor` and `actuator` changed.
+fn rig_plant(sensor: SensorSettings, backlash_mm: f64, jitter_s: f64) -> SimulatedPlant {
+    let settings = SimulationSettings {
+        sensor,
+        actuator: ActuatorSettings {
+            backlash_mm,
+            ..ActuatorSettings::ideal()
+        },
+        period_jitter_s: jitter_s,
+        ..SimulationSettings::ideal(0.01)
+    };
+    SimulatedPlant::new(linear(1.0), settings).unwrap()
+}
+
+#[test]
+fn the_force_reading_is_delayed() {
+    // 1.5 periods of delay: after a ramp of 0.01 N per period, the reading is 0.015 N behind.
+    let mut plant = rig_plant(
+        SensorSettings {
+            force_delay_s: 0.015,
+            ..SensorSettings::ideal()
+        },
+        0.0,
+        0.0,
+    );
+    for _ in 0..10 {
+        plant.actuate(1.0).unwrap(); // 0.01 mm, 0.01 N per period
+    }
+    let read = plant.read().unwrap().force_n;
+    assert!((plant.true_force_n() - 0.1).abs() < 1e-12);
+    assert!((read - 0.085).abs() < 1e-12, "{read}");
+}
+
+#[test]
+fn the_force_sensor_is_a_first_order_low_pass() {
+    // A step of 1 N seen through a 10 Hz low-pass: 1 - e^{-t/tau} after t (tau = 15.9 ms),
+    // from the period after the step (the step is linear over its own period).
+    let mut plant = rig_plant(
+        SensorSettings {
+            force_bandwidth_hz: 10.0,
+            ..SensorSettings::ideal()
+        },
+        0.0,
+        0.0,
+    );
+    plant.actuate(100.0).unwrap(); // 1 mm: 1 N
+    for _ in 0..4 {
+        plant.actuate(0.0).unwrap();
+    }
+    let tau = 1.0 / (std::f64::consts::TAU * 10.0);
+    let first = 1.0 - (tau / 0.01) * (1.0 - (-0.01 / tau).exp());
+    let expected = 1.0 - (1.0 - first) * (-0.04 / tau).exp();
+    let read = plant.read().unwrap().force_n;
+    assert!((read - expected).abs() < 1e-12, "{read} vs {expected}");
+    assert!(read < 1.0 && read > 0.9);
+}
+
+#[test]
+fn the_bias_drifts_as_a_random_walk() {
+    // 200 plants of 100 s each: the bias's spread is 0.01 N/sqrt(s) * 10 sqrt(s) = 0.1 N.
+    let finals: Vec<f64> = (0..200)
+        .map(|seed| {
+            let settings = SimulationSettings {
+                sensor: SensorSettings {
+                    force_bias_drift_n_per_sqrt_s: 0.01,
+                    ..SensorSettings::ideal()
+                },
+                seed,
+                ..SimulationSettings::ideal(0.01)
+            };
+            let mut plant = SimulatedPlant::new(linear(1.0), settings).unwrap();
+            for _ in 0..10_000 {
+                plant.actuate(0.0).unwrap();
+            }
+            plant.read().unwrap().force_n - plant.true_force_n()
+        })
+        .collect();
+    let rms = (finals.iter().map(|b| b * b).sum::<f64>() / finals.len() as f64).sqrt();
+    assert!((rms - 0.1).abs() < 0.02, "{rms}");
+}
+
+#[test]
+fn backlash_loses_motion_at_a_reversal_and_the_encoder_reads_the_motor() {
+    let mut plant = rig_plant(SensorSettings::ideal(), 0.03, 0.0);
+    plant.actuate(10.0).unwrap(); // close 0.1 mm: the finger follows at once
+    assert!((plant.finger_position_mm() - 0.1).abs() < 1e-12);
+    plant.actuate(-2.0).unwrap(); // open 0.02 mm: inside the play, the finger stays
+    assert!((plant.finger_position_mm() - 0.1).abs() < 1e-12);
+    let read = plant.read().unwrap().position_mm;
+    assert!((read - 0.08).abs() < 1e-12, "the encoder is on the motor: {read}");
+    plant.actuate(-2.0).unwrap(); // 0.02 mm more: 0.01 mm past the play
+    assert!((plant.finger_position_mm() - 0.09).abs() < 1e-12);
+    plant.actuate(1.0).unwrap(); // close 0.01 mm: inside the play again
+    assert!((plant.finger_position_mm() - 0.09).abs() < 1e-12);
+}
+
+#[test]
+fn period_jitter_changes_how_long_a_command_is_held() {
+    let mut plant = rig_plant(SensorSettings::ideal(), 0.0, 0.002);
+    let mut lengths = Vec::new();
+    let mut last = 0.0;
+    for _ in 0..2000 {
+        plant.actuate(0.0).unwrap();
+        lengths.push(plant.time_s() - last);
+        last = plant.time_s();
+    }
+    let mean = lengths.iter().sum::<f64>() / lengths.len() as f64;
+    let sd = (lengths.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lengths.len() as f64).sqrt();
+    assert!((mean - 0.01).abs() < 2e-4, "{mean}");
+    assert!((sd - 0.002).abs() < 3e-4, "{sd}");
+    assert!(lengths.iter().all(|&l| (0.005 - 1e-9..=0.015 + 1e-9).contains(&l)));
+}
+
+#[test]
+fn without_rig_effects_readings_are_unchanged() {
+    // The default settings read exactly the true force plus the noise stream they always
+    // drew: the rig effects draw from streams of their own.
+    let settings = SimulationSettings {
+        seed: 5,
+        ..SimulationSettings::default()
+    };
+    let mut a = SimulatedPlant::new(linear(1.0), settings).unwrap();
+    let mut b = SimulatedPlant::new(linear(1.0), settings).unwrap();
+    for _ in 0..50 {
+        a.actuate(3.0).unwrap();
+        b.actuate(3.0).unwrap();
+        assert_eq!(a.sensed_force_n(), a.true_force_n());
+        assert_eq!(a.read().unwrap(), b.read().unwrap());
+    }
 }
