@@ -333,6 +333,12 @@ fn solver_settings(s: &MpcSettings) -> DefaultSettings<f64> {
 /// warm-started: every solve starts from its own initial point (8 to 13 iterations for k̂
 /// from 1e-3 to 1e3 N/mm).
 ///
+/// Before clarabel, each period tries the plan that minimises the cost with the dynamics
+/// substituted and no inequality (a dense N × N Cholesky solve, microseconds): when it meets
+/// every bound it is the QP's optimum (the QP is convex), which clarabel would return to its
+/// tolerance, and it is used; clarabel solves only the periods where a bound is active (the
+/// velocity-change limit at contact, the velocity limit on soft objects, the force limit).
+///
 /// Fallback: when the inputs are unusable (non-finite force or target, k̂ non-finite or
 /// <= 0) or the solve does not end `Solved`/`AlmostSolved` with a finite plan (infeasible,
 /// iteration or time limit, numerical error), the command is the previous one moved by at
@@ -363,6 +369,16 @@ pub struct Mpc {
     planned_velocities_mm_s: Vec<f64>,
     predicted_forces_n: Vec<f64>,
     fallbacks: u64,
+    /// Whether to try the unconstrained plan before clarabel (off only in tests).
+    fast_path: bool,
+    /// Work space of the unconstrained solve: H (N × N) and g (N).
+    scratch_h: Vec<f64>,
+    scratch_g: Vec<f64>,
+}
+
+/// F_0 of the QP as last written into `b`.
+fn problem_f0(b: &[f64]) -> f64 {
+    b[0]
 }
 
 impl core::fmt::Debug for Mpc {
@@ -402,6 +418,9 @@ impl Mpc {
             planned_velocities_mm_s: Vec::with_capacity(n),
             predicted_forces_n: Vec::with_capacity(n),
             fallbacks: 0,
+            fast_path: true,
+            scratch_h: Vec::with_capacity(n * n),
+            scratch_g: Vec::with_capacity(n),
         })
     }
 
@@ -457,6 +476,106 @@ impl Mpc {
         command
     }
 
+    /// The fast path of a solve: the minimiser of the QP's cost without its inequality
+    /// constraints (the dynamics substituted, a dense N × N Cholesky solve). When that plan
+    /// meets every bound (|v_i| ≤ v_max, |v_i − v_{i−1}| ≤ dv_max, F_{i+1} ≤ F_max, so the
+    /// slack is 0) it is the QP's optimum, the one clarabel would find to its tolerance,
+    /// and it is stored as the plan (`true`); otherwise nothing changes (`false`) and the
+    /// caller solves the QP.
+    fn unconstrained_plan(&mut self, f0: f64, k: f64, v_prev: f64, target: &Target<'_>) -> bool {
+        let s = self.settings;
+        let n = s.horizon_steps;
+        let a = k * s.period_s;
+        let (w_f, w_v, w_dv) = (
+            s.force_weight_per_n2,
+            s.velocity_weight_s2_per_mm2,
+            s.velocity_change_weight_s2_per_mm2,
+        );
+        let f_max = s.max_force_n;
+        let h = &mut self.scratch_h;
+        let g = &mut self.scratch_g;
+        h.clear();
+        h.resize(n * n, 0.0);
+        g.clear();
+        g.resize(n, 0.0);
+        // H = 2 w_F a² LᵀL + 2 w_v I + 2 w_dv DᵀD, (LᵀL)_jk = N − max(j, k).
+        for j in 0..n {
+            for k in 0..=j {
+                let mut value = 2.0 * w_f * a * a * (n - j) as f64;
+                if k == j {
+                    let changes = if j + 1 < n { 2.0 } else { 1.0 };
+                    value += 2.0 * w_v + 2.0 * changes * w_dv;
+                } else if k + 1 == j {
+                    value -= 2.0 * w_dv;
+                }
+                h[j * n + k] = value;
+            }
+        }
+        // -g: g_j = 2 w_F a Σ_{i ≥ j} (F_0 − F_d,i+1) − 2 w_dv v_prev δ_j0.
+        let mut tail = 0.0;
+        for j in (0..n).rev() {
+            tail += f0 - target.force_at_step_n(j + 1).clamp(0.0, f_max);
+            g[j] = -2.0 * w_f * a * tail;
+        }
+        g[0] += 2.0 * w_dv * v_prev;
+        // Cholesky H = C Cᵀ in the lower triangle, then the two triangular solves.
+        for j in 0..n {
+            let mut d = h[j * n + j];
+            for m in 0..j {
+                d -= h[j * n + m] * h[j * n + m];
+            }
+            if !(d.is_finite() && d > 0.0) {
+                return false;
+            }
+            let d = d.sqrt();
+            h[j * n + j] = d;
+            for i in j + 1..n {
+                let mut v = h[i * n + j];
+                for m in 0..j {
+                    v -= h[i * n + m] * h[j * n + m];
+                }
+                h[i * n + j] = v / d;
+            }
+        }
+        for i in 0..n {
+            let mut v = g[i];
+            for m in 0..i {
+                v -= h[i * n + m] * g[m];
+            }
+            g[i] = v / h[i * n + i];
+        }
+        for i in (0..n).rev() {
+            let mut v = g[i];
+            for m in i + 1..n {
+                v -= h[m * n + i] * g[m];
+            }
+            g[i] = v / h[i * n + i];
+        }
+        // g is the plan now: check every bound.
+        let mut previous = v_prev;
+        let mut force = f0;
+        for &v in g.iter() {
+            force += a * v;
+            if !(v.is_finite()
+                && v.abs() <= s.max_velocity_mm_s
+                && (v - previous).abs() <= s.max_velocity_change_mm_s
+                && force <= f_max)
+            {
+                return false;
+            }
+            previous = v;
+        }
+        self.planned_velocities_mm_s.clear();
+        self.planned_velocities_mm_s.extend_from_slice(g);
+        self.predicted_forces_n.clear();
+        let mut force = f0;
+        for &v in g.iter() {
+            force += a * v;
+            self.predicted_forces_n.push(force);
+        }
+        true
+    }
+
     /// Writes this period's data into the solver and solves; the plan's v_0 if it is usable.
     fn solve(&mut self, force_n: f64, target: &Target<'_>, stiffness_n_per_mm: f64) -> Option<f64> {
         let s = self.settings;
@@ -475,6 +594,11 @@ impl Mpc {
         problem.b[4 * n] = s.max_velocity_change_mm_s - v_prev;
 
         let k = stiffness_n_per_mm.clamp(s.min_stiffness_n_per_mm, s.max_stiffness_n_per_mm);
+        let f0 = problem_f0(&problem.b);
+        if self.fast_path && self.unconstrained_plan(f0, k, v_prev, target) {
+            return Some(self.planned_velocities_mm_s[0]);
+        }
+        let problem = &mut self.problem;
         let stiffness_changed = k != self.stiffness_in_solver_n_per_mm;
         if stiffness_changed {
             problem.stiffness_values.fill(-k * s.period_s);
@@ -561,5 +685,96 @@ impl Controller for Mpc {
 
     fn preview_steps(&self) -> usize {
         self.settings.horizon_steps
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The plan and command of one update, with or without the fast path.
+    fn plan(fast: bool, force_n: f64, preview: &[f64], k: f64, v_prev: f64) -> (f64, Vec<f64>) {
+        let settings = MpcSettings {
+            solver_time_limit_s: f64::INFINITY,
+            ..MpcSettings::default()
+        };
+        let mut mpc = Mpc::new(settings).unwrap();
+        mpc.fast_path = fast;
+        mpc.previous_command_mm_s = v_prev;
+        let target = Target {
+            force_n: preview[0],
+            preview_n: preview,
+        };
+        let v = mpc.update(&Sample::new(0.0, force_n, 0.0), &target, k);
+        assert_eq!(mpc.fallbacks(), 0);
+        (v, mpc.planned_velocities_mm_s().to_vec())
+    }
+
+    /// The QP's cost of the plan `v` (the slack 0), as [`Mpc`] documents it.
+    fn cost(v: &[f64], force_n: f64, preview: &[f64], k: f64, v_prev: f64) -> f64 {
+        let s = MpcSettings::default();
+        let mut f = force_n;
+        let mut previous = v_prev;
+        let mut total = 0.0;
+        for (i, &vi) in v.iter().enumerate() {
+            f += k * s.period_s * vi;
+            let target = preview[i.min(preview.len() - 1)];
+            total += s.force_weight_per_n2 * (f - target).powi(2)
+                + s.velocity_weight_s2_per_mm2 * vi * vi
+                + s.velocity_change_weight_s2_per_mm2 * (vi - previous).powi(2);
+            previous = vi;
+        }
+        total
+    }
+
+    #[test]
+    fn the_unconstrained_plan_is_the_qp_optimum_when_no_bound_is_active() {
+        let mut used = 0;
+        for (force, k, v_prev, slope) in [
+            (2.0, 1.0, 0.0, 0.0),
+            (2.0, 0.4, 1.0, 0.01),
+            (4.9, 6.0, -0.5, -0.02),
+            (1.0, 30.0, 0.2, 0.005),
+            (3.0, 0.05, 0.0, 0.001),
+        ] {
+            let preview: Vec<f64> = (0..20).map(|i| force + 0.01 + slope * i as f64).collect();
+            let (v_fast, plan_fast) = plan(true, force, &preview, k, v_prev);
+            let (v_qp, plan_qp) = plan(false, force, &preview, k, v_prev);
+            assert_eq!(v_fast, plan_fast[0]);
+            // The fast plan is the exact optimum: its cost is at most clarabel's, which is
+            // optimal to clarabel's tolerance (1e-8); where the cost is flat (a soft
+            // object) the plans themselves may differ by more.
+            let (c_fast, c_qp) = (
+                cost(&plan_fast, force, &preview, k, v_prev),
+                cost(&plan_qp, force, &preview, k, v_prev),
+            );
+            assert!(c_fast <= c_qp + 1e-12, "{k}: {c_fast} vs {c_qp}");
+            assert!(c_qp - c_fast <= 1e-7 * (1.0 + c_qp.abs()), "{k}: {c_fast} vs {c_qp}");
+            let scale = plan_qp.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
+            assert!((v_fast - v_qp).abs() <= 1e-2 * scale, "{k}: {v_fast} vs {v_qp}");
+            used += 1;
+        }
+        assert_eq!(used, 5);
+    }
+
+    #[test]
+    fn an_active_bound_goes_to_the_qp() {
+        // 3 N below target from rest on a soft object: the velocity-change limit binds, the
+        // unconstrained plan is refused and clarabel's plan respects the bound.
+        let preview = [5.0; 20];
+        let mut mpc = Mpc::new(MpcSettings {
+            solver_time_limit_s: f64::INFINITY,
+            ..MpcSettings::default()
+        })
+        .unwrap();
+        let target = Target {
+            force_n: 5.0,
+            preview_n: &preview,
+        };
+        assert!(!mpc.unconstrained_plan(2.0, 0.5, 0.0, &target));
+        let v = mpc.update(&Sample::new(0.0, 2.0, 0.0), &target, 0.5);
+        assert!((v - 50.0).abs() < 1e-6, "{v}");
+        let (v_qp, _) = plan(false, 2.0, &preview, 0.5, 0.0);
+        assert!((v - v_qp).abs() < 1e-9);
     }
 }
