@@ -129,6 +129,55 @@ impl FromStr for Combination {
     }
 }
 
+#[cfg(feature = "lstm")]
+impl Combination {
+    /// The built-in combination `combo` with its `lstm` estimator computed by the native
+    /// network ([`NativeLstmEstimator`](adaptigrip_estimators::NativeLstmEstimator), no ONNX
+    /// Runtime) instead of [`LstmEstimator`](adaptigrip_estimators::LstmEstimator): the same
+    /// weights, read from the ONNX model itself (checked against its metadata), the same
+    /// outputs up to f32 rounding, about twice as fast per step. The model is read once,
+    /// here; any other combination is returned as [`From<Combo>`] makes it. The name is the
+    /// combination's own (`lstm+pi`).
+    ///
+    /// ```
+    /// let c = adaptigrip_sim::Combination::with_native_lstm("lstm+pi".parse().unwrap()).unwrap();
+    /// assert_eq!(c.name(), "lstm+pi");
+    /// ```
+    pub fn with_native_lstm(combo: Combo) -> Result<Self, ComboError> {
+        use adaptigrip_estimators::onnx_import::blob_from_onnx;
+        use adaptigrip_estimators::NativeLstmEstimator;
+        let crate::combo::EstimatorKind::Lstm(path) = &combo.estimator else {
+            return Ok(combo.into());
+        };
+        let err = |message: String| ComboError {
+            combo: combo.to_string(),
+            message,
+        };
+        let model = combo.lstm_model_path(path)?;
+        let blob = blob_from_onnx(&model, &model.with_extension("json"))
+            .map_err(|e| err(e.to_string()))?;
+        // Checked once here, so that a run cannot fail on it.
+        NativeLstmEstimator::<'_, 2, 64>::from_blob(&blob).map_err(|e| err(e.to_string()))?;
+        // One copy for the whole process, shared by every run's estimator.
+        let blob: &'static [u8] = Box::leak(blob.into_boxed_slice());
+        let name = combo.to_string();
+        Ok(Self {
+            name,
+            factory: Arc::new(move |conditions| {
+                let estimator = NativeLstmEstimator::<'static, 2, 64>::from_blob(blob)
+                    .map_err(|e| e.to_string())?;
+                let controller = combo
+                    .build_controller(conditions)
+                    .map_err(|e| e.message)?;
+                Ok((
+                    Box::new(estimator) as Box<dyn StiffnessEstimator + Send>,
+                    controller,
+                ))
+            }),
+        })
+    }
+}
+
 impl Combination {
     /// Built-in combinations from a comma-separated list of names.
     ///

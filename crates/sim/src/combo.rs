@@ -220,18 +220,7 @@ impl Combo {
         Ok(match &self.estimator {
             #[cfg(feature = "lstm")]
             EstimatorKind::Lstm(path) => {
-                let explicit = path.is_some();
-                let path = path.clone().unwrap_or_else(default_model_path);
-                if !explicit && !path.is_file() {
-                    let looked: Vec<String> = model_candidates()
-                        .iter()
-                        .map(|p| p.display().to_string())
-                        .collect();
-                    return Err(err(format!(
-                        "no LSTM model found (looked at {}); set ADAPTIGRIP_MODEL to a model file or name one with lstm:PATH.onnx",
-                        looked.join(", ")
-                    )));
-                }
+                let path = self.lstm_model_path(path)?;
                 Box::new(LstmEstimator::load(&path).map_err(|e| err(e.to_string()))?)
             }
             #[cfg(not(feature = "lstm"))]
@@ -252,6 +241,29 @@ impl Combo {
                 Box::new(Oracle::new(*eta).map_err(|e| err(e.to_string()))?)
             }
         })
+    }
+
+    /// The model file of an `lstm` estimator: `path` when the name gives one, else the
+    /// shipped model ([`default_model_path`]); an error lists where it looked when there is
+    /// none.
+    #[cfg(feature = "lstm")]
+    pub(crate) fn lstm_model_path(&self, path: &Option<PathBuf>) -> Result<PathBuf, ComboError> {
+        let explicit = path.is_some();
+        let path = path.clone().unwrap_or_else(default_model_path);
+        if !explicit && !path.is_file() {
+            let looked: Vec<String> = model_candidates()
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect();
+            return Err(ComboError {
+                combo: self.to_string(),
+                message: format!(
+                    "no LSTM model found (looked at {}); set ADAPTIGRIP_MODEL to a model file or name one with lstm:PATH.onnx",
+                    looked.join(", ")
+                ),
+            });
+        }
+        Ok(path)
     }
 
     /// The controller, boxed, for the given conditions (period and velocity limit).

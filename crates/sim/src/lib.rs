@@ -42,6 +42,7 @@ pub mod combo;
 mod error;
 mod grasp;
 mod simulate;
+pub mod stats;
 mod table;
 
 pub use combination::{BoxedParts, BuildError, Combination};

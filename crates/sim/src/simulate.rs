@@ -1,5 +1,6 @@
 //! One simulated run, and the benchmark: every object x combination x seed.
 
+use crate::stats::mean_ci95;
 use crate::{run_jobs, Combination, SimError};
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
 use adaptigrip_core::{
@@ -202,8 +203,16 @@ pub struct BenchRow {
     pub combo: String,
     /// Mean asymptotic error over seeds, in newtons.
     pub asymptotic_error_n: f64,
+    /// Half-width of the 95 % confidence interval of the mean asymptotic error over seeds
+    /// (Student t, n − 1 degrees of freedom), in newtons; left out with one seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub asymptotic_error_ci95_n: Option<f64>,
     /// Mean probing time over seeds, in seconds.
     pub probing_time_s: f64,
+    /// Half-width of the 95 % confidence interval of the mean probing time over seeds, in
+    /// seconds; left out with one seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probing_time_ci95_s: Option<f64>,
     /// Largest force over seeds, in newtons.
     pub max_force_n: f64,
     /// Mean overshoot over seeds, in newtons.
@@ -217,10 +226,23 @@ pub struct BenchRow {
 pub struct BenchAverage {
     /// Combination name.
     pub combo: String,
-    /// Mean asymptotic error, in newtons.
+    /// Mean asymptotic error over objects and seeds, in newtons.
     pub asymptotic_error_n: f64,
-    /// Mean probing time, in seconds.
+    /// Half-width of the 95 % confidence interval of the average asymptotic error, in
+    /// newtons: a Student t interval over the seeds' averages over objects (see [`bench`]);
+    /// left out with one seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub asymptotic_error_ci95_n: Option<f64>,
+    /// The average asymptotic error as a multiple of the noise floor
+    /// ([`BenchReport::noise_floor_n`]); left out when the conditions have no force noise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub asymptotic_error_floor_multiple: Option<f64>,
+    /// Mean probing time over objects and seeds, in seconds.
     pub probing_time_s: f64,
+    /// Half-width of the 95 % confidence interval of the average probing time, in seconds
+    /// (as for the error); left out with one seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probing_time_ci95_s: Option<f64>,
 }
 
 /// A whole benchmark: every object x combination.
@@ -230,6 +252,10 @@ pub struct BenchReport {
     pub conditions: Conditions,
     /// Noise seeds per cell.
     pub seeds: u64,
+    /// The measured-error floor of the conditions, in newtons: the force sensor's noise
+    /// standard deviation. The metrics are computed on the measured force, so even a
+    /// perfect tracker's asymptotic error (an RMSE of F − F_d) is this.
+    pub noise_floor_n: f64,
     /// Cells, objects in scenario order, combinations in the order given.
     pub rows: Vec<BenchRow>,
     /// Per-combination averages over objects.
@@ -241,6 +267,14 @@ pub struct BenchReport {
 /// are compared on the same noise; results do not depend on thread scheduling. `on_done` is
 /// called after each run (for a progress bar), `keep` receives the first seed's result of
 /// every cell (for plots).
+///
+/// Statistics: a cell's value is the mean over its seeds, with the half-width of a two-sided
+/// 95 % Student t interval over them (n − 1 degrees of freedom, [`mean_ci95`]). A
+/// combination's average is the mean over all objects and seeds; its interval is the t
+/// interval over the seeds of the per-seed averages over objects (seed s's average is the
+/// mean over objects of the runs with noise seed `conditions.seed + s`). The objects are a
+/// fixed set, not a sample, so the interval is that of the seeds' noise only: how much the
+/// average would move with other noise.
 pub fn bench(
     scenario: &Scenario,
     combinations: &[Combination],
@@ -296,6 +330,8 @@ pub fn bench(
         Ok(result.metrics)
     });
     let mut rows = Vec::new();
+    // Per cell, the metrics of every seed, in seed order (for the averages' intervals).
+    let mut per_seed: Vec<Vec<TrackingMetrics>> = Vec::new();
     let mut results = results.into_iter();
     for object in &scenario.objects {
         for combination in combinations {
@@ -304,33 +340,62 @@ pub fn bench(
                 metrics.push(result?);
             }
             let n = metrics.len() as f64;
+            let errors: Vec<f64> = metrics.iter().map(|m| m.asymptotic_error_n).collect();
+            let probing: Vec<f64> = metrics.iter().map(|m| m.probing_time_s).collect();
+            let (asymptotic_error_n, asymptotic_error_ci95_n) = mean_ci95(&errors);
+            let (probing_time_s, probing_time_ci95_s) = mean_ci95(&probing);
             rows.push(BenchRow {
                 object: object.name.clone(),
                 combo: combination.name().to_string(),
-                asymptotic_error_n: metrics.iter().map(|m| m.asymptotic_error_n).sum::<f64>() / n,
-                probing_time_s: metrics.iter().map(|m| m.probing_time_s).sum::<f64>() / n,
+                asymptotic_error_n,
+                asymptotic_error_ci95_n,
+                probing_time_s,
+                probing_time_ci95_s,
                 max_force_n: metrics.iter().map(|m| m.max_force_n).fold(0.0, f64::max),
                 overshoot_n: metrics.iter().map(|m| m.overshoot_n).sum::<f64>() / n,
                 unsettled_runs: metrics.iter().filter(|m| !m.settled).count(),
             });
+            per_seed.push(metrics);
         }
     }
+    let noise_floor_n = scenario.conditions.force_noise_n;
     let averages = combinations
         .iter()
-        .map(|combination| {
-            let name = combination.name();
-            let cells: Vec<&BenchRow> = rows.iter().filter(|r| r.combo == name).collect();
-            let n = cells.len().max(1) as f64;
+        .enumerate()
+        .map(|(c, combination)| {
+            // Seed s's average over objects of this combination, for every seed.
+            let cells: Vec<&Vec<TrackingMetrics>> = per_seed
+                .iter()
+                .skip(c)
+                .step_by(combinations.len())
+                .collect();
+            let over_objects = |metric: fn(&TrackingMetrics) -> f64| -> Vec<f64> {
+                (0..seeds as usize)
+                    .map(|s| {
+                        cells.iter().map(|cell| metric(&cell[s])).sum::<f64>()
+                            / cells.len().max(1) as f64
+                    })
+                    .collect()
+            };
+            let (asymptotic_error_n, asymptotic_error_ci95_n) =
+                mean_ci95(&over_objects(|m| m.asymptotic_error_n));
+            let (probing_time_s, probing_time_ci95_s) =
+                mean_ci95(&over_objects(|m| m.probing_time_s));
             BenchAverage {
-                combo: name.to_string(),
-                asymptotic_error_n: cells.iter().map(|r| r.asymptotic_error_n).sum::<f64>() / n,
-                probing_time_s: cells.iter().map(|r| r.probing_time_s).sum::<f64>() / n,
+                combo: combination.name().to_string(),
+                asymptotic_error_n,
+                asymptotic_error_ci95_n,
+                asymptotic_error_floor_multiple: (noise_floor_n > 0.0)
+                    .then(|| asymptotic_error_n / noise_floor_n),
+                probing_time_s,
+                probing_time_ci95_s,
             }
         })
         .collect();
     Ok(BenchReport {
         conditions: scenario.conditions,
         seeds,
+        noise_floor_n,
         rows,
         averages,
     })

@@ -3,8 +3,19 @@
 use crate::{BenchReport, GraspRow};
 use std::fmt::Write as _;
 
+/// A mean with its 95 % half-width (`0.048±0.003`), or the mean alone without one.
+fn with_ci(mean: f64, half: Option<f64>, decimals: usize) -> String {
+    match half {
+        Some(h) => format!("{mean:.decimals$}±{h:.decimals$}"),
+        None => format!("{mean:.decimals$}"),
+    }
+}
+
 /// The benchmark as a text table in the layout of the paper's Table I: one row per object,
-/// asymptotic error and probing time per combination, and the average row.
+/// asymptotic error and probing time per combination, the average row, and the average
+/// error as a multiple of the noise floor. With more than one seed every value is the mean
+/// over seeds with the half-width of its 95 % confidence interval (`0.048±0.003`; see
+/// [`bench`](crate::bench) for how the average row's is computed).
 pub fn bench_table(report: &BenchReport) -> String {
     let combos: Vec<&str> = report.averages.iter().map(|a| a.combo.as_str()).collect();
     let objects: Vec<&str> = {
@@ -17,7 +28,31 @@ pub fn bench_table(report: &BenchReport) -> String {
         seen
     };
     let name_width = objects.iter().map(|o| o.len()).max().unwrap_or(6).max(7);
-    let cell = 17;
+    // The two columns of a cell: error (3 decimals) and probing time (2 decimals), each
+    // with its interval when there is one, then the unsettled mark.
+    let error_cells = report
+        .rows
+        .iter()
+        .map(|r| with_ci(r.asymptotic_error_n, r.asymptotic_error_ci95_n, 3))
+        .chain(
+            report
+                .averages
+                .iter()
+                .map(|a| with_ci(a.asymptotic_error_n, a.asymptotic_error_ci95_n, 3)),
+        );
+    let probe_cells = report
+        .rows
+        .iter()
+        .map(|r| with_ci(r.probing_time_s, r.probing_time_ci95_s, 2))
+        .chain(
+            report
+                .averages
+                .iter()
+                .map(|a| with_ci(a.probing_time_s, a.probing_time_ci95_s, 2)),
+        );
+    let ew = error_cells.map(|c| c.chars().count()).max().unwrap_or(0).max(8);
+    let pw = probe_cells.map(|c| c.chars().count()).max().unwrap_or(0).max(7);
+    let cell = ew + 1 + pw + 1;
     let mut out = String::new();
     let _ = write!(out, "{:name_width$}", "");
     for c in &combos {
@@ -26,7 +61,7 @@ pub fn bench_table(report: &BenchReport) -> String {
     out.push('\n');
     let _ = write!(out, "{:name_width$}", "object");
     for _ in &combos {
-        let _ = write!(out, " | {:>8} {:>8}", "error N", "probe s");
+        let _ = write!(out, " | {:>ew$} {:>pw$} ", "error N", "probe s");
     }
     out.push('\n');
     let rule = "-".repeat(name_width + combos.len() * (cell + 3));
@@ -44,12 +79,13 @@ pub fn bench_table(report: &BenchReport) -> String {
                     let mark = if r.unsettled_runs > 0 { "*" } else { " " };
                     let _ = write!(
                         out,
-                        " | {:>8.3} {:>7.2}{mark}",
-                        r.asymptotic_error_n, r.probing_time_s
+                        " | {:>ew$} {:>pw$}{mark}",
+                        with_ci(r.asymptotic_error_n, r.asymptotic_error_ci95_n, 3),
+                        with_ci(r.probing_time_s, r.probing_time_ci95_s, 2),
                     );
                 }
                 None => {
-                    let _ = write!(out, " | {:>17}", "-");
+                    let _ = write!(out, " | {:>cell$}", "-");
                 }
             }
         }
@@ -61,11 +97,34 @@ pub fn bench_table(report: &BenchReport) -> String {
     for a in &report.averages {
         let _ = write!(
             out,
-            " | {:>8.3} {:>7.2} ",
-            a.asymptotic_error_n, a.probing_time_s
+            " | {:>ew$} {:>pw$} ",
+            with_ci(a.asymptotic_error_n, a.asymptotic_error_ci95_n, 3),
+            with_ci(a.probing_time_s, a.probing_time_ci95_s, 2),
         );
     }
     out.push('\n');
+    if report.noise_floor_n > 0.0 {
+        let _ = write!(out, "{:name_width$}", "vs floor");
+        for a in &report.averages {
+            let multiple = a
+                .asymptotic_error_floor_multiple
+                .map_or_else(|| "-".to_string(), |m| format!("{m:.1}× floor"));
+            let _ = write!(out, " | {multiple:>w$} ", w = ew + 1 + pw);
+        }
+        out.push('\n');
+    }
+    let _ = writeln!(
+        out,
+        "noise floor {} N: the force sensor's noise standard deviation, the asymptotic error of a perfect tracker (the metrics are on the measured force)",
+        report.noise_floor_n
+    );
+    if report.seeds > 1 {
+        let _ = writeln!(
+            out,
+            "± half-width of the 95 % confidence interval (Student t, {} seeds; the average row's over the seeds' averages over objects)",
+            report.seeds
+        );
+    }
     if report.rows.iter().any(|r| r.unsettled_runs > 0) {
         out.push_str("* sliding RMSE still outside the 70 % band at the end of the run: probing time = run length\n");
     }

@@ -322,3 +322,92 @@ fn the_ends_of_the_stiffness_range_give_finite_results_or_an_honest_error() {
     assert!(matches!(err, SimError::Loop { .. }), "{err}");
     assert!(err.to_string().contains("\"soft\""), "{err}");
 }
+
+#[test]
+fn seeds_give_each_cell_and_the_average_a_t_interval_and_the_floor_is_the_noise() {
+    use adaptigrip_sim::simulate;
+    use adaptigrip_sim::stats::mean_ci95;
+    let mut scenario = short_scenario(2);
+    scenario.conditions.duration_s = 8.0;
+    scenario.conditions.force_noise_n = 0.03;
+    let combos = Combination::parse_list("lsm+pi,fixed:5+pi").unwrap();
+    let report = bench(&scenario, &combos, 3, &|| {}, &|_| {}).unwrap();
+    assert_eq!(report.noise_floor_n, 0.03, "the floor is the noise's deviation");
+    // Every run by hand: per cell the seeds' metrics, per seed the average over objects.
+    let mut per_seed_average = vec![vec![0.0; 3]; combos.len()];
+    for (o, object) in scenario.objects.iter().enumerate() {
+        for (c, combo) in combos.iter().enumerate() {
+            let errors: Vec<f64> = (0..3)
+                .map(|s| {
+                    let conditions = adaptigrip_plants::Conditions {
+                        seed: scenario.conditions.seed + s,
+                        ..scenario.conditions
+                    };
+                    simulate(object, combo, &conditions, &scenario.reference)
+                        .unwrap()
+                        .metrics
+                        .asymptotic_error_n
+                })
+                .collect();
+            for (s, e) in errors.iter().enumerate() {
+                per_seed_average[c][s] += e / scenario.objects.len() as f64;
+            }
+            let row = &report.rows[o * combos.len() + c];
+            let (mean, half) = mean_ci95(&errors);
+            assert_eq!(row.asymptotic_error_n, mean);
+            assert_eq!(row.asymptotic_error_ci95_n, half);
+            assert!(half.unwrap() > 0.0);
+        }
+    }
+    for (c, average) in report.averages.iter().enumerate() {
+        let (mean, half) = mean_ci95(&per_seed_average[c]);
+        assert!((average.asymptotic_error_n - mean).abs() < 1e-15);
+        assert!((average.asymptotic_error_ci95_n.unwrap() - half.unwrap()).abs() < 1e-15);
+        let multiple = average.asymptotic_error_floor_multiple.unwrap();
+        assert!((multiple - average.asymptotic_error_n / 0.03).abs() < 1e-12);
+    }
+    let table = bench_table(&report);
+    assert!(table.contains('±') && table.contains("× floor") && table.contains("noise floor 0.03 N"), "{table}");
+}
+
+#[test]
+fn one_seed_has_no_interval_and_no_noise_no_multiple() {
+    let mut scenario = short_scenario(1);
+    scenario.conditions.force_noise_n = 0.0;
+    let combos = Combination::parse_list("lsm+pi").unwrap();
+    let report = bench(&scenario, &combos, 1, &|| {}, &|_| {}).unwrap();
+    assert_eq!(report.rows[0].asymptotic_error_ci95_n, None);
+    assert_eq!(report.averages[0].probing_time_ci95_s, None);
+    assert_eq!(report.averages[0].asymptotic_error_floor_multiple, None);
+    assert!(!bench_table(&report).contains('±'));
+}
+
+#[test]
+fn the_rig_conditions_run_and_differ_from_the_default() {
+    let mut scenario = short_scenario(1);
+    scenario.conditions = adaptigrip_plants::Conditions {
+        duration_s: 16.0,
+        ..adaptigrip_plants::Conditions::rig()
+    };
+    let combos = Combination::parse_list("lsm+pi").unwrap();
+    let rig = bench(&scenario, &combos, 1, &|| {}, &|_| {}).unwrap();
+    let default = bench(&short_scenario(1), &combos, 1, &|| {}, &|_| {}).unwrap();
+    assert_eq!(rig.noise_floor_n, 0.05);
+    assert!(rig.rows[0].asymptotic_error_n.is_finite());
+    assert_ne!(rig.rows[0].asymptotic_error_n, default.rows[0].asymptotic_error_n);
+}
+
+#[cfg(feature = "lstm")]
+#[test]
+fn the_native_lstm_gives_the_onnx_runtime_numbers() {
+    let scenario = short_scenario(2);
+    let ort = Combination::parse_list("lstm+pi").unwrap();
+    let native = vec![Combination::with_native_lstm("lstm+pi".parse().unwrap()).unwrap()];
+    let a = bench(&scenario, &ort, 1, &|| {}, &|_| {}).unwrap();
+    let b = bench(&scenario, &native, 1, &|| {}, &|_| {}).unwrap();
+    for (x, y) in a.rows.iter().zip(&b.rows) {
+        assert_eq!(x.combo, y.combo);
+        let rel = (x.asymptotic_error_n - y.asymptotic_error_n).abs() / x.asymptotic_error_n;
+        assert!(rel < 0.05, "{}: {} vs {}", x.object, x.asymptotic_error_n, y.asymptotic_error_n);
+    }
+}
