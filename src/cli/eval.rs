@@ -142,12 +142,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .map(|(i, &k)| (t(i), k as f64))
                 .collect(),
             dashed: true,
+            colour: None,
         }];
         for (name, e) in &plotted {
             series.push(Series {
                 label: name,
                 points: e.iter().enumerate().map(|(i, &k)| (t(i), k)).collect(),
                 dashed: false,
+                colour: None,
             });
         }
         line_chart(

@@ -80,6 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 label: name,
                 points: time.iter().copied().zip(k.iter().copied()).collect(),
                 dashed: false,
+                colour: None,
             })
             .collect();
         if let Some(truth) = &log.true_stiffness_n_per_mm {
@@ -87,12 +88,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 label: "true k",
                 points: time.iter().copied().zip(truth.iter().copied()).collect(),
                 dashed: true,
+                colour: None,
             });
         }
         let force = vec![Series {
             label: "force F",
             points: log.samples.iter().map(|s| (s.time_s, s.force_n)).collect(),
             dashed: false,
+            colour: None,
         }];
         let title = format!("Replay of {}", args.log.display());
         stacked_line_charts(

@@ -1,8 +1,8 @@
 //! The benchmark's files: per-run CSVs, per-object comparisons, the summary chart and the
 //! report as JSON.
 
-use crate::plot::grouped_bars;
-use crate::report::{create_dir, write_object_comparison, write_trace_csv};
+use crate::plot::{combination_colour, metric_bars, MetricPanel, Rgb};
+use crate::report::{create_dir, write_object_comparison_coloured, write_trace_csv};
 use crate::ReportError;
 use adaptigrip_plants::Scenario;
 use adaptigrip_sim::{metrics_settings, BenchReport, SimulationResult};
@@ -23,9 +23,12 @@ pub fn bench_csv_name(object: &str, combo: &str) -> String {
 /// - `OBJECT__COMBO.csv` for each run in `runs` (see [`bench_csv_name`] and
 ///   [`write_trace_csv`]);
 /// - `OBJECT.svg` for each object of `scenario`: force tracking, k̂ against the truth and
-///   sliding RMSE of its runs, one line per combination (see [`write_object_comparison`]);
-/// - `summary.svg`: the average asymptotic error and probing time / 10 of each combination,
-///   as grouped bars;
+///   sliding RMSE of its runs, one line per combination (see
+///   [`write_object_comparison_coloured`]), each combination in one colour in every panel
+///   and every plot;
+/// - `summary.svg`: the average asymptotic error and the average probing time of each
+///   combination, one panel per metric with its own axis and unit, the 95 % confidence
+///   intervals as error bars and the noise floor as a dashed line;
 /// - `bench.json`: `report` as pretty-printed JSON.
 ///
 /// `report` and `scenario` are what [`adaptigrip_sim::bench`] was given and returned; `runs`
@@ -58,6 +61,8 @@ pub fn write_bench(
     create_dir(dir)?;
     let cycle_s = metrics_settings(&scenario.reference).cycle_s;
     let order = |combo: &str| report.averages.iter().position(|a| a.combo == combo);
+    // Each combination's colour is that of its position in the report, in every plot.
+    let colour_of = |combo: &str| combination_colour(order(combo).unwrap_or(usize::MAX / 2));
     for object in &scenario.objects {
         let mut object_runs: Vec<&SimulationResult> =
             runs.iter().filter(|r| r.object == object.name).collect();
@@ -65,28 +70,56 @@ pub fn write_bench(
         for r in &object_runs {
             write_trace_csv(&dir.join(bench_csv_name(&r.object, &r.combo)), &r.trace)?;
         }
-        write_object_comparison(
+        let colours: Vec<Rgb> = object_runs.iter().map(|r| colour_of(&r.combo)).collect();
+        write_object_comparison_coloured(
             &dir.join(format!("{}.svg", object.name)),
             &object.name,
             &object_runs,
             cycle_s,
+            &colours,
         )?;
     }
     let labels: Vec<String> = report.averages.iter().map(|a| a.combo.clone()).collect();
-    grouped_bars(
+    let colours: Vec<Rgb> = (0..labels.len()).map(combination_colour).collect();
+    let floor = report.noise_floor_n;
+    metric_bars(
         &dir.join("summary.svg"),
-        "Average over objects",
-        "value",
-        &[
-            "asymptotic error (N)".to_string(),
-            "probing time / 10 (s)".to_string(),
-        ],
+        &format!(
+            "Average over {} objects ({} seed{}; error bars: 95 % CI)",
+            scenario.objects.len(),
+            report.seeds,
+            if report.seeds == 1 { "" } else { "s" }
+        ),
         &labels,
-        &report
-            .averages
-            .iter()
-            .map(|a| vec![a.asymptotic_error_n, a.probing_time_s / 10.0])
-            .collect::<Vec<_>>(),
+        &colours,
+        &[
+            MetricPanel {
+                title: "asymptotic error".into(),
+                y_label: "asymptotic error (N)".into(),
+                values: report
+                    .averages
+                    .iter()
+                    .map(|a| a.asymptotic_error_n)
+                    .collect(),
+                ci95: report
+                    .averages
+                    .iter()
+                    .map(|a| a.asymptotic_error_ci95_n)
+                    .collect(),
+                reference: (floor > 0.0).then(|| (format!("noise floor {floor} N"), floor)),
+            },
+            MetricPanel {
+                title: "probing time".into(),
+                y_label: "probing time (s)".into(),
+                values: report.averages.iter().map(|a| a.probing_time_s).collect(),
+                ci95: report
+                    .averages
+                    .iter()
+                    .map(|a| a.probing_time_ci95_s)
+                    .collect(),
+                reference: None,
+            },
+        ],
     )?;
     let path = dir.join("bench.json");
     let json = serde_json::to_string_pretty(report).map_err(|error| ReportError::Json {
@@ -149,6 +182,48 @@ mod tests {
             serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap())
                 .unwrap();
         assert_eq!(json["averages"][0]["combo"], "two+pi");
+    }
+
+    #[test]
+    fn each_combination_keeps_one_colour_in_every_panel_and_truths_are_black_or_gray() {
+        use crate::plot::{combination_colour, Rgb};
+        use crate::report::object_comparison_panels;
+        let (_, report, runs) = small_bench();
+        let colour_of = |combo: &str| {
+            combination_colour(
+                report
+                    .averages
+                    .iter()
+                    .position(|a| a.combo == combo)
+                    .unwrap(),
+            )
+        };
+        let mut seen = std::collections::HashMap::new();
+        for object in ["weight", "empty_can"] {
+            // Runs in different orders per object: the colour follows the combination.
+            let mut object_runs: Vec<&SimulationResult> =
+                runs.iter().filter(|r| r.object == object).collect();
+            if object == "empty_can" {
+                object_runs.reverse();
+            }
+            let colours: Vec<Rgb> = object_runs.iter().map(|r| colour_of(&r.combo)).collect();
+            let panels = object_comparison_panels(object, &object_runs, 1.0, &colours);
+            assert_eq!(panels[0].series[0].colour, Some(Rgb::BLACK));
+            assert!(panels[0].series[0].dashed);
+            assert_eq!(panels[1].series[0].colour, Some(Rgb::GRAY));
+            assert!(panels[1].series[0].dashed);
+            for panel in &panels {
+                for s in panel.series.iter().filter(|s| !s.dashed) {
+                    let colour = s.colour.unwrap();
+                    assert_ne!(colour, Rgb::BLACK);
+                    assert_ne!(colour, Rgb::GRAY);
+                    let first = *seen.entry(s.label.to_string()).or_insert(colour);
+                    assert_eq!(first, colour, "{} in {}", s.label, panel.title);
+                }
+            }
+        }
+        assert_eq!(seen.len(), 2);
+        assert_ne!(seen["two+pi"], seen["lsm+pi"]);
     }
 
     #[test]

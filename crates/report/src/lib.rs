@@ -44,5 +44,6 @@ mod report;
 pub use bench::{bench_csv_name, write_bench};
 pub use error::ReportError;
 pub use report::{
-    sliding_rmse_points, stiffness_series, write_object_comparison, write_run, write_trace_csv,
+    object_comparison_panels, sliding_rmse_points, stiffness_series, write_object_comparison,
+    write_object_comparison_coloured, write_run, write_trace_csv,
 };

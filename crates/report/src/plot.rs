@@ -34,6 +34,37 @@ pub struct Series<'a> {
     pub points: Vec<(f64, f64)>,
     /// Draw the line dashed instead of solid.
     pub dashed: bool,
+    /// The line's colour; `None` takes the palette's colour of the series' position.
+    pub colour: Option<Rgb>,
+}
+
+/// A colour, as 8-bit red, green and blue.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Rgb(pub u8, pub u8, pub u8);
+
+impl Rgb {
+    /// Black: the target force and other references.
+    pub const BLACK: Rgb = Rgb(0, 0, 0);
+    /// Dark gray: the true stiffness and other ground truths.
+    pub const GRAY: Rgb = Rgb(90, 90, 90);
+
+    fn rgb(self) -> RGBColor {
+        RGBColor(self.0, self.1, self.2)
+    }
+}
+
+/// The colour of combination number `i` of a run (its position in the bench's list of
+/// combinations): the same in every panel of every plot of the run. The first ten are the
+/// Tableau 10 palette less its gray (kept for ground truths), further ones generated hues.
+///
+/// ```
+/// use adaptigrip_report::plot::combination_colour;
+/// assert_eq!(combination_colour(0), combination_colour(0));
+/// assert_ne!(combination_colour(0), combination_colour(1));
+/// ```
+pub fn combination_colour(i: usize) -> Rgb {
+    let RGBColor(r, g, b) = series_colour(i);
+    Rgb(r, g, b)
 }
 
 /// Writes a line chart with a legend, axis labels and a title to the SVG file `path`.
@@ -67,6 +98,7 @@ pub fn line_chart(
                 entries: &entries,
                 x_range,
                 x_label_area: 60,
+                log_y: false,
             },
         )
     })
@@ -84,6 +116,60 @@ pub fn stacked_line_charts(
     x_label: &str,
     panels: &[(&str, &str, Vec<Series<'_>>)],
 ) -> Result<(), ReportError> {
+    let panels: Vec<Panel<'_>> = panels
+        .iter()
+        .map(|(title, y_label, series)| Panel {
+            title: title.to_string(),
+            y_label: y_label.to_string(),
+            series: series.clone(),
+            log_y: false,
+        })
+        .collect();
+    stacked_panels(path, x_label, &panels)
+}
+
+/// One panel of [`stacked_panels`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Panel<'a> {
+    /// The panel's title.
+    pub title: String,
+    /// The y axis's label, with its unit.
+    pub y_label: String,
+    /// The lines.
+    pub series: Vec<Series<'a>>,
+    /// A logarithmic y axis (points with y ≤ 0 are skipped then).
+    pub log_y: bool,
+}
+
+/// Whether values spanning `values` want a logarithmic axis: all finite ones positive and
+/// the largest more than ten times the smallest.
+///
+/// ```
+/// use adaptigrip_report::plot::spans_decades;
+/// assert!(spans_decades([0.05, 0.4, 6.0].into_iter()));
+/// assert!(!spans_decades([1.0, 4.0].into_iter()));
+/// assert!(!spans_decades([0.0, 40.0].into_iter()));
+/// ```
+pub fn spans_decades(values: impl Iterator<Item = f64>) -> bool {
+    match finite_bounds(values) {
+        Some((lo, hi)) => lo > 0.0 && hi > 10.0 * lo,
+        None => false,
+    }
+}
+
+/// [`stacked_line_charts`] with a [`Panel`] each, whose y axis may be logarithmic.
+pub fn stacked_panels(path: &Path, x_label: &str, panels: &[Panel<'_>]) -> Result<(), ReportError> {
+    let panels: Vec<(&str, &str, &[Series<'_>], bool)> = panels
+        .iter()
+        .map(|p| {
+            (
+                p.title.as_str(),
+                p.y_label.as_str(),
+                p.series.as_slice(),
+                p.log_y,
+            )
+        })
+        .collect();
     if panels.is_empty() {
         return note_chart(path, "", "no panels to plot");
     }
@@ -109,7 +195,9 @@ pub fn stacked_line_charts(
     let total_h: u32 = heights.iter().sum::<u32>() + 10;
     render_to_file(path, (LINE_PLOT_WIDTH + legend_w, total_h), |root| {
         let mut rest = root.margin(10, 0, 0, 0);
-        for (i, ((title, y_label, series), entries)) in panels.iter().zip(&legends).enumerate() {
+        for (i, ((title, y_label, series, log_y), entries)) in
+            panels.iter().zip(&legends).enumerate()
+        {
             let (panel, below) = rest.split_vertically(heights[i]);
             rest = below;
             let body = panel.titled(title, panel_title_style())?;
@@ -124,6 +212,7 @@ pub fn stacked_line_charts(
                     entries,
                     x_range: x_range.clone(),
                     x_label_area: if i == last { 60 } else { 35 },
+                    log_y: *log_y,
                 },
             )?;
         }
@@ -427,6 +516,161 @@ pub fn grouped_bars(
     })
 }
 
+/// One panel of [`metric_bars`]: one metric of every combination, on its own axis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricPanel {
+    /// The panel's title.
+    pub title: String,
+    /// The y axis's label, with the metric's unit.
+    pub y_label: String,
+    /// One value per category (bar height).
+    pub values: Vec<f64>,
+    /// One 95 % half-width per category, drawn as an error bar (`None`: no bar).
+    pub ci95: Vec<Option<f64>>,
+    /// A horizontal reference line, with its legend text (e.g. the noise floor).
+    pub reference: Option<(String, f64)>,
+}
+
+/// Writes one bar panel per metric side by side to the SVG file `path`, each with its own
+/// axis and unit: a bar per category (`labels`, coloured `colours[i]`, the palette's where
+/// `colours` is short), the 95 % confidence interval as a black error bar, and the
+/// panel's reference line dashed gray. Every panel's `values` and `ci95` must have one
+/// entry per label.
+pub fn metric_bars(
+    path: &Path,
+    title: &str,
+    labels: &[String],
+    colours: &[Rgb],
+    panels: &[MetricPanel],
+) -> Result<(), ReportError> {
+    let fail = |message: String| ReportError::Draw {
+        path: path.to_path_buf(),
+        chart: "metric bars",
+        message,
+    };
+    for p in panels {
+        if p.values.len() != labels.len() || p.ci95.len() != labels.len() {
+            return Err(fail(format!(
+                "panel \"{}\" has {} values and {} intervals for {} labels",
+                p.title,
+                p.values.len(),
+                p.ci95.len(),
+                labels.len()
+            )));
+        }
+    }
+    if labels.is_empty() || panels.is_empty() {
+        return note_chart(path, title, "no data to plot");
+    }
+    let colour = |i: usize| {
+        colours
+            .get(i)
+            .copied()
+            .map_or_else(|| series_colour(i), Rgb::rgb)
+    };
+    let n_cat = labels.len();
+    let panel_w = BAR_PLOT_WIDTH
+        .min(70 * n_cat as u32 + Y_LABEL_AREA + 60)
+        .max(360);
+    let longest = labels
+        .iter()
+        .map(|c| text_width(c, TICK_SIZE))
+        .fold(0.0, f64::max);
+    let x_label_area = (longest as u32 + 20).clamp(40, 320);
+    let height = BAR_HEIGHT + x_label_area;
+    let width = panel_w * panels.len() as u32;
+    render_to_file(path, (width, height), |root| {
+        let body = root.titled(title, title_style())?;
+        let columns = body.split_evenly((1, panels.len()));
+        for (p, area) in panels.iter().zip(&columns) {
+            let area = area.titled(&p.title, panel_title_style())?;
+            let tops = p
+                .values
+                .iter()
+                .zip(&p.ci95)
+                .map(|(v, h)| v + h.unwrap_or(0.0));
+            let reference = p.reference.as_ref().map(|r| r.1);
+            let y_range = bar_range(tops.chain(reference).chain(std::iter::once(0.0)));
+            let y_range = y_range.start..y_range.end * 1.08;
+            let x_range = -0.5..n_cat as f64 - 0.5;
+            let mut chart = ChartBuilder::on(&area)
+                .margin(PLOT_MARGIN)
+                .margin_right(20)
+                .x_label_area_size(x_label_area)
+                .y_label_area_size(Y_LABEL_AREA)
+                .build_cartesian_2d(x_range, y_range.clone())?;
+            let fy = tick_formatter(&y_range);
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(0)
+                .y_labels(8)
+                .y_desc(p.y_label.as_str())
+                .y_label_formatter(&fy)
+                .label_style(tick_style())
+                .axis_desc_style(axis_desc_style())
+                .max_light_lines(4)
+                .light_line_style(LIGHT_GRID)
+                .bold_line_style(BOLD_GRID)
+                .draw()?;
+            for (i, &v) in p.values.iter().enumerate() {
+                if !v.is_finite() {
+                    continue;
+                }
+                let v = v.clamp(y_range.start, y_range.end);
+                chart.draw_series(std::iter::once(Rectangle::new(
+                    [(i as f64 - 0.35, 0.0), (i as f64 + 0.35, v)],
+                    colour(i).filled(),
+                )))?;
+                if let Some(h) = p.ci95[i].filter(|h| h.is_finite() && *h > 0.0) {
+                    let (lo, hi) = (
+                        (v - h).clamp(y_range.start, y_range.end),
+                        (v + h).clamp(y_range.start, y_range.end),
+                    );
+                    let x = i as f64;
+                    for segment in [
+                        vec![(x, lo), (x, hi)],
+                        vec![(x - 0.12, lo), (x + 0.12, lo)],
+                        vec![(x - 0.12, hi), (x + 0.12, hi)],
+                    ] {
+                        chart.draw_series(std::iter::once(PathElement::new(
+                            segment,
+                            BLACK.stroke_width(2),
+                        )))?;
+                    }
+                }
+            }
+            if let Some((label, value)) = &p.reference {
+                if value.is_finite() && *value > 0.0 {
+                    chart.draw_series(std::iter::once(DashedPathElement::new(
+                        vec![(-0.5, *value), (n_cat as f64 - 0.5, *value)],
+                        9,
+                        6,
+                        Rgb::GRAY.rgb().stroke_width(2),
+                    )))?;
+                    // The label in the headroom at the plot area's top left, clear of the
+                    // bars and of the line.
+                    let (px, py) = chart.backend_coord(&(-0.5, y_range.end));
+                    let style = tick_style().pos(Pos::new(HPos::Left, VPos::Top));
+                    root.draw(&Text::new(
+                        format!("dashed: {label}"),
+                        (px + 6, py + 3),
+                        style,
+                    ))?;
+                }
+            }
+            for (i, name) in labels.iter().enumerate() {
+                let (px, py) = chart.backend_coord(&(i as f64, y_range.start));
+                let style = tick_style()
+                    .transform(FontTransform::Rotate270)
+                    .pos(Pos::new(HPos::Right, VPos::Center));
+                root.draw(&Text::new(name.as_str(), (px, py + 8), style))?;
+            }
+        }
+        Ok(())
+    })
+}
+
 // ---------------------------------------------------------------------------------------------
 // Layout constants and styles.
 
@@ -460,7 +704,8 @@ const NO_DATA: RGBColor = RGBColor(200, 200, 200);
 /// Largest magnitude put on an axis: beyond it spans overflow and plotters' ticks break down.
 const AXIS_LIMIT: f64 = 1e300;
 
-/// Ten well separated colours (the Tableau 10 palette, as in matplotlib's default cycle).
+/// Ten well separated colours: the Tableau 10 palette (matplotlib's default cycle) with its
+/// gray replaced by a dark teal, so that gray stays for ground truths.
 const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
@@ -469,7 +714,7 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(148, 103, 189),
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
+    RGBColor(0, 90, 90),
     RGBColor(188, 189, 34),
     RGBColor(23, 190, 207),
 ];
@@ -611,39 +856,147 @@ struct LinePanel<'s, 'a> {
     entries: &'s [LegendEntry],
     x_range: Range<f64>,
     x_label_area: u32,
+    log_y: bool,
+}
+
+/// The colour series `i` of `series` is drawn in: its own, or the palette's at `i`.
+fn line_colour(series: &Series<'_>, i: usize) -> RGBColor {
+    series.colour.map_or_else(|| series_colour(i), Rgb::rgb)
 }
 
 /// Draws one line chart into `plot` and its legend into `legend`.
 fn draw_line_panel(plot: &Area<'_>, legend: &Area<'_>, panel: &LinePanel<'_, '_>) -> Drawn {
-    let y_bounds = finite_bounds(series_points(panel.series).map(|p| p.1));
-    let y_range = padded_range(y_bounds, 0.05);
     let x_range = panel.x_range.clone();
-    let mut chart = ChartBuilder::on(plot)
-        .margin(PLOT_MARGIN)
-        .margin_right(20)
-        .x_label_area_size(panel.x_label_area)
-        .y_label_area_size(Y_LABEL_AREA)
-        .build_cartesian_2d(x_range.clone(), y_range.clone())?;
     let fx = tick_formatter(&x_range);
-    let fy = tick_formatter(&y_range);
-    let mut mesh = chart.configure_mesh();
-    mesh.x_labels(10)
-        .y_labels(8)
-        .y_desc(panel.y_label)
-        .x_label_formatter(&fx)
-        .y_label_formatter(&fy)
-        .label_style(tick_style())
-        .axis_desc_style(axis_desc_style())
-        .max_light_lines(4)
-        .light_line_style(LIGHT_GRID)
-        .bold_line_style(BOLD_GRID);
-    if let Some(x_label) = panel.x_label {
-        mesh.x_desc(x_label);
+    let has_data;
+    let centre;
+    if panel.log_y {
+        let y_bounds = finite_bounds(
+            series_points(panel.series)
+                .map(|p| p.1)
+                .filter(|&y| y > 0.0),
+        );
+        has_data = y_bounds.is_some();
+        let (lo, hi) = y_bounds.unwrap_or((0.1, 10.0));
+        let (lo, hi) = (lo.max(1e-300) / 1.3, (hi * 1.3).min(AXIS_LIMIT));
+        let (lo, hi) = if hi > lo * 1.01 {
+            (lo, hi)
+        } else {
+            (lo / 2.0, hi * 2.0)
+        };
+        centre = (x_range.start / 2.0 + x_range.end / 2.0, (lo * hi).sqrt());
+        let mut chart = ChartBuilder::on(plot)
+            .margin(PLOT_MARGIN)
+            .margin_right(20)
+            .x_label_area_size(panel.x_label_area)
+            .y_label_area_size(Y_LABEL_AREA)
+            .build_cartesian_2d(x_range.clone(), (lo..hi).log_scale())?;
+        let fy = |v: &f64| fmt_log_tick(*v);
+        let mut mesh = chart.configure_mesh();
+        mesh.x_labels(10)
+            .y_labels(8)
+            .y_desc(panel.y_label)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy)
+            .label_style(tick_style())
+            .axis_desc_style(axis_desc_style())
+            .max_light_lines(4)
+            .light_line_style(LIGHT_GRID)
+            .bold_line_style(BOLD_GRID);
+        if let Some(x_label) = panel.x_label {
+            mesh.x_desc(x_label);
+        }
+        mesh.draw()?;
+        let positive: Vec<Series<'_>> = panel
+            .series
+            .iter()
+            .enumerate()
+            .map(|(i, s)| Series {
+                label: s.label,
+                points: s
+                    .points
+                    .iter()
+                    .map(|&(x, y)| if y > 0.0 { (x, y) } else { (x, f64::NAN) })
+                    .collect(),
+                dashed: s.dashed,
+                colour: Some(Rgb::from(line_colour(s, i))),
+            })
+            .collect();
+        draw_lines(&mut chart, &positive)?;
+        if !has_data {
+            draw_no_data(&mut chart, panel.series.is_empty(), centre)?;
+        }
+    } else {
+        let y_bounds = finite_bounds(series_points(panel.series).map(|p| p.1));
+        has_data = y_bounds.is_some();
+        let y_range = padded_range(y_bounds, 0.05);
+        centre = (
+            x_range.start / 2.0 + x_range.end / 2.0,
+            y_range.start / 2.0 + y_range.end / 2.0,
+        );
+        let mut chart = ChartBuilder::on(plot)
+            .margin(PLOT_MARGIN)
+            .margin_right(20)
+            .x_label_area_size(panel.x_label_area)
+            .y_label_area_size(Y_LABEL_AREA)
+            .build_cartesian_2d(x_range.clone(), y_range.clone())?;
+        let fy = tick_formatter(&y_range);
+        let mut mesh = chart.configure_mesh();
+        mesh.x_labels(10)
+            .y_labels(8)
+            .y_desc(panel.y_label)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy)
+            .label_style(tick_style())
+            .axis_desc_style(axis_desc_style())
+            .max_light_lines(4)
+            .light_line_style(LIGHT_GRID)
+            .bold_line_style(BOLD_GRID);
+        if let Some(x_label) = panel.x_label {
+            mesh.x_desc(x_label);
+        }
+        mesh.draw()?;
+        draw_lines(&mut chart, panel.series)?;
+        if !has_data {
+            draw_no_data(&mut chart, panel.series.is_empty(), centre)?;
+        }
     }
-    mesh.draw()?;
+    draw_legend(legend, panel.entries)
+}
 
-    for (i, s) in panel.series.iter().enumerate() {
-        let style = series_colour(i).stroke_width(2);
+impl From<RGBColor> for Rgb {
+    fn from(RGBColor(r, g, b): RGBColor) -> Self {
+        Rgb(r, g, b)
+    }
+}
+
+/// A log axis's tick label: the value with up to three significant digits.
+fn fmt_log_tick(v: f64) -> String {
+    if !v.is_finite() || v <= 0.0 {
+        return String::new();
+    }
+    if (1e-3..1e6).contains(&v) {
+        let decimals = (2.0 - v.log10().floor()).clamp(0.0, 6.0) as usize;
+        trim_decimals(format!("{v:.decimals$}"))
+    } else {
+        fmt_scientific(v)
+    }
+}
+
+/// Draws `series` as lines (a lone finite point as a dot) on `chart`, whatever its axes.
+fn draw_lines<CT>(chart: &mut ChartContext<'_, SVGBackend<'_>, CT>, series: &[Series<'_>]) -> Drawn
+where
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    // Solid lines first, dashed ones (targets, truths) on top, so a reference stays visible
+    // where the measured lines cover it.
+    let order = series
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| !s.dashed)
+        .chain(series.iter().enumerate().filter(|(_, s)| s.dashed));
+    for (i, s) in order {
+        let style = line_colour(s, i).stroke_width(2);
         for run in finite_runs(&s.points) {
             match run.len() {
                 1 => {
@@ -658,20 +1011,26 @@ fn draw_line_panel(plot: &Area<'_>, legend: &Area<'_>, panel: &LinePanel<'_, '_>
             }
         }
     }
-    if y_bounds.is_none() {
-        let message = if panel.series.is_empty() {
-            "no data to plot"
-        } else {
-            "no finite data to plot"
-        };
-        let centre = (
-            x_range.start / 2.0 + x_range.end / 2.0,
-            y_range.start / 2.0 + y_range.end / 2.0,
-        );
-        let style = axis_desc_style().pos(Pos::new(HPos::Center, VPos::Center));
-        chart.draw_series(std::iter::once(Text::new(message, centre, style)))?;
-    }
-    draw_legend(legend, panel.entries)
+    Ok(())
+}
+
+/// The note of a panel without data, at `centre`.
+fn draw_no_data<CT>(
+    chart: &mut ChartContext<'_, SVGBackend<'_>, CT>,
+    empty: bool,
+    centre: (f64, f64),
+) -> Drawn
+where
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    let message = if empty {
+        "no data to plot"
+    } else {
+        "no finite data to plot"
+    };
+    let style = axis_desc_style().pos(Pos::new(HPos::Center, VPos::Center));
+    chart.draw_series(std::iter::once(Text::new(message, centre, style)))?;
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -694,7 +1053,7 @@ fn line_legend(series: &[Series<'_>]) -> Vec<LegendEntry> {
         .enumerate()
         .map(|(i, s)| LegendEntry {
             label: s.label.to_string(),
-            colour: series_colour(i),
+            colour: line_colour(s, i),
             swatch: Swatch::Line { dashed: s.dashed },
         })
         .collect()
@@ -1134,11 +1493,13 @@ mod tests {
                 label: "measured force",
                 points: wave(0.0),
                 dashed: false,
+                colour: None,
             },
             Series {
                 label: "target force",
                 points: wave(0.5),
                 dashed: true,
+                colour: None,
             },
         ];
         line_chart(&path, "Force tracking", "time [s]", "force [N]", &series).unwrap();
@@ -1163,31 +1524,37 @@ mod tests {
                 label: "nan",
                 points: vec![(f64::NAN, 1.0), (2.0, f64::NAN)],
                 dashed: false,
+                colour: None,
             }],
             vec![Series {
                 label: "empty",
                 points: vec![],
                 dashed: true,
+                colour: None,
             }],
             vec![Series {
                 label: "single",
                 points: vec![(1.0, 2.0)],
                 dashed: false,
+                colour: None,
             }],
             vec![Series {
                 label: "flat",
                 points: vec![(0.0, 3.0), (1.0, 3.0)],
                 dashed: true,
+                colour: None,
             }],
             vec![Series {
                 label: "vertical",
                 points: vec![(1.0, 0.0), (1.0, 1.0)],
                 dashed: false,
+                colour: None,
             }],
             vec![Series {
                 label: "origin",
                 points: vec![(0.0, 0.0), (0.0, 0.0)],
                 dashed: false,
+                colour: None,
             }],
             vec![Series {
                 label: "inf and huge",
@@ -1199,11 +1566,13 @@ mod tests {
                     (1.0, 1e-320),
                 ],
                 dashed: false,
+                colour: None,
             }],
             vec![Series {
                 label: "tiny span",
                 points: vec![(1e10, 1.0), (1e10 + 1e-6, 1.0 + 1e-15)],
                 dashed: true,
+                colour: None,
             }],
         ];
         for (i, series) in cases.iter().enumerate() {
@@ -1238,6 +1607,7 @@ mod tests {
                 label: l,
                 points: wave(i as f64 * 0.3),
                 dashed: i % 2 == 1,
+                colour: None,
             })
             .collect();
         line_chart(&path, "many", "x", "y", &series).unwrap();
@@ -1257,6 +1627,7 @@ mod tests {
                     label: "force",
                     points: wave(0.0),
                     dashed: false,
+                    colour: None,
                 }],
             ),
             (
@@ -1267,11 +1638,13 @@ mod tests {
                         label: "estimate",
                         points: wave(1.0),
                         dashed: false,
+                        colour: None,
                     },
                     Series {
                         label: "true stiffness",
                         points: vec![(0.0, 0.5), (10.0, 0.5)],
                         dashed: true,
+                        colour: None,
                     },
                 ],
             ),

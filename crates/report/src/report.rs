@@ -1,7 +1,9 @@
 //! One run's files: the trace as CSV, its force, stiffness and sliding-RMSE plots, and one
 //! object's comparison across combinations.
 
-use crate::plot::{line_chart, stacked_line_charts, Series};
+use crate::plot::{
+    combination_colour, line_chart, spans_decades, stacked_panels, Panel, Rgb, Series,
+};
 use crate::ReportError;
 use adaptigrip_core::metrics::sliding_rmse;
 use adaptigrip_core::{StepRecord, Trace};
@@ -61,11 +63,13 @@ pub fn stiffness_series(records: &[StepRecord]) -> [Series<'static>; 2] {
             label: "true k",
             points: pick(|r| r.true_stiffness_n_per_mm.unwrap_or(f64::NAN)),
             dashed: true,
+            colour: None,
         },
         Series {
             label: "estimate k̂",
             points: pick(|r| r.stiffness_estimate_n_per_mm),
             dashed: false,
+            colour: None,
         },
     ]
 }
@@ -104,11 +108,13 @@ pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> Result<
                 label: "target F_d",
                 points: pick(|r| r.target_force_n),
                 dashed: true,
+                colour: None,
             },
             Series {
                 label: "force F",
                 points: pick(|r| r.force_n),
                 dashed: false,
+                colour: None,
             },
         ],
     )?;
@@ -128,22 +134,49 @@ pub fn write_run(dir: &Path, result: &SimulationResult, cycle_s: f64) -> Result<
             label: "sliding RMSE",
             points: sliding_rmse_points(&result.trace, cycle_s),
             dashed: false,
+            colour: None,
         }],
     )?;
     Ok(())
 }
 
 /// Writes one object's comparison across combinations: force tracking, k̂ against the truth
-/// and sliding RMSE, one panel each (the paper's Figs. 7-10), into the SVG file `path`.
-///
-/// `runs` are the object's runs, one per combination, in legend order; the target and the
-/// true stiffness are taken from the first. `cycle_s` is the sliding-RMSE window.
+/// and sliding RMSE, one line per run, the run's combination in the palette's colour of its
+/// position in `runs` ([`write_object_comparison_coloured`] takes the colours).
 pub fn write_object_comparison(
     path: &Path,
     object: &str,
     runs: &[&SimulationResult],
     cycle_s: f64,
 ) -> Result<(), ReportError> {
+    let colours: Vec<Rgb> = (0..runs.len()).map(combination_colour).collect();
+    write_object_comparison_coloured(path, object, runs, cycle_s, &colours)
+}
+
+/// [`write_object_comparison`] with `colours[i]` for `runs[i]` in all three panels (the
+/// palette's where `colours` is short); the target F_d is drawn black and dashed, the true
+/// k gray and dashed. The stiffness panel has a logarithmic axis when its values span more
+/// than a decade ([`spans_decades`]).
+pub fn write_object_comparison_coloured(
+    path: &Path,
+    object: &str,
+    runs: &[&SimulationResult],
+    cycle_s: f64,
+    colours: &[Rgb],
+) -> Result<(), ReportError> {
+    let panels = object_comparison_panels(object, runs, cycle_s, colours);
+    stacked_panels(path, "time (s)", &panels)
+}
+
+/// The three panels of [`write_object_comparison_coloured`], its plot model: force
+/// (target first, then one line per run), stiffness (true k first, then one k̂ per run) and
+/// sliding RMSE (one line per run).
+pub fn object_comparison_panels<'r>(
+    object: &str,
+    runs: &[&'r SimulationResult],
+    cycle_s: f64,
+    colours: &[Rgb],
+) -> [Panel<'r>; 3] {
     let mut force = Vec::new();
     let mut stiffness = Vec::new();
     let mut rmse = Vec::new();
@@ -157,6 +190,7 @@ pub fn write_object_comparison(
                 .map(|r| (r.time_s, r.target_force_n))
                 .collect(),
             dashed: true,
+            colour: Some(Rgb::BLACK),
         });
         stiffness.push(Series {
             label: "true k",
@@ -167,10 +201,17 @@ pub fn write_object_comparison(
                 .map(|r| (r.time_s, r.true_stiffness_n_per_mm.unwrap_or(f64::NAN)))
                 .collect(),
             dashed: true,
+            colour: Some(Rgb::GRAY),
         });
     }
-    let labels: Vec<String> = runs.iter().map(|r| r.combo.to_string()).collect();
-    for (run, label) in runs.iter().zip(&labels) {
+    for (i, run) in runs.iter().enumerate() {
+        let colour = Some(
+            colours
+                .get(i)
+                .copied()
+                .unwrap_or_else(|| combination_colour(i)),
+        );
+        let label = run.combo.as_str();
         force.push(Series {
             label,
             points: run
@@ -180,6 +221,7 @@ pub fn write_object_comparison(
                 .map(|r| (r.time_s, r.force_n))
                 .collect(),
             dashed: false,
+            colour,
         });
         stiffness.push(Series {
             label,
@@ -190,30 +232,41 @@ pub fn write_object_comparison(
                 .map(|r| (r.time_s, r.stiffness_estimate_n_per_mm))
                 .collect(),
             dashed: false,
+            colour,
         });
         rmse.push(Series {
             label,
             points: sliding_rmse_points(&run.trace, cycle_s),
             dashed: false,
+            colour,
         });
     }
-    stacked_line_charts(
-        path,
-        "time (s)",
-        &[
-            (
-                &format!("{object}: force tracking") as &str,
-                "force (N)",
-                force,
-            ),
-            (
-                &format!("{object}: stiffness estimate") as &str,
-                "stiffness (N/mm)",
-                stiffness,
-            ),
-            (&format!("{object}: sliding RMSE") as &str, "RMSE (N)", rmse),
-        ],
-    )
+    let log_stiffness = spans_decades(stiffness.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let title = |what: &str| format!("{object}: {what}");
+    [
+        Panel {
+            title: title("force tracking"),
+            y_label: "force (N)".into(),
+            series: force,
+            log_y: false,
+        },
+        Panel {
+            title: title(if log_stiffness {
+                "stiffness estimate (log axis)"
+            } else {
+                "stiffness estimate"
+            }),
+            y_label: "stiffness (N/mm)".into(),
+            series: stiffness,
+            log_y: log_stiffness,
+        },
+        Panel {
+            title: title("sliding RMSE"),
+            y_label: "RMSE (N)".into(),
+            series: rmse,
+            log_y: false,
+        },
+    ]
 }
 
 /// Creates `dir` and its parents if missing.
