@@ -33,7 +33,7 @@ TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custo
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
-	$(CARGO) run --release --quiet -- bench
+	$(CARGO) run --release --quiet -- bench --seeds 3
 
 ## ONNX Runtime's shared library (from the onnxruntime==1.31.1 wheel), for the LSTM estimator.
 onnxruntime:

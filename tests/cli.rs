@@ -109,6 +109,121 @@ fn bench_json_shape_and_determinism() {
 }
 
 #[test]
+fn bench_seeds_give_intervals_and_the_noise_floor_in_json_and_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("s.toml");
+    std::fs::write(
+        &scenario,
+        "[conditions]\nduration_s = 8\nforce_noise_n = 0.03\n[[object]]\nname = \"a\"\nmodel = \"linear\"\nstiffness_n_per_mm = 0.4\n[[object]]\nname = \"b\"\nmodel = \"generalized\"\nseed = 3\n",
+    )
+    .unwrap();
+    let file = scenario.to_str().unwrap();
+    let v = json(&[
+        "bench",
+        "--objects",
+        file,
+        "--combos",
+        "lsm+pi,lstm+pi",
+        "--seeds",
+        "3",
+        "--json",
+    ]);
+    assert_eq!(v["seeds"], 3);
+    assert_eq!(v["noise_floor_n"], 0.03);
+    for row in v["rows"].as_array().unwrap() {
+        for key in ["asymptotic_error_ci95_n", "probing_time_ci95_s"] {
+            assert!(row[key].as_f64().unwrap() >= 0.0, "rows lack {key}: {row}");
+        }
+    }
+    for average in v["averages"].as_array().unwrap() {
+        for key in [
+            "asymptotic_error_n",
+            "asymptotic_error_ci95_n",
+            "probing_time_ci95_s",
+            "asymptotic_error_floor_multiple",
+        ] {
+            assert!(
+                average[key].as_f64().unwrap() >= 0.0,
+                "averages lack {key}: {average}"
+            );
+        }
+        let multiple = average["asymptotic_error_floor_multiple"].as_f64().unwrap();
+        let error = average["asymptotic_error_n"].as_f64().unwrap();
+        assert!((multiple - error / 0.03).abs() < 1e-9);
+    }
+    let (ok, stdout, stderr) = adaptigrip(&[
+        "bench",
+        "--objects",
+        file,
+        "--combos",
+        "lsm+pi",
+        "--seeds",
+        "2",
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains('±') && stdout.contains("× floor"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("noise floor 0.03 N") && stdout.contains("wall time"),
+        "{stdout}"
+    );
+    // The native LSTM and ONNX Runtime give the same table up to float noise.
+    let args = |runtime| {
+        vec![
+            "bench",
+            "--objects",
+            file,
+            "--combos",
+            "lstm+pi",
+            "--json",
+            "--lstm-runtime",
+            runtime,
+        ]
+    };
+    let native = json(&args("native"));
+    let onnx = json(&args("onnx"));
+    for (a, b) in native["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(onnx["rows"].as_array().unwrap())
+    {
+        let (a, b) = (
+            a["asymptotic_error_n"].as_f64().unwrap(),
+            b["asymptotic_error_n"].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 0.05 * b, "{a} vs {b}");
+    }
+}
+
+#[test]
+fn bench_conditions_rig_runs_every_object_and_bad_presets_are_named() {
+    let v = json(&[
+        "bench",
+        "--conditions",
+        "rig",
+        "--combos",
+        "lsm+pi",
+        "--duration",
+        "4",
+        "--json",
+    ]);
+    assert_eq!(v["rows"].as_array().unwrap().len(), 14, "all 14 objects");
+    assert_eq!(v["conditions"]["backlash_mm"], 0.03);
+    assert_eq!(v["noise_floor_n"], 0.05);
+    let (ok, _, stderr) = adaptigrip(&["bench", "--conditions", "lab", "--combos", "lsm+pi"]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("--conditions")
+            && stderr.contains("\"lab\"")
+            && stderr.contains("default, rig"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn bench_table_has_an_average_row() {
     let (ok, stdout, stderr) =
         adaptigrip(&["bench", "--combos", "oracle:1+pi", "--duration", "16"]);

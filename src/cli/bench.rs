@@ -1,9 +1,9 @@
 //! `adaptigrip bench`.
 
 use super::{load_scenario, out_dir};
-use adaptigrip::plants::ranges;
+use adaptigrip::plants::{ranges, Conditions};
 use adaptigrip::report::write_bench;
-use adaptigrip::sim::{bench, bench_table, Combination, SimulationResult};
+use adaptigrip::sim::{bench, bench_table, Combination, Combo, SimulationResult};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -24,6 +24,11 @@ pub struct Args {
     /// Noise seeds per object x combination (metrics are averaged over them).
     #[arg(long, value_name = "N", default_value_t = 1)]
     seeds: u64,
+    /// A condition preset that replaces the scenario's [conditions]: `default` (the
+    /// benchmark's) or `rig` (a lead-screw gripper with a strain-gauge force sensor: delay,
+    /// bandwidth, more noise, bias drift, backlash, period jitter).
+    #[arg(long, value_name = "PRESET")]
+    conditions: Option<String>,
     /// Tracking duration in seconds (overrides the scenario's conditions).
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
@@ -33,10 +38,27 @@ pub struct Args {
     /// Write per-run CSVs, per-object comparison plots and a summary chart here.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// What computes the `lstm` estimator: the native network (the same weights, read from
+    /// the ONNX model, about twice as fast) or ONNX Runtime.
+    #[arg(long, value_enum, value_name = "RUNTIME", default_value = "native")]
+    lstm_runtime: LstmRuntime,
+}
+
+/// What computes the `lstm` estimator of the bench's combinations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LstmRuntime {
+    /// `NativeLstmEstimator`, on the weights of the ONNX model.
+    Native,
+    /// `LstmEstimator`, on ONNX Runtime.
+    Onnx,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut scenario = load_scenario(args.objects.as_deref())?;
+    if let Some(name) = &args.conditions {
+        scenario.conditions =
+            Conditions::preset(name).map_err(|e| anyhow::anyhow!("--conditions: {e}"))?;
+    }
     if let Some(d) = args.duration {
         anyhow::ensure!(
             ranges::DURATION_S.contains(d),
@@ -56,7 +78,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         !scenario.objects.is_empty(),
         "the scenario has no [[object]]"
     );
-    let combos: Vec<Combination> = Combination::parse_list(&args.combos)?;
+    let combos: Vec<Combination> = match args.lstm_runtime {
+        LstmRuntime::Onnx => Combination::parse_list(&args.combos)?,
+        LstmRuntime::Native => Combo::parse_list(&args.combos)?
+            .into_iter()
+            .map(Combination::with_native_lstm)
+            .collect::<Result<_, _>>()?,
+    };
     anyhow::ensure!(!combos.is_empty(), "--combos names no combination");
     let out = out_dir(&args.out)?;
 
@@ -99,6 +127,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             c.max_velocity_mm_s,
             c.fingertip_n_per_mm
         );
+        if c.force_delay_s > 0.0
+            || c.force_bandwidth_hz > 0.0
+            || c.force_bias_drift_n_per_sqrt_s > 0.0
+            || c.backlash_mm > 0.0
+            || c.period_jitter_s > 0.0
+        {
+            println!(
+                "rig effects: force delay {} s, force bandwidth {} Hz, bias drift {} N/sqrt(s), backlash {} mm, period jitter {} s",
+                c.force_delay_s,
+                c.force_bandwidth_hz,
+                c.force_bias_drift_n_per_sqrt_s,
+                c.backlash_mm,
+                c.period_jitter_s
+            );
+        }
         println!();
         print!("{}", bench_table(&report));
         println!();
