@@ -749,9 +749,15 @@ mod tests {
                 cost(&plan_qp, force, &preview, k, v_prev),
             );
             assert!(c_fast <= c_qp + 1e-12, "{k}: {c_fast} vs {c_qp}");
-            assert!(c_qp - c_fast <= 1e-7 * (1.0 + c_qp.abs()), "{k}: {c_fast} vs {c_qp}");
+            assert!(
+                c_qp - c_fast <= 1e-7 * (1.0 + c_qp.abs()),
+                "{k}: {c_fast} vs {c_qp}"
+            );
             let scale = plan_qp.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
-            assert!((v_fast - v_qp).abs() <= 1e-2 * scale, "{k}: {v_fast} vs {v_qp}");
+            assert!(
+                (v_fast - v_qp).abs() <= 1e-2 * scale,
+                "{k}: {v_fast} vs {v_qp}"
+            );
             used += 1;
         }
         assert_eq!(used, 5);

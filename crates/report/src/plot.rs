@@ -173,10 +173,10 @@ pub fn stacked_panels(path: &Path, x_label: &str, panels: &[Panel<'_>]) -> Resul
     if panels.is_empty() {
         return note_chart(path, "", "no panels to plot");
     }
-    let legends: Vec<Vec<LegendEntry>> = panels.iter().map(|p| line_legend(&p.2)).collect();
+    let legends: Vec<Vec<LegendEntry>> = panels.iter().map(|p| line_legend(p.2)).collect();
     let legend_w = legends.iter().map(|e| legend_width(e)).max().unwrap_or(0);
     let x_range = padded_range(
-        finite_bounds(panels.iter().flat_map(|p| series_points(&p.2)).map(|p| p.0)),
+        finite_bounds(panels.iter().flat_map(|p| series_points(p.2)).map(|p| p.0)),
         0.02,
     );
     let last = panels.len() - 1;

@@ -166,9 +166,7 @@ impl Combination {
             factory: Arc::new(move |conditions| {
                 let estimator = NativeLstmEstimator::<'static, 2, 64>::from_blob(blob)
                     .map_err(|e| e.to_string())?;
-                let controller = combo
-                    .build_controller(conditions)
-                    .map_err(|e| e.message)?;
+                let controller = combo.build_controller(conditions).map_err(|e| e.message)?;
                 Ok((
                     Box::new(estimator) as Box<dyn StiffnessEstimator + Send>,
                     controller,

@@ -50,8 +50,16 @@ pub fn bench_table(report: &BenchReport) -> String {
                 .iter()
                 .map(|a| with_ci(a.probing_time_s, a.probing_time_ci95_s, 2)),
         );
-    let ew = error_cells.map(|c| c.chars().count()).max().unwrap_or(0).max(8);
-    let pw = probe_cells.map(|c| c.chars().count()).max().unwrap_or(0).max(7);
+    let ew = error_cells
+        .map(|c| c.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(8);
+    let pw = probe_cells
+        .map(|c| c.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(7);
     let cell = ew + 1 + pw + 1;
     let mut out = String::new();
     let _ = write!(out, "{:name_width$}", "");

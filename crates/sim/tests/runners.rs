@@ -332,7 +332,10 @@ fn seeds_give_each_cell_and_the_average_a_t_interval_and_the_floor_is_the_noise(
     scenario.conditions.force_noise_n = 0.03;
     let combos = Combination::parse_list("lsm+pi,fixed:5+pi").unwrap();
     let report = bench(&scenario, &combos, 3, &|| {}, &|_| {}).unwrap();
-    assert_eq!(report.noise_floor_n, 0.03, "the floor is the noise's deviation");
+    assert_eq!(
+        report.noise_floor_n, 0.03,
+        "the floor is the noise's deviation"
+    );
     // Every run by hand: per cell the seeds' metrics, per seed the average over objects.
     let mut per_seed_average = vec![vec![0.0; 3]; combos.len()];
     for (o, object) in scenario.objects.iter().enumerate() {
@@ -367,7 +370,10 @@ fn seeds_give_each_cell_and_the_average_a_t_interval_and_the_floor_is_the_noise(
         assert!((multiple - average.asymptotic_error_n / 0.03).abs() < 1e-12);
     }
     let table = bench_table(&report);
-    assert!(table.contains('±') && table.contains("× floor") && table.contains("noise floor 0.03 N"), "{table}");
+    assert!(
+        table.contains('±') && table.contains("× floor") && table.contains("noise floor 0.03 N"),
+        "{table}"
+    );
 }
 
 #[test]
@@ -394,7 +400,10 @@ fn the_rig_conditions_run_and_differ_from_the_default() {
     let default = bench(&short_scenario(1), &combos, 1, &|| {}, &|_| {}).unwrap();
     assert_eq!(rig.noise_floor_n, 0.05);
     assert!(rig.rows[0].asymptotic_error_n.is_finite());
-    assert_ne!(rig.rows[0].asymptotic_error_n, default.rows[0].asymptotic_error_n);
+    assert_ne!(
+        rig.rows[0].asymptotic_error_n,
+        default.rows[0].asymptotic_error_n
+    );
 }
 
 #[cfg(feature = "lstm")]
@@ -408,6 +417,12 @@ fn the_native_lstm_gives_the_onnx_runtime_numbers() {
     for (x, y) in a.rows.iter().zip(&b.rows) {
         assert_eq!(x.combo, y.combo);
         let rel = (x.asymptotic_error_n - y.asymptotic_error_n).abs() / x.asymptotic_error_n;
-        assert!(rel < 0.05, "{}: {} vs {}", x.object, x.asymptotic_error_n, y.asymptotic_error_n);
+        assert!(
+            rel < 0.05,
+            "{}: {} vs {}",
+            x.object,
+            x.asymptotic_error_n,
+            y.asymptotic_error_n
+        );
     }
 }

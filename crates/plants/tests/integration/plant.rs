@@ -443,7 +443,10 @@ fn backlash_loses_motion_at_a_reversal_and_the_encoder_reads_the_motor() {
     plant.actuate(-2.0).unwrap(); // open 0.02 mm: inside the play, the finger stays
     assert!((plant.finger_position_mm() - 0.1).abs() < 1e-12);
     let read = plant.read().unwrap().position_mm;
-    assert!((read - 0.08).abs() < 1e-12, "the encoder is on the motor: {read}");
+    assert!(
+        (read - 0.08).abs() < 1e-12,
+        "the encoder is on the motor: {read}"
+    );
     plant.actuate(-2.0).unwrap(); // 0.02 mm more: 0.01 mm past the play
     assert!((plant.finger_position_mm() - 0.09).abs() < 1e-12);
     plant.actuate(1.0).unwrap(); // close 0.01 mm: inside the play again
@@ -461,10 +464,13 @@ fn period_jitter_changes_how_long_a_command_is_held() {
         last = plant.time_s();
     }
     let mean = lengths.iter().sum::<f64>() / lengths.len() as f64;
-    let sd = (lengths.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lengths.len() as f64).sqrt();
+    let sd =
+        (lengths.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lengths.len() as f64).sqrt();
     assert!((mean - 0.01).abs() < 2e-4, "{mean}");
     assert!((sd - 0.002).abs() < 3e-4, "{sd}");
-    assert!(lengths.iter().all(|&l| (0.005 - 1e-9..=0.015 + 1e-9).contains(&l)));
+    assert!(lengths
+        .iter()
+        .all(|&l| (0.005 - 1e-9..=0.015 + 1e-9).contains(&l)));
 }
 
 #[test]

@@ -53,11 +53,20 @@ fn the_rig_preset_parses_from_a_scenario_file_and_keys_override_it() {
 fn an_unknown_preset_is_refused_with_the_valid_ones() {
     let err = Scenario::from_toml("[conditions]\npreset = \"lab\"\n", "bad.toml").unwrap_err();
     let text = err.to_string();
-    assert!(text.contains("bad.toml") && text.contains("preset"), "{text}");
-    assert!(text.contains("\"lab\"") && text.contains("default, rig"), "{text}");
+    assert!(
+        text.contains("bad.toml") && text.contains("preset"),
+        "{text}"
+    );
+    assert!(
+        text.contains("\"lab\"") && text.contains("default, rig"),
+        "{text}"
+    );
     assert_eq!(CONDITION_PRESETS, ["default", "rig"]);
     for name in CONDITION_PRESETS {
-        assert!(Conditions::preset(name).unwrap().validate().is_ok(), "{name}");
+        assert!(
+            Conditions::preset(name).unwrap().validate().is_ok(),
+            "{name}"
+        );
     }
 }
 
@@ -71,7 +80,9 @@ fn rig_values_outside_their_range_are_refused() {
         ("period_jitter_s", "0.5"),
     ] {
         let text = format!("[conditions]\n{key} = {value}\n");
-        let err = Scenario::from_toml(&text, "r.toml").unwrap_err().to_string();
+        let err = Scenario::from_toml(&text, "r.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains(key), "{key}: {err}");
     }
 }
