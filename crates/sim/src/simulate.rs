@@ -229,7 +229,7 @@ pub struct BenchAverage {
     /// Mean asymptotic error over objects and seeds, in newtons.
     pub asymptotic_error_n: f64,
     /// Half-width of the 95 % confidence interval of the average asymptotic error, in
-    /// newtons: a Student t interval over the seeds' averages over objects (see [`bench`]);
+    /// newtons: a Student t interval over the seeds' averages over objects (see [`bench()`]);
     /// left out with one seed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub asymptotic_error_ci95_n: Option<f64>,

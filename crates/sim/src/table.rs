@@ -15,7 +15,7 @@ fn with_ci(mean: f64, half: Option<f64>, decimals: usize) -> String {
 /// asymptotic error and probing time per combination, the average row, and the average
 /// error as a multiple of the noise floor. With more than one seed every value is the mean
 /// over seeds with the half-width of its 95 % confidence interval (`0.048±0.003`; see
-/// [`bench`](crate::bench) for how the average row's is computed).
+/// [`bench()`](crate::bench()) for how the average row's is computed).
 pub fn bench_table(report: &BenchReport) -> String {
     let combos: Vec<&str> = report.averages.iter().map(|a| a.combo.as_str()).collect();
     let objects: Vec<&str> = {
