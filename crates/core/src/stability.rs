@@ -13,6 +13,15 @@
 
 use nalgebra::Matrix2;
 
+#[cfg(feature = "alloc")]
+mod delayed;
+#[cfg(feature = "alloc")]
+pub use delayed::{
+    delayed_system_matrix, discrete_lyapunov, h2_gains, noise_gain, noise_system,
+    spectral_radius_of, DelayedLoop, DelayedLoopError, H2Design, PiGains, ETA_SCAN,
+    MAX_DELAY_STEPS,
+};
+
 /// A(I, P), the error-dynamics matrix for normalised gains I and P.
 ///
 /// ```
