@@ -1,8 +1,13 @@
 //! `adaptigrip stability`.
 
-use adaptigrip::core::stability::{constant_eta_bound, stable_interval, NormGrid};
+use adaptigrip::controllers::{H2_I, H2_P};
+use adaptigrip::core::stability::{
+    constant_eta_bound, stable_interval, DelayedLoop, DelayedLoopError, H2Design, NormGrid, PiGains,
+};
+use adaptigrip::plants::ranges::{DELAY_STEPS, PI_GAIN_I, PI_GAIN_P};
 use adaptigrip::report::plot::heatmap;
-use serde_json::json;
+use anyhow::{anyhow, Context};
+use serde_json::{json, Value};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -13,12 +18,254 @@ pub struct Args {
     /// Write the spectral-norm map ||A(I, P)|| with its ||A|| = 1 contour (SVG).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
+    /// How many control periods old the force the controller sees is (0 to 20).
+    #[arg(
+        long,
+        value_name = "D",
+        default_value = "0",
+        allow_hyphen_values = true
+    )]
+    delay_steps: String,
+    /// The normalised gains "P,I" (P = K_P T, I = K_I T; the paper's 1,0.5), or "h2": the
+    /// noise-optimal gains of controller pi:h2, shown beside the paper's.
+    #[arg(
+        long,
+        value_name = "P,I|h2",
+        default_value = "1,0.5",
+        allow_hyphen_values = true
+    )]
+    gains: String,
+}
+
+/// Which gains were asked for.
+enum Gains {
+    Given(PiGains),
+    H2,
+}
+
+fn parse_delay(text: &str) -> anyhow::Result<usize> {
+    let refuse = || {
+        anyhow!(
+            "`--delay-steps` must be a whole number in {} ({}), got \"{text}\"",
+            DELAY_STEPS,
+            DELAY_STEPS.why
+        )
+    };
+    let v: f64 = text.trim().parse().map_err(|_| refuse())?;
+    if !DELAY_STEPS.contains(v) || v.fract() != 0.0 {
+        return Err(refuse());
+    }
+    Ok(v as usize)
+}
+
+fn parse_gains(text: &str) -> anyhow::Result<Gains> {
+    if text.trim() == "h2" {
+        return Ok(Gains::H2);
+    }
+    let malformed = || {
+        anyhow!(
+            "`--gains` must be \"P,I\" (two numbers: P = K_P T in {PI_GAIN_P}, I = K_I T in {PI_GAIN_I}, e.g. 1,0.5) or \"h2\", got \"{text}\""
+        )
+    };
+    let (p, i) = text.split_once(',').ok_or_else(malformed)?;
+    let p: f64 = p.trim().parse().map_err(|_| malformed())?;
+    let i: f64 = i.trim().parse().map_err(|_| malformed())?;
+    let p = PI_GAIN_P
+        .check("--gains P", p)
+        .map_err(|e| anyhow!("{e} ({})", PI_GAIN_P.why))?;
+    let i = PI_GAIN_I
+        .check("--gains I", i)
+        .map_err(|e| anyhow!("{e} ({})", PI_GAIN_I.why))?;
+    Ok(Gains::Given(PiGains::new(p, i)))
+}
+
+/// A finite number, or null for an unbounded end (JSON has no infinity).
+fn end(v: f64) -> Value {
+    if v.is_finite() {
+        json!(v)
+    } else {
+        Value::Null
+    }
+}
+
+fn fmt_end(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.7}")
+    } else {
+        "inf".into()
+    }
+}
+
+/// The delayed-loop analysis of `gains` as JSON and as text lines.
+fn analyse(gains: PiGains, delay_steps: usize) -> (Value, Vec<String>) {
+    let head = format!(
+        "gains P = K_P T = {}, I = K_I T = {}; force measured {delay_steps} period(s) late",
+        gains.p, gains.i
+    );
+    let l = match DelayedLoop::new(gains, delay_steps) {
+        Ok(l) => l,
+        Err(DelayedLoopError::NeverStable) => {
+            let why = format!(
+                "unstable for every constant eta in [0.01, 1000] (small gains need P > D I: here {} vs {})",
+                gains.p,
+                delay_steps as f64 * gains.i
+            );
+            return (
+                json!({
+                    "gains": { "p": gains.p, "i": gains.i },
+                    "delay_steps": delay_steps,
+                    "stable": false,
+                    "constant_eta_interval": Value::Null,
+                    "contraction_interval": Value::Null,
+                    "noise_gain_at_eta_1": Value::Null,
+                }),
+                vec![head, format!("  {why}")],
+            );
+        }
+        Err(e) => unreachable!("validated before: {e}"),
+    };
+    let (clo, chi) = l.constant_eta_interval();
+    let (tlo, thi) = l.contraction_interval();
+    let r1 = l.spectral_radius(1.0);
+    let best = l.best_eta();
+    let rbest = l.spectral_radius(best);
+    let noise = l.noise_gain(1.0);
+    let norm_name = if delay_steps == 0 && l.weight().is_identity(0.0) {
+        "||A(eta)||_2 < 1, the paper's norm".to_string()
+    } else {
+        format!(
+            "||A(eta)||_W < 1, W the Lyapunov weight at eta = {:.4}",
+            l.reference_eta()
+        )
+    };
+    let mut lines = vec![
+        head,
+        format!(
+            "  constant eta = k̂/k: spectral radius < 1 for eta in ({}, {}){}",
+            fmt_end(clo),
+            fmt_end(chi),
+            if l.constant_eta_set_is_interval() {
+                ""
+            } else {
+                " (and other disjoint parts)"
+            }
+        ),
+        format!(
+            "  time-varying eta(t): contracts ({norm_name}) for eta in ({}, {})",
+            fmt_end(tlo),
+            fmt_end(thi)
+        ),
+        format!(
+            "  spectral radius at eta = 1: {r1:.4}{}; smallest {rbest:.4} at eta = {best:.4}",
+            if r1 < 1.0 { "" } else { " (unstable)" }
+        ),
+    ];
+    if noise.is_finite() {
+        lines.push(format!(
+            "  noise gain at eta = 1 (H2): std of F per std of sensor noise = {noise:.4}"
+        ));
+    } else {
+        lines.push("  noise gain at eta = 1 (H2): infinite (unstable at eta = 1)".into());
+    }
+    let value = json!({
+        "gains": { "p": gains.p, "i": gains.i },
+        "delay_steps": delay_steps,
+        "stable": true,
+        "constant_eta_interval": [end(clo), end(chi)],
+        "constant_eta_set_is_interval": l.constant_eta_set_is_interval(),
+        "contraction_interval": [end(tlo), end(thi)],
+        "contraction_reference_eta": l.reference_eta(),
+        "spectral_radius_at_eta_1": end(r1),
+        "min_spectral_radius": rbest,
+        "min_spectral_radius_at_eta": best,
+        "weighted_norm_at_eta_1": end(l.weighted_norm(1.0)),
+        "noise_gain_at_eta_1": end(noise),
+    });
+    (value, lines)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (lo, hi) = stable_interval();
+    let delay_steps = parse_delay(&args.delay_steps)?;
+    let gains = parse_gains(&args.gains)?;
+    match gains {
+        Gains::Given(g) if g == PiGains::PAPER && delay_steps == 0 => paper(&args),
+        Gains::Given(g) => {
+            let (value, lines) = analyse(g, delay_steps);
+            print(&args, value, &lines)
+        }
+        Gains::H2 => {
+            let design = H2Design::DEFAULT;
+            let h2 = PiGains::new(H2_P, H2_I);
+            let (mut value, mut lines) = analyse(h2, delay_steps);
+            let (paper_value, paper_lines) = analyse(PiGains::PAPER, delay_steps);
+            value["design"] = json!({
+                "objective": "noise gain (H2 norm from sensor noise to force) at eta = 1",
+                "delay_steps": design.delay_steps,
+                "eta_range": [design.eta_range.0, design.eta_range.1],
+                "max_spectral_radius": design.max_spectral_radius,
+            });
+            value["paper"] = paper_value;
+            lines.insert(
+                0,
+                format!(
+                    "pi:h2, the noise-optimal gains: least noise gain at eta = 1 with spectral radius <= {} for every eta in [{}, {}] (no delay)",
+                    design.max_spectral_radius, design.eta_range.0, design.eta_range.1
+                ),
+            );
+            lines.push("the paper's gains, for comparison:".into());
+            lines.extend(paper_lines);
+            print(&args, value, &lines)
+        }
+    }
+}
+
+fn print(args: &Args, value: Value, lines: &[String]) -> anyhow::Result<()> {
+    if args.plot.is_some() {
+        write_plot(args)?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        for line in lines {
+            println!("{line}");
+        }
+        if let Some(p) = &args.plot {
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+/// The 201-point grid of the paper's spectral-norm map.
+fn grid() -> NormGrid {
     // 0.5 and 1.0 are grid points of a 201-point grid over [0, 2] x [0, 2].
-    let grid = NormGrid::uniform((0.0, 2.0), (0.0, 2.0), 201);
+    NormGrid::uniform((0.0, 2.0), (0.0, 2.0), 201)
+}
+
+fn write_plot(args: &Args) -> anyhow::Result<()> {
+    if let Some(path) = &args.plot {
+        let grid = grid();
+        heatmap(
+            path,
+            "Spectral norm of A(I, P)",
+            "P = K_P T k / k̂",
+            "I = K_I T k / k̂",
+            &grid.p_values,
+            &grid.i_values,
+            &grid.norms,
+            (0.6, 2.0),
+            1.0,
+        )
+        .with_context(|| format!("--plot {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The paper's case, D = 0 and P = 1, I = 0.5: what the command printed before it took
+/// `--delay-steps` and `--gains` (the JSON adds the delayed-loop analysis under "delayed").
+fn paper(args: &Args) -> anyhow::Result<()> {
+    let (lo, hi) = stable_interval();
+    let grid = grid();
     let (min_norm, at) = grid.minimum(1e-9);
     let i_at: Vec<f64> = at.iter().map(|&(i, _)| i).collect();
     let p_at: Vec<f64> = at.iter().map(|&(_, p)| p).collect();
@@ -32,20 +279,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         fold(&p_at, f64::max, f64::NEG_INFINITY),
     );
     let constant = constant_eta_bound();
-    if let Some(path) = &args.plot {
-        heatmap(
-            path,
-            "Spectral norm of A(I, P)",
-            "P = K_P T k / k̂",
-            "I = K_I T k / k̂",
-            &grid.p_values,
-            &grid.i_values,
-            &grid.norms,
-            (0.6, 2.0),
-            1.0,
-        )?;
-    }
+    write_plot(args)?;
     if args.json {
+        let (delayed, _) = analyse(PiGains::PAPER, 0);
         println!(
             "{}",
             serde_json::to_string_pretty(&json!({
@@ -55,6 +291,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "min_norm_at": { "i": [i_lo, i_hi], "p": [p_lo, p_hi] },
                 "constant_eta_bound": constant,
                 "grid": { "i": [0.0, 2.0], "p": [0.0, 2.0], "points_per_axis": 201 },
+                "delayed": delayed,
             }))?
         );
     } else {

@@ -24,7 +24,7 @@ mod pi;
 pub use mifren::{Mifren, MifrenSettings};
 #[cfg(feature = "mpc")]
 pub use mpc::{Mpc, MpcSettings};
-pub use pi::{PiSettings, StiffnessScaledPi};
+pub use pi::{PiSettings, StiffnessScaledPi, H2_I, H2_P};
 
 /// A setting that is out of range; the message names it.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

@@ -33,6 +33,9 @@
 //! | `mass_kg` | (0, 100] kg | what a gripper lifts |
 //! | `oracle:ETA` | [1e-3, 1000] | k̂ / k, a ratio around the stable interval (0.63, 2.37) |
 //! | `bench --seeds` | [1, 1000] | bounds the benchmark's work |
+//! | `stability --delay-steps` | [0, 20] control periods | 0.2 s at 100 Hz; the analysis solves on (D + 2)² unknowns, and longer delays are only stable for tiny gains |
+//! | `stability --gains P,I`: P = K_P T | (0, 10] | ten times the paper's P = 1 |
+//! | `stability --gains P,I`: I = K_I T | [0, 10] | twenty times the paper's I = 0.5 |
 
 use std::fmt;
 
@@ -333,6 +336,30 @@ pub const BENCH_SEEDS: Range = Range::closed(
     "bounds the benchmark's work: objects x combinations x seeds runs",
 );
 
+/// `stability --delay-steps`: how many control periods old the force measurement is.
+pub const DELAY_STEPS: Range = Range::closed(
+    0.0,
+    20.0,
+    "control periods",
+    "0.2 s at 100 Hz; the analysis solves on (D + 2)^2 unknowns, and a longer delay is only stable for tiny gains",
+);
+
+/// `stability --gains P,I`: the normalised proportional gain P = K_P T.
+pub const PI_GAIN_P: Range = Range::above(
+    0.0,
+    10.0,
+    "",
+    "up to ten times the paper's P = 1; 0 has no proportional action to scale",
+);
+
+/// `stability --gains P,I`: the normalised integral gain I = K_I T.
+pub const PI_GAIN_I: Range = Range::closed(
+    0.0,
+    10.0,
+    "",
+    "up to twenty times the paper's I = 0.5 (0: a P controller)",
+);
+
 /// Every range by the name it is documented under, for listings and tests.
 pub const TABLE: &[(&str, Range)] = &[
     ("period_s", PERIOD_S),
@@ -359,6 +386,9 @@ pub const TABLE: &[(&str, Range)] = &[
     ("mass_kg", MASS_KG),
     ("oracle:ETA", ORACLE_ETA),
     ("bench --seeds", BENCH_SEEDS),
+    ("stability --delay-steps", DELAY_STEPS),
+    ("stability --gains P", PI_GAIN_P),
+    ("stability --gains I", PI_GAIN_I),
 ];
 
 /// The number of tracking periods of `duration_s` at `period_s`, checked against

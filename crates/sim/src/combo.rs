@@ -5,6 +5,8 @@
 //! (k̂ = K N/mm, K in [1e-9, 1e9]: [`ranges::STIFFNESS_N_PER_MM`]), `oracle:ETA` (k̂ = ETA x
 //! true k, ETA in [1e-3, 1e3]: [`ranges::ORACLE_ETA`]; simulation only), `none` (with
 //! model-free controllers). Controllers: `pi` (the stiffness-scaled PI with K_P = 1/T, K_I = 1/(2T)),
+//! `pi:h2` (the same PI with the gains that minimise the force noise from sensor noise, see
+//! [`adaptigrip_controllers::H2_P`]),
 //! `mpc` (model-predictive control over the previewed target, solved with clarabel),
 //! `mifren` (the MiFREN baseline).
 
@@ -87,8 +89,11 @@ pub enum EstimatorKind {
 /// Which controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ControllerKind {
-    /// The stiffness-scaled PI.
+    /// The stiffness-scaled PI with the paper's gains K_P = 1/T, K_I = 1/(2T).
     Pi,
+    /// `pi:h2`: the stiffness-scaled PI with the noise-optimal gains
+    /// ([`adaptigrip_controllers::H2_P`], [`adaptigrip_controllers::H2_I`]).
+    PiH2,
     /// The MiFREN baseline (model-free; ignores k̂).
     Mifren,
     /// Model-predictive control over the previewed target (a QP solved by clarabel).
@@ -154,11 +159,12 @@ impl FromStr for Combo {
         };
         let controller = match controller {
             "pi" => ControllerKind::Pi,
+            "pi:h2" => ControllerKind::PiH2,
             "mifren" => ControllerKind::Mifren,
             "mpc" => ControllerKind::Mpc,
             other => {
                 return Err(err(format!(
-                    "unknown controller \"{other}\" (expected pi, mpc or mifren)"
+                    "unknown controller \"{other}\" (expected pi, pi:h2, mpc or mifren)"
                 )))
             }
         };
@@ -187,6 +193,7 @@ impl fmt::Display for Combo {
         }
         match self.controller {
             ControllerKind::Pi => write!(f, "+pi"),
+            ControllerKind::PiH2 => write!(f, "+pi:h2"),
             ControllerKind::Mifren => write!(f, "+mifren"),
             ControllerKind::Mpc => write!(f, "+mpc"),
         }
@@ -264,10 +271,15 @@ impl Combo {
             message,
         };
         Ok(match self.controller {
-            ControllerKind::Pi => {
+            ControllerKind::Pi | ControllerKind::PiH2 => {
+                let gains = if self.controller == ControllerKind::PiH2 {
+                    PiSettings::h2_for_period(conditions.period_s)
+                } else {
+                    PiSettings::for_period(conditions.period_s)
+                };
                 let settings = PiSettings {
                     max_velocity_mm_s: conditions.max_velocity_mm_s,
-                    ..PiSettings::for_period(conditions.period_s)
+                    ..gains
                 };
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
             }
@@ -328,6 +340,45 @@ mod tests {
             assert_eq!(e.combo, text);
             assert!(e.message.contains(message), "{text}: {}", e.message);
         }
+    }
+
+    #[test]
+    fn pi_h2_is_parsed_wherever_pi_is_and_keeps_its_name() {
+        for text in [
+            "lstm+pi:h2",
+            "fixed:5+pi:h2",
+            "oracle:1+pi:h2",
+            "lsm+pi:h2",
+            "kalman+pi:h2",
+        ] {
+            let c: Combo = text.parse().unwrap();
+            assert_eq!(c.controller, ControllerKind::PiH2, "{text}");
+            assert_eq!(c.to_string(), text);
+        }
+        assert!("none+pi:h2".parse::<Combo>().is_err());
+        let e = "lsm+pi:h3".parse::<Combo>().unwrap_err();
+        assert!(e.message.contains("pi:h2"), "{}", e.message);
+    }
+
+    #[test]
+    fn pi_h2_builds_the_noise_optimal_gains() {
+        let c: Combo = "fixed:2+pi:h2".parse().unwrap();
+        let conditions = Conditions::default();
+        let controller = c.build_controller(&conditions).unwrap();
+        assert_eq!(controller.period_s(), Some(conditions.period_s));
+    }
+
+    #[test]
+    fn the_h2_constants_are_the_design_answer() {
+        use adaptigrip_core::stability::{h2_gains, H2Design, PiGains};
+        let design = H2Design::DEFAULT;
+        let (g, _) = h2_gains(&design).unwrap();
+        assert!((g.p - adaptigrip_controllers::H2_P).abs() < 1e-6, "{g:?}");
+        assert!((g.i - adaptigrip_controllers::H2_I).abs() < 1e-6, "{g:?}");
+        assert!(design.admits(PiGains::new(
+            adaptigrip_controllers::H2_P,
+            adaptigrip_controllers::H2_I
+        )));
     }
 
     #[test]

@@ -491,12 +491,19 @@ pub struct H2Design {
 }
 
 impl H2Design {
-    /// The design of the `pi:h2` controller: no delay, spectral radius <= 0.9 for every
+    /// The design of the `pi:h2` controller: no delay, spectral radius <= 0.8 for every
     /// constant η in [0.6, 1.8] (see [`h2_gains`]).
+    ///
+    /// [0.6, 1.8] is where the estimators' η = k̂/k stays once the first second of contact
+    /// is over (their bias and lag on the benchmark objects; the LSM's hold rule and the
+    /// LSTM's transients reach both ends). 0.8 per period is the trade-off between noise and
+    /// speed: 0.9 gives a third of the paper's noise gain (0.52) but probes the benchmark
+    /// objects a second slower than the paper's gains (3.7 s against 2.4 s with the LSTM);
+    /// 0.8 gives 0.84 and 3.5 s.
     pub const DEFAULT: Self = Self {
         delay_steps: 0,
         eta_range: (0.6, 1.8),
-        max_spectral_radius: 0.9,
+        max_spectral_radius: 0.8,
     };
 
     /// The η values the constraint is checked at: 61 log-spaced points of `eta_range`.
@@ -731,7 +738,7 @@ mod tests {
         let design = H2Design::DEFAULT;
         let (g, gain) = h2_gains(&design).unwrap();
         assert!(design.admits(g));
-        assert!(gain < 0.5 * noise_gain(PiGains::PAPER, 0, 1.0), "{gain}");
+        assert!(gain < 0.6 * noise_gain(PiGains::PAPER, 0, 1.0), "{gain}");
         // The optimum sits on the constraint: a little more gain breaks it somewhere.
         let tighter = H2Design {
             max_spectral_radius: design.max_spectral_radius - 0.01,
