@@ -1,6 +1,7 @@
 //! (b), (c) and the paper's ablation: the closed loop on simulated objects.
 
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
+use adaptigrip::core::stability::PiGains;
 use adaptigrip::core::{
     ClosedLoop, LoopError, LoopSettings, Plant, PlantError, Sample, Step, StiffnessEstimator,
 };
@@ -80,7 +81,7 @@ proptest! {
     #[test]
     fn generalized_objects_converge_with_the_secant_margin(
         object in generalized_object(false),
-        etas in eta_sequence(13_000, interval_with_margin(0.1).0, interval_with_margin(0.1).1),
+        etas in eta_sequence(13_000, interval_with_margin(0.1, 0, PiGains::PAPER).0, interval_with_margin(0.1, 0, PiGains::PAPER).1),
     ) {
         let forces = object.characteristic_forces_n();
         let beta = forces

@@ -23,16 +23,17 @@
 //! assert!(report.final_error_n.abs() < 1e-6);
 //! ```
 
-use adaptigrip_core::stability::stable_interval;
+use adaptigrip_core::stability::{DelayedLoop, PiGains};
 use adaptigrip_core::{
     ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, Sample, Step,
-    StiffnessEstimator, Trace,
+    StiffnessEstimator, Target, Trace,
 };
 use adaptigrip_plants::{
     GeneralizedObject, GeneratorSettings, LinearObject, ObjectModel, SensorSettings,
     SimulatedPlant, SimulationSettings, ZeroForceDrift,
 };
 use proptest::prelude::*;
+use std::collections::VecDeque;
 
 /// Stiffness in the paper's range 0.05..8 N/mm, log-uniform (as the paper samples it).
 pub fn stiffness_n_per_mm() -> impl Strategy<Value = f64> {
@@ -72,16 +73,83 @@ pub fn eta_sequence(len: usize, lo: f64, hi: f64) -> impl Strategy<Value = Vec<f
     })
 }
 
-/// The stable interval of the stiffness-scaled PI shrunk by `margin` on both ends
-/// (multiplicatively): [lo (1 + margin), hi / (1 + margin)].
+/// The interval of time-varying η = k̂/k in which the stiffness-scaled PI with normalised
+/// `gains` (P = K_P T, I = K_I T), whose force measurement is `delay_steps` periods old,
+/// contracts the error ([`DelayedLoop::contraction_interval`]; for D = 0 and the paper's gains
+/// the paper's (0.634, 2.366)), shrunk by `margin` on both ends (multiplicatively):
+/// [lo (1 + margin), hi / (1 + margin)].
+///
+/// Panics if the loop is not stable for any η (see [`DelayedLoop::new`]); the interval may be
+/// empty (lo > hi) after a large margin, since the delayed intervals are narrow.
 ///
 /// ```
-/// let (lo, hi) = adaptigrip_testing::interval_with_margin(0.0);
+/// use adaptigrip_core::stability::PiGains;
+/// let (lo, hi) = adaptigrip_testing::interval_with_margin(0.0, 0, PiGains::PAPER);
 /// assert!((lo - 0.634).abs() < 1e-3 && (hi - 2.366).abs() < 1e-3);
+/// let (lo, hi) = adaptigrip_testing::interval_with_margin(0.0, 1, PiGains::PAPER);
+/// assert!(lo > 2.0 && hi > lo); // one period late, the paper's gains need k̂ > 2 k
 /// ```
-pub fn interval_with_margin(margin: f64) -> (f64, f64) {
-    let (lo, hi) = stable_interval();
+pub fn interval_with_margin(margin: f64, delay_steps: usize, gains: PiGains) -> (f64, f64) {
+    let analysis = DelayedLoop::new(gains, delay_steps)
+        .unwrap_or_else(|e| panic!("gains {gains:?} with delay {delay_steps}: {e}"));
+    let (lo, hi) = analysis.contraction_interval();
     (lo * (1.0 + margin), hi / (1.0 + margin))
+}
+
+/// A controller that sees the force `delay_steps` periods late: it hands `inner` the sample
+/// read `delay_steps` periods ago (the first sample until that many have been read), with the
+/// current target and k̂. The measurement delay of [`DelayedLoop`], as a part of a loop.
+///
+/// ```
+/// use adaptigrip_core::{Controller, Sample, Target};
+/// use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
+/// let pi = StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap();
+/// let mut late = adaptigrip_testing::MeasurementDelay::new(pi, 1);
+/// let first = late.update(&Sample::new(0.0, 0.9, 0.0), &Target::now(1.0), 1.0);
+/// let second = late.update(&Sample::new(0.01, 1.0, 0.0), &Target::now(1.0), 1.0);
+/// assert!(first > 0.0 && second > first); // still acting on the 0.9 N reading
+/// ```
+#[derive(Debug, Clone)]
+pub struct MeasurementDelay<C> {
+    inner: C,
+    delay_steps: usize,
+    samples: VecDeque<Sample>,
+}
+
+impl<C: Controller> MeasurementDelay<C> {
+    /// `inner` fed samples `delay_steps` periods old.
+    pub fn new(inner: C, delay_steps: usize) -> Self {
+        Self {
+            inner,
+            delay_steps,
+            samples: VecDeque::with_capacity(delay_steps + 1),
+        }
+    }
+}
+
+impl<C: Controller> Controller for MeasurementDelay<C> {
+    fn update(&mut self, sample: &Sample, target: &Target<'_>, stiffness_n_per_mm: f64) -> f64 {
+        if self.samples.is_empty() {
+            self.samples
+                .extend(std::iter::repeat_n(*sample, self.delay_steps));
+        }
+        self.samples.push_back(*sample);
+        let old = self.samples.pop_front().unwrap_or(*sample);
+        self.inner.update(&old, target, stiffness_n_per_mm)
+    }
+
+    fn preview_steps(&self) -> usize {
+        self.inner.preview_steps()
+    }
+
+    fn period_s(&self) -> Option<f64> {
+        self.inner.period_s()
+    }
+
+    fn reset(&mut self) {
+        self.samples.clear();
+        self.inner.reset();
+    }
 }
 
 /// Disturbances of a simulated run: sensor noise and slow zero-force drift.
