@@ -30,6 +30,68 @@ fn stability_json_gives_the_interval_and_minimum_norm() {
 }
 
 #[test]
+fn stability_with_a_delay_and_gains() {
+    let zero = json(&["stability", "--json", "--delay-steps", "0"]);
+    assert_eq!(zero, json(&["stability", "--json"]));
+    let late = json(&["stability", "--json", "--delay-steps", "1"]);
+    let lo = late["constant_eta_interval"][0].as_f64().unwrap();
+    assert!((lo - 2.0).abs() < 1e-6, "{late}");
+    assert!(late["constant_eta_interval"][1].is_null()); // unbounded above
+    let never = json(&["stability", "--json", "--delay-steps", "2"]);
+    assert_eq!(never["stable"], false);
+    let other = json(&[
+        "stability",
+        "--json",
+        "--delay-steps",
+        "3",
+        "--gains",
+        "0.4,0.05",
+    ]);
+    assert_eq!(other["stable"], true);
+    let h2 = json(&["stability", "--json", "--gains", "h2"]);
+    assert!(
+        h2["noise_gain_at_eta_1"].as_f64().unwrap()
+            < h2["paper"]["noise_gain_at_eta_1"].as_f64().unwrap()
+    );
+}
+
+#[test]
+fn stability_refuses_bad_delays_and_gains_naming_the_flag() {
+    for (args, needle) in [
+        (
+            &["--delay-steps", "-1"][..],
+            "`--delay-steps` must be a whole number in [0, 20]",
+        ),
+        (&["--delay-steps", "1e9"][..], "`--delay-steps`"),
+        (&["--delay-steps", "x"][..], "`--delay-steps`"),
+        (
+            &["--gains", "nan,0.5"][..],
+            "`--gains P` must be a finite number in (0, 10]",
+        ),
+        (
+            &["--gains", "1,inf"][..],
+            "`--gains I` must be a finite number in [0, 10]",
+        ),
+        (&["--gains", "1;0.5"][..], "`--gains` must be \"P,I\""),
+    ] {
+        let mut all = vec!["stability"];
+        all.extend_from_slice(args);
+        let (ok, _, stderr) = adaptigrip(&all);
+        assert!(!ok, "{args:?}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
+fn bench_table_names_pi_h2() {
+    let (ok, stdout, stderr) =
+        adaptigrip(&["bench", "--combos", "oracle:1+pi:h2", "--duration", "16"]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("oracle:1+pi:h2"), "{stdout}");
+}
+
+#[test]
 fn stability_plot_is_written() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("norm.svg");
