@@ -469,7 +469,8 @@ pub fn noise_system(gains: PiGains, delay_steps: usize, eta: f64) -> (DMatrix<f6
 /// ```
 pub fn noise_gain(gains: PiGains, delay_steps: usize, eta: f64) -> f64 {
     let (a, b) = noise_system(gains, delay_steps, eta);
-    if !(spectral_radius_of(&a) < 1.0) {
+    let radius = spectral_radius_of(&a);
+    if radius.is_nan() || radius >= 1.0 {
         return f64::INFINITY;
     }
     let q = &b * b.transpose();
