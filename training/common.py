@@ -230,7 +230,7 @@ class ResidualLSTM(nn.Module):
         }
 
 
-class GatedLSTM(nn.Module):
+class GatedLSTM(ResidualLSTM):
     """ln k = softclamp(g * (ln k_E + R tanh(a)) + (1 - g) * (c + w tanh(b)), [ln 0.05, ln 8])
 
     with (a, g_logit, b) = FC(LSTM(z)), g = sigmoid(g_logit), c and w the centre and
@@ -242,12 +242,7 @@ class GatedLSTM(nn.Module):
 
     def __init__(self, layers: int = 2, hidden: int = 64, residual_bound: float = 4.0,
                  clamp_beta: float = 8.0):
-        super().__init__()
-        self.layers = layers
-        self.hidden = hidden
-        self.residual_bound = residual_bound
-        self.clamp_beta = clamp_beta
-        self.lstm = nn.LSTM(N_FEATURES, hidden, num_layers=layers, batch_first=True)
+        super().__init__(layers, hidden, residual_bound, clamp_beta)
         self.fc = nn.Linear(hidden, 3)
         nn.init.zeros_(self.fc.weight)
         with torch.no_grad():

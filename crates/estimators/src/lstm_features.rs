@@ -251,25 +251,23 @@ pub(crate) fn check_values(
     mean: &[f64],
     std: &[f64],
 ) -> Result<(), (&'static str, usize, f64, &'static str)> {
-    {
-        for (i, &m) in mean.iter().enumerate() {
-            if !(-FEATURE_MEAN_LIMIT..=FEATURE_MEAN_LIMIT).contains(&m) {
-                return Err((
-                    "feature_mean",
-                    i,
-                    m,
-                    "must be finite and within [-1e3, 1e3]",
-                ));
-            }
+    for (i, &m) in mean.iter().enumerate() {
+        if !(-FEATURE_MEAN_LIMIT..=FEATURE_MEAN_LIMIT).contains(&m) {
+            return Err((
+                "feature_mean",
+                i,
+                m,
+                "must be finite and within [-1e3, 1e3]",
+            ));
         }
-        let [lo, hi] = FEATURE_STD_RANGE;
-        for (i, &s) in std.iter().enumerate() {
-            if !(s.is_finite() && (lo..=hi).contains(&s)) {
-                return Err(("feature_std", i, s, "must be finite and within [1e-6, 1e3]"));
-            }
-        }
-        Ok(())
     }
+    let [lo, hi] = FEATURE_STD_RANGE;
+    for (i, &s) in std.iter().enumerate() {
+        if !(s.is_finite() && (lo..=hi).contains(&s)) {
+            return Err(("feature_std", i, s, "must be finite and within [1e-6, 1e3]"));
+        }
+    }
+    Ok(())
 }
 
 /// What the network is fed for one step.
