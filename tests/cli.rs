@@ -906,7 +906,8 @@ fn replay_names_the_file_line_of_a_bad_truth_cell() {
 }
 
 /// `run` bounds its work before it touches a gripper: a duration beyond an hour, a
-/// non-finite one, a NaN force limit or a corruption rate outside [0, 1] are refused with
+/// non-finite one, a NaN force limit, a corruption rate outside [0, 1] or a zero link
+/// timeout are refused with
 /// the valid range, and no QEMU is booted or port opened for them.
 #[test]
 fn run_refuses_unbounded_or_meaningless_settings_before_connecting() {
@@ -922,6 +923,10 @@ fn run_refuses_unbounded_or_meaningless_settings_before_connecting() {
         ),
         (&["--max-force", "nan"][..], "--max-force must be"),
         (&["--fault-corrupt", "2"][..], "[0, 1]"),
+        (
+            &["--link-timeout-ms", "0"][..],
+            "--link-timeout-ms must be in [10, 60000], got 0",
+        ),
     ] {
         let args: Vec<&str> = base.iter().chain(extra).copied().collect();
         let (ok, _, stderr) = adaptigrip(&args);

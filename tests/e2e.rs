@@ -7,7 +7,7 @@
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::estimators::{Lsm, LsmSettings};
-use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper};
+use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper, EMULATED_LINK_TIMEOUT_S};
 use adaptigrip::hardware::runner::{run_host, run_onboard, run_split, RunReport, RunSettings};
 use adaptigrip::plants::Conditions;
 use adaptigrip::sim::combo::Combo;
@@ -91,12 +91,14 @@ fn run(mode: Mode, settings: RunSettings) -> RunReport {
     report
 }
 
-/// Tracking runs allow the host 200 ms of silence instead of the default 50 ms: QEMU, its
-/// I/O thread and the host share two cores in CI, and a stall of the host's turn longer than
-/// 50 ms is a scheduling hiccup, not what these tests check. The watchdog test keeps 50 ms.
+/// Tracking runs allow the host 200 ms of silence instead of the default 50 ms, and the
+/// gripper the emulated link timeout (2 s) instead of a port's 200 ms: QEMU, its I/O thread
+/// and the host share two cores in CI, and a stall of either side's turn is a scheduling
+/// hiccup, not what these tests check. The watchdog test keeps 50 ms.
 fn settings(duration_s: f64) -> RunSettings {
     let mut s = RunSettings {
         duration_s,
+        link_timeout_s: EMULATED_LINK_TIMEOUT_S,
         ..RunSettings::default()
     };
     s.config.watchdog_ms = 200;
@@ -156,6 +158,7 @@ fn watchdog_in(mode: Mode) {
         RunSettings {
             fault_host_silence_at_s: Some(5.0),
             duration_s: 8.0,
+            link_timeout_s: EMULATED_LINK_TIMEOUT_S,
             ..RunSettings::default()
         },
     );
@@ -388,13 +391,15 @@ fn run_emulated_refuses_a_force_limit_above_the_boards() {
 
 /// A run that fails part-way (5 % of the bytes corrupted: the link is lost) still writes
 /// what it recorded, the trace so far and `report.json` with the link counters, the faults
-/// and the error, and exits non-zero.
+/// and the error, and exits non-zero. The link timeout is a port's 200 ms, so that the
+/// corruption, not the emulator's pace, decides when the link is lost.
 #[test]
 fn a_failed_run_leaves_its_record_and_a_failing_exit_code() {
     let dir = tempfile::tempdir().unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
         .args(["run", "--emulated", "--combo", "lsm+pi", "--duration", "10"])
-        .args(["--fault-corrupt", "0.05", "--out"])
+        .args(["--fault-corrupt", "0.05", "--link-timeout-ms", "200"])
+        .arg("--out")
         .arg(dir.path())
         .output()
         .unwrap();

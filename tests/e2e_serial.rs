@@ -16,8 +16,8 @@ const DURATION_S: f64 = 6.0;
 /// Boots the firmware on a pseudo-terminal, runs `adaptigrip run --port PTY --combo lsm+pi
 /// --mode MODE` on it for [`DURATION_S`] (plus `extra_args`), checks that the run went over
 /// that port, prints the figures and returns the run's JSON report. The watchdog allows the
-/// host 200 ms of silence, as in tests/e2e.rs: QEMU, its I/O thread and the host share two
-/// cores in CI.
+/// host 200 ms of silence and the host the gripper 2 s (`--link-timeout-ms`), as in
+/// tests/e2e.rs: QEMU, its I/O thread and the host share two cores in CI.
 fn run_over_pty(mode: &str, extra_args: &[&str]) -> Value {
     let firmware = find_firmware(None, "lsm+pi").unwrap_or_else(|e| panic!("{e}"));
     let (_qemu, pty) = EmulatedGripper::boot_pty(&firmware).unwrap_or_else(|e| panic!("{e}"));
@@ -29,6 +29,7 @@ fn run_over_pty(mode: &str, extra_args: &[&str]) -> Value {
         .args(["--combo", "lsm+pi", "--mode", mode])
         .args(["--duration", &DURATION_S.to_string()])
         .args(["--json", "--watchdog-ms", "200"])
+        .args(["--link-timeout-ms", "2000"])
         .args(extra_args)
         .output()
         .unwrap_or_else(|e| panic!("cannot run adaptigrip: {e}"));

@@ -66,6 +66,11 @@ pub struct Args {
     /// Host silence after which the gripper's watchdog stops the motor, in ms.
     #[arg(long, value_name = "MS", default_value_t = 50)]
     watchdog_ms: u16,
+    /// Gripper silence after which the host declares the link lost and stops, in ms
+    /// (default: 200 on a port; 2000 with --emulated, where a stall of the emulator on a
+    /// loaded machine is not a failure of the link).
+    #[arg(long, value_name = "MS")]
+    link_timeout_ms: Option<u32>,
     /// Fault injection: corrupt each byte, both directions, with this probability.
     #[arg(long, value_name = "RATE", default_value_t = 0.0)]
     fault_corrupt: f64,
@@ -118,6 +123,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     settings.config.max_force_n = args.max_force as f32;
     anyhow::ensure!(args.watchdog_ms > 0, "--watchdog-ms must be > 0");
     settings.config.watchdog_ms = args.watchdog_ms;
+    settings.link_timeout_s = match args.link_timeout_ms {
+        Some(ms) => {
+            anyhow::ensure!(
+                (10..=60_000).contains(&ms),
+                "--link-timeout-ms must be in [10, 60000], got {ms}"
+            );
+            f64::from(ms) * 1e-3
+        }
+        None if args.emulated => adaptigrip::hardware::qemu::EMULATED_LINK_TIMEOUT_S,
+        None => settings.link_timeout_s,
+    };
     let (outcome, device) = if args.emulated {
         let firmware = emulated_image(&args)?;
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;

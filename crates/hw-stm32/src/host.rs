@@ -37,6 +37,9 @@ pub enum GripperError {
     /// The gripper refused the configuration.
     #[error("the gripper refused the configuration: {0}")]
     Refused(&'static str),
+    /// The driver's own settings were unusable (the message names the field and its range).
+    #[error("invalid driver settings: {0}")]
+    InvalidSettings(String),
     /// A value handed to the driver was unusable.
     #[error("invalid command: {0}")]
     InvalidCommand(&'static str),
@@ -190,6 +193,16 @@ impl<L: ByteLink> Stm32Gripper<L> {
     pub fn connect(link: L, settings: DriverSettings) -> Result<Self, GripperError> {
         if let Some(problem) = settings.config.problem() {
             return Err(GripperError::Refused(problem));
+        }
+        for (name, value_s) in [
+            ("link_timeout_s", settings.link_timeout_s),
+            ("handshake_timeout_s", settings.handshake_timeout_s),
+        ] {
+            if !(1e-3..=3600.0).contains(&value_s) {
+                return Err(GripperError::InvalidSettings(format!(
+                    "{name} must be in [0.001, 3600] s, got {value_s}"
+                )));
+            }
         }
         let mut g = Self {
             link,

@@ -40,6 +40,12 @@ pub const CHECKOUT_FIRMWARE_DIR: &str =
 /// a step's SysTick cycles divided by 1.344 (8 ns x 168 MHz) are its instruction count.
 pub const NS_PER_INSTRUCTION: f64 = 8.0;
 
+/// The link timeout for a gripper emulated by QEMU, in s (`run --emulated`'s default, and
+/// the end-to-end tests'): QEMU emulates the device in the host's spare time, and on a
+/// loaded machine a pause of the emulation longer than a real link's 200 ms is not a lost
+/// link. The device's watchdog, which counts device time, still guards the motor.
+pub const EMULATED_LINK_TIMEOUT_S: f64 = 2.0;
+
 /// Why the emulated gripper could not be started.
 #[derive(Debug, thiserror::Error)]
 pub enum QemuError {

@@ -67,6 +67,8 @@ pub struct RunSettings {
     pub config: Config,
     /// Seed of the fault injector.
     pub seed: u64,
+    /// Gripper silence after which the host declares the link lost (and sends `Stop`), in s.
+    pub link_timeout_s: f64,
 }
 
 impl Default for RunSettings {
@@ -78,6 +80,7 @@ impl Default for RunSettings {
             fault_host_silence_at_s: None,
             config: Config::default(),
             seed: 1,
+            link_timeout_s: DriverSettings::default().link_timeout_s,
         }
     }
 }
@@ -415,6 +418,7 @@ fn connect<L: ByteLink>(
         },
         period_s: settings.period_s,
         silence_at_s: settings.fault_host_silence_at_s,
+        link_timeout_s: settings.link_timeout_s,
         ..DriverSettings::default()
     };
     Stm32Gripper::connect(link, driver).map_err(RunError::Connect)

@@ -261,6 +261,22 @@ fn a_refused_configuration_is_reported_before_connecting() {
     }
 }
 
+#[test]
+fn an_unusable_driver_timeout_is_refused_with_its_name() {
+    for (field, value_s) in [("link_timeout_s", f64::NAN), ("handshake_timeout_s", -1.0)] {
+        let mut s = settings(Mode::Host);
+        match field {
+            "link_timeout_s" => s.link_timeout_s = value_s,
+            _ => s.handshake_timeout_s = value_s,
+        }
+        match Stm32Gripper::connect(link(EmulatedObject::default()), s) {
+            Err(GripperError::InvalidSettings(why)) => assert!(why.contains(field), "{why}"),
+            Err(e) => panic!("wrong error {e}"),
+            Ok(_) => panic!("connected with {field} = {value_s}"),
+        }
+    }
+}
+
 /// A link whose device side stops transmitting after `die_after` host frames.
 struct DyingLink {
     inner: EmulatedLink<Lsm, StiffnessScaledPi>,
