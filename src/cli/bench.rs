@@ -11,7 +11,7 @@ use std::time::Instant;
 
 /// The combinations `bench` compares when `--combos` is not given.
 pub const DEFAULT_COMBOS: &str =
-    "lstm+pi,lsm+pi,kalman+pi,lstm+mpc,none+mifren,oracle:1+pi,fixed:5+pi,fixed:0.8+pi";
+    "lstm+pi,lstm+pi:h2,lsm+pi,kalman+pi,lstm+mpc,none+mifren,oracle:1+pi,fixed:5+pi,fixed:0.8+pi";
 
 #[derive(clap::Args)]
 pub struct Args {

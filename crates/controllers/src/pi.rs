@@ -5,21 +5,21 @@ use adaptigrip_core::{Controller, Sample, Target};
 
 /// P = K_P T of the noise-optimal PI (`pi:h2`): the gains that minimise the steady-state
 /// variance of the true force under white noise on the measured force (the H2 norm from
-/// measurement noise to force) at η = k̂/k = 1, subject to a spectral radius <= 0.8 for every
-/// constant η in [0.6, 1.8], with no measurement delay
+/// measurement noise to force) at η = k̂/k = 1, subject to a spectral radius <= 0.85 for
+/// every constant η in [0.5, 2.5], with no measurement delay
 /// (`adaptigrip_core::stability::H2Design::DEFAULT`, solved by
 /// `adaptigrip_core::stability::h2_gains`; a test checks that these constants are its answer).
 ///
-/// The interval [0.6, 1.8] is where the estimators' k̂/k stays after their first second of
-/// contact (their bias and transients on the benchmark objects); a radius of 0.8 per 10 ms
-/// period keeps the slowest mode's time constant under 45 ms anywhere in it. The result
-/// passes about half the sensor noise the paper's gains do (noise gain 0.84 against 1.53,
-/// std of the true force per std of the noise) and is slower: spectral radius 0.75 at η = 1
-/// against 0.5. The design's trade-off is in `H2Design::DEFAULT`.
-pub const H2_P: f64 = 0.648_000_030_517_578_2;
+/// The interval [0.5, 2.5] holds the paper's admissible range (0.634, 2.366) and the LSTM's
+/// underestimates on the benchmark objects (its 1st percentile of η is 0.51); a radius of
+/// 0.85 per 10 ms period keeps the slowest mode's time constant under 62 ms anywhere in it.
+/// The result passes about half the sensor noise the paper's gains do (noise gain 0.85
+/// against 1.53, std of the true force per std of the noise) and is slower: spectral radius
+/// 0.83 at η = 1 against 0.5. The design's trade-off is in `H2Design::DEFAULT`.
+pub const H2_P: f64 = 0.693_750_000_000_000_1;
 
 /// I = K_I T of the noise-optimal PI (`pi:h2`); see [`H2_P`].
-pub const H2_I: f64 = 0.132_000_122_070_312_5;
+pub const H2_I: f64 = 0.109_191_284_179_687_5;
 
 /// Settings of [`StiffnessScaledPi`]; `validate` is called by [`StiffnessScaledPi::new`].
 ///
@@ -62,7 +62,7 @@ impl PiSettings {
     ///
     /// ```
     /// let s = adaptigrip_controllers::PiSettings::h2_for_period(0.01);
-    /// assert!((s.proportional_gain_per_s - 64.8).abs() < 1e-3);
+    /// assert!((s.proportional_gain_per_s - 69.375).abs() < 1e-3);
     /// ```
     pub fn h2_for_period(period_s: f64) -> Self {
         Self {

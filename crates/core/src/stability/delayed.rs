@@ -492,19 +492,22 @@ pub struct H2Design {
 }
 
 impl H2Design {
-    /// The design of the `pi:h2` controller: no delay, spectral radius <= 0.8 for every
-    /// constant η in [0.6, 1.8] (see [`h2_gains`]).
+    /// The design of the `pi:h2` controller: no delay, spectral radius <= 0.85 for every
+    /// constant η in [0.5, 2.5] (see [`h2_gains`]).
     ///
-    /// [0.6, 1.8] is where the estimators' η = k̂/k stays once the first second of contact
-    /// is over (their bias and lag on the benchmark objects; the LSM's hold rule and the
-    /// LSTM's transients reach both ends). 0.8 per period is the trade-off between noise and
-    /// speed: 0.9 gives a third of the paper's noise gain (0.52) but probes the benchmark
-    /// objects a second slower than the paper's gains (3.7 s against 2.4 s with the LSTM);
-    /// 0.8 gives 0.84 and 3.5 s.
+    /// [0.5, 2.5] holds the paper's admissible interval (0.634, 2.366) and the estimators'
+    /// underestimates (the shipped LSTM's 1st percentile of η = k̂/k on the benchmark
+    /// objects is 0.51, its 99th 1.30). 0.85 per period is the trade-off between noise and
+    /// speed, chosen on the default bench (3 seeds, `lstm+pi:h2`): 0.85 gives noise gain
+    /// 0.85, 0.0288 N and a probing time of 3.23 s; 0.83 gives 0.95, 0.0302 N, 3.11 s; 0.87
+    /// gives 0.76, 0.0279 N, 3.37 s (the paper's gains: 1.53, 0.0473 N, 3.03 s). The
+    /// probing time grows as the error falls: the sliding RMSE must come within 70 % of a
+    /// smaller asymptotic error, so the contact transient's squared error must shrink with
+    /// its square.
     pub const DEFAULT: Self = Self {
         delay_steps: 0,
-        eta_range: (0.6, 1.8),
-        max_spectral_radius: 0.8,
+        eta_range: (0.5, 2.5),
+        max_spectral_radius: 0.85,
     };
 
     /// The η values the constraint is checked at: 61 log-spaced points of `eta_range`.
