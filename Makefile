@@ -12,9 +12,12 @@ CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
 DATA_DIR ?= $(CACHE)/data/v2-seed11-noise0-0.04-closed0.3
 TRAIN_OUT ?= $(CACHE)/train-v2
 GEN_DATA_ARGS ?= --train 8000 --val 1000 --seed 11 --noise-n 0 --noise-n-max 0.04 --closed-loop-fraction 0.3
-# One torch thread: two threads spin-wait badly when anything else runs on a 2-core machine.
-# On a GPU machine: TRAIN_ARGS="--device cuda --epochs 40"; on several, see training/README.md.
-TRAIN_ARGS ?= --threads 1 --epochs 30 --max-minutes 85
+# Two data-parallel processes of one torch thread each (two threads in one process spin-wait
+# badly when anything else runs on a 2-core machine), 16 sequences each per batch; the lr's
+# cosine ends with the time budget. On a GPU machine: TRAIN_PROCS=1 TRAIN_ARGS="--device cuda
+# --epochs 40"; on several, TRAIN_PROCS=N (see training/README.md).
+TRAIN_PROCS ?= 2
+TRAIN_ARGS ?= --threads 1 --batch 16 --epochs 30 --max-minutes 75
 MODEL_FILES := lstm.onnx lstm.json lstm.bin fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
 FIRMWARE_DIR := crates/hw-stm32/firmware
@@ -118,7 +121,7 @@ criterion: onnxruntime
 train: onnxruntime
 	$(CARGO) build --release --quiet
 	test -f $(DATA_DIR)/manifest.json || target/release/adaptigrip gen-data $(GEN_DATA_ARGS) --out $(DATA_DIR)
-	training/train_full.sh $(DATA_DIR) $(TRAIN_OUT) $(TRAIN_ARGS)
+	TRAIN_PROCS=$(TRAIN_PROCS) training/train_full.sh $(DATA_DIR) $(TRAIN_OUT) $(TRAIN_ARGS)
 	for f in $(MODEL_FILES); do cp $(TRAIN_OUT)/$$f models/$$f; done
 	target/release/adaptigrip check-model --model models/lstm.onnx --fixture models/fixture.json
 

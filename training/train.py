@@ -53,7 +53,8 @@ def parse_args(argv=None):
     ap.add_argument("--epochs", type=int, default=300)
     ap.add_argument("--lr", type=float, help="Adam learning rate (residual 3e-3, paper 1e-4)")
     ap.add_argument("--lr-final", type=float, default=0.05,
-                    help="cosine decay of the lr to this fraction of --lr at the last epoch; "
+                    help="cosine decay of the lr to this fraction of --lr at the end of the "
+                         "run (the last epoch, or --max-minutes if that comes first); "
                          "1 = constant (default 0.05)")
     ap.add_argument("--batch", type=int, default=24)
     ap.add_argument("--chunk", type=int, default=0,
@@ -120,6 +121,14 @@ class Distributed:
         t = torch.tensor([1.0 if flag else 0.0], device=self.device)
         self.dist.all_reduce(t, op=self.dist.ReduceOp.MIN)
         return bool(t.item() > 0.5)
+
+    def all_max(self, value: float) -> float:
+        """The largest of the processes' values, on every process."""
+        if not self.enabled:
+            return value
+        t = torch.tensor([value], dtype=torch.float64, device=self.device)
+        self.dist.all_reduce(t, op=self.dist.ReduceOp.MAX)
+        return float(t.item())
 
     def all_sum(self, values: list[float]) -> list[float]:
         if not self.enabled:
@@ -237,11 +246,19 @@ def main(argv=None):
             model, device_ids=[dd.local_rank] if dd.device.type == "cuda" else None)
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)
 
-    def lr_at(epoch):  # epoch 0-based; cosine from lr to lr*lr_final over a.epochs
-        if a.epochs <= 1:
-            return a.lr
-        frac = epoch / (a.epochs - 1)
+    def lr_at(progress):
+        """Cosine from lr to lr * lr_final as the run's progress goes from 0 to 1."""
+        frac = min(max(progress, 0.0), 1.0)
         return a.lr * (a.lr_final + (1 - a.lr_final) * 0.5 * (1 + math.cos(math.pi * frac)))
+
+    def progress_at(epoch, batch, batches):
+        """How far the run is: the larger of the epochs done and, with --max-minutes, the
+        wall time used, so that a run cut by its time budget still ends at the final lr.
+        The processes agree on the largest, so that their learning rates are the same."""
+        p = (epoch + batch / batches) / a.epochs
+        if deadline:
+            p = max(p, (time.monotonic() - t_start) / (a.max_minutes * 60))
+        return dd.all_max(p)
 
     history = {
         "args": vars(a),
@@ -270,7 +287,7 @@ def main(argv=None):
             "stopped_by_max_minutes": stopped_early,
             "lr": a.lr,
             "lr_final_fraction": a.lr_final,
-            "lr_schedule": "cosine per epoch",
+            "lr_schedule": "cosine per batch over max(epochs done, wall time / max-minutes)",
             "batch": a.batch,
             "chunk": chunk,
             "grad_clip": a.clip,
@@ -295,9 +312,8 @@ def main(argv=None):
             "torch": torch.__version__,
         }
 
+    lr_now = a.lr
     for epoch in range(a.epochs):
-        for g in opt.param_groups:
-            g["lr"] = lr_at(epoch)
         t_ep = time.monotonic()
         perm = rng.permutation(train.sequences)
         total, count, nonfinite = 0.0, 0, 0
@@ -307,6 +323,9 @@ def main(argv=None):
         n_batches = max(1, n_global // dd.world) if dd.enabled else n_global
         for bi in range(n_batches):
             tb = time.monotonic()
+            lr_now = lr_at(progress_at(epoch, bi, n_batches))
+            for group in opt.param_groups:
+                group["lr"] = lr_now
             g = bi * dd.world + dd.rank
             idx = torch.from_numpy(np.sort(perm[g * a.batch:(g + 1) * a.batch]))
             z, lsm, k = (t[idx].to(dd.device) for t in (tz, tl, tk))
@@ -351,7 +370,7 @@ def main(argv=None):
             "train_loss": train_loss,
             "val_loss": val_mean,
             "val_var": val_var,
-            "lr": lr_at(epoch),
+            "lr": lr_now,
             "epoch_s": t_val - t_ep,
             "val_s": time.monotonic() - t_val,
             "wall_s": time.monotonic() - t_start,
@@ -388,7 +407,7 @@ def main(argv=None):
         common.write_json(hist_path, history)
         plot_history(history, curve_path)
         log(f"epoch {epoch + 1}/{a.epochs}: train {train_loss:.4g} val {val_mean:.4g} "
-            f"(var {val_var:.4g}) lr {lr_at(epoch):.3g} {rec['epoch_s']:.1f}+{rec['val_s']:.1f} s"
+            f"(var {val_var:.4g}) lr {lr_now:.3g} {rec['epoch_s']:.1f}+{rec['val_s']:.1f} s"
             f"{' *' if improved else ''}")
         dd.barrier()
         if stopped_early:
