@@ -212,7 +212,7 @@ class ResidualLSTM(nn.Module):
         nn.init.zeros_(self.fc.bias)
 
     def forward(self, z: torch.Tensor, lsm: torch.Tensor, state=None):
-        """z: [B, T, 4], lsm: [B, T, 1] (N/mm) -> (k [B, T, 1], (h, c))."""
+        """z: [B, T, N_FEATURES], lsm: [B, T, 1] (N/mm) -> (k [B, T, 1], (h, c))."""
         out, state = self.lstm(z, state)
         r = self.residual_bound * torch.tanh(self.fc(out))
         log_k = soft_clamp(torch.log(lsm) + r, math.log(K_MIN), math.log(K_MAX), self.clamp_beta)
@@ -263,11 +263,8 @@ class GatedLSTM(ResidualLSTM):
 
     def architecture(self) -> dict:
         return {
+            **super().architecture(),
             "arch": "gated",
-            "layers": self.layers,
-            "hidden": self.hidden,
-            "residual_bound": self.residual_bound,
-            "clamp_beta": self.clamp_beta,
             "formula": "(a, g, b) = FC(LSTM(features)); k = exp(softclamp(sigmoid(g) * "
                        "(ln(lsm) + residual_bound*tanh(a)) + (1 - sigmoid(g)) * "
                        "(c + w*tanh(b)), ln 0.05, ln 8, clamp_beta)), c, w the centre and "

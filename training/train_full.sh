@@ -12,12 +12,7 @@ data="$1"; out="$2"; shift 2
 venv="$("$here/setup_venv.sh" | tail -n 1)"
 py="$venv/bin/python"
 mkdir -p "$out"
-procs="${TRAIN_PROCS:-1}"
-if [[ "$procs" -gt 1 ]]; then
-    launch=("$py" -m torch.distributed.run --standalone --nproc_per_node "$procs")
-else
-    launch=("$py")
-fi
+source "$here/launch.sh"
 "${launch[@]}" "$here/train.py" "$data" --out "$out" --arch gated --layers 2 --hidden 64 \
     --lr 3e-3 --lr-final 0.05 --batch 24 --chunk 500 --epochs 40 --seed 0 --quiet "$@" \
     2>&1 | tee "$out/train.log"

@@ -31,7 +31,7 @@
 //!   that **any time-varying η(t) inside it contracts the error**, as the paper's interval does
 //!   for D = 0; it is bounded on both sides.
 
-use super::{spectral_norm, spectral_radius, system_matrix_ip};
+use super::{bisect, spectral_norm, spectral_radius, system_matrix_ip};
 use alloc::vec::Vec;
 use nalgebra::{DMatrix, DVector};
 
@@ -117,19 +117,20 @@ pub fn spectral_radius_of(m: &DMatrix<f64>) -> f64 {
     if m.iter().any(|v| !v.is_finite()) {
         return f64::NAN;
     }
-    if m.shape() == (2, 2) {
-        return spectral_radius(&nalgebra::Matrix2::new(
-            m[(0, 0)],
-            m[(0, 1)],
-            m[(1, 0)],
-            m[(1, 1)],
-        ));
+    if let Some(m2) = as_matrix2(m) {
+        return spectral_radius(&m2);
     }
     m.clone()
         .complex_eigenvalues()
         .iter()
         .map(|z| libm::hypot(z.re, z.im))
         .fold(0.0, f64::max)
+}
+
+/// `m` as a fixed 2 × 2 matrix when it is one: the undelayed loop, whose radius and norm the
+/// parent module computes in closed form (exact where an iterative decomposition is not).
+fn as_matrix2(m: &DMatrix<f64>) -> Option<nalgebra::Matrix2<f64>> {
+    (m.shape() == (2, 2)).then(|| m.fixed_view::<2, 2>(0, 0).into_owned())
 }
 
 /// Solves the discrete Lyapunov equation X = A X Aᵀ + Q for X (A with spectral radius < 1),
@@ -198,21 +199,8 @@ fn scan_eta(k: usize) -> f64 {
 /// bisection to 1e-12; an interval still inside at the scan's upper edge ends at infinity.
 fn components(f: impl Fn(f64) -> f64) -> Vec<(f64, f64)> {
     let inside = |eta: f64| f(eta) < 0.0;
-    let refine = |mut a: f64, mut b: f64| -> f64 {
-        // a inside, b outside (either order).
-        for _ in 0..200 {
-            if libm::fabs(b - a) <= 1e-12 {
-                break;
-            }
-            let mid = 0.5 * (a + b);
-            if inside(mid) {
-                a = mid;
-            } else {
-                b = mid;
-            }
-        }
-        0.5 * (a + b)
-    };
+    // The crossing between a scan point inside and one outside (either order).
+    let refine = |a: f64, b: f64| bisect(&f, a.min(b), a.max(b), 1e-12);
     let mut out = Vec::new();
     let mut start: Option<f64> = None;
     let mut prev = (scan_eta(0), inside(scan_eta(0)));
@@ -372,15 +360,9 @@ impl DelayedLoop {
         if m.iter().any(|v| !v.is_finite()) {
             return f64::NAN;
         }
-        if m.shape() == (2, 2) {
-            spectral_norm(&nalgebra::Matrix2::new(
-                m[(0, 0)],
-                m[(0, 1)],
-                m[(1, 0)],
-                m[(1, 1)],
-            ))
-        } else {
-            m.singular_values().max()
+        match as_matrix2(&m) {
+            Some(m2) => spectral_norm(&m2),
+            None => m.singular_values().max(),
         }
     }
 
