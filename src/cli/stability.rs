@@ -97,7 +97,7 @@ fn fmt_end(v: f64) -> String {
 }
 
 /// The delayed-loop analysis of `gains` as JSON and as text lines.
-fn analyse(gains: PiGains, delay_steps: usize) -> (Value, Vec<String>) {
+fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<String>)> {
     let head = format!(
         "gains P = K_P T = {}, I = K_I T = {}; force measured {delay_steps} period(s) late",
         gains.p, gains.i
@@ -110,7 +110,7 @@ fn analyse(gains: PiGains, delay_steps: usize) -> (Value, Vec<String>) {
                 gains.p,
                 delay_steps as f64 * gains.i
             );
-            return (
+            return Ok((
                 json!({
                     "gains": { "p": gains.p, "i": gains.i },
                     "delay_steps": delay_steps,
@@ -120,9 +120,13 @@ fn analyse(gains: PiGains, delay_steps: usize) -> (Value, Vec<String>) {
                     "noise_gain_at_eta_1": Value::Null,
                 }),
                 vec![head, format!("  {why}")],
-            );
+            ));
         }
-        Err(e) => unreachable!("validated before: {e}"),
+        Err(e) => {
+            return Err(anyhow!(
+                "cannot analyse gains {gains:?} with {delay_steps} period(s) of delay: {e}"
+            ))
+        }
     };
     let (clo, chi) = l.constant_eta_interval();
     let (tlo, thi) = l.contraction_interval();
@@ -181,7 +185,7 @@ fn analyse(gains: PiGains, delay_steps: usize) -> (Value, Vec<String>) {
         "weighted_norm_at_eta_1": end(l.weighted_norm(1.0)),
         "noise_gain_at_eta_1": end(noise),
     });
-    (value, lines)
+    Ok((value, lines))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -190,14 +194,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match gains {
         Gains::Given(g) if g == PiGains::PAPER && delay_steps == 0 => paper(&args),
         Gains::Given(g) => {
-            let (value, lines) = analyse(g, delay_steps);
+            let (value, lines) = analyse(g, delay_steps)?;
             print(&args, value, &lines)
         }
         Gains::H2 => {
             let design = H2Design::DEFAULT;
             let h2 = PiGains::new(H2_P, H2_I);
-            let (mut value, mut lines) = analyse(h2, delay_steps);
-            let (paper_value, paper_lines) = analyse(PiGains::PAPER, delay_steps);
+            let (mut value, mut lines) = analyse(h2, delay_steps)?;
+            let (paper_value, paper_lines) = analyse(PiGains::PAPER, delay_steps)?;
             value["design"] = json!({
                 "objective": "noise gain (H2 norm from sensor noise to force) at eta = 1",
                 "delay_steps": design.delay_steps,
@@ -281,7 +285,7 @@ fn paper(args: &Args) -> anyhow::Result<()> {
     let constant = constant_eta_bound();
     write_plot(args)?;
     if args.json {
-        let (delayed, _) = analyse(PiGains::PAPER, 0);
+        let (delayed, _) = analyse(PiGains::PAPER, 0)?;
         println!(
             "{}",
             serde_json::to_string_pretty(&json!({
