@@ -129,6 +129,7 @@ train: onnxruntime
 ## then the same under torchrun with 2 processes (DistributedDataParallel, gloo on CPU).
 test-training: onnxruntime
 	$(CARGO) build --release --quiet
+	"$$(training/setup_venv.sh | tail -n 1)/bin/python" training/test_common.py
 	rm -rf $(CACHE)/smoke && mkdir -p $(CACHE)/smoke
 	target/release/adaptigrip gen-data --train 48 --val 24 --seed 3 --out $(CACHE)/smoke/data
 	training/smoke.sh $(CACHE)/smoke/data $(CACHE)/smoke/model

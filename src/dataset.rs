@@ -76,6 +76,11 @@ pub struct DatasetSettings {
     /// `[noise_n, noise_n_max]`, in newtons, so one dataset teaches the network every sensor
     /// quality between a clean and a noisy one.
     pub noise_n_max: Option<f64>,
+    /// Fraction of sequences (0 to 1) recorded with no force noise at all, whatever
+    /// `noise_n` and `noise_n_max` say: a noise-free sensor is a condition of its own (the
+    /// noise-level feature sits at its floor), which a noise level drawn from a range reaches
+    /// almost never. The draw has its own random stream, so 0 leaves every sequence as it was.
+    pub noise_free_fraction: f64,
     /// Fraction of sequences recorded in closed loop (0 to 1): the stiffness-scaled PI tracks
     /// the sequence's force profile on the sequence's object through the simulated actuator and
     /// sensor, after a 2 mm/s approach, with k̂ from the LSM or from the truth scaled by a
@@ -120,6 +125,11 @@ impl DatasetSettings {
             );
         }
         ensure!(
+            (0.0..=1.0).contains(&self.noise_free_fraction),
+            "--noise-free-fraction must be in [0, 1], got {:e}",
+            self.noise_free_fraction
+        );
+        ensure!(
             (0.0..=1.0).contains(&self.closed_loop_fraction),
             "--closed-loop-fraction must be in [0, 1], got {:e}",
             self.closed_loop_fraction
@@ -138,6 +148,7 @@ impl Default for DatasetSettings {
             seed: 1,
             noise_n: 0.0,
             noise_n_max: None,
+            noise_free_fraction: 0.0,
             closed_loop_fraction: 0.0,
             generator: GeneratorSettings::default(),
             lsm: LsmSettings::default(),
@@ -182,15 +193,27 @@ pub fn sequence_seed(seed: u64, split: Split, index: usize) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The sequence's force-noise level: `noise_n`, or drawn from `[noise_n, noise_n_max]`.
-fn noise_level(settings: &DatasetSettings, rng: &mut ChaCha8Rng) -> f64 {
-    match settings.noise_n_max {
+/// The sequence's force-noise level: 0 for the `noise_free_fraction` of sequences (drawn
+/// from stream 11 of the sequence seed), else `noise_n` or a level drawn from
+/// `[noise_n, noise_n_max]`. `rng` is drawn from in both cases, so the noisy sequences are
+/// the same whatever the fraction.
+fn noise_level(settings: &DatasetSettings, sequence_seed: u64, rng: &mut ChaCha8Rng) -> f64 {
+    let level = match settings.noise_n_max {
         Some(max) => {
             let u: f64 = StandardUniform.sample(rng);
             settings.noise_n + u * (max - settings.noise_n)
         }
         None => settings.noise_n,
+    };
+    if settings.noise_free_fraction > 0.0 {
+        let mut free_rng = ChaCha8Rng::seed_from_u64(sequence_seed);
+        free_rng.set_stream(11);
+        let u: f64 = StandardUniform.sample(&mut free_rng);
+        if u < settings.noise_free_fraction {
+            return 0.0;
+        }
     }
+    level
 }
 
 /// Generates one sequence from its seed.
@@ -203,7 +226,7 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
         mode_rng.set_stream(9);
         let u: f64 = StandardUniform.sample(&mut mode_rng);
         if u < settings.closed_loop_fraction {
-            let noise_n = noise_level(settings, &mut noise_rng);
+            let noise_n = noise_level(settings, sequence_seed, &mut noise_rng);
             return closed_loop_sequence(
                 sequence_seed,
                 settings,
@@ -221,7 +244,7 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
         stiffness_n_per_mm: Vec::with_capacity(steps),
     };
     let mut lsm = Lsm::new(settings.lsm).expect("LSM settings validated by the caller");
-    let noise_n = noise_level(settings, &mut noise_rng);
+    let noise_n = noise_level(settings, sequence_seed, &mut noise_rng);
     for i in 0..steps {
         let noise: f64 = if noise_n > 0.0 {
             let z: f64 = StandardNormal.sample(&mut noise_rng);
@@ -561,6 +584,7 @@ fn write_files(
         "period_s": settings.generator.period_s,
         "noise_n": settings.noise_n,
         "noise_n_max": settings.noise_n_max,
+        "noise_free_fraction": settings.noise_free_fraction,
         "closed_loop_fraction": settings.closed_loop_fraction,
         "generator": settings.generator,
         "lsm": lsm_json(&settings.lsm),
@@ -754,6 +778,48 @@ mod tests {
         }
     }
 
+    /// The noise-free fraction makes some sequences exactly clean (their measured force is
+    /// the profile) and leaves the others exactly as they are without it.
+    #[test]
+    fn noise_free_sequences_are_clean_and_the_others_unchanged() {
+        let noisy = DatasetSettings {
+            noise_n: 0.01,
+            noise_n_max: Some(0.04),
+            ..DatasetSettings::default()
+        };
+        let mixed = DatasetSettings {
+            noise_free_fraction: 0.5,
+            ..noisy
+        };
+        let (mut clean, mut same) = (0, 0);
+        for seed in 0..24u64 {
+            let profile = generate_sequence(seed, &noisy.generator).force_n;
+            let with = make_sequence(seed, &mixed);
+            let without = make_sequence(seed, &noisy);
+            let exact = with
+                .force_n
+                .iter()
+                .zip(&profile)
+                .all(|(&f, &p)| f == p as f32);
+            if exact {
+                clean += 1;
+            } else {
+                assert_eq!(with, without, "seed {seed}: a noisy sequence changed");
+                same += 1;
+            }
+            assert!(
+                without
+                    .force_n
+                    .iter()
+                    .zip(&profile)
+                    .any(|(&f, &p)| f != p as f32),
+                "seed {seed}: noise level at least 0.01 N but the force is exact"
+            );
+        }
+        // 24 draws of a fair coin: both kinds occur (fails with probability 2^-23).
+        assert!(clean > 0 && same > 0, "clean {clean}, noisy {same}");
+    }
+
     #[test]
     fn the_fraction_must_be_a_probability() {
         let settings = DatasetSettings {
@@ -894,6 +960,13 @@ mod tests {
                     ..small()
                 },
                 "--noise-n-max",
+            ),
+            (
+                DatasetSettings {
+                    noise_free_fraction: 1.5,
+                    ..small()
+                },
+                "--noise-free-fraction",
             ),
             (
                 DatasetSettings {

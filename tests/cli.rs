@@ -811,6 +811,7 @@ fn gen_data_refuses_to_overwrite_an_empty_or_absurd_dataset() {
         ("--noise-n", "1e308"),
         ("--noise-n", "nan"),
         ("--noise-n-max", "1e308"),
+        ("--noise-free-fraction", "1.5"),
         ("--closed-loop-fraction", "nan"),
         ("--val", "0"),
     ] {

@@ -348,6 +348,26 @@ def eta_loss(k_hat: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
     return 4.0 * torch.sinh(log_eta) ** 2
 
 
+# The stiffness-scaled PI's stability interval of eta = k_hat / k with the paper's gains
+# (Theorem 1; `adaptigrip stability` recomputes it): the loop converges while eta stays inside.
+ETA_STABLE = (0.634, 2.366)
+
+
+def stability_penalty(k_hat: torch.Tensor, k: torch.Tensor, margin: float) -> torch.Tensor:
+    """Elementwise squared distance of ln eta outside the stability interval narrowed by
+    `margin` (in ln units) at both ends; 0 inside it.
+
+    The eta loss is symmetric in ln eta, the stability interval is not (ln 0.634 = -0.46,
+    ln 2.366 = +0.86): an estimate that hedges symmetrically when it knows little (at contact)
+    sits twice as close to the unstable underestimates as to the unstable overestimates. This
+    term, added with a weight, asks the network to stay where the loop it feeds converges."""
+    log_eta = torch.log(torch.clamp(k_hat, min=1e-12)) - torch.log(k)
+    log_eta = torch.clamp(log_eta, -LOG_ETA_CLAMP, LOG_ETA_CLAMP)
+    lo = math.log(ETA_STABLE[0]) + margin
+    hi = math.log(ETA_STABLE[1]) - margin
+    return torch.relu(lo - log_eta) ** 2 + torch.relu(log_eta - hi) ** 2
+
+
 def eta_loss_np(k_hat: np.ndarray, k: np.ndarray) -> np.ndarray:
     log_eta = np.log(np.maximum(np.asarray(k_hat, np.float64), 1e-12)) - np.log(np.asarray(k, np.float64))
     log_eta = np.clip(log_eta, -LOG_ETA_CLAMP, LOG_ETA_CLAMP)

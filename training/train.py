@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 import common
-from common import eta_loss, eta_loss_np
+from common import eta_loss, eta_loss_np, stability_penalty
 
 ARCH_DEFAULTS = {
     # arch: (layers, hidden, lr)
@@ -60,6 +60,14 @@ def parse_args(argv=None):
     ap.add_argument("--chunk", type=int, default=0,
                     help="truncated BPTT: steps per optimizer step, state carried across chunks "
                          "of a sequence (0 = whole sequence, the default)")
+    ap.add_argument("--stability-weight", type=float, default=0.0,
+                    help="add this times the stability penalty (ln eta outside the PI's "
+                         "stability interval (0.634, 2.366) narrowed by --stability-margin) "
+                         "to the training objective; 0 = the paper's loss alone (default). "
+                         "Validation and checkpoint choice always use the paper's loss")
+    ap.add_argument("--stability-margin", type=float, default=0.15,
+                    help="ln-units by which the stability interval is narrowed at both ends "
+                         "(default 0.15: eta in (0.74, 2.04))")
     ap.add_argument("--clip", type=float, default=1.0, help="gradient norm clip (default 1)")
     ap.add_argument("--max-minutes", type=float, default=None,
                     help="stop training after this wall time (checked after every batch)")
@@ -76,6 +84,11 @@ def parse_args(argv=None):
     ap.add_argument("--fixture-steps", type=int, default=300)
     ap.add_argument("--quiet", action="store_true", help="no per-batch progress")
     a = ap.parse_args(argv)
+    if not (math.isfinite(a.stability_weight) and a.stability_weight >= 0.0):
+        ap.error(f"--stability-weight must be a finite number >= 0, got {a.stability_weight}")
+    if not (math.isfinite(a.stability_margin) and 0.0 <= a.stability_margin < 0.6):
+        ap.error(f"--stability-margin must be in [0, 0.6) (the interval's half-width in ln "
+                 f"units is 0.66), got {a.stability_margin}")
     layers, hidden, lr = ARCH_DEFAULTS[a.arch]
     a.layers = a.layers or layers
     a.hidden = a.hidden or hidden
@@ -291,6 +304,9 @@ def main(argv=None):
             "batch": a.batch,
             "chunk": chunk,
             "grad_clip": a.clip,
+            "objective": "eta loss" if a.stability_weight == 0.0 else
+                         f"eta loss + {a.stability_weight} * stability penalty "
+                         f"(margin {a.stability_margin})",
             "optimizer": "Adam",
             "wall_time_s": time.monotonic() - t_start,
             "seed": a.seed,
@@ -334,6 +350,9 @@ def main(argv=None):
                 c1 = min(steps, c0 + chunk)
                 k_hat, state = model(z[:, c0:c1], lsm[:, c0:c1], state)
                 loss = eta_loss(k_hat, k[:, c0:c1]).mean()
+                if a.stability_weight > 0.0:
+                    loss = loss + a.stability_weight * stability_penalty(
+                        k_hat, k[:, c0:c1], a.stability_margin).mean()
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 state = tuple(s.detach() for s in state)

@@ -23,6 +23,10 @@ pub struct Args {
     /// (SIGMA_MAX at most 1).
     #[arg(long = "noise-n-max", value_name = "SIGMA_MAX")]
     noise_n_max: Option<f64>,
+    /// Fraction of sequences recorded with no force noise (a clean sensor), whatever
+    /// --noise-n and --noise-n-max say.
+    #[arg(long = "noise-free-fraction", value_name = "P", default_value_t = 0.0)]
+    noise_free_fraction: f64,
     /// Fraction of sequences recorded in closed loop (the PI tracking the profile through the
     /// simulated actuator and sensor) instead of open loop.
     #[arg(long = "closed-loop-fraction", value_name = "P", default_value_t = 0.0)]
@@ -44,6 +48,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         noise_n: args.noise_n,
         noise_n_max: args.noise_n_max,
+        noise_free_fraction: args.noise_free_fraction,
         closed_loop_fraction: args.closed_loop_fraction,
         ..DatasetSettings::default()
     };
