@@ -5,19 +5,41 @@ CARGO ?= cargo
 EMBEDDED_TARGET := thumbv7em-none-eabihf
 # Downloads and datasets live outside the checkout.
 CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
-# The training set of the shipped model: the paper's protocol, each sequence with its own
-# force-noise level drawn from [0, 0.04] N, 30 % of the sequences recorded in closed loop (the
-# PI tracking the profile through the simulated actuator after an approach: the signals the
-# estimator sees when deployed). The features (adaptigrip-features-v2) are stored with it.
+# `make train`: three stages, each a training run (training/train_full.sh) on its own dataset,
+# the later ones starting from the previous stage's best.pt: the network overfits a fixed
+# set (validation above training by 0.07 after 30 epochs on 8000 sequences), so each stage
+# brings fresh sequences. Every dataset follows the paper's protocol, each sequence with its
+# own force-noise level drawn from [0, 0.04] N, 30 % of the sequences recorded in closed loop
+# (the PI tracking the profile through the simulated actuator after an approach: the signals
+# the estimator sees when deployed); the features (adaptigrip-features-v2) are stored with it.
+# Stage 1, from scratch: 8000 sequences, 30 epochs (55 min here).
 DATA_DIR ?= $(CACHE)/data/v2-seed11-noise0-0.04-closed0.3
 TRAIN_OUT ?= $(CACHE)/train-v2
 GEN_DATA_ARGS ?= --train 8000 --val 1000 --seed 11 --noise-n 0 --noise-n-max 0.04 --closed-loop-fraction 0.3
 # Two data-parallel processes of one torch thread each (two threads in one process spin-wait
 # badly when anything else runs on a 2-core machine), 16 sequences each per batch; the lr's
 # cosine ends with the time budget. On a GPU machine: TRAIN_PROCS=1 TRAIN_ARGS="--device cuda
-# --epochs 40"; on several, TRAIN_PROCS=N (see training/README.md).
+# --epochs 40" (and the same --device for the later stages); on several, TRAIN_PROCS=N (see
+# training/README.md).
 TRAIN_PROCS ?= 2
 TRAIN_ARGS ?= --threads 1 --batch 16 --epochs 30 --max-minutes 75
+# Stage 2: 12000 fresh sequences, a quarter of them noise-free (a clean sensor: the noise
+# feature at its floor, which a level drawn from [0, 0.04] N almost never reaches), 20
+# epochs at lr 1e-3 (53 min).
+DATA2_DIR ?= $(CACHE)/data/v3-seed12-noise0-0.04-free0.25-closed0.3
+TRAIN2_OUT ?= $(CACHE)/train-v3
+GEN_DATA2_ARGS ?= --train 12000 --val 1000 --seed 12 --noise-n 0 --noise-n-max 0.04 --noise-free-fraction 0.25 --closed-loop-fraction 0.3
+TRAIN2_ARGS ?= --threads 1 --batch 16 --epochs 20 --max-minutes 62 --lr 1e-3
+# Stage 3: 24000 fresh sequences, lr 5e-4, the objective with the stability penalty (ln eta
+# outside the PI's stability interval; training/README.md), 55 min.
+DATA3_DIR ?= $(CACHE)/data/v3-seed13-24k
+TRAIN3_OUT ?= $(CACHE)/train-v4
+GEN_DATA3_ARGS ?= --train 24000 --val 1000 --seed 13 --noise-n 0 --noise-n-max 0.04 --noise-free-fraction 0.25 --closed-loop-fraction 0.3
+TRAIN3_ARGS ?= --threads 1 --batch 16 --epochs 15 --max-minutes 55 --lr 5e-4 --stability-weight 10
+# Where `make train` copies the result (with best.pt, to go on training it): models/v3, the
+# candidate kept beside the shipped v1 model; `make train MODEL_DIR=models` replaces the
+# shipped model.
+MODEL_DIR ?= models/v3
 MODEL_FILES := lstm.onnx lstm.json lstm.bin fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
 FIRMWARE_DIR := crates/hw-stm32/firmware
@@ -116,14 +138,19 @@ criterion: onnxruntime
 	$(CARGO) bench --bench closed_loop
 	$(CARGO) bench --bench estimators
 
-## Train the shipped LSTM (gated 2 x 64 on adaptigrip-features-v2) on DATA_DIR (generated
-## once with GEN_DATA_ARGS) and copy it into models/.
+## Train the LSTM (gated 2 x 64 on adaptigrip-features-v2) in the three stages above, each
+## dataset generated once, and copy the result into MODEL_DIR (about 2 h 45 min on 2 cores).
 train: onnxruntime
 	$(CARGO) build --release --quiet
 	test -f $(DATA_DIR)/manifest.json || target/release/adaptigrip gen-data $(GEN_DATA_ARGS) --out $(DATA_DIR)
+	test -f $(DATA2_DIR)/manifest.json || target/release/adaptigrip gen-data $(GEN_DATA2_ARGS) --out $(DATA2_DIR)
+	test -f $(DATA3_DIR)/manifest.json || target/release/adaptigrip gen-data $(GEN_DATA3_ARGS) --out $(DATA3_DIR)
 	TRAIN_PROCS=$(TRAIN_PROCS) training/train_full.sh $(DATA_DIR) $(TRAIN_OUT) $(TRAIN_ARGS)
-	for f in $(MODEL_FILES); do cp $(TRAIN_OUT)/$$f models/$$f; done
-	target/release/adaptigrip check-model --model models/lstm.onnx --fixture models/fixture.json
+	TRAIN_PROCS=$(TRAIN_PROCS) training/train_full.sh $(DATA2_DIR) $(TRAIN2_OUT) $(TRAIN2_ARGS) --init $(TRAIN_OUT)/best.pt
+	TRAIN_PROCS=$(TRAIN_PROCS) training/train_full.sh $(DATA3_DIR) $(TRAIN3_OUT) $(TRAIN3_ARGS) --init $(TRAIN2_OUT)/best.pt
+	mkdir -p $(MODEL_DIR)
+	for f in $(MODEL_FILES) best.pt; do cp $(TRAIN3_OUT)/$$f $(MODEL_DIR)/$$f; done
+	target/release/adaptigrip check-model --model $(MODEL_DIR)/lstm.onnx --fixture $(MODEL_DIR)/fixture.json
 
 ## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity;
 ## then the same under torchrun with 2 processes (DistributedDataParallel, gloo on CPU).
