@@ -12,30 +12,32 @@ CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
 # own force-noise level drawn from [0, 0.04] N, 30 % of the sequences recorded in closed loop
 # (the PI tracking the profile through the simulated actuator after an approach: the signals
 # the estimator sees when deployed); the features (adaptigrip-features-v2) are stored with it.
+GEN_DATA_MIX := --noise-n 0 --noise-n-max 0.04 --closed-loop-fraction 0.3
 # Stage 1, from scratch: 8000 sequences, 30 epochs (55 min here).
 DATA_DIR ?= $(CACHE)/data/v2-seed11-noise0-0.04-closed0.3
 TRAIN_OUT ?= $(CACHE)/train-v2
-GEN_DATA_ARGS ?= --train 8000 --val 1000 --seed 11 --noise-n 0 --noise-n-max 0.04 --closed-loop-fraction 0.3
+GEN_DATA_ARGS ?= --train 8000 --val 1000 --seed 11 $(GEN_DATA_MIX)
 # Two data-parallel processes of one torch thread each (two threads in one process spin-wait
 # badly when anything else runs on a 2-core machine), 16 sequences each per batch; the lr's
-# cosine ends with the time budget. On a GPU machine: TRAIN_PROCS=1 TRAIN_ARGS="--device cuda
-# --epochs 40" (and the same --device for the later stages); on several, TRAIN_PROCS=N (see
+# cosine ends with the time budget. TRAIN_PROCESS_ARGS go to every stage: on a GPU machine
+# TRAIN_PROCS=1 TRAIN_PROCESS_ARGS="--device cuda"; on several, TRAIN_PROCS=N (see
 # training/README.md).
 TRAIN_PROCS ?= 2
-TRAIN_ARGS ?= --threads 1 --batch 16 --epochs 30 --max-minutes 75
+TRAIN_PROCESS_ARGS ?= --threads 1 --batch 16
+TRAIN_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 30 --max-minutes 75
 # Stage 2: 12000 fresh sequences, a quarter of them noise-free (a clean sensor: the noise
 # feature at its floor, which a level drawn from [0, 0.04] N almost never reaches), 20
 # epochs at lr 1e-3 (53 min).
 DATA2_DIR ?= $(CACHE)/data/v3-seed12-noise0-0.04-free0.25-closed0.3
 TRAIN2_OUT ?= $(CACHE)/train-v3
-GEN_DATA2_ARGS ?= --train 12000 --val 1000 --seed 12 --noise-n 0 --noise-n-max 0.04 --noise-free-fraction 0.25 --closed-loop-fraction 0.3
-TRAIN2_ARGS ?= --threads 1 --batch 16 --epochs 20 --max-minutes 62 --lr 1e-3
+GEN_DATA2_ARGS ?= --train 12000 --val 1000 --seed 12 $(GEN_DATA_MIX) --noise-free-fraction 0.25
+TRAIN2_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 20 --max-minutes 62 --lr 1e-3
 # Stage 3: 24000 fresh sequences, lr 5e-4, the objective with the stability penalty (ln eta
 # outside the PI's stability interval; training/README.md), 55 min.
-DATA3_DIR ?= $(CACHE)/data/v3-seed13-24k
+DATA3_DIR ?= $(CACHE)/data/v3-seed13-24k-noise0-0.04-free0.25-closed0.3
 TRAIN3_OUT ?= $(CACHE)/train-v4
-GEN_DATA3_ARGS ?= --train 24000 --val 1000 --seed 13 --noise-n 0 --noise-n-max 0.04 --noise-free-fraction 0.25 --closed-loop-fraction 0.3
-TRAIN3_ARGS ?= --threads 1 --batch 16 --epochs 15 --max-minutes 55 --lr 5e-4 --stability-weight 10
+GEN_DATA3_ARGS ?= --train 24000 --val 1000 --seed 13 $(GEN_DATA_MIX) --noise-free-fraction 0.25
+TRAIN3_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 15 --max-minutes 55 --lr 5e-4 --stability-weight 10
 # Where `make train` copies the result (with best.pt, to go on training it): models/v3, the
 # candidate kept beside the shipped v1 model; `make train MODEL_DIR=models` replaces the
 # shipped model.

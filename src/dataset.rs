@@ -124,16 +124,15 @@ impl DatasetSettings {
                 self.noise_n
             );
         }
-        ensure!(
-            (0.0..=1.0).contains(&self.noise_free_fraction),
-            "--noise-free-fraction must be in [0, 1], got {:e}",
-            self.noise_free_fraction
-        );
-        ensure!(
-            (0.0..=1.0).contains(&self.closed_loop_fraction),
-            "--closed-loop-fraction must be in [0, 1], got {:e}",
-            self.closed_loop_fraction
-        );
+        for (flag, fraction) in [
+            ("--noise-free-fraction", self.noise_free_fraction),
+            ("--closed-loop-fraction", self.closed_loop_fraction),
+        ] {
+            ensure!(
+                (0.0..=1.0).contains(&fraction),
+                "{flag} must be in [0, 1], got {fraction:e}"
+            );
+        }
         self.generator.validate()?;
         self.lsm.validate()?;
         Ok(())

@@ -340,29 +340,38 @@ class StepModel(nn.Module):
 # Loss
 
 
-def eta_loss(k_hat: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
-    """Elementwise eta^2 + 1/eta^2 - 2 with eta = k_hat/k, computed as 4 sinh^2(ln eta) with
-    ln eta clamped to +-10 (k_hat is floored at 1e-12 so k_hat = 0 stays finite)."""
+def log_eta(k_hat: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Elementwise ln eta = ln(k_hat / k), clamped to +-LOG_ETA_CLAMP (k_hat is floored at
+    1e-12 so k_hat = 0 stays finite): what both loss terms are functions of."""
     log_eta = torch.log(torch.clamp(k_hat, min=1e-12)) - torch.log(k)
-    log_eta = torch.clamp(log_eta, -LOG_ETA_CLAMP, LOG_ETA_CLAMP)
+    return torch.clamp(log_eta, -LOG_ETA_CLAMP, LOG_ETA_CLAMP)
+
+
+def eta_loss_of(log_eta: torch.Tensor) -> torch.Tensor:
+    """Elementwise eta^2 + 1/eta^2 - 2 = 4 sinh^2(ln eta), from ln eta."""
     return 4.0 * torch.sinh(log_eta) ** 2
+
+
+def eta_loss(k_hat: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Elementwise eta^2 + 1/eta^2 - 2 with eta = k_hat/k (ln eta as in `log_eta`)."""
+    return eta_loss_of(log_eta(k_hat, k))
 
 
 # The stiffness-scaled PI's stability interval of eta = k_hat / k with the paper's gains
 # (Theorem 1; `adaptigrip stability` recomputes it): the loop converges while eta stays inside.
 ETA_STABLE = (0.634, 2.366)
+# Half the interval's width in ln units (0.66): the most it can be narrowed at each end.
+ETA_STABLE_LN_HALF_WIDTH = 0.5 * (math.log(ETA_STABLE[1]) - math.log(ETA_STABLE[0]))
 
 
-def stability_penalty(k_hat: torch.Tensor, k: torch.Tensor, margin: float) -> torch.Tensor:
-    """Elementwise squared distance of ln eta outside the stability interval narrowed by
-    `margin` (in ln units) at both ends; 0 inside it.
+def stability_penalty(log_eta: torch.Tensor, margin: float) -> torch.Tensor:
+    """Elementwise squared distance of ln eta (from `log_eta`) outside the stability interval
+    narrowed by `margin` (in ln units) at both ends; 0 inside it.
 
     The eta loss is symmetric in ln eta, the stability interval is not (ln 0.634 = -0.46,
     ln 2.366 = +0.86): an estimate that hedges symmetrically when it knows little (at contact)
     sits twice as close to the unstable underestimates as to the unstable overestimates. This
     term, added with a weight, asks the network to stay where the loop it feeds converges."""
-    log_eta = torch.log(torch.clamp(k_hat, min=1e-12)) - torch.log(k)
-    log_eta = torch.clamp(log_eta, -LOG_ETA_CLAMP, LOG_ETA_CLAMP)
     lo = math.log(ETA_STABLE[0]) + margin
     hi = math.log(ETA_STABLE[1]) - margin
     return torch.relu(lo - log_eta) ** 2 + torch.relu(log_eta - hi) ** 2

@@ -27,7 +27,7 @@ def check_stability_penalty():
     hi = common.ETA_STABLE[1] * math.exp(-margin)
     k = torch.full((401,), 3.0)
     eta = torch.logspace(math.log10(0.2), math.log10(5.0), 401)
-    p = common.stability_penalty(eta * k, k, margin)
+    p = common.stability_penalty(common.log_eta(eta * k, k), margin)
     inside = (eta > lo * 1.001) & (eta < hi / 1.001)
     outside = (eta < lo / 1.001) | (eta > hi * 1.001)
     assert bool((p[inside] == 0).all()), "penalty inside the narrowed stability interval"
@@ -42,7 +42,7 @@ def check_stability_penalty():
     assert bool((p[above][1:] >= p[above][:-1]).all())
     # Gradients are finite at k_hat = 0.
     kh = torch.zeros(1, requires_grad=True)
-    common.stability_penalty(kh, torch.ones(1), margin).sum().backward()
+    common.stability_penalty(common.log_eta(kh, torch.ones(1)), margin).sum().backward()
     assert torch.isfinite(kh.grad).all()
 
 

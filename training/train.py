@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 import common
-from common import eta_loss, eta_loss_np, stability_penalty
+from common import eta_loss, eta_loss_np, eta_loss_of, log_eta, stability_penalty
 
 ARCH_DEFAULTS = {
     # arch: (layers, hidden, lr)
@@ -86,9 +86,10 @@ def parse_args(argv=None):
     a = ap.parse_args(argv)
     if not (math.isfinite(a.stability_weight) and a.stability_weight >= 0.0):
         ap.error(f"--stability-weight must be a finite number >= 0, got {a.stability_weight}")
-    if not (math.isfinite(a.stability_margin) and 0.0 <= a.stability_margin < 0.6):
-        ap.error(f"--stability-margin must be in [0, 0.6) (the interval's half-width in ln "
-                 f"units is 0.66), got {a.stability_margin}")
+    half = common.ETA_STABLE_LN_HALF_WIDTH
+    if not (math.isfinite(a.stability_margin) and 0.0 <= a.stability_margin < half):
+        ap.error(f"--stability-margin must be in [0, {half:.3f}) (half the stability "
+                 f"interval's width in ln units), got {a.stability_margin}")
     layers, hidden, lr = ARCH_DEFAULTS[a.arch]
     a.layers = a.layers or layers
     a.hidden = a.hidden or hidden
@@ -349,10 +350,11 @@ def main(argv=None):
             for c0 in range(0, steps, chunk):
                 c1 = min(steps, c0 + chunk)
                 k_hat, state = model(z[:, c0:c1], lsm[:, c0:c1], state)
-                loss = eta_loss(k_hat, k[:, c0:c1]).mean()
+                le = log_eta(k_hat, k[:, c0:c1])
+                loss = eta_loss_of(le).mean()
                 if a.stability_weight > 0.0:
                     loss = loss + a.stability_weight * stability_penalty(
-                        k_hat, k[:, c0:c1], a.stability_margin).mean()
+                        le, a.stability_margin).mean()
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 state = tuple(s.detach() for s in state)
