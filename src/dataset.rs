@@ -23,8 +23,8 @@ use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Controller, Plant, Sample, StiffnessEstimator, Target};
 use adaptigrip::estimators::{FeatureNormalization, FeatureSet, Lsm, LsmSettings, LstmFrontEnd};
 use adaptigrip::plants::{
-    generate_sequence, GeneralizedObject, GeneratorSettings, SensorSettings, SimulatedPlant,
-    SimulationSettings,
+    generate_sequence, GeneralizedObject, GeneratorSettings, ModelSpec, ObjectModel, ObjectSpec,
+    SensorSettings, SimulatedPlant, SimulationSettings,
 };
 use anyhow::{ensure, Context};
 use ndarray::{Array2, Array3};
@@ -88,6 +88,15 @@ pub struct DatasetSettings {
     /// steps the controller makes, position dithering under noise, the approach), which
     /// open-loop sequences never show.
     pub closed_loop_fraction: f64,
+    /// Fraction of the closed-loop sequences (0 to 1) whose object is a random physical model
+    /// behind the 8 N/mm fingertip ([`random_physical_object`]: linear, Hertz, Kelvin-Voigt,
+    /// standard linear solid, Burgers, elasto-plastic or piecewise stiffening) instead of the
+    /// sequence's generalized-stiffness object. These are the mechanics of the built-in object
+    /// library (creep, plastic set, stiffness kinks, damping that reads as stiffness while the
+    /// finger moves), which the generalized model describes only through its k(F, t); an
+    /// estimator trained on the generalized objects alone meets them first when deployed. The
+    /// draw has its own random stream, so 0 leaves every sequence as it was.
+    pub physical_fraction: f64,
     /// The object and force-profile generator (its defaults are the paper's protocol).
     pub generator: GeneratorSettings,
     /// The LSM whose estimate is the network's physical heuristic.
@@ -127,6 +136,7 @@ impl DatasetSettings {
         for (flag, fraction) in [
             ("--noise-free-fraction", self.noise_free_fraction),
             ("--closed-loop-fraction", self.closed_loop_fraction),
+            ("--physical-fraction", self.physical_fraction),
         ] {
             ensure!(
                 (0.0..=1.0).contains(&fraction),
@@ -149,6 +159,7 @@ impl Default for DatasetSettings {
             noise_n_max: None,
             noise_free_fraction: 0.0,
             closed_loop_fraction: 0.0,
+            physical_fraction: 0.0,
             generator: GeneratorSettings::default(),
             lsm: LsmSettings::default(),
         }
@@ -268,6 +279,13 @@ const CONTACT_FORCE_N: f64 = 0.5;
 /// Approach speed of a closed-loop sequence, in mm/s (the bench's).
 const APPROACH_MM_S: f64 = 2.0;
 
+/// True contact force below which a physical object's stiffness label holds its last value
+/// from firmer contact, in N. Off the object, or barely touching a Hertz contact, the true
+/// stiffness falls toward 0 where no estimator can see it (the force is below the sensor
+/// noise), and such labels would dominate the loss (3.9 % of the steps of physical sequences,
+/// 87 % of a trained network's loss there).
+const LABEL_CONTACT_FORCE_N: f64 = 0.05;
+
 /// One closed-loop sequence: the PI tracks `profile_n` on the sequence's object.
 fn closed_loop_sequence(
     sequence_seed: u64,
@@ -277,20 +295,43 @@ fn closed_loop_sequence(
     rng: &mut ChaCha8Rng,
 ) -> Sequence {
     let period_s = settings.generator.period_s;
-    let object = GeneralizedObject::random(sequence_seed, &settings.generator);
+    let mut physical_rng = ChaCha8Rng::seed_from_u64(sequence_seed);
+    physical_rng.set_stream(13);
+    let u: f64 = StandardUniform.sample(&mut physical_rng);
+    // A generalized object's stiffness is drawn inside the generator's range; a physical
+    // model's is held to it, the range the network's output spans (below it: a Hertz contact
+    // at first touch, plastic flow; the label of a stiffness the estimator cannot output
+    // would only be a loss the network cannot reduce).
+    let physical = u < settings.physical_fraction;
+    let g = &settings.generator;
+    let stiffness_range = if physical {
+        (g.min_stiffness_n_per_mm, g.max_stiffness_n_per_mm)
+    } else {
+        (0.0, f64::INFINITY)
+    };
+    let (object, fingertip_n_per_mm): (Box<dyn ObjectModel>, _) = if physical {
+        let spec = random_physical_object(&mut physical_rng);
+        let model = spec
+            .build()
+            .expect("random_physical_object draws inside the documented ranges");
+        (model, SimulationSettings::default().fingertip_n_per_mm)
+    } else {
+        // The generated object is already the equivalent object (fingertip included).
+        let object = GeneralizedObject::random(sequence_seed, &settings.generator);
+        (Box::new(object), None)
+    };
     let simulation = SimulationSettings {
         period_s,
         sensor: SensorSettings {
             force_noise_n: noise_n,
             ..SensorSettings::default()
         },
-        // The generated object is already the equivalent object (fingertip included).
-        fingertip_n_per_mm: None,
+        fingertip_n_per_mm,
         seed: sequence_seed,
         ..SimulationSettings::default()
     };
-    let mut plant = SimulatedPlant::new(Box::new(object), simulation)
-        .expect("default simulation settings are valid");
+    let mut plant =
+        SimulatedPlant::new(object, simulation).expect("default simulation settings are valid");
     let mut lsm = Lsm::new(settings.lsm).expect("LSM settings validated by the caller");
     let mut pi = StiffnessScaledPi::new(PiSettings::for_period(period_s))
         .expect("the paper's gains are valid");
@@ -308,6 +349,7 @@ fn closed_loop_sequence(
         stiffness_n_per_mm: Vec::with_capacity(steps),
     };
     let mut contact_step = None;
+    let mut held_truth = None;
     for i in 0..steps {
         let sample = plant.read().expect("a simulated plant reads");
         // Stored at float32, as the network and the runtime see it.
@@ -315,7 +357,18 @@ fn closed_loop_sequence(
         let position = sample.position_mm as f32;
         let stored = Sample::new(sample.time_s, force as f64, position as f64);
         let k_e = lsm.update(&stored);
-        let truth = sample.true_stiffness_n_per_mm.unwrap_or(k_e);
+        let measured_truth = sample
+            .true_stiffness_n_per_mm
+            .unwrap_or(k_e)
+            .clamp(stiffness_range.0, stiffness_range.1);
+        let touching = plant.true_force_n() >= LABEL_CONTACT_FORCE_N;
+        let truth = match held_truth {
+            Some(k) if physical && !touching => k,
+            _ => measured_truth,
+        };
+        if touching {
+            held_truth = Some(truth);
+        }
         out.force_n.push(force);
         out.position_mm.push(position);
         out.lsm_n_per_mm.push(k_e as f32);
@@ -339,6 +392,95 @@ fn closed_loop_sequence(
         }
     }
     out
+}
+
+/// `lo * (hi / lo)^u`, u uniform in [0, 1): a scale parameter drawn evenly over its decades.
+fn log_uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    let u: f64 = StandardUniform.sample(rng);
+    lo * (hi / lo).powf(u)
+}
+
+/// A random object of one of the physical families of the built-in library, each family
+/// equally likely, its parameters drawn log-uniformly over ranges that span the library's
+/// objects by a factor of several on either side (so a built-in object is one point of a
+/// family, never the family itself). Dashpots are drawn through their time constants, so a
+/// soft spring never meets a dashpot that would dominate it (the sampled period sees a
+/// Kelvin-Voigt object as k + c/T). The Maxwell dashpot of the Burgers model stays above
+/// 15 N s/mm: below it the object flows at millimetres a second under a few newtons, tens of
+/// millimetres over a sequence, beyond a gripper's stroke.
+///
+/// | family | parameters |
+/// |---|---|
+/// | linear | k 0.05 to 60 N/mm |
+/// | Hertz | K 0.2 to 30 N/mm^1.5 |
+/// | Kelvin-Voigt | k 0.05 to 10 N/mm, time constant c/k 0.002 to 0.05 s |
+/// | standard linear solid | k_inf, k_maxwell 0.05 to 3 N/mm, relaxation time c/k_maxwell 0.1 to 5 s |
+/// | Burgers | k_maxwell 0.1 to 3 N/mm, c_maxwell 15 to 150 N s/mm, k_kelvin 0.1 to 2 N/mm, c_kelvin 0.2 to 5 N s/mm |
+/// | elasto-plastic | k 0.2 to 5 N/mm, yield 0.5 to 3 N, hardening 0.05 to 0.8 k |
+/// | piecewise | 1 or 2 breakpoints in 1 to 12 mm, first slope 0.05 to 1 N/mm, each next 1.5 to 20 times steeper (at most 60 N/mm) |
+pub fn random_physical_object(rng: &mut ChaCha8Rng) -> ObjectSpec {
+    let family: f64 = StandardUniform.sample(&mut *rng);
+    let model = match (family * 7.0) as u32 {
+        0 => ModelSpec::Linear {
+            stiffness_n_per_mm: log_uniform(rng, 0.05, 60.0),
+        },
+        1 => ModelSpec::Hertz {
+            k_n_per_mm1_5: log_uniform(rng, 0.2, 30.0),
+        },
+        2 => {
+            let stiffness_n_per_mm = log_uniform(rng, 0.05, 10.0);
+            ModelSpec::KelvinVoigt {
+                stiffness_n_per_mm,
+                damping_n_s_per_mm: stiffness_n_per_mm * log_uniform(rng, 0.002, 0.05),
+            }
+        }
+        3 => {
+            let k_maxwell_n_per_mm = log_uniform(rng, 0.05, 3.0);
+            ModelSpec::StandardLinearSolid {
+                k_inf_n_per_mm: log_uniform(rng, 0.05, 3.0),
+                k_maxwell_n_per_mm,
+                damping_n_s_per_mm: k_maxwell_n_per_mm * log_uniform(rng, 0.1, 5.0),
+            }
+        }
+        4 => ModelSpec::Burgers {
+            k_maxwell_n_per_mm: log_uniform(rng, 0.1, 3.0),
+            c_maxwell_n_s_per_mm: log_uniform(rng, 15.0, 150.0),
+            k_kelvin_n_per_mm: log_uniform(rng, 0.1, 2.0),
+            c_kelvin_n_s_per_mm: log_uniform(rng, 0.2, 5.0),
+        },
+        5 => {
+            let stiffness_n_per_mm = log_uniform(rng, 0.2, 5.0);
+            ModelSpec::Elastoplastic {
+                stiffness_n_per_mm,
+                yield_force_n: log_uniform(rng, 0.5, 3.0),
+                hardening_n_per_mm: stiffness_n_per_mm * log_uniform(rng, 0.05, 0.8),
+            }
+        }
+        _ => {
+            let two: f64 = StandardUniform.sample(&mut *rng);
+            let count = if two < 0.5 { 1 } else { 2 };
+            let mut breakpoints_mm: Vec<f64> = (0..count)
+                .map(|_| {
+                    let u: f64 = StandardUniform.sample(&mut *rng);
+                    1.0 + 11.0 * u
+                })
+                .collect();
+            breakpoints_mm.sort_by(f64::total_cmp);
+            if count == 2 && breakpoints_mm[1] - breakpoints_mm[0] < 0.5 {
+                breakpoints_mm[1] = breakpoints_mm[0] + 0.5;
+            }
+            let mut stiffness_n_per_mm = vec![log_uniform(rng, 0.05, 1.0)];
+            for _ in 0..count {
+                let last = stiffness_n_per_mm[stiffness_n_per_mm.len() - 1];
+                stiffness_n_per_mm.push((last * log_uniform(rng, 1.5, 20.0)).min(60.0));
+            }
+            ModelSpec::Piecewise {
+                breakpoints_mm,
+                stiffness_n_per_mm,
+            }
+        }
+    };
+    ObjectSpec::new(model.kind(), model)
 }
 
 /// The LSTM's raw input features of `sequence` ([`DATASET_FEATURES`], unstandardized),
@@ -585,6 +727,7 @@ fn write_files(
         "noise_n_max": settings.noise_n_max,
         "noise_free_fraction": settings.noise_free_fraction,
         "closed_loop_fraction": settings.closed_loop_fraction,
+        "physical_fraction": settings.physical_fraction,
         "generator": settings.generator,
         "lsm": lsm_json(&settings.lsm),
         "sequence_seed": "splitmix64(seed ^ split_salt ^ index * 0x9E3779B97F4A7C15)",
@@ -817,6 +960,73 @@ mod tests {
         }
         // 24 draws of a fair coin: both kinds occur (fails with probability 2^-23).
         assert!(clean > 0 && same > 0, "clean {clean}, noisy {same}");
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+        /// Every draw is a valid object: inside the documented ranges, and it builds.
+        #[test]
+        fn random_physical_objects_are_valid(seed in 0u64..u64::MAX) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let spec = random_physical_object(&mut rng);
+            proptest::prop_assert!(spec.validate().is_ok(), "{spec}: {:?}", spec.validate());
+            proptest::prop_assert!(spec.build().is_ok(), "{spec}");
+        }
+    }
+
+    /// The physical fraction swaps some closed-loop objects for physical models, which the PI
+    /// tracks as well, and leaves every other sequence exactly as it is without it; the draws
+    /// cover all seven families.
+    #[test]
+    fn physical_sequences_track_their_profile_and_the_others_are_unchanged() {
+        let closed_only = DatasetSettings {
+            closed_loop_fraction: 1.0,
+            noise_n: 0.01,
+            ..DatasetSettings::default()
+        };
+        let mixed = DatasetSettings {
+            physical_fraction: 0.5,
+            ..closed_only
+        };
+        let (mut physical, mut same) = (0, 0);
+        for seed in 0..16u64 {
+            let with = make_sequence(seed, &mixed);
+            let without = make_sequence(seed, &closed_only);
+            if with == without {
+                same += 1;
+                continue;
+            }
+            physical += 1;
+            assert!(with
+                .stiffness_n_per_mm
+                .iter()
+                .all(|&k| k > 0.0 && k.is_finite()));
+            let profile = generate_sequence(seed, &mixed.generator).force_n;
+            let contact = with
+                .force_n
+                .iter()
+                .position(|&f| f as f64 >= CONTACT_FORCE_N)
+                .unwrap_or_else(|| panic!("seed {seed}: no contact"));
+            let half = with.force_n.len() / 2;
+            let err: f64 = (half..with.force_n.len())
+                .map(|i| {
+                    (with.force_n[i] as f64 - profile[(i - contact).min(profile.len() - 1)]).abs()
+                })
+                .sum::<f64>()
+                / half as f64;
+            assert!(err < 0.3, "seed {seed}: mean tracking error {err} N");
+        }
+        // 16 draws of a fair coin: both kinds occur (fails with probability 2^-15).
+        assert!(
+            physical > 0 && same > 0,
+            "physical {physical}, unchanged {same}"
+        );
+        let mut families = std::collections::BTreeSet::new();
+        for seed in 0..200u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            families.insert(random_physical_object(&mut rng).model.kind());
+        }
+        assert_eq!(families.len(), 7, "{families:?}");
     }
 
     #[test]

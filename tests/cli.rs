@@ -623,6 +623,40 @@ fn eval_estimators_json_shape() {
     assert!(estimators[0]["params"].is_null());
 }
 
+/// Fresh closed-loop sequences on physical objects: scored, the fractions recorded, and a
+/// fraction outside [0, 1] refused naming its flag.
+#[test]
+fn eval_estimators_scores_physical_closed_loop_sequences() {
+    let v = json(&[
+        "eval-estimators",
+        "--count",
+        "4",
+        "--closed-loop-fraction",
+        "1",
+        "--physical-fraction",
+        "1",
+        "--estimators",
+        "lsm",
+        "--json",
+    ]);
+    assert_eq!(v["source"]["physical_fraction"], 1.0, "{v}");
+    assert!(
+        v["estimators"][0]["mean_loss"]
+            .as_f64()
+            .unwrap()
+            .is_finite(),
+        "{v}"
+    );
+    let (ok, _, stderr) = adaptigrip(&[
+        "eval-estimators",
+        "--count",
+        "4",
+        "--physical-fraction",
+        "2",
+    ]);
+    assert!(!ok && stderr.contains("--physical-fraction"), "{stderr}");
+}
+
 #[test]
 fn lstm_and_kalman_combos_run_in_simulate() {
     for combo in ["lstm+pi", "kalman+pi", "lsm+mpc", "none+mifren"] {
@@ -813,6 +847,7 @@ fn gen_data_refuses_to_overwrite_an_empty_or_absurd_dataset() {
         ("--noise-n-max", "1e308"),
         ("--noise-free-fraction", "1.5"),
         ("--closed-loop-fraction", "nan"),
+        ("--physical-fraction", "2"),
         ("--val", "0"),
     ] {
         let (ok, _, stderr) = gen(&[flag, value, "--force"]);

@@ -1,6 +1,6 @@
 //! `adaptigrip eval-estimators`.
 
-use crate::dataset::{make_split, read_split, DatasetSettings, Split, MAX_NOISE_N, MAX_SEQUENCES};
+use crate::dataset::{make_split, read_split, DatasetSettings, Split, MAX_SEQUENCES};
 use crate::evaluation::{estimate_all, score};
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
 use adaptigrip::report::plot::{line_chart, Series};
@@ -12,7 +12,7 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     /// A dataset directory from gen-data (its validation split is used).
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed", "closed_loop_fraction", "physical_fraction"])]
     data: Option<PathBuf>,
     /// Generate this many fresh sequences instead.
     #[arg(long, value_name = "N", default_value_t = 2000)]
@@ -23,6 +23,14 @@ pub struct Args {
     /// Force noise added to fresh sequences, in N.
     #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
     noise_n: f64,
+    /// Fraction of the fresh sequences recorded in closed loop (as gen-data's).
+    #[arg(long = "closed-loop-fraction", value_name = "P", default_value_t = 0.0)]
+    closed_loop_fraction: f64,
+    /// Fraction of the closed-loop fresh sequences on a random physical object (as
+    /// gen-data's): `--closed-loop-fraction 1 --physical-fraction 1` scores the estimators on
+    /// the mechanics of the built-in object library rather than the generalized model.
+    #[arg(long = "physical-fraction", value_name = "P", default_value_t = 0.0)]
+    physical_fraction: f64,
     /// Comma-separated estimators: lsm, kalman, lstm.
     #[arg(long, value_name = "LIST", default_value = "lsm,kalman,lstm")]
     estimators: String,
@@ -60,11 +68,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         None => {
             anyhow::ensure!(
-                args.noise_n.is_finite() && (0.0..=MAX_NOISE_N).contains(&args.noise_n),
-                "--noise-n must be a number in [0, {MAX_NOISE_N}] N, got {:e}",
-                args.noise_n
-            );
-            anyhow::ensure!(
                 args.count <= MAX_SEQUENCES,
                 "--count must be at most {MAX_SEQUENCES}, got {}",
                 args.count
@@ -72,8 +75,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let settings = DatasetSettings {
                 seed: args.seed,
                 noise_n: args.noise_n,
+                closed_loop_fraction: args.closed_loop_fraction,
+                physical_fraction: args.physical_fraction,
                 ..DatasetSettings::default()
             };
+            // The noise level and the fractions, named by their flags.
+            settings.validate()?;
             let bar = ProgressBar::with_draw_target(
                 Some(args.count as u64),
                 ProgressDrawTarget::stderr(),
@@ -83,7 +90,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (
                 settings.generator.period_s,
                 sequences,
-                json!({ "seed": args.seed, "count": args.count, "noise_n": args.noise_n }),
+                json!({
+                    "seed": args.seed,
+                    "count": args.count,
+                    "noise_n": args.noise_n,
+                    "closed_loop_fraction": args.closed_loop_fraction,
+                    "physical_fraction": args.physical_fraction,
+                }),
             )
         }
     };

@@ -31,6 +31,11 @@ pub struct Args {
     /// simulated actuator and sensor) instead of open loop.
     #[arg(long = "closed-loop-fraction", value_name = "P", default_value_t = 0.0)]
     closed_loop_fraction: f64,
+    /// Fraction of the closed-loop sequences whose object is a random physical model (linear,
+    /// Hertz, Kelvin-Voigt, standard linear solid, Burgers, elasto-plastic, piecewise) behind
+    /// the 8 N/mm fingertip instead of a generalized-stiffness object.
+    #[arg(long = "physical-fraction", value_name = "P", default_value_t = 0.0)]
+    physical_fraction: f64,
     /// Output directory. It must not exist or be empty, unless --force; the dataset is
     /// written beside it and moved into place once complete.
     #[arg(long, value_name = "DIR")]
@@ -50,6 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         noise_n_max: args.noise_n_max,
         noise_free_fraction: args.noise_free_fraction,
         closed_loop_fraction: args.closed_loop_fraction,
+        physical_fraction: args.physical_fraction,
         ..DatasetSettings::default()
     };
     // Refuse bad settings before the progress bar shows.
