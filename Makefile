@@ -5,7 +5,7 @@ CARGO ?= cargo
 EMBEDDED_TARGET := thumbv7em-none-eabihf
 # Downloads and datasets live outside the checkout.
 CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
-# `make train`: three stages, each a training run (training/train_full.sh) on its own dataset,
+# `make train`: five stages, each a training run (training/train_full.sh) on its own dataset,
 # the later ones starting from the previous stage's best.pt: the network overfits a fixed
 # set (validation above training by 0.07 after 30 epochs on 8000 sequences), so each stage
 # brings fresh sequences. Every dataset follows the paper's protocol, each sequence with its
@@ -38,10 +38,23 @@ DATA3_DIR ?= $(CACHE)/data/v3-seed13-24k-noise0-0.04-free0.25-closed0.3
 TRAIN3_OUT ?= $(CACHE)/train-v4
 GEN_DATA3_ARGS ?= --train 24000 --val 1000 --seed 13 $(GEN_DATA_MIX) --noise-free-fraction 0.25
 TRAIN3_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 15 --max-minutes 55 --lr 5e-4 --stability-weight 10
-# Where `make train` copies the result (with best.pt, to go on training it): models/v3, the
+# Stage 4: 36000 fresh sequences, lr 4e-4, 60 min.
+DATA4_DIR ?= $(CACHE)/data/v4-seed14-36k-noise0-0.04-free0.25-closed0.3
+TRAIN4_OUT ?= $(CACHE)/train-v5
+GEN_DATA4_ARGS ?= --train 36000 --val 1000 --seed 14 $(GEN_DATA_MIX) --noise-free-fraction 0.25
+TRAIN4_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 60 --lr 4e-4 --stability-weight 10
+# Stage 5: 24000 fresh sequences, 45 % in closed loop, half of those on random physical
+# objects (`gen-data --physical-fraction`: the mechanics of the built-in library, which the
+# generalized model reaches only through its k(F, t)), lr 3e-4, 45 min.
+DATA5_DIR ?= $(CACHE)/data/v5-seed15-24k-noise0-0.04-free0.25-closed0.45-physical0.5
+TRAIN5_OUT ?= $(CACHE)/train-v6
+GEN_DATA5_ARGS ?= --train 24000 --val 1000 --seed 15 --noise-n 0 --noise-n-max 0.04 \
+	--noise-free-fraction 0.25 --closed-loop-fraction 0.45 --physical-fraction 0.5
+TRAIN5_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 45 --lr 3e-4 --stability-weight 10
+# Where `make train` copies the result (with best.pt, to go on training it): models/v4, the
 # candidate kept beside the shipped v1 model; `make train MODEL_DIR=models` replaces the
 # shipped model.
-MODEL_DIR ?= models/v3
+MODEL_DIR ?= models/v4
 MODEL_FILES := lstm.onnx lstm.json lstm.bin fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
 FIRMWARE_DIR := crates/hw-stm32/firmware
@@ -140,18 +153,22 @@ criterion: onnxruntime
 	$(CARGO) bench --bench closed_loop
 	$(CARGO) bench --bench estimators
 
-## Train the LSTM (gated 2 x 64 on adaptigrip-features-v2) in the three stages above, each
-## dataset generated once, and copy the result into MODEL_DIR (about 2 h 45 min on 2 cores).
+## Train the LSTM (gated 2 x 64 on adaptigrip-features-v2) in the five stages above, each
+## dataset generated once, and copy the result into MODEL_DIR (about 4 h 30 min on 2 cores).
+# $(call train_stage,DATA_DIR,GEN_DATA_ARGS,OUT,TRAIN_ARGS): one stage, its dataset made once.
+define train_stage
+	test -f $(1)/manifest.json || target/release/adaptigrip gen-data $(2) --out $(1)
+	TRAIN_PROCS=$(TRAIN_PROCS) training/train_full.sh $(1) $(3) $(4)
+endef
 train: onnxruntime
 	$(CARGO) build --release --quiet
-	test -f $(DATA_DIR)/manifest.json || target/release/adaptigrip gen-data $(GEN_DATA_ARGS) --out $(DATA_DIR)
-	test -f $(DATA2_DIR)/manifest.json || target/release/adaptigrip gen-data $(GEN_DATA2_ARGS) --out $(DATA2_DIR)
-	test -f $(DATA3_DIR)/manifest.json || target/release/adaptigrip gen-data $(GEN_DATA3_ARGS) --out $(DATA3_DIR)
-	TRAIN_PROCS=$(TRAIN_PROCS) training/train_full.sh $(DATA_DIR) $(TRAIN_OUT) $(TRAIN_ARGS)
-	TRAIN_PROCS=$(TRAIN_PROCS) training/train_full.sh $(DATA2_DIR) $(TRAIN2_OUT) $(TRAIN2_ARGS) --init $(TRAIN_OUT)/best.pt
-	TRAIN_PROCS=$(TRAIN_PROCS) training/train_full.sh $(DATA3_DIR) $(TRAIN3_OUT) $(TRAIN3_ARGS) --init $(TRAIN2_OUT)/best.pt
+	$(call train_stage,$(DATA_DIR),$(GEN_DATA_ARGS),$(TRAIN_OUT),$(TRAIN_ARGS))
+	$(call train_stage,$(DATA2_DIR),$(GEN_DATA2_ARGS),$(TRAIN2_OUT),$(TRAIN2_ARGS) --init $(TRAIN_OUT)/best.pt)
+	$(call train_stage,$(DATA3_DIR),$(GEN_DATA3_ARGS),$(TRAIN3_OUT),$(TRAIN3_ARGS) --init $(TRAIN2_OUT)/best.pt)
+	$(call train_stage,$(DATA4_DIR),$(GEN_DATA4_ARGS),$(TRAIN4_OUT),$(TRAIN4_ARGS) --init $(TRAIN3_OUT)/best.pt)
+	$(call train_stage,$(DATA5_DIR),$(GEN_DATA5_ARGS),$(TRAIN5_OUT),$(TRAIN5_ARGS) --init $(TRAIN4_OUT)/best.pt)
 	mkdir -p $(MODEL_DIR)
-	for f in $(MODEL_FILES) best.pt; do cp $(TRAIN3_OUT)/$$f $(MODEL_DIR)/$$f; done
+	for f in $(MODEL_FILES) best.pt; do cp $(TRAIN5_OUT)/$$f $(MODEL_DIR)/$$f; done
 	target/release/adaptigrip check-model --model $(MODEL_DIR)/lstm.onnx --fixture $(MODEL_DIR)/fixture.json
 
 ## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity;
