@@ -298,17 +298,7 @@ fn closed_loop_sequence(
     let mut physical_rng = ChaCha8Rng::seed_from_u64(sequence_seed);
     physical_rng.set_stream(13);
     let u: f64 = StandardUniform.sample(&mut physical_rng);
-    // A generalized object's stiffness is drawn inside the generator's range; a physical
-    // model's is held to it, the range the network's output spans (below it: a Hertz contact
-    // at first touch, plastic flow; the label of a stiffness the estimator cannot output
-    // would only be a loss the network cannot reduce).
     let physical = u < settings.physical_fraction;
-    let g = &settings.generator;
-    let stiffness_range = if physical {
-        (g.min_stiffness_n_per_mm, g.max_stiffness_n_per_mm)
-    } else {
-        (0.0, f64::INFINITY)
-    };
     let (object, fingertip_n_per_mm): (Box<dyn ObjectModel>, _) = if physical {
         let spec = random_physical_object(&mut physical_rng);
         let model = spec
@@ -357,17 +347,14 @@ fn closed_loop_sequence(
         let position = sample.position_mm as f32;
         let stored = Sample::new(sample.time_s, force as f64, position as f64);
         let k_e = lsm.update(&stored);
-        let measured_truth = sample
-            .true_stiffness_n_per_mm
-            .unwrap_or(k_e)
-            .clamp(stiffness_range.0, stiffness_range.1);
-        let touching = plant.true_force_n() >= LABEL_CONTACT_FORCE_N;
-        let truth = match held_truth {
-            Some(k) if physical && !touching => k,
-            _ => measured_truth,
-        };
-        if touching {
-            held_truth = Some(truth);
+        let mut truth = sample.true_stiffness_n_per_mm.unwrap_or(k_e);
+        if physical {
+            truth = physical_label(
+                truth,
+                plant.true_force_n(),
+                &settings.generator,
+                &mut held_truth,
+            );
         }
         out.force_n.push(force);
         out.position_mm.push(position);
@@ -392,6 +379,29 @@ fn closed_loop_sequence(
         }
     }
     out
+}
+
+/// The stiffness label of a physical sequence's step: the plant's truth held to the
+/// generator's stiffness range, the range the network's output spans (a generalized object's
+/// stiffness is drawn inside it; a physical model's falls below it at a Hertz contact's first
+/// touch or in plastic flow, a loss the network could not reduce), and while the true force
+/// is below [`LABEL_CONTACT_FORCE_N`] the last label from firmer contact (`held`).
+fn physical_label(
+    truth_n_per_mm: f64,
+    true_force_n: f64,
+    generator: &GeneratorSettings,
+    held: &mut Option<f64>,
+) -> f64 {
+    let clamped = truth_n_per_mm.clamp(
+        generator.min_stiffness_n_per_mm,
+        generator.max_stiffness_n_per_mm,
+    );
+    if true_force_n >= LABEL_CONTACT_FORCE_N {
+        *held = Some(clamped);
+        clamped
+    } else {
+        held.unwrap_or(clamped)
+    }
 }
 
 /// `lo * (hi / lo)^u`, u uniform in [0, 1): a scale parameter drawn evenly over its decades.
@@ -886,6 +896,25 @@ mod tests {
         make_sequence(seed, &settings)
     }
 
+    /// Mean |F - profile| over the last half of a closed-loop sequence, the profile started at
+    /// the sequence's contact (the first force at or above [`CONTACT_FORCE_N`]).
+    fn mean_tracking_error_n(sequence: &Sequence, profile_n: &[f64]) -> f64 {
+        let contact = sequence
+            .force_n
+            .iter()
+            .position(|&f| f as f64 >= CONTACT_FORCE_N)
+            .expect("the approach ends in contact");
+        let steps = sequence.force_n.len();
+        let half = steps / 2;
+        (half..steps)
+            .map(|i| {
+                (sequence.force_n[i] as f64 - profile_n[(i - contact).min(profile_n.len() - 1)])
+                    .abs()
+            })
+            .sum::<f64>()
+            / half as f64
+    }
+
     /// A closed-loop sequence is reproducible, finite, and its force follows the profile the
     /// PI tracked (after the approach), unlike the open-loop sequence's exact profile.
     #[test]
@@ -903,19 +932,8 @@ mod tests {
             let open = make_sequence(seed, &settings);
             assert_ne!(a.force_n, open.force_n);
             // The last half: the PI has long caught up with the profile.
-            let half = a.force_n.len() / 2;
             let profile = generate_sequence(seed, &settings.generator).force_n;
-            let contact = a
-                .force_n
-                .iter()
-                .position(|&f| f as f64 >= CONTACT_FORCE_N)
-                .unwrap();
-            let err: f64 = (half..a.force_n.len())
-                .map(|i| {
-                    (a.force_n[i] as f64 - profile[(i - contact).min(profile.len() - 1)]).abs()
-                })
-                .sum::<f64>()
-                / half as f64;
+            let err = mean_tracking_error_n(&a, &profile);
             assert!(err < 0.3, "seed {seed}: mean tracking error {err} N");
         }
     }
@@ -1002,18 +1020,7 @@ mod tests {
                 .iter()
                 .all(|&k| k > 0.0 && k.is_finite()));
             let profile = generate_sequence(seed, &mixed.generator).force_n;
-            let contact = with
-                .force_n
-                .iter()
-                .position(|&f| f as f64 >= CONTACT_FORCE_N)
-                .unwrap_or_else(|| panic!("seed {seed}: no contact"));
-            let half = with.force_n.len() / 2;
-            let err: f64 = (half..with.force_n.len())
-                .map(|i| {
-                    (with.force_n[i] as f64 - profile[(i - contact).min(profile.len() - 1)]).abs()
-                })
-                .sum::<f64>()
-                / half as f64;
+            let err = mean_tracking_error_n(&with, &profile);
             assert!(err < 0.3, "seed {seed}: mean tracking error {err} N");
         }
         // 16 draws of a fair coin: both kinds occur (fails with probability 2^-15).
