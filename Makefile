@@ -51,6 +51,15 @@ TRAIN5_OUT ?= $(CACHE)/train-v6
 GEN_DATA5_ARGS ?= --train 24000 --val 1000 --seed 15 --noise-n 0 --noise-n-max 0.04 \
 	--noise-free-fraction 0.25 --closed-loop-fraction 0.45 --physical-fraction 0.5
 TRAIN5_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 45 --lr 3e-4 --stability-weight 10
+# Stage 6: 24000 fresh sequences, 40 % in closed loop (half of those physical), and half of
+# the closed-loop ones driven by stage 5's own network (`gen-data --loop-estimator`: the
+# states its errors lead the loop into, one round of DAgger), lr 2e-4, 45 min.
+DATA6_DIR ?= $(CACHE)/data/v6-seed16-24k-noise0-0.04-free0.25-closed0.4-physical0.5-driven0.5
+TRAIN6_OUT ?= $(CACHE)/train-v7
+GEN_DATA6_ARGS ?= --train 24000 --val 1000 --seed 16 --noise-n 0 --noise-n-max 0.04 \
+	--noise-free-fraction 0.25 --closed-loop-fraction 0.4 --physical-fraction 0.5 \
+	--loop-estimator lstm:$(TRAIN5_OUT)/lstm.onnx --loop-estimator-fraction 0.5
+TRAIN6_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 45 --lr 2e-4 --stability-weight 10
 # Where `make train` copies the result (with best.pt, to go on training it): models/v4, the
 # candidate kept beside the shipped v1 model; `make train MODEL_DIR=models` replaces the
 # shipped model.
@@ -167,8 +176,9 @@ train: onnxruntime
 	$(call train_stage,$(DATA3_DIR),$(GEN_DATA3_ARGS),$(TRAIN3_OUT),$(TRAIN3_ARGS) --init $(TRAIN2_OUT)/best.pt)
 	$(call train_stage,$(DATA4_DIR),$(GEN_DATA4_ARGS),$(TRAIN4_OUT),$(TRAIN4_ARGS) --init $(TRAIN3_OUT)/best.pt)
 	$(call train_stage,$(DATA5_DIR),$(GEN_DATA5_ARGS),$(TRAIN5_OUT),$(TRAIN5_ARGS) --init $(TRAIN4_OUT)/best.pt)
+	$(call train_stage,$(DATA6_DIR),$(GEN_DATA6_ARGS),$(TRAIN6_OUT),$(TRAIN6_ARGS) --init $(TRAIN5_OUT)/best.pt)
 	mkdir -p $(MODEL_DIR)
-	for f in $(MODEL_FILES) best.pt; do cp $(TRAIN5_OUT)/$$f $(MODEL_DIR)/$$f; done
+	for f in $(MODEL_FILES) best.pt; do cp $(TRAIN6_OUT)/$$f $(MODEL_DIR)/$$f; done
 	target/release/adaptigrip check-model --model $(MODEL_DIR)/lstm.onnx --fixture $(MODEL_DIR)/fixture.json
 
 ## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity;

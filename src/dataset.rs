@@ -22,10 +22,12 @@
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Controller, Plant, Sample, StiffnessEstimator, Target};
 use adaptigrip::estimators::{FeatureNormalization, FeatureSet, Lsm, LsmSettings, LstmFrontEnd};
+use adaptigrip::plants::scenario::Conditions;
 use adaptigrip::plants::{
     generate_sequence, GeneralizedObject, GeneratorSettings, ModelSpec, ObjectModel, ObjectSpec,
     SensorSettings, SimulatedPlant, SimulationSettings,
 };
+use adaptigrip::sim::{Combination, Combo, EstimatorKind};
 use anyhow::{ensure, Context};
 use ndarray::{Array2, Array3};
 use rand::SeedableRng;
@@ -97,6 +99,14 @@ pub struct DatasetSettings {
     /// estimator trained on the generalized objects alone meets them first when deployed. The
     /// draw has its own random stream, so 0 leaves every sequence as it was.
     pub physical_fraction: f64,
+    /// An estimator whose own k̂ drives the PI of a fraction of the closed-loop sequences
+    /// (`gen-data --loop-estimator`), instead of the LSM or the scaled truth: the states that
+    /// estimator's errors lead the loop into (an overshoot after an underestimate at contact,
+    /// a limit cycle at a stiffness kink), which it never meets in sequences driven by another
+    /// estimate. Training a network on sequences driven by its previous version is one round
+    /// of imitation learning on its own state distribution (DAgger); the labels stay the
+    /// plant's truth.
+    pub loop_estimator: Option<&'static LoopEstimator>,
     /// The object and force-profile generator (its defaults are the paper's protocol).
     pub generator: GeneratorSettings,
     /// The LSM whose estimate is the network's physical heuristic.
@@ -143,6 +153,10 @@ impl DatasetSettings {
                 "{flag} must be in [0, 1], got {fraction:e}"
             );
         }
+        ensure!(
+            self.loop_estimator.is_none() || self.closed_loop_fraction > 0.0,
+            "--loop-estimator drives closed-loop sequences, and --closed-loop-fraction is 0"
+        );
         self.generator.validate()?;
         self.lsm.validate()?;
         Ok(())
@@ -160,9 +174,90 @@ impl Default for DatasetSettings {
             noise_free_fraction: 0.0,
             closed_loop_fraction: 0.0,
             physical_fraction: 0.0,
+            loop_estimator: None,
             generator: GeneratorSettings::default(),
             lsm: LsmSettings::default(),
         }
+    }
+}
+
+/// The estimator of [`DatasetSettings::loop_estimator`]: a built-in estimator by name (as
+/// in a combination: `lstm:PATH`, `lsm`, `kalman`, `fixed:K`, `oracle:ETA`; an LSTM runs on
+/// the native network), a fresh one for every sequence it drives.
+#[derive(Clone)]
+pub struct LoopEstimator {
+    name: String,
+    fraction: f64,
+    combination: Combination,
+    conditions: Conditions,
+}
+
+impl LoopEstimator {
+    /// The estimator `name` for a fraction `fraction` (0 to 1) of the closed-loop sequences at
+    /// control period `period_s`; it is built once here, so a bad name or model file is
+    /// refused before any sequence is made (the messages name the `gen-data` flags).
+    pub fn new(name: &str, fraction: f64, period_s: f64) -> anyhow::Result<Self> {
+        ensure!(
+            (0.0..=1.0).contains(&fraction),
+            "--loop-estimator-fraction must be in [0, 1], got {fraction:e}"
+        );
+        let combo: Combo = format!("{name}+pi")
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--loop-estimator {name}: {e}"))?;
+        ensure!(
+            combo.estimator != EstimatorKind::None,
+            "--loop-estimator {name}: a sequence needs a stiffness estimate to scale the PI"
+        );
+        let combination = Combination::with_native_lstm(combo)
+            .map_err(|e| anyhow::anyhow!("--loop-estimator {name}: {e}"))?;
+        let conditions = Conditions {
+            period_s,
+            ..Conditions::default()
+        };
+        combination
+            .build(&conditions)
+            .map_err(|e| anyhow::anyhow!("--loop-estimator {name}: {e}"))?;
+        Ok(Self {
+            name: name.to_owned(),
+            fraction,
+            combination,
+            conditions,
+        })
+    }
+
+    /// The estimator's name, as given.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The fraction of the closed-loop sequences it drives.
+    pub fn fraction(&self) -> f64 {
+        self.fraction
+    }
+
+    /// A fresh estimator.
+    fn build(&self) -> Box<dyn StiffnessEstimator + Send> {
+        let (estimator, _) = self
+            .combination
+            .build(&self.conditions)
+            // The same factory on the same (leaked, shared) model bytes built one in `new`.
+            .expect("the loop estimator was built once when it was made");
+        estimator
+    }
+}
+
+impl std::fmt::Debug for LoopEstimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LoopEstimator")
+            .field("name", &self.name)
+            .field("fraction", &self.fraction)
+            .finish()
+    }
+}
+
+impl PartialEq for LoopEstimator {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name && self.fraction == other.fraction
     }
 }
 
@@ -331,6 +426,14 @@ fn closed_loop_sequence(
     let with_lsm = u < 0.5;
     let u: f64 = StandardUniform.sample(&mut *rng);
     let mut ln_eta = 0.7f64.ln() + u * (1.5f64 / 0.7).ln();
+    // The loop estimator's draw has its own stream, so without one every sequence is as it was.
+    let mut loop_rng = ChaCha8Rng::seed_from_u64(sequence_seed);
+    loop_rng.set_stream(17);
+    let u: f64 = StandardUniform.sample(&mut loop_rng);
+    let mut driver = settings
+        .loop_estimator
+        .filter(|l| u < l.fraction)
+        .map(LoopEstimator::build);
     let steps = profile_n.len();
     let mut out = Sequence {
         force_n: Vec::with_capacity(steps),
@@ -347,6 +450,8 @@ fn closed_loop_sequence(
         let position = sample.position_mm as f32;
         let stored = Sample::new(sample.time_s, force as f64, position as f64);
         let k_e = lsm.update(&stored);
+        // The driver sees every sample from the approach on, as in a benchmark run.
+        let driven_k_hat = driver.as_mut().map(|d| d.update(&sample));
         let mut truth = sample.true_stiffness_n_per_mm.unwrap_or(k_e);
         if physical {
             truth = physical_label(
@@ -368,7 +473,11 @@ fn closed_loop_sequence(
         let velocity = match contact_step {
             None => APPROACH_MM_S,
             Some(c) => {
-                let k_hat = if with_lsm { k_e } else { ln_eta.exp() * truth };
+                let k_hat = match driven_k_hat {
+                    Some(k) => k,
+                    None if with_lsm => k_e,
+                    None => ln_eta.exp() * truth,
+                };
                 let target = profile_n[(i - c).min(steps - 1)];
                 pi.update(&stored, &Target::now(target), k_hat)
             }
@@ -738,6 +847,8 @@ fn write_files(
         "noise_free_fraction": settings.noise_free_fraction,
         "closed_loop_fraction": settings.closed_loop_fraction,
         "physical_fraction": settings.physical_fraction,
+        "loop_estimator": settings.loop_estimator.map(LoopEstimator::name),
+        "loop_estimator_fraction": settings.loop_estimator.map(LoopEstimator::fraction),
         "generator": settings.generator,
         "lsm": lsm_json(&settings.lsm),
         "sequence_seed": "splitmix64(seed ^ split_salt ^ index * 0x9E3779B97F4A7C15)",
@@ -915,6 +1026,110 @@ mod tests {
             / half as f64
     }
 
+    /// Noisy closed-loop settings, every sequence in closed loop.
+    fn closed_only() -> DatasetSettings {
+        DatasetSettings {
+            closed_loop_fraction: 1.0,
+            noise_n: 0.01,
+            ..DatasetSettings::default()
+        }
+    }
+
+    /// Seeds 0..16 split by whether `with` makes another sequence than `without`: each seed
+    /// it changes with its sequence under `with`, and the seeds it leaves byte-identical. Both
+    /// lists are non-empty (16 draws of a fair coin: fails with probability 2^-15).
+    fn split_by_change(
+        with: &DatasetSettings,
+        without: &DatasetSettings,
+    ) -> (Vec<(u64, Sequence)>, Vec<u64>) {
+        let (mut changed, mut same) = (Vec::new(), Vec::new());
+        for seed in 0..16u64 {
+            let sequence = make_sequence(seed, with);
+            if sequence == make_sequence(seed, without) {
+                same.push(seed);
+            } else {
+                changed.push((seed, sequence));
+            }
+        }
+        assert!(
+            !changed.is_empty() && !same.is_empty(),
+            "changed {}, unchanged {same:?}",
+            changed.len()
+        );
+        (changed, same)
+    }
+
+    /// A loop estimator drives its fraction of the closed-loop sequences with its own k̂ and
+    /// leaves every other sequence exactly as it is without one: the exact stiffness tracks
+    /// the profile, and an estimate 4 times too low (η = 0.25, outside the PI's stability
+    /// interval) oscillates about it.
+    #[test]
+    fn a_loop_estimator_drives_its_fraction_and_leaves_the_others_unchanged() {
+        let closed_only = closed_only();
+        let period_s = closed_only.generator.period_s;
+        let leak = |name: &str, fraction: f64| -> &'static LoopEstimator {
+            Box::leak(Box::new(
+                LoopEstimator::new(name, fraction, period_s).unwrap(),
+            ))
+        };
+        let exact = DatasetSettings {
+            loop_estimator: Some(leak("oracle:1", 0.5)),
+            ..closed_only
+        };
+        let unstable = DatasetSettings {
+            loop_estimator: Some(leak("oracle:0.25", 0.5)),
+            ..closed_only
+        };
+        let (driven, same) = split_by_change(&exact, &closed_only);
+        for (seed, with) in driven {
+            let profile = generate_sequence(seed, &closed_only.generator).force_n;
+            let exact_n = mean_tracking_error_n(&with, &profile);
+            let unstable_n = mean_tracking_error_n(&make_sequence(seed, &unstable), &profile);
+            assert!(exact_n < 0.3, "seed {seed}: exact k̂ tracks to {exact_n} N");
+            assert!(
+                unstable_n > 3.0 * exact_n,
+                "seed {seed}: k̂/4 tracks to {unstable_n} N, exact to {exact_n} N"
+            );
+        }
+        // The draw does not depend on the estimator.
+        for seed in same {
+            assert_eq!(
+                make_sequence(seed, &unstable),
+                make_sequence(seed, &closed_only),
+                "seed {seed}"
+            );
+        }
+    }
+
+    /// A loop estimator is refused, naming the flag, for a bad name, an estimator that gives
+    /// no stiffness, a fraction outside [0, 1], or a dataset without closed-loop sequences.
+    #[test]
+    fn bad_loop_estimators_are_refused_naming_the_flag() {
+        for (name, fraction, expected) in [
+            ("bogus", 0.5, "--loop-estimator bogus"),
+            ("none", 0.5, "--loop-estimator none"),
+            (
+                "lstm:/nonexistent/model.onnx",
+                0.5,
+                "--loop-estimator lstm:",
+            ),
+            ("lsm", 1.5, "--loop-estimator-fraction"),
+        ] {
+            let e = LoopEstimator::new(name, fraction, 0.01)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(expected), "{name}: {e}");
+        }
+        let lsm: &'static LoopEstimator =
+            Box::leak(Box::new(LoopEstimator::new("lsm", 0.5, 0.01).unwrap()));
+        let open_loop = DatasetSettings {
+            loop_estimator: Some(lsm),
+            ..DatasetSettings::default()
+        };
+        let e = open_loop.validate().unwrap_err().to_string();
+        assert!(e.contains("--closed-loop-fraction"), "{e}");
+    }
+
     /// A closed-loop sequence is reproducible, finite, and its force follows the profile the
     /// PI tracked (after the approach), unlike the open-loop sequence's exact profile.
     #[test]
@@ -997,24 +1212,13 @@ mod tests {
     /// cover all seven families.
     #[test]
     fn physical_sequences_track_their_profile_and_the_others_are_unchanged() {
-        let closed_only = DatasetSettings {
-            closed_loop_fraction: 1.0,
-            noise_n: 0.01,
-            ..DatasetSettings::default()
-        };
+        let closed_only = closed_only();
         let mixed = DatasetSettings {
             physical_fraction: 0.5,
             ..closed_only
         };
-        let (mut physical, mut same) = (0, 0);
-        for seed in 0..16u64 {
-            let with = make_sequence(seed, &mixed);
-            let without = make_sequence(seed, &closed_only);
-            if with == without {
-                same += 1;
-                continue;
-            }
-            physical += 1;
+        let (physical, _) = split_by_change(&mixed, &closed_only);
+        for (seed, with) in physical {
             assert!(with
                 .stiffness_n_per_mm
                 .iter()
@@ -1023,11 +1227,6 @@ mod tests {
             let err = mean_tracking_error_n(&with, &profile);
             assert!(err < 0.3, "seed {seed}: mean tracking error {err} N");
         }
-        // 16 draws of a fair coin: both kinds occur (fails with probability 2^-15).
-        assert!(
-            physical > 0 && same > 0,
-            "physical {physical}, unchanged {same}"
-        );
         let mut families = std::collections::BTreeSet::new();
         for seed in 0..200u64 {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -627,18 +627,7 @@ fn eval_estimators_json_shape() {
 /// fraction outside [0, 1] refused naming its flag.
 #[test]
 fn eval_estimators_scores_physical_closed_loop_sequences() {
-    let v = json(&[
-        "eval-estimators",
-        "--count",
-        "4",
-        "--closed-loop-fraction",
-        "1",
-        "--physical-fraction",
-        "1",
-        "--estimators",
-        "lsm",
-        "--json",
-    ]);
+    let v = lsm_on_closed_loop(&["--physical-fraction", "1"]);
     assert_eq!(v["source"]["physical_fraction"], 1.0, "{v}");
     assert!(
         v["estimators"][0]["mean_loss"]
@@ -655,6 +644,38 @@ fn eval_estimators_scores_physical_closed_loop_sequences() {
         "2",
     ]);
     assert!(!ok && stderr.contains("--physical-fraction"), "{stderr}");
+}
+
+/// `eval-estimators --json` of the LSM on 4 fresh closed-loop sequences, with `extra` flags.
+fn lsm_on_closed_loop(extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "eval-estimators",
+        "--count",
+        "4",
+        "--closed-loop-fraction",
+        "1",
+        "--estimators",
+        "lsm",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    json(&args)
+}
+
+/// Fresh sequences driven by a loop estimator are other sequences (the LSM scores
+/// differently on a loop its k̂ kept stable and on one it did not), and the source names it.
+#[test]
+fn eval_estimators_scores_sequences_a_loop_estimator_drove() {
+    let lsm_loss = |driver: &str| {
+        let v = lsm_on_closed_loop(&["--loop-estimator", driver, "--loop-estimator-fraction", "1"]);
+        assert_eq!(v["source"]["loop_estimator"], driver, "{v}");
+        v["estimators"][0]["mean_loss"].as_f64().unwrap()
+    };
+    let (stable, unstable) = (lsm_loss("oracle:1"), lsm_loss("oracle:0.25"));
+    assert!(stable.is_finite() && unstable.is_finite() && stable != unstable);
+    let (ok, _, stderr) =
+        adaptigrip(&["eval-estimators", "--count", "4", "--loop-estimator", "lsm"]);
+    assert!(!ok && stderr.contains("--closed-loop-fraction"), "{stderr}");
 }
 
 #[test]
@@ -848,6 +869,7 @@ fn gen_data_refuses_to_overwrite_an_empty_or_absurd_dataset() {
         ("--noise-free-fraction", "1.5"),
         ("--closed-loop-fraction", "nan"),
         ("--physical-fraction", "2"),
+        ("--loop-estimator", "bogus"),
         ("--val", "0"),
     ] {
         let (ok, _, stderr) = gen(&[flag, value, "--force"]);
@@ -859,6 +881,50 @@ fn gen_data_refuses_to_overwrite_an_empty_or_absurd_dataset() {
     assert_ne!(std::fs::read(out.join("val_force_n.npy")).unwrap(), before);
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
     assert_eq!(left.len(), 1, "something was left beside the dataset");
+}
+
+/// `--loop-estimator`: the shipped network drives the closed-loop sequences, which then
+/// differ from those driven by the LSM or the scaled truth, and the manifest names it.
+#[test]
+fn gen_data_with_a_loop_estimator_records_it_in_the_manifest() {
+    let dir = tempfile::tempdir().unwrap();
+    let gen = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "gen-data",
+            "--train",
+            "3",
+            "--val",
+            "2",
+            "--closed-loop-fraction",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let (ok, _, stderr) = adaptigrip(&args);
+        assert!(ok, "{extra:?}: {stderr}");
+        out
+    };
+    let driven = gen(
+        "driven",
+        &[
+            "--loop-estimator",
+            "lstm:models/lstm.onnx",
+            "--loop-estimator-fraction",
+            "1",
+        ],
+    );
+    let plain = gen("plain", &[]);
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(driven.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["loop_estimator"], "lstm:models/lstm.onnx");
+    assert_eq!(manifest["loop_estimator_fraction"], 1.0);
+    let plain_manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(plain.join("manifest.json")).unwrap()).unwrap();
+    assert!(plain_manifest["loop_estimator"].is_null());
+    let read = |d: &std::path::Path| std::fs::read(d.join("train_force_n.npy")).unwrap();
+    assert_ne!(read(&driven), read(&plain));
 }
 
 #[test]
@@ -972,5 +1038,24 @@ fn run_refuses_unbounded_or_meaningless_settings_before_connecting() {
             !stderr.contains("/nonexistent/tty"),
             "{args:?} opened the port: {stderr}"
         );
+    }
+}
+
+/// A reader that closes the pipe early (`adaptigrip objects | head -1`) ends the command
+/// quietly: exit status 0 and no panic message, for text and JSON output alike.
+#[test]
+fn a_closed_stdout_pipe_ends_the_command_without_a_panic() {
+    for args in [&["objects"][..], &["stability", "--json"][..]] {
+        let (reader, writer) = std::io::pipe().expect("pipe");
+        // No reader from the start: the first write gets EPIPE.
+        drop(reader);
+        let out = Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+            .args(args)
+            .stdout(writer)
+            .output()
+            .expect("binary runs");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?}: {:?}, {stderr}", out.status);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }

@@ -112,10 +112,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         let c = &report.conditions;
-        println!(
+        outln!(
             "adaptigrip bench: {} objects x {} combos x {} seed(s); T = {} s, {} s per run, noise {} N, lag {} s, v_max {} mm/s, fingertip {} N/mm",
             scenario.objects.len(),
             combos.len(),
@@ -133,7 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             || c.backlash_mm > 0.0
             || c.period_jitter_s > 0.0
         {
-            println!(
+            outln!(
                 "rig effects: force delay {} s, force bandwidth {} Hz, bias drift {} N/sqrt(s), backlash {} mm, period jitter {} s",
                 c.force_delay_s,
                 c.force_bandwidth_hz,
@@ -142,10 +142,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 c.period_jitter_s
             );
         }
-        println!();
-        print!("{}", bench_table(&report));
-        println!();
-        println!("wall time {wall_s:.1} s");
+        outln!();
+        out!("{}", bench_table(&report));
+        outln!();
+        outln!("wall time {wall_s:.1} s");
     }
     Ok(())
 }

@@ -74,7 +74,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             let h = model.header();
             if !args.json {
-                println!(
+                outln!(
                     "{}: native LSTM {} x {}, {} parameters, {} bytes",
                     path.display(),
                     h.layers,
@@ -89,7 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let m = estimator.metadata();
     if !args.json {
-        println!(
+        outln!(
             "{}: {} LSTM {} x {}, {} parameters, metadata agrees with the graph",
             args.model.display(),
             m.architecture.arch,
@@ -117,18 +117,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let (Some(path), Some(serde_json::Value::Object(o))) = (&native, out.get_mut("native")) {
             o.insert("blob".into(), serde_json::json!(path));
         }
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        let line = |name: &str, r: &ParityReport| {
-            println!(
+        let line = |name: &str, r: &ParityReport| -> anyhow::Result<()> {
+            outln!(
                 "parity {name}: {} sequences, {} steps, max relative error {:.3e} (LSM {:.3e}), tolerance {:.1e}",
                 r.sequences, r.steps, r.max_relative_error, r.max_lsm_relative_error, args.tolerance
-            )
+            );
+            Ok(())
         };
-        line("ONNX Runtime", &ort);
+        line("ONNX Runtime", &ort)?;
         match &native_report {
-            Some(r) => line("native", r),
-            None => println!(
+            Some(r) => line("native", r)?,
+            None => outln!(
                 "parity native: no blob (write one with `adaptigrip export-native --model {}`)",
                 args.model.display()
             ),

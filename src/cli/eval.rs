@@ -1,6 +1,9 @@
 //! `adaptigrip eval-estimators`.
 
-use crate::dataset::{make_split, read_split, DatasetSettings, Split, MAX_SEQUENCES};
+use super::gen_data::LoopEstimatorArgs;
+use crate::dataset::{
+    make_split, read_split, DatasetSettings, LoopEstimator, Split, MAX_SEQUENCES,
+};
 use crate::evaluation::{estimate_all, score};
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
 use adaptigrip::report::plot::{line_chart, Series};
@@ -12,7 +15,7 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     /// A dataset directory from gen-data (its validation split is used).
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed", "closed_loop_fraction", "physical_fraction"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed", "closed_loop_fraction", "physical_fraction", "loop_estimator"])]
     data: Option<PathBuf>,
     /// Generate this many fresh sequences instead.
     #[arg(long, value_name = "N", default_value_t = 2000)]
@@ -31,6 +34,11 @@ pub struct Args {
     /// the mechanics of the built-in object library rather than the generalized model.
     #[arg(long = "physical-fraction", value_name = "P", default_value_t = 0.0)]
     physical_fraction: f64,
+    /// Fresh closed-loop sequences driven by an estimator's own k̂ (as gen-data's):
+    /// `--closed-loop-fraction 1 --loop-estimator lstm:M.onnx --loop-estimator-fraction 1
+    /// --model M.onnx` scores a network on the states its own loop leads to.
+    #[command(flatten)]
+    loop_estimator: LoopEstimatorArgs,
     /// Comma-separated estimators: lsm, kalman, lstm.
     #[arg(long, value_name = "LIST", default_value = "lsm,kalman,lstm")]
     estimators: String,
@@ -72,11 +80,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "--count must be at most {MAX_SEQUENCES}, got {}",
                 args.count
             );
+            let period_s = DatasetSettings::default().generator.period_s;
             let settings = DatasetSettings {
                 seed: args.seed,
                 noise_n: args.noise_n,
                 closed_loop_fraction: args.closed_loop_fraction,
                 physical_fraction: args.physical_fraction,
+                loop_estimator: args.loop_estimator.leak(period_s)?,
                 ..DatasetSettings::default()
             };
             // The noise level and the fractions, named by their flags.
@@ -96,6 +106,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     "noise_n": args.noise_n,
                     "closed_loop_fraction": args.closed_loop_fraction,
                     "physical_fraction": args.physical_fraction,
+                    "loop_estimator": settings.loop_estimator.map(LoopEstimator::name),
+                    "loop_estimator_fraction": settings.loop_estimator.map(LoopEstimator::fraction),
                 }),
             )
         }
@@ -174,19 +186,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
     }
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(
                 &json!({ "sequences": sequences.len(), "source": source, "estimators": scores })
             )?
         );
     } else {
-        println!(
+        outln!(
             "{} sequences of {} steps",
             sequences.len(),
             sequences[0].force_n.len()
         );
-        println!(
+        outln!(
             "{:<8} {:>12} {:>14} {:>10} {:>10} | {:>10} {:>10} {:>10} {:>8}",
             "estimator",
             "mean loss",
@@ -200,7 +212,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         for s in &scores {
             let a = &s.after_100_steps;
-            println!(
+            outln!(
                 "{:<8} {:>12.4} {:>14.4} {:>10.4} {:>10.4} | {:>10.4} {:>10.4} {:>10.4} {:>8}",
                 s.name,
                 s.mean_loss,
@@ -213,9 +225,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 s.params.map(|p| p.to_string()).unwrap_or_default()
             );
         }
-        println!("per-sequence loss (the paper's mean, variance) | per-step loss after the first 100 steps");
+        outln!("per-sequence loss (the paper's mean, variance) | per-step loss after the first 100 steps");
         if let Some(p) = &args.plot {
-            println!("wrote {}", p.display());
+            outln!("wrote {}", p.display());
         }
     }
     Ok(())

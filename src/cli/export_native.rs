@@ -21,7 +21,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let out = args.out.unwrap_or_else(|| args.model.with_extension("bin"));
     std::fs::write(&out, &blob)
         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
-    println!(
+    outln!(
         "{}: native LSTM {} x {}, {} parameters, {} bytes, from {}",
         out.display(),
         header.layers,

@@ -1,9 +1,42 @@
 //! `adaptigrip gen-data`.
 
-use crate::dataset::{write_dataset, DatasetSettings};
+use crate::dataset::{write_dataset, DatasetSettings, LoopEstimator};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;
+
+/// The closed-loop sequences' own estimator (`gen-data` and `eval-estimators`).
+#[derive(clap::Args)]
+pub struct LoopEstimatorArgs {
+    /// An estimator whose own estimate drives the PI of some closed-loop sequences (as in a
+    /// combination: lstm:PATH, lsm, kalman, fixed:K, oracle:ETA), e.g. the previous version
+    /// of the network being trained, so it learns the states its own errors lead to.
+    #[arg(long = "loop-estimator", value_name = "ESTIMATOR")]
+    loop_estimator: Option<String>,
+    /// Fraction of the closed-loop sequences that --loop-estimator drives.
+    #[arg(
+        long = "loop-estimator-fraction",
+        value_name = "P",
+        default_value_t = 0.5,
+        requires = "loop_estimator"
+    )]
+    loop_estimator_fraction: f64,
+}
+
+impl LoopEstimatorArgs {
+    /// The estimator, built and checked once, for the whole process (every sequence's thread
+    /// shares it); `None` without `--loop-estimator`.
+    pub fn leak(&self, period_s: f64) -> anyhow::Result<Option<&'static LoopEstimator>> {
+        Ok(match &self.loop_estimator {
+            Some(name) => Some(&*Box::leak(Box::new(LoopEstimator::new(
+                name,
+                self.loop_estimator_fraction,
+                period_s,
+            )?))),
+            None => None,
+        })
+    }
+}
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -36,6 +69,8 @@ pub struct Args {
     /// the 8 N/mm fingertip instead of a generalized-stiffness object.
     #[arg(long = "physical-fraction", value_name = "P", default_value_t = 0.0)]
     physical_fraction: f64,
+    #[command(flatten)]
+    loop_estimator: LoopEstimatorArgs,
     /// Output directory. It must not exist or be empty, unless --force; the dataset is
     /// written beside it and moved into place once complete.
     #[arg(long, value_name = "DIR")]
@@ -47,6 +82,8 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let period_s = DatasetSettings::default().generator.period_s;
+    let loop_estimator = args.loop_estimator.leak(period_s)?;
     let settings = DatasetSettings {
         train: args.train,
         val: args.val,
@@ -56,6 +93,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         noise_free_fraction: args.noise_free_fraction,
         closed_loop_fraction: args.closed_loop_fraction,
         physical_fraction: args.physical_fraction,
+        loop_estimator,
         ..DatasetSettings::default()
     };
     // Refuse bad settings before the progress bar shows.
@@ -73,7 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
     write_dataset(&args.out, &settings, args.force, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    println!(
+    outln!(
         "wrote {} training + {} validation sequences of {} steps to {} in {:.1} s",
         args.train,
         args.val,

@@ -106,12 +106,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     if args.json {
-        println!(
+        outln!(
             "{}",
             json!({ "rows": rows, "settings": settings, "conditions": conditions })
         );
     } else {
-        print!("{}", grasp_table(&rows));
+        out!("{}", grasp_table(&rows));
     }
     Ok(())
 }

@@ -1,5 +1,22 @@
 //! Command-line parsing and dispatch.
 
+/// `println!` that hands a failed write back to the caller instead of panicking: stdout may
+/// be a pipe its reader has closed (`adaptigrip bench | head`), which [`main`] ends quietly.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($arg)*).map_err($crate::cli::StdoutClosed::wrap)?
+    }};
+}
+
+/// `print!` counterpart of [`outln!`].
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        write!(std::io::stdout(), $($arg)*).map_err($crate::cli::StdoutClosed::wrap)?
+    }};
+}
+
 mod bench;
 mod check_model;
 mod eval;
@@ -73,6 +90,8 @@ pub fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader of our output went away (`| head`): what it wanted it has.
+        Err(e) if e.downcast_ref::<StdoutClosed>().is_some() => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -80,19 +99,43 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// Writing to stdout failed because its reader closed the pipe. Any other write error stays
+/// an ordinary error (a full disk behind a redirect is reported, not ignored).
+#[derive(Debug)]
+pub(crate) struct StdoutClosed;
+
+impl std::fmt::Display for StdoutClosed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("stdout closed by its reader")
+    }
+}
+
+impl std::error::Error for StdoutClosed {}
+
+impl StdoutClosed {
+    /// The error a failed stdout write becomes.
+    pub(crate) fn wrap(e: std::io::Error) -> anyhow::Error {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            anyhow::Error::new(StdoutClosed)
+        } else {
+            anyhow::Error::new(e).context("cannot write to stdout")
+        }
+    }
+}
+
 /// `adaptigrip objects`.
 fn list_objects(toml: bool) -> anyhow::Result<()> {
     if toml {
-        print!("{}", library_scenario().objects_toml()?);
+        out!("{}", library_scenario().objects_toml()?);
         return Ok(());
     }
     let mut group = None;
     for (g, o) in builtin_library() {
         if group != Some(g) {
-            println!("{g:?}:");
+            outln!("{g:?}:");
             group = Some(g);
         }
-        println!("  {o}");
+        outln!("  {o}");
     }
     Ok(())
 }

@@ -108,22 +108,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
     }
     if args.json {
-        println!(
+        outln!(
             "{}",
             json!({ "log": args.log, "samples": log.samples.len(), "estimators": rows })
         );
     } else {
-        println!("{}: {} samples", args.log.display(), log.samples.len());
+        outln!("{}: {} samples", args.log.display(), log.samples.len());
         for r in &rows {
-            print!(
+            out!(
                 "{:<8} median k̂ {:.4} N/mm, final {:.4} N/mm",
                 r["name"].as_str().unwrap_or(""),
                 r["median_n_per_mm"].as_f64().unwrap_or(f64::NAN),
                 r["final_n_per_mm"].as_f64().unwrap_or(f64::NAN)
             );
             match r["mean_loss"].as_f64() {
-                Some(l) => println!(", mean loss {l:.4} against the recorded truth"),
-                None => println!(),
+                Some(l) => outln!(", mean loss {l:.4} against the recorded truth"),
+                None => outln!(),
             }
         }
     }

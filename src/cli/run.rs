@@ -227,39 +227,44 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
     }
     if args.json {
-        println!("{summary}");
+        outln!("{summary}");
     } else {
-        println!("device            {device}");
-        println!("combo             {} ({} mode)", report.combo, report.mode);
-        println!("asymptotic error  {:.4} N", m.asymptotic_error_n);
-        println!("probing time      {:.2} s", m.probing_time_s);
-        println!(
+        outln!("device            {device}");
+        outln!("combo             {} ({} mode)", report.combo, report.mode);
+        outln!("asymptotic error  {:.4} N", m.asymptotic_error_n);
+        outln!("probing time      {:.2} s", m.probing_time_s);
+        outln!(
             "max force         {:.3} N (limit {:.1} N)",
-            m.max_force_n, report.max_force_limit_n
+            m.max_force_n,
+            report.max_force_limit_n
         );
         let l = &report.link;
-        println!(
+        outln!(
             "link              {} frames ok, {} dropped ({} CRC), {} telemetry gaps, {} empty waits",
             l.frames_ok, l.frames_dropped, l.crc_errors, l.telemetry_gaps, l.timeouts
         );
         for f in &report.faults {
-            println!(
+            outln!(
                 "fault             {} at {:.3} s, F = {:.3} N",
-                f.kind, f.time_s, f.force_n
+                f.kind,
+                f.time_s,
+                f.force_n
             );
         }
         if let Some(ms) = report.watchdog_latency_ms {
-            println!("watchdog          tripped {ms:.1} ms after the last command");
+            outln!("watchdog          tripped {ms:.1} ms after the last command");
         }
         if let Some(ms) = report.stop_latency_ms {
-            println!("stop              fingers at rest {ms:.1} ms after the last command");
+            outln!("stop              fingers at rest {ms:.1} ms after the last command");
         }
-        println!(
+        outln!(
             "firmware          {} (control period {} µs, state {} bytes)",
-            report.device.combo, report.device.control_period_us, report.device.state_bytes
+            report.device.combo,
+            report.device.control_period_us,
+            report.device.state_bytes
         );
         if let Some(c) = step {
-            print!(
+            out!(
                 "device step       median {} cycles ({:.1} µs at {:.0} MHz), max {} ({:.1} µs), {} steps",
                 c.median_cycles,
                 c.median_us,
@@ -270,14 +275,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
             if args.emulated {
                 let median = instructions(c.median_cycles, c.cycle_hz);
-                print!(
+                out!(
                     "; {median} instructions median (QEMU icount): {:.0} µs at 168 MHz, one cycle each",
                     median as f64 / 168.0
                 );
             }
-            println!();
+            outln!();
         }
-        println!("wall time         {:.1} s", report.wall_s);
+        outln!("wall time         {:.1} s", report.wall_s);
     }
     match failure {
         Some(error) => Err(error),

@@ -68,7 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let m = &result.metrics;
     if args.json {
-        println!(
+        outln!(
             "{}",
             json!({
                 "object": result.object,
@@ -85,20 +85,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         );
     } else {
-        println!("object            {object}");
-        println!("combo             {}", result.combo);
-        println!("asymptotic error  {:.4} N", m.asymptotic_error_n);
-        println!(
+        outln!("object            {object}");
+        outln!("combo             {}", result.combo);
+        outln!("asymptotic error  {:.4} N", m.asymptotic_error_n);
+        outln!(
             "probing time      {:.2} s{}",
             m.probing_time_s,
             if m.settled { "" } else { " (never settled)" }
         );
-        println!("max force         {:.3} N", m.max_force_n);
-        println!("overshoot         {:.3} N", m.overshoot_n);
-        println!("rmse (whole run)  {:.4} N", m.rmse_n);
-        println!("approach          {:.2} s", result.trace.summary.approach_s);
+        outln!("max force         {:.3} N", m.max_force_n);
+        outln!("overshoot         {:.3} N", m.overshoot_n);
+        outln!("rmse (whole run)  {:.4} N", m.rmse_n);
+        outln!("approach          {:.2} s", result.trace.summary.approach_s);
         if let Some(dir) = &args.out {
-            println!(
+            outln!(
                 "wrote             {}/{{trace.csv,force.svg,stiffness.svg,rmse.svg}}",
                 dir.display()
             );

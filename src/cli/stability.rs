@@ -228,13 +228,13 @@ fn print(args: &Args, value: Value, lines: &[String]) -> anyhow::Result<()> {
         write_plot(args)?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        outln!("{}", serde_json::to_string_pretty(&value)?);
     } else {
         for line in lines {
-            println!("{line}");
+            outln!("{line}");
         }
         if let Some(p) = &args.plot {
-            println!("wrote {}", p.display());
+            outln!("wrote {}", p.display());
         }
     }
     Ok(())
@@ -286,7 +286,7 @@ fn paper(args: &Args) -> anyhow::Result<()> {
     write_plot(args)?;
     if args.json {
         let (delayed, _) = analyse(PiGains::PAPER, 0)?;
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "interval": [lo, hi],
@@ -299,16 +299,16 @@ fn paper(args: &Args) -> anyhow::Result<()> {
             }))?
         );
     } else {
-        println!("stable interval of eta = k̂/k (||A(eta)|| < 1): ({lo:.7}, {hi:.7})");
-        println!(
+        outln!("stable interval of eta = k̂/k (||A(eta)|| < 1): ({lo:.7}, {hi:.7})");
+        outln!(
             "  closed form ((3 - sqrt 3)/2, (3 + sqrt 3)/2) = ({:.7}, {:.7})",
             (3.0 - 3f64.sqrt()) / 2.0,
             (3.0 + 3f64.sqrt()) / 2.0
         );
-        println!("minimum ||A(I, P)|| = {min_norm:.4} at I = {i_lo}..{i_hi}, P = {p_lo}..{p_hi} (grid step 0.01)");
-        println!("constant eta: spectral radius < 1 for every eta > {constant:.4}");
+        outln!("minimum ||A(I, P)|| = {min_norm:.4} at I = {i_lo}..{i_hi}, P = {p_lo}..{p_hi} (grid step 0.01)");
+        outln!("constant eta: spectral radius < 1 for every eta > {constant:.4}");
         if let Some(p) = &args.plot {
-            println!("wrote {}", p.display());
+            outln!("wrote {}", p.display());
         }
     }
     Ok(())
