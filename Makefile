@@ -5,7 +5,7 @@ CARGO ?= cargo
 EMBEDDED_TARGET := thumbv7em-none-eabihf
 # Downloads and datasets live outside the checkout.
 CACHE ?= $(or $(ADAPTIGRIP_CACHE),$(HOME)/.cache/adaptigrip)
-# `make train`: five stages, each a training run (training/train_full.sh) on its own dataset,
+# `make train`: seven stages, each a training run (training/train_full.sh) on its own dataset,
 # the later ones starting from the previous stage's best.pt: the network overfits a fixed
 # set (validation above training by 0.07 after 30 epochs on 8000 sequences), so each stage
 # brings fresh sequences. Every dataset follows the paper's protocol, each sequence with its
@@ -60,10 +60,21 @@ GEN_DATA6_ARGS ?= --train 24000 --val 1000 --seed 16 --noise-n 0 --noise-n-max 0
 	--noise-free-fraction 0.25 --closed-loop-fraction 0.4 --physical-fraction 0.5 \
 	--loop-estimator lstm:$(TRAIN5_OUT)/lstm.onnx --loop-estimator-fraction 0.5
 TRAIN6_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 45 --lr 2e-4 --stability-weight 10
-# Where `make train` copies the result (with best.pt, to go on training it): models/v4, the
+# Stage 7: the second round, driven by stage 6's network, on 24000 fresh sequences (seed 17),
+# and 70 % of the closed-loop targets start at a first target in [0.5, 3] N instead of the
+# profile's 0.1 N (`--contact-step-fraction`: the step up from contact a grasp begins with),
+# lr 2e-4, 45 min.
+DATA7_DIR ?= $(CACHE)/data/v7-seed17-24k-noise0-0.04-free0.25-closed0.4-physical0.5-driven0.5-contact0.7
+TRAIN7_OUT ?= $(CACHE)/train-v8
+GEN_DATA7_ARGS ?= --train 24000 --val 1000 --seed 17 --noise-n 0 --noise-n-max 0.04 \
+	--noise-free-fraction 0.25 --closed-loop-fraction 0.4 --physical-fraction 0.5 \
+	--loop-estimator lstm:$(TRAIN6_OUT)/lstm.onnx --loop-estimator-fraction 0.5 \
+	--contact-step-fraction 0.7
+TRAIN7_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 45 --lr 2e-4 --stability-weight 10
+# Where `make train` copies the result (with best.pt, to go on training it): models/v5, the
 # candidate kept beside the shipped v1 model; `make train MODEL_DIR=models` replaces the
 # shipped model.
-MODEL_DIR ?= models/v4
+MODEL_DIR ?= models/v5
 MODEL_FILES := lstm.onnx lstm.json lstm.bin fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
 FIRMWARE_DIR := crates/hw-stm32/firmware
@@ -162,8 +173,8 @@ criterion: onnxruntime
 	$(CARGO) bench --bench closed_loop
 	$(CARGO) bench --bench estimators
 
-## Train the LSTM (gated 2 x 64 on adaptigrip-features-v2) in the five stages above, each
-## dataset generated once, and copy the result into MODEL_DIR (about 4 h 30 min on 2 cores).
+## Train the LSTM (gated 2 x 64 on adaptigrip-features-v2) in the seven stages above, each
+## dataset generated once, and copy the result into MODEL_DIR (about 6 h on 2 cores).
 # $(call train_stage,DATA_DIR,GEN_DATA_ARGS,OUT,TRAIN_ARGS): one stage, its dataset made once.
 define train_stage
 	test -f $(1)/manifest.json || target/release/adaptigrip gen-data $(2) --out $(1)
@@ -177,8 +188,9 @@ train: onnxruntime
 	$(call train_stage,$(DATA4_DIR),$(GEN_DATA4_ARGS),$(TRAIN4_OUT),$(TRAIN4_ARGS) --init $(TRAIN3_OUT)/best.pt)
 	$(call train_stage,$(DATA5_DIR),$(GEN_DATA5_ARGS),$(TRAIN5_OUT),$(TRAIN5_ARGS) --init $(TRAIN4_OUT)/best.pt)
 	$(call train_stage,$(DATA6_DIR),$(GEN_DATA6_ARGS),$(TRAIN6_OUT),$(TRAIN6_ARGS) --init $(TRAIN5_OUT)/best.pt)
+	$(call train_stage,$(DATA7_DIR),$(GEN_DATA7_ARGS),$(TRAIN7_OUT),$(TRAIN7_ARGS) --init $(TRAIN6_OUT)/best.pt)
 	mkdir -p $(MODEL_DIR)
-	for f in $(MODEL_FILES) best.pt; do cp $(TRAIN6_OUT)/$$f $(MODEL_DIR)/$$f; done
+	for f in $(MODEL_FILES) best.pt; do cp $(TRAIN7_OUT)/$$f $(MODEL_DIR)/$$f; done
 	target/release/adaptigrip check-model --model $(MODEL_DIR)/lstm.onnx --fixture $(MODEL_DIR)/fixture.json
 
 ## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity;

@@ -107,6 +107,14 @@ pub struct DatasetSettings {
     /// of imitation learning on its own state distribution (DAgger); the labels stay the
     /// plant's truth.
     pub loop_estimator: Option<&'static LoopEstimator>,
+    /// Fraction of the closed-loop sequences (0 to 1) whose target starts at a first target
+    /// drawn from [[`CONTACT_FORCE_N`], [`MAX_FIRST_TARGET_N`]] and blends linearly into the
+    /// profile ([`ContactStep`]). The generator's profiles start near 0.1 N, below the 0.5 N
+    /// that ends the approach, so without it the first step after contact always retracts;
+    /// a grasp's first target is usually above the contact force (the bench's is 1 N), and
+    /// the step up to it is a state the network never saw. The draw has its own random
+    /// stream, so 0 leaves every sequence as it was.
+    pub contact_step_fraction: f64,
     /// The object and force-profile generator (its defaults are the paper's protocol).
     pub generator: GeneratorSettings,
     /// The LSM whose estimate is the network's physical heuristic.
@@ -147,6 +155,7 @@ impl DatasetSettings {
             ("--noise-free-fraction", self.noise_free_fraction),
             ("--closed-loop-fraction", self.closed_loop_fraction),
             ("--physical-fraction", self.physical_fraction),
+            ("--contact-step-fraction", self.contact_step_fraction),
         ] {
             ensure!(
                 (0.0..=1.0).contains(&fraction),
@@ -175,6 +184,7 @@ impl Default for DatasetSettings {
             closed_loop_fraction: 0.0,
             physical_fraction: 0.0,
             loop_estimator: None,
+            contact_step_fraction: 0.0,
             generator: GeneratorSettings::default(),
             lsm: LsmSettings::default(),
         }
@@ -370,9 +380,49 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
 }
 
 /// Contact force that ends the approach of a closed-loop sequence, in N (the bench's).
-const CONTACT_FORCE_N: f64 = 0.5;
+pub const CONTACT_FORCE_N: f64 = 0.5;
 /// Approach speed of a closed-loop sequence, in mm/s (the bench's).
 const APPROACH_MM_S: f64 = 2.0;
+
+/// Highest first target of a [`ContactStep`], in N.
+pub const MAX_FIRST_TARGET_N: f64 = 3.0;
+
+/// The start of a closed-loop sequence's target ([`DatasetSettings::contact_step_fraction`]):
+/// `first_target_n` at contact, blending linearly into the profile over `blend_steps`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactStep {
+    /// The target at contact, in N.
+    pub first_target_n: f64,
+    /// Steps over which the offset to the profile falls to 0.
+    pub blend_steps: usize,
+}
+
+impl ContactStep {
+    /// The contact step of the sequence `sequence_seed`, if it has one (its own random stream,
+    /// 19): a first target uniform in [[`CONTACT_FORCE_N`], [`MAX_FIRST_TARGET_N`]] and a blend
+    /// over 20 to 400 steps.
+    pub fn draw(sequence_seed: u64, settings: &DatasetSettings) -> Option<Self> {
+        let mut rng = ChaCha8Rng::seed_from_u64(sequence_seed);
+        rng.set_stream(19);
+        let u: f64 = StandardUniform.sample(&mut rng);
+        if u >= settings.contact_step_fraction {
+            return None;
+        }
+        let u: f64 = StandardUniform.sample(&mut rng);
+        let v: f64 = StandardUniform.sample(&mut rng);
+        Some(Self {
+            first_target_n: CONTACT_FORCE_N + u * (MAX_FIRST_TARGET_N - CONTACT_FORCE_N),
+            blend_steps: 20 + (v * 380.0) as usize,
+        })
+    }
+
+    /// The target `steps_since_contact` steps after contact, for `profile_n`.
+    pub fn target_n(&self, profile_n: &[f64], steps_since_contact: usize) -> f64 {
+        let profile = profile_n[steps_since_contact.min(profile_n.len() - 1)];
+        let left = 1.0 - steps_since_contact as f64 / self.blend_steps as f64;
+        profile + (self.first_target_n - profile_n[0]) * left.max(0.0)
+    }
+}
 
 /// True contact force below which a physical object's stiffness label holds its last value
 /// from firmer contact, in N. Off the object, or barely touching a Hertz contact, the true
@@ -434,6 +484,7 @@ fn closed_loop_sequence(
         .loop_estimator
         .filter(|l| u < l.fraction)
         .map(LoopEstimator::build);
+    let first_target = ContactStep::draw(sequence_seed, settings);
     let steps = profile_n.len();
     let mut out = Sequence {
         force_n: Vec::with_capacity(steps),
@@ -478,7 +529,10 @@ fn closed_loop_sequence(
                     None if with_lsm => k_e,
                     None => ln_eta.exp() * truth,
                 };
-                let target = profile_n[(i - c).min(steps - 1)];
+                let target = match &first_target {
+                    Some(step) => step.target_n(profile_n, i - c),
+                    None => profile_n[(i - c).min(steps - 1)],
+                };
                 pi.update(&stored, &Target::now(target), k_hat)
             }
         };
@@ -849,6 +903,7 @@ fn write_files(
         "physical_fraction": settings.physical_fraction,
         "loop_estimator": settings.loop_estimator.map(LoopEstimator::name),
         "loop_estimator_fraction": settings.loop_estimator.map(LoopEstimator::fraction),
+        "contact_step_fraction": settings.contact_step_fraction,
         "generator": settings.generator,
         "lsm": lsm_json(&settings.lsm),
         "sequence_seed": "splitmix64(seed ^ split_salt ^ index * 0x9E3779B97F4A7C15)",
@@ -1097,6 +1152,47 @@ mod tests {
                 make_sequence(seed, &unstable),
                 make_sequence(seed, &closed_only),
                 "seed {seed}"
+            );
+        }
+    }
+
+    /// The contact-step fraction starts some closed-loop targets at a first target above the
+    /// contact force, which the force follows (it rises from contact toward the first target
+    /// and then tracks the blended target), and leaves every other sequence as it was.
+    #[test]
+    fn contact_steps_start_the_target_above_contact_and_leave_the_others_unchanged() {
+        let closed_only = closed_only();
+        let stepped = DatasetSettings {
+            contact_step_fraction: 0.5,
+            ..closed_only
+        };
+        let (changed, same) = split_by_change(&stepped, &closed_only);
+        for &seed in &same {
+            assert_eq!(ContactStep::draw(seed, &stepped), None);
+        }
+        for (seed, sequence) in changed {
+            let step = ContactStep::draw(seed, &stepped).expect("drawn");
+            assert!((CONTACT_FORCE_N..=MAX_FIRST_TARGET_N).contains(&step.first_target_n));
+            let profile = generate_sequence(seed, &closed_only.generator).force_n;
+            let contact = sequence
+                .force_n
+                .iter()
+                .position(|&f| f as f64 >= CONTACT_FORCE_N)
+                .expect("contact");
+            // Over the blend, the force tracks the blended target, not the bare profile.
+            let blend = contact + 10..contact + step.blend_steps;
+            let off = |target: &dyn Fn(usize) -> f64| {
+                blend
+                    .clone()
+                    .map(|i| (sequence.force_n[i] as f64 - target(i - contact)).abs())
+                    .sum::<f64>()
+                    / blend.len() as f64
+            };
+            let blended_n = off(&|k| step.target_n(&profile, k));
+            let bare_n = off(&|k| profile[k]);
+            assert!(
+                blended_n < 0.3 && blended_n < bare_n,
+                "seed {seed}: {step:?}, {blended_n} N from the blended target, {bare_n} N from the profile"
             );
         }
     }

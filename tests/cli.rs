@@ -673,6 +673,8 @@ fn eval_estimators_scores_sequences_a_loop_estimator_drove() {
     };
     let (stable, unstable) = (lsm_loss("oracle:1"), lsm_loss("oracle:0.25"));
     assert!(stable.is_finite() && unstable.is_finite() && stable != unstable);
+    let stepped = lsm_on_closed_loop(&["--contact-step-fraction", "1"]);
+    assert_eq!(stepped["source"]["contact_step_fraction"], 1.0, "{stepped}");
     let (ok, _, stderr) =
         adaptigrip(&["eval-estimators", "--count", "4", "--loop-estimator", "lsm"]);
     assert!(!ok && stderr.contains("--closed-loop-fraction"), "{stderr}");
@@ -870,6 +872,7 @@ fn gen_data_refuses_to_overwrite_an_empty_or_absurd_dataset() {
         ("--closed-loop-fraction", "nan"),
         ("--physical-fraction", "2"),
         ("--loop-estimator", "bogus"),
+        ("--contact-step-fraction", "1.5"),
         ("--val", "0"),
     ] {
         let (ok, _, stderr) = gen(&[flag, value, "--force"]);

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     /// A dataset directory from gen-data (its validation split is used).
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed", "closed_loop_fraction", "physical_fraction", "loop_estimator"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed", "closed_loop_fraction", "physical_fraction", "loop_estimator", "contact_step_fraction"])]
     data: Option<PathBuf>,
     /// Generate this many fresh sequences instead.
     #[arg(long, value_name = "N", default_value_t = 2000)]
@@ -39,6 +39,14 @@ pub struct Args {
     /// --model M.onnx` scores a network on the states its own loop leads to.
     #[command(flatten)]
     loop_estimator: LoopEstimatorArgs,
+    /// Fraction of the closed-loop fresh sequences whose target starts with a step up from
+    /// contact (as gen-data's).
+    #[arg(
+        long = "contact-step-fraction",
+        value_name = "P",
+        default_value_t = 0.0
+    )]
+    contact_step_fraction: f64,
     /// Comma-separated estimators: lsm, kalman, lstm.
     #[arg(long, value_name = "LIST", default_value = "lsm,kalman,lstm")]
     estimators: String,
@@ -87,6 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 closed_loop_fraction: args.closed_loop_fraction,
                 physical_fraction: args.physical_fraction,
                 loop_estimator: args.loop_estimator.leak(period_s)?,
+                contact_step_fraction: args.contact_step_fraction,
                 ..DatasetSettings::default()
             };
             // The noise level and the fractions, named by their flags.
@@ -108,6 +117,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     "physical_fraction": args.physical_fraction,
                     "loop_estimator": settings.loop_estimator.map(LoopEstimator::name),
                     "loop_estimator_fraction": settings.loop_estimator.map(LoopEstimator::fraction),
+                    "contact_step_fraction": args.contact_step_fraction,
                 }),
             )
         }

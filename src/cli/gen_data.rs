@@ -71,6 +71,15 @@ pub struct Args {
     physical_fraction: f64,
     #[command(flatten)]
     loop_estimator: LoopEstimatorArgs,
+    /// Fraction of the closed-loop sequences whose target starts at a first target drawn from
+    /// [0.5, 3] N (the contact force to a firm grasp) and blends into the profile over 20 to
+    /// 400 steps: the step up from contact that a grasp begins with.
+    #[arg(
+        long = "contact-step-fraction",
+        value_name = "P",
+        default_value_t = 0.0
+    )]
+    contact_step_fraction: f64,
     /// Output directory. It must not exist or be empty, unless --force; the dataset is
     /// written beside it and moved into place once complete.
     #[arg(long, value_name = "DIR")]
@@ -94,6 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         closed_loop_fraction: args.closed_loop_fraction,
         physical_fraction: args.physical_fraction,
         loop_estimator,
+        contact_step_fraction: args.contact_step_fraction,
         ..DatasetSettings::default()
     };
     // Refuse bad settings before the progress bar shows.
