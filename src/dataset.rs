@@ -887,7 +887,7 @@ fn write_files(
         ndarray_npy::write_npy(&path, &array)
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
-    let manifest = json!({
+    let mut manifest = json!({
         "format": DATASET_FORMAT,
         "feature_version": DATASET_FEATURES.version(),
         "features": DATASET_FEATURES.names(),
@@ -899,20 +899,43 @@ fn write_files(
         "noise_n": settings.noise_n,
         "noise_n_max": settings.noise_n_max,
         "noise_free_fraction": settings.noise_free_fraction,
-        "closed_loop_fraction": settings.closed_loop_fraction,
-        "physical_fraction": settings.physical_fraction,
-        "loop_estimator": settings.loop_estimator.map(LoopEstimator::name),
-        "loop_estimator_fraction": settings.loop_estimator.map(LoopEstimator::fraction),
-        "contact_step_fraction": settings.contact_step_fraction,
         "generator": settings.generator,
         "lsm": lsm_json(&settings.lsm),
         "sequence_seed": "splitmix64(seed ^ split_salt ^ index * 0x9E3779B97F4A7C15)",
         "dtype": "float32",
     });
+    manifest
+        .as_object_mut()
+        .expect("an object")
+        .extend(closed_loop_json(settings));
     let path = dir.join("manifest.json");
     std::fs::write(&path, serde_json::to_string_pretty(&manifest)?)
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(manifest)
+}
+
+/// How `settings` makes its closed-loop sequences, as the manifest (and `eval-estimators`'s
+/// source of fresh sequences) records it.
+pub fn closed_loop_json(settings: &DatasetSettings) -> serde_json::Map<String, serde_json::Value> {
+    serde_json::Map::from_iter(
+        [
+            ("closed_loop_fraction", json!(settings.closed_loop_fraction)),
+            ("physical_fraction", json!(settings.physical_fraction)),
+            (
+                "loop_estimator",
+                json!(settings.loop_estimator.map(LoopEstimator::name)),
+            ),
+            (
+                "loop_estimator_fraction",
+                json!(settings.loop_estimator.map(LoopEstimator::fraction)),
+            ),
+            (
+                "contact_step_fraction",
+                json!(settings.contact_step_fraction),
+            ),
+        ]
+        .map(|(key, value)| (key.to_owned(), value)),
+    )
 }
 
 /// The manifest's `key`, a whole number.

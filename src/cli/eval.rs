@@ -1,8 +1,8 @@
 //! `adaptigrip eval-estimators`.
 
-use super::gen_data::LoopEstimatorArgs;
+use super::gen_data::ClosedLoopArgs;
 use crate::dataset::{
-    make_split, read_split, DatasetSettings, LoopEstimator, Split, MAX_SEQUENCES,
+    closed_loop_json, make_split, read_split, DatasetSettings, Split, MAX_SEQUENCES,
 };
 use crate::evaluation::{estimate_all, score};
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
@@ -26,27 +26,9 @@ pub struct Args {
     /// Force noise added to fresh sequences, in N.
     #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
     noise_n: f64,
-    /// Fraction of the fresh sequences recorded in closed loop (as gen-data's).
-    #[arg(long = "closed-loop-fraction", value_name = "P", default_value_t = 0.0)]
-    closed_loop_fraction: f64,
-    /// Fraction of the closed-loop fresh sequences on a random physical object (as
-    /// gen-data's): `--closed-loop-fraction 1 --physical-fraction 1` scores the estimators on
-    /// the mechanics of the built-in object library rather than the generalized model.
-    #[arg(long = "physical-fraction", value_name = "P", default_value_t = 0.0)]
-    physical_fraction: f64,
-    /// Fresh closed-loop sequences driven by an estimator's own k̂ (as gen-data's):
-    /// `--closed-loop-fraction 1 --loop-estimator lstm:M.onnx --loop-estimator-fraction 1
-    /// --model M.onnx` scores a network on the states its own loop leads to.
+    /// The closed-loop fresh sequences, made as gen-data's.
     #[command(flatten)]
-    loop_estimator: LoopEstimatorArgs,
-    /// Fraction of the closed-loop fresh sequences whose target starts with a step up from
-    /// contact (as gen-data's).
-    #[arg(
-        long = "contact-step-fraction",
-        value_name = "P",
-        default_value_t = 0.0
-    )]
-    contact_step_fraction: f64,
+    closed_loop: ClosedLoopArgs,
     /// Comma-separated estimators: lsm, kalman, lstm.
     #[arg(long, value_name = "LIST", default_value = "lsm,kalman,lstm")]
     estimators: String,
@@ -88,16 +70,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "--count must be at most {MAX_SEQUENCES}, got {}",
                 args.count
             );
-            let period_s = DatasetSettings::default().generator.period_s;
-            let settings = DatasetSettings {
+            let settings = args.closed_loop.apply(DatasetSettings {
                 seed: args.seed,
                 noise_n: args.noise_n,
-                closed_loop_fraction: args.closed_loop_fraction,
-                physical_fraction: args.physical_fraction,
-                loop_estimator: args.loop_estimator.leak(period_s)?,
-                contact_step_fraction: args.contact_step_fraction,
                 ..DatasetSettings::default()
-            };
+            })?;
             // The noise level and the fractions, named by their flags.
             settings.validate()?;
             let bar = ProgressBar::with_draw_target(
@@ -106,20 +83,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
             let sequences = make_split(&settings, Split::Val, args.count, &|| bar.inc(1));
             bar.finish_and_clear();
-            (
-                settings.generator.period_s,
-                sequences,
-                json!({
+            (settings.generator.period_s, sequences, {
+                let mut source = json!({
                     "seed": args.seed,
                     "count": args.count,
                     "noise_n": args.noise_n,
-                    "closed_loop_fraction": args.closed_loop_fraction,
-                    "physical_fraction": args.physical_fraction,
-                    "loop_estimator": settings.loop_estimator.map(LoopEstimator::name),
-                    "loop_estimator_fraction": settings.loop_estimator.map(LoopEstimator::fraction),
-                    "contact_step_fraction": args.contact_step_fraction,
-                }),
-            )
+                });
+                source
+                    .as_object_mut()
+                    .expect("an object")
+                    .extend(closed_loop_json(&settings));
+                source
+            })
         }
     };
     anyhow::ensure!(!sequences.is_empty(), "no sequences to evaluate");

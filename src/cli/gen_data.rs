@@ -5,12 +5,24 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// The closed-loop sequences' own estimator (`gen-data` and `eval-estimators`).
+/// How the closed-loop sequences are made (`gen-data`; `eval-estimators` for fresh ones).
 #[derive(clap::Args)]
-pub struct LoopEstimatorArgs {
+pub struct ClosedLoopArgs {
+    /// Fraction of sequences recorded in closed loop (the PI tracking the profile through the
+    /// simulated actuator and sensor) instead of open loop.
+    #[arg(long = "closed-loop-fraction", value_name = "P", default_value_t = 0.0)]
+    closed_loop_fraction: f64,
+    /// Fraction of the closed-loop sequences whose object is a random physical model (linear,
+    /// Hertz, Kelvin-Voigt, standard linear solid, Burgers, elasto-plastic, piecewise) behind
+    /// the 8 N/mm fingertip instead of a generalized-stiffness object: `--closed-loop-fraction
+    /// 1 --physical-fraction 1` gives the mechanics of the built-in object library.
+    #[arg(long = "physical-fraction", value_name = "P", default_value_t = 0.0)]
+    physical_fraction: f64,
     /// An estimator whose own estimate drives the PI of some closed-loop sequences (as in a
     /// combination: lstm:PATH, lsm, kalman, fixed:K, oracle:ETA), e.g. the previous version
-    /// of the network being trained, so it learns the states its own errors lead to.
+    /// of the network being trained, so it learns the states its own errors lead to
+    /// (`eval-estimators --closed-loop-fraction 1 --loop-estimator lstm:M.onnx
+    /// --loop-estimator-fraction 1 --model M.onnx` scores a network on its own loop).
     #[arg(long = "loop-estimator", value_name = "ESTIMATOR")]
     loop_estimator: Option<String>,
     /// Fraction of the closed-loop sequences that --loop-estimator drives.
@@ -21,19 +33,36 @@ pub struct LoopEstimatorArgs {
         requires = "loop_estimator"
     )]
     loop_estimator_fraction: f64,
+    /// Fraction of the closed-loop sequences whose target starts at a first target drawn from
+    /// [0.5, 3] N (the contact force to a firm grasp) and blends into the profile over 20 to
+    /// 400 steps: the step up from contact that a grasp begins with.
+    #[arg(
+        long = "contact-step-fraction",
+        value_name = "P",
+        default_value_t = 0.0
+    )]
+    contact_step_fraction: f64,
 }
 
-impl LoopEstimatorArgs {
-    /// The estimator, built and checked once, for the whole process (every sequence's thread
-    /// shares it); `None` without `--loop-estimator`.
-    pub fn leak(&self, period_s: f64) -> anyhow::Result<Option<&'static LoopEstimator>> {
-        Ok(match &self.loop_estimator {
+impl ClosedLoopArgs {
+    /// `base` with these closed-loop settings. The loop estimator is built and checked here,
+    /// once for the whole process (every sequence's thread shares it); the fractions are
+    /// checked by [`DatasetSettings::validate`].
+    pub fn apply(&self, base: DatasetSettings) -> anyhow::Result<DatasetSettings> {
+        let loop_estimator = match &self.loop_estimator {
             Some(name) => Some(&*Box::leak(Box::new(LoopEstimator::new(
                 name,
                 self.loop_estimator_fraction,
-                period_s,
+                base.generator.period_s,
             )?))),
             None => None,
+        };
+        Ok(DatasetSettings {
+            closed_loop_fraction: self.closed_loop_fraction,
+            physical_fraction: self.physical_fraction,
+            loop_estimator,
+            contact_step_fraction: self.contact_step_fraction,
+            ..base
         })
     }
 }
@@ -60,26 +89,8 @@ pub struct Args {
     /// --noise-n and --noise-n-max say.
     #[arg(long = "noise-free-fraction", value_name = "P", default_value_t = 0.0)]
     noise_free_fraction: f64,
-    /// Fraction of sequences recorded in closed loop (the PI tracking the profile through the
-    /// simulated actuator and sensor) instead of open loop.
-    #[arg(long = "closed-loop-fraction", value_name = "P", default_value_t = 0.0)]
-    closed_loop_fraction: f64,
-    /// Fraction of the closed-loop sequences whose object is a random physical model (linear,
-    /// Hertz, Kelvin-Voigt, standard linear solid, Burgers, elasto-plastic, piecewise) behind
-    /// the 8 N/mm fingertip instead of a generalized-stiffness object.
-    #[arg(long = "physical-fraction", value_name = "P", default_value_t = 0.0)]
-    physical_fraction: f64,
     #[command(flatten)]
-    loop_estimator: LoopEstimatorArgs,
-    /// Fraction of the closed-loop sequences whose target starts at a first target drawn from
-    /// [0.5, 3] N (the contact force to a firm grasp) and blends into the profile over 20 to
-    /// 400 steps: the step up from contact that a grasp begins with.
-    #[arg(
-        long = "contact-step-fraction",
-        value_name = "P",
-        default_value_t = 0.0
-    )]
-    contact_step_fraction: f64,
+    closed_loop: ClosedLoopArgs,
     /// Output directory. It must not exist or be empty, unless --force; the dataset is
     /// written beside it and moved into place once complete.
     #[arg(long, value_name = "DIR")]
@@ -91,21 +102,15 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let period_s = DatasetSettings::default().generator.period_s;
-    let loop_estimator = args.loop_estimator.leak(period_s)?;
-    let settings = DatasetSettings {
+    let settings = args.closed_loop.apply(DatasetSettings {
         train: args.train,
         val: args.val,
         seed: args.seed,
         noise_n: args.noise_n,
         noise_n_max: args.noise_n_max,
         noise_free_fraction: args.noise_free_fraction,
-        closed_loop_fraction: args.closed_loop_fraction,
-        physical_fraction: args.physical_fraction,
-        loop_estimator,
-        contact_step_fraction: args.contact_step_fraction,
         ..DatasetSettings::default()
-    };
+    })?;
     // Refuse bad settings before the progress bar shows.
     settings.validate()?;
     let bar = ProgressBar::with_draw_target(
