@@ -775,6 +775,41 @@ fn check_target(dir: &Path, replace: bool) -> anyhow::Result<bool> {
     Ok(true)
 }
 
+/// Removes the temporary directories beside `dir` that an interrupted run left behind
+/// (a SIGINT or a kill skips the clean-up on drop): those named like [`sibling_dir`]'s
+/// whose process is gone. Returns what it removed, for the caller to say so.
+pub fn remove_stale_partials(dir: &Path) -> Vec<std::path::PathBuf> {
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    let Some(name) = dir.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return Vec::new();
+    };
+    let Ok(entries) = std::fs::read_dir(&parent) else {
+        return Vec::new();
+    };
+    let mut removed = Vec::new();
+    for entry in entries.flatten() {
+        let file_name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = ["partial", "old"]
+            .iter()
+            .find_map(|tag| file_name.strip_prefix(&format!(".{name}.{tag}-")))
+        else {
+            continue;
+        };
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        // Another run still writing is left alone; without /proc, nothing is removed.
+        let gone = Path::new("/proc/self").exists() && !Path::new(&format!("/proc/{pid}")).exists();
+        if pid != std::process::id() && gone && std::fs::remove_dir_all(entry.path()).is_ok() {
+            removed.push(entry.path());
+        }
+    }
+    removed
+}
+
 /// A fresh directory beside `dir` (same parent, hidden name), for writing or moving aside.
 fn sibling_dir(dir: &Path, tag: &str) -> anyhow::Result<std::path::PathBuf> {
     let parent = match dir.parent() {

@@ -37,7 +37,13 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
     let name = path.display();
     let bytes = std::fs::read(path).with_context(|| format!("cannot open {name}"))?;
     // The file line of a position: csv's own line count starts a record at the blank lines
-    // before it, so count the newlines up to its first character.
+    // before it, so count the newlines up to its first character, by a binary search in
+    // their offsets (found once: the whole read stays linear in the file's length).
+    let newlines: Vec<usize> = bytes
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &b)| (b == b'\n').then_some(i))
+        .collect();
     let line_of = |position: &csv::Position| {
         let mut at = usize::try_from(position.byte())
             .unwrap_or(usize::MAX)
@@ -45,7 +51,7 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
         while at < bytes.len() && matches!(bytes[at], b'\n' | b'\r') {
             at += 1;
         }
-        1 + bytes[..at].iter().filter(|&&b| b == b'\n').count()
+        1 + newlines.partition_point(|&i| i < at)
     };
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)

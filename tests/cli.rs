@@ -36,7 +36,7 @@ fn stability_with_a_delay_and_gains() {
     let late = json(&["stability", "--json", "--delay-steps", "1"]);
     let lo = late["constant_eta_interval"][0].as_f64().unwrap();
     assert!((lo - 2.0).abs() < 1e-6, "{late}");
-    assert!(late["constant_eta_interval"][1].is_null()); // unbounded above
+    assert_eq!(late["constant_eta_interval"][1], "inf"); // unbounded above
     let never = json(&["stability", "--json", "--delay-steps", "2"]);
     assert_eq!(never["stable"], false);
     let other = json(&[
@@ -1061,4 +1061,332 @@ fn a_closed_stdout_pipe_ends_the_command_without_a_panic() {
         assert!(out.status.success(), "{args:?}: {:?}, {stderr}", out.status);
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
+}
+
+/// No JSON the command line prints holds `null`: an absent value is an absent key, and an
+/// unbounded interval end is the string "inf".
+#[test]
+fn no_json_output_holds_null() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("no_truth.csv");
+    let mut text = String::from("time_s,force_n,position_mm\n");
+    for i in 0..300 {
+        let t = i as f64 * 0.01;
+        text += &format!("{t},{},{}\n", 0.5 + t, 2.0 + 0.5 * t);
+    }
+    std::fs::write(&trace, text).unwrap();
+    let data = dir.path().join("data");
+    let (ok, _, stderr) = adaptigrip(&[
+        "gen-data",
+        "--train",
+        "2",
+        "--val",
+        "2",
+        "--seed",
+        "5",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    for args in [
+        vec![
+            "replay",
+            "--log",
+            trace.to_str().unwrap(),
+            "--estimators",
+            "lsm,kalman",
+            "--json",
+        ],
+        vec!["stability", "--json", "--delay-steps", "1"],
+        vec!["stability", "--json", "--delay-steps", "2"],
+        vec!["stability", "--json", "--gains", "h2"],
+        vec![
+            "eval-estimators",
+            "--data",
+            data.to_str().unwrap(),
+            "--estimators",
+            "lsm",
+            "--json",
+        ],
+    ] {
+        let (ok, stdout, stderr) = adaptigrip(&args);
+        assert!(ok, "{args:?}: {stderr}");
+        assert!(!stdout.contains("null"), "{args:?}: {stdout}");
+        serde_json::from_str::<serde_json::Value>(&stdout).unwrap();
+    }
+}
+
+/// A negative value of any numeric flag is refused naming the flag and its range, not with
+/// clap's "unexpected argument '-1' found".
+#[test]
+fn negative_values_are_refused_naming_the_flag() {
+    for args in [
+        &[
+            "simulate",
+            "--object",
+            "tofu",
+            "--combo",
+            "lsm+pi",
+            "--duration",
+            "-1",
+        ][..],
+        &[
+            "simulate", "--object", "tofu", "--combo", "lsm+pi", "--seed", "-1",
+        ],
+        &["bench", "--seeds", "-1"],
+        &["bench", "--duration", "-1"],
+        &["grasp", "--duration", "-1"],
+        &["grasp", "--seed", "-1"],
+        &["grasp", "--lift-acceleration", "-1"],
+        &["run", "--emulated", "--combo", "lsm+pi", "--duration", "-1"],
+        &[
+            "run",
+            "--emulated",
+            "--combo",
+            "lsm+pi",
+            "--max-force",
+            "-1",
+        ],
+        &[
+            "run",
+            "--emulated",
+            "--combo",
+            "lsm+pi",
+            "--watchdog-ms",
+            "-1",
+        ],
+        &[
+            "run",
+            "--emulated",
+            "--combo",
+            "lsm+pi",
+            "--fault-corrupt",
+            "-1",
+        ],
+        &[
+            "run",
+            "--emulated",
+            "--combo",
+            "lsm+pi",
+            "--fault-host-silence-at",
+            "-1",
+        ],
+        &[
+            "run",
+            "--emulated",
+            "--combo",
+            "lsm+pi",
+            "--link-timeout-ms",
+            "-1",
+        ],
+        &[
+            "run",
+            "--emulated",
+            "--combo",
+            "lsm+pi",
+            "--max-telemetry-loss",
+            "-1",
+        ],
+        &["eval-estimators", "--count", "-1"],
+        &["eval-estimators", "--noise-n", "-1"],
+        &["gen-data", "--train", "-1", "--out", "/nonexistent/x"],
+        &["gen-data", "--noise-n", "-1", "--out", "/nonexistent/x"],
+        &["check-model", "--tolerance", "-1"],
+        &["stability", "--delay-steps", "-1"],
+    ] {
+        let (ok, _, stderr) = adaptigrip(args);
+        assert!(!ok, "{args:?} accepted");
+        assert!(
+            !stderr.contains("unexpected argument"),
+            "{args:?}: {stderr}"
+        );
+        let flag = args[args.iter().position(|a| *a == "-1").unwrap() - 1];
+        assert!(stderr.contains(flag), "{args:?}: {stderr}");
+        assert!(stderr.contains("-1"), "{args:?}: {stderr}");
+    }
+}
+
+/// Errors that name the flag: a count of 0, an empty list of names, a watchdog beyond the
+/// device's range, a firmware file that is not an image.
+#[test]
+fn errors_name_the_flag_and_the_valid_range() {
+    let dir = tempfile::tempdir().unwrap();
+    let not_elf = dir.path().join("firmware.bin");
+    std::fs::write(&not_elf, b"not an image at all, longer than a header").unwrap();
+    for (args, needles) in [
+        (
+            &["eval-estimators", "--count", "0"][..],
+            &["--count", "[1,"][..],
+        ),
+        (&["grasp", "--names", ""], &["--names"]),
+        (
+            &[
+                "run",
+                "--emulated",
+                "--combo",
+                "lsm+pi",
+                "--watchdog-ms",
+                "65535",
+            ],
+            &["--watchdog-ms", "[1, 200]", "65535"],
+        ),
+        (
+            &[
+                "run",
+                "--emulated",
+                "--combo",
+                "lsm+pi",
+                "--watchdog-ms",
+                "0",
+            ],
+            &["--watchdog-ms", "[1, 200]"],
+        ),
+        (
+            &[
+                "run",
+                "--emulated",
+                "--combo",
+                "lsm+pi",
+                "--firmware",
+                not_elf.to_str().unwrap(),
+            ],
+            &["not a firmware image", "ELF"],
+        ),
+    ] {
+        let (ok, _, stderr) = adaptigrip(args);
+        assert!(!ok, "{args:?} accepted");
+        for needle in needles {
+            assert!(
+                stderr.contains(needle),
+                "{args:?}: no {needle:?} in {stderr}"
+            );
+        }
+    }
+}
+
+/// `--out` and `export-native` never overwrite without `--force`.
+#[test]
+fn outputs_are_not_overwritten_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out_s = out.to_str().unwrap();
+    let sim = |extra: &[&str]| {
+        let mut args = vec![
+            "simulate",
+            "--object",
+            "tofu",
+            "--combo",
+            "lsm+pi",
+            "--duration",
+            "2",
+            "--out",
+            out_s,
+        ];
+        args.extend_from_slice(extra);
+        adaptigrip(&args)
+    };
+    let (ok, _, stderr) = sim(&[]);
+    assert!(ok, "{stderr}");
+    let trace = std::fs::read(out.join("trace.csv")).unwrap();
+    std::fs::write(out.join("trace.csv"), b"mine").unwrap();
+    let (ok, _, stderr) = sim(&[]);
+    assert!(!ok, "overwrote {out_s}");
+    assert!(
+        stderr.contains("--force") && stderr.contains(out_s),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(out.join("trace.csv")).unwrap(), b"mine");
+    let (ok, _, stderr) = sim(&["--force"]);
+    assert!(ok, "{stderr}");
+    assert_eq!(std::fs::read(out.join("trace.csv")).unwrap(), trace);
+
+    let blob = dir.path().join("m.bin");
+    std::fs::write(&blob, b"mine").unwrap();
+    let export = |extra: &[&str]| {
+        let mut args = vec![
+            "export-native",
+            "--model",
+            "models/lstm.onnx",
+            "--out",
+            blob.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        adaptigrip(&args)
+    };
+    let (ok, _, stderr) = export(&[]);
+    assert!(!ok && stderr.contains("--force"), "{stderr}");
+    assert_eq!(std::fs::read(&blob).unwrap(), b"mine");
+    let (ok, _, stderr) = export(&["--force"]);
+    assert!(ok, "{stderr}");
+    assert_eq!(
+        std::fs::read(&blob).unwrap(),
+        std::fs::read("models/lstm.bin").unwrap()
+    );
+}
+
+/// A gen-data that was killed (SIGINT skips its clean-up) leaves a hidden partial directory;
+/// the next run removes it and says so. One of a live process is left alone.
+#[test]
+fn the_next_gen_data_removes_what_an_interrupted_one_left() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("data");
+    // A process id no live process has (beyond Linux's pid_max).
+    let stale = dir.path().join(".data.partial-4194305-1-0");
+    let live = dir
+        .path()
+        .join(format!(".data.partial-{}-1-0", std::process::id()));
+    for d in [&stale, &live] {
+        std::fs::create_dir(d).unwrap();
+        std::fs::write(d.join("train_force_n.npy"), vec![0u8; 1024]).unwrap();
+    }
+    let (ok, _, stderr) = adaptigrip(&[
+        "gen-data",
+        "--train",
+        "1",
+        "--val",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        !stale.exists(),
+        "the stale partial directory is still there"
+    );
+    assert!(
+        stderr.contains("interrupted gen-data") && stderr.contains(".data.partial-4194305"),
+        "{stderr}"
+    );
+    assert!(live.exists(), "a live run's directory was removed");
+}
+
+/// A trace's error is located by its file line in a long file too (the line index is
+/// searched, not recounted: replay is linear in the file's length).
+#[test]
+fn replay_names_the_line_of_a_bad_cell_in_a_long_trace() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("long.csv");
+    let mut text = String::from("time_s,force_n,position_mm\n");
+    for i in 0..60_000 {
+        let t = i as f64 * 0.01;
+        text += &format!(
+            "{t},{},{}\n",
+            1.0 + (t * 0.1).sin(),
+            2.0 + 0.1 * (t * 0.1).sin()
+        );
+    }
+    text += "600.0,oops,2.0\n";
+    std::fs::write(&path, text).unwrap();
+    let (ok, _, stderr) = adaptigrip(&[
+        "replay",
+        "--log",
+        path.to_str().unwrap(),
+        "--estimators",
+        "lsm",
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("line 60002") && stderr.contains("force_n"),
+        "{stderr}"
+    );
 }

@@ -8,7 +8,9 @@ use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::estimators::{Lsm, LsmSettings};
 use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper, EMULATED_LINK_TIMEOUT_S};
-use adaptigrip::hardware::runner::{run_host, run_onboard, run_split, RunReport, RunSettings};
+use adaptigrip::hardware::runner::{
+    run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
+};
 use adaptigrip::plants::Conditions;
 use adaptigrip::sim::combo::Combo;
 
@@ -63,8 +65,24 @@ impl StiffnessEstimator for CountingLsm {
 }
 
 fn run(mode: Mode, settings: RunSettings) -> RunReport {
+    try_run(mode, settings).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// [`run`] of a run that must fail: its report, from the error.
+fn run_failing(mode: Mode, settings: RunSettings) -> RunReport {
+    match try_run(mode, settings) {
+        Ok(r) => panic!("{mode:?}: a failed run read as a success: {:?}", r.metrics),
+        Err(e) => e
+            .report()
+            .unwrap_or_else(|| panic!("{mode:?}: {e}"))
+            .clone(),
+    }
+}
+
+fn try_run(mode: Mode, settings: RunSettings) -> Result<RunReport, RunError> {
     if let Mode::Onboard = mode {
-        return run_combo("lsm+pi", mode, &settings);
+        let (_qemu, stream) = boot("lsm+pi");
+        return run_onboard(stream, Some("lsm+pi"), &settings);
     }
     let (_qemu, stream) = boot("lsm+pi");
     let updates = std::rc::Rc::new(std::cell::Cell::new(0));
@@ -79,15 +97,20 @@ fn run(mode: Mode, settings: RunSettings) -> RunReport {
         }
         Mode::Split => run_split(stream, "counting-lsm+pi", estimator, &settings),
         Mode::Onboard => unreachable!("returned above"),
-    }
-    .unwrap_or_else(|e| panic!("{e}"));
+    };
+    let records = match &report {
+        Ok(r) => r.trace.records.len(),
+        Err(e) => e.report().map_or(0, |r| r.trace.records.len()),
+    };
     assert!(
-        updates.get() >= report.trace.records.len(),
+        updates.get() >= records,
         "the user's estimator ran {} times for {} records",
         updates.get(),
-        report.trace.records.len()
+        records
     );
-    assert_eq!(report.combo, "counting-lsm+pi");
+    if let Ok(r) = &report {
+        assert_eq!(r.combo, "counting-lsm+pi");
+    }
     report
 }
 
@@ -108,7 +131,7 @@ fn settings(duration_s: f64) -> RunSettings {
 #[test]
 fn host_mode_tracks_the_trapezoid_on_the_firmware() {
     let r = run(Mode::Host, settings(16.0));
-    assert!(r.metrics.asymptotic_error_n < 0.1, "{:?}", r.metrics);
+    assert!(r.metrics.as_ref().unwrap().asymptotic_error_n < 0.1, "{:?}", r.metrics);
     assert_eq!(r.link.frames_dropped, 0, "{:?}", r.link);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
     assert!(r.link.frames_ok as f64 >= 16.0 * 100.0, "{:?}", r.link);
@@ -117,7 +140,7 @@ fn host_mode_tracks_the_trapezoid_on_the_firmware() {
 #[test]
 fn split_mode_tracks_the_trapezoid_with_the_firmware_pi() {
     let r = run(Mode::Split, settings(16.0));
-    assert!(r.metrics.asymptotic_error_n < 0.1, "{:?}", r.metrics);
+    assert!(r.metrics.as_ref().unwrap().asymptotic_error_n < 0.1, "{:?}", r.metrics);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
 }
 
@@ -140,7 +163,7 @@ fn corrupt_bytes_are_counted_and_dropped_and_the_run_completes() {
         "{:?}",
         r.link
     );
-    assert!(r.metrics.asymptotic_error_n < 0.2, "{:?}", r.metrics);
+    assert!(r.metrics.as_ref().unwrap().asymptotic_error_n < 0.2, "{:?}", r.metrics);
 }
 
 /// In every mode the host falls silent 5 s in: the device's watchdog stops the motor within
@@ -153,7 +176,8 @@ fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
 }
 
 fn watchdog_in(mode: Mode) {
-    let r = run(
+    // The run fails (the watchdog ended it), and its report says so and why.
+    let r = run_failing(
         mode,
         RunSettings {
             fault_host_silence_at_s: Some(5.0),
@@ -163,6 +187,12 @@ fn watchdog_in(mode: Mode) {
         },
     );
     assert!(r.watchdog_tripped, "{mode:?}: {:?}", r.faults);
+    assert!(
+        r.failures.iter().any(|f| f.contains("watchdog stopped")),
+        "{mode:?}: {:?}",
+        r.failures
+    );
+    assert!(r.metrics.is_none(), "{mode:?}: metrics of a truncated run");
     assert_eq!(r.max_force_limit_n, 15.0);
     let latency = r.watchdog_latency_ms.unwrap_or_else(|| {
         panic!(
@@ -184,7 +214,13 @@ fn watchdog_in(mode: Mode) {
         peak <= r.max_force_limit_n,
         "{mode:?}: {peak} N after silence"
     );
-    assert!(r.metrics.max_force_n <= r.max_force_limit_n);
+    let peak_n = r
+        .trace
+        .records
+        .iter()
+        .map(|r| r.force_n)
+        .fold(0.0, f64::max);
+    assert!(peak_n <= r.max_force_limit_n);
 }
 
 /// In every mode the trapezoid asks for 6 N under a 3 N limit: the device backs off at the
@@ -200,12 +236,12 @@ fn the_force_limit_holds_in_every_mode() {
             "{mode:?}: {:?}",
             r.faults
         );
-        // The measured peak: the limit, plus what the finger adds while the motor stops
-        // (5 ms time constant at a few mm/s into 0.47 N/mm) and 3 sigma of the 0.02 N noise.
+        // The measured peak stays under the limit: the device brakes before it, from the
+        // force plus what a stop from its velocity could still add.
         assert!(
-            r.metrics.max_force_n <= 3.0 + 0.25,
+            r.metrics.as_ref().unwrap().max_force_n <= 3.0,
             "{mode:?}: peak {} N",
-            r.metrics.max_force_n
+            r.metrics.as_ref().unwrap().max_force_n
         );
     }
 }
@@ -225,8 +261,8 @@ fn onboard_against_host(combo: &str) -> (RunReport, RunReport) {
     let host = run_combo(combo, Mode::Host, &s);
     let onboard = run_combo(combo, Mode::Onboard, &s);
     let (h, o) = (
-        host.metrics.asymptotic_error_n,
-        onboard.metrics.asymptotic_error_n,
+        host.metrics.as_ref().unwrap().asymptotic_error_n,
+        onboard.metrics.as_ref().unwrap().asymptotic_error_n,
     );
     println!("{combo}: asymptotic error host {h:.4} N, onboard {o:.4} N");
     assert!(o <= 1.5 * h, "{combo}: onboard {o} N, host {h} N");
@@ -257,8 +293,12 @@ fn run_emulated_json_reports_link_and_faults() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    // The watchdog ended the run: it failed, and says so.
+    assert!(!out.status.success(), "a run the watchdog ended exited 0");
+    assert!(stderr.contains("watchdog stopped the motor"), "{stderr}");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["succeeded"], false, "{v}");
+    assert!(v.get("asymptotic_error_n").is_none(), "{v}");
     for key in ["frames_ok", "frames_dropped", "crc_errors", "timeouts"] {
         assert!(v["link"][key].is_u64(), "link lacks {key}: {v}");
     }
@@ -308,7 +348,7 @@ fn run_emulated_onboard_lstm_reports_metrics_link_and_step_cost() {
     assert_eq!(v["mode"], "onboard");
     assert_eq!(v["firmware"]["combo"], "lstm+pi");
     let (h, o) = (
-        host.metrics.asymptotic_error_n,
+        host.metrics.as_ref().unwrap().asymptotic_error_n,
         v["asymptotic_error_n"].as_f64().unwrap(),
     );
     println!("lstm+pi: asymptotic error host {h:.4} N, onboard {o:.4} N");
@@ -420,4 +460,42 @@ fn a_failed_run_leaves_its_record_and_a_failing_exit_code() {
     assert!(report["injected_corruptions"]["to_host"].as_u64().unwrap() > 0);
     let trace = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
     assert!(trace.starts_with("time_s,force_n"), "{trace}");
+}
+
+/// The force limit is a bound on the real image too: closing at the highest velocity the
+/// device allows (the host asks for 100 mm/s every period) into the emulated object, the
+/// force read back never passes a 2, 10 or 20 N limit.
+#[test]
+fn the_force_limit_is_a_bound_at_the_highest_velocity() {
+    use adaptigrip::core::Plant;
+    use adaptigrip::hardware::host::{DriverSettings, Stm32Gripper};
+    use adaptigrip::hardware::protocol::Config;
+    for max_force_n in [2.0f32, 10.0, 20.0] {
+        let (_qemu, stream) = boot("lsm+pi");
+        let settings = DriverSettings {
+            config: Config {
+                max_force_n,
+                watchdog_ms: 200,
+                ..Config::default()
+            },
+            link_timeout_s: EMULATED_LINK_TIMEOUT_S,
+            ..DriverSettings::default()
+        };
+        let mut gripper = Stm32Gripper::connect(stream, settings).unwrap();
+        let (mut peak_n, mut fastest_mm_s, mut limited) = (0.0f64, 0.0f64, false);
+        // 0.6 s at 100 mm/s: 2 mm to contact, then up to 20 N on 0.47 N/mm in 0.45 s.
+        for _ in 0..60 {
+            gripper.read().unwrap();
+            let t = gripper.latest().unwrap();
+            peak_n = peak_n.max(t.force_n as f64);
+            fastest_mm_s = fastest_mm_s.max(t.velocity_mm_s as f64);
+            limited |= t.status & adaptigrip::hardware::protocol::status::FORCE_LIMIT != 0;
+            gripper.actuate(100.0).unwrap();
+        }
+        gripper.stop().unwrap();
+        println!("{max_force_n} N: peak {peak_n:.3} N, fastest {fastest_mm_s:.1} mm/s");
+        assert!(limited, "{max_force_n} N: the limit was never reached");
+        assert!(peak_n <= max_force_n as f64, "{max_force_n} N: read {peak_n} N");
+        assert!(fastest_mm_s > 50.0, "{max_force_n} N: {fastest_mm_s} mm/s");
+    }
 }

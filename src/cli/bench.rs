@@ -22,7 +22,7 @@ pub struct Args {
     #[arg(long, value_name = "LIST", default_value = DEFAULT_COMBOS)]
     combos: String,
     /// Noise seeds per object x combination (metrics are averaged over them).
-    #[arg(long, value_name = "N", default_value_t = 1)]
+    #[arg(value_parser = super::whole_number::<u64>, long, value_name = "N", default_value_t = 1)]
     seeds: u64,
     /// A condition preset that replaces the scenario's [conditions]: `default` (the
     /// benchmark's) or `rig` (a lead-screw gripper with a strain-gauge force sensor: delay,
@@ -38,6 +38,9 @@ pub struct Args {
     /// Write per-run CSVs, per-object comparison plots and a summary chart here.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Overwrite the files of a non-empty `--out` directory (refused without it).
+    #[arg(long)]
+    force: bool,
     /// What computes the `lstm` estimator: the native network (the same weights, read from
     /// the ONNX model, about twice as fast) or ONNX Runtime.
     #[arg(long, value_enum, value_name = "RUNTIME", default_value = "native")]
@@ -86,7 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect::<Result<_, _>>()?,
     };
     anyhow::ensure!(!combos.is_empty(), "--combos names no combination");
-    let out = out_dir(&args.out)?;
+    let out = out_dir(&args.out, args.force)?;
 
     let total = (scenario.objects.len() * combos.len()) as u64 * args.seeds;
     let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
@@ -112,7 +115,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     if args.json {
-        outln!("{}", serde_json::to_string_pretty(&report)?);
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&super::without_nulls(serde_json::to_value(&report)?))?
+        );
     } else {
         let c = &report.conditions;
         outln!(

@@ -117,7 +117,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let (Some(path), Some(serde_json::Value::Object(o))) = (&native, out.get_mut("native")) {
             o.insert("blob".into(), serde_json::json!(path));
         }
-        outln!("{}", serde_json::to_string_pretty(&out)?);
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&super::without_nulls(out))?
+        );
     } else {
         let line = |name: &str, r: &ParityReport| -> anyhow::Result<()> {
             outln!(

@@ -18,10 +18,10 @@ pub struct Args {
     #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed", "closed_loop_fraction", "physical_fraction", "loop_estimator", "contact_step_fraction"])]
     data: Option<PathBuf>,
     /// Generate this many fresh sequences instead.
-    #[arg(long, value_name = "N", default_value_t = 2000)]
+    #[arg(value_parser = super::whole_number::<usize>, long, value_name = "N", default_value_t = 2000)]
     count: usize,
     /// Seed of the fresh sequences (pick one the training never saw).
-    #[arg(long, value_name = "S", default_value_t = 2)]
+    #[arg(value_parser = super::whole_number::<u64>, long, value_name = "S", default_value_t = 2)]
     seed: u64,
     /// Force noise added to fresh sequences, in N.
     #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
@@ -39,7 +39,7 @@ pub struct Args {
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
     /// Which sequence to plot.
-    #[arg(long, value_name = "I", default_value_t = 0)]
+    #[arg(value_parser = super::whole_number::<usize>, long, value_name = "I", default_value_t = 0)]
     plot_sequence: usize,
     /// Print JSON.
     #[arg(long)]
@@ -66,8 +66,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         None => {
             anyhow::ensure!(
-                args.count <= MAX_SEQUENCES,
-                "--count must be at most {MAX_SEQUENCES}, got {}",
+                (1..=MAX_SEQUENCES).contains(&args.count),
+                "--count must be in [1, {MAX_SEQUENCES}] sequences, got {}",
                 args.count
             );
             let settings = args.closed_loop.apply(DatasetSettings {
@@ -97,7 +97,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         }
     };
-    anyhow::ensure!(!sequences.is_empty(), "no sequences to evaluate");
+    anyhow::ensure!(
+        !sequences.is_empty(),
+        "no sequences to evaluate: the dataset of --data holds none"
+    );
     let model = args.model.clone().unwrap_or_else(default_model_path);
     let mut scores = Vec::new();
     let mut plotted = Vec::new();
@@ -173,9 +176,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         outln!(
             "{}",
-            serde_json::to_string_pretty(
-                &json!({ "sequences": sequences.len(), "source": source, "estimators": scores })
-            )?
+            serde_json::to_string_pretty(&super::without_nulls(json!({
+                "sequences": sequences.len(),
+                "source": source,
+                "estimators": scores
+            })))?
         );
     } else {
         outln!(

@@ -12,6 +12,9 @@ pub struct Args {
     /// Where to write the blob (default: the model's path with the extension .bin).
     #[arg(long, value_name = "FILE.bin")]
     out: Option<PathBuf>,
+    /// Overwrite an existing blob (refused without it).
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -19,6 +22,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let model = NativeModel::parse(&blob)?;
     let header = model.header();
     let out = args.out.unwrap_or_else(|| args.model.with_extension("bin"));
+    anyhow::ensure!(
+        args.force || !out.exists(),
+        "{} exists: pass --force to overwrite it, or --out another file",
+        out.display()
+    );
     std::fs::write(&out, &blob)
         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
     outln!(

@@ -1,6 +1,6 @@
 //! `adaptigrip gen-data`.
 
-use crate::dataset::{write_dataset, DatasetSettings, LoopEstimator};
+use crate::dataset::{remove_stale_partials, write_dataset, DatasetSettings, LoopEstimator};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -70,13 +70,13 @@ impl ClosedLoopArgs {
 #[derive(clap::Args)]
 pub struct Args {
     /// Training sequences (1 to 100000).
-    #[arg(long, default_value_t = 8000)]
+    #[arg(value_parser = super::whole_number::<usize>, long, default_value_t = 8000)]
     train: usize,
     /// Validation sequences (1 to 100000).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(value_parser = super::whole_number::<usize>, long, default_value_t = 2000)]
     val: usize,
     /// Dataset seed (sequence seeds are derived from it).
-    #[arg(long, default_value_t = 1)]
+    #[arg(value_parser = super::whole_number::<u64>, long, default_value_t = 1)]
     seed: u64,
     /// Standard deviation of noise added to the measured force, in N (0 to 1).
     #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
@@ -113,6 +113,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     // Refuse bad settings before the progress bar shows.
     settings.validate()?;
+    for stale in remove_stale_partials(&args.out) {
+        eprintln!(
+            "removed {}, left by an interrupted gen-data",
+            stale.display()
+        );
+    }
     let bar = ProgressBar::with_draw_target(
         Some((args.train + args.val) as u64),
         ProgressDrawTarget::stderr(),

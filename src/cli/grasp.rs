@@ -34,7 +34,7 @@ pub struct Args {
     #[arg(long, value_name = "A")]
     lift_acceleration: Option<f64>,
     /// Noise seed (overrides the scenario's conditions).
-    #[arg(long, value_name = "N")]
+    #[arg(value_parser = super::whole_number::<u64>, long, value_name = "N")]
     seed: Option<u64>,
     /// Print JSON instead of the table.
     #[arg(long)]
@@ -42,6 +42,9 @@ pub struct Args {
     /// Write each grasp's trace.csv and a plot of F, F_d, F_T and k̂ here.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Overwrite the files of a non-empty `--out` directory (refused without it).
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -67,7 +70,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (None, Some(_)) => pool,
         (None, None) => grasp_objects(),
     };
-    anyhow::ensure!(!objects.is_empty(), "no object to grasp");
+    if objects.is_empty() {
+        match &args.names {
+            Some(names) => anyhow::bail!(
+                "--names {names:?} names no object: give a comma-separated list of object names (`adaptigrip objects` lists them)"
+            ),
+            None => anyhow::bail!("the scenario of --objects holds no object to grasp"),
+        }
+    }
     if let Some(s) = args.seed {
         conditions.seed = s;
     }
@@ -90,7 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("--lift-acceleration: {e}"))?;
     let combos: Vec<Combination> = Combination::parse_list(&args.combos)?;
     anyhow::ensure!(!combos.is_empty(), "--combos names no combination");
-    let out = out_dir(&args.out)?;
+    let out = out_dir(&args.out, args.force)?;
 
     let kept: Mutex<Vec<GraspResult>> = Mutex::new(Vec::new());
     let rows = grasp_all(&objects, &combos, &conditions, &settings, &|r| {
@@ -108,7 +118,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         outln!(
             "{}",
-            json!({ "rows": rows, "settings": settings, "conditions": conditions })
+            super::without_nulls(
+                json!({ "rows": rows, "settings": settings, "conditions": conditions })
+            )
         );
     } else {
         out!("{}", grasp_table(&rows));

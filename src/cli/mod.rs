@@ -30,7 +30,7 @@ mod stability;
 
 use adaptigrip::plants::library::{builtin_library, builtin_scenario, library_scenario};
 use adaptigrip::plants::scenario::Scenario;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -74,7 +74,8 @@ enum Command {
 }
 
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let matches = allow_negative_numbers(Cli::command()).get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(args),
         Command::Bench(args) => bench::run(args),
@@ -96,6 +97,53 @@ pub fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Every flag that takes a value, in every subcommand, takes a negative number as its value
+/// (`--duration -1`), so that the flag's own check answers with its name and its range
+/// instead of clap's "unexpected argument '-1'".
+fn allow_negative_numbers(command: clap::Command) -> clap::Command {
+    let subcommands: Vec<String> = command
+        .get_subcommands()
+        .map(|c| c.get_name().to_string())
+        .collect();
+    let mut command = command.mut_args(|arg| {
+        if arg.get_action().takes_values() {
+            arg.allow_negative_numbers(true)
+        } else {
+            arg
+        }
+    });
+    for name in subcommands {
+        command = command.mut_subcommand(name, allow_negative_numbers);
+    }
+    command
+}
+
+/// A flag's value that counts something: a whole number, 0 or more (clap's own message for
+/// `-1` would be "invalid digit found in string"). Tighter ranges are checked where the
+/// value is used, with the flag's name.
+pub(crate) fn whole_number<T: std::str::FromStr>(s: &str) -> Result<T, String> {
+    s.trim()
+        .parse()
+        .map_err(|_| format!("must be a whole number >= 0, got {s}"))
+}
+
+/// `value` with every object member whose value is null left out, at every depth: the
+/// project's JSON has no null (an absent value is an absent key). Arrays keep their length:
+/// a null element is an error of the code that made it, caught by the CLI tests.
+pub(crate) fn without_nulls(value: serde_json::Value) -> serde_json::Value {
+    use serde_json::Value;
+    match value {
+        Value::Object(map) => Value::Object(
+            map.into_iter()
+                .filter(|(_, v)| !v.is_null())
+                .map(|(k, v)| (k, without_nulls(v)))
+                .collect(),
+        ),
+        Value::Array(items) => Value::Array(items.into_iter().map(without_nulls).collect()),
+        other => other,
     }
 }
 
@@ -156,9 +204,16 @@ fn load_library(path: Option<&Path>) -> anyhow::Result<Scenario> {
     })
 }
 
-/// Shared `--out DIR` handling.
-fn out_dir(dir: &Option<PathBuf>) -> anyhow::Result<Option<&Path>> {
+/// Shared `--out DIR` handling: the directory is made if it is missing; one that exists and
+/// holds anything is refused unless `force` (its files would be replaced).
+fn out_dir(dir: &Option<PathBuf>, force: bool) -> anyhow::Result<Option<&Path>> {
     if let Some(d) = dir {
+        let occupied = std::fs::read_dir(d).is_ok_and(|mut entries| entries.next().is_some());
+        anyhow::ensure!(
+            force || !occupied,
+            "--out {} exists and is not empty: its files would be replaced; pass --force to overwrite them, or choose another directory",
+            d.display()
+        );
         std::fs::create_dir_all(d)
             .map_err(|e| anyhow::anyhow!("cannot create output directory {}: {e}", d.display()))?;
     }

@@ -110,7 +110,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         outln!(
             "{}",
-            json!({ "log": args.log, "samples": log.samples.len(), "estimators": rows })
+            super::without_nulls(
+                json!({ "log": args.log, "samples": log.samples.len(), "estimators": rows })
+            )
         );
     } else {
         outln!("{}: {} samples", args.log.display(), log.samples.len());

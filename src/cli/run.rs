@@ -11,7 +11,7 @@ use adaptigrip::hardware::runner::{
     run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
 };
 use adaptigrip::plants::Conditions;
-use adaptigrip::report::write_trace_csv;
+use adaptigrip::report::write_trace_csv_with_gaps;
 use adaptigrip::sim::combo::Combo;
 use serde_json::json;
 
@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long, value_name = "ELF")]
     firmware: Option<PathBuf>,
     /// Serial baud rate.
-    #[arg(long, default_value_t = 115_200)]
+    #[arg(value_parser = super::whole_number::<u32>, long, default_value_t = 115_200)]
     baud: u32,
     /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, lstm+pi. Onboard: the combination the firmware
     /// must run (any name an image reports; optional with --firmware).
@@ -63,13 +63,23 @@ pub struct Args {
     /// Force limit configured on the gripper, in N.
     #[arg(long, value_name = "N", default_value_t = 15.0)]
     max_force: f64,
-    /// Host silence after which the gripper's watchdog stops the motor, in ms.
-    #[arg(long, value_name = "MS", default_value_t = 50)]
-    watchdog_ms: u16,
+    /// Host silence after which the gripper's watchdog stops the motor, in ms (the device
+    /// accepts 1 to 200).
+    #[arg(
+        long,
+        value_name = "MS",
+        default_value_t = 50,
+        allow_negative_numbers = true
+    )]
+    watchdog_ms: i64,
+    /// The largest share of telemetry records that may be lost for the run to count as
+    /// done, in [0, 1].
+    #[arg(long, value_name = "FRACTION", default_value_t = RunSettings::MAX_TELEMETRY_LOSS)]
+    max_telemetry_loss: f64,
     /// Gripper silence after which the host declares the link lost and stops, in ms
     /// (default: 200 on a port; 2000 with --emulated, where a stall of the emulator on a
     /// loaded machine is not a failure of the link).
-    #[arg(long, value_name = "MS")]
+    #[arg(value_parser = super::whole_number::<u32>, long, value_name = "MS")]
     link_timeout_ms: Option<u32>,
     /// Fault injection: corrupt each byte, both directions, with this probability.
     #[arg(long, value_name = "RATE", default_value_t = 0.0)]
@@ -80,6 +90,9 @@ pub struct Args {
     /// Write the trace as CSV here.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Overwrite the files of a non-empty `--out` directory (refused without it).
+    #[arg(long)]
+    force: bool,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -107,7 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "--fault-host-silence-at must be a finite number of seconds >= 0, got {t}"
         );
     }
-    let out = out_dir(&args.out)?;
+    let out = out_dir(&args.out, args.force)?;
     // Host and split mode run the combination's parts here, so it must be a built-in one.
     let combo: Option<Combo> = match (&args.mode, &args.combo) {
         (ModeArg::Onboard, _) => None,
@@ -121,8 +134,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..RunSettings::default()
     };
     settings.config.max_force_n = args.max_force as f32;
-    anyhow::ensure!(args.watchdog_ms > 0, "--watchdog-ms must be > 0");
-    settings.config.watchdog_ms = args.watchdog_ms;
+    let max_watchdog_ms = adaptigrip::hardware::protocol::Config::MAX_WATCHDOG_MS;
+    anyhow::ensure!(
+        (1..=i64::from(max_watchdog_ms)).contains(&args.watchdog_ms),
+        "--watchdog-ms must be in [1, {max_watchdog_ms}] ms (the gripper's own range), got {}",
+        args.watchdog_ms
+    );
+    settings.config.watchdog_ms = args.watchdog_ms as u16;
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&args.max_telemetry_loss),
+        "--max-telemetry-loss must be a fraction in [0, 1], got {}",
+        args.max_telemetry_loss
+    );
+    settings.max_telemetry_loss = args.max_telemetry_loss;
     settings.link_timeout_s = match args.link_timeout_ms {
         Some(ms) => {
             anyhow::ensure!(
@@ -166,6 +190,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 anyhow::Error::new(error).context(format!("{name} on the gripper ({mode} mode)"));
             (*report, Some(failure))
         }
+        Err(RunError::Failed { report, name, mode }) => {
+            let failure = anyhow::anyhow!(
+                "{name} on the gripper ({mode} mode) failed: {}",
+                report.failures.join("; ")
+            );
+            (*report, Some(failure))
+        }
         Err(other) => return Err(other.into()),
     };
     let step = report.device_step;
@@ -174,17 +205,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let instructions = |cycles: u32, hz: u32| {
         (cycles as f64 / (hz as f64 * NS_PER_INSTRUCTION * 1e-9)).round() as u64
     };
-    let m = &report.metrics;
+    let m = report.metrics.as_ref();
     let summary = json!({
         "device": device,
         "combo": report.combo,
         "mode": report.mode,
         "duration_s": args.duration,
-        "asymptotic_error_n": m.asymptotic_error_n,
-        "probing_time_s": m.probing_time_s,
-        "settled": m.settled,
-        "max_force_n": m.max_force_n,
-        "rmse_n": m.rmse_n,
+        "succeeded": failure.is_none(),
+        "failures": report.failures,
+        "tracked_s": report.tracked_s,
+        "asymptotic_error_n": m.map(|m| m.asymptotic_error_n),
+        "probing_time_s": m.map(|m| m.probing_time_s),
+        "settled": m.map(|m| m.settled),
+        "max_force_n": m.map(|m| m.max_force_n),
+        "rmse_n": m.map(|m| m.rmse_n),
+        "trace_gaps": report.trace_gaps,
+        "longest_gap_s": report.longest_gap_s,
+        "telemetry_loss": report.telemetry_loss,
         "link": report.link,
         "injected_corruptions": report.injected,
         "faults": report.faults,
@@ -214,13 +251,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "error": failure.as_ref().map(|e| format!("{e:#}")),
     });
     // Keys of what did not happen (no silence injected, no device step in host mode, no
-    // error) are left out rather than printed as null.
-    let mut summary = summary;
-    if let Some(object) = summary.as_object_mut() {
-        object.retain(|_, v| !v.is_null());
-    }
+    // error, no metrics of a run that did not finish) are left out rather than printed as
+    // null.
+    let summary = super::without_nulls(summary);
     if let Some(dir) = out {
-        write_trace_csv(&dir.join("trace.csv"), &report.trace)?;
+        write_trace_csv_with_gaps(
+            &dir.join("trace.csv"),
+            &report.trace,
+            Some(&report.row_gaps),
+        )?;
         let text = serde_json::to_string_pretty(&summary)?;
         let path = dir.join("report.json");
         std::fs::write(&path, text + "\n")
@@ -231,17 +270,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         outln!("device            {device}");
         outln!("combo             {} ({} mode)", report.combo, report.mode);
-        outln!("asymptotic error  {:.4} N", m.asymptotic_error_n);
-        outln!("probing time      {:.2} s", m.probing_time_s);
-        outln!(
-            "max force         {:.3} N (limit {:.1} N)",
-            m.max_force_n,
-            report.max_force_limit_n
-        );
+        match m {
+            Some(m) => {
+                outln!("asymptotic error  {:.4} N", m.asymptotic_error_n);
+                outln!("probing time      {:.2} s", m.probing_time_s);
+                outln!(
+                    "max force         {:.3} N (limit {:.1} N)",
+                    m.max_force_n,
+                    report.max_force_limit_n
+                );
+            }
+            None => outln!(
+                "metrics           none: the trace covers {:.2} s of the {:.2} s plan",
+                report.tracked_s,
+                report.planned_s
+            ),
+        }
+        for f in &report.failures {
+            outln!("FAILED            {f}");
+        }
         let l = &report.link;
         outln!(
-            "link              {} frames ok, {} dropped ({} CRC), {} telemetry gaps, {} empty waits",
-            l.frames_ok, l.frames_dropped, l.crc_errors, l.telemetry_gaps, l.timeouts
+            "link              {} frames ok, {} dropped ({} CRC), {} telemetry gaps ({:.1} % lost), {} empty waits",
+            l.frames_ok, l.frames_dropped, l.crc_errors, l.telemetry_gaps, 100.0 * report.telemetry_loss, l.timeouts
         );
         for f in &report.faults {
             outln!(

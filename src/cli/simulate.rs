@@ -24,11 +24,14 @@ pub struct Args {
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
     /// Noise seed (overrides the scenario's conditions).
-    #[arg(long, value_name = "N")]
+    #[arg(value_parser = super::whole_number::<u64>, long, value_name = "N")]
     seed: Option<u64>,
     /// Write trace.csv and SVG plots into this directory.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Overwrite the files of a non-empty `--out` directory (refused without it).
+    #[arg(long)]
+    force: bool,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -63,14 +66,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &scenario.conditions,
         &scenario.reference,
     )?;
-    if let Some(dir) = out_dir(&args.out)? {
+    if let Some(dir) = out_dir(&args.out, args.force)? {
         write_run(dir, &result, metrics_settings(&scenario.reference).cycle_s)?;
     }
     let m = &result.metrics;
     if args.json {
         outln!(
             "{}",
-            json!({
+            super::without_nulls(json!({
                 "object": result.object,
                 "combo": result.combo.to_string(),
                 "asymptotic_error_n": m.asymptotic_error_n,
@@ -82,7 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "approach_s": result.trace.summary.approach_s,
                 "conditions": scenario.conditions,
                 "reference": scenario.reference,
-            })
+            }))
         );
     } else {
         outln!("object            {object}");

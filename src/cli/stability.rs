@@ -79,12 +79,13 @@ fn parse_gains(text: &str) -> anyhow::Result<Gains> {
     Ok(Gains::Given(PiGains::new(p, i)))
 }
 
-/// A finite number, or null for an unbounded end (JSON has no infinity).
+/// A finite number, or the string "inf" for an unbounded end or an infinite gain (JSON has
+/// no infinity, and the project's JSON has no null).
 fn end(v: f64) -> Value {
     if v.is_finite() {
         json!(v)
     } else {
-        Value::Null
+        json!("inf")
     }
 }
 
@@ -111,13 +112,12 @@ fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<Str
                 delay_steps as f64 * gains.i
             );
             return Ok((
+                // No interval and no noise gain: their keys are left out.
                 json!({
                     "gains": { "p": gains.p, "i": gains.i },
                     "delay_steps": delay_steps,
                     "stable": false,
-                    "constant_eta_interval": Value::Null,
-                    "contraction_interval": Value::Null,
-                    "noise_gain_at_eta_1": Value::Null,
+                    "why": why,
                 }),
                 vec![head, format!("  {why}")],
             ));

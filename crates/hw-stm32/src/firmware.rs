@@ -20,9 +20,22 @@
 //!   motor (the fingers hold their position: the lead screw does not back-drive), reports a
 //!   `Watchdog` fault and ends the run ([`Phase::Done`]).
 //!
-//! In every mode the velocity loop runs every tick (1 kHz) and the supervision comes first:
-//! the watchdog, the force limit (back off while above it) and the NaN policy (a non-finite
-//! sensor reading stops the motor) override whatever a controller asks.
+//! In every mode the velocity loop runs every tick (1 kHz) and the supervision comes first,
+//! overriding whatever a controller asks:
+//!
+//! - **sessions**: each `Hello` opens a session whose identifier the device chooses; a
+//!   command of another session, or not newer than the session's newest, is refused and
+//!   stops the motor. A `Hello` ends every motion, the force limit's back-off included.
+//! - **the watchdog**: no valid command (onboard: heartbeat) for `watchdog_ms`, at most
+//!   [`Config::MAX_WATCHDOG_MS`]: the motor stops, whatever drove it.
+//! - **the force limit is a bound**: the device brakes when the force plus what a stop from
+//!   the current velocity can still add on the stiffest contact it can meet
+//!   ([`FirmwareSettings::stopping_force_n`]) would pass the limit, then backs off; and it
+//!   caps the closing velocity so that such a stop fits under the limit even when the finger
+//!   meets that contact in free space ([`FirmwareSettings::safe_closing_mm_s`]).
+//! - **the NaN policy**: a non-finite sensor reading stops the motor, and nothing drives it
+//!   (no command, no back-off, no brake on a velocity it cannot measure) until the readings
+//!   are finite again.
 
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::protocol::{
@@ -84,11 +97,27 @@ pub struct FirmwareSettings {
     /// The board's own force limit, in N: a `Configure` may set `max_force_n` below it,
     /// never above (refused with `BadConfig`); the hardware's rating, not the host's.
     pub hard_max_force_n: f32,
-    /// Braking after a stop: the duty opposing the finger's motion, per (mm/s of velocity x
-    /// `duty_per_mm_s`), until it is at rest (below `rest_mm_s`).
+    /// Braking after a stop of a closing finger: the duty opposing its motion, per (mm/s of
+    /// velocity x `duty_per_mm_s`), until it is at rest (below `rest_mm_s`) or opens. An
+    /// opening finger stops on the motor's own braking, with no duty.
     pub brake_gain: f32,
     /// Speed below which the finger counts as at rest, in mm/s.
     pub rest_mm_s: f32,
+    /// The stiffest contact the finger can meet, in N/mm: the fingertip pad in series with
+    /// a rigid object (nothing in series with the pad is stiffer than the pad itself).
+    pub stiffest_contact_n_per_mm: f32,
+    /// From a sensor reading to the brake acting on the motor, in s: the tick the reading
+    /// waits for, and the velocity estimate's lag.
+    pub stop_latency_s: f32,
+    /// The least deceleration a full brake gives from any speed up to the motor's, in
+    /// mm/s^2 (a board constant: measure it on the gripper with a full-duty stop).
+    pub brake_decel_mm_s2: f32,
+    /// Force kept free under the limit for sensor noise, in N.
+    pub force_margin_n: f32,
+    /// Share of the force limit a closing finger may still see before it must brake when it
+    /// meets the stiffest contact at its highest allowed velocity (the first contact has to
+    /// be sensed before the brake starts).
+    pub contact_headroom_fraction: f32,
 }
 
 impl Default for FirmwareSettings {
@@ -106,6 +135,11 @@ impl Default for FirmwareSettings {
             hard_max_force_n: 20.0,
             brake_gain: 5.0,
             rest_mm_s: 0.5,
+            stiffest_contact_n_per_mm: 8.0,
+            stop_latency_s: 0.002,
+            brake_decel_mm_s2: 20_000.0,
+            force_margin_n: 0.05,
+            contact_headroom_fraction: 0.2,
         }
     }
 }
@@ -115,6 +149,62 @@ impl FirmwareSettings {
     pub fn control_period_s(&self) -> f64 {
         self.control_every_ticks as f64 / self.tick_hz as f64
     }
+
+    /// How far the finger travels from `closing_mm_s` (positive closes) before a full brake
+    /// holds it, in mm: the latency at that speed, then the deceleration.
+    ///
+    /// ```
+    /// use adaptigrip_hw_stm32::firmware::FirmwareSettings;
+    /// let s = FirmwareSettings::default();
+    /// // 100 mm/s: 0.2 mm of latency, 0.25 mm of braking.
+    /// assert!((s.stopping_distance_mm(100.0) - 0.45).abs() < 1e-6);
+    /// assert_eq!(s.stopping_distance_mm(-10.0), 0.0);
+    /// ```
+    pub fn stopping_distance_mm(&self, closing_mm_s: f32) -> f32 {
+        let v = closing_mm_s.max(0.0);
+        v * self.stop_latency_s + v * v / (2.0 * self.brake_decel_mm_s2)
+    }
+
+    /// The force a stop from `closing_mm_s` can still add on the stiffest contact, with the
+    /// noise margin, in N: the device brakes once the force plus this reaches the limit.
+    pub fn stopping_force_n(&self, closing_mm_s: f32) -> f32 {
+        self.stiffest_contact_n_per_mm * self.stopping_distance_mm(closing_mm_s)
+            + self.force_margin_n
+    }
+
+    /// The fastest closing velocity the device allows under the force limit `max_force_n`,
+    /// in mm/s: a stop from it adds at most `1 - contact_headroom_fraction` of the limit on
+    /// the stiffest contact, so a finger that meets that contact in free space has sensed it
+    /// before the brake must start.
+    ///
+    /// ```
+    /// use adaptigrip_hw_stm32::firmware::FirmwareSettings;
+    /// let s = FirmwareSettings::default();
+    /// let v = s.safe_closing_mm_s(2.0);
+    /// assert!(v > 50.0 && v < 60.0, "{v}");
+    /// // A stop from it fits in 80 % of the limit.
+    /// assert!((s.stopping_force_n(v) - 0.8 * 2.0).abs() < 1e-3);
+    /// ```
+    pub fn safe_closing_mm_s(&self, max_force_n: f32) -> f32 {
+        let budget_n = (1.0 - self.contact_headroom_fraction) * max_force_n - self.force_margin_n;
+        let distance_mm = (budget_n / self.stiffest_contact_n_per_mm).max(0.0);
+        // v L + v^2 / (2 a) = d, solved for v >= 0.
+        let (l, a) = (self.stop_latency_s, self.brake_decel_mm_s2);
+        a * (libm::sqrtf(l * l + 2.0 * distance_mm / a) - l)
+    }
+}
+
+/// What the motor's duty is for in a tick (see [`Firmware::drive`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Drive {
+    /// No duty: the motor is off and the finger holds (or the readings are not finite).
+    Off,
+    /// A duty opposing the finger's motion, until it is at rest.
+    Brake,
+    /// The velocity loop on a command, a split or an onboard run's controller.
+    Command,
+    /// The force limit: braking to a stop, then opening at the back-off speed.
+    BackOff,
 }
 
 /// The combination a firmware image runs in split and onboard mode, with its name.
@@ -328,6 +418,10 @@ pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     decoder: FrameDecoder<HostMessage>,
     tx: TxQueue,
     version_ok: bool,
+    /// The session the newest `Hello` opened (0 before the first).
+    session: u32,
+    /// Commands refused for another session, since boot.
+    wrong_session: u32,
     config: Option<Config>,
     motor_active: bool,
     velocity_setpoint_mm_s: f32,
@@ -339,12 +433,19 @@ pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     watchdog_tripped: bool,
     force_limited: bool,
     braking: bool,
+    /// The sign of the motion a brake opposes (0 before its first tick): a brake never
+    /// reverses the finger, it ends when the motion does.
+    brake_direction: f32,
+    /// The newest encoder difference, in mm/s (no filter: a brake ends on it).
+    raw_velocity_mm_s: f32,
+    drive: Drive,
     /// A supervision event (the watchdog's trip, the finger at rest after it) to report in
     /// this tick's telemetry instead of the next periodic one.
     pending_event: bool,
     ticks: u64,
     telemetry_seq: u32,
-    previous_position_mm: Option<f32>,
+    /// The newest finite position reading, and the tick it was read at.
+    previous_position_mm: Option<(f32, u64)>,
     velocity_mm_s: f32,
     velocity_error_sum: f32,
     last_reading: SensorReading,
@@ -382,6 +483,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             decoder: FrameDecoder::new(),
             tx: TxQueue::new(),
             version_ok: false,
+            session: 0,
+            wrong_session: 0,
             config: None,
             motor_active: false,
             velocity_setpoint_mm_s: 0.0,
@@ -393,6 +496,9 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             watchdog_tripped: false,
             force_limited: false,
             braking: false,
+            brake_direction: 0.0,
+            raw_velocity_mm_s: 0.0,
+            drive: Drive::Off,
             pending_event: false,
             ticks: 0,
             telemetry_seq: 0,
@@ -409,6 +515,11 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         &self.board
     }
 
+    /// The board, to change (e.g. to inject a sensor fault into an emulated board in tests).
+    pub fn board_mut(&mut self) -> &mut B {
+        &mut self.board
+    }
+
     /// The configuration in force, if any.
     pub fn config(&self) -> Option<&Config> {
         self.config.as_ref()
@@ -417,6 +528,36 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
     /// The newest command sequence number of the session (the one telemetry echoes).
     pub fn last_command_seq(&self) -> u32 {
         self.last_command_seq
+    }
+
+    /// The session the newest `Hello` opened (0 before the first).
+    pub fn session(&self) -> u32 {
+        self.session
+    }
+
+    /// Commands refused since boot because they carried another session.
+    pub fn wrong_session_commands(&self) -> u32 {
+        self.wrong_session
+    }
+
+    /// What the duty of the last tick was for.
+    pub fn drive(&self) -> Drive {
+        self.drive
+    }
+
+    /// Whether the force limit's back-off is latched.
+    pub fn force_limited(&self) -> bool {
+        self.force_limited
+    }
+
+    /// The fastest closing velocity the configuration in force allows, in mm/s: its
+    /// `max_velocity_mm_s`, capped so that a stop fits under its force limit
+    /// ([`FirmwareSettings::safe_closing_mm_s`]); 0 unconfigured.
+    pub fn closing_limit_mm_s(&self) -> f32 {
+        self.config.map_or(0.0, |c| {
+            c.max_velocity_mm_s
+                .min(self.settings.safe_closing_mm_s(c.max_force_n))
+        })
     }
 
     /// The onboard run's phase.
@@ -492,7 +633,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
 
     /// Stops the motor (the fingers hold position) and ends a split or onboard run.
     fn stop_motor(&mut self) {
-        self.braking |= self.motor_active;
+        self.braking |= self.motor_active || self.force_limited;
         self.motor_active = false;
         self.split_active = false;
         self.velocity_setpoint_mm_s = 0.0;
@@ -529,13 +670,41 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         self.control.check().is_ok()
     }
 
+    /// A new session's identifier: never 0, never the previous one. Mixed from the host's
+    /// nonce, the device's clock and cycle counter and the previous session, so that a
+    /// replayed recording of an earlier session (this boot's or another's) does not carry
+    /// it. (A guard against stale commands, not against an adversary on the wire.)
+    fn next_session(&mut self, nonce: u32) -> u32 {
+        let cycles = self.cycles();
+        let mut x = (self.now_us ^ ((nonce as u64) << 32) ^ self.ticks.rotate_left(17))
+            .wrapping_add(((cycles as u64) << 16) ^ self.session as u64)
+            .wrapping_add(0x9E37_79B9_7F4A_7C15);
+        // splitmix64's finaliser: every input bit reaches every output bit.
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^= x >> 31;
+        let mut session = (x ^ (x >> 32)) as u32;
+        if session == 0 || session == self.session {
+            session = self.session.wrapping_add(1).max(1);
+        }
+        session
+    }
+
+    /// Ends every motion: the motor stops (and brakes), a split or onboard run ends, and the
+    /// force limit's back-off is let go (it belongs to the session that configured it).
+    fn end_motion(&mut self) {
+        self.stop_motor();
+        self.onboard = Onboard::Idle;
+        self.force_limited = false;
+    }
+
     fn handle(&mut self, message: HostMessage) {
-        match message {
-            HostMessage::Hello { version } => {
+        let session = match message {
+            HostMessage::Hello { version, nonce } => {
                 self.version_ok = version == PROTOCOL_VERSION;
                 self.config = None;
-                self.stop_motor();
-                self.onboard = Onboard::Idle;
+                self.end_motion();
+                self.session = self.next_session(nonce);
                 // A new session: its commands count from its own first sequence number.
                 self.last_command_seq = 0;
                 let control_period_us = (self.settings.control_period_s() * 1e6) as u32;
@@ -543,6 +712,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 self.send(&DeviceMessage::Hello {
                     version: PROTOCOL_VERSION,
                     accepted: self.version_ok,
+                    nonce,
+                    session: self.session,
                     combo: self.name,
                     control_period_us,
                     cycle_hz,
@@ -552,10 +723,32 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 if !self.version_ok {
                     self.fault(FaultKind::VersionMismatch);
                 }
+                return;
             }
-            HostMessage::Ping { nonce } => self.send(&DeviceMessage::Pong { nonce }),
-            _ if !self.version_ok => self.refuse(FaultKind::NotConfigured),
-            HostMessage::Configure(config) => {
+            HostMessage::Ping { nonce } => {
+                self.send(&DeviceMessage::Pong { nonce });
+                return;
+            }
+            HostMessage::Configure { session, .. }
+            | HostMessage::Velocity { session, .. }
+            | HostMessage::Start { session, .. }
+            | HostMessage::Heartbeat { session, .. }
+            | HostMessage::Split { session, .. }
+            | HostMessage::Stop { session }
+            | HostMessage::Open { session, .. } => session,
+        };
+        if !self.version_ok {
+            self.refuse(FaultKind::NotConfigured);
+            return;
+        }
+        if session != self.session {
+            self.wrong_session = self.wrong_session.saturating_add(1);
+            self.refuse(FaultKind::WrongSession);
+            return;
+        }
+        match message {
+            HostMessage::Hello { .. } | HostMessage::Ping { .. } => {}
+            HostMessage::Configure { config, .. } => {
                 let device_modes_fit = config.mode == Mode::Host
                     || (self.parts_fit_the_period()
                         && (config.mode != Mode::Onboard
@@ -566,17 +759,18 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                     return;
                 }
                 self.config = Some(config);
-                self.stop_motor();
-                self.onboard = Onboard::Idle;
+                self.end_motion();
                 self.commanded(None);
                 self.send(&DeviceMessage::Configured(config));
             }
             _ if self.config.is_none() => self.refuse(FaultKind::NotConfigured),
-            HostMessage::Stop => {
+            HostMessage::Stop { .. } => {
                 self.stop_motor();
                 self.commanded(None);
             }
-            HostMessage::Open { seq, velocity_mm_s } => {
+            HostMessage::Open {
+                seq, velocity_mm_s, ..
+            } => {
                 if !self.fresh(seq) {
                     self.refuse(FaultKind::StaleCommand);
                     return;
@@ -594,7 +788,9 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             // Accepted in every mode but during an onboard run (the device drives then):
             // split mode approaches the object by velocity commands before it hands the
             // force loop to the device.
-            HostMessage::Velocity { seq, velocity_mm_s } => {
+            HostMessage::Velocity {
+                seq, velocity_mm_s, ..
+            } => {
                 let Some(config) = self.config else { return };
                 if !self.fresh(seq) {
                     self.refuse(FaultKind::StaleCommand);
@@ -604,8 +800,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                     self.refuse(FaultKind::BadCommand);
                     return;
                 }
-                let limit = config.max_velocity_mm_s;
-                self.velocity_setpoint_mm_s = velocity_mm_s.clamp(-limit, limit);
+                self.velocity_setpoint_mm_s =
+                    velocity_mm_s.clamp(-config.max_velocity_mm_s, self.closing_limit_mm_s());
                 self.motor_active = true;
                 self.split_active = false;
                 self.report = ControlReport::default();
@@ -615,6 +811,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 seq,
                 target_force_n,
                 stiffness_n_per_mm,
+                ..
             } => {
                 let Some(config) = self.config else { return };
                 let valid = target_force_n.is_finite()
@@ -639,7 +836,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 self.split_active = true;
                 self.commanded(Some(seq));
             }
-            HostMessage::Start { seq, plan } => {
+            HostMessage::Start { seq, plan, .. } => {
                 let Some(config) = self.config else { return };
                 if !self.fresh(seq) {
                     self.refuse(FaultKind::StaleCommand);
@@ -655,7 +852,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 self.start_onboard(&plan);
                 self.commanded(Some(seq));
             }
-            HostMessage::Heartbeat { seq } => {
+            HostMessage::Heartbeat { seq, .. } => {
                 let onboard = self.config.is_some_and(|c| c.mode == Mode::Onboard);
                 if !self.fresh(seq) {
                     self.refuse(FaultKind::StaleCommand);
@@ -781,11 +978,34 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
     /// the motor and is reported.
     fn command(&mut self, velocity_mm_s: f64, limit_mm_s: f32) {
         if velocity_mm_s.is_finite() {
-            self.velocity_setpoint_mm_s = (velocity_mm_s as f32).clamp(-limit_mm_s, limit_mm_s);
+            let closing_mm_s = self.closing_limit_mm_s();
+            self.velocity_setpoint_mm_s = (velocity_mm_s as f32).clamp(-limit_mm_s, closing_mm_s);
         } else {
             self.stop_motor();
             self.fault(FaultKind::ControlFailed);
         }
+    }
+
+    /// Whether a stop's brake drives this tick: the finger was closing when the brake
+    /// began and still closes, on the filtered and on the newest encoder difference (the
+    /// brake's lag may overshoot into opening, never the other way).
+    fn brake_holds(&mut self) -> bool {
+        if self.brake_direction == 0.0 {
+            self.brake_direction = if self.velocity_mm_s > 0.0 { 1.0 } else { -1.0 };
+        }
+        self.brake_direction > 0.0
+            && self.velocity_mm_s > self.settings.rest_mm_s
+            && self.raw_velocity_mm_s > 0.0
+    }
+
+    /// The velocity loop's duty toward `setpoint_mm_s`: feed-forward and PI on the measured
+    /// velocity.
+    fn velocity_loop(&mut self, setpoint_mm_s: f32, dt_s: f32) -> f32 {
+        let error = setpoint_mm_s - self.velocity_mm_s;
+        self.velocity_error_sum = (self.velocity_error_sum + error * dt_s).clamp(-5.0, 5.0);
+        setpoint_mm_s * self.settings.duty_per_mm_s
+            + self.settings.velocity_kp * error
+            + self.settings.velocity_ki * self.velocity_error_sum
     }
 
     /// One period of the 1 kHz loop at device time `now_us`: read the sensors, supervise,
@@ -800,32 +1020,53 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             && reading.position_mm.is_finite()
             && reading.tangential_force_n.is_finite();
         // Velocity from encoder differences, lightly filtered (2 ms).
-        if let (Some(prev), true) = (self.previous_position_mm, finite) {
-            let raw = (reading.position_mm - prev) / dt_s;
+        // After non-finite readings, the difference spans the ticks since the last finite
+        // one (not one tick: that would read the gap's travel as a speed).
+        if let (Some((prev, at)), true) = (self.previous_position_mm, finite) {
+            let ticks = self.ticks.wrapping_add(1).saturating_sub(at).max(1) as f32;
+            let raw = (reading.position_mm - prev) / (dt_s * ticks);
+            self.raw_velocity_mm_s = raw;
             self.velocity_mm_s += (raw - self.velocity_mm_s) * 0.5;
         }
         if finite {
-            self.previous_position_mm = Some(reading.position_mm);
+            self.previous_position_mm = Some((reading.position_mm, self.ticks.wrapping_add(1)));
         }
         self.ticks += 1;
 
+        let mut within_watchdog = false;
         if let Some(config) = self.config {
-            // Watchdog: host silent longer than the timeout stops the motor.
+            // Watchdog: host silent longer than the timeout stops the motor, and whatever
+            // else drove it (the force limit's back-off too).
             let silent_us = now_us.saturating_sub(self.last_command_us);
-            if self.motor_active && silent_us > config.watchdog_ms as u64 * 1000 {
+            within_watchdog = silent_us <= config.watchdog_ms as u64 * 1000;
+            if (self.motor_active || self.force_limited) && !within_watchdog {
                 self.stop_motor();
+                self.force_limited = false;
                 self.watchdog_tripped = true;
                 self.fault(FaultKind::Watchdog);
                 // Reported at once, not at the next 10 ms record: the stop is observed to
                 // the tick (and again when the finger is at rest, below).
                 self.pending_event = true;
             }
-            // Force limit: back off until the force is clearly below the maximum.
-            if finite && reading.force_n > config.max_force_n && !self.force_limited {
+            // Force limit, as a bound: brake once the force plus what a stop from the
+            // current closing velocity can still add reaches the limit; back off until the
+            // force is clearly below it. The closing velocity is the larger of the measured
+            // one and the one asked for (the measurement lags an accelerating finger).
+            let asked_mm_s = if self.motor_active {
+                self.velocity_setpoint_mm_s
+            } else {
+                0.0
+            };
+            let closing_mm_s = self.velocity_mm_s.max(asked_mm_s);
+            let predicted_n = reading.force_n + self.settings.stopping_force_n(closing_mm_s);
+            if finite && within_watchdog && predicted_n >= config.max_force_n && !self.force_limited
+            {
                 self.force_limited = true;
+                self.velocity_error_sum = 0.0;
                 self.fault(FaultKind::ForceLimit);
             } else if self.force_limited
                 && finite
+                && self.velocity_mm_s <= self.settings.rest_mm_s
                 && reading.force_n < config.max_force_n * self.settings.force_release_fraction
             {
                 self.force_limited = false;
@@ -851,33 +1092,50 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             }
         }
 
-        let setpoint = if self.force_limited {
-            -self.settings.backoff_mm_s
-        } else if self.motor_active {
-            self.velocity_setpoint_mm_s
-        } else {
-            0.0
-        };
-        let duty = if self.motor_active || self.force_limited {
-            self.braking = false;
-            let error = setpoint - self.velocity_mm_s;
-            self.velocity_error_sum = (self.velocity_error_sum + error * dt_s).clamp(-5.0, 5.0);
-            setpoint * self.settings.duty_per_mm_s
-                + self.settings.velocity_kp * error
-                + self.settings.velocity_ki * self.velocity_error_sum
-        } else if self.braking && finite && self.velocity_mm_s.abs() > self.settings.rest_mm_s {
-            // A stop brakes (the duty opposes the motion) until the finger is at rest, so
-            // that it stops within a few ms instead of coasting on the motor's inertia.
+        // Nothing drives the motor without a configuration, a finite reading and a host
+        // heard from within the watchdog time; a stop brakes only on a velocity it measured.
+        let may_drive = finite && self.config.is_some() && within_watchdog;
+        let (drive, duty) = if !finite {
+            self.braking |= self.motor_active || self.force_limited;
             self.velocity_error_sum = 0.0;
-            -self.settings.brake_gain * self.velocity_mm_s * self.settings.duty_per_mm_s
+            (Drive::Off, 0.0)
+        } else if self.force_limited && may_drive {
+            self.braking = false;
+            self.brake_direction = 0.0;
+            if self.velocity_mm_s > self.settings.rest_mm_s {
+                // Still closing: the full brake the stopping distance was computed for.
+                self.velocity_error_sum = 0.0;
+                (Drive::BackOff, -1.0)
+            } else {
+                let setpoint = -self.settings.backoff_mm_s;
+                (Drive::BackOff, self.velocity_loop(setpoint, dt_s))
+            }
+        } else if self.motor_active && may_drive {
+            self.braking = false;
+            self.brake_direction = 0.0;
+            let setpoint = self.velocity_setpoint_mm_s;
+            (Drive::Command, self.velocity_loop(setpoint, dt_s))
+        } else if self.braking && self.brake_holds() {
+            // A stop of a closing finger brakes (the duty opposes the motion) until it is at
+            // rest, so that it stops within a few ms instead of running on into the object.
+            self.velocity_error_sum = 0.0;
+            let duty = -self.settings.brake_gain * self.velocity_mm_s * self.settings.duty_per_mm_s;
+            (Drive::Brake, duty)
+        } else if self.braking && self.velocity_mm_s.abs() > self.settings.rest_mm_s {
+            // An opening finger stops on the motor's own braking (no duty): a reversed duty
+            // could overshoot into closing, and an opening never presses harder.
+            self.velocity_error_sum = 0.0;
+            (Drive::Off, 0.0)
         } else {
             if self.braking && self.watchdog_tripped {
                 self.pending_event = true; // at rest after the watchdog: reported at once
             }
             self.braking = false;
+            self.brake_direction = 0.0;
             self.velocity_error_sum = 0.0;
-            0.0
+            (Drive::Off, 0.0)
         };
+        self.drive = drive;
         self.board.set_motor_duty(duty.clamp(-1.0, 1.0));
 
         let every = self.config.map_or(10, |c| c.telemetry_every_ticks) as u64;
@@ -902,6 +1160,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                     0.0
                 },
                 step_cycles: self.report.step_cycles,
+                wrong_session: self.wrong_session,
             };
             self.telemetry_seq = self.telemetry_seq.wrapping_add(1);
             self.send(&DeviceMessage::Telemetry(telemetry));
@@ -912,6 +1171,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::emulation::{EmulatedBoard, EmulatedObject};
     use crate::frame::{encode, MAX_FRAME};
     use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
     use adaptigrip_estimators::{Lsm, LsmSettings};
@@ -946,7 +1206,30 @@ mod tests {
         }
     }
 
+    /// `m` as a command of `session` (tests write session 0 for "the current one").
+    fn in_session(m: &HostMessage, session: u32) -> HostMessage {
+        let mut m = *m;
+        match &mut m {
+            HostMessage::Configure { session: s, .. }
+            | HostMessage::Velocity { session: s, .. }
+            | HostMessage::Start { session: s, .. }
+            | HostMessage::Heartbeat { session: s, .. }
+            | HostMessage::Split { session: s, .. }
+            | HostMessage::Stop { session: s }
+            | HostMessage::Open { session: s, .. } => *s = session,
+            HostMessage::Hello { .. } | HostMessage::Ping { .. } => {}
+        }
+        m
+    }
+
+    /// Sends `m` in the firmware's current session.
     fn send(fw: &mut TestFirmware, m: &HostMessage) {
+        let m = in_session(m, fw.session());
+        send_raw(fw, &m);
+    }
+
+    /// Sends `m` as it is.
+    fn send_raw(fw: &mut TestFirmware, m: &HostMessage) {
         let mut buf = [0u8; MAX_FRAME];
         let n = encode(m, &mut buf).unwrap();
         for &b in &buf[..n] {
@@ -964,9 +1247,16 @@ mod tests {
             &mut fw,
             &HostMessage::Hello {
                 version: PROTOCOL_VERSION,
+                nonce: 0,
             },
         );
-        send(&mut fw, &HostMessage::Configure(Config::default()));
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config: Config::default(),
+            },
+        );
         assert!(fw.config().is_some());
         fw
     }
@@ -977,13 +1267,14 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Velocity {
+                session: 0,
                 seq: 1,
                 velocity_mm_s: 10.0,
             },
         );
         fw.tick(1000);
         assert!(fw.board().duty > 0.0);
-        send(&mut fw, &HostMessage::Stop);
+        send(&mut fw, &HostMessage::Stop { session: 0 });
         fw.tick(2000);
         assert_eq!(fw.board().duty, 0.0);
     }
@@ -994,6 +1285,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Velocity {
+                session: 0,
                 seq: 1,
                 velocity_mm_s: 10.0,
             },
@@ -1015,6 +1307,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Velocity {
+                session: 0,
                 seq: 1,
                 velocity_mm_s: 10.0,
             },
@@ -1024,6 +1317,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Split {
+                session: 0,
                 seq: 2,
                 target_force_n: 1.0,
                 stiffness_n_per_mm: 1.0,
@@ -1040,7 +1334,13 @@ mod tests {
             mode: Mode::Split,
             ..Config::default()
         };
-        send(&mut fw, &HostMessage::Configure(config));
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config: config,
+            },
+        );
         for (target, k) in [
             (f32::NAN, 1.0),
             (1.0, 0.0),
@@ -1051,6 +1351,7 @@ mod tests {
             send(
                 &mut fw,
                 &HostMessage::Split {
+                    session: 0,
                     seq: 3,
                     target_force_n: target,
                     stiffness_n_per_mm: k,
@@ -1064,6 +1365,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Split {
+                session: 0,
                 seq: 4,
                 target_force_n: 1.5,
                 stiffness_n_per_mm: 1.0,
@@ -1081,7 +1383,13 @@ mod tests {
             mode: Mode::Onboard,
             ..Config::default()
         };
-        send(&mut fw, &HostMessage::Configure(config));
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config: config,
+            },
+        );
         assert_eq!(fw.config().map(|c| c.mode), Some(Mode::Onboard));
         fw
     }
@@ -1108,6 +1416,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Start {
+                session: 0,
                 seq: 1,
                 plan: plan(),
             },
@@ -1116,7 +1425,13 @@ mod tests {
         let mut t = 0;
         let beat = |fw: &mut TestFirmware, t: u64| {
             fw.tick(t * 1000);
-            send(fw, &HostMessage::Heartbeat { seq: 2 + t as u32 });
+            send(
+                fw,
+                &HostMessage::Heartbeat {
+                    session: 0,
+                    seq: 2 + t as u32,
+                },
+            );
         };
         for _ in 0..10 {
             t += 1;
@@ -1138,6 +1453,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Start {
+                session: 0,
                 seq: 1,
                 plan: plan(),
             },
@@ -1159,6 +1475,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Start {
+                session: 0,
                 seq: 1,
                 plan: plan(),
             },
@@ -1168,13 +1485,14 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Velocity {
+                session: 0,
                 seq: 2,
                 velocity_mm_s: 10.0,
             },
         );
         for t in 1..=60 {
             fw.tick(t * 1000);
-            send(&mut fw, &HostMessage::Heartbeat { seq: 3 });
+            send(&mut fw, &HostMessage::Heartbeat { session: 0, seq: 3 });
         }
         assert_eq!(fw.board().duty, 0.0, "heartbeats fed a host-mode watchdog");
         // In onboard mode, a plan with a non-finite level is refused; during a run, a velocity
@@ -1189,6 +1507,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Start {
+                session: 0,
                 seq: 1,
                 plan: nonsense,
             },
@@ -1197,6 +1516,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Start {
+                session: 0,
                 seq: 2,
                 plan: plan(),
             },
@@ -1204,6 +1524,7 @@ mod tests {
         send(
             &mut fw,
             &HostMessage::Velocity {
+                session: 0,
                 seq: 3,
                 velocity_mm_s: -50.0,
             },
@@ -1238,30 +1559,44 @@ mod tests {
             &mut fw,
             &HostMessage::Hello {
                 version: PROTOCOL_VERSION,
+                nonce: 0,
             },
         );
         for mode in [Mode::Split, Mode::Onboard] {
             send(
                 &mut fw,
-                &HostMessage::Configure(Config {
-                    mode,
-                    ..Config::default()
-                }),
+                &HostMessage::Configure {
+                    session: 0,
+                    config: Config {
+                        mode,
+                        ..Config::default()
+                    },
+                },
             );
             assert!(fw.config().is_none(), "{mode:?} accepted");
         }
-        send(&mut fw, &HostMessage::Configure(Config::default()));
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config: Config::default(),
+            },
+        );
         assert_eq!(fw.config().map(|c| c.mode), Some(Mode::Host));
     }
 
     #[test]
     fn a_stop_is_not_undone_by_an_older_command_and_a_refusal_stops_the_motor() {
         let mut fw = configured(1.0);
-        let velocity = |seq, velocity_mm_s| HostMessage::Velocity { seq, velocity_mm_s };
+        let velocity = |seq, velocity_mm_s| HostMessage::Velocity {
+            session: 0,
+            seq,
+            velocity_mm_s,
+        };
         send(&mut fw, &velocity(6, 10.0));
         fw.tick(1000);
         assert!(fw.board().duty > 0.0);
-        send(&mut fw, &HostMessage::Stop);
+        send(&mut fw, &HostMessage::Stop { session: 0 });
         send(&mut fw, &velocity(5, 10.0));
         fw.tick(2000);
         assert_eq!(fw.board().duty, 0.0, "a replayed command undid the stop");
@@ -1279,6 +1614,239 @@ mod tests {
         assert_eq!(fw.board().duty, 0.0, "the previous command kept driving");
     }
 
+    /// Drives the finger of `fw` at `velocity_mm_s` for `ticks` ms from `from_ms`, with a
+    /// fresh command every 10 ms (so the watchdog never fires), calling `each` after every
+    /// tick.
+    fn drive_for<B: Board>(
+        fw: &mut Firmware<B, Lsm, StiffnessScaledPi>,
+        from_ms: u64,
+        ticks: u64,
+        velocity_mm_s: f32,
+        mut each: impl FnMut(&Firmware<B, Lsm, StiffnessScaledPi>),
+    ) {
+        for t in from_ms..from_ms + ticks {
+            if t % 10 == 0 {
+                let seq = fw.last_command_seq() + 1;
+                let m = HostMessage::Velocity {
+                    session: fw.session(),
+                    seq,
+                    velocity_mm_s,
+                };
+                let mut buf = [0u8; MAX_FRAME];
+                let n = encode(&m, &mut buf).unwrap();
+                for &b in &buf[..n] {
+                    fw.receive(b);
+                }
+            }
+            fw.tick(t * 1000);
+            each(fw);
+        }
+    }
+
+    #[test]
+    fn a_nan_reading_during_a_force_limit_back_off_drives_nothing() {
+        // 16 N measured against a 15 N limit: the device backs off ...
+        let mut fw = configured(16.0);
+        drive_for(&mut fw, 1, 20, 10.0, |_| {});
+        assert!(fw.force_limited());
+        assert!(fw.board().duty < 0.0, "not backing off");
+        // ... and a NaN reading, for two seconds, gets no duty at all.
+        fw.board_mut().force_n = f32::NAN;
+        drive_for(&mut fw, 21, 2000, 10.0, |fw| {
+            assert_eq!(fw.board().duty, 0.0, "driven on a NaN reading");
+            assert_eq!(fw.drive(), Drive::Off);
+        });
+    }
+
+    #[test]
+    fn a_hello_ends_the_force_limit_back_off() {
+        let mut fw = configured(16.0);
+        drive_for(&mut fw, 1, 20, 10.0, |_| {});
+        assert!(fw.force_limited() && fw.board().duty < 0.0);
+        // A host reconnecting (or speaking another version): no configuration, no motion.
+        for version in [PROTOCOL_VERSION, PROTOCOL_VERSION + 1] {
+            send(&mut fw, &HostMessage::Hello { version, nonce: 9 });
+            assert!(!fw.force_limited(), "the back-off outlived a Hello");
+            for t in 0..2000 {
+                fw.tick((100 + t) * 1000);
+                assert!(
+                    matches!(fw.drive(), Drive::Off | Drive::Brake),
+                    "{:?} after a Hello",
+                    fw.drive()
+                );
+            }
+        }
+    }
+
+    /// The firmware on the emulated gripper (noise-free), configured in host mode with
+    /// `max_force_n`.
+    fn emulated(
+        object: EmulatedObject,
+        max_force_n: f32,
+    ) -> Firmware<EmulatedBoard, Lsm, StiffnessScaledPi> {
+        let mut fw = Firmware::new(
+            EmulatedBoard::new(object, 3),
+            FirmwareSettings::default(),
+            parts(),
+        );
+        let mut buf = [0u8; MAX_FRAME];
+        let hello = HostMessage::Hello {
+            version: PROTOCOL_VERSION,
+            nonce: 1,
+        };
+        let n = encode(&hello, &mut buf).unwrap();
+        buf[..n].iter().for_each(|&b| fw.receive(b));
+        let configure = HostMessage::Configure {
+            session: fw.session(),
+            config: Config {
+                max_force_n,
+                ..Config::default()
+            },
+        };
+        let n = encode(&configure, &mut buf).unwrap();
+        buf[..n].iter().for_each(|&b| fw.receive(b));
+        assert_eq!(fw.config().map(|c| c.max_force_n), Some(max_force_n));
+        fw
+    }
+
+    #[test]
+    fn the_force_limit_is_a_bound_at_the_highest_velocity_on_the_stiffest_objects() {
+        for stiffness in [10.0, 50.0, 1e4] {
+            for max_force_n in [2.0, 10.0, 20.0] {
+                let object = EmulatedObject {
+                    gap_mm: 1.0,
+                    stiffness,
+                    force_noise_n: 0.0,
+                    ..EmulatedObject::default()
+                };
+                let mut fw = emulated(object, max_force_n);
+                let mut peak_n = 0.0f32;
+                let mut fastest_mm_s = 0.0f32;
+                // Closing at the highest velocity there is, for 1.5 s.
+                drive_for(&mut fw, 1, 1500, 100.0, |fw| {
+                    peak_n = peak_n.max(fw.board().true_force_n());
+                    fastest_mm_s = fastest_mm_s.max(fw.board().velocity_mm_s());
+                });
+                assert!(
+                    peak_n <= max_force_n,
+                    "{peak_n} N past the {max_force_n} N limit on {stiffness} N/mm"
+                );
+                // It did press (the limit was reached, not avoided by never moving), at the
+                // velocity the device allows under this limit.
+                // (the device brakes once the force is within a stop from its velocity of
+                // the limit: at 100 mm/s, 3.65 N).
+                let allowed = fw.closing_limit_mm_s();
+                let trip_n = max_force_n - FirmwareSettings::default().stopping_force_n(allowed);
+                assert!(
+                    peak_n >= trip_n,
+                    "peak {peak_n} N below the trip at {trip_n} N"
+                );
+                let allowed = fw.closing_limit_mm_s();
+                assert!(
+                    fastest_mm_s > 0.9 * allowed,
+                    "{fastest_mm_s} of {allowed} mm/s"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_command_recorded_in_an_old_session_is_refused_and_counted() {
+        let mut fw = configured(1.0);
+        let session_a = fw.session();
+        let recorded = HostMessage::Velocity {
+            session: session_a,
+            seq: 25,
+            velocity_mm_s: 10.0,
+        };
+        send_raw(&mut fw, &recorded);
+        fw.tick(1000);
+        assert!(fw.board().duty > 0.0);
+        // Session B: a new Hello and Configure; the host starts again at seq 1.
+        send(
+            &mut fw,
+            &HostMessage::Hello {
+                version: PROTOCOL_VERSION,
+                nonce: 2,
+            },
+        );
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config: Config::default(),
+            },
+        );
+        assert_ne!(fw.session(), session_a);
+        assert!(fw.config().is_some());
+        send_raw(&mut fw, &recorded);
+        for t in 2..=60 {
+            fw.tick(t * 1000);
+            assert_eq!(fw.board().duty, 0.0, "the replayed command drove the motor");
+        }
+        assert_eq!(fw.wrong_session_commands(), 1);
+        // The session's own commands still work, from seq 1.
+        send(
+            &mut fw,
+            &HostMessage::Velocity {
+                session: 0,
+                seq: 1,
+                velocity_mm_s: 10.0,
+            },
+        );
+        fw.tick(61_000);
+        assert!(fw.board().duty > 0.0);
+    }
+
+    #[test]
+    fn the_watchdog_range_is_the_devices() {
+        let mut fw = configured(1.0);
+        for (watchdog_ms, accepted) in [
+            (1, true),
+            (200, true),
+            (201, false),
+            (u16::MAX, false),
+            (0, false),
+        ] {
+            let config = Config {
+                watchdog_ms,
+                max_force_n: 12.0,
+                ..Config::default()
+            };
+            send(&mut fw, &HostMessage::Configure { session: 0, config });
+            assert_eq!(
+                fw.config().is_some_and(|c| c.watchdog_ms == watchdog_ms),
+                accepted,
+                "watchdog_ms {watchdog_ms}"
+            );
+        }
+        // 200 ms of host silence at most: the motor stops.
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config: Config {
+                    watchdog_ms: 200,
+                    ..Config::default()
+                },
+            },
+        );
+        send(
+            &mut fw,
+            &HostMessage::Velocity {
+                session: 0,
+                seq: 1,
+                velocity_mm_s: 10.0,
+            },
+        );
+        for t in 1..=200 {
+            fw.tick(t * 1000);
+            assert!(fw.board().duty > 0.0);
+        }
+        fw.tick(201_000);
+        assert_eq!(fw.board().duty, 0.0);
+    }
+
     #[test]
     fn a_force_limit_above_the_boards_own_is_refused() {
         let mut fw = configured(1.0);
@@ -1288,7 +1856,13 @@ mod tests {
                 max_force_n,
                 ..Config::default()
             };
-            send(&mut fw, &HostMessage::Configure(config));
+            send(
+                &mut fw,
+                &HostMessage::Configure {
+                    session: 0,
+                    config: config,
+                },
+            );
             // Refused: the configuration in force stays.
             let in_force = fw.config().map(|c| c.max_force_n);
             assert_eq!(in_force, Some(15.0), "{max_force_n} N accepted");
@@ -1297,7 +1871,13 @@ mod tests {
             max_force_n: hard,
             ..Config::default()
         };
-        send(&mut fw, &HostMessage::Configure(config));
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config: config,
+            },
+        );
         assert_eq!(fw.config().map(|c| c.max_force_n), Some(hard));
     }
 
@@ -1330,7 +1910,7 @@ mod tests {
             for op in ops {
                 match op {
                     Op::Velocity { seq, velocity_mm_s } => {
-                        send(&mut fw, &HostMessage::Velocity { seq, velocity_mm_s });
+                        send(&mut fw, &HostMessage::Velocity { session: 0,  seq, velocity_mm_s });
                         if seq > newest && velocity_mm_s.is_finite() {
                             newest = seq;
                             running = true;
@@ -1339,7 +1919,7 @@ mod tests {
                         }
                     }
                     Op::Stop => {
-                        send(&mut fw, &HostMessage::Stop);
+                        send(&mut fw, &HostMessage::Stop { session: 0 });
                         running = false;
                     }
                     Op::Tick => {

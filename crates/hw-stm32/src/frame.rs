@@ -218,30 +218,41 @@ mod tests {
             stiffness_n_per_mm: 0.47,
             velocity_command_mm_s: -100.0,
             step_cycles: u32::MAX,
+            wrong_session: u32::MAX,
         })
     }
 
     #[test]
     fn every_message_fits_and_round_trips() {
         let host = [
-            HostMessage::Hello { version: u16::MAX },
+            HostMessage::Hello {
+                version: u16::MAX,
+                nonce: u32::MAX,
+            },
             HostMessage::Ping { nonce: u32::MAX },
-            HostMessage::Configure(Config::default()),
+            HostMessage::Configure {
+                session: u32::MAX,
+                config: Config::default(),
+            },
             HostMessage::Velocity {
+                session: u32::MAX,
                 seq: u32::MAX,
                 velocity_mm_s: f32::MAX,
             },
             HostMessage::Split {
+                session: u32::MAX,
                 seq: u32::MAX,
                 target_force_n: 1.0,
                 stiffness_n_per_mm: 2.0,
             },
-            HostMessage::Stop,
+            HostMessage::Stop { session: u32::MAX },
             HostMessage::Open {
+                session: u32::MAX,
                 seq: u32::MAX,
                 velocity_mm_s: 5.0,
             },
             HostMessage::Start {
+                session: u32::MAX,
                 seq: u32::MAX,
                 plan: OnboardPlan {
                     reference: OnboardReference::Trapezoid {
@@ -258,7 +269,10 @@ mod tests {
                     duration_s: 20.0,
                 },
             },
-            HostMessage::Heartbeat { seq: u32::MAX },
+            HostMessage::Heartbeat {
+                session: u32::MAX,
+                seq: u32::MAX,
+            },
         ];
         for m in host {
             let f = frame(&m);
@@ -270,6 +284,8 @@ mod tests {
             DeviceMessage::Hello {
                 version: u16::MAX,
                 accepted: true,
+                nonce: u32::MAX,
+                session: u32::MAX,
                 combo: ComboName::new("a-combination-name-of-24"),
                 control_period_us: u32::MAX,
                 cycle_hz: u32::MAX,

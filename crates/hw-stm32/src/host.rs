@@ -128,6 +128,9 @@ pub struct LinkStats {
     pub timeouts: u64,
     /// Telemetry records missing from the sequence (lost or corrupted on the way).
     pub telemetry_gaps: u64,
+    /// Commands the device refused since boot because they carried another session (as its
+    /// newest telemetry counts them).
+    pub wrong_session_commands: u32,
 }
 
 /// A fault the gripper reported.
@@ -152,6 +155,7 @@ fn fault_name(kind: FaultKind) -> &'static str {
         FaultKind::StaleCommand => "stale_command",
         FaultKind::ContactNotReached => "contact_not_reached",
         FaultKind::ControlFailed => "control_failed",
+        FaultKind::WrongSession => "wrong_session",
     }
 }
 
@@ -164,6 +168,8 @@ pub struct Stm32Gripper<L: ByteLink> {
     decoder: FrameDecoder<DeviceMessage>,
     latest: Option<Telemetry>,
     last_read_seq: Option<u32>,
+    /// The session the device opened at the handshake; every command carries it.
+    session: u32,
     command_seq: u32,
     stats: LinkStats,
     faults: Vec<ReportedFault>,
@@ -210,6 +216,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
             decoder: FrameDecoder::new(),
             latest: None,
             last_read_seq: None,
+            session: 0,
             command_seq: 0,
             stats: LinkStats::default(),
             faults: Vec::new(),
@@ -230,25 +237,39 @@ impl<L: ByteLink> Stm32Gripper<L> {
         };
         // Requests are repeated every 100 ms: a gripper still booting (its UART not yet
         // enabled) drops what arrives before it listens, and a corrupted frame is dropped.
+        // Every Hello opens a session on the device, so each repeat carries a new nonce and
+        // only the answer to the newest one is taken.
         let timeout = Duration::from_secs_f64(settings.handshake_timeout_s);
-        let hello = g.request(
-            &HostMessage::Hello {
-                version: PROTOCOL_VERSION,
+        let first_nonce: u32 = rand::random();
+        let mut attempt = 0u32;
+        let hello = g.request_with(
+            |_| {
+                attempt = attempt.wrapping_add(1);
+                HostMessage::Hello {
+                    version: PROTOCOL_VERSION,
+                    nonce: first_nonce.wrapping_add(attempt),
+                }
             },
             timeout,
             "the handshake",
-            |m| match m {
-                DeviceMessage::Hello {
-                    version,
-                    accepted,
-                    combo,
-                    control_period_us,
-                    cycle_hz,
-                    state_bytes,
-                    hard_max_force_n,
-                } => Some((
+            |m, sent| match (m, sent) {
+                (
+                    DeviceMessage::Hello {
+                        version,
+                        accepted,
+                        nonce,
+                        session,
+                        combo,
+                        control_period_us,
+                        cycle_hz,
+                        state_bytes,
+                        hard_max_force_n,
+                    },
+                    HostMessage::Hello { nonce: newest, .. },
+                ) if nonce == newest => Some((
                     *version,
                     *accepted,
+                    *session,
                     DeviceInfo {
                         combo: combo.as_str().to_string(),
                         control_period_us: *control_period_us,
@@ -266,7 +287,8 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 host: PROTOCOL_VERSION,
             });
         }
-        g.device = hello.2;
+        g.session = hello.2;
+        g.device = hello.3;
         let board_limit_n = g.device.hard_max_force_n;
         if settings.config.max_force_n > board_limit_n {
             return Err(GripperError::ForceLimitAboveBoard {
@@ -281,19 +303,18 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 host_us,
             });
         }
-        let configured = g.request(
-            &HostMessage::Configure(settings.config),
-            timeout,
-            "the configuration",
-            |m| match m {
-                DeviceMessage::Configured(_) => Some(true),
-                DeviceMessage::Fault {
-                    kind: FaultKind::BadConfig,
-                    ..
-                } => Some(false),
-                _ => None,
-            },
-        )?;
+        let configure = HostMessage::Configure {
+            session: g.session,
+            config: settings.config,
+        };
+        let configured = g.request(&configure, timeout, "the configuration", |m| match m {
+            DeviceMessage::Configured(_) => Some(true),
+            DeviceMessage::Fault {
+                kind: FaultKind::BadConfig,
+                ..
+            } => Some(false),
+            _ => None,
+        })?;
         if !configured {
             return Err(GripperError::Refused(
                 "the gripper reported a bad configuration",
@@ -393,7 +414,9 @@ impl<L: ByteLink> Stm32Gripper<L> {
 
     /// Sends `Stop` (best effort) and turns `e` into the plant error the loop reports.
     fn fail(&mut self, e: GripperError) -> PlantError {
-        let _ = self.send(&HostMessage::Stop);
+        let _ = self.send(&HostMessage::Stop {
+            session: self.session,
+        });
         match e {
             GripperError::LinkLost(t) => PlantError::LinkLost {
                 silent_ms: t.as_millis().min(u32::MAX as u128) as u32,
@@ -432,6 +455,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     self.stats.telemetry_gaps += (ahead - 1) as u64;
                 }
                 self.latest = Some(t);
+                self.stats.wrong_session_commands = t.wrong_session;
                 if self.log.len() < MAX_STEP_COSTS {
                     self.log.push(LoggedTelemetry {
                         time_s: t.time_us as f64 * 1e-6,
@@ -474,11 +498,26 @@ impl<L: ByteLink> Stm32Gripper<L> {
         what: &'static str,
         mut pick: impl FnMut(&DeviceMessage) -> Option<T>,
     ) -> Result<T, GripperError> {
+        self.request_with(|_| *message, timeout, what, |m, _| pick(m))
+    }
+
+    /// [`request`](Self::request) with a message made anew for every attempt (its number
+    /// from 0), and `pick` told which one went out last.
+    fn request_with<T>(
+        &mut self,
+        mut make: impl FnMut(u32) -> HostMessage,
+        timeout: Duration,
+        what: &'static str,
+        mut pick: impl FnMut(&DeviceMessage, &HostMessage) -> Option<T>,
+    ) -> Result<T, GripperError> {
         let start = Instant::now();
+        let mut attempt = 0;
         loop {
-            self.send(message)?;
+            let message = make(attempt);
+            attempt += 1;
+            self.send(&message)?;
             let wait = Duration::from_millis(100).min(timeout.saturating_sub(start.elapsed()));
-            match self.await_message(wait, what, &mut pick) {
+            match self.await_message(wait, what, |m| pick(m, &message)) {
                 Err(GripperError::NoAnswer(..)) if start.elapsed() < timeout => continue,
                 Err(GripperError::NoAnswer(what, _)) => {
                     return Err(GripperError::NoAnswer(what, timeout))
@@ -541,7 +580,9 @@ impl<L: ByteLink> Stm32Gripper<L> {
         if !(target_force_n.is_finite() && stiffness_n_per_mm.is_finite())
             || stiffness_n_per_mm <= 0.0
         {
-            let _ = self.send(&HostMessage::Stop);
+            let _ = self.send(&HostMessage::Stop {
+                session: self.session,
+            });
             return Err(PlantError::InvalidCommand {
                 velocity_mm_s: f64::NAN,
             });
@@ -549,6 +590,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
         self.command_seq = self.command_seq.wrapping_add(1);
         let target = target_force_n.clamp(0.0, self.settings.config.max_force_n as f64);
         let message = HostMessage::Split {
+            session: self.session,
             seq: self.command_seq,
             target_force_n: target as f32,
             stiffness_n_per_mm: stiffness_n_per_mm as f32,
@@ -570,6 +612,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
         }
         self.command_seq = self.command_seq.wrapping_add(1);
         let message = HostMessage::Start {
+            session: self.session,
             seq: self.command_seq,
             plan,
         };
@@ -580,6 +623,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
     pub fn heartbeat(&mut self) -> Result<(), PlantError> {
         self.command_seq = self.command_seq.wrapping_add(1);
         let message = HostMessage::Heartbeat {
+            session: self.session,
             seq: self.command_seq,
         };
         self.send_command(&message)
@@ -595,6 +639,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
     pub fn open(&mut self, velocity_mm_s: f64) -> Result<(), PlantError> {
         self.command_seq = self.command_seq.wrapping_add(1);
         self.send_command(&HostMessage::Open {
+            session: self.session,
             seq: self.command_seq,
             velocity_mm_s: velocity_mm_s as f32,
         })
@@ -628,11 +673,14 @@ impl<L: ByteLink> Plant for Stm32Gripper<L> {
 
     fn actuate(&mut self, velocity_mm_s: f64) -> Result<(), PlantError> {
         if !velocity_mm_s.is_finite() {
-            let _ = self.send(&HostMessage::Stop);
+            let _ = self.send(&HostMessage::Stop {
+                session: self.session,
+            });
             return Err(PlantError::InvalidCommand { velocity_mm_s });
         }
         self.command_seq = self.command_seq.wrapping_add(1);
         let message = HostMessage::Velocity {
+            session: self.session,
             seq: self.command_seq,
             velocity_mm_s: velocity_mm_s as f32,
         };
@@ -640,12 +688,17 @@ impl<L: ByteLink> Plant for Stm32Gripper<L> {
     }
 
     fn stop(&mut self) -> Result<(), PlantError> {
-        self.send(&HostMessage::Stop).map_err(|e| self.fail(e))
+        self.send(&HostMessage::Stop {
+            session: self.session,
+        })
+        .map_err(|e| self.fail(e))
     }
 }
 
 impl<L: ByteLink> Drop for Stm32Gripper<L> {
     fn drop(&mut self) {
-        let _ = self.send(&HostMessage::Stop);
+        let _ = self.send(&HostMessage::Stop {
+            session: self.session,
+        });
     }
 }

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The protocol version. A peer with another version is refused at the handshake.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Who computes the velocity command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -179,7 +179,8 @@ impl ComboName {
 pub struct Config {
     /// Who computes the velocity command.
     pub mode: Mode,
-    /// Host silence after which the motor stops, in ms.
+    /// Host silence after which the motor stops, in ms: in `1..=`[`Config::MAX_WATCHDOG_MS`]
+    /// (the device's range, not the host's choice).
     pub watchdog_ms: u16,
     /// Normal force above which the firmware backs off and reports a fault, in N.
     pub max_force_n: f32,
@@ -202,10 +203,14 @@ impl Default for Config {
 }
 
 impl Config {
+    /// The longest watchdog timeout the device accepts, in ms: a host that has been silent
+    /// for longer is gone, whatever it configured, and the motor stops within this bound.
+    pub const MAX_WATCHDOG_MS: u16 = 200;
+
     /// Why the configuration is unusable, or `None` when it is fine.
     pub fn problem(&self) -> Option<&'static str> {
-        if self.watchdog_ms == 0 {
-            return Some("watchdog_ms must be > 0");
+        if !(1..=Self::MAX_WATCHDOG_MS).contains(&self.watchdog_ms) {
+            return Some("watchdog_ms must be in [1, 200]");
         }
         if !(self.max_force_n.is_finite() && self.max_force_n > 0.0) {
             return Some("max_force_n must be finite and > 0");
@@ -221,13 +226,22 @@ impl Config {
 }
 
 /// Host to gripper.
+///
+/// Every command but `Hello` and `Ping` carries the `session` the device chose in its answer
+/// to the newest `Hello`: a command of any other session (a host that reconnected, a replay of
+/// an old recording) is refused with [`FaultKind::WrongSession`], counted in
+/// [`Telemetry::wrong_session`], and stops the motor.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum HostMessage {
-    /// Opens the session; the gripper answers [`DeviceMessage::Hello`] and accepts commands
-    /// only if the versions match.
+    /// Opens a new session (ending every motion of the previous one); the gripper answers
+    /// [`DeviceMessage::Hello`] with the session's identifier and accepts commands only if
+    /// the versions match.
     Hello {
         /// The host's [`PROTOCOL_VERSION`].
         version: u16,
+        /// Echoed in the answer, so that a host repeating its `Hello` takes the session of
+        /// its newest one (the device opens a session per `Hello`).
+        nonce: u32,
     },
     /// Liveness check; answered by [`DeviceMessage::Pong`].
     Ping {
@@ -235,10 +249,17 @@ pub enum HostMessage {
         nonce: u32,
     },
     /// Sets limits, watchdog and mode; answered by [`DeviceMessage::Configured`] or a fault.
-    Configure(Config),
+    Configure {
+        /// The session the command belongs to.
+        session: u32,
+        /// The configuration.
+        config: Config,
+    },
     /// The finger velocity to hold until the next command (host mode; in split mode, for
     /// the approach before the first `Split`).
     Velocity {
+        /// The session the command belongs to.
+        session: u32,
         /// The command's sequence number.
         seq: u32,
         /// Finger velocity, in mm/s (positive closes).
@@ -247,6 +268,8 @@ pub enum HostMessage {
     /// Onboard mode: start the approach and tracking of `plan` (answered by telemetry whose
     /// phase is `Approach`, or a `BadCommand` fault naming nothing more).
     Start {
+        /// The session the command belongs to.
+        session: u32,
         /// The command's sequence number.
         seq: u32,
         /// What to run.
@@ -254,11 +277,15 @@ pub enum HostMessage {
     },
     /// Onboard mode: the host is alive (feeds the watchdog; carries no command).
     Heartbeat {
+        /// The session the message belongs to.
+        session: u32,
         /// The message's sequence number.
         seq: u32,
     },
     /// Split mode: the target force and the host's stiffness estimate.
     Split {
+        /// The session the command belongs to.
+        session: u32,
         /// The command's sequence number.
         seq: u32,
         /// Target normal force, in N.
@@ -266,10 +293,16 @@ pub enum HostMessage {
         /// Stiffness estimate k̂, in N/mm.
         stiffness_n_per_mm: f32,
     },
-    /// Stop the motor and hold position.
-    Stop,
+    /// Stop the motor and hold position (a `Stop` of another session stops it too, as
+    /// every refused command does).
+    Stop {
+        /// The session the command belongs to.
+        session: u32,
+    },
     /// Open the fingers at this speed (a release), in mm/s.
     Open {
+        /// The session the command belongs to.
+        session: u32,
         /// The command's sequence number.
         seq: u32,
         /// Opening speed, in mm/s (> 0).
@@ -329,6 +362,9 @@ pub struct Telemetry {
     /// Cycles of the last control step (estimator and controller) as the board's cycle
     /// counter measured them; 0 where the board has none or no step ran.
     pub step_cycles: u32,
+    /// Commands refused since boot because they carried another session than the newest
+    /// `Hello` opened.
+    pub wrong_session: u32,
 }
 
 /// What went wrong on the device.
@@ -354,6 +390,9 @@ pub enum FaultKind {
     ContactNotReached,
     /// The device's controller or estimator produced a non-finite value: motor stopped.
     ControlFailed,
+    /// A command carrying another session than the one the newest `Hello` opened (a host
+    /// that reconnected, or a replay): refused, counted, and the motor stopped.
+    WrongSession,
 }
 
 /// Gripper to host.
@@ -365,6 +404,10 @@ pub enum DeviceMessage {
         version: u16,
         /// Whether the host's version matched.
         accepted: bool,
+        /// The nonce of the `Hello` this answers.
+        nonce: u32,
+        /// The session the device opened (never 0): every later command must carry it.
+        session: u32,
         /// The combination the firmware image runs in split and onboard mode.
         combo: ComboName,
         /// The device's control period, in µs (its parts were built for it).

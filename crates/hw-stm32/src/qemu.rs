@@ -60,6 +60,39 @@ pub enum QemuError {
     /// QEMU could not be started or connected to.
     #[error("{0}")]
     Qemu(String),
+    /// The file is not a firmware image QEMU's STM32F405 can run.
+    #[error("{path} is not a firmware image: {why} (an image is a 32-bit little-endian ARM ELF, as `make firmware` builds)")]
+    NotFirmware {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        why: String,
+    },
+}
+
+/// Checks that `path` is a 32-bit little-endian ARM ELF: the header's first 20 bytes.
+/// (Four fields of a fixed header: a crate that parses whole ELF files is not needed to
+/// read them.)
+pub fn check_firmware_image(path: &Path) -> Result<(), QemuError> {
+    let not = |why: String| QemuError::NotFirmware {
+        path: path.display().to_string(),
+        why,
+    };
+    let mut header = [0u8; 20];
+    let mut file = std::fs::File::open(path).map_err(|e| not(format!("cannot open it: {e}")))?;
+    std::io::Read::read_exact(&mut file, &mut header)
+        .map_err(|_| not("it is shorter than an ELF header".into()))?;
+    if header[..4] != *b"\x7fELF" {
+        return Err(not("it does not start with the ELF magic number".into()));
+    }
+    if header[4] != 1 || header[5] != 1 {
+        return Err(not("it is not a 32-bit little-endian ELF".into()));
+    }
+    let machine = u16::from_le_bytes([header[18], header[19]]);
+    if machine != 40 {
+        return Err(not(format!("its machine is {machine}, not ARM (40)")));
+    }
+    Ok(())
 }
 
 /// The firmware ELF to boot for `combo`: `explicit` if given, else `$ADAPTIGRIP_FIRMWARE`,
@@ -83,7 +116,7 @@ pub fn find_firmware(explicit: Option<&Path>, combo: &str) -> Result<PathBuf, Qe
         }
         candidates.push(Path::new(CHECKOUT_FIRMWARE_DIR).join(&name));
     }
-    candidates
+    let found = candidates
         .iter()
         .find(|p| p.is_file())
         .cloned()
@@ -94,7 +127,9 @@ pub fn find_firmware(explicit: Option<&Path>, combo: &str) -> Result<PathBuf, Qe
                 .map(|p| p.display().to_string())
                 .collect::<Vec<_>>()
                 .join(", "),
-        })
+        })?;
+    check_firmware_image(&found)?;
+    Ok(found)
 }
 
 /// A QEMU process running the firmware; killed on drop.

@@ -11,7 +11,7 @@ use crate::host::{
 };
 use crate::link::{ByteLink, CorruptingLink, InjectedFaults};
 use crate::protocol::{Config, Mode, OnboardPlan, OnboardReference, Phase};
-use crate::session::run_split_with as split_session;
+use crate::session::{run_split_with as split_session, DeviceClock};
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
 use adaptigrip_core::{
     ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, PlantError,
@@ -50,6 +50,29 @@ pub enum RunError {
         /// The report of the run up to the error.
         report: Box<RunReport>,
     },
+    /// The loop ran to its end, but the run did not do what it was asked: it ended before
+    /// its plan, the watchdog or a refusal stopped the motor, or more telemetry was lost
+    /// than the bound allows. `report` has what it recorded, and says why
+    /// ([`RunReport::failures`]).
+    #[error("{name} on the gripper ({mode} mode) failed: {}", report.failures.join("; "))]
+    Failed {
+        /// The combination's name.
+        name: String,
+        /// "host", "split" or "onboard".
+        mode: &'static str,
+        /// The report of the run.
+        report: Box<RunReport>,
+    },
+}
+
+impl RunError {
+    /// What the run recorded before it failed, where it got that far.
+    pub fn report(&self) -> Option<&RunReport> {
+        match self {
+            Self::Loop { report, .. } | Self::Failed { report, .. } => Some(report),
+            _ => None,
+        }
+    }
 }
 
 /// How to run.
@@ -69,6 +92,15 @@ pub struct RunSettings {
     pub seed: u64,
     /// Gripper silence after which the host declares the link lost (and sends `Stop`), in s.
     pub link_timeout_s: f64,
+    /// The largest share of the telemetry records that may be lost for the run to count as
+    /// done, in [0, 1].
+    pub max_telemetry_loss: f64,
+}
+
+impl RunSettings {
+    /// The default bound on lost telemetry: a tenth of the records (a link that corrupts
+    /// one byte in a thousand loses about 7 %; one in a hundred, about 45 %).
+    pub const MAX_TELEMETRY_LOSS: f64 = 0.1;
 }
 
 impl Default for RunSettings {
@@ -81,6 +113,7 @@ impl Default for RunSettings {
             config: Config::default(),
             seed: 1,
             link_timeout_s: DriverSettings::default().link_timeout_s,
+            max_telemetry_loss: Self::MAX_TELEMETRY_LOSS,
         }
     }
 }
@@ -97,9 +130,25 @@ pub struct RunReport {
     /// The cost of the device's control step (split: its controller; onboard: estimator
     /// and controller), from the cycle counts in the telemetry; `None` in host mode or
     /// without a cycle counter.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub device_step: Option<StepCost>,
-    /// The paper's metrics of the tracked part.
-    pub metrics: TrackingMetrics,
+    /// The paper's metrics of the tracked part; `None` when the trace is empty or ends
+    /// before the plan (no figure of a run that did not happen).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub metrics: Option<TrackingMetrics>,
+    /// The tracking duration asked for, in s.
+    pub planned_s: f64,
+    /// The tracking time the trace covers, on the device's clock, in s.
+    pub tracked_s: f64,
+    /// Why the run failed (empty when it did what it was asked): every such run is an
+    /// error ([`RunError::Failed`], [`RunError::Loop`]).
+    pub failures: Vec<String>,
+    /// Telemetry records missing between consecutive trace rows, summed.
+    pub trace_gaps: u64,
+    /// The longest stretch of device time between consecutive trace rows, in s.
+    pub longest_gap_s: f64,
+    /// The share of the telemetry records lost on the way, in [0, 1].
+    pub telemetry_loss: f64,
     /// Link counters.
     pub link: LinkStats,
     /// Bytes the fault injector corrupted.
@@ -112,17 +161,24 @@ pub struct RunReport {
     pub watchdog_tripped: bool,
     /// From the last command the host sent to the watchdog's fault report, in ms (with
     /// `--fault-host-silence-at`).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub watchdog_latency_ms: Option<f64>,
     /// From the last command the host sent to the first telemetry record with the fingers at
     /// rest (below 0.5 mm/s) after the watchdog fired, in ms.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub stop_latency_ms: Option<f64>,
     /// Largest force measured after the host went silent, in N.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub max_force_after_silence_n: Option<f64>,
     /// Wall time of the run, in s.
     pub wall_s: f64,
-    /// The trace (not serialized; written as CSV with `--out`).
+    /// The trace (not serialized; written as CSV with `--out`). Its times are the device's,
+    /// from contact: a lost telemetry record leaves a gap, not a shifted row.
     #[serde(skip)]
     pub trace: Trace,
+    /// For each trace row, the telemetry records missing just before it (not serialized).
+    #[serde(skip)]
+    pub row_gaps: Vec<u32>,
 }
 
 /// The device's control-step cost over a run.
@@ -274,7 +330,12 @@ fn finish<L: ByteLink>(
     };
     let report = report(gripper, name, mode, trace, settings, started);
     match result {
-        Ok(_) => Ok(report),
+        Ok(_) if report.failures.is_empty() => Ok(report),
+        Ok(_) => Err(RunError::Failed {
+            name: name.to_string(),
+            mode,
+            report: Box::new(report),
+        }),
         Err(error) => Err(RunError::Loop {
             name: name.to_string(),
             mode,
@@ -461,14 +522,24 @@ where
     let mut records = Vec::new();
     let sink = |record: &StepRecord| records.push(*record);
     let result = match controller {
-        Some(controller) => ClosedLoop::new(
-            &mut gripper,
-            &mut estimator,
-            controller,
-            reference,
-            loop_settings,
-        )
-        .run_with(sink),
+        Some(controller) => {
+            let mut clock = DeviceClock::default();
+            ClosedLoop::new(
+                &mut gripper,
+                &mut estimator,
+                controller,
+                reference,
+                loop_settings,
+            )
+            .run_periods(
+                |lp, time_s, period_s, sample, preview| {
+                    let time_s = clock.since_contact(time_s, sample);
+                    lp.tracking_step(time_s, period_s, sample, preview)
+                },
+                |lp, record| lp.actuate(record.time_s, record.velocity_command_mm_s),
+                sink,
+            )
+        }
         None => split_session(
             &mut gripper,
             &mut estimator,
@@ -498,7 +569,68 @@ fn report<L: ByteLink>(
     settings: &RunSettings,
     started: Instant,
 ) -> RunReport {
-    let metrics = evaluate(&trace.records, trace.period_s, &MetricsSettings::default());
+    let period_s = trace.period_s;
+    let row_gaps = row_gaps(&trace.records, period_s);
+    let trace_gaps = row_gaps.iter().map(|&g| g as u64).sum();
+    let longest_gap_s = trace
+        .records
+        .windows(2)
+        .map(|w| w[1].time_s - w[0].time_s)
+        .fold(0.0, f64::max);
+    let tracked_s = trace.records.last().map_or(0.0, |r| r.time_s + period_s);
+    let mut failures = Vec::new();
+    let complete = !trace.records.is_empty() && tracked_s + 0.5 * period_s >= settings.duration_s;
+    if trace.records.is_empty() {
+        failures.push(format!(
+            "no tracking period was recorded of the {:.2} s plan",
+            settings.duration_s
+        ));
+    } else if !complete {
+        failures.push(format!(
+            "the run ended after {tracked_s:.2} s of its {:.2} s plan",
+            settings.duration_s
+        ));
+    }
+    let count = |kinds: &[&str]| {
+        gripper
+            .faults()
+            .iter()
+            .filter(|f| kinds.contains(&f.kind))
+            .count()
+    };
+    let trips = count(&["watchdog"]);
+    if trips > 0 {
+        failures.push(format!("the watchdog stopped the motor {trips} time(s)"));
+    }
+    let refusals = count(&[
+        "stale_command",
+        "bad_command",
+        "wrong_session",
+        "not_configured",
+        "control_failed",
+    ]);
+    if refusals > 0 {
+        failures.push(format!(
+            "the gripper refused {refusals} command(s) and stopped the motor"
+        ));
+    }
+    let link = gripper.link_stats();
+    let received = gripper.telemetry_log().len() as f64;
+    let lost = link.telemetry_gaps as f64;
+    let telemetry_loss = if received + lost > 0.0 {
+        lost / (received + lost)
+    } else {
+        0.0
+    };
+    if telemetry_loss > settings.max_telemetry_loss {
+        failures.push(format!(
+            "{:.1} % of the telemetry was lost (the bound is {:.1} %)",
+            100.0 * telemetry_loss,
+            100.0 * settings.max_telemetry_loss
+        ));
+    }
+    let metrics =
+        complete.then(|| evaluate(&trace.records, trace.period_s, &MetricsSettings::default()));
     let silence = settings
         .fault_host_silence_at_s
         .and(gripper.last_command_s());
@@ -534,7 +666,13 @@ fn report<L: ByteLink>(
         device,
         device_step,
         metrics,
-        link: gripper.link_stats(),
+        planned_s: settings.duration_s,
+        tracked_s,
+        failures,
+        trace_gaps,
+        longest_gap_s,
+        telemetry_loss,
+        link,
         injected: gripper.link().injected().into(),
         faults: gripper.faults().to_vec(),
         max_force_limit_n: settings.config.max_force_n as f64,
@@ -544,5 +682,20 @@ fn report<L: ByteLink>(
         max_force_after_silence_n,
         wall_s: started.elapsed().as_secs_f64(),
         trace,
+        row_gaps,
     }
+}
+
+/// For each record, the periods missing since the one before it (device time over the
+/// period, less one): the telemetry lost between two rows of the trace.
+fn row_gaps(records: &[StepRecord], period_s: f64) -> Vec<u32> {
+    let mut previous: Option<f64> = None;
+    records
+        .iter()
+        .map(|r| {
+            let gap = previous.map_or(0.0, |p| ((r.time_s - p) / period_s).round() - 1.0);
+            previous = Some(r.time_s);
+            gap.clamp(0.0, u32::MAX as f64) as u32
+        })
+        .collect()
 }

@@ -10,7 +10,7 @@
 use crate::host::Stm32Gripper;
 use crate::link::ByteLink;
 use adaptigrip_core::{
-    ClosedLoop, LoopError, LoopSettings, Plant, Reference, RemoteController, RunSummary,
+    ClosedLoop, LoopError, LoopSettings, Plant, Reference, RemoteController, RunSummary, Sample,
     StepRecord, StiffnessEstimator, Trace,
 };
 
@@ -57,8 +57,10 @@ where
 {
     let mut closed_loop =
         ClosedLoop::new(gripper, estimator, RemoteController, reference, *settings);
+    let mut clock = DeviceClock::default();
     closed_loop.run_periods(
         |lp, time_s, period_s, sample, preview| {
+            let time_s = clock.since_contact(time_s, sample);
             let estimate = lp.estimate(time_s, period_s, sample, preview);
             let device_command_mm_s = lp
                 .plant()
@@ -76,4 +78,32 @@ where
         },
         sink,
     )
+}
+
+/// A run's time on the device's clock: a tracking period's record and its reference are
+/// stamped with the device time since contact, not with the period's count times the
+/// period, so that a lost telemetry record is a gap in the trace instead of shifting every
+/// later row (the loop runs one period per record the host receives).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct DeviceClock {
+    contact_s: Option<f64>,
+}
+
+impl DeviceClock {
+    /// The device time since contact of `sample`, the record of the tracking period the
+    /// loop counts as `time_s` (the first one, at 0, is the contact).
+    ///
+    /// ```
+    /// use adaptigrip_core::Sample;
+    /// use adaptigrip_hw_stm32::session::DeviceClock;
+    /// let mut clock = DeviceClock::default();
+    /// assert_eq!(clock.since_contact(0.0, &Sample::new(3.0, 0.5, 2.0)), 0.0);
+    /// // Two records lost: the loop's third period is the device's fifth.
+    /// let t = clock.since_contact(0.02, &Sample::new(3.05, 0.6, 2.0));
+    /// assert!((t - 0.05).abs() < 1e-9);
+    /// ```
+    pub fn since_contact(&mut self, time_s: f64, sample: &Sample) -> f64 {
+        let contact_s = *self.contact_s.get_or_insert(sample.time_s - time_s);
+        sample.time_s - contact_s
+    }
 }

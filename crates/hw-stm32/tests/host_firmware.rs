@@ -214,12 +214,18 @@ fn a_peer_with_another_protocol_version_is_refused() {
     let n = encode(
         &HostMessage::Hello {
             version: PROTOCOL_VERSION + 1,
+            nonce: 1,
         },
         &mut buf,
     )
     .unwrap();
     l.send(&buf[..n]).unwrap();
-    let n = encode(&HostMessage::Configure(Config::default()), &mut buf).unwrap();
+    // In the session the device opened: refused for the version, not the session.
+    let configure = HostMessage::Configure {
+        session: l.firmware().session(),
+        config: Config::default(),
+    };
+    let n = encode(&configure, &mut buf).unwrap();
     l.send(&buf[..n]).unwrap();
     let mut decoder = FrameDecoder::<DeviceMessage>::new();
     let mut replies = Vec::new();
@@ -434,8 +440,8 @@ fn onboard_mode_tracks_like_host_mode_for_each_built_in_combination() {
     for (name, host, onboard) in pairs {
         let (host, onboard) = (host.unwrap(), onboard.unwrap());
         let (h, o) = (
-            host.metrics.asymptotic_error_n,
-            onboard.metrics.asymptotic_error_n,
+            host.metrics.expect("complete").asymptotic_error_n,
+            onboard.metrics.expect("complete").asymptotic_error_n,
         );
         assert!(o <= 1.5 * h.max(0.01), "{name}: onboard {o} N, host {h} N");
         assert_eq!(onboard.combo, name);
@@ -462,7 +468,12 @@ fn onboard_host_silence_holds_position_and_is_reported() {
         fault_host_silence_at_s: Some(3.0),
         ..run_settings(8.0)
     };
-    let r = run_onboard(link(EmulatedObject::default()), None, &settings).unwrap();
+    // The run failed (the watchdog ended it), and its report says so.
+    let r = failed_report(run_onboard(
+        link(EmulatedObject::default()),
+        None,
+        &settings,
+    ));
     assert!(r.watchdog_tripped, "{:?}", r.faults);
     let latency = r.watchdog_latency_ms.unwrap();
     assert!(latency <= 60.0, "watchdog after {latency} ms");
@@ -514,4 +525,141 @@ fn split_mode_records_carry_the_device_command() {
         .any(|r| r.velocity_command_mm_s.abs() > 0.01));
     assert!(!gripper.step_cycles().is_empty() || gripper.device().cycle_hz == 0);
     assert_eq!(gripper.device().combo, "lsm+pi");
+}
+
+/// The report of a run that failed, from its error.
+fn failed_report(
+    result: Result<adaptigrip_hw_stm32::runner::RunReport, RunError>,
+) -> adaptigrip_hw_stm32::runner::RunReport {
+    match result {
+        Ok(r) => panic!("a failed run read as a success: {:?}", r.metrics),
+        Err(e) => e
+            .report()
+            .unwrap_or_else(|| panic!("no report: {e}"))
+            .clone(),
+    }
+}
+
+/// A run the watchdog ended before contact: an error, not zeros. Its report has no
+/// metrics, says why, and its trace is empty; in every mode.
+#[test]
+fn a_run_the_watchdog_ended_before_contact_fails_without_metrics() {
+    let far = EmulatedObject {
+        gap_mm: 20.0,
+        ..EmulatedObject::default()
+    };
+    let settings = RunSettings {
+        duration_s: 3.0,
+        fault_host_silence_at_s: Some(1.0),
+        ..RunSettings::default()
+    };
+    let runs = [
+        (
+            "host",
+            run_host(link(far), "lsm+pi", lsm(), pi(), &settings),
+        ),
+        ("onboard", run_onboard(link(far), Some("lsm+pi"), &settings)),
+    ];
+    for (mode, result) in runs {
+        let text = result
+            .as_ref()
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        let r = failed_report(result);
+        assert!(r.metrics.is_none(), "{mode}: metrics of an empty trace");
+        assert!(r.trace.records.is_empty(), "{mode}");
+        assert!(
+            r.failures.iter().any(|f| f.contains("no tracking period")),
+            "{mode}: {:?}",
+            r.failures
+        );
+        assert!(
+            text.contains("watchdog") || r.failures.iter().any(|f| f.contains("watchdog")),
+            "{mode}: {text} {:?}",
+            r.failures
+        );
+        let json = serde_json::to_string(&r).unwrap();
+        assert!(!json.contains("null"), "{mode}: {json}");
+    }
+}
+
+/// A host that falls silent mid-run: the watchdog stops the motor, the run fails with a
+/// truncated trace and no metrics.
+#[test]
+fn a_run_cut_short_by_the_watchdog_fails_and_says_why() {
+    let settings = RunSettings {
+        duration_s: 6.0,
+        fault_host_silence_at_s: Some(3.0),
+        ..RunSettings::default()
+    };
+    let r = failed_report(run_onboard(
+        link(EmulatedObject::default()),
+        Some("lsm+pi"),
+        &settings,
+    ));
+    assert!(r.metrics.is_none());
+    assert!(r.tracked_s < 6.0, "{}", r.tracked_s);
+    assert!(
+        r.failures.iter().any(|f| f.contains("watchdog stopped")),
+        "{:?}",
+        r.failures
+    );
+    assert!(
+        r.failures.iter().any(|f| f.contains("ended after")),
+        "{:?}",
+        r.failures
+    );
+}
+
+/// With a byte in a hundred corrupted, about half the telemetry is lost: the run fails
+/// on the loss bound, its trace is on the device's clock (the last row near the plan's end,
+/// not at rows x period), and the gaps are counted in the trace and the report.
+#[test]
+fn a_lossy_link_fails_the_run_and_the_trace_keeps_device_time() {
+    let settings = RunSettings {
+        duration_s: 10.0,
+        fault_corrupt: 0.01,
+        ..RunSettings::default()
+    };
+    let mut lossy = settings.clone();
+    lossy.max_telemetry_loss = 1.0;
+    for (bound, s) in [("default", settings), ("none", lossy)] {
+        let result = run_host(link(EmulatedObject::default()), "lsm+pi", lsm(), pi(), &s);
+        let r = match &result {
+            Ok(r) => r.clone(),
+            Err(e) => e.report().unwrap().clone(),
+        };
+        assert!(r.telemetry_loss > 0.2, "{bound}: loss {}", r.telemetry_loss);
+        assert!(r.trace_gaps > 0, "{bound}");
+        assert_eq!(r.row_gaps.len(), r.trace.records.len());
+        assert_eq!(
+            r.row_gaps.iter().map(|&g| g as u64).sum::<u64>(),
+            r.trace_gaps
+        );
+        let last = r.trace.records.last().unwrap().time_s;
+        let rows_times_period = (r.trace.records.len() - 1) as f64 * 0.01;
+        assert!(
+            last > rows_times_period + 1.0,
+            "{bound}: last row at {last} s, {rows_times_period} s of rows"
+        );
+        match bound {
+            "default" => {
+                let text = result.unwrap_err().to_string();
+                assert!(text.contains("telemetry was lost"), "{text}");
+            }
+            _ => {
+                // Without the loss bound, the loss is no failure; the trace still covers
+                // its plan on the device's clock, so it has its metrics (the run fails on
+                // the commands the link lost: the watchdog stopped the motor).
+                assert!(
+                    !r.failures.iter().any(|f| f.contains("telemetry")),
+                    "{:?}",
+                    r.failures
+                );
+                assert!(r.tracked_s >= 10.0 - 0.005, "{}", r.tracked_s);
+                assert!(r.metrics.is_some());
+            }
+        }
+    }
 }

@@ -45,5 +45,5 @@ pub use bench::{bench_csv_name, write_bench};
 pub use error::ReportError;
 pub use report::{
     object_comparison_panels, sliding_rmse_points, stiffness_series, write_object_comparison,
-    write_object_comparison_coloured, write_run, write_trace_csv,
+    write_object_comparison_coloured, write_run, write_trace_csv, write_trace_csv_with_gaps,
 };

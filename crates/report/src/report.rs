@@ -15,12 +15,23 @@ use std::path::Path;
 /// `stiffness_estimate_n_per_mm`, `true_stiffness_n_per_mm` (empty where the plant does not
 /// know it) and `velocity_command_mm_s`.
 pub fn write_trace_csv(path: &Path, trace: &Trace) -> Result<(), ReportError> {
+    write_trace_csv_with_gaps(path, trace, None)
+}
+
+/// [`write_trace_csv`] with a last column `telemetry_gap`: for each row, the records lost
+/// just before it (a gripper run's trace, whose rows are on the device's clock: a lost
+/// record is a gap in `time_s`, and this says how many). `gaps` has one entry per record.
+pub fn write_trace_csv_with_gaps(
+    path: &Path,
+    trace: &Trace,
+    gaps: Option<&[u32]>,
+) -> Result<(), ReportError> {
     let named = |error| ReportError::Csv {
         path: path.to_path_buf(),
         error,
     };
     let mut w = csv::Writer::from_path(path).map_err(named)?;
-    w.write_record([
+    let mut header = vec![
         "time_s",
         "force_n",
         "target_force_n",
@@ -29,10 +40,13 @@ pub fn write_trace_csv(path: &Path, trace: &Trace) -> Result<(), ReportError> {
         "stiffness_estimate_n_per_mm",
         "true_stiffness_n_per_mm",
         "velocity_command_mm_s",
-    ])
-    .map_err(named)?;
-    for r in &trace.records {
-        w.write_record([
+    ];
+    if gaps.is_some() {
+        header.push("telemetry_gap");
+    }
+    w.write_record(&header).map_err(named)?;
+    for (i, r) in trace.records.iter().enumerate() {
+        let mut row = vec![
             r.time_s.to_string(),
             r.force_n.to_string(),
             r.target_force_n.to_string(),
@@ -43,8 +57,11 @@ pub fn write_trace_csv(path: &Path, trace: &Trace) -> Result<(), ReportError> {
                 .map(|k| k.to_string())
                 .unwrap_or_default(),
             r.velocity_command_mm_s.to_string(),
-        ])
-        .map_err(named)?;
+        ];
+        if let Some(gaps) = gaps {
+            row.push(gaps.get(i).copied().unwrap_or(0).to_string());
+        }
+        w.write_record(&row).map_err(named)?;
     }
     w.flush().map_err(|error| ReportError::Write {
         path: path.to_path_buf(),
