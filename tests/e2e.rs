@@ -131,7 +131,11 @@ fn settings(duration_s: f64) -> RunSettings {
 #[test]
 fn host_mode_tracks_the_trapezoid_on_the_firmware() {
     let r = run(Mode::Host, settings(16.0));
-    assert!(r.metrics.as_ref().unwrap().asymptotic_error_n < 0.1, "{:?}", r.metrics);
+    assert!(
+        r.metrics.as_ref().unwrap().asymptotic_error_n < 0.1,
+        "{:?}",
+        r.metrics
+    );
     assert_eq!(r.link.frames_dropped, 0, "{:?}", r.link);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
     assert!(r.link.frames_ok as f64 >= 16.0 * 100.0, "{:?}", r.link);
@@ -140,7 +144,11 @@ fn host_mode_tracks_the_trapezoid_on_the_firmware() {
 #[test]
 fn split_mode_tracks_the_trapezoid_with_the_firmware_pi() {
     let r = run(Mode::Split, settings(16.0));
-    assert!(r.metrics.as_ref().unwrap().asymptotic_error_n < 0.1, "{:?}", r.metrics);
+    assert!(
+        r.metrics.as_ref().unwrap().asymptotic_error_n < 0.1,
+        "{:?}",
+        r.metrics
+    );
     assert!(r.faults.is_empty(), "{:?}", r.faults);
 }
 
@@ -163,7 +171,11 @@ fn corrupt_bytes_are_counted_and_dropped_and_the_run_completes() {
         "{:?}",
         r.link
     );
-    assert!(r.metrics.as_ref().unwrap().asymptotic_error_n < 0.2, "{:?}", r.metrics);
+    assert!(
+        r.metrics.as_ref().unwrap().asymptotic_error_n < 0.2,
+        "{:?}",
+        r.metrics
+    );
 }
 
 /// In every mode the host falls silent 5 s in: the device's watchdog stops the motor within
@@ -495,7 +507,10 @@ fn the_force_limit_is_a_bound_at_the_highest_velocity() {
         gripper.stop().unwrap();
         println!("{max_force_n} N: peak {peak_n:.3} N, fastest {fastest_mm_s:.1} mm/s");
         assert!(limited, "{max_force_n} N: the limit was never reached");
-        assert!(peak_n <= max_force_n as f64, "{max_force_n} N: read {peak_n} N");
+        assert!(
+            peak_n <= max_force_n as f64,
+            "{max_force_n} N: read {peak_n} N"
+        );
         assert!(fastest_mm_s > 50.0, "{max_force_n} N: {fastest_mm_s} mm/s");
     }
 }

@@ -420,6 +420,8 @@ pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     version_ok: bool,
     /// The session the newest `Hello` opened (0 before the first).
     session: u32,
+    /// The nonce of the `Hello` that opened it.
+    hello_nonce: u32,
     /// Commands refused for another session, since boot.
     wrong_session: u32,
     config: Option<Config>,
@@ -484,6 +486,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             tx: TxQueue::new(),
             version_ok: false,
             session: 0,
+            hello_nonce: 0,
             wrong_session: 0,
             config: None,
             motor_active: false,
@@ -704,7 +707,13 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 self.version_ok = version == PROTOCOL_VERSION;
                 self.config = None;
                 self.end_motion();
-                self.session = self.next_session(nonce);
+                // A host repeats its Hello (with one nonce) until it hears the answer: the
+                // repeats keep the session, so the answer to any of them names it. Another
+                // nonce (a host reconnecting, a replayed recording) opens a new one.
+                if self.session == 0 || nonce != self.hello_nonce {
+                    self.session = self.next_session(nonce);
+                    self.hello_nonce = nonce;
+                }
                 // A new session: its commands count from its own first sequence number.
                 self.last_command_seq = 0;
                 let control_period_us = (self.settings.control_period_s() * 1e6) as u32;
@@ -1334,13 +1343,7 @@ mod tests {
             mode: Mode::Split,
             ..Config::default()
         };
-        send(
-            &mut fw,
-            &HostMessage::Configure {
-                session: 0,
-                config: config,
-            },
-        );
+        send(&mut fw, &HostMessage::Configure { session: 0, config });
         for (target, k) in [
             (f32::NAN, 1.0),
             (1.0, 0.0),
@@ -1383,13 +1386,7 @@ mod tests {
             mode: Mode::Onboard,
             ..Config::default()
         };
-        send(
-            &mut fw,
-            &HostMessage::Configure {
-                session: 0,
-                config: config,
-            },
-        );
+        send(&mut fw, &HostMessage::Configure { session: 0, config });
         assert_eq!(fw.config().map(|c| c.mode), Some(Mode::Onboard));
         fw
     }
@@ -1856,13 +1853,7 @@ mod tests {
                 max_force_n,
                 ..Config::default()
             };
-            send(
-                &mut fw,
-                &HostMessage::Configure {
-                    session: 0,
-                    config: config,
-                },
-            );
+            send(&mut fw, &HostMessage::Configure { session: 0, config });
             // Refused: the configuration in force stays.
             let in_force = fw.config().map(|c| c.max_force_n);
             assert_eq!(in_force, Some(15.0), "{max_force_n} N accepted");
@@ -1871,13 +1862,7 @@ mod tests {
             max_force_n: hard,
             ..Config::default()
         };
-        send(
-            &mut fw,
-            &HostMessage::Configure {
-                session: 0,
-                config: config,
-            },
-        );
+        send(&mut fw, &HostMessage::Configure { session: 0, config });
         assert_eq!(fw.config().map(|c| c.max_force_n), Some(hard));
     }
 

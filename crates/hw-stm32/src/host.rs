@@ -61,6 +61,12 @@ pub enum GripperError {
     },
 }
 
+/// How often a request (the handshake, the configuration) is sent again until it is
+/// answered: often enough that a link that corrupts a few bytes in a hundred still gets one
+/// whole answer within the handshake's time, seldom enough that the answers (about 5 ms of
+/// a 115200-baud link each) leave the link mostly idle.
+const RESEND: Duration = Duration::from_millis(25);
+
 /// The most control-step costs and telemetry records a driver keeps (hours of a 100 Hz run).
 const MAX_STEP_COSTS: usize = 1 << 20;
 
@@ -235,38 +241,31 @@ impl<L: ByteLink> Stm32Gripper<L> {
             last_control_step: None,
             log: Vec::new(),
         };
-        // Requests are repeated every 100 ms: a gripper still booting (its UART not yet
+        // Requests are repeated every RESEND: a gripper still booting (its UART not yet
         // enabled) drops what arrives before it listens, and a corrupted frame is dropped.
-        // Every Hello opens a session on the device, so each repeat carries a new nonce and
-        // only the answer to the newest one is taken.
+        // The repeats of the Hello carry one nonce, for which the device keeps one session,
+        // so the answer to any of them names the session in force.
         let timeout = Duration::from_secs_f64(settings.handshake_timeout_s);
-        let first_nonce: u32 = rand::random();
-        let mut attempt = 0u32;
-        let hello = g.request_with(
-            |_| {
-                attempt = attempt.wrapping_add(1);
-                HostMessage::Hello {
-                    version: PROTOCOL_VERSION,
-                    nonce: first_nonce.wrapping_add(attempt),
-                }
+        let nonce: u32 = rand::random();
+        let hello = g.request(
+            &HostMessage::Hello {
+                version: PROTOCOL_VERSION,
+                nonce,
             },
             timeout,
             "the handshake",
-            |m, sent| match (m, sent) {
-                (
-                    DeviceMessage::Hello {
-                        version,
-                        accepted,
-                        nonce,
-                        session,
-                        combo,
-                        control_period_us,
-                        cycle_hz,
-                        state_bytes,
-                        hard_max_force_n,
-                    },
-                    HostMessage::Hello { nonce: newest, .. },
-                ) if nonce == newest => Some((
+            |m| match m {
+                DeviceMessage::Hello {
+                    version,
+                    accepted,
+                    session,
+                    combo,
+                    control_period_us,
+                    cycle_hz,
+                    state_bytes,
+                    hard_max_force_n,
+                    nonce: answered,
+                } if *answered == nonce => Some((
                     *version,
                     *accepted,
                     *session,
@@ -490,7 +489,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
         }
     }
 
-    /// Sends `message` every 100 ms until `pick` accepts an answer or `timeout` passes.
+    /// Sends `message` every [`RESEND`] until `pick` accepts an answer or `timeout` passes.
     fn request<T>(
         &mut self,
         message: &HostMessage,
@@ -498,26 +497,11 @@ impl<L: ByteLink> Stm32Gripper<L> {
         what: &'static str,
         mut pick: impl FnMut(&DeviceMessage) -> Option<T>,
     ) -> Result<T, GripperError> {
-        self.request_with(|_| *message, timeout, what, |m, _| pick(m))
-    }
-
-    /// [`request`](Self::request) with a message made anew for every attempt (its number
-    /// from 0), and `pick` told which one went out last.
-    fn request_with<T>(
-        &mut self,
-        mut make: impl FnMut(u32) -> HostMessage,
-        timeout: Duration,
-        what: &'static str,
-        mut pick: impl FnMut(&DeviceMessage, &HostMessage) -> Option<T>,
-    ) -> Result<T, GripperError> {
         let start = Instant::now();
-        let mut attempt = 0;
         loop {
-            let message = make(attempt);
-            attempt += 1;
-            self.send(&message)?;
-            let wait = Duration::from_millis(100).min(timeout.saturating_sub(start.elapsed()));
-            match self.await_message(wait, what, |m| pick(m, &message)) {
+            self.send(message)?;
+            let wait = RESEND.min(timeout.saturating_sub(start.elapsed()));
+            match self.await_message(wait, what, &mut pick) {
                 Err(GripperError::NoAnswer(..)) if start.elapsed() < timeout => continue,
                 Err(GripperError::NoAnswer(what, _)) => {
                     return Err(GripperError::NoAnswer(what, timeout))

@@ -233,14 +233,15 @@ impl Config {
 /// [`Telemetry::wrong_session`], and stops the motor.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum HostMessage {
-    /// Opens a new session (ending every motion of the previous one); the gripper answers
+    /// Opens a session (ending every motion, dropping the configuration); the gripper answers
     /// [`DeviceMessage::Hello`] with the session's identifier and accepts commands only if
     /// the versions match.
     Hello {
         /// The host's [`PROTOCOL_VERSION`].
         version: u16,
-        /// Echoed in the answer, so that a host repeating its `Hello` takes the session of
-        /// its newest one (the device opens a session per `Hello`).
+        /// Echoed in the answer. A `Hello` with the nonce of the one that opened the session
+        /// in force (a host repeating its `Hello` until it is answered) keeps that session;
+        /// any other nonce opens a new one.
         nonce: u32,
     },
     /// Liveness check; answered by [`DeviceMessage::Pong`].

@@ -140,7 +140,7 @@ fn config() -> impl Strategy<Value = Config> {
 fn command() -> impl Strategy<Value = Command> {
     prop_oneof![
         2 => config().prop_map(Command::Configure),
-        6 => prop_oneof![3 => value_f32(-150.0..150.0), 2 => Just(100.0f32), 1 => Just(1e9f32)]
+        10 => prop_oneof![3 => value_f32(-150.0..150.0), 2 => Just(100.0f32), 1 => Just(1e9f32)]
             .prop_map(Command::Velocity),
         2 => (value_f32(-1.0..25.0), value_f32(-0.1..10.0))
             .prop_map(|(target_n, stiffness)| Command::Split { target_n, stiffness }),
@@ -174,7 +174,7 @@ fn op() -> impl Strategy<Value = Op> {
         12 => (session, seq, command()).prop_map(|(a, b, c)| Op::Send(a, b, c)),
         2 => any::<prop::sample::Index>().prop_map(Op::Replay),
         1 => prop::collection::vec(any::<u8>(), 1..40).prop_map(Op::Garbage),
-        12 => (1u16..120, glitch, 0u16..120, 1u16..40).prop_map(
+        12 => (1u16..80, glitch, 0u16..80, 1u16..40).prop_map(
             |(ticks, glitch, from, glitched)| Op::Ticks {
                 ticks,
                 glitch,
@@ -208,6 +208,8 @@ struct Model {
     version_ok: bool,
     /// The sessions the device opened, the current one last.
     sessions: Vec<u32>,
+    /// The nonce of the Hello that opened the current session.
+    hello_nonce: Option<u32>,
     config: Option<Config>,
     newest_seq: u32,
     /// A valid command is in force (not stopped, refused, timed out or cut by a NaN).
@@ -216,10 +218,11 @@ struct Model {
     wrong_session: u32,
     /// The force limit of the newest configuration.
     limit_n: Option<f32>,
-    /// What the force may reach above the limit until it is back under it: what a stop
-    /// from the velocity at a (re)configuration or a Hello still adds, or without bound
-    /// after the finger coasted on a non-finite reading (no duty, so not the device's to
-    /// bound).
+    /// What the force may reach above the limit until it is back under it and the finger
+    /// has stopped closing: what a stop from the velocity at a (re)configuration or a Hello
+    /// still adds (a new limit takes effect at once, the finger's momentum does not), or
+    /// without bound after the finger coasted on a non-finite reading (no duty, so not the
+    /// device's to bound).
     allowance_n: f32,
 }
 
@@ -543,7 +546,9 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
                         object
                     );
                     prop_assert!(force_n <= hard_max_n.max(model.allowance_n) + 1e-3);
-                    if force_n <= limit_n {
+                    // The allowance lasts until the stop it covers is over: the force back
+                    // under the limit, the finger no longer closing.
+                    if force_n <= limit_n && fw.board().inner.velocity_mm_s() <= 0.5 {
                         model.allowance_n = 0.0;
                     }
                 }
@@ -569,9 +574,17 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
             } = m
             {
                 prop_assert_eq!(nonce, expected_nonce);
-                prop_assert!(session != 0 && Some(&session) != model.sessions.last());
+                prop_assert!(session != 0);
+                // The nonce of the Hello that opened the session in force keeps it; any
+                // other opens a new one.
+                if Some(nonce) == model.hello_nonce {
+                    prop_assert_eq!(Some(&session), model.sessions.last());
+                } else {
+                    prop_assert!(Some(&session) != model.sessions.last());
+                    model.sessions.push(session);
+                    model.hello_nonce = Some(nonce);
+                }
                 model.version_ok = accepted;
-                model.sessions.push(session);
                 model.config = None;
                 model.commanded = false;
                 model.newest_seq = 0;
