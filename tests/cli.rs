@@ -1360,8 +1360,8 @@ fn the_next_gen_data_removes_what_an_interrupted_one_left() {
     assert!(live.exists(), "a live run's directory was removed");
 }
 
-/// A trace's error is located by its file line in a long file too (the line index is
-/// searched, not recounted: replay is linear in the file's length).
+/// A trace's error is located by its file line in a long file too (found in an index of the
+/// newlines made once, not by recounting them from the start for every record).
 #[test]
 fn replay_names_the_line_of_a_bad_cell_in_a_long_trace() {
     let dir = tempfile::tempdir().unwrap();

@@ -132,8 +132,9 @@ pub struct RunReport {
     /// without a cycle counter.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub device_step: Option<StepCost>,
-    /// The paper's metrics of the tracked part; `None` when the trace is empty or ends
-    /// before the plan (no figure of a run that did not happen).
+    /// The paper's metrics of the tracked part; `None` for a run that failed (an empty or
+    /// truncated trace, a watchdog trip, a refusal, telemetry lost beyond the bound): no
+    /// figure of a run that did not do what it was asked.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub metrics: Option<TrackingMetrics>,
     /// The tracking duration asked for, in s.
@@ -629,8 +630,10 @@ fn report<L: ByteLink>(
             100.0 * settings.max_telemetry_loss
         ));
     }
-    let metrics =
-        complete.then(|| evaluate(&trace.records, trace.period_s, &MetricsSettings::default()));
+    // No figure of a run that failed: its metrics would read like a run's that worked.
+    let metrics = failures
+        .is_empty()
+        .then(|| evaluate(&trace.records, trace.period_s, &MetricsSettings::default()));
     let silence = settings
         .fault_host_silence_at_s
         .and(gripper.last_command_s());

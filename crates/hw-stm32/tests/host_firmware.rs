@@ -649,16 +649,21 @@ fn a_lossy_link_fails_the_run_and_the_trace_keeps_device_time() {
                 assert!(text.contains("telemetry was lost"), "{text}");
             }
             _ => {
-                // Without the loss bound, the loss is no failure; the trace still covers
-                // its plan on the device's clock, so it has its metrics (the run fails on
-                // the commands the link lost: the watchdog stopped the motor).
+                // Without the loss bound, the loss is no failure, and the trace covers its
+                // plan on the device's clock; the run has metrics only if nothing else
+                // failed (commands the link lost let the watchdog stop the motor).
                 assert!(
                     !r.failures.iter().any(|f| f.contains("telemetry")),
                     "{:?}",
                     r.failures
                 );
                 assert!(r.tracked_s >= 10.0 - 0.005, "{}", r.tracked_s);
-                assert!(r.metrics.is_some());
+                assert_eq!(
+                    r.metrics.is_some(),
+                    r.failures.is_empty(),
+                    "{:?}",
+                    r.failures
+                );
             }
         }
     }
