@@ -1231,6 +1231,15 @@ mod tests {
         m
     }
 
+    /// A velocity command of the current session (see [`send`]).
+    fn velocity(seq: u32, velocity_mm_s: f32) -> HostMessage {
+        HostMessage::Velocity {
+            session: 0,
+            seq,
+            velocity_mm_s,
+        }
+    }
+
     /// Sends `m` in the firmware's current session.
     fn send(fw: &mut TestFirmware, m: &HostMessage) {
         let m = in_session(m, fw.session());
@@ -1273,14 +1282,7 @@ mod tests {
     #[test]
     fn a_velocity_command_drives_the_motor_and_stop_ends_it() {
         let mut fw = configured(1.0);
-        send(
-            &mut fw,
-            &HostMessage::Velocity {
-                session: 0,
-                seq: 1,
-                velocity_mm_s: 10.0,
-            },
-        );
+        send(&mut fw, &velocity(1, 10.0));
         fw.tick(1000);
         assert!(fw.board().duty > 0.0);
         send(&mut fw, &HostMessage::Stop { session: 0 });
@@ -1291,14 +1293,7 @@ mod tests {
     #[test]
     fn a_nan_force_reading_stops_the_motor() {
         let mut fw = configured(f32::NAN);
-        send(
-            &mut fw,
-            &HostMessage::Velocity {
-                session: 0,
-                seq: 1,
-                velocity_mm_s: 10.0,
-            },
-        );
+        send(&mut fw, &velocity(1, 10.0));
         fw.tick(1000);
         assert_eq!(fw.board().duty, 0.0);
     }
@@ -1313,14 +1308,7 @@ mod tests {
             FirmwareSettings::default(),
             parts(),
         );
-        send(
-            &mut fw,
-            &HostMessage::Velocity {
-                session: 0,
-                seq: 1,
-                velocity_mm_s: 10.0,
-            },
-        );
+        send(&mut fw, &velocity(1, 10.0));
         fw.tick(1000);
         assert_eq!(fw.board().duty, 0.0);
         send(
@@ -1479,14 +1467,7 @@ mod tests {
         );
         assert_eq!(fw.phase(), Phase::Idle);
         // Heartbeats do not keep a host-mode velocity alive past the watchdog.
-        send(
-            &mut fw,
-            &HostMessage::Velocity {
-                session: 0,
-                seq: 2,
-                velocity_mm_s: 10.0,
-            },
-        );
+        send(&mut fw, &velocity(2, 10.0));
         for t in 1..=60 {
             fw.tick(t * 1000);
             send(&mut fw, &HostMessage::Heartbeat { session: 0, seq: 3 });
@@ -1518,14 +1499,7 @@ mod tests {
                 plan: plan(),
             },
         );
-        send(
-            &mut fw,
-            &HostMessage::Velocity {
-                session: 0,
-                seq: 3,
-                velocity_mm_s: -50.0,
-            },
-        );
+        send(&mut fw, &velocity(3, -50.0));
         for t in 1..=10 {
             fw.tick(t * 1000);
         }
@@ -1585,11 +1559,6 @@ mod tests {
     #[test]
     fn a_stop_is_not_undone_by_an_older_command_and_a_refusal_stops_the_motor() {
         let mut fw = configured(1.0);
-        let velocity = |seq, velocity_mm_s| HostMessage::Velocity {
-            session: 0,
-            seq,
-            velocity_mm_s,
-        };
         send(&mut fw, &velocity(6, 10.0));
         fw.tick(1000);
         assert!(fw.board().duty > 0.0);
@@ -1783,14 +1752,7 @@ mod tests {
         }
         assert_eq!(fw.wrong_session_commands(), 1);
         // The session's own commands still work, from seq 1.
-        send(
-            &mut fw,
-            &HostMessage::Velocity {
-                session: 0,
-                seq: 1,
-                velocity_mm_s: 10.0,
-            },
-        );
+        send(&mut fw, &velocity(1, 10.0));
         fw.tick(61_000);
         assert!(fw.board().duty > 0.0);
     }
@@ -1828,14 +1790,7 @@ mod tests {
                 },
             },
         );
-        send(
-            &mut fw,
-            &HostMessage::Velocity {
-                session: 0,
-                seq: 1,
-                velocity_mm_s: 10.0,
-            },
-        );
+        send(&mut fw, &velocity(1, 10.0));
         for t in 1..=200 {
             fw.tick(t * 1000);
             assert!(fw.board().duty > 0.0);
