@@ -557,10 +557,17 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
     /// `max_velocity_mm_s`, capped so that a stop fits under its force limit
     /// ([`FirmwareSettings::safe_closing_mm_s`]); 0 unconfigured.
     pub fn closing_limit_mm_s(&self) -> f32 {
-        self.config.map_or(0.0, |c| {
+        let limit_mm_s = self.config.map_or(0.0, |c| {
             c.max_velocity_mm_s
                 .min(self.settings.safe_closing_mm_s(c.max_force_n))
-        })
+        });
+        // Settings that make no sense (a brake of no deceleration) allow no closing at all,
+        // rather than a NaN bound.
+        if limit_mm_s.is_finite() {
+            limit_mm_s.max(0.0)
+        } else {
+            0.0
+        }
     }
 
     /// The onboard run's phase.
