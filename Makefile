@@ -71,10 +71,9 @@ GEN_DATA7_ARGS ?= --train 24000 --val 1000 --seed 17 --noise-n 0 --noise-n-max 0
 	--loop-estimator lstm:$(TRAIN6_OUT)/lstm.onnx --loop-estimator-fraction 0.5 \
 	--contact-step-fraction 0.7
 TRAIN7_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 45 --lr 2e-4 --stability-weight 10
-# Where `make train` copies the result (with best.pt, to go on training it): models/v5, the
-# candidate kept beside the shipped v1 model; `make train MODEL_DIR=models` replaces the
-# shipped model.
-MODEL_DIR ?= models/v5
+# Where `make train` copies the result (with best.pt, to go on training it): models/, the
+# shipped model (v5 came from this recipe); `make train MODEL_DIR=DIR` writes it elsewhere.
+MODEL_DIR ?= models
 MODEL_FILES := lstm.onnx lstm.json lstm.bin fixture.json loss_curve.svg history.json
 NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
 FIRMWARE_DIR := crates/hw-stm32/firmware

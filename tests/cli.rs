@@ -745,7 +745,7 @@ fn export_native_writes_the_committed_blob() {
         out.to_str().unwrap(),
     ]);
     assert!(ok, "{stderr}");
-    assert!(stdout.contains("51265 parameters"), "{stdout}");
+    assert!(stdout.contains("53699 parameters"), "{stdout}");
     assert!(std::fs::read(&out).unwrap() == std::fs::read("models/lstm.bin").unwrap());
 }
 

@@ -138,7 +138,7 @@ fn shipped_model_and_metadata_agree_and_are_small() {
         std::fs::metadata(model()).unwrap().len() < 4 << 20,
         "model file over 4 MB"
     );
-    assert_eq!(m.dataset["format"], "adaptigrip-dataset-v1");
+    assert_eq!(m.dataset["format"], "adaptigrip-dataset-v2");
 }
 
 /// Copies the model and a modified metadata into a temp dir and loads it.
