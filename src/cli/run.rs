@@ -281,7 +281,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 );
             }
             None => outln!(
-                "metrics           none: the trace covers {:.2} s of the {:.2} s plan",
+                "metrics           none: the run failed (the trace covers {:.2} s of the {:.2} s plan on the device's clock)",
                 report.tracked_s,
                 report.planned_s
             ),
