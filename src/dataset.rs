@@ -779,11 +779,8 @@ fn check_target(dir: &Path, replace: bool) -> anyhow::Result<bool> {
 /// (a SIGINT or a kill skips the clean-up on drop): those named like [`sibling_dir`]'s
 /// whose process is gone. Returns what it removed, for the caller to say so.
 pub fn remove_stale_partials(dir: &Path) -> Vec<std::path::PathBuf> {
-    let parent = match dir.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let Some(name) = dir.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+    let (parent, name) = parent_and_name(dir);
+    let Some(name) = name else {
         return Vec::new();
     };
     let Ok(entries) = std::fs::read_dir(&parent) else {
@@ -810,18 +807,22 @@ pub fn remove_stale_partials(dir: &Path) -> Vec<std::path::PathBuf> {
     removed
 }
 
-/// A fresh directory beside `dir` (same parent, hidden name), for writing or moving aside.
-fn sibling_dir(dir: &Path, tag: &str) -> anyhow::Result<std::path::PathBuf> {
+/// The directory `dir` sits in (`.` for a bare name) and its own name, where it has one.
+fn parent_and_name(dir: &Path) -> (std::path::PathBuf, Option<String>) {
     let parent = match dir.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => std::path::PathBuf::from("."),
     };
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned());
+    (parent, name)
+}
+
+/// A fresh directory beside `dir` (same parent, hidden name), for writing or moving aside.
+fn sibling_dir(dir: &Path, tag: &str) -> anyhow::Result<std::path::PathBuf> {
+    let (parent, name) = parent_and_name(dir);
     std::fs::create_dir_all(&parent)
         .with_context(|| format!("cannot create {}", parent.display()))?;
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .with_context(|| format!("{} has no directory name", dir.display()))?;
+    let name = name.with_context(|| format!("{} has no directory name", dir.display()))?;
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.subsec_nanos())

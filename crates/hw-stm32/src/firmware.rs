@@ -1002,9 +1002,11 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         }
     }
 
-    /// Whether a stop's brake drives this tick: the finger was closing when the brake
-    /// began and still closes, on the filtered and on the newest encoder difference (the
-    /// brake's lag may overshoot into opening, never the other way).
+    /// Whether a stop's brake drives this tick: the finger was closing on the brake's
+    /// first tick and still closes, on the filtered and on the newest encoder difference (the
+    /// brake's lag may overshoot into opening, never the other way). The direction is fixed
+    /// on that first tick, not at the stop: a stop between ticks sees an estimate up to a
+    /// tick old, which the property test showed is too stale near the force limit.
     fn brake_holds(&mut self) -> bool {
         if self.brake_direction == 0.0 {
             self.brake_direction = if self.velocity_mm_s > 0.0 { 1.0 } else { -1.0 };
@@ -1049,6 +1051,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         }
         self.ticks += 1;
 
+        // A configured session whose host was heard from within the watchdog time.
         let mut within_watchdog = false;
         if let Some(config) = self.config {
             // Watchdog: host silent longer than the timeout stops the motor, and whatever
@@ -1108,14 +1111,14 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             }
         }
 
-        // Nothing drives the motor without a configuration, a finite reading and a host
-        // heard from within the watchdog time; a stop brakes only on a velocity it measured.
-        let may_drive = finite && self.config.is_some() && within_watchdog;
+        // Nothing drives the motor without a finite reading (the first branch) and a
+        // configured session heard from within the watchdog time; a stop brakes only on a
+        // velocity it measured.
         let (drive, duty) = if !finite {
             self.braking |= self.motor_active || self.force_limited;
             self.velocity_error_sum = 0.0;
             (Drive::Off, 0.0)
-        } else if self.force_limited && may_drive {
+        } else if self.force_limited && within_watchdog {
             self.braking = false;
             self.brake_direction = 0.0;
             if self.velocity_mm_s > self.settings.rest_mm_s {
@@ -1126,7 +1129,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 let setpoint = -self.settings.backoff_mm_s;
                 (Drive::BackOff, self.velocity_loop(setpoint, dt_s))
             }
-        } else if self.motor_active && may_drive {
+        } else if self.motor_active && within_watchdog {
             self.braking = false;
             self.brake_direction = 0.0;
             let setpoint = self.velocity_setpoint_mm_s;

@@ -579,42 +579,6 @@ fn report<L: ByteLink>(
         .map(|w| w[1].time_s - w[0].time_s)
         .fold(0.0, f64::max);
     let tracked_s = trace.records.last().map_or(0.0, |r| r.time_s + period_s);
-    let mut failures = Vec::new();
-    let complete = !trace.records.is_empty() && tracked_s + 0.5 * period_s >= settings.duration_s;
-    if trace.records.is_empty() {
-        failures.push(format!(
-            "no tracking period was recorded of the {:.2} s plan",
-            settings.duration_s
-        ));
-    } else if !complete {
-        failures.push(format!(
-            "the run ended after {tracked_s:.2} s of its {:.2} s plan",
-            settings.duration_s
-        ));
-    }
-    let count = |kinds: &[&str]| {
-        gripper
-            .faults()
-            .iter()
-            .filter(|f| kinds.contains(&f.kind))
-            .count()
-    };
-    let trips = count(&["watchdog"]);
-    if trips > 0 {
-        failures.push(format!("the watchdog stopped the motor {trips} time(s)"));
-    }
-    let refusals = count(&[
-        "stale_command",
-        "bad_command",
-        "wrong_session",
-        "not_configured",
-        "control_failed",
-    ]);
-    if refusals > 0 {
-        failures.push(format!(
-            "the gripper refused {refusals} command(s) and stopped the motor"
-        ));
-    }
     let link = gripper.link_stats();
     let received = gripper.telemetry_log().len() as f64;
     let lost = link.telemetry_gaps as f64;
@@ -623,13 +587,14 @@ fn report<L: ByteLink>(
     } else {
         0.0
     };
-    if telemetry_loss > settings.max_telemetry_loss {
-        failures.push(format!(
-            "{:.1} % of the telemetry was lost (the bound is {:.1} %)",
-            100.0 * telemetry_loss,
-            100.0 * settings.max_telemetry_loss
-        ));
-    }
+    let failures = failures_of(
+        !trace.records.is_empty(),
+        tracked_s + 0.5 * period_s >= settings.duration_s,
+        tracked_s,
+        gripper.faults(),
+        telemetry_loss,
+        settings,
+    );
     // No figure of a run that failed: its metrics would read like a run's that worked.
     let metrics = failures
         .is_empty()
@@ -687,6 +652,56 @@ fn report<L: ByteLink>(
         trace,
         row_gaps,
     }
+}
+
+/// Why a run whose loop ended failed (empty when it did what it was asked): no tracking
+/// period recorded, a trace short of the plan, watchdog trips, refused commands, telemetry
+/// lost beyond the bound.
+fn failures_of(
+    recorded: bool,
+    covers_plan: bool,
+    tracked_s: f64,
+    faults: &[ReportedFault],
+    telemetry_loss: f64,
+    settings: &RunSettings,
+) -> Vec<String> {
+    let mut failures = Vec::new();
+    if !recorded {
+        failures.push(format!(
+            "no tracking period was recorded of the {:.2} s plan",
+            settings.duration_s
+        ));
+    } else if !covers_plan {
+        failures.push(format!(
+            "the run ended after {tracked_s:.2} s of its {:.2} s plan",
+            settings.duration_s
+        ));
+    }
+    let count = |kinds: &[&str]| faults.iter().filter(|f| kinds.contains(&f.kind)).count();
+    let trips = count(&["watchdog"]);
+    if trips > 0 {
+        failures.push(format!("the watchdog stopped the motor {trips} time(s)"));
+    }
+    let refusals = count(&[
+        "stale_command",
+        "bad_command",
+        "wrong_session",
+        "not_configured",
+        "control_failed",
+    ]);
+    if refusals > 0 {
+        failures.push(format!(
+            "the gripper refused {refusals} command(s) and stopped the motor"
+        ));
+    }
+    if telemetry_loss > settings.max_telemetry_loss {
+        failures.push(format!(
+            "{:.1} % of the telemetry was lost (the bound is {:.1} %)",
+            100.0 * telemetry_loss,
+            100.0 * settings.max_telemetry_loss
+        ));
+    }
+    failures
 }
 
 /// For each record, the periods missing since the one before it (device time over the
