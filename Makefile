@@ -71,6 +71,31 @@ GEN_DATA7_ARGS ?= --train 24000 --val 1000 --seed 17 --noise-n 0 --noise-n-max 0
 	--loop-estimator lstm:$(TRAIN6_OUT)/lstm.onnx --loop-estimator-fraction 0.5 \
 	--contact-step-fraction 0.7
 TRAIN7_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 45 --lr 2e-4 --stability-weight 10
+# `make train-families`, stage 8 (after the seven, from INIT, stage 7's best.pt by default;
+# the shipped v5's is models/best.pt): 16000 fresh sequences drawn across every generator
+# family (`--families all`: four force profiles, five k(F) laws, four drifts, three starts;
+# crates/plants/src/families.rs), otherwise stage 7's mix, half of the closed-loop ones driven
+# by INIT's network, lr 2e-4, 40 min.
+FAMILIES_INIT ?= $(TRAIN7_OUT)
+DATA8_DIR ?= $(CACHE)/data/v8-seed18-16k-families-all
+TRAIN8_OUT ?= $(CACHE)/train-v9
+GEN_DATA8_ARGS ?= --train 16000 --val 1000 --seed 18 --families all --noise-n 0 --noise-n-max 0.04 \
+	--noise-free-fraction 0.25 --closed-loop-fraction 0.4 --physical-fraction 0.5 \
+	--loop-estimator lstm:$(FAMILIES_INIT)/lstm.onnx --loop-estimator-fraction 0.5 \
+	--contact-step-fraction 0.7
+TRAIN8_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 40 --lr 2e-4 --stability-weight 10
+# `make lofo LOFO_FAMILY=F`: leave one family out. Stage 8 without F (12000 sequences of every
+# other family, seed 19, 20 min from FAMILIES_INIT, a network that never saw a non-paper
+# family), then scored on F alone and on the paper generator (400 sequences each, seed 2031).
+LOFO_FAMILY ?= profile:steps
+LOFO_TAG = $(subst :,-,$(LOFO_FAMILY))
+LOFO_DATA_DIR ?= $(CACHE)/data/lofo-$(LOFO_TAG)-seed19-12k
+LOFO_OUT ?= $(CACHE)/lofo-$(LOFO_TAG)
+GEN_LOFO_ARGS ?= --train 12000 --val 500 --seed 19 --families all,-$(LOFO_FAMILY) --noise-n 0 \
+	--noise-n-max 0.04 --noise-free-fraction 0.25 --closed-loop-fraction 0.4 --physical-fraction 0.5 \
+	--loop-estimator lstm:$(FAMILIES_INIT)/lstm.onnx --loop-estimator-fraction 0.5 \
+	--contact-step-fraction 0.7
+LOFO_TRAIN_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 20 --lr 2e-4 --stability-weight 10
 # Where `make train` copies the result (with best.pt, to go on training it): models/, the
 # shipped model (v5 came from this recipe); `make train MODEL_DIR=DIR` writes it elsewhere.
 MODEL_DIR ?= models
@@ -83,7 +108,7 @@ FIRMWARE_IMAGES := adaptigrip-firmware-lsm-pi adaptigrip-firmware-kalman-pi adap
 TEMPLATE_DIR := examples/firmware-custom
 TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
 
-.PHONY: bench test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train test-training firmware e2e qemu
+.PHONY: bench test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
@@ -191,6 +216,18 @@ train: onnxruntime
 	mkdir -p $(MODEL_DIR)
 	for f in $(MODEL_FILES) best.pt; do cp $(TRAIN7_OUT)/$$f $(MODEL_DIR)/$$f; done
 	target/release/adaptigrip check-model --model $(MODEL_DIR)/lstm.onnx --fixture $(MODEL_DIR)/fixture.json
+
+train-families: onnxruntime
+	$(CARGO) build --release --quiet
+	$(call train_stage,$(DATA8_DIR),$(GEN_DATA8_ARGS),$(TRAIN8_OUT),$(TRAIN8_ARGS) --init $(FAMILIES_INIT)/best.pt)
+	target/release/adaptigrip check-model --model $(TRAIN8_OUT)/lstm.onnx --fixture $(TRAIN8_OUT)/fixture.json
+
+lofo: onnxruntime
+	$(CARGO) build --release --quiet
+	$(call train_stage,$(LOFO_DATA_DIR),$(GEN_LOFO_ARGS),$(LOFO_OUT),$(LOFO_TRAIN_ARGS) --init $(FAMILIES_INIT)/best.pt)
+	target/release/adaptigrip eval-estimators --each-family --count 400 --seed 2031 \
+		--families paper,$(LOFO_FAMILY) --model $(LOFO_OUT)/lstm.onnx --json > $(LOFO_OUT)/held_out.json
+	cat $(LOFO_OUT)/held_out.json
 
 ## Smoke test of the training side: tiny data, tiny network, one epoch, export, Rust parity;
 ## then the same under torchrun with 2 processes (DistributedDataParallel, gloo on CPU).

@@ -24,8 +24,8 @@ use adaptigrip::core::{Controller, Plant, Sample, StiffnessEstimator, Target};
 use adaptigrip::estimators::{FeatureNormalization, FeatureSet, Lsm, LsmSettings, LstmFrontEnd};
 use adaptigrip::plants::scenario::Conditions;
 use adaptigrip::plants::{
-    generate_sequence, GeneralizedObject, GeneratorSettings, ModelSpec, ObjectModel, ObjectSpec,
-    SensorSettings, SimulatedPlant, SimulationSettings,
+    generate_sequence, Axis, Family, GeneralizedObject, GeneratorSettings, ModelSpec, ObjectModel,
+    ObjectSpec, SensorSettings, SequenceFamilies, SimulatedPlant, SimulationSettings,
 };
 use adaptigrip::sim::{Combination, Combo, EstimatorKind};
 use anyhow::{ensure, Context};
@@ -38,9 +38,17 @@ use serde_json::json;
 use std::path::Path;
 
 /// The dataset format written into `manifest.json`.
-pub const DATASET_FORMAT: &str = "adaptigrip-dataset-v2";
-/// The formats [`read_split`] reads: v1 lacks only the features file, which it does not read.
-pub const READABLE_DATASET_FORMATS: [&str; 2] = ["adaptigrip-dataset-v1", DATASET_FORMAT];
+pub const DATASET_FORMAT: &str = "adaptigrip-dataset-v3";
+/// The formats [`read_split`] reads: v1 lacks the features file (which it does not read),
+/// v1 and v2 the families file (their sequences are all of the paper families).
+pub const READABLE_DATASET_FORMATS: [&str; 3] = [
+    "adaptigrip-dataset-v1",
+    "adaptigrip-dataset-v2",
+    DATASET_FORMAT,
+];
+/// The code a families file stores for an axis that does not apply to a sequence (the law
+/// and drift of a sequence on a physical object).
+pub const NO_FAMILY: u8 = u8::MAX;
 /// The feature set a dataset's features file holds.
 pub const DATASET_FEATURES: FeatureSet = FeatureSet::V2;
 
@@ -282,6 +290,9 @@ pub struct Sequence {
     pub lsm_n_per_mm: Vec<f32>,
     /// True generalized stiffness k, in N/mm.
     pub stiffness_n_per_mm: Vec<f32>,
+    /// The generator families the sequence was drawn from, one per axis that applies (a
+    /// physical object has no law or drift family), in axis order.
+    pub families: Vec<Family>,
 }
 
 impl Sequence {
@@ -334,6 +345,8 @@ fn noise_level(settings: &DatasetSettings, sequence_seed: u64, rng: &mut ChaCha8
 /// Generates one sequence from its seed.
 pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence {
     let open_loop = generate_sequence(sequence_seed, &settings.generator);
+    let families =
+        SequenceFamilies::draw(sequence_seed, settings.generator.sanitized().families).as_array();
     let mut noise_rng = ChaCha8Rng::seed_from_u64(sequence_seed);
     noise_rng.set_stream(7);
     if settings.closed_loop_fraction > 0.0 {
@@ -345,7 +358,7 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
             return closed_loop_sequence(
                 sequence_seed,
                 settings,
-                &open_loop.force_n,
+                (&open_loop.force_n, families),
                 noise_n,
                 &mut mode_rng,
             );
@@ -357,6 +370,7 @@ pub fn make_sequence(sequence_seed: u64, settings: &DatasetSettings) -> Sequence
         position_mm: Vec::with_capacity(steps),
         lsm_n_per_mm: Vec::with_capacity(steps),
         stiffness_n_per_mm: Vec::with_capacity(steps),
+        families: families.to_vec(),
     };
     let mut lsm = Lsm::new(settings.lsm).expect("LSM settings validated by the caller");
     let noise_n = noise_level(settings, sequence_seed, &mut noise_rng);
@@ -435,7 +449,7 @@ const LABEL_CONTACT_FORCE_N: f64 = 0.05;
 fn closed_loop_sequence(
     sequence_seed: u64,
     settings: &DatasetSettings,
-    profile_n: &[f64],
+    (profile_n, families): (&[f64], [Family; 4]),
     noise_n: f64,
     rng: &mut ChaCha8Rng,
 ) -> Sequence {
@@ -491,6 +505,11 @@ fn closed_loop_sequence(
         position_mm: Vec::with_capacity(steps),
         lsm_n_per_mm: Vec::with_capacity(steps),
         stiffness_n_per_mm: Vec::with_capacity(steps),
+        // A physical object is drawn from no law and no drift family.
+        families: families
+            .into_iter()
+            .filter(|f| !physical || matches!(f.axis(), Axis::Profile | Axis::Start))
+            .collect(),
     };
     let mut contact_step = None;
     let mut held_truth = None;
@@ -733,8 +752,25 @@ fn dataset_files() -> Vec<String> {
             files.push(format!("{}_{stem}.npy", split.prefix()));
         }
         files.push(format!("{}_features.npy", split.prefix()));
+        files.push(format!("{}_families.npy", split.prefix()));
     }
     files
+}
+
+/// The families of `sequences` as a families file stores them: one row per sequence, one
+/// code per axis ([`Family::code`], [`NO_FAMILY`] where the axis does not apply).
+fn family_codes(sequences: &[Sequence]) -> anyhow::Result<Array2<u8>> {
+    let mut flat = Vec::with_capacity(sequences.len() * Axis::ALL.len());
+    for s in sequences {
+        for axis in Axis::ALL {
+            let code = s.families.iter().find(|f| f.axis() == axis);
+            flat.push(code.map_or(NO_FAMILY, |f| f.code()));
+        }
+    }
+    Ok(Array2::from_shape_vec(
+        (sequences.len(), Axis::ALL.len()),
+        flat,
+    )?)
 }
 
 /// Refuses a `dir` that must not be replaced: anything but a directory, a non-empty
@@ -922,6 +958,9 @@ fn write_files(
         let path = dir.join(format!("{}_features.npy", split.prefix()));
         ndarray_npy::write_npy(&path, &array)
             .with_context(|| format!("cannot write {}", path.display()))?;
+        let path = dir.join(format!("{}_families.npy", split.prefix()));
+        ndarray_npy::write_npy(&path, &family_codes(&sequences)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     let mut manifest = json!({
         "format": DATASET_FORMAT,
@@ -939,6 +978,7 @@ fn write_files(
         "lsm": lsm_json(&settings.lsm),
         "sequence_seed": "splitmix64(seed ^ split_salt ^ index * 0x9E3779B97F4A7C15)",
         "dtype": "float32",
+        "family_codes": Family::ALL.map(Family::name),
     });
     manifest
         .as_object_mut()
@@ -1076,16 +1116,68 @@ pub fn read_split(dir: &Path, split: Split) -> anyhow::Result<(serde_json::Value
             );
         }
     }
+    let families = read_families(dir, split, &manifest, count)?;
     let row = |a: &Array2<f32>, i: usize| a.row(i).to_vec();
     let sequences = (0..count)
-        .map(|i| Sequence {
+        .zip(families)
+        .map(|(i, families)| Sequence {
             force_n: row(&arrays[0], i),
             position_mm: row(&arrays[1], i),
             lsm_n_per_mm: row(&arrays[2], i),
             stiffness_n_per_mm: row(&arrays[3], i),
+            families,
         })
         .collect();
     Ok((manifest, sequences))
+}
+
+/// The families of each of the `count` sequences of `split`: from the families file (v3),
+/// checked code by code; for a v1 or v2 dataset, which only the paper families made, those
+/// (the profile's and the start's alone when some sequences are on physical objects).
+fn read_families(
+    dir: &Path,
+    split: Split,
+    manifest: &serde_json::Value,
+    count: usize,
+) -> anyhow::Result<Vec<Vec<Family>>> {
+    if manifest["format"] != DATASET_FORMAT {
+        let physical = manifest["physical_fraction"].as_f64().unwrap_or(0.0) > 0.0;
+        let families: Vec<Family> = SequenceFamilies::PAPER
+            .as_array()
+            .into_iter()
+            .filter(|f| !physical || matches!(f.axis(), Axis::Profile | Axis::Start))
+            .collect();
+        return Ok(vec![families; count]);
+    }
+    let path = dir.join(format!("{}_families.npy", split.prefix()));
+    let codes: Array2<u8> = ndarray_npy::read_npy(&path)
+        .with_context(|| format!("cannot read {} as a uint8 2-D array", path.display()))?;
+    ensure!(
+        codes.dim() == (count, Axis::ALL.len()),
+        "{}: shape {:?}, expected ({count}, {}): one code per sequence and axis",
+        path.display(),
+        codes.dim(),
+        Axis::ALL.len()
+    );
+    let mut out = Vec::with_capacity(count);
+    for (i, row) in codes.rows().into_iter().enumerate() {
+        let mut families = Vec::new();
+        for (axis, &code) in Axis::ALL.into_iter().zip(row) {
+            if code == NO_FAMILY {
+                continue;
+            }
+            match Family::from_code(code) {
+                Some(f) if f.axis() == axis => families.push(f),
+                _ => anyhow::bail!(
+                    "{}: sequence {i}: code {code} is not a family of the {} axis",
+                    path.display(),
+                    axis.name()
+                ),
+            }
+        }
+        out.push(families);
+    }
+    Ok(out)
 }
 
 /// The paper's estimator loss of one sequence: mean over steps of η² + 1/η² − 2,
@@ -1434,7 +1526,7 @@ mod tests {
         let dir = parent.path().join("data");
         write_dataset(&dir, &small(), false, &|| {}).unwrap();
         let first = files(&dir);
-        assert_eq!(first.len(), 11);
+        assert_eq!(first.len(), 13);
         // Without --force: refused, untouched.
         let other = DatasetSettings { seed: 5, ..small() };
         let e = write_dataset(&dir, &other, false, &|| {}).unwrap_err();
@@ -1461,7 +1553,7 @@ mod tests {
         // With --force: replaced, and nothing but the dataset is left beside it.
         write_dataset(&dir, &other, true, &|| {}).unwrap();
         let second = files(&dir);
-        assert_eq!(second.len(), 11);
+        assert_eq!(second.len(), 13);
         assert_ne!(second, first);
         let beside: Vec<String> = std::fs::read_dir(parent.path())
             .unwrap()
@@ -1639,6 +1731,62 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The families file holds each sequence's families as made; a code of the wrong axis or
+    /// none at all is refused naming the file and the sequence; a v2 dataset reads as the
+    /// paper families.
+    #[test]
+    fn families_are_stored_read_back_and_checked() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("d");
+        let settings = DatasetSettings {
+            train: 2,
+            val: 6,
+            seed: 9,
+            closed_loop_fraction: 0.5,
+            physical_fraction: 0.5,
+            generator: GeneratorSettings {
+                families: adaptigrip::plants::FamilySet::ALL,
+                ..GeneratorSettings::default()
+            },
+            ..DatasetSettings::default()
+        };
+        write_dataset(&dir, &settings, false, &|| {}).unwrap();
+        let (manifest, read) = read_split(&dir, Split::Val).unwrap();
+        assert_eq!(manifest["family_codes"][8], "law:hysteresis");
+        let made = make_split(&settings, Split::Val, 6, &|| {});
+        for (r, m) in read.iter().zip(&made) {
+            assert_eq!(r.families, m.families);
+            assert!(r.families.len() == 4 || r.families.len() == 2);
+        }
+        assert!(
+            made.iter().any(|s| s.families.len() == 2),
+            "a physical sequence"
+        );
+        assert!(made
+            .iter()
+            .any(|s| s.families.iter().any(|f| !f.is_paper())));
+
+        let path = dir.join("val_families.npy");
+        let mut codes: Array2<u8> = ndarray_npy::read_npy(&path).unwrap();
+        codes[[3, 1]] = Family::DriftFast.code();
+        ndarray_npy::write_npy(&path, &codes).unwrap();
+        let e = read_error(&dir);
+        assert!(
+            e.contains("val_families.npy") && e.contains("sequence 3"),
+            "{e}"
+        );
+        assert!(e.contains("law axis"), "{e}");
+        ndarray_npy::write_npy(&path, &codes.slice(ndarray::s![..5, ..]).to_owned()).unwrap();
+        assert!(read_error(&dir).contains("val_families.npy"));
+
+        edit_manifest(&dir, |m| m["format"] = json!("adaptigrip-dataset-v2"));
+        let (_, read) = read_split(&dir, Split::Val).unwrap();
+        // Physical sequences were possible: the law and the drift are not known.
+        assert!(read
+            .iter()
+            .all(|s| s.families == [Family::ProfilePaper, Family::StartPaper]));
     }
 
     proptest::proptest! {

@@ -6,6 +6,7 @@
 
 use crate::dataset::{sequence_loss, Sequence};
 use adaptigrip::core::StiffnessEstimator;
+use adaptigrip::plants::Family;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -18,6 +19,21 @@ pub const SETTLED_AFTER_STEPS: usize = 100;
 pub struct StepLoss {
     /// Steps pooled.
     pub steps: usize,
+    /// Their mean loss.
+    pub mean_loss: f64,
+    /// Their median loss.
+    pub median_loss: f64,
+    /// Their 90th-percentile loss.
+    pub p90_loss: f64,
+}
+
+/// The per-sequence loss over the sequences of one generator family.
+#[derive(Debug, Clone, Serialize)]
+pub struct FamilyScore {
+    /// The family, `axis:family`.
+    pub family: &'static str,
+    /// Sequences drawn from it.
+    pub sequences: usize,
     /// Their mean loss.
     pub mean_loss: f64,
     /// Their median loss.
@@ -41,6 +57,9 @@ pub struct EstimatorScore {
     pub p90_loss: f64,
     /// The per-step loss after the first [`SETTLED_AFTER_STEPS`] steps.
     pub after_100_steps: StepLoss,
+    /// The per-sequence loss of the sequences of each generator family, for every family
+    /// some sequence was drawn from (in family order).
+    pub families: Vec<FamilyScore>,
     /// Trainable parameters (the LSTM only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub params: Option<u64>,
@@ -94,6 +113,28 @@ pub fn score(
             sequence_loss(e, &truth)
         })
         .collect();
+    let families = Family::ALL
+        .into_iter()
+        .filter_map(|family| {
+            let mut of: Vec<f64> = sequences
+                .iter()
+                .zip(&losses)
+                .filter(|(s, _)| s.families.contains(&family))
+                .map(|(_, &l)| l)
+                .collect();
+            if of.is_empty() {
+                return None;
+            }
+            of.sort_by(f64::total_cmp);
+            Some(FamilyScore {
+                family: family.name(),
+                sequences: of.len(),
+                mean_loss: of.iter().sum::<f64>() / of.len() as f64,
+                median_loss: quantile(&of, 0.5),
+                p90_loss: quantile(&of, 0.9),
+            })
+        })
+        .collect();
     let n = losses.len().max(1) as f64;
     let mean = losses.iter().sum::<f64>() / n;
     let var = losses.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / n;
@@ -126,6 +167,7 @@ pub fn score(
             median_loss: quantile(&settled, 0.5),
             p90_loss: quantile(&settled, 0.9),
         },
+        families,
         params,
     }
 }
@@ -134,12 +176,39 @@ pub fn score(
 mod tests {
     use super::*;
 
+    /// Each family's figures are over its own sequences only.
+    #[test]
+    fn family_figures_are_over_their_own_sequences() {
+        let mut sequences: Vec<Sequence> = (0..10).map(|_| sequence(1.0, 10)).collect();
+        for (i, s) in sequences.iter_mut().enumerate() {
+            s.families = vec![if i < 4 {
+                Family::LawBump
+            } else {
+                Family::LawPaper
+            }];
+        }
+        // Sequence i estimates 1 + 0.1 i throughout.
+        let estimates: Vec<Vec<f64>> = (0..10).map(|i| vec![1.0 + 0.1 * i as f64; 10]).collect();
+        let s = score("x", &sequences, &estimates, None);
+        let loss = |eta: f64| eta * eta + 1.0 / (eta * eta) - 2.0;
+        assert_eq!(s.families.len(), 2);
+        let bump = &s.families[1];
+        assert_eq!((bump.family, bump.sequences), ("law:bump", 4));
+        let mean = (0..4).map(|i| loss(1.0 + 0.1 * i as f64)).sum::<f64>() / 4.0;
+        assert!((bump.mean_loss - mean).abs() < 1e-12);
+        assert!((bump.p90_loss - loss(1.3)).abs() < 1e-12);
+        let paper = &s.families[0];
+        assert_eq!((paper.family, paper.sequences), ("law:paper", 6));
+        assert!((paper.median_loss - loss(1.7)).abs() < 1e-12);
+    }
+
     fn sequence(truth: f32, steps: usize) -> Sequence {
         Sequence {
             force_n: vec![1.0; steps],
             position_mm: vec![1.0; steps],
             lsm_n_per_mm: vec![1.0; steps],
             stiffness_n_per_mm: vec![truth; steps],
+            families: Vec::new(),
         }
     }
 

@@ -623,6 +623,96 @@ fn eval_estimators_json_shape() {
     assert!(estimators[0]["params"].is_null());
 }
 
+/// Fresh sequences across the generator families: scored per family (each family's count
+/// among the sequences, on every axis), recorded in the source, and a bad list refused naming
+/// the term or the axis left empty.
+#[test]
+fn eval_estimators_scores_each_generator_family() {
+    let v = json(&[
+        "eval-estimators",
+        "--count",
+        "40",
+        "--seed",
+        "9",
+        "--families",
+        "all,-law:hysteresis",
+        "--estimators",
+        "lsm",
+        "--json",
+    ]);
+    assert_eq!(
+        v["source"]["families"].as_str().unwrap().split(',').count(),
+        15
+    );
+    let families = v["estimators"][0]["families"].as_array().unwrap();
+    for axis in ["profile", "law", "drift", "start"] {
+        let of_axis: Vec<&serde_json::Value> = families
+            .iter()
+            .filter(|f| f["family"].as_str().unwrap().starts_with(axis))
+            .collect();
+        let total: u64 = of_axis
+            .iter()
+            .map(|f| f["sequences"].as_u64().unwrap())
+            .sum();
+        assert_eq!(total, 40, "{axis}: {of_axis:?}");
+        for f in of_axis {
+            let (mean, median, p90) = (
+                f["mean_loss"].as_f64().unwrap(),
+                f["median_loss"].as_f64().unwrap(),
+                f["p90_loss"].as_f64().unwrap(),
+            );
+            assert!(mean.is_finite() && median >= 0.0 && p90 >= median, "{f}");
+        }
+    }
+    assert!(!families.iter().any(|f| f["family"] == "law:hysteresis"));
+    // Each family alone: one row for the paper generator, one per other family, each scored
+    // on sequences of its own.
+    let v = json(&[
+        "eval-estimators",
+        "--each-family",
+        "--count",
+        "6",
+        "--families",
+        "paper,law:bump,drift",
+        "--estimators",
+        "lsm",
+        "--json",
+    ]);
+    let rows = v["each_family"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["family"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "paper",
+            "law:bump",
+            "drift:fast",
+            "drift:slow",
+            "drift:creep"
+        ]
+    );
+    let losses: Vec<f64> = rows
+        .iter()
+        .map(|r| r["estimators"][0]["mean_loss"].as_f64().unwrap())
+        .collect();
+    for (i, a) in losses.iter().enumerate() {
+        assert!(a.is_finite());
+        assert!(losses[i + 1..].iter().all(|b| b != a), "{losses:?}");
+    }
+    for (list, named) in [
+        ("law:soft", "law:soft"),
+        ("all,-law", "law axis"),
+        ("", "empty"),
+    ] {
+        for command in [
+            &["eval-estimators", "--families", list][..],
+            &["gen-data", "--families", list, "--out", "/nonexistent/x"],
+        ] {
+            let (ok, _, stderr) = adaptigrip(command);
+            assert!(!ok && stderr.contains(named), "{command:?}: {stderr}");
+        }
+    }
+}
+
 /// Fresh closed-loop sequences on physical objects: scored, the fractions recorded, and a
 /// fraction outside [0, 1] refused naming its flag.
 #[test]

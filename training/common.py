@@ -24,7 +24,9 @@ import numpy as np
 import torch
 from torch import nn
 
-DATASET_FORMAT = "adaptigrip-dataset-v2"
+DATASET_FORMAT = "adaptigrip-dataset-v3"
+# v3 adds the families file, which training does not read: v2 datasets train the same way.
+READABLE_DATASET_FORMATS = ("adaptigrip-dataset-v2", DATASET_FORMAT)
 MODEL_FORMAT = "adaptigrip-lstm-v1"
 FEATURE_VERSION = "adaptigrip-features-v2"
 FEATURES = [
@@ -99,10 +101,10 @@ class Split:
 def load_manifest(data_dir: str) -> dict:
     with open(os.path.join(data_dir, "manifest.json")) as f:
         manifest = json.load(f)
-    if manifest.get("format") != DATASET_FORMAT:
+    if manifest.get("format") not in READABLE_DATASET_FORMATS:
         raise ValueError(
             f"{data_dir}/manifest.json: format is {manifest.get('format')!r}, "
-            f"expected {DATASET_FORMAT!r} (regenerate it with `adaptigrip gen-data --force`)"
+            f"expected one of {READABLE_DATASET_FORMATS} (regenerate it with `adaptigrip gen-data --force`)"
         )
     if manifest.get("feature_version") != FEATURE_VERSION or manifest.get("features") != FEATURES:
         raise ValueError(

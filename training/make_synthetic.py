@@ -1,4 +1,4 @@
-"""Write a small synthetic dataset in the `adaptigrip-dataset-v1` format (for development and
+"""Write a small synthetic dataset in the `adaptigrip-dataset-v3` layout (for development and
 tests of the training side without the Rust generator).
 
 F is a smooth random walk in 0.1..10 N, k a slowly drifting log-uniform stiffness depending on
@@ -93,6 +93,8 @@ def main():
     for split, n in (("train", a.train), ("val", a.val)):
         for name, arr in make_split(rng, n, a.steps, a.noise).items():
             np.save(os.path.join(a.out, f"{split}_{name}.npy"), np.ascontiguousarray(arr))
+        # No generator family made these sequences: 255 (none) on every axis.
+        np.save(os.path.join(a.out, f"{split}_families.npy"), np.full((n, 4), 255, dtype=np.uint8))
     manifest = {
         "format": DATASET_FORMAT,
         "seed": a.seed,

@@ -1,4 +1,4 @@
-"""Train the adaptigrip LSTM stiffness estimator on an `adaptigrip-dataset-v2` directory.
+"""Train the adaptigrip LSTM stiffness estimator on an `adaptigrip-dataset-v3` (or v2) directory.
 
     python train.py DATA_DIR --out OUT_DIR [--arch gated|residual|paper] [--layers L] [--hidden H]
                     [--epochs N] [--lr LR] [--batch 24] [--max-minutes M] [--device auto|cpu|cuda]

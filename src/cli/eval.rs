@@ -1,11 +1,13 @@
 //! `adaptigrip eval-estimators`.
 
 use super::gen_data::ClosedLoopArgs;
+use crate::dataset::Sequence;
 use crate::dataset::{
     closed_loop_json, make_split, read_split, DatasetSettings, Split, MAX_SEQUENCES,
 };
-use crate::evaluation::{estimate_all, score};
+use crate::evaluation::{estimate_all, score, EstimatorScore};
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
+use adaptigrip::plants::{Family, FamilySet, GeneratorSettings};
 use adaptigrip::report::plot::{line_chart, Series};
 use adaptigrip::sim::combo::default_model_path;
 use indicatif::{ProgressBar, ProgressDrawTarget};
@@ -15,7 +17,7 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     /// A dataset directory from gen-data (its validation split is used).
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed", "closed_loop_fraction", "physical_fraction", "loop_estimator", "contact_step_fraction"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "seed", "families", "closed_loop_fraction", "physical_fraction", "loop_estimator", "contact_step_fraction"])]
     data: Option<PathBuf>,
     /// Generate this many fresh sequences instead.
     #[arg(value_parser = super::whole_number::<usize>, long, value_name = "N", default_value_t = 2000)]
@@ -26,6 +28,10 @@ pub struct Args {
     /// Force noise added to fresh sequences, in N.
     #[arg(long = "noise-n", value_name = "SIGMA", default_value_t = 0.0)]
     noise_n: f64,
+    /// The generator families of the fresh sequences, as gen-data's --families (the figures
+    /// are reported per family too).
+    #[arg(long, value_name = "LIST", default_value = "paper", value_parser = super::family_set)]
+    families: FamilySet,
     /// The closed-loop fresh sequences, made as gen-data's.
     #[command(flatten)]
     closed_loop: ClosedLoopArgs,
@@ -41,12 +47,170 @@ pub struct Args {
     /// Which sequence to plot.
     #[arg(value_parser = super::whole_number::<usize>, long, value_name = "I", default_value_t = 0)]
     plot_sequence: usize,
+    /// Score on each family of --families alone instead: --count sequences of each, drawn from
+    /// that family on its axis and the paper family on the others (the paper families together
+    /// make one row, `paper`).
+    #[arg(long, conflicts_with_all = ["data", "plot"])]
+    each_family: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
 }
 
+/// Each estimator's name and its estimates of the plotted sequence.
+type Plotted = Vec<(String, Vec<f64>)>;
+
+/// Scores each estimator of the comma-separated `names` on `sequences`; with the estimates of
+/// sequence `plot_sequence` of each.
+fn score_estimators(
+    names: &str,
+    model: &std::path::Path,
+    sequences: &[Sequence],
+    period_s: f64,
+    plot_sequence: usize,
+) -> anyhow::Result<(Vec<EstimatorScore>, Plotted)> {
+    let mut scores = Vec::new();
+    let mut plotted = Vec::new();
+    for name in names.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (estimates, params) = match name {
+            "lsm" => (
+                estimate_all(sequences, period_s, || {
+                    Ok(Lsm::new(LsmSettings::default())?)
+                })?,
+                None,
+            ),
+            "kalman" => (
+                estimate_all(sequences, period_s, || {
+                    Ok(Kalman::new(KalmanSettings::default())?)
+                })?,
+                None,
+            ),
+            "lstm" => {
+                let params = LstmEstimator::load(model)?.metadata().parameters;
+                (
+                    estimate_all(sequences, period_s, || Ok(LstmEstimator::load(model)?))?,
+                    Some(params),
+                )
+            }
+            other => anyhow::bail!("unknown estimator \"{other}\" (expected lsm, kalman or lstm)"),
+        };
+        scores.push(score(name, sequences, &estimates, params));
+        if let Some(e) = estimates.get(plot_sequence) {
+            plotted.push((name.to_string(), e.clone()));
+        }
+    }
+    Ok((scores, plotted))
+}
+
+/// `--each-family`: for every family of `args.families`, `args.count` fresh sequences drawn
+/// from it alone on its axis (the paper family on the others), scored by every estimator.
+fn each_family(args: &Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (1..=MAX_SEQUENCES).contains(&args.count),
+        "--count must be in [1, {MAX_SEQUENCES}] sequences, got {}",
+        args.count
+    );
+    let model = args.model.clone().unwrap_or_else(default_model_path);
+    let mut rows = Vec::new();
+    // The paper family alone on its axis is the paper generator whatever the axis: one row.
+    let mut families: Vec<Option<Family>> = Vec::new();
+    if args.families.families().any(Family::is_paper) {
+        families.push(None);
+    }
+    families.extend(args.families.families().filter(|f| !f.is_paper()).map(Some));
+    for family in families {
+        let alone = match family {
+            None => FamilySet::PAPER,
+            Some(family) => {
+                let mut alone = FamilySet::PAPER;
+                for other in FamilySet::ALL.of_axis(family.axis()) {
+                    alone = alone.without(other);
+                }
+                alone.with(family)
+            }
+        };
+        let settings = args.closed_loop.apply(DatasetSettings {
+            seed: args.seed,
+            noise_n: args.noise_n,
+            generator: GeneratorSettings {
+                families: alone,
+                ..GeneratorSettings::default()
+            },
+            ..DatasetSettings::default()
+        })?;
+        settings.validate()?;
+        let sequences = make_split(&settings, Split::Val, args.count, &|| {});
+        let (scores, _) = score_estimators(
+            &args.estimators,
+            &model,
+            &sequences,
+            settings.generator.period_s,
+            0,
+        )?;
+        rows.push((family.map_or("paper", Family::name), scores));
+    }
+    if args.json {
+        let rows: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|(family, scores)| {
+                json!({
+                    "family": family,
+                    "estimators": scores.iter().map(|s| json!({
+                        "name": s.name,
+                        "mean_loss": s.mean_loss,
+                        "median_loss": s.median_loss,
+                        "p90_loss": s.p90_loss,
+                    })).collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&json!({
+                "sequences_per_family": args.count,
+                "seed": args.seed,
+                "noise_n": args.noise_n,
+                "each_family": rows,
+            }))?
+        );
+    } else {
+        outln!(
+            "{} sequences per family, alone on its axis (the paper family on the others)",
+            args.count
+        );
+        let names: Vec<String> = rows
+            .first()
+            .map(|(_, scores)| scores.iter().map(|s| s.name.clone()).collect())
+            .unwrap_or_default();
+        outln!(
+            "{:<16} {}",
+            "family",
+            names
+                .iter()
+                .map(|n| format!("{:>26}", format!("{n} mean/median/p90")))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+        for (family, scores) in &rows {
+            let cells: Vec<String> = scores
+                .iter()
+                .map(|s| {
+                    format!(
+                        "{:>26}",
+                        format!("{:.4} {:.4} {:.4}", s.mean_loss, s.median_loss, s.p90_loss)
+                    )
+                })
+                .collect();
+            outln!("{:<16} {}", family, cells.join(" "));
+        }
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.each_family {
+        return each_family(&args);
+    }
     let (period_s, sequences, source) = match &args.data {
         Some(dir) => {
             anyhow::ensure!(
@@ -73,6 +237,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let settings = args.closed_loop.apply(DatasetSettings {
                 seed: args.seed,
                 noise_n: args.noise_n,
+                generator: GeneratorSettings {
+                    families: args.families,
+                    ..GeneratorSettings::default()
+                },
                 ..DatasetSettings::default()
             })?;
             // The noise level and the fractions, named by their flags.
@@ -88,6 +256,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     "seed": args.seed,
                     "count": args.count,
                     "noise_n": args.noise_n,
+                    "families": args.families.names(),
                 });
                 source
                     .as_object_mut()
@@ -102,41 +271,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "no sequences to evaluate: the dataset of --data holds none"
     );
     let model = args.model.clone().unwrap_or_else(default_model_path);
-    let mut scores = Vec::new();
-    let mut plotted = Vec::new();
-    for name in args
-        .estimators
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-    {
-        let (estimates, params) = match name {
-            "lsm" => (
-                estimate_all(&sequences, period_s, || {
-                    Ok(Lsm::new(LsmSettings::default())?)
-                })?,
-                None,
-            ),
-            "kalman" => (
-                estimate_all(&sequences, period_s, || {
-                    Ok(Kalman::new(KalmanSettings::default())?)
-                })?,
-                None,
-            ),
-            "lstm" => {
-                let params = LstmEstimator::load(&model)?.metadata().parameters;
-                (
-                    estimate_all(&sequences, period_s, || Ok(LstmEstimator::load(&model)?))?,
-                    Some(params),
-                )
-            }
-            other => anyhow::bail!("unknown estimator \"{other}\" (expected lsm, kalman or lstm)"),
-        };
-        scores.push(score(name, &sequences, &estimates, params));
-        if let Some(e) = estimates.get(args.plot_sequence) {
-            plotted.push((name.to_string(), e.clone()));
-        }
-    }
+    let (scores, plotted) = score_estimators(
+        &args.estimators,
+        &model,
+        &sequences,
+        period_s,
+        args.plot_sequence,
+    )?;
     if let Some(path) = &args.plot {
         let sequence = sequences.get(args.plot_sequence).ok_or_else(|| {
             anyhow::anyhow!(
@@ -216,6 +357,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
         outln!("per-sequence loss (the paper's mean, variance) | per-step loss after the first 100 steps");
+        // Per family, when the sequences come from more than the paper's.
+        let families: Vec<&str> = scores
+            .first()
+            .map(|s| s.families.iter().map(|f| f.family).collect())
+            .unwrap_or_default();
+        if families.len() > 4 {
+            outln!();
+            outln!(
+                "{:<16} {:>9} {}",
+                "family",
+                "sequences",
+                scores
+                    .iter()
+                    .map(|s| format!("{:>26}", format!("{} mean/median/p90", s.name)))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
+            for (i, family) in families.iter().enumerate() {
+                let cells: Vec<String> = scores
+                    .iter()
+                    .map(|s| {
+                        let f = &s.families[i];
+                        format!(
+                            "{:>26}",
+                            format!("{:.4} {:.4} {:.4}", f.mean_loss, f.median_loss, f.p90_loss)
+                        )
+                    })
+                    .collect();
+                outln!(
+                    "{:<16} {:>9} {}",
+                    family,
+                    scores[0].families[i].sequences,
+                    cells.join(" ")
+                );
+            }
+        }
         if let Some(p) = &args.plot {
             outln!("wrote {}", p.display());
         }

@@ -1,6 +1,7 @@
 //! `adaptigrip gen-data`.
 
 use crate::dataset::{remove_stale_partials, write_dataset, DatasetSettings, LoopEstimator};
+use adaptigrip::plants::{FamilySet, GeneratorSettings};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -89,6 +90,11 @@ pub struct Args {
     /// --noise-n and --noise-n-max say.
     #[arg(long = "noise-free-fraction", value_name = "P", default_value_t = 0.0)]
     noise_free_fraction: f64,
+    /// The generator families to draw from (comma-separated: all, paper, an axis such as
+    /// law, a family such as law:hysteresis, any of them after - to remove it; e.g.
+    /// all,-law:hysteresis). Each sequence draws one family per axis among those given.
+    #[arg(long, value_name = "LIST", default_value = "paper", value_parser = super::family_set)]
+    families: FamilySet,
     #[command(flatten)]
     closed_loop: ClosedLoopArgs,
     /// Output directory. It must not exist or be empty, unless --force; the dataset is
@@ -109,6 +115,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         noise_n: args.noise_n,
         noise_n_max: args.noise_n_max,
         noise_free_fraction: args.noise_free_fraction,
+        generator: GeneratorSettings {
+            families: args.families,
+            ..GeneratorSettings::default()
+        },
         ..DatasetSettings::default()
     })?;
     // Refuse bad settings before the progress bar shows.

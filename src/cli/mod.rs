@@ -219,3 +219,8 @@ fn out_dir(dir: &Option<PathBuf>, force: bool) -> anyhow::Result<Option<&Path>> 
     }
     Ok(dir.as_deref())
 }
+
+/// Parses a `--families` list ([`FamilySet::parse`](adaptigrip::plants::FamilySet::parse)).
+pub(crate) fn family_set(text: &str) -> Result<adaptigrip::plants::FamilySet, String> {
+    adaptigrip::plants::FamilySet::parse(text)
+}

@@ -53,6 +53,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_finite, check_non_negative, check_positive, invalid};
+use crate::families::{Family, FamilySet, SequenceFamilies};
 use crate::{ObjectModel, PlantsError};
 
 /// The largest force, in N, a [`GeneralizedObject`] ever returns (its answer to absurd or
@@ -119,6 +120,10 @@ pub struct GeneratorSettings {
     pub duration_s: f64,
     /// Sampling period of a sequence, in seconds.
     pub period_s: f64,
+    /// The generator families each sequence draws from ([`families`](crate::families)); the
+    /// default holds only the paper family of each axis, the choices documented above.
+    #[serde(default)]
+    pub families: FamilySet,
 }
 
 impl Default for GeneratorSettings {
@@ -139,6 +144,7 @@ impl Default for GeneratorSettings {
             hold_probability: 0.25,
             duration_s: 20.0,
             period_s: 0.01,
+            families: FamilySet::PAPER,
         }
     }
 }
@@ -287,6 +293,13 @@ impl GeneratorSettings {
                 "more than 1e8 periods per sequence",
             ));
         }
+        if self.families.validate().is_err() {
+            return Err(invalid(
+                "families",
+                self.families.bits() as f64,
+                "every axis (profile, law, drift, start) needs at least one family",
+            ));
+        }
         Ok(())
     }
 
@@ -330,6 +343,7 @@ impl GeneratorSettings {
                 }
                 "max_force_rate_n_per_s" => s.max_force_rate_n_per_s = d.max_force_rate_n_per_s,
                 "hold_probability" => s.hold_probability = d.hold_probability,
+                "families" => s.families = d.families,
                 _ => {
                     s.duration_s = d.duration_s;
                     s.period_s = d.period_s;
@@ -446,6 +460,9 @@ pub struct GeneralizedObject {
     stiffness_scale: KnotSeries,
     /// C'(t), in mm.
     zero_force_drift: KnotSeries,
+    /// The loading/unloading hysteresis of the `law:hysteresis` family.
+    play: Option<Play>,
+    families: SequenceFamilies,
     last_time_s: f64,
     last_force_n: f64,
 }
@@ -455,7 +472,7 @@ impl GeneralizedObject {
     /// replaced field by field with their defaults ([`GeneratorSettings::sanitized`]); use
     /// [`try_random`](Self::try_random) to be told instead.
     pub fn random(seed: u64, settings: &GeneratorSettings) -> Self {
-        Self::from_rng(&mut object_rng(seed), &settings.sanitized())
+        Self::draw(seed, &settings.sanitized())
     }
 
     /// Draws an object after validating the settings.
@@ -467,19 +484,25 @@ impl GeneralizedObject {
     /// ```
     pub fn try_random(seed: u64, settings: &GeneratorSettings) -> Result<Self, PlantsError> {
         settings.validate()?;
-        Ok(Self::from_rng(&mut object_rng(seed), settings))
+        Ok(Self::draw(seed, settings))
     }
 
-    fn from_rng(rng: &mut ChaCha8Rng, s: &GeneratorSettings) -> Self {
-        let n = s.characteristic_points.max(2);
+    fn draw(seed: u64, s: &GeneratorSettings) -> Self {
+        let families = SequenceFamilies::draw(seed, s.families);
+        let rng = &mut object_rng(seed);
+        // What only the non-paper families draw has its own stream, so the paper families
+        // draw exactly what they drew before families existed.
+        let family_rng = &mut ChaCha8Rng::seed_from_u64(seed);
+        family_rng.set_stream(3);
         let (k_min, k_max) = (s.min_stiffness_n_per_mm, s.max_stiffness_n_per_mm);
-        let (ln_min, ln_max) = (k_min.ln(), k_max.ln());
-        let stiffness: Vec<f64> = (0..n)
-            .map(|_| {
-                let u: f64 = rng.random();
-                (ln_min + (ln_max - ln_min) * u).exp().clamp(k_min, k_max)
-            })
-            .collect();
+        // Loading is softer than unloading by 1 + softening: the base law is drawn so that
+        // both branches stay within [k_min, k_max].
+        let softening = match families.law {
+            Family::LawHysteresis => uniform(family_rng, 0.5, 3.0),
+            _ => 0.0,
+        };
+        let stiffness = base_law(rng, family_rng, s, families.law, softening);
+        let n = stiffness.len();
         let ln_k: Vec<f64> = stiffness.iter().map(|k| k.ln()).collect();
         let compliance: Vec<f64> = stiffness.iter().map(|k| 1.0 / k).collect();
         let force_step_n = s.max_force_n / (n - 1) as f64;
@@ -497,45 +520,26 @@ impl GeneralizedObject {
         }
         let deformation_mm = cum_compliance_mm[n - 1];
 
-        // Stiffness drift g(t): knot values always drawn (same stream whether on or off).
-        let k0_min = stiffness.iter().copied().fold(f64::INFINITY, f64::min);
+        // The drift g(t) keeps k_t = k_0 g within [k_min, k_max] on every branch.
+        let k0_min = stiffness.iter().copied().fold(f64::INFINITY, f64::min) / (1.0 + softening);
         let k0_max = stiffness.iter().copied().fold(0.0, f64::max);
-        let delta = s.stiffness_drift;
-        let lo = (1.0 - delta).max(k_min / k0_min).min(1.0);
-        let hi = (1.0 + delta).min(k_max / k0_max).max(1.0);
-        let m = knot_count(s.duration_s, s.stiffness_drift_interval_s);
-        let mut g = Vec::with_capacity(m);
-        g.push(1.0);
-        for _ in 1..m {
-            let u: f64 = rng.random();
-            g.push(lo + (hi - lo) * u);
-        }
-        let stiffness_scale = if delta > 0.0 {
-            KnotSeries {
-                rate_per_s: 1.0 / s.stiffness_drift_interval_s,
-                values: g,
+        let (stiffness_scale, zero_force_drift) = drift(
+            rng,
+            family_rng,
+            s,
+            families.drift,
+            (k_min / k0_min, k_max / k0_max),
+            deformation_mm,
+        );
+        let play = (softening > 0.0).then(|| {
+            let half_width_mm = uniform(family_rng, 0.02, 0.15) * deformation_mm;
+            Play {
+                softening,
+                half_width_mm,
+                state_mm: -half_width_mm,
+                dragging: true,
             }
-        } else {
-            KnotSeries::constant(1.0)
-        };
-
-        // Zero-force drift C'(t).
-        let m = knot_count(s.duration_s, s.zero_force_drift_interval_s);
-        let (low, high) = (s.zero_force_drift_low, s.zero_force_drift_high);
-        let mut c = Vec::with_capacity(m);
-        c.push(0.0);
-        for _ in 1..m {
-            let u: f64 = rng.random();
-            c.push(deformation_mm * (low + (high - low) * u));
-        }
-        let zero_force_drift = if s.zero_force_drift {
-            KnotSeries {
-                rate_per_s: 1.0 / s.zero_force_drift_interval_s,
-                values: c,
-            }
-        } else {
-            KnotSeries::constant(0.0)
-        };
+        });
 
         Self {
             force_step_n,
@@ -547,9 +551,25 @@ impl GeneralizedObject {
             max_stiffness_n_per_mm: k_max,
             stiffness_scale,
             zero_force_drift,
+            play,
+            families,
             last_time_s: 0.0,
             last_force_n: 0.0,
         }
+    }
+
+    /// The families this object and its sequence were drawn from.
+    pub fn families(&self) -> SequenceFamilies {
+        self.families
+    }
+
+    /// Whether loading and unloading follow different curves (the `law:hysteresis` family):
+    /// then the force depends on the path, and [`position_at`](Self::position_at),
+    /// [`force_at`](Self::force_at) and [`stiffness_at`](Self::stiffness_at) answer for a move
+    /// from the current state, which only [`ObjectModel::advance`] and [`press`](Self::press)
+    /// change.
+    pub fn is_hysteretic(&self) -> bool {
+        self.play.is_some()
     }
 
     /// The segment holding `force_n` (finite, >= 0) and the offset into it, in N. Beyond the
@@ -621,19 +641,38 @@ impl GeneralizedObject {
     }
 
     /// k_t(F), the generalized stiffness at time `time_s` and force `force_n`, in N/mm; always
-    /// in [min_stiffness, max_stiffness] of the generating settings.
+    /// in [min_stiffness, max_stiffness] of the generating settings. For a hysteretic object,
+    /// the tangent of the branch that a move from the current state to F travels (the last
+    /// branch when F is the current force).
     pub fn stiffness_at(&self, time_s: f64, force_n: f64) -> f64 {
-        let (i, s) = self.segment(sanitize_force(force_n));
-        let k = (self.ln_k[i] + self.slope[i] * s).exp() * self.stiffness_scale_at(time_s);
+        let t = sanitize_time(time_s);
+        let force_n = sanitize_force(force_n);
+        let (i, s) = self.segment(force_n);
+        let mut k = (self.ln_k[i] + self.slope[i] * s).exp() * self.stiffness_scale.at(t);
+        if let Some(play) = &self.play {
+            if play.drags(self.elastic_mm(t, force_n)) {
+                k /= 1.0 + play.softening;
+            }
+        }
         k.clamp(self.min_stiffness_n_per_mm, self.max_stiffness_n_per_mm)
+    }
+
+    /// The elastic coordinate q = int_0^F dF / k_t(F), in mm, for finite F >= 0 and t >= 0.
+    #[inline]
+    fn elastic_mm(&self, t: f64, force_n: f64) -> f64 {
+        self.base_compliance_integral_mm(force_n) / self.stiffness_scale.at(t)
     }
 
     /// x(t, F) = int_0^F dF / k_t(F) + C'(t), in mm: the displacement since first contact at
     /// which the object pushes back with `force_n` at `time_s`. Strictly increasing in F.
+    /// A hysteretic object adds its play's share of the move from the current state.
     pub fn position_at(&self, time_s: f64, force_n: f64) -> f64 {
         let t = sanitize_time(time_s);
-        self.base_compliance_integral_mm(sanitize_force(force_n)) / self.stiffness_scale.at(t)
-            + self.zero_force_drift.at(t)
+        let q = self.elastic_mm(t, sanitize_force(force_n));
+        let play_mm = self
+            .play
+            .map_or(0.0, |play| play.offset_mm(play.after(q).0));
+        q + play_mm + self.zero_force_drift.at(t)
     }
 
     /// The force, in N, at which x(t, F) = `position_mm`: the inverse of
@@ -649,13 +688,43 @@ impl GeneralizedObject {
     /// ```
     pub fn force_at(&self, time_s: f64, position_mm: f64) -> f64 {
         let t = sanitize_time(time_s);
-        let compliance_mm =
-            (position_mm - self.zero_force_drift.at(t)) * self.stiffness_scale.at(t);
+        self.force_of_elastic(t, self.elastic_of_position(t, position_mm))
+    }
+
+    /// The elastic coordinate q at `position_mm` (NaN for NaN), moving from the current state.
+    fn elastic_of_position(&self, t: f64, position_mm: f64) -> f64 {
+        let y = position_mm - self.zero_force_drift.at(t);
+        match &self.play {
+            Some(play) => play.elastic_at(y),
+            None => y,
+        }
+    }
+
+    /// The force at elastic coordinate `q_mm` (0 at or below 0, and for NaN).
+    fn force_of_elastic(&self, t: f64, q_mm: f64) -> f64 {
+        let compliance_mm = q_mm * self.stiffness_scale.at(t);
         if compliance_mm > 0.0 {
             self.base_force_n(compliance_mm)
         } else {
             0.0
         }
+    }
+
+    /// Presses the object to force `force_n` at `time_s` and returns the position and the
+    /// tangent stiffness there, `(x, k)`: [`position_at`](Self::position_at) and
+    /// [`stiffness_at`](Self::stiffness_at), after which a hysteretic object's state is the
+    /// one this move left. What an open-loop sequence does at each sample.
+    pub fn press(&mut self, time_s: f64, force_n: f64) -> (f64, f64) {
+        let x = self.position_at(time_s, force_n);
+        let k = self.stiffness_at(time_s, force_n);
+        let t = sanitize_time(time_s);
+        let q = self.elastic_mm(t, sanitize_force(force_n));
+        if let Some(play) = &mut self.play {
+            play.commit(q);
+        }
+        self.last_time_s = t;
+        self.last_force_n = sanitize_force(force_n);
+        (x, k)
     }
 
     /// C'(t), the zero-force drift at `time_s`, in mm (C'(0) = 0).
@@ -701,8 +770,15 @@ impl ObjectModel for GeneralizedObject {
     /// Evaluates [`force_at`](GeneralizedObject::force_at)`(time_s, compression_mm)` and
     /// remembers the state for [`stiffness_n_per_mm`](ObjectModel::stiffness_n_per_mm).
     fn advance(&mut self, time_s: f64, _dt_s: f64, compression_mm: f64) -> f64 {
-        let force = self.force_at(time_s, compression_mm);
-        self.last_time_s = sanitize_time(time_s);
+        let t = sanitize_time(time_s);
+        let q = self.elastic_of_position(t, compression_mm);
+        let force = self.force_of_elastic(t, q);
+        if let Some(play) = &mut self.play {
+            if q.is_finite() {
+                play.commit(q);
+            }
+        }
+        self.last_time_s = t;
         self.last_force_n = force;
         force
     }
@@ -714,6 +790,9 @@ impl ObjectModel for GeneralizedObject {
     fn reset(&mut self) {
         self.last_time_s = 0.0;
         self.last_force_n = 0.0;
+        if let Some(play) = &mut self.play {
+            *play = Play::virgin(play.softening, play.half_width_mm);
+        }
     }
 
     /// k_t(F) at the last advanced state: the tangent of the force-position curve, and
@@ -786,14 +865,14 @@ pub fn try_generate_sequence(
 }
 
 fn sequence_unchecked(seed: u64, settings: &GeneratorSettings) -> OpenLoopSequence {
-    let object = GeneralizedObject::from_rng(&mut object_rng(seed), settings);
-    let force_n = force_profile(&mut profile_rng(seed), settings);
+    let mut object = GeneralizedObject::draw(seed, settings);
+    let force_n = force_profile(seed, settings, object.families());
     let mut position_mm = Vec::with_capacity(force_n.len());
     let mut stiffness_n_per_mm = Vec::with_capacity(force_n.len());
     for (i, &f) in force_n.iter().enumerate() {
-        let t = i as f64 * settings.period_s;
-        position_mm.push(object.position_at(t, f));
-        stiffness_n_per_mm.push(object.stiffness_at(t, f));
+        let (x, k) = object.press(i as f64 * settings.period_s, f);
+        position_mm.push(x);
+        stiffness_n_per_mm.push(k);
     }
     OpenLoopSequence {
         period_s: settings.period_s,
@@ -803,20 +882,105 @@ fn sequence_unchecked(seed: u64, settings: &GeneratorSettings) -> OpenLoopSequen
     }
 }
 
-/// The random force profile: holds and smoothstep ramps between uniform targets, rate-bounded.
-fn force_profile(rng: &mut ChaCha8Rng, s: &GeneratorSettings) -> Vec<f64> {
+/// The random force profile of the sequence `seed`: its start ([`Family`] of the start axis)
+/// and then its profile family, every sample in [min_force_n, max_force_n].
+fn force_profile(seed: u64, s: &GeneratorSettings, families: SequenceFamilies) -> Vec<f64> {
     let steps = s.steps();
+    let rng = &mut profile_rng(seed);
+    // The start's parameters have their own stream: the paper profile draws from its stream
+    // exactly what it drew before families existed.
+    let start_rng = &mut ChaCha8Rng::seed_from_u64(seed);
+    start_rng.set_stream(4);
     let (f_min, f_max) = (s.min_force_n, s.max_force_n);
     let mut out = Vec::with_capacity(steps);
-    let mut current = f_min;
-    out.push(current);
-    let uniform = |rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)| lo + (hi - lo) * rng.random::<f64>();
+    // Whether the first segment may be anything (else it loads: a grasp starts by pressing,
+    // and during a hold at first contact no estimator could know anything about k).
+    let free_first = match families.start {
+        Family::StartPreloaded => {
+            out.push(uniform(start_rng, 0.5, 6.0).clamp(f_min, f_max));
+            true
+        }
+        Family::StartGentle => {
+            out.push(f_min);
+            let rate_n_per_s = uniform(start_rng, 0.05, 0.5);
+            let n = (uniform(start_rng, 1.0, 4.0) / s.period_s).ceil() as usize;
+            for i in 1..=n.min(steps) {
+                out.push((f_min + rate_n_per_s * i as f64 * s.period_s).min(f_max));
+            }
+            true
+        }
+        _ => {
+            out.push(f_min);
+            false
+        }
+    };
+    match families.profile {
+        Family::ProfileSmooth => smooth_profile(rng, s, &mut out),
+        Family::ProfileSteps => segment_profile(rng, s, &mut out, free_first, step_segment),
+        Family::ProfileRamps => segment_profile(rng, s, &mut out, free_first, ramp_segment),
+        _ => paper_profile(rng, s, &mut out, free_first),
+    }
+    out.truncate(steps);
+    out
+}
+
+/// Appends a move from `current` to `target` over `n` samples along `shape` (0 to 1 on 0 to
+/// 1), clamped to the force range.
+fn append_move(
+    out: &mut Vec<f64>,
+    s: &GeneratorSettings,
+    (current, target): (f64, f64),
+    n: usize,
+    shape: fn(f64) -> f64,
+) {
+    let steps = s.steps();
+    for i in 1..=n.max(1) {
+        if out.len() >= steps {
+            return;
+        }
+        let u = i as f64 / n.max(1) as f64;
+        out.push((current + (target - current) * shape(u)).clamp(s.min_force_n, s.max_force_n));
+    }
+}
+
+/// The last sample of a profile (every profile starts with one).
+fn last(out: &[f64]) -> f64 {
+    out.last().copied().unwrap_or(0.0)
+}
+
+fn smoothstep(u: f64) -> f64 {
+    u * u * (3.0 - 2.0 * u)
+}
+
+fn linear(u: f64) -> f64 {
+    u
+}
+
+/// A target on the force range: uniform, or above the current force when the segment must load.
+fn next_target(rng: &mut ChaCha8Rng, s: &GeneratorSettings, current: f64, load: bool) -> f64 {
+    let lo = if load {
+        current.max(s.min_force_n)
+    } else {
+        s.min_force_n
+    };
+    uniform(rng, lo, s.max_force_n)
+}
+
+/// The paper family: holds and smoothstep ramps between uniform and arcsine targets,
+/// rate-bounded.
+fn paper_profile(
+    rng: &mut ChaCha8Rng,
+    s: &GeneratorSettings,
+    out: &mut Vec<f64>,
+    free_first: bool,
+) {
+    let steps = s.steps();
+    let (f_min, f_max) = (s.min_force_n, s.max_force_n);
+    let mut current = last(out);
     while out.len() < steps {
-        // The first segment always loads: a grasp starts by pressing, and during a hold at
-        // first contact no estimator could know anything about k.
-        let hold = rng.random::<f64>() < s.hold_probability && out.len() > 1;
+        let hold = rng.random::<f64>() < s.hold_probability && (out.len() > 1 || free_first);
         let (target, duration_s) = if hold {
-            (current, uniform(rng, HOLD_S))
+            (current, uniform(rng, HOLD_S.0, HOLD_S.1))
         } else {
             // Half uniform, half arcsine: the arcsine half adds weight at the ends of the
             // range, which ramps between uniform targets cross less often than the middle.
@@ -828,20 +992,419 @@ fn force_profile(rng: &mut ChaCha8Rng, s: &GeneratorSettings) -> Vec<f64> {
                 u
             };
             let target = f_min + (f_max - f_min) * w;
-            let duration_s = uniform(rng, RAMP_S)
+            let duration_s = uniform(rng, RAMP_S.0, RAMP_S.1)
                 .max(SMOOTHSTEP_PEAK * (target - current).abs() / s.max_force_rate_n_per_s);
             (target, duration_s)
         };
         let n = ((duration_s / s.period_s).ceil().max(1.0) as usize).min(steps);
-        for i in 1..=n {
-            if out.len() >= steps {
-                break;
-            }
-            let u = i as f64 / n as f64;
-            let f = current + (target - current) * (u * u * (3.0 - 2.0 * u));
-            out.push(f.clamp(f_min, f_max));
-        }
+        append_move(out, s, (current, target), n, smoothstep);
         current = target;
     }
-    out
+}
+
+/// The `profile:smooth` family: a sum of four sinusoids (time scale 0.5 to 8 s, amplitudes
+/// falling as 1 / j) over a random sub-range at least 1 N wide, followed from the start at
+/// most at the rate bound.
+fn smooth_profile(rng: &mut ChaCha8Rng, s: &GeneratorSettings, out: &mut Vec<f64>) {
+    let (f_min, f_max) = (s.min_force_n, s.max_force_n);
+    let scale_s = log_uniform(rng, 0.5, 8.0);
+    let (a, b) = (uniform(rng, f_min, f_max), uniform(rng, f_min, f_max));
+    let width = (a - b).abs().max(1.0_f64.min(f_max - f_min));
+    let lo = a.min(b).min(f_max - width);
+    let components: Vec<(f64, f64, f64)> = (1..=4)
+        .map(|j| {
+            let frequency_hz = uniform(rng, 0.3, 1.2) * j as f64 / scale_s;
+            let phase = uniform(rng, 0.0, std::f64::consts::TAU);
+            (1.0 / j as f64, frequency_hz, phase)
+        })
+        .collect();
+    let total: f64 = components.iter().map(|c| c.0).sum();
+    let step_n = s.max_force_rate_n_per_s * s.period_s;
+    while out.len() < s.steps() {
+        let t = out.len() as f64 * s.period_s;
+        let y: f64 = components
+            .iter()
+            .map(|(amplitude, f, phase)| amplitude * (std::f64::consts::TAU * f * t + phase).sin())
+            .sum();
+        let target = lo + width * 0.5 * (1.0 + (y / (0.6 * total)).clamp(-1.0, 1.0));
+        let current = last(out);
+        out.push((current + (target - current).clamp(-step_n, step_n)).clamp(f_min, f_max));
+    }
+}
+
+/// Appends a constant-rate move from `current` to `target` at `rate_n_per_s`.
+fn append_linear_ramp(
+    out: &mut Vec<f64>,
+    s: &GeneratorSettings,
+    (current, target): (f64, f64),
+    rate_n_per_s: f64,
+) {
+    let n = ((target - current).abs() / rate_n_per_s / s.period_s).ceil() as usize;
+    append_move(out, s, (current, target), n, linear);
+}
+
+/// Draws one segment of a profile from the last sample `current` onto `out`; `load`: the
+/// segment must load.
+type Segment = fn(&mut ChaCha8Rng, &GeneratorSettings, &mut Vec<f64>, f64, bool);
+
+/// Appends `segment`s until the profile is full; the first loads unless `free_first`.
+fn segment_profile(
+    rng: &mut ChaCha8Rng,
+    s: &GeneratorSettings,
+    out: &mut Vec<f64>,
+    free_first: bool,
+    segment: Segment,
+) {
+    let mut load = !free_first;
+    while out.len() < s.steps() {
+        segment(rng, s, out, last(out), load);
+        load = false;
+    }
+}
+
+/// A segment of the `profile:steps` family: a hold of 0.3 to 3 s (not before a first
+/// loading segment), then a near-step (linear, at 2.5 to 5 times the rate bound) to a uniform
+/// target at least 0.3 N away.
+fn step_segment(
+    rng: &mut ChaCha8Rng,
+    s: &GeneratorSettings,
+    out: &mut Vec<f64>,
+    current: f64,
+    load: bool,
+) {
+    if !load {
+        let hold = (uniform(rng, 0.3, 3.0) / s.period_s).ceil() as usize;
+        append_move(out, s, (current, current), hold, linear);
+    }
+    let mut target = next_target(rng, s, current, load);
+    if (target - current).abs() < 0.3 {
+        target = if current + 0.3 <= s.max_force_n {
+            current + 0.3
+        } else {
+            current - 0.3
+        };
+    }
+    let rate = uniform(rng, 2.5, 5.0) * s.max_force_rate_n_per_s;
+    append_linear_ramp(out, s, (current, target), rate);
+}
+
+/// A segment of the `profile:ramps` family: a constant-rate ramp at 0.01 to 1 times the rate
+/// bound (log-uniform: 0.2 to 20 N/s by default) to a uniform target, then a plateau of 0 to
+/// 3 s.
+fn ramp_segment(
+    rng: &mut ChaCha8Rng,
+    s: &GeneratorSettings,
+    out: &mut Vec<f64>,
+    current: f64,
+    load: bool,
+) {
+    let target = next_target(rng, s, current, load);
+    let rate = log_uniform(rng, 0.01, 1.0) * s.max_force_rate_n_per_s;
+    append_linear_ramp(out, s, (current, target), rate);
+    let plateau = (uniform(rng, 0.0, 3.0) / s.period_s).round() as usize;
+    if plateau > 0 {
+        append_move(out, s, (target, target), plateau, linear);
+    }
+}
+
+fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.random::<f64>()
+}
+
+fn log_uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    (lo.ln() + (hi.ln() - lo.ln()) * rng.random::<f64>()).exp()
+}
+
+/// k_0 at evenly spaced points on [0, max_force_n], by the law's family. The paper family
+/// (and the hysteretic one, whose loading branch is `1 + softening` times softer) draws
+/// `characteristic_points` independent log-uniform values from `rng`; the shaped families
+/// draw their parameters from `family_rng` and sample the shape finely (4 or 8 points per
+/// paper segment).
+fn base_law(
+    rng: &mut ChaCha8Rng,
+    family_rng: &mut ChaCha8Rng,
+    s: &GeneratorSettings,
+    law: Family,
+    softening: f64,
+) -> Vec<f64> {
+    let (k_min, k_max) = (s.min_stiffness_n_per_mm, s.max_stiffness_n_per_mm);
+    let n = s.characteristic_points.max(2);
+    let clamp_ln = |ln_k: f64| ln_k.clamp(k_min.ln(), k_max.ln()).exp();
+    match law {
+        Family::LawStiffening | Family::LawSoftening => {
+            let m = 4 * (n - 1) + 1;
+            let k_lo = log_uniform(family_rng, k_min, (k_max / 2.0).max(k_min));
+            let k_hi = log_uniform(family_rng, (2.0 * k_lo).min(k_max), k_max);
+            let power = log_uniform(family_rng, 1.0 / 3.0, 3.0);
+            (0..m)
+                .map(|i| {
+                    let u = (i as f64 / (m - 1) as f64).powf(power);
+                    let w = if law == Family::LawStiffening {
+                        u
+                    } else {
+                        1.0 - u
+                    };
+                    clamp_ln(k_lo.ln() + (k_hi.ln() - k_lo.ln()) * w)
+                })
+                .collect()
+        }
+        Family::LawBump => {
+            let m = 8 * (n - 1) + 1;
+            let base = log_uniform(family_rng, k_min, k_max);
+            let sign = if family_rng.random::<f64>() < 0.5 {
+                1.0
+            } else {
+                -1.0
+            };
+            let amplitude = sign * uniform(family_rng, 0.5, 2.0);
+            let centre_n = uniform(family_rng, 0.1, 0.9) * s.max_force_n;
+            let width_n = uniform(family_rng, 0.08, 0.3) * s.max_force_n;
+            (0..m)
+                .map(|i| {
+                    let f = i as f64 / (m - 1) as f64 * s.max_force_n;
+                    let z = (f - centre_n) / width_n;
+                    clamp_ln(base.ln() + amplitude * (-z * z).exp())
+                })
+                .collect()
+        }
+        _ => {
+            let lo = (k_min * (1.0 + softening)).min(k_max);
+            let (ln_min, ln_max) = (lo.ln(), k_max.ln());
+            (0..n)
+                .map(|_| {
+                    let u: f64 = rng.random();
+                    (ln_min + (ln_max - ln_min) * u).exp().clamp(lo, k_max)
+                })
+                .collect()
+        }
+    }
+}
+
+/// Knot spacing of the creep family's exponentials, in seconds.
+const CREEP_KNOT_S: f64 = 0.25;
+
+/// The drift factor g(t) and the zero-force drift C'(t), by the drift's family. `g_bounds`
+/// are the factors that would take the stiffest or the softest point of k_0 out of range.
+fn drift(
+    rng: &mut ChaCha8Rng,
+    family_rng: &mut ChaCha8Rng,
+    s: &GeneratorSettings,
+    family: Family,
+    (g_floor, g_ceiling): (f64, f64),
+    deformation_mm: f64,
+) -> (KnotSeries, KnotSeries) {
+    let range = |delta: f64| {
+        (
+            (1.0 - delta).max(g_floor).min(1.0),
+            (1.0 + delta).min(g_ceiling).max(1.0),
+        )
+    };
+    // Random knots, always drawn (the same stream whether the drift is on or off).
+    let knots =
+        |rng: &mut ChaCha8Rng, delta: f64, g_interval_s: f64, c_interval_s: f64, c_scale: f64| {
+            let (lo, hi) = range(delta);
+            let m = knot_count(s.duration_s, g_interval_s);
+            let mut g = Vec::with_capacity(m);
+            g.push(1.0);
+            for _ in 1..m {
+                let u: f64 = rng.random();
+                g.push(lo + (hi - lo) * u);
+            }
+            let g = if delta > 0.0 {
+                KnotSeries {
+                    rate_per_s: 1.0 / g_interval_s,
+                    values: g,
+                }
+            } else {
+                KnotSeries::constant(1.0)
+            };
+            let m = knot_count(s.duration_s, c_interval_s);
+            let (low, high) = (
+                c_scale * s.zero_force_drift_low,
+                c_scale * s.zero_force_drift_high,
+            );
+            let mut c = Vec::with_capacity(m);
+            c.push(0.0);
+            for _ in 1..m {
+                let u: f64 = rng.random();
+                c.push(deformation_mm * (low + (high - low) * u));
+            }
+            let c = if s.zero_force_drift {
+                KnotSeries {
+                    rate_per_s: 1.0 / c_interval_s,
+                    values: c,
+                }
+            } else {
+                KnotSeries::constant(0.0)
+            };
+            (g, c)
+        };
+    let delta = s.stiffness_drift;
+    match family {
+        Family::DriftFast => {
+            let g_interval_s = uniform(family_rng, 0.5, 1.25);
+            let c_interval_s = uniform(family_rng, 0.5, 1.25);
+            knots(rng, delta, g_interval_s, c_interval_s, 1.0)
+        }
+        Family::DriftSlow => {
+            let g_interval_s = uniform(family_rng, 5.0, 10.0);
+            let c_interval_s = uniform(family_rng, 5.0, 10.0);
+            knots(
+                rng,
+                (1.5 * delta).min(delta.max(0.9)),
+                g_interval_s,
+                c_interval_s,
+                1.5,
+            )
+        }
+        Family::DriftCreep => {
+            let g = if delta > 0.0 {
+                let (lo, hi) = range(delta);
+                let sign = if family_rng.random::<f64>() < 0.5 {
+                    1.0
+                } else {
+                    -1.0
+                };
+                let end = (1.0 + sign * uniform(family_rng, 0.3, 1.0) * delta).clamp(lo, hi);
+                let tau_s = log_uniform(family_rng, 1.0, 20.0);
+                exponential_knots(s.duration_s, 1.0, end - 1.0, tau_s)
+            } else {
+                KnotSeries::constant(1.0)
+            };
+            let c = if s.zero_force_drift {
+                // Creep under load mostly; recovery (a negative drift) a third of the time.
+                let end = if family_rng.random::<f64>() < 0.7 {
+                    s.zero_force_drift_high
+                } else {
+                    s.zero_force_drift_low
+                };
+                let amplitude_mm = deformation_mm * uniform(family_rng, 0.5, 2.5) * end;
+                let tau_s = log_uniform(family_rng, 0.5, 10.0);
+                exponential_knots(s.duration_s, 0.0, amplitude_mm, tau_s)
+            } else {
+                KnotSeries::constant(0.0)
+            };
+            (g, c)
+        }
+        _ => knots(
+            rng,
+            delta,
+            s.stiffness_drift_interval_s,
+            s.zero_force_drift_interval_s,
+            1.0,
+        ),
+    }
+}
+
+/// start + amplitude (1 - e^{-t / tau}) on knots every [`CREEP_KNOT_S`] up to `duration_s`,
+/// mirrored back down to the start over the next `duration_s`, so the periodic series is
+/// continuous where it repeats.
+fn exponential_knots(duration_s: f64, start: f64, amplitude: f64, tau_s: f64) -> KnotSeries {
+    let m = knot_count(2.0 * duration_s, CREEP_KNOT_S);
+    let values = (0..m)
+        .map(|j| {
+            let t = j as f64 * CREEP_KNOT_S;
+            let t = if t <= duration_s {
+                t
+            } else {
+                2.0 * duration_s - t
+            };
+            start + amplitude * -(-t.max(0.0) / tau_s).exp_m1()
+        })
+        .collect();
+    KnotSeries {
+        rate_per_s: 1.0 / CREEP_KNOT_S,
+        values,
+    }
+}
+
+/// The hysteresis of the `law:hysteresis` family: a play operator on the elastic coordinate
+/// q = int_0^F dF / k_t. Its state p follows q within a band of half-width r; the position is
+/// x = q + softening (p + r) + C'. While q drags p (loading, or unloading past the band) the
+/// tangent compliance is (1 + softening) / k_t; inside the band (just after a reversal) it is
+/// 1 / k_t: unloading is stiffer than loading, as in elasto-plastic and granular contacts.
+/// Closed form both ways, like the rest of the object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Play {
+    softening: f64,
+    half_width_mm: f64,
+    /// p, in mm; at least -r (the virgin state, where loading drags at once).
+    state_mm: f64,
+    /// Whether the last move that changed q dragged p.
+    dragging: bool,
+}
+
+impl Play {
+    fn virgin(softening: f64, half_width_mm: f64) -> Self {
+        Self {
+            softening,
+            half_width_mm,
+            state_mm: -half_width_mm,
+            dragging: true,
+        }
+    }
+
+    /// The state after a move to `q_mm`, and whether the move dragged it.
+    fn after(&self, q_mm: f64) -> (f64, bool) {
+        let r = self.half_width_mm;
+        if q_mm > self.state_mm + r {
+            (q_mm - r, true)
+        } else if q_mm < self.state_mm - r {
+            ((q_mm + r).max(-r), true)
+        } else {
+            (self.state_mm, false)
+        }
+    }
+
+    /// The play's share of the position for state `state_mm`, in mm.
+    fn offset_mm(&self, state_mm: f64) -> f64 {
+        self.softening * (state_mm + self.half_width_mm)
+    }
+
+    /// Whether a move to `q_mm` travels the soft (dragging) branch; at the band's edge in
+    /// the last move's direction, or at rest, the last branch.
+    fn drags(&self, q_mm: f64) -> bool {
+        if self.at_edge(q_mm) {
+            self.dragging
+        } else {
+            self.after(q_mm).1
+        }
+    }
+
+    /// Whether `q_mm` is on an edge of the band (where a committed drag leaves it).
+    fn at_edge(&self, q_mm: f64) -> bool {
+        let near = |edge: f64| (q_mm - edge).abs() <= 1e-12 * (1.0 + edge.abs());
+        near(self.state_mm + self.half_width_mm) || near(self.state_mm - self.half_width_mm)
+    }
+
+    /// The elastic coordinate at y = x - C' (the inverse of q + offset(after(q))).
+    fn elastic_at(&self, y_mm: f64) -> f64 {
+        let (b, r, p) = (self.softening, self.half_width_mm, self.state_mm);
+        let inside = y_mm - self.offset_mm(p);
+        if inside > p + r {
+            // Dragging up: p = q - r, y = q (1 + b).
+            y_mm / (1.0 + b)
+        } else if inside < p - r {
+            // Dragging down: p = q + r, y = q (1 + b) + 2 b r; below -2r p stays at -r.
+            let q = (y_mm - 2.0 * b * r) / (1.0 + b);
+            if q < -2.0 * r {
+                y_mm
+            } else {
+                q
+            }
+        } else {
+            inside
+        }
+    }
+
+    /// Moves to `q_mm`.
+    fn commit(&mut self, q_mm: f64) {
+        let (state, dragged) = self.after(q_mm);
+        if dragged {
+            self.dragging = true;
+        } else if !self.at_edge(q_mm) {
+            self.dragging = false;
+        }
+        self.state_mm = state;
+    }
 }

@@ -50,6 +50,7 @@ pub mod breakable;
 pub mod burgers;
 pub mod elastoplastic;
 mod error;
+pub mod families;
 pub mod generalized;
 pub mod hertz;
 pub mod kelvin_voigt;
@@ -70,6 +71,7 @@ pub use breakable::{BreakableObject, BROKEN_FORCE_FRACTION};
 pub use burgers::BurgersObject;
 pub use elastoplastic::ElastoplasticObject;
 pub use error::PlantsError;
+pub use families::{Axis, Family, FamilySet, SequenceFamilies};
 pub use generalized::{
     generate_sequence, try_generate_sequence, GeneralizedObject, GeneratorSettings,
     OpenLoopSequence, MAX_MODEL_FORCE_N,

@@ -1,5 +1,6 @@
 //! Integration tests of adaptigrip-plants, one module per area.
 
+mod families;
 mod generalized;
 mod physical;
 mod plant;
