@@ -2,7 +2,8 @@
 //!
 //! An object is x(t, F) = int_0^F dF / k_t(F) + C'(t): the finger displacement since first
 //! contact at which the object pushes back with F at time t. Everything the paper leaves open
-//! is fixed here, with these defaults (all in [`GeneratorSettings`]):
+//! is fixed here, with these defaults (all in [`GeneratorSettings`]); they are the paper
+//! family of each axis, and [`families`](crate::families) has the others:
 //!
 //! - **Base stiffness k_0(F).** `characteristic_points` = 5 points evenly spaced on
 //!   0..`max_force_n` (0, 2.5, 5, 7.5, 10 N); at each, ln k_0 is drawn independently from
