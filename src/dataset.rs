@@ -508,7 +508,7 @@ fn closed_loop_sequence(
         // A physical object is drawn from no law and no drift family.
         families: families
             .into_iter()
-            .filter(|f| !physical || matches!(f.axis(), Axis::Profile | Axis::Start))
+            .filter(|f| !physical || describes_physical(*f))
             .collect(),
     };
     let mut contact_step = None;
@@ -755,6 +755,12 @@ fn dataset_files() -> Vec<String> {
         files.push(format!("{}_families.npy", split.prefix()));
     }
     files
+}
+
+/// Whether a sequence on a physical object has a family of `family`'s axis: a profile and a
+/// start, but no law and no drift.
+fn describes_physical(family: Family) -> bool {
+    matches!(family.axis(), Axis::Profile | Axis::Start)
 }
 
 /// The families of `sequences` as a families file stores them: one row per sequence, one
@@ -1145,7 +1151,7 @@ fn read_families(
         let families: Vec<Family> = SequenceFamilies::PAPER
             .as_array()
             .into_iter()
-            .filter(|f| !physical || matches!(f.axis(), Axis::Profile | Axis::Start))
+            .filter(|f| !physical || describes_physical(*f))
             .collect();
         return Ok(vec![families; count]);
     }

@@ -119,16 +119,7 @@ fn each_family(args: &Args) -> anyhow::Result<()> {
     }
     families.extend(args.families.families().filter(|f| !f.is_paper()).map(Some));
     for family in families {
-        let alone = match family {
-            None => FamilySet::PAPER,
-            Some(family) => {
-                let mut alone = FamilySet::PAPER;
-                for other in FamilySet::ALL.of_axis(family.axis()) {
-                    alone = alone.without(other);
-                }
-                alone.with(family)
-            }
-        };
+        let alone = family.map_or(FamilySet::PAPER, FamilySet::alone);
         let settings = args.closed_loop.apply(DatasetSettings {
             seed: args.seed,
             noise_n: args.noise_n,

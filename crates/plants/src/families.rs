@@ -234,6 +234,23 @@ impl FamilySet {
     /// Every family.
     pub const ALL: FamilySet = FamilySet((1 << Family::ALL.len()) - 1);
 
+    /// The paper families with `family` in place of its axis's: that family alone, on the
+    /// paper generator.
+    ///
+    /// ```
+    /// use adaptigrip_plants::families::{Axis, Family, FamilySet};
+    /// let set = FamilySet::alone(Family::LawBump);
+    /// assert_eq!(set.of_axis(Axis::Law).collect::<Vec<_>>(), [Family::LawBump]);
+    /// assert!(set.contains(Family::DriftPaper));
+    /// ```
+    pub fn alone(family: Family) -> Self {
+        let mut set = FamilySet::PAPER;
+        for other in FamilySet::ALL.of_axis(family.axis()) {
+            set = set.without(other);
+        }
+        set.with(family)
+    }
+
     /// The set as a bit mask (bit i: the family of code i).
     pub fn bits(self) -> u32 {
         self.0

@@ -9,12 +9,8 @@ use proptest::prelude::*;
 
 /// Settings that draw only `family` on its axis (the paper family on the others).
 fn only(family: Family) -> GeneratorSettings {
-    let mut set = FamilySet::PAPER;
-    for other in FamilySet::ALL.of_axis(family.axis()) {
-        set = set.without(other);
-    }
     GeneratorSettings {
-        families: set.with(family),
+        families: FamilySet::alone(family),
         ..GeneratorSettings::default()
     }
 }
