@@ -57,6 +57,16 @@ pub struct Args {
     json: bool,
 }
 
+/// The heading of an estimator's per-family column.
+fn loss_header(name: &str) -> String {
+    format!("{:>26}", format!("{name} mean/median/p90"))
+}
+
+/// One per-family cell: mean, median and 90th percentile of the per-sequence loss.
+fn loss_cell(mean: f64, median: f64, p90: f64) -> String {
+    format!("{:>26}", format!("{mean:.4} {median:.4} {p90:.4}"))
+}
+
 /// Each estimator's name and its estimates of the plotted sequence.
 type Plotted = Vec<(String, Vec<f64>)>;
 
@@ -118,18 +128,21 @@ fn each_family(args: &Args) -> anyhow::Result<()> {
         families.push(None);
     }
     families.extend(args.families.families().filter(|f| !f.is_paper()).map(Some));
+    // The closed-loop settings (and any loop estimator) are built once for every row.
+    let base = args.closed_loop.apply(DatasetSettings {
+        seed: args.seed,
+        noise_n: args.noise_n,
+        ..DatasetSettings::default()
+    })?;
+    base.validate()?;
     for family in families {
-        let alone = family.map_or(FamilySet::PAPER, FamilySet::alone);
-        let settings = args.closed_loop.apply(DatasetSettings {
-            seed: args.seed,
-            noise_n: args.noise_n,
+        let settings = DatasetSettings {
             generator: GeneratorSettings {
-                families: alone,
-                ..GeneratorSettings::default()
+                families: family.map_or(FamilySet::PAPER, FamilySet::alone),
+                ..base.generator
             },
-            ..DatasetSettings::default()
-        })?;
-        settings.validate()?;
+            ..base
+        };
         let sequences = make_split(&settings, Split::Val, args.count, &|| {});
         let (scores, _) = score_estimators(
             &args.estimators,
@@ -178,19 +191,14 @@ fn each_family(args: &Args) -> anyhow::Result<()> {
             "family",
             names
                 .iter()
-                .map(|n| format!("{:>26}", format!("{n} mean/median/p90")))
+                .map(|n| loss_header(n))
                 .collect::<Vec<_>>()
                 .join(" ")
         );
         for (family, scores) in &rows {
             let cells: Vec<String> = scores
                 .iter()
-                .map(|s| {
-                    format!(
-                        "{:>26}",
-                        format!("{:.4} {:.4} {:.4}", s.mean_loss, s.median_loss, s.p90_loss)
-                    )
-                })
+                .map(|s| loss_cell(s.mean_loss, s.median_loss, s.p90_loss))
                 .collect();
             outln!("{:<16} {}", family, cells.join(" "));
         }
@@ -361,7 +369,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "sequences",
                 scores
                     .iter()
-                    .map(|s| format!("{:>26}", format!("{} mean/median/p90", s.name)))
+                    .map(|s| loss_header(&s.name))
                     .collect::<Vec<_>>()
                     .join(" ")
             );
@@ -370,10 +378,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     .iter()
                     .map(|s| {
                         let f = &s.families[i];
-                        format!(
-                            "{:>26}",
-                            format!("{:.4} {:.4} {:.4}", f.mean_loss, f.median_loss, f.p90_loss)
-                        )
+                        loss_cell(f.mean_loss, f.median_loss, f.p90_loss)
                     })
                     .collect();
                 outln!(

@@ -718,13 +718,14 @@ impl GeneralizedObject {
     pub fn press(&mut self, time_s: f64, force_n: f64) -> (f64, f64) {
         let x = self.position_at(time_s, force_n);
         let k = self.stiffness_at(time_s, force_n);
-        let t = sanitize_time(time_s);
-        let q = self.elastic_mm(t, sanitize_force(force_n));
-        if let Some(play) = &mut self.play {
+        let (t, force_n) = (sanitize_time(time_s), sanitize_force(force_n));
+        // Only a hysteretic object has a state to move.
+        let q = self.play.is_some().then(|| self.elastic_mm(t, force_n));
+        if let (Some(play), Some(q)) = (&mut self.play, q) {
             play.commit(q);
         }
         self.last_time_s = t;
-        self.last_force_n = sanitize_force(force_n);
+        self.last_force_n = force_n;
         (x, k)
     }
 
