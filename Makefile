@@ -108,11 +108,16 @@ FIRMWARE_IMAGES := adaptigrip-firmware-lsm-pi adaptigrip-firmware-kalman-pi adap
 TEMPLATE_DIR := examples/firmware-custom
 TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
 
-.PHONY: bench test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu
+.PHONY: bench bench-rig test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
 	$(CARGO) run --release --quiet -- bench --seeds 3
+
+## The benchmark under the rig preset (sensor delay and filter, backlash, jitter, more noise):
+## the default combinations, the lag-designed ones among them.
+bench-rig: onnxruntime
+	$(CARGO) run --release --quiet -- bench --conditions rig --seeds 3
 
 ## ONNX Runtime's shared library (from the onnxruntime==1.31.1 wheel), for the LSTM estimator.
 onnxruntime:

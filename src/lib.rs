@@ -49,6 +49,8 @@ pub use adaptigrip_core as core;
 pub use adaptigrip_estimators as estimators;
 #[cfg(feature = "hardware")]
 pub use adaptigrip_hw_stm32 as hardware;
+#[cfg(feature = "identify")]
+pub use adaptigrip_identify as identify;
 pub use adaptigrip_plants as plants;
 #[cfg(feature = "plots")]
 pub use adaptigrip_report as report;

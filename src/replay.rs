@@ -10,6 +10,7 @@ const TIME: &[&str] = &["time_s", "time", "t"];
 const FORCE: &[&str] = &["force_n", "force", "f"];
 const POSITION: &[&str] = &["position_mm", "position", "x"];
 const TRUTH: &[&str] = &["true_stiffness_n_per_mm", "stiffness_n_per_mm", "k"];
+const VELOCITY: &[&str] = &["velocity_command_mm_s", "velocity_mm_s", "velocity", "v"];
 
 /// A recorded trace.
 #[derive(Debug, Clone, PartialEq)]
@@ -18,6 +19,8 @@ pub struct Log {
     pub samples: Vec<Sample>,
     /// The true stiffness per sample, when the file has it (simulated traces), in N/mm.
     pub true_stiffness_n_per_mm: Option<Vec<f64>>,
+    /// The commanded velocity per sample, when the file has it, in mm/s.
+    pub velocity_command_mm_s: Option<Vec<f64>>,
 }
 
 fn column(headers: &csv::StringRecord, names: &[&str]) -> Option<usize> {
@@ -75,6 +78,8 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
         find(POSITION, "position")?,
     );
     let k = column(&headers, TRUTH);
+    let v = column(&headers, VELOCITY);
+    let mut velocity = Vec::new();
     let mut samples = Vec::new();
     let mut truth = Vec::new();
     let mut record = csv::StringRecord::new();
@@ -117,6 +122,9 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
             }
         }
         samples.push(sample);
+        if let Some(v) = v {
+            velocity.push(number(v)?);
+        }
         if let Some(k) = k {
             // Empty cells (real hardware has no truth) make the truth unavailable.
             let text = record.get(k).unwrap_or("");
@@ -141,6 +149,7 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
     Ok(Log {
         samples,
         true_stiffness_n_per_mm: true_stiffness_n_per_mm.filter(|v| !v.is_empty()),
+        velocity_command_mm_s: v.map(|_| velocity),
     })
 }
 

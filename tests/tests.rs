@@ -3,6 +3,7 @@
 mod cli;
 mod closed_loop;
 mod grasp;
+mod lag;
 mod lstm;
 mod metrics;
 mod robustness;

@@ -23,6 +23,7 @@ mod eval;
 mod export_native;
 mod gen_data;
 mod grasp;
+mod identify;
 mod replay;
 mod run;
 mod simulate;
@@ -65,6 +66,9 @@ enum Command {
     Run(run::Args),
     /// Run stiffness estimators over a recorded trace (from `run` or any CSV) and plot them.
     Replay(replay::Args),
+    /// Identify a rig from a recorded run (sensor delay, bandwidth and noise, backlash,
+    /// velocity lag, period jitter) and print it as a scenario's [conditions] block.
+    Identify(identify::Args),
     /// List the built-in objects.
     Objects {
         /// Print them in the scenario-file format instead.
@@ -87,6 +91,7 @@ pub fn main() -> ExitCode {
         Command::Grasp(args) => grasp::run(args),
         Command::Run(args) => run::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Identify(args) => identify::run(args),
         Command::Objects { toml } => list_objects(toml),
     };
     match result {

@@ -52,6 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let combo = Combo {
             estimator: kind,
             controller: ControllerKind::Pi,
+            aligned: None,
         };
         let mut estimator = combo.build_estimator(&Conditions::default())?;
         tracks.push((name.to_string(), replay(&log, estimator.as_mut())));

@@ -4,7 +4,7 @@ use super::{load_library, out_dir};
 use adaptigrip::plants::ranges;
 use adaptigrip::report::write_run;
 use adaptigrip::sim::combo::Combo;
-use adaptigrip::sim::{metrics_settings, simulate};
+use adaptigrip::sim::{metrics_settings, simulate, Combination};
 use anyhow::Context;
 use serde_json::json;
 use std::path::PathBuf;
@@ -20,9 +20,18 @@ pub struct Args {
     /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, fixed:5+pi, oracle:1+pi.
     #[arg(long)]
     combo: Combo,
+    /// A condition preset that replaces the scenario's [conditions]: `default` or `rig`
+    /// (as for `bench`).
+    #[arg(long, value_name = "PRESET")]
+    conditions: Option<String>,
     /// Tracking duration in seconds (overrides the scenario's conditions).
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
+    /// Start with a 4 s relay experiment after contact (force steps at several rates within
+    /// ±0.15 N plus the rig's lag of the first target), so that the trace holds what
+    /// `adaptigrip identify` needs; then the combination tracks the plan.
+    #[arg(long)]
+    identify: bool,
     /// Noise seed (overrides the scenario's conditions).
     #[arg(value_parser = super::whole_number::<u64>, long, value_name = "N")]
     seed: Option<u64>,
@@ -39,6 +48,10 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut scenario = load_library(args.objects.as_deref())?;
+    if let Some(name) = &args.conditions {
+        scenario.conditions = adaptigrip::plants::Conditions::preset(name)
+            .map_err(|e| anyhow::anyhow!("--conditions: {e}"))?;
+    }
     if let Some(d) = args.duration {
         anyhow::ensure!(
             ranges::DURATION_S.contains(d),
@@ -60,14 +73,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             names.join(", ")
         )
     })?;
+    let combination: Combination = args.combo.clone().into();
+    let combination = if args.identify {
+        excited(combination)
+    } else {
+        combination
+    };
     let result = simulate(
         object,
-        &args.combo.clone().into(),
+        &combination,
         &scenario.conditions,
         &scenario.reference,
     )?;
     if let Some(dir) = out_dir(&args.out, args.force)? {
-        write_run(dir, &result, metrics_settings(&scenario.reference).cycle_s)?;
+        write_run(
+            dir,
+            &result,
+            metrics_settings(&scenario.reference, &scenario.conditions).cycle_s,
+        )?;
     }
     let m = &result.metrics;
     if args.json {
@@ -108,4 +131,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// `combination` preceded by the identification experiment ([`Excited`]), under the same
+/// name.
+pub fn excited(combination: Combination) -> Combination {
+    use adaptigrip::controllers::{ExcitationSettings, Excited};
+    let name = combination.name().to_string();
+    Combination::new(name, move |conditions| {
+        let (estimator, controller) = combination.build(conditions)?;
+        let settings = ExcitationSettings {
+            max_velocity_mm_s: conditions.max_velocity_mm_s,
+            seed: conditions.seed,
+            ..ExcitationSettings::for_period(conditions.period_s)
+        };
+        Ok((estimator, Excited::new(controller, settings)?))
+    })
 }

@@ -16,11 +16,13 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
 
+mod excitation;
 mod mifren;
 #[cfg(feature = "mpc")]
 mod mpc;
 mod pi;
 
+pub use excitation::{ExcitationSettings, Excited};
 pub use mifren::{Mifren, MifrenSettings};
 #[cfg(feature = "mpc")]
 pub use mpc::{Mpc, MpcSettings};

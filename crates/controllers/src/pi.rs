@@ -38,6 +38,9 @@ pub struct PiSettings {
     pub integral_gain_per_s: f64,
     /// Velocity command limit, in mm/s (the actuator's v_max).
     pub max_velocity_mm_s: f64,
+    /// Feed-forward of the planned target, `lead_s` ahead (`None`: the paper's law, no
+    /// feed-forward). See [`StiffnessScaledPi`].
+    pub feedforward_lead_s: Option<f64>,
 }
 
 impl Default for PiSettings {
@@ -54,6 +57,7 @@ impl PiSettings {
             proportional_gain_per_s: 1.0 / period_s,
             integral_gain_per_s: 0.5 / period_s,
             max_velocity_mm_s: 100.0,
+            feedforward_lead_s: None,
         }
     }
 
@@ -83,6 +87,9 @@ impl PiSettings {
         require_positive("proportional_gain_per_s", self.proportional_gain_per_s)?;
         require_non_negative("integral_gain_per_s", self.integral_gain_per_s)?;
         require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
+        if let Some(lead_s) = self.feedforward_lead_s {
+            require_non_negative("feedforward_lead_s", lead_s)?;
+        }
         Ok(())
     }
 }
@@ -96,6 +103,14 @@ impl PiSettings {
 ///
 /// Dividing the gains by k̂ makes the loop's error dynamics depend only on η = k̂/k; with the
 /// default gains they contract for every η(t) in (0.634, 2.366).
+///
+/// With `feedforward_lead_s = Some(L)` the command also carries the planned target's change,
+/// read L ahead in the preview: v_ff = (F_d(t + L + T) − F_d(t + L)) / (k̂ T). On a rig whose
+/// reading is L late (the sensor's delay and filter and the drive's lag, summed), the true
+/// force then runs L ahead of the plan, so the *reading* follows the plan instead of
+/// trailing every ramp by L; the PI corrects what is left. The feed-forward is outside the
+/// feedback loop, so it changes no stability interval. The preview the controller asks for
+/// is ⌈L/T⌉ + 2 periods (at most the loop's 64).
 ///
 /// Anti-windup by conditional integration: while the command is saturated, an error that
 /// would push it further into saturation is not accumulated. Robustness: a non-finite force
@@ -137,6 +152,31 @@ impl StiffnessScaledPi {
     pub fn error_sum_n(&self) -> f64 {
         self.error_sum_n
     }
+
+    /// The planned force rate `feedforward_lead_s` ahead, in N/s (0 without feed-forward or
+    /// with a non-finite preview): the change of F_d over the period starting L ahead,
+    /// linearly interpolated between preview steps.
+    fn feedforward_n_per_s(&self, target: &Target<'_>) -> f64 {
+        let Some(lead_s) = self.settings.feedforward_lead_s else {
+            return 0.0;
+        };
+        let period_s = self.settings.period_s;
+        let steps = lead_s / period_s;
+        let at = |x: f64| -> f64 {
+            let whole = libm::floor(x);
+            let w = x - whole;
+            let n = whole as usize;
+            let a = target.force_at_step_n(n);
+            let b = target.force_at_step_n(n + 1);
+            a + w * (b - a)
+        };
+        let rate = (at(steps + 1.0) - at(steps)) / period_s;
+        if rate.is_finite() {
+            rate
+        } else {
+            0.0
+        }
+    }
 }
 
 impl Controller for StiffnessScaledPi {
@@ -151,8 +191,11 @@ impl Controller for StiffnessScaledPi {
         let k = self.last_stiffness_n_per_mm;
         let s = &self.settings;
         let sum_with = self.error_sum_n + error_n;
-        let unsaturated =
-            (s.proportional_gain_per_s * error_n + s.integral_gain_per_s * sum_with) / k;
+        let feedforward_n_per_s = self.feedforward_n_per_s(target);
+        let unsaturated = (s.proportional_gain_per_s * error_n
+            + s.integral_gain_per_s * sum_with
+            + feedforward_n_per_s)
+            / k;
         let limit = s.max_velocity_mm_s;
         if unsaturated.abs() <= limit {
             self.error_sum_n = sum_with;
@@ -162,8 +205,10 @@ impl Controller for StiffnessScaledPi {
         if error_n.signum() != unsaturated.signum() {
             self.error_sum_n = sum_with;
         }
-        let command =
-            (s.proportional_gain_per_s * error_n + s.integral_gain_per_s * self.error_sum_n) / k;
+        let command = (s.proportional_gain_per_s * error_n
+            + s.integral_gain_per_s * self.error_sum_n
+            + feedforward_n_per_s)
+            / k;
         if command.is_finite() {
             command.clamp(-limit, limit)
         } else {
@@ -173,6 +218,15 @@ impl Controller for StiffnessScaledPi {
 
     fn period_s(&self) -> Option<f64> {
         Some(self.settings.period_s)
+    }
+
+    fn preview_steps(&self) -> usize {
+        match self.settings.feedforward_lead_s {
+            Some(lead_s) => (libm::ceil(lead_s / self.settings.period_s) as usize)
+                .saturating_add(2)
+                .min(adaptigrip_core::MAX_PREVIEW_STEPS),
+            None => 0,
+        }
     }
 
     fn reset(&mut self) {

@@ -21,6 +21,13 @@ pub use delayed::{
     spectral_radius_of, DelayedLoop, DelayedLoopError, H2Design, PiGains, ETA_SCAN,
     MAX_DELAY_STEPS,
 };
+#[cfg(feature = "alloc")]
+mod lagged;
+#[cfg(feature = "alloc")]
+pub use lagged::{
+    design_for_lag, lag_gains, lagged_noise_gain, lagged_system, LagDesign, LaggedLoop, LoopLag,
+    MAX_LAG_DELAY_PERIODS,
+};
 
 /// A(I, P), the error-dynamics matrix for normalised gains I and P.
 ///

@@ -30,6 +30,7 @@
 
 mod fixed;
 mod kalman;
+mod lag_aligned;
 mod lsm;
 #[cfg(feature = "lstm")]
 mod lstm;
@@ -42,6 +43,7 @@ pub mod parity;
 
 pub use fixed::{Fixed, Oracle};
 pub use kalman::{Kalman, KalmanSettings};
+pub use lag_aligned::{LagAligned, SensorLag, MAX_ALIGNED_DELAY_SAMPLES};
 pub use lsm::{Lsm, LsmSettings, MAX_LSM_WINDOW};
 #[cfg(feature = "lstm")]
 pub use lstm::{

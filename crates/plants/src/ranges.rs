@@ -19,6 +19,7 @@
 //! | `max_velocity_mm_s` | [1e-3, 1e4] mm/s | up to 10 m/s finger speed |
 //! | `approach_velocity_mm_s` | [1e-3, 1000] mm/s | the closing speed before contact |
 //! | `force_delay_s` | [0, 1] s | conversion and transport of a force reading (0: none) |
+//! | `@lag:DELAY_MS:…`, `pi:lag:DELAY_MS:…` | [0, 1000] ms | `force_delay_s` in ms |
 //! | `force_bandwidth_hz` | [0, 1e5] Hz | the force sensor's first-order low-pass corner (0: no filter) |
 //! | `force_bias_drift_n_per_sqrt_s` | [0, 1] N/√s | the sensor's zero drift as a random walk (0: none) |
 //! | `backlash_mm` | [0, 10] mm | lost motion of the drive at a reversal (0: none) |
@@ -347,6 +348,15 @@ pub const FORCE_DELAY_S: Range = Range::closed(
     1.0,
     "s",
     "conversion and transport of a force reading: a few ms to a few periods (0: none)",
+);
+
+/// The delay of a lag-designed part's name (`@lag:DELAY_MS:BANDWIDTH_HZ`,
+/// `pi:lag:DELAY_MS:BANDWIDTH_HZ`), in milliseconds: [`FORCE_DELAY_S`] in ms.
+pub const LAG_DELAY_MS: Range = Range::closed(
+    0.0,
+    1000.0,
+    "ms",
+    "the force reading's delay, as in force_delay_s (0: none)",
 );
 
 /// The force sensor's bandwidth, the corner of a first-order low-pass (0: unfiltered).

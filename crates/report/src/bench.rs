@@ -59,7 +59,7 @@ pub fn write_bench(
     runs: &[SimulationResult],
 ) -> Result<(), ReportError> {
     create_dir(dir)?;
-    let cycle_s = metrics_settings(&scenario.reference).cycle_s;
+    let cycle_s = metrics_settings(&scenario.reference, &scenario.conditions).cycle_s;
     let order = |combo: &str| report.averages.iter().position(|a| a.combo == combo);
     // Each combination's colour is that of its position in the report, in every plot.
     let colour_of = |combo: &str| combination_colour(order(combo).unwrap_or(usize::MAX / 2));

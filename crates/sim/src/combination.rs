@@ -166,11 +166,11 @@ impl Combination {
             factory: Arc::new(move |conditions| {
                 let estimator = NativeLstmEstimator::<'static, 2, 64>::from_blob(blob)
                     .map_err(|e| e.to_string())?;
+                let estimator = combo
+                    .align(Box::new(estimator), conditions)
+                    .map_err(|e| e.message)?;
                 let controller = combo.build_controller(conditions).map_err(|e| e.message)?;
-                Ok((
-                    Box::new(estimator) as Box<dyn StiffnessEstimator + Send>,
-                    controller,
-                ))
+                Ok((estimator, controller))
             }),
         })
     }

@@ -8,15 +8,33 @@
 //! `pi:h2` (the same PI with the gains that minimise the force noise from sensor noise, see
 //! [`adaptigrip_controllers::H2_P`]),
 //! `mpc` (model-predictive control over the previewed target, solved with clarabel),
-//! `mifren` (the MiFREN baseline).
+//! `mifren` (the MiFREN baseline), and `pi:lag` (the PI designed for the run's sensor lag
+//! and drive, with feed-forward of the plan; see [`LagSource`]).
+//!
+//! **Designed for the lag.** On a rig the force reading is low-passed and late. Two suffixes
+//! design a combination for that:
+//! * `ESTIMATOR@lag` feeds the estimator positions as late as the force
+//!   ([`adaptigrip_estimators::LagAligned`]), so it fits force against positions of the same
+//!   instant;
+//! * controller `pi:lag` is the PI whose gains [`adaptigrip_core::stability::lag_gains`]
+//!   designs for the delay, the sensor's filter and the drive's velocity lag, with the plan's
+//!   feed-forward read that far ahead.
+//!
+//! Plain `@lag` and `pi:lag` take the lag from the run's conditions (a scenario's
+//! `[conditions]`, or a preset); `@lag:DELAY_MS:BANDWIDTH_HZ` and
+//! `pi:lag:DELAY_MS:BANDWIDTH_HZ` take explicit values (what `adaptigrip identify` measured
+//! on a rig), e.g. `kalman@lag:15:20+pi:lag:15:20`.
 
 use adaptigrip_controllers::{Mifren, MifrenSettings, PiSettings, StiffnessScaledPi};
 #[cfg(feature = "mpc")]
 use adaptigrip_controllers::{Mpc, MpcSettings};
+use adaptigrip_core::stability::{design_for_lag, LoopLag, PiGains};
 use adaptigrip_core::{Controller, StiffnessEstimator};
 #[cfg(feature = "lstm")]
 use adaptigrip_estimators::LstmEstimator;
-use adaptigrip_estimators::{Fixed, Kalman, KalmanSettings, Lsm, LsmSettings, Oracle};
+use adaptigrip_estimators::{
+    Fixed, Kalman, KalmanSettings, LagAligned, Lsm, LsmSettings, Oracle, SensorLag,
+};
 use adaptigrip_plants::{ranges, Conditions, Range};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -86,8 +104,128 @@ pub enum EstimatorKind {
     Oracle(f64),
 }
 
+/// Where a lag-designed part takes the force sensor's lag from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LagSource {
+    /// The run's conditions: `force_delay_s` and `force_bandwidth_hz`.
+    Conditions,
+    /// Explicit values (e.g. identified on a rig).
+    Explicit {
+        /// How late the force reading is, in seconds.
+        force_delay_s: f64,
+        /// The sensor's low-pass corner, in Hz (0: unfiltered).
+        force_bandwidth_hz: f64,
+    },
+}
+
+impl LagSource {
+    /// The sensor lag under `conditions`.
+    pub fn sensor_lag(&self, conditions: &Conditions) -> SensorLag {
+        match *self {
+            Self::Conditions => SensorLag {
+                force_delay_s: conditions.force_delay_s,
+                force_bandwidth_hz: conditions.force_bandwidth_hz,
+            },
+            Self::Explicit {
+                force_delay_s,
+                force_bandwidth_hz,
+            } => SensorLag {
+                force_delay_s,
+                force_bandwidth_hz,
+            },
+        }
+    }
+
+    /// The loop's lag under `conditions`: the sensor's, with the conditions' period and
+    /// velocity lag.
+    pub fn loop_lag(&self, conditions: &Conditions) -> LoopLag {
+        let sensor = self.sensor_lag(conditions);
+        LoopLag {
+            period_s: conditions.period_s,
+            force_delay_s: sensor.force_delay_s,
+            force_bandwidth_hz: sensor.force_bandwidth_hz,
+            velocity_lag_s: conditions.velocity_lag_s,
+        }
+    }
+
+    /// Parses what follows `lag` in a name: nothing, or `:DELAY_MS:BANDWIDTH_HZ`.
+    fn parse(rest: &str) -> Result<Self, String> {
+        if rest.is_empty() {
+            return Ok(Self::Conditions);
+        }
+        let usage = "expected lag or lag:DELAY_MS:BANDWIDTH_HZ, e.g. lag:15:20";
+        let values = rest.strip_prefix(':').ok_or_else(|| usage.to_string())?;
+        let (delay, bandwidth) = values.split_once(':').ok_or_else(|| usage.to_string())?;
+        let number = |name: &str, text: &str, range: &Range| -> Result<f64, String> {
+            let v: f64 = text
+                .parse()
+                .map_err(|_| format!("{name} needs a number in {range}, got \"{text}\""))?;
+            if range.contains(v) {
+                Ok(v)
+            } else {
+                Err(format!("{name} {}", range.message(v)))
+            }
+        };
+        let delay_ms = number("lag DELAY_MS", delay, &ranges::LAG_DELAY_MS)?;
+        let bandwidth_hz = number("lag BANDWIDTH_HZ", bandwidth, &ranges::FORCE_BANDWIDTH_HZ)?;
+        Ok(Self::Explicit {
+            force_delay_s: delay_ms * 1e-3,
+            force_bandwidth_hz: bandwidth_hz,
+        })
+    }
+}
+
+impl fmt::Display for LagSource {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Conditions => write!(f, "lag"),
+            Self::Explicit {
+                force_delay_s,
+                force_bandwidth_hz,
+            } => write!(f, "lag:{}:{}", force_delay_s * 1e3, force_bandwidth_hz),
+        }
+    }
+}
+
+/// The `pi:lag` gains for `lag` ([`design_for_lag`]), designed once per
+/// lag in a process and kept (a design is about 0.1 s, and a bench builds a controller per
+/// run); `None` where no gains meet the design.
+pub fn lag_designed_gains(lag: &LoopLag) -> Option<PiGains> {
+    use std::sync::Mutex;
+    type Key = [u64; 4];
+    static DESIGNS: Mutex<Vec<(Key, Option<PiGains>)>> = Mutex::new(Vec::new());
+    let key = [
+        lag.period_s.to_bits(),
+        lag.force_delay_s.to_bits(),
+        lag.force_bandwidth_hz.to_bits(),
+        lag.velocity_lag_s.to_bits(),
+    ];
+    let lookup = |designs: &Vec<(Key, Option<PiGains>)>| {
+        designs.iter().find(|(k, _)| *k == key).map(|(_, g)| *g)
+    };
+    if let Some(found) = DESIGNS.lock().ok().as_deref().and_then(lookup) {
+        return found;
+    }
+    let gains = design_for_lag(*lag).map(|(_, g, _)| g);
+    if let Ok(mut designs) = DESIGNS.lock() {
+        designs.push((key, gains));
+    }
+    gains
+}
+
+/// The feed-forward lead of `pi:lag` on `lag`, in seconds: how late the reading is for a
+/// ramp, the delay plus the sensor's and the drive's time constants.
+pub fn lag_lead_s(lag: &LoopLag) -> f64 {
+    let filter_s = if lag.force_bandwidth_hz > 0.0 {
+        1.0 / (std::f64::consts::TAU * lag.force_bandwidth_hz)
+    } else {
+        0.0
+    };
+    lag.force_delay_s + filter_s + lag.velocity_lag_s
+}
+
 /// Which controller.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ControllerKind {
     /// The stiffness-scaled PI with the paper's gains K_P = 1/T, K_I = 1/(2T).
     Pi,
@@ -98,6 +236,9 @@ pub enum ControllerKind {
     Mifren,
     /// Model-predictive control over the previewed target (a QP solved by clarabel).
     Mpc,
+    /// `pi:lag`: the stiffness-scaled PI designed for the sensor's lag and the drive
+    /// ([`lag_designed_gains`]), with the plan's feed-forward [`lag_lead_s`] ahead.
+    PiLag(LagSource),
 }
 
 /// A parsed `ESTIMATOR+CONTROLLER` combination.
@@ -115,6 +256,9 @@ pub struct Combo {
     pub estimator: EstimatorKind,
     /// The controller.
     pub controller: ControllerKind,
+    /// `ESTIMATOR@lag`: the estimator's positions are delayed and filtered like the force
+    /// reading ([`LagAligned`]); `None`: as read.
+    pub aligned: Option<LagSource>,
 }
 
 impl FromStr for Combo {
@@ -129,6 +273,17 @@ impl FromStr for Combo {
             .trim()
             .split_once('+')
             .ok_or_else(|| err("expected ESTIMATOR+CONTROLLER, e.g. lsm+pi".into()))?;
+        let (estimator, aligned) = match estimator.rsplit_once('@') {
+            Some((name, suffix)) => {
+                let rest = suffix.strip_prefix("lag").ok_or_else(|| {
+                    err(format!(
+                        "unknown estimator suffix \"@{suffix}\" (expected @lag or @lag:DELAY_MS:BANDWIDTH_HZ)"
+                    ))
+                })?;
+                (name, Some(LagSource::parse(rest).map_err(err)?))
+            }
+            None => (estimator, None),
+        };
         let parameter = |name: &str, value: &str, range: &Range| -> Result<f64, ComboError> {
             let v: f64 = value
                 .parse()
@@ -162,9 +317,12 @@ impl FromStr for Combo {
             "pi:h2" => ControllerKind::PiH2,
             "mifren" => ControllerKind::Mifren,
             "mpc" => ControllerKind::Mpc,
+            other if other.starts_with("pi:lag") => {
+                ControllerKind::PiLag(LagSource::parse(&other["pi:lag".len()..]).map_err(err)?)
+            }
             other => {
                 return Err(err(format!(
-                    "unknown controller \"{other}\" (expected pi, pi:h2, mpc or mifren)"
+                    "unknown controller \"{other}\" (expected pi, pi:h2, pi:lag, pi:lag:DELAY_MS:BANDWIDTH_HZ, mpc or mifren)"
                 )))
             }
         };
@@ -173,9 +331,15 @@ impl FromStr for Combo {
                 "the estimator \"none\" only goes with a model-free controller (mifren)".into(),
             ));
         }
+        if aligned.is_some() && estimator == EstimatorKind::None {
+            return Err(err(
+                "the estimator \"none\" makes no estimate to align (drop @lag)".into(),
+            ));
+        }
         Ok(Self {
             estimator,
             controller,
+            aligned,
         })
     }
 }
@@ -191,11 +355,15 @@ impl fmt::Display for Combo {
             EstimatorKind::Fixed(k) => write!(f, "fixed:{k}")?,
             EstimatorKind::Oracle(eta) => write!(f, "oracle:{eta}")?,
         }
+        if let Some(source) = &self.aligned {
+            write!(f, "@{source}")?;
+        }
         match self.controller {
             ControllerKind::Pi => write!(f, "+pi"),
             ControllerKind::PiH2 => write!(f, "+pi:h2"),
             ControllerKind::Mifren => write!(f, "+mifren"),
             ControllerKind::Mpc => write!(f, "+mpc"),
+            ControllerKind::PiLag(source) => write!(f, "+pi:{source}"),
         }
     }
 }
@@ -218,7 +386,35 @@ impl Combo {
     /// The estimator, boxed, for the given conditions.
     pub fn build_estimator(
         &self,
-        _conditions: &Conditions,
+        conditions: &Conditions,
+    ) -> Result<Box<dyn StiffnessEstimator + Send>, ComboError> {
+        let estimator = self.build_bare_estimator(conditions)?;
+        self.align(estimator, conditions)
+    }
+
+    /// `estimator` fed positions as late as the force reading, if the name says `@lag`
+    /// (unchanged otherwise).
+    pub fn align(
+        &self,
+        estimator: Box<dyn StiffnessEstimator + Send>,
+        conditions: &Conditions,
+    ) -> Result<Box<dyn StiffnessEstimator + Send>, ComboError> {
+        let Some(source) = &self.aligned else {
+            return Ok(estimator);
+        };
+        let aligned =
+            LagAligned::new(estimator, source.sensor_lag(conditions)).map_err(|e| ComboError {
+                combo: self.to_string(),
+                message: e.to_string(),
+            })?;
+        Ok(Box::new(aligned))
+    }
+
+    /// The estimator without its `@lag` alignment. The Kalman filter is told the
+    /// conditions' force noise (its measurement model).
+    fn build_bare_estimator(
+        &self,
+        conditions: &Conditions,
     ) -> Result<Box<dyn StiffnessEstimator + Send>, ComboError> {
         let err = |message: String| ComboError {
             combo: self.to_string(),
@@ -240,7 +436,11 @@ impl Combo {
                 Box::new(Lsm::new(LsmSettings::default()).map_err(|e| err(e.to_string()))?)
             }
             EstimatorKind::Kalman => {
-                Box::new(Kalman::new(KalmanSettings::default()).map_err(|e| err(e.to_string()))?)
+                let settings = KalmanSettings {
+                    force_noise_n: conditions.force_noise_n,
+                    ..KalmanSettings::default()
+                };
+                Box::new(Kalman::new(settings).map_err(|e| err(e.to_string()))?)
             }
             EstimatorKind::Fixed(k) => Box::new(Fixed::new(*k).map_err(|e| err(e.to_string()))?),
             EstimatorKind::None => Box::new(Fixed::new(1.0).map_err(|e| err(e.to_string()))?),
@@ -292,6 +492,23 @@ impl Combo {
                 let settings = PiSettings {
                     max_velocity_mm_s: conditions.max_velocity_mm_s,
                     ..gains
+                };
+                Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
+            }
+            ControllerKind::PiLag(source) => {
+                let lag = source.loop_lag(conditions);
+                lag.validate().map_err(|e| err(e.to_string()))?;
+                let gains = lag_designed_gains(&lag).ok_or_else(|| {
+                    err(format!(
+                        "no PI gains meet the lag design for {lag:?}, even relaxed"
+                    ))
+                })?;
+                let settings = PiSettings {
+                    proportional_gain_per_s: gains.p / conditions.period_s,
+                    integral_gain_per_s: gains.i / conditions.period_s,
+                    max_velocity_mm_s: conditions.max_velocity_mm_s,
+                    feedforward_lead_s: Some(lag_lead_s(&lag)),
+                    period_s: conditions.period_s,
                 };
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
             }

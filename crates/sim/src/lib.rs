@@ -53,7 +53,7 @@ pub use grasp::{
 };
 pub use simulate::{
     bench, loop_settings, metrics_settings, simulate, simulate_parts, simulated_plant,
-    simulation_settings, BenchAverage, BenchReport, BenchRow, SimulationResult,
+    simulation_settings, BenchAverage, BenchReport, BenchRow, BenchRun, SimulationResult,
 };
 pub use table::{bench_table, grasp_table};
 

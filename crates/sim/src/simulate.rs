@@ -81,10 +81,12 @@ pub fn simulated_plant(
     SimulatedPlant::new(model, simulation_settings(conditions, object)).map_err(named)
 }
 
-/// The metrics settings that go with a reference (its cycle is the sliding-RMSE window).
-pub fn metrics_settings(reference: &ReferenceSpec) -> MetricsSettings {
+/// The metrics settings that go with a reference (its cycle is the sliding-RMSE window)
+/// under `conditions` (their force noise is the floor an oscillation is judged on).
+pub fn metrics_settings(reference: &ReferenceSpec, conditions: &Conditions) -> MetricsSettings {
     MetricsSettings {
         cycle_s: reference.cycle_s(MetricsSettings::default().cycle_s),
+        noise_floor_n: conditions.force_noise_n,
         ..MetricsSettings::default()
     }
 }
@@ -127,7 +129,8 @@ pub fn simulate_parts<E: StiffnessEstimator, C: Controller>(
         object: object.name.clone(),
         error,
     })?;
-    let metrics = evaluate(&trace.records, trace.period_s, &metrics_settings(reference));
+    let settings = metrics_settings(reference, conditions);
+    let metrics = evaluate(&trace.records, trace.period_s, &settings);
     check_finite(
         name,
         &object.name,
@@ -217,8 +220,29 @@ pub struct BenchRow {
     pub max_force_n: f64,
     /// Mean overshoot over seeds, in newtons.
     pub overshoot_n: f64,
-    /// Seeds whose sliding RMSE had not settled at the end.
+    /// Seeds that did not settle (their sliding RMSE ended outside the probing band, or
+    /// they oscillate above the floor: [`adaptigrip_core::metrics`]).
     pub unsettled_runs: usize,
+    /// Every seed's run, in seed order.
+    pub runs: Vec<BenchRun>,
+}
+
+/// One run of a benchmark cell.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRun {
+    /// The noise seed (`conditions.seed + i` for the cell's i-th run).
+    pub seed: u64,
+    /// Asymptotic error, in newtons.
+    pub asymptotic_error_n: f64,
+    /// Probing time, in seconds (the run's length where it did not settle).
+    pub probing_time_s: f64,
+    /// Whether it settled.
+    pub settled: bool,
+    /// The rms of the error's largest periodic component above 1 Hz over the last cycles,
+    /// in newtons.
+    pub oscillation_n: f64,
+    /// That component's frequency, in Hz.
+    pub oscillation_hz: f64,
 }
 
 /// The average of one combination over all objects.
@@ -243,6 +267,10 @@ pub struct BenchAverage {
     /// (as for the error); left out with one seed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub probing_time_ci95_s: Option<f64>,
+    /// Runs of this combination, over every object and seed.
+    pub runs: usize,
+    /// How many of them did not settle.
+    pub unsettled_runs: usize,
 }
 
 /// A whole benchmark: every object x combination.
@@ -354,6 +382,18 @@ pub fn bench(
                 max_force_n: metrics.iter().map(|m| m.max_force_n).fold(0.0, f64::max),
                 overshoot_n: metrics.iter().map(|m| m.overshoot_n).sum::<f64>() / n,
                 unsettled_runs: metrics.iter().filter(|m| !m.settled).count(),
+                runs: metrics
+                    .iter()
+                    .enumerate()
+                    .map(|(s, m)| BenchRun {
+                        seed: scenario.conditions.seed.wrapping_add(s as u64),
+                        asymptotic_error_n: m.asymptotic_error_n,
+                        probing_time_s: m.probing_time_s,
+                        settled: m.settled,
+                        oscillation_n: m.oscillation_n,
+                        oscillation_hz: m.oscillation_hz,
+                    })
+                    .collect(),
             });
             per_seed.push(metrics);
         }
@@ -389,6 +429,11 @@ pub fn bench(
                     .then(|| asymptotic_error_n / noise_floor_n),
                 probing_time_s,
                 probing_time_ci95_s,
+                runs: cells.iter().map(|cell| cell.len()).sum(),
+                unsettled_runs: cells
+                    .iter()
+                    .map(|cell| cell.iter().filter(|m| !m.settled).count())
+                    .sum(),
             }
         })
         .collect();

@@ -111,6 +111,14 @@ pub fn bench_table(report: &BenchReport) -> String {
         );
     }
     out.push('\n');
+    if report.averages.iter().any(|a| a.unsettled_runs > 0) {
+        let _ = write!(out, "{:name_width$}", "unsettled");
+        for a in &report.averages {
+            let count = format!("{} of {} runs", a.unsettled_runs, a.runs);
+            let _ = write!(out, " | {count:>w$} ", w = ew + 1 + pw);
+        }
+        out.push('\n');
+    }
     if report.noise_floor_n > 0.0 {
         let _ = write!(out, "{:name_width$}", "vs floor");
         for a in &report.averages {
@@ -134,7 +142,7 @@ pub fn bench_table(report: &BenchReport) -> String {
         );
     }
     if report.rows.iter().any(|r| r.unsettled_runs > 0) {
-        out.push_str("* sliding RMSE still outside the 70 % band at the end of the run: probing time = run length\n");
+        out.push_str("* did not settle in at least one seed (it oscillates above the noise floor, or its sliding RMSE ended outside the 70 % band): its probing time is the run's length\n");
     }
     out
 }

@@ -197,7 +197,7 @@ fn scan_eta(k: usize) -> f64 {
 
 /// The parts of [`ETA_SCAN`] where `f` < 0, as open intervals with both ends refined by
 /// bisection to 1e-12; an interval still inside at the scan's upper edge ends at infinity.
-fn components(f: impl Fn(f64) -> f64) -> Vec<(f64, f64)> {
+pub(super) fn components(f: impl Fn(f64) -> f64) -> Vec<(f64, f64)> {
     let inside = |eta: f64| f(eta) < 0.0;
     // The crossing between a scan point inside and one outside (either order).
     let refine = |a: f64, b: f64| bisect(&f, a.min(b), a.max(b), 1e-12);
@@ -226,7 +226,7 @@ fn components(f: impl Fn(f64) -> f64) -> Vec<(f64, f64)> {
 }
 
 /// The component of `set` that contains `eta`, if any.
-fn containing(set: &[(f64, f64)], eta: f64) -> Option<(f64, f64)> {
+pub(super) fn containing(set: &[(f64, f64)], eta: f64) -> Option<(f64, f64)> {
     set.iter().copied().find(|&(lo, hi)| lo < eta && eta < hi)
 }
 

@@ -1,0 +1,209 @@
+//! Loops designed for a rig's lag: the designed PI converges on the simulated rig for every
+//! η of its design, `@lag` estimators see the stiffness and not the lag, and an oscillating
+//! run never reads as a settled one.
+
+use adaptigrip::core::metrics::{evaluate, MetricsSettings};
+use adaptigrip::core::stability::{design_for_lag, LagDesign, LaggedLoop};
+use adaptigrip::core::Step;
+use adaptigrip::core::{ClosedLoop, LoopSettings, StepRecord};
+use adaptigrip::estimators::Oracle;
+use adaptigrip::plants::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
+use adaptigrip::sim::combo::{lag_designed_gains, LagSource};
+use adaptigrip::sim::{simulate, simulated_plant, Combination, Combo};
+use proptest::prelude::*;
+
+/// Rig conditions without noise, drift, backlash or jitter, with the given lag.
+fn lag_conditions(delay_s: f64, bandwidth_hz: f64, velocity_lag_s: f64) -> Conditions {
+    Conditions {
+        force_noise_n: 0.0,
+        force_delay_s: delay_s,
+        force_bandwidth_hz: bandwidth_hz,
+        velocity_lag_s,
+        duration_s: 12.0,
+        ..Conditions::default()
+    }
+}
+
+fn linear(k: f64) -> ObjectSpec {
+    ObjectSpec {
+        name: "spring".into(),
+        model: ModelSpec::Linear {
+            stiffness_n_per_mm: k,
+        },
+        fingertip_n_per_mm: None,
+        drift: None,
+        break_force_n: None,
+        friction_mu: None,
+        mass_kg: None,
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    /// For any lag of the design's range and any constant η in the design's interval, the
+    /// `pi:lag` loop on the simulated plant (its own sensor filter, delay and velocity loop)
+    /// takes the force to a step target and holds it there.
+    #[test]
+    fn the_lag_designed_pi_converges_on_its_lag_for_every_eta_of_its_design(
+        delay_ms in 0.0f64..30.0,
+        bandwidth_hz in prop_oneof![Just(0.0), 10.0f64..100.0],
+        velocity_lag_ms in 0.0f64..10.0,
+        eta in 0.5f64..2.0,
+        k in 0.1f64..3.0,
+    ) {
+        let conditions = lag_conditions(delay_ms * 1e-3, bandwidth_hz, velocity_lag_ms * 1e-3);
+        let lag = LagSource::Conditions.loop_lag(&conditions);
+        let gains = lag_designed_gains(&lag).expect("a design for every lag of the range");
+        let (design, designed, _) = design_for_lag(lag).unwrap();
+        prop_assert_eq!(designed, gains);
+        prop_assert!(design.admits(gains));
+        let combo: Combo = "oracle:1+pi:lag".parse().unwrap();
+        let mut controller = combo.build_controller(&conditions).unwrap();
+        let estimator = Oracle::new(eta).unwrap();
+        let plant = simulated_plant(&linear(k), &conditions).unwrap();
+        let reference = ReferenceSpec::Step(Step { before_n: 1.0, after_n: 3.0, at_s: 1.0 });
+        let mut closed_loop = ClosedLoop::new(
+            plant,
+            estimator,
+            controller.as_mut(),
+            reference.build(),
+            LoopSettings { duration_s: conditions.duration_s, approach: None },
+        );
+        let trace = closed_loop.run().unwrap();
+        let last: Vec<&StepRecord> = trace.records.iter().rev().take(100).collect();
+        for r in last {
+            prop_assert!((r.force_n - 3.0).abs() < 0.02,
+                "{delay_ms} ms, {bandwidth_hz} Hz, {velocity_lag_ms} ms, eta {eta}, k {k}: F = {} at {}",
+                r.force_n, r.time_s);
+        }
+    }
+}
+
+#[test]
+fn the_paper_gains_oscillate_on_the_rig_and_the_designed_ones_do_not() {
+    let rig = Conditions {
+        duration_s: 24.0,
+        ..Conditions::rig()
+    };
+    let tofu = adaptigrip::plants::library::paper_objects()
+        .into_iter()
+        .find(|o| o.name == "tofu")
+        .unwrap();
+    let reference = ReferenceSpec::default();
+    let run = |name: &str| {
+        let combination: Combination = name.parse().unwrap();
+        simulate(&tofu, &combination, &rig, &reference)
+            .unwrap()
+            .metrics
+    };
+    let paper = run("oracle:1+pi");
+    assert!(!paper.settled, "{paper:?}");
+    assert!(paper.oscillation_n > 0.05, "{paper:?}");
+    assert_eq!(paper.probing_time_s, rig.duration_s);
+    let designed = run("oracle:1@lag+pi:lag");
+    assert!(designed.settled, "{designed:?}");
+    assert!(designed.oscillation_n < 0.02, "{designed:?}");
+    assert!(designed.asymptotic_error_n < 0.08, "{designed:?}");
+}
+
+#[test]
+fn an_oscillation_unsettles_a_run_whose_sliding_rmse_is_steady() {
+    // A steady 6 Hz oscillation of 0.1 N rms on top of white-ish noise: the sliding RMSE is
+    // flat, so the band alone would call it settled at once.
+    let mut state = 7u64;
+    let records: Vec<StepRecord> = (0..4000)
+        .map(|i| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let noise = ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.07;
+            let t = i as f64 * 0.01;
+            let e = 0.1 * 2f64.sqrt() * (std::f64::consts::TAU * 6.0 * t).sin() + noise;
+            StepRecord {
+                time_s: t,
+                force_n: 2.0 - e,
+                target_force_n: 2.0,
+                ..Default::default()
+            }
+        })
+        .collect();
+    let settings = MetricsSettings {
+        cycle_s: 8.0,
+        noise_floor_n: 0.02,
+        ..Default::default()
+    };
+    let m = evaluate(&records, 0.01, &settings);
+    assert!(!m.settled);
+    assert!(
+        (m.oscillation_n - 0.1).abs() < 0.01 && (m.oscillation_hz - 6.0).abs() < 0.05,
+        "{m:?}"
+    );
+    assert_eq!(m.probing_time_s, 40.0);
+    // The noise alone settles at once.
+    let quiet: Vec<StepRecord> = records
+        .iter()
+        .map(|r| {
+            let t = r.time_s;
+            let e = 2.0 - r.force_n - 0.1 * 2f64.sqrt() * (std::f64::consts::TAU * 6.0 * t).sin();
+            StepRecord {
+                force_n: 2.0 - e,
+                ..*r
+            }
+        })
+        .collect();
+    let m = evaluate(&quiet, 0.01, &settings);
+    assert!(m.settled && m.oscillation_n < 0.005, "{m:?}");
+    assert!(m.probing_time_s < 1.0, "{m:?}");
+}
+
+#[test]
+fn lag_names_parse_print_and_refuse_what_they_cannot_be() {
+    for text in [
+        "lsm@lag+pi:lag",
+        "kalman@lag:15:20+pi:lag:15:20",
+        "lstm@lag+pi:h2",
+        "oracle:1+pi:lag:0:0",
+    ] {
+        let c: Combo = text.parse().unwrap();
+        assert_eq!(c.to_string(), text);
+    }
+    let c: Combo = "kalman@lag:15:20+pi".parse().unwrap();
+    assert_eq!(
+        c.aligned,
+        Some(LagSource::Explicit {
+            force_delay_s: 0.015,
+            force_bandwidth_hz: 20.0
+        })
+    );
+    for (text, message) in [
+        ("lsm@lagg+pi", "expected lag or lag:DELAY_MS:BANDWIDTH_HZ"),
+        ("lsm@late+pi", "unknown estimator suffix \"@late\""),
+        ("lsm+pi:lag:15", "expected lag or lag:DELAY_MS:BANDWIDTH_HZ"),
+        (
+            "lsm+pi:lag:-1:20",
+            "lag DELAY_MS must be a finite number in [0, 1000] ms",
+        ),
+        ("lsm+pi:lag:15:abc", "lag BANDWIDTH_HZ needs a number"),
+        ("none@lag+mifren", "no estimate to align"),
+    ] {
+        let e = text.parse::<Combo>().unwrap_err();
+        assert!(e.message.contains(message), "{text}: {}", e.message);
+    }
+}
+
+#[test]
+fn the_designed_loop_is_stable_over_its_delay_margin_and_the_paper_loop_is_not() {
+    let lag = LagSource::Conditions.loop_lag(&Conditions::rig());
+    let gains = lag_designed_gains(&lag).unwrap();
+    let design = LagDesign::for_lag(lag);
+    assert!(design.admits(gains), "the rig needs no relaxed design");
+    for shifted in design.lags() {
+        let l = LaggedLoop::new(gains, shifted);
+        for eta in design.eta_points() {
+            assert!(l.spectral_radius(eta) <= design.max_spectral_radius + 1e-12);
+        }
+    }
+    let paper = LaggedLoop::new(adaptigrip::core::stability::PiGains::PAPER, lag);
+    assert!(paper.spectral_radius(1.0) > 1.0);
+}
