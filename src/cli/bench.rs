@@ -1,7 +1,7 @@
 //! `adaptigrip bench`.
 
 use super::{load_scenario, out_dir};
-use adaptigrip::plants::{ranges, Conditions};
+use adaptigrip::plants::ranges;
 use adaptigrip::report::write_bench;
 use adaptigrip::sim::{bench, bench_table, Combination, Combo, SimulationResult};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -60,20 +60,11 @@ pub enum LstmRuntime {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut scenario = load_scenario(args.objects.as_deref())?;
-    if let Some(name) = &args.conditions {
-        scenario.conditions =
-            Conditions::preset(name).map_err(|e| anyhow::anyhow!("--conditions: {e}"))?;
-    }
-    if let Some(d) = args.duration {
-        anyhow::ensure!(
-            ranges::DURATION_S.contains(d),
-            "--duration {}",
-            ranges::DURATION_S.message(d)
-        );
-        scenario.conditions.duration_s = d;
-        ranges::check_steps("--duration", d, scenario.conditions.period_s)
-            .map_err(anyhow::Error::msg)?;
-    }
+    super::override_conditions(
+        &mut scenario.conditions,
+        args.conditions.as_deref(),
+        args.duration,
+    )?;
     anyhow::ensure!(
         ranges::BENCH_SEEDS.contains(args.seeds as f64),
         "--seeds {}",

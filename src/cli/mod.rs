@@ -77,6 +77,30 @@ enum Command {
     },
 }
 
+/// The `--conditions PRESET` and `--duration S` of `simulate` and `bench`: the preset
+/// replaces `conditions`, then the duration (checked against its range and the run's
+/// length in periods) replaces theirs.
+fn override_conditions(
+    conditions: &mut adaptigrip::plants::Conditions,
+    preset: Option<&str>,
+    duration_s: Option<f64>,
+) -> anyhow::Result<()> {
+    use adaptigrip::plants::{ranges, Conditions};
+    if let Some(name) = preset {
+        *conditions = Conditions::preset(name).map_err(|e| anyhow::anyhow!("--conditions: {e}"))?;
+    }
+    if let Some(d) = duration_s {
+        anyhow::ensure!(
+            ranges::DURATION_S.contains(d),
+            "--duration {}",
+            ranges::DURATION_S.message(d)
+        );
+        conditions.duration_s = d;
+        ranges::check_steps("--duration", d, conditions.period_s).map_err(anyhow::Error::msg)?;
+    }
+    Ok(())
+}
+
 pub fn main() -> ExitCode {
     let matches = allow_negative_numbers(Cli::command()).get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());

@@ -1,7 +1,6 @@
 //! `adaptigrip simulate`.
 
 use super::{load_library, out_dir};
-use adaptigrip::plants::ranges;
 use adaptigrip::report::write_run;
 use adaptigrip::sim::combo::Combo;
 use adaptigrip::sim::{metrics_settings, simulate, Combination};
@@ -48,20 +47,11 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut scenario = load_library(args.objects.as_deref())?;
-    if let Some(name) = &args.conditions {
-        scenario.conditions = adaptigrip::plants::Conditions::preset(name)
-            .map_err(|e| anyhow::anyhow!("--conditions: {e}"))?;
-    }
-    if let Some(d) = args.duration {
-        anyhow::ensure!(
-            ranges::DURATION_S.contains(d),
-            "--duration {}",
-            ranges::DURATION_S.message(d)
-        );
-        scenario.conditions.duration_s = d;
-        ranges::check_steps("--duration", d, scenario.conditions.period_s)
-            .map_err(anyhow::Error::msg)?;
-    }
+    super::override_conditions(
+        &mut scenario.conditions,
+        args.conditions.as_deref(),
+        args.duration,
+    )?;
     if let Some(s) = args.seed {
         scenario.conditions.seed = s;
     }
@@ -75,7 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     let combination: Combination = args.combo.clone().into();
     let combination = if args.identify {
-        excited(combination)
+        combination.excited()
     } else {
         combination
     };
@@ -131,20 +121,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-/// `combination` preceded by the identification experiment ([`Excited`]), under the same
-/// name.
-pub fn excited(combination: Combination) -> Combination {
-    use adaptigrip::controllers::{ExcitationSettings, Excited};
-    let name = combination.name().to_string();
-    Combination::new(name, move |conditions| {
-        let (estimator, controller) = combination.build(conditions)?;
-        let settings = ExcitationSettings {
-            max_velocity_mm_s: conditions.max_velocity_mm_s,
-            seed: conditions.seed,
-            ..ExcitationSettings::for_period(conditions.period_s)
-        };
-        Ok((estimator, Excited::new(controller, settings)?))
-    })
 }

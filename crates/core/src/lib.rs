@@ -34,6 +34,7 @@ extern crate alloc;
 
 mod closed_loop;
 mod error;
+pub mod lag;
 #[cfg(feature = "alloc")]
 pub mod metrics;
 pub mod reference;

@@ -203,11 +203,15 @@ pub fn oscillation(errors_n: &[f64], period_s: f64, min_hz: f64) -> (f64, f64) {
     let mean = errors_n.iter().sum::<f64>() / n as f64;
     let window =
         |i: usize| 0.5 - 0.5 * libm::cos(core::f64::consts::TAU * i as f64 / (n - 1) as f64);
-    let window_sum: f64 = (0..n).map(window).sum();
+    let mut window_sum = 0.0;
     let windowed: Vec<f64> = errors_n
         .iter()
         .enumerate()
-        .map(|(i, e)| (e - mean) * window(i))
+        .map(|(i, e)| {
+            let w = window(i);
+            window_sum += w;
+            (e - mean) * w
+        })
         .collect();
     let duration_s = n as f64 * period_s;
     let nyquist_hz = 0.5 / period_s;

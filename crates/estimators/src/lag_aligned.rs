@@ -1,6 +1,7 @@
 //! Any estimator, fed positions that are as late as the force reading.
 
-use crate::{require, require_non_negative, EstimatorError};
+use crate::{require_non_negative, EstimatorError};
+use adaptigrip_core::lag::{low_pass_step, time_constant_s};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 
 /// The force sensor's lag that [`LagAligned`] puts on the positions: the same first-order
@@ -48,9 +49,10 @@ impl SensorLag {
 /// with the affine law), so least squares, a Kalman filter or a network see the stiffness
 /// and not the lag. Time, force, tangential force and the ground truth pass unchanged.
 ///
-/// The low-pass and the interpolated delay are the sensor model of `adaptigrip-plants` run
-/// on the positions, with each sample's own period (so jitter is followed). It is written
-/// here because it must be the same model as the sensor's, and it runs without a heap.
+/// The low-pass is the sensor's own update ([`adaptigrip_core::lag::low_pass_step`]) with
+/// each sample's own period (so jitter is followed), and the delay is read by linear
+/// interpolation in a fixed ring of recent samples, as the simulated sensor reads its
+/// history; no heap, so it runs on the device.
 ///
 /// ```
 /// use adaptigrip_core::{Sample, StiffnessEstimator};
@@ -82,12 +84,6 @@ impl<E: StiffnessEstimator> LagAligned<E> {
     /// `inner`, fed positions with `lag`; an invalid lag is refused, naming the field.
     pub fn new(inner: E, lag: SensorLag) -> Result<Self, EstimatorError> {
         lag.validate()?;
-        require(
-            lag.force_delay_s.is_finite(),
-            "force_delay_s",
-            lag.force_delay_s,
-            "must be finite",
-        )?;
         Ok(Self {
             inner,
             lag,
@@ -113,13 +109,14 @@ impl<E: StiffnessEstimator> LagAligned<E> {
     fn aligned_position_mm(&mut self, sample: &Sample) -> f64 {
         let (t, x) = (sample.time_s, sample.position_mm);
         let filtered = match self.last {
-            Some((t0, x0, y0)) if self.lag.force_bandwidth_hz > 0.0 && t > t0 => {
-                let dt = t - t0;
-                let tau = 1.0 / (core::f64::consts::TAU * self.lag.force_bandwidth_hz);
-                let a = libm::exp(-dt / tau);
-                // y' = (u − y)/τ with u linear from x0 to x over dt (the sensor's update).
-                x - (x - x0) * (tau / dt) * (1.0 - a) + a * (y0 - x0)
-            }
+            // The sensor's own update, on the positions.
+            Some((t0, x0, y0)) if t > t0 => low_pass_step(
+                time_constant_s(self.lag.force_bandwidth_hz),
+                t - t0,
+                x0,
+                x,
+                y0,
+            ),
             Some((_, _, y0)) if self.lag.force_bandwidth_hz > 0.0 => y0,
             _ => x,
         };

@@ -30,6 +30,7 @@
 //! `--identify` steps) gives wide ones, and the delay and the filter then trade off (both
 //! look like a lag). The noise's is its sampling error, σ/√(2n).
 
+use adaptigrip_core::lag::low_pass_step;
 use adaptigrip_plants::Conditions;
 use serde::Serialize;
 
@@ -60,9 +61,9 @@ pub struct Estimate {
 pub struct Identified {
     /// The median control period, in seconds.
     pub period_s: f64,
-    /// Samples in the recording, and from contact on (what the sensor fit used).
+    /// Samples in the recording.
     pub samples: usize,
-    /// Samples from contact on.
+    /// Samples from contact on (what the sensor fit used).
     pub contact_samples: usize,
     /// How late the force reading is, in seconds.
     pub force_delay_s: Estimate,
@@ -339,25 +340,13 @@ fn fit_velocity_lag(r: &Recording, period_s: f64) -> (Estimate, (f64, f64)) {
         }
         out
     };
+    let measured: Vec<f64> = r.position_mm.windows(2).map(|w| w[1] - w[0]).collect();
+    // The residual sum of squares of the increments at the least-squares gain.
     let sse = |tau: f64| -> f64 {
-        // Predicted increments at unit gain, then the least-squares gain.
-        let mut u = r.velocity_command_mm_s[0];
-        let (mut pp, mut pd, mut dd) = (0.0, 0.0, 0.0);
-        for i in 0..n - 1 {
-            let dt = r.time_s[i + 1] - r.time_s[i];
-            let v = r.velocity_command_mm_s[i];
-            let (predicted, next_u) = if tau > 0.0 {
-                let beta = (-dt / tau).exp();
-                (v * dt + (u - v) * tau * (1.0 - beta), v + (u - v) * beta)
-            } else {
-                (v * dt, v)
-            };
-            u = next_u;
-            let measured = r.position_mm[i + 1] - r.position_mm[i];
-            pp += predicted * predicted;
-            pd += predicted * measured;
-            dd += measured * measured;
-        }
+        let predicted = predict(tau);
+        let pp: f64 = predicted.iter().map(|p| p * p).sum();
+        let pd: f64 = predicted.iter().zip(&measured).map(|(p, d)| p * d).sum();
+        let dd: f64 = measured.iter().map(|d| d * d).sum();
         if pp > 0.0 {
             dd - pd * pd / pp
         } else {
@@ -376,7 +365,6 @@ fn fit_velocity_lag(r: &Recording, period_s: f64) -> (Estimate, (f64, f64)) {
     let uncertainty = profile_half_width(tau, (0.0, 0.1), 0.25e-4, sse, best + sigma2);
     // The jitter: regress the squared residuals on the squared mean velocity.
     let predicted = predict(tau);
-    let measured: Vec<f64> = r.position_mm.windows(2).map(|w| w[1] - w[0]).collect();
     let pp: f64 = predicted.iter().map(|p| p * p).sum();
     let pd: f64 = predicted.iter().zip(&measured).map(|(p, d)| p * d).sum();
     let gain = if pp > 0.0 { pd / pp } else { 1.0 };
@@ -480,14 +468,7 @@ impl<'a> SensorFit<'a> {
         let mut y = finger[0];
         filtered.push(y);
         for i in 1..n {
-            if tau > 0.0 {
-                let dt = t[i] - t[i - 1];
-                let a = (-dt / tau).exp();
-                y = finger[i] - (finger[i] - finger[i - 1]) * (tau / dt) * (1.0 - a)
-                    + a * (y - finger[i - 1]);
-            } else {
-                y = finger[i];
-            }
+            y = low_pass_step(tau, t[i] - t[i - 1], finger[i - 1], finger[i], y);
             filtered.push(y);
         }
         if delay <= 0.0 {

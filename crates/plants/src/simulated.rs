@@ -1,5 +1,6 @@
 //! A simulated gripper: object, fingertip, actuator and sensor behind the [`Plant`] trait.
 
+use adaptigrip_core::lag::{low_pass_step, time_constant_s};
 use adaptigrip_core::{Plant, PlantError, Sample};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -538,15 +539,14 @@ impl SensedForce {
         bias_step_n: f64,
         nominal_period_s: f64,
     ) {
-        self.filtered_n = if sensor.force_bandwidth_hz > 0.0 {
-            let tau = 1.0 / (std::f64::consts::TAU * sensor.force_bandwidth_hz);
-            let a = (-dt_s / tau).exp();
-            // y' = (u - y) / tau with u linear from input_n to force_n over dt.
-            let slope_part = (force_n - self.input_n) * (tau / dt_s) * (1.0 - a);
-            force_n - slope_part + a * (self.filtered_n - self.input_n)
-        } else {
-            force_n
-        };
+        // y' = (u - y) / tau with u linear from input_n to force_n over dt.
+        self.filtered_n = low_pass_step(
+            time_constant_s(sensor.force_bandwidth_hz),
+            dt_s,
+            self.input_n,
+            force_n,
+            self.filtered_n,
+        );
         self.input_n = force_n;
         if !self.filtered_n.is_finite() {
             self.filtered_n = force_n;

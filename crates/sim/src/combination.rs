@@ -2,6 +2,7 @@
 
 use crate::combo::{Combo, ComboError};
 use crate::SimError;
+use adaptigrip_controllers::{ExcitationSettings, Excited};
 use adaptigrip_core::{Controller, StiffnessEstimator};
 use adaptigrip_plants::Conditions;
 use std::fmt;
@@ -73,6 +74,31 @@ impl Combination {
     /// Builds a fresh estimator and controller for a run under `conditions`.
     pub fn build(&self, conditions: &Conditions) -> Result<BoxedParts, BuildError> {
         (self.factory)(conditions)
+    }
+
+    /// The same combination, under the same name, with the identification experiment of
+    /// [`Excited`] (a 4 s relay after contact, [`ExcitationSettings::for_period`] at the
+    /// run's period, velocity limit and seed) before its controller takes over: a run that
+    /// records what `adaptigrip identify` needs.
+    ///
+    /// ```
+    /// use adaptigrip_sim::Combination;
+    /// let c: Combination = "lsm+pi".parse().unwrap();
+    /// let excited = c.excited();
+    /// assert_eq!(excited.name(), "lsm+pi");
+    /// assert!(excited.build(&Default::default()).is_ok());
+    /// ```
+    pub fn excited(self) -> Self {
+        let name = self.name.clone();
+        Self::new(name, move |conditions| {
+            let (estimator, controller) = self.build(conditions)?;
+            let settings = ExcitationSettings {
+                max_velocity_mm_s: conditions.max_velocity_mm_s,
+                seed: conditions.seed,
+                ..ExcitationSettings::for_period(conditions.period_s)
+            };
+            Ok((estimator, Excited::new(controller, settings)?))
+        })
     }
 
     /// [`build`](Self::build), with a failure named after the combination.

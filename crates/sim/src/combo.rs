@@ -16,7 +16,7 @@
 //! * `ESTIMATOR@lag` feeds the estimator positions as late as the force
 //!   ([`adaptigrip_estimators::LagAligned`]), so it fits force against positions of the same
 //!   instant;
-//! * controller `pi:lag` is the PI whose gains [`adaptigrip_core::stability::lag_gains`]
+//! * controller `pi:lag` is the PI whose gains [`adaptigrip_core::stability::design_for_lag`]
 //!   designs for the delay, the sensor's filter and the drive's velocity lag, with the plan's
 //!   feed-forward read that far ahead.
 //!
@@ -104,6 +104,18 @@ pub enum EstimatorKind {
     Oracle(f64),
 }
 
+/// A name's numeric parameter `text`, called `name` in the message, checked against `range`.
+fn ranged_number(name: &str, text: &str, range: &Range) -> Result<f64, String> {
+    let v: f64 = text
+        .parse()
+        .map_err(|_| format!("{name} needs a number in {range}, got \"{text}\""))?;
+    if range.contains(v) {
+        Ok(v)
+    } else {
+        Err(format!("{name} {}", range.message(v)))
+    }
+}
+
 /// Where a lag-designed part takes the force sensor's lag from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LagSource {
@@ -156,18 +168,9 @@ impl LagSource {
         let usage = "expected lag or lag:DELAY_MS:BANDWIDTH_HZ, e.g. lag:15:20";
         let values = rest.strip_prefix(':').ok_or_else(|| usage.to_string())?;
         let (delay, bandwidth) = values.split_once(':').ok_or_else(|| usage.to_string())?;
-        let number = |name: &str, text: &str, range: &Range| -> Result<f64, String> {
-            let v: f64 = text
-                .parse()
-                .map_err(|_| format!("{name} needs a number in {range}, got \"{text}\""))?;
-            if range.contains(v) {
-                Ok(v)
-            } else {
-                Err(format!("{name} {}", range.message(v)))
-            }
-        };
-        let delay_ms = number("lag DELAY_MS", delay, &ranges::LAG_DELAY_MS)?;
-        let bandwidth_hz = number("lag BANDWIDTH_HZ", bandwidth, &ranges::FORCE_BANDWIDTH_HZ)?;
+        let delay_ms = ranged_number("lag DELAY_MS", delay, &ranges::LAG_DELAY_MS)?;
+        let bandwidth_hz =
+            ranged_number("lag BANDWIDTH_HZ", bandwidth, &ranges::FORCE_BANDWIDTH_HZ)?;
         Ok(Self::Explicit {
             force_delay_s: delay_ms * 1e-3,
             force_bandwidth_hz: bandwidth_hz,
@@ -213,17 +216,6 @@ pub fn lag_designed_gains(lag: &LoopLag) -> Option<PiGains> {
     gains
 }
 
-/// The feed-forward lead of `pi:lag` on `lag`, in seconds: how late the reading is for a
-/// ramp, the delay plus the sensor's and the drive's time constants.
-pub fn lag_lead_s(lag: &LoopLag) -> f64 {
-    let filter_s = if lag.force_bandwidth_hz > 0.0 {
-        1.0 / (std::f64::consts::TAU * lag.force_bandwidth_hz)
-    } else {
-        0.0
-    };
-    lag.force_delay_s + filter_s + lag.velocity_lag_s
-}
-
 /// Which controller.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ControllerKind {
@@ -237,7 +229,7 @@ pub enum ControllerKind {
     /// Model-predictive control over the previewed target (a QP solved by clarabel).
     Mpc,
     /// `pi:lag`: the stiffness-scaled PI designed for the sensor's lag and the drive
-    /// ([`lag_designed_gains`]), with the plan's feed-forward [`lag_lead_s`] ahead.
+    /// ([`lag_designed_gains`]), with the plan's feed-forward [`LoopLag::lead_s`] ahead.
     PiLag(LagSource),
 }
 
@@ -284,16 +276,8 @@ impl FromStr for Combo {
             }
             None => (estimator, None),
         };
-        let parameter = |name: &str, value: &str, range: &Range| -> Result<f64, ComboError> {
-            let v: f64 = value
-                .parse()
-                .map_err(|_| err(format!("{name} needs a number in {range}, got \"{value}\"")))?;
-            if range.contains(v) {
-                Ok(v)
-            } else {
-                Err(err(format!("{name} {}", range.message(v))))
-            }
-        };
+        let parameter =
+            |name: &str, value: &str, range: &Range| ranged_number(name, value, range).map_err(err);
         let estimator = match estimator.split_once(':') {
             None if estimator == "lsm" => EstimatorKind::Lsm,
             None if estimator == "kalman" => EstimatorKind::Kalman,
@@ -507,7 +491,7 @@ impl Combo {
                     proportional_gain_per_s: gains.p / conditions.period_s,
                     integral_gain_per_s: gains.i / conditions.period_s,
                     max_velocity_mm_s: conditions.max_velocity_mm_s,
-                    feedforward_lead_s: Some(lag_lead_s(&lag)),
+                    feedforward_lead_s: Some(lag.lead_s()),
                     period_s: conditions.period_s,
                 };
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)

@@ -253,11 +253,56 @@ pub struct DelayedLoop {
     best_eta: f64,
     /// The η the contraction norm is built at.
     reference_eta: f64,
-    /// The weight W of the contraction norm (identity for D = 0).
-    weight: DMatrix<f64>,
-    /// Cholesky factor L of W (W = L Lᵀ) and its inverse.
+    /// The contraction norm (the Euclidean one for D = 0 where it contracts).
+    norm: WeightedNorm,
+}
+
+/// A quadratic norm ‖x‖_W = √(xᵀ W x), and the matrix norm it induces: the contraction
+/// certificate of a loop whose η varies in time (shared by [`DelayedLoop`] and the lagged
+/// loop).
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct WeightedNorm {
+    /// W.
+    pub weight: DMatrix<f64>,
+    /// The Cholesky factor L of W (W = L Lᵀ).
     factor: DMatrix<f64>,
-    factor_inv: DMatrix<f64>,
+    /// L⁻ᵀ.
+    factor_inv_t: DMatrix<f64>,
+}
+
+impl WeightedNorm {
+    /// The norm of weight `weight` (symmetric positive definite; `None` otherwise).
+    pub fn new(weight: DMatrix<f64>) -> Option<Self> {
+        let factor = weight.clone().cholesky()?.l();
+        let factor_inv_t = factor.clone().try_inverse()?.transpose();
+        Some(Self {
+            weight,
+            factor,
+            factor_inv_t,
+        })
+    }
+
+    /// The Lyapunov norm of `a_ref`: W = a_refᵀ W a_ref + I, in which a_ref contracts
+    /// (`None` where a_ref is not stable).
+    pub fn lyapunov(a_ref: &DMatrix<f64>) -> Option<Self> {
+        let n = a_ref.nrows();
+        Self::new(discrete_lyapunov(
+            &a_ref.transpose(),
+            &DMatrix::identity(n, n),
+        )?)
+    }
+
+    /// ‖m‖_W = ‖Lᵀ m L⁻ᵀ‖₂ (closed form for 2 × 2; NaN for a non-finite entry).
+    pub fn of(&self, m: &DMatrix<f64>) -> f64 {
+        let m = self.factor.transpose() * m * &self.factor_inv_t;
+        if m.iter().any(|v| !v.is_finite()) {
+            return f64::NAN;
+        }
+        match as_matrix2(&m) {
+            Some(m2) => spectral_norm(&m2),
+            None => m.singular_values().max(),
+        }
+    }
 }
 
 impl DelayedLoop {
@@ -286,30 +331,19 @@ impl DelayedLoop {
                 gains.i / reference_eta,
                 gains.p / reference_eta,
             )) < 1.0;
-        let weight = if euclidean_contracts {
-            DMatrix::identity(n, n)
+        let norm = if euclidean_contracts {
+            WeightedNorm::new(DMatrix::identity(n, n))
         } else {
             // V(x) = xᵀ W x with W = Aᵀ W A + I at the reference η: a Lyapunov function there.
-            discrete_lyapunov(&a_ref.transpose(), &DMatrix::identity(n, n))
-                .ok_or(DelayedLoopError::NeverStable)?
-        };
-        let factor = weight
-            .clone()
-            .cholesky()
-            .ok_or(DelayedLoopError::NeverStable)?
-            .l();
-        let factor_inv = factor
-            .clone()
-            .try_inverse()
-            .ok_or(DelayedLoopError::NeverStable)?;
+            WeightedNorm::lyapunov(&a_ref)
+        }
+        .ok_or(DelayedLoopError::NeverStable)?;
         Ok(Self {
             gains,
             delay_steps,
             best_eta,
             reference_eta,
-            weight,
-            factor,
-            factor_inv,
+            norm,
         })
     }
 
@@ -339,7 +373,7 @@ impl DelayedLoop {
     /// Euclidean norm) for D = 0 where it contracts at η* = [`reference_eta`](Self::reference_eta),
     /// else the solution of W = A_D(η*)ᵀ W A_D(η*) + I (a Lyapunov function at η*).
     pub fn weight(&self) -> &DMatrix<f64> {
-        &self.weight
+        &self.norm.weight
     }
 
     /// A_D(η).
@@ -355,15 +389,7 @@ impl DelayedLoop {
     /// ‖A_D(η)‖_W, the induced norm in the weighted norm (the paper's ‖A(η)‖₂ for D = 0): the
     /// worst one-period contraction, valid for a time-varying η.
     pub fn weighted_norm(&self, eta: f64) -> f64 {
-        // ‖A‖_W = ‖Lᵀ A L⁻ᵀ‖₂ for W = L Lᵀ.
-        let m = self.factor.transpose() * self.matrix(eta) * self.factor_inv.transpose();
-        if m.iter().any(|v| !v.is_finite()) {
-            return f64::NAN;
-        }
-        match as_matrix2(&m) {
-            Some(m2) => spectral_norm(&m2),
-            None => m.singular_values().max(),
-        }
+        self.norm.of(&self.matrix(eta))
     }
 
     /// Every open interval of constant η in [`ETA_SCAN`] on which the spectral radius of
@@ -515,11 +541,9 @@ impl H2Design {
 /// The gains (P, I) that minimise the noise gain at η = 1 ([`noise_gain`]) subject to the
 /// [`H2Design`] constraint, and that noise gain.
 ///
-/// Method: the constraint is not convex in (P, I) and the problem has two variables, so a
-/// grid of P in (0, 2] × I in (0, 1] (step 0.01), then a pattern search (compass steps
-/// halved down to 1e-7) from the best admissible point; written here because the workspace
-/// has no constrained optimiser for a two-variable problem and a grid is what finds the
-/// global basin.
+/// Method: a grid of P in (0, 2] × I in (0, 1] (step 0.01), then a compass search (steps
+/// halved down to 1e-7) from the best admissible point (`GainSearch`: the constraint is not
+/// convex in (P, I) and a grid is what finds the global basin).
 ///
 /// ```
 /// use adaptigrip_core::stability::{h2_gains, noise_gain, H2Design, PiGains};
@@ -528,42 +552,67 @@ impl H2Design {
 /// assert!(gain < noise_gain(PiGains::PAPER, 0, 1.0));
 /// ```
 pub fn h2_gains(design: &H2Design) -> Option<(PiGains, f64)> {
-    let cost = |g: PiGains| -> f64 {
+    let search = GainSearch {
+        p_grid: (0.01, 200),
+        i_grid: (0.01, 100),
+        min_step: 1e-7,
+    };
+    search.minimise(|g| {
         if design.admits(g) {
             noise_gain(g, design.delay_steps, 1.0)
         } else {
             f64::INFINITY
         }
-    };
-    let mut best: Option<(PiGains, f64)> = None;
-    for ip in 1..=200 {
-        for ii in 1..=100 {
-            let g = PiGains::new(ip as f64 * 0.01, ii as f64 * 0.01);
-            let c = cost(g);
-            if c.is_finite() && best.is_none_or(|(_, b)| c < b) {
-                best = Some((g, c));
+    })
+}
+
+/// The two-variable search both gain designs use: a grid of P in (0, step × count] × I in
+/// (0, step × count], then a compass search (steps of 0.005 halved down to `min_step`) from
+/// the grid's best finite point. Written here because the constraint is not convex in
+/// (P, I), the problem has two variables, the workspace has no constrained optimiser for
+/// that, and a grid is what finds the global basin.
+pub(super) struct GainSearch {
+    /// (step, count) of the P grid.
+    pub p_grid: (f64, u32),
+    /// (step, count) of the I grid.
+    pub i_grid: (f64, u32),
+    /// The compass search stops below this step.
+    pub min_step: f64,
+}
+
+impl GainSearch {
+    /// The gains with the smallest finite `cost` (infinite: not admitted) and that cost.
+    pub fn minimise(&self, cost: impl Fn(PiGains) -> f64) -> Option<(PiGains, f64)> {
+        let mut best: Option<(PiGains, f64)> = None;
+        for ip in 1..=self.p_grid.1 {
+            for ii in 1..=self.i_grid.1 {
+                let g = PiGains::new(ip as f64 * self.p_grid.0, ii as f64 * self.i_grid.0);
+                let c = cost(g);
+                if c.is_finite() && best.is_none_or(|(_, b)| c < b) {
+                    best = Some((g, c));
+                }
             }
         }
-    }
-    let (mut g, mut c) = best?;
-    let mut step = 0.005;
-    while step > 1e-7 {
-        let mut moved = false;
-        for (dp, di) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
-            let trial = PiGains::new(g.p + dp, g.i + di);
-            let ct = cost(trial);
-            if ct < c {
-                g = trial;
-                c = ct;
-                moved = true;
-                break;
+        let (mut g, mut c) = best?;
+        let mut step = 0.005;
+        while step > self.min_step {
+            let mut moved = false;
+            for (dp, di) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
+                let trial = PiGains::new(g.p + dp, g.i + di);
+                let ct = cost(trial);
+                if ct < c {
+                    g = trial;
+                    c = ct;
+                    moved = true;
+                    break;
+                }
+            }
+            if !moved {
+                step *= 0.5;
             }
         }
-        if !moved {
-            step *= 0.5;
-        }
+        Some((g, c))
     }
-    Some((g, c))
 }
 
 #[cfg(test)]

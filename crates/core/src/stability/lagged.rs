@@ -23,7 +23,11 @@
 //! [`delayed_system_matrix`](super::delayed_system_matrix) (plus zeros from the unused
 //! states); a test checks it.
 
-use super::delayed::{components, containing, discrete_lyapunov, spectral_radius_of, PiGains};
+use super::delayed::{
+    components, containing, discrete_lyapunov, spectral_radius_of, GainSearch, PiGains,
+    WeightedNorm,
+};
+use crate::lag::{low_pass_step, time_constant_s};
 use alloc::vec::Vec;
 use nalgebra::{DMatrix, DVector};
 
@@ -97,28 +101,36 @@ impl LoopLag {
         }
     }
 
-    /// (n, w, filter pole a, filter gain (τ_f/T)(1 − a), drive pole β, drive gain
-    /// (τ_v/T)(1 − β)).
-    fn coefficients(&self) -> (usize, f64, f64, f64, f64, f64) {
+    /// The sensor filter's time constant τ_f = 1/(2π · bandwidth), in seconds (0: none).
+    pub fn filter_time_constant_s(&self) -> f64 {
+        time_constant_s(self.force_bandwidth_hz)
+    }
+
+    /// How late the reading is for a ramp, in seconds: δ + τ_f + τ_v (a first-order lag
+    /// trails a ramp by its time constant). The lead of `pi:lag`'s feed-forward, and the L
+    /// [`LagDesign::for_lag`] scales its decay rates to.
+    ///
+    /// ```
+    /// use adaptigrip_core::stability::LoopLag;
+    /// let lag = LoopLag { force_delay_s: 0.015, velocity_lag_s: 0.005, ..LoopLag::none(0.01) };
+    /// assert!((lag.lead_s() - 0.02).abs() < 1e-15);
+    /// ```
+    pub fn lead_s(&self) -> f64 {
+        self.force_delay_s + self.filter_time_constant_s() + self.velocity_lag_s
+    }
+
+    /// (n, w, drive pole β, drive gain (τ_v/T)(1 − β)).
+    fn coefficients(&self) -> (usize, f64, f64, f64) {
         let delta = self.delay_periods().max(0.0);
         let n = libm::floor(delta) as usize;
         let w = delta - n as f64;
-        let first_order = |tau_s: f64| -> (f64, f64) {
-            if tau_s > 0.0 {
-                let pole = libm::exp(-self.period_s / tau_s);
-                (pole, tau_s / self.period_s * (1.0 - pole))
-            } else {
-                (0.0, 0.0)
-            }
-        };
-        let tau_f = if self.force_bandwidth_hz > 0.0 {
-            1.0 / (core::f64::consts::TAU * self.force_bandwidth_hz)
+        let (beta, gv) = if self.velocity_lag_s > 0.0 {
+            let pole = libm::exp(-self.period_s / self.velocity_lag_s);
+            (pole, self.velocity_lag_s / self.period_s * (1.0 - pole))
         } else {
-            0.0
+            (0.0, 0.0)
         };
-        let (a, gf) = first_order(tau_f);
-        let (beta, gv) = first_order(self.velocity_lag_s);
-        (n, w, a, gf, beta, gv)
+        (n, w, beta, gv)
     }
 }
 
@@ -131,7 +143,8 @@ impl LoopLag {
 /// assert!((spectral_radius_of(&a) - 0.5).abs() < 1e-9); // the paper's loop at η = 1
 /// ```
 pub fn lagged_system(eta: f64, gains: PiGains, lag: &LoopLag) -> (DMatrix<f64>, DVector<f64>) {
-    let (n, w, a, gf, beta, gv) = lag.coefficients();
+    let (n, w, beta, gv) = lag.coefficients();
+    let (tau_f, period_s) = (lag.filter_time_constant_s(), lag.period_s);
     let history = n + 2;
     let size = 3 + history;
     let (p, i) = (gains.p / eta, gains.i / eta);
@@ -144,7 +157,8 @@ pub fn lagged_system(eta: f64, gains: PiGains, lag: &LoopLag) -> (DMatrix<f64>, 
         let c = p * em + i * s1;
         let e1 = e - (c + (q - c) * gv);
         let q1 = c + (q - c) * beta;
-        let ey1 = e1 - (e1 - e) * gf + a * (ey[0] - e);
+        // The sensor's update, in error coordinates (e_y follows e as y follows F).
+        let ey1 = low_pass_step(tau_f, period_s, e, e1, ey[0]);
         let mut out = Vec::with_capacity(size);
         out.extend_from_slice(&[s1, e1, q1, ey1]);
         out.extend_from_slice(&ey[..history - 1]);
@@ -247,19 +261,8 @@ impl LaggedLoop {
         } else {
             self.smallest_radius().0
         };
-        let a_ref = self.matrix(reference);
-        let n = a_ref.nrows();
-        let weight = discrete_lyapunov(&a_ref.transpose(), &DMatrix::identity(n, n))?;
-        let factor = weight.cholesky()?.l();
-        let factor_inv_t = factor.clone().try_inverse()?.transpose();
-        let norm = |eta: f64| -> f64 {
-            let m = factor.transpose() * self.matrix(eta) * &factor_inv_t;
-            if m.iter().any(|v| !v.is_finite()) {
-                return f64::NAN;
-            }
-            m.singular_values().max()
-        };
-        let set = components(|eta| norm(eta) - 1.0);
+        let norm = WeightedNorm::lyapunov(&self.matrix(reference))?;
+        let set = components(|eta| norm.of(&self.matrix(eta)) - 1.0);
         containing(&set, reference)
     }
 
@@ -348,7 +351,7 @@ impl LagDesign {
     /// much faster than the lag it sees; these multiples are the ones that gave the rig
     /// bench its best error (docs/architecture.md, "Loops designed for the lag").
     pub fn for_lag(lag: LoopLag) -> Self {
-        let lag_periods = (lag_lead_periods(&lag)).max(1.0);
+        let lag_periods = (lag.lead_s() / lag.period_s).max(1.0);
         Self {
             lag,
             delay_margin_s: 0.5 * lag.period_s,
@@ -421,16 +424,6 @@ impl LagDesign {
     }
 }
 
-/// How late the reading is for a ramp, in periods: (delay + τ_f + τ_v) / T.
-fn lag_lead_periods(lag: &LoopLag) -> f64 {
-    let filter_s = if lag.force_bandwidth_hz > 0.0 {
-        1.0 / (core::f64::consts::TAU * lag.force_bandwidth_hz)
-    } else {
-        0.0
-    };
-    (lag.force_delay_s + filter_s + lag.velocity_lag_s) / lag.period_s
-}
-
 /// The design `pi:lag` builds for `lag`: [`LagDesign::for_lag`], or where no gains meet it
 /// (a long delay against a fast filter, where the ±half-period margin bites), the same design
 /// relaxed by 1.25 at a time, up to 10 times; with its gains and their noise gain. `None`
@@ -460,9 +453,8 @@ pub fn design_for_lag(lag: LoopLag) -> Option<(LagDesign, PiGains, f64)> {
 /// ([`lagged_noise_gain`]) among those the [`LagDesign`] admits, and that noise gain; `None`
 /// when no gains of the search admit it (or the design is invalid).
 ///
-/// Method: as [`h2_gains`](super::h2_gains), a grid (P in (0, 1.2] by 0.02, I in (0, 0.3] by
-/// 0.005) and a compass search from its best admissible point with steps halved to 1e-6:
-/// two variables and a non-convex constraint, where a grid finds the basin.
+/// Method: the search of [`h2_gains`](super::h2_gains) on a grid of P in (0, 1.2] by 0.02 and
+/// I in (0, 0.3] by 0.005, the compass steps halved to 1e-6.
 ///
 /// ```
 /// use adaptigrip_core::stability::{lag_gains, LagDesign, LoopLag};
@@ -473,42 +465,18 @@ pub fn design_for_lag(lag: LoopLag) -> Option<(LagDesign, PiGains, f64)> {
 /// ```
 pub fn lag_gains(design: &LagDesign) -> Option<(PiGains, f64)> {
     design.validate().ok()?;
-    let cost = |g: PiGains| -> f64 {
+    let search = GainSearch {
+        p_grid: (0.02, 60),
+        i_grid: (0.005, 60),
+        min_step: 1e-6,
+    };
+    search.minimise(|g| {
         if design.admits(g) {
             lagged_noise_gain(g, &design.lag, 1.0)
         } else {
             f64::INFINITY
         }
-    };
-    let mut best: Option<(PiGains, f64)> = None;
-    for ip in 1..=60 {
-        for ii in 1..=60 {
-            let g = PiGains::new(ip as f64 * 0.02, ii as f64 * 0.005);
-            let c = cost(g);
-            if c.is_finite() && best.is_none_or(|(_, b)| c < b) {
-                best = Some((g, c));
-            }
-        }
-    }
-    let (mut g, mut c) = best?;
-    let mut step = 0.005;
-    while step > 1e-6 {
-        let mut moved = false;
-        for (dp, di) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
-            let trial = PiGains::new(g.p + dp, g.i + di);
-            let ct = cost(trial);
-            if ct < c {
-                g = trial;
-                c = ct;
-                moved = true;
-                break;
-            }
-        }
-        if !moved {
-            step *= 0.5;
-        }
-    }
-    Some((g, c))
+    })
 }
 
 #[cfg(test)]
