@@ -31,6 +31,7 @@
 //! look like a lag). The noise's is its sampling error, σ/√(2n).
 
 use adaptigrip_core::lag::low_pass_step;
+use adaptigrip_core::StepRecord;
 use adaptigrip_plants::Conditions;
 use serde::Serialize;
 
@@ -45,6 +46,18 @@ pub struct Recording {
     pub position_mm: Vec<f64>,
     /// The velocity commanded after each sample, in mm/s (held until the next).
     pub velocity_command_mm_s: Vec<f64>,
+}
+
+impl From<&[StepRecord]> for Recording {
+    /// The columns of a closed loop's trace (`Trace::records`).
+    fn from(records: &[StepRecord]) -> Self {
+        Self {
+            time_s: records.iter().map(|r| r.time_s).collect(),
+            force_n: records.iter().map(|r| r.force_n).collect(),
+            position_mm: records.iter().map(|r| r.position_mm).collect(),
+            velocity_command_mm_s: records.iter().map(|r| r.velocity_command_mm_s).collect(),
+        }
+    }
 }
 
 /// A value and its one-σ uncertainty.

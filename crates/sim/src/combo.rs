@@ -216,6 +216,34 @@ pub fn lag_designed_gains(lag: &LoopLag) -> Option<PiGains> {
     gains
 }
 
+/// The `pi:lag` controller for `conditions`, with the lag taken from `source`: the gains
+/// of [`lag_designed_gains`] and the plan's feed-forward [`LoopLag::lead_s`] ahead, limited
+/// to the conditions' velocity. The same PI a user's own combination can take.
+///
+/// ```
+/// use adaptigrip_core::Controller;
+/// use adaptigrip_sim::combo::{lag_designed_pi, LagSource};
+/// let pi = lag_designed_pi(&LagSource::Conditions, &adaptigrip_plants::Conditions::rig()).unwrap();
+/// assert!(pi.preview_steps() > 0); // it reads the plan ahead
+/// ```
+pub fn lag_designed_pi(
+    source: &LagSource,
+    conditions: &Conditions,
+) -> Result<StiffnessScaledPi, String> {
+    let lag = source.loop_lag(conditions);
+    lag.validate().map_err(str::to_string)?;
+    let gains = lag_designed_gains(&lag)
+        .ok_or_else(|| format!("no PI gains meet the lag design for {lag:?}, even relaxed"))?;
+    StiffnessScaledPi::new(PiSettings {
+        proportional_gain_per_s: gains.p / conditions.period_s,
+        integral_gain_per_s: gains.i / conditions.period_s,
+        max_velocity_mm_s: conditions.max_velocity_mm_s,
+        feedforward_lead_s: Some(lag.lead_s()),
+        period_s: conditions.period_s,
+    })
+    .map_err(|e| e.to_string())
+}
+
 /// Which controller.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ControllerKind {
@@ -480,21 +508,7 @@ impl Combo {
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
             }
             ControllerKind::PiLag(source) => {
-                let lag = source.loop_lag(conditions);
-                lag.validate().map_err(|e| err(e.to_string()))?;
-                let gains = lag_designed_gains(&lag).ok_or_else(|| {
-                    err(format!(
-                        "no PI gains meet the lag design for {lag:?}, even relaxed"
-                    ))
-                })?;
-                let settings = PiSettings {
-                    proportional_gain_per_s: gains.p / conditions.period_s,
-                    integral_gain_per_s: gains.i / conditions.period_s,
-                    max_velocity_mm_s: conditions.max_velocity_mm_s,
-                    feedforward_lead_s: Some(lag.lead_s()),
-                    period_s: conditions.period_s,
-                };
-                Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
+                Box::new(lag_designed_pi(&source, conditions).map_err(err)?)
             }
             #[cfg(not(feature = "mpc"))]
             ControllerKind::Mpc => {
