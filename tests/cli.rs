@@ -73,6 +73,17 @@ fn stability_refuses_bad_delays_and_gains_naming_the_flag() {
             "`--gains I` must be a finite number in [0, 10]",
         ),
         (&["--gains", "1;0.5"][..], "`--gains` must be \"P,I\""),
+        (
+            &["--lag", "15"][..],
+            "`--lag` must be DELAY_MS:BANDWIDTH_HZ",
+        ),
+        (
+            &["--lag", "-1:20"][..],
+            "--lag `DELAY_MS` must be a finite number in [0, 1000] ms",
+        ),
+        (&["--lag", "15:x"][..], "BANDWIDTH_HZ is not a number"),
+        (&["--lag", "15:20", "--delay-steps", "1"][..], "use one"),
+        (&["--gains", "lag"][..], "`--gains lag` needs --lag"),
     ] {
         let mut all = vec!["stability"];
         all.extend_from_slice(args);
@@ -81,6 +92,45 @@ fn stability_refuses_bad_delays_and_gains_naming_the_flag() {
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
+}
+
+#[test]
+fn stability_on_a_rig_lag_labels_what_each_interval_certifies() {
+    // The paper's gains on the rig preset's lag are unstable everywhere, the radius at
+    // eta = 1 is still reported; the designed gains are stable there.
+    let paper = json(&["stability", "--json", "--lag", "15:20"]);
+    assert_eq!(paper["stable"], false);
+    assert!(paper["spectral_radius_at_eta_1"].as_f64().unwrap() > 1.0);
+    let designed = json(&["stability", "--json", "--lag", "15:20", "--gains", "lag"]);
+    assert_eq!(designed["stable"], true);
+    let r1 = designed["spectral_radius_at_eta_1"].as_f64().unwrap();
+    assert!(
+        r1 <= designed["design"]["nominal_spectral_radius"]
+            .as_f64()
+            .unwrap()
+            + 1e-12
+    );
+    let lo = designed["constant_eta_interval"][0].as_f64().unwrap();
+    assert!(lo < 0.5, "{designed}");
+    // The whole-delay never-stable case reports its radius at eta = 1 (1.39 for the paper's
+    // gains at D = 2), and the default output names its intervals by what they certify.
+    let never = json(&["stability", "--json", "--delay-steps", "2"]);
+    let r = never["spectral_radius_at_eta_1"].as_f64().unwrap();
+    assert!((r - 1.39).abs() < 0.01, "{never}");
+    let (ok, stdout, stderr) = adaptigrip(&["stability"]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("time-varying contraction interval"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("constant-eta stable set (0.6250, inf)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("smallest spectral radius 0.333333 at eta = 1.125000"),
+        "{stdout}"
+    );
 }
 
 #[test]

@@ -2,9 +2,12 @@
 
 use adaptigrip::controllers::{H2_I, H2_P};
 use adaptigrip::core::stability::{
-    constant_eta_bound, stable_interval, DelayedLoop, DelayedLoopError, H2Design, NormGrid, PiGains,
+    constant_eta_bound, delayed_system_matrix, design_for_lag, smallest_delayed_radius,
+    spectral_radius_of, stable_interval, DelayedLoop, DelayedLoopError, H2Design, LaggedLoop,
+    LoopLag, NormGrid, PiGains,
 };
 use adaptigrip::plants::ranges::{DELAY_STEPS, PI_GAIN_I, PI_GAIN_P};
+use adaptigrip::plants::Conditions;
 use adaptigrip::report::plot::heatmap;
 use anyhow::{anyhow, Context};
 use serde_json::{json, Value};
@@ -27,20 +30,31 @@ pub struct Args {
     )]
     delay_steps: String,
     /// The normalised gains "P,I" (P = K_P T, I = K_I T; the paper's 1,0.5), or "h2": the
-    /// noise-optimal gains of controller pi:h2, shown beside the paper's.
+    /// noise-optimal gains of controller pi:h2, shown beside the paper's, or (with --lag)
+    /// "lag": the gains of controller pi:lag designed for that lag.
     #[arg(
         long,
-        value_name = "P,I|h2",
+        value_name = "P,I|h2|lag",
         default_value = "1,0.5",
         allow_hyphen_values = true
     )]
     gains: String,
+    /// Analyse the loop on a rig's lag instead of a whole delay: the force read DELAY_MS late
+    /// through a first-order filter of corner BANDWIDTH_HZ (0: none), the drive's velocity
+    /// loop VELOCITY_LAG_MS (default the benchmark's 5 ms), at the benchmark's 10 ms period.
+    #[arg(
+        long,
+        value_name = "DELAY_MS:BANDWIDTH_HZ[:VELOCITY_LAG_MS]",
+        allow_hyphen_values = true
+    )]
+    lag: Option<String>,
 }
 
 /// Which gains were asked for.
 enum Gains {
     Given(PiGains),
     H2,
+    Lag,
 }
 
 fn parse_delay(text: &str) -> anyhow::Result<usize> {
@@ -62,9 +76,12 @@ fn parse_gains(text: &str) -> anyhow::Result<Gains> {
     if text.trim() == "h2" {
         return Ok(Gains::H2);
     }
+    if text.trim() == "lag" {
+        return Ok(Gains::Lag);
+    }
     let malformed = || {
         anyhow!(
-            "`--gains` must be \"P,I\" (two numbers: P = K_P T in {PI_GAIN_P}, I = K_I T in {PI_GAIN_I}, e.g. 1,0.5) or \"h2\", got \"{text}\""
+            "`--gains` must be \"P,I\" (two numbers: P = K_P T in {PI_GAIN_P}, I = K_I T in {PI_GAIN_I}, e.g. 1,0.5), \"h2\" or \"lag\", got \"{text}\""
         )
     };
     let (p, i) = text.split_once(',').ok_or_else(malformed)?;
@@ -111,6 +128,8 @@ fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<Str
                 gains.p,
                 delay_steps as f64 * gains.i
             );
+            let r1 = spectral_radius_of(&delayed_system_matrix(1.0, gains, delay_steps));
+            let (best, rbest) = smallest_delayed_radius(gains, delay_steps);
             return Ok((
                 // No interval and no noise gain: their keys are left out.
                 json!({
@@ -118,8 +137,15 @@ fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<Str
                     "delay_steps": delay_steps,
                     "stable": false,
                     "why": why,
+                    "spectral_radius_at_eta_1": end(r1),
+                    "min_spectral_radius": end(rbest),
+                    "min_spectral_radius_at_eta": best,
                 }),
-                vec![head, format!("  {why}")],
+                vec![
+                    head,
+                    format!("  {why}"),
+                    format!("  spectral radius at eta = 1: {r1:.6}; smallest {rbest:.6} at eta = {best:.6}"),
+                ],
             ));
         }
         Err(e) => {
@@ -131,8 +157,7 @@ fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<Str
     let (clo, chi) = l.constant_eta_interval();
     let (tlo, thi) = l.contraction_interval();
     let r1 = l.spectral_radius(1.0);
-    let best = l.best_eta();
-    let rbest = l.spectral_radius(best);
+    let (best, rbest) = l.smallest_radius();
     let noise = l.noise_gain(1.0);
     let norm_name = if delay_steps == 0 && l.weight().is_identity(0.0) {
         "||A(eta)||_2 < 1, the paper's norm".to_string()
@@ -145,7 +170,7 @@ fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<Str
     let mut lines = vec![
         head,
         format!(
-            "  constant eta = k̂/k: spectral radius < 1 for eta in ({}, {}){}",
+            "  constant eta = k̂/k (a fixed estimate bias): spectral radius < 1 for eta in ({}, {}){}",
             fmt_end(clo),
             fmt_end(chi),
             if l.constant_eta_set_is_interval() {
@@ -155,12 +180,12 @@ fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<Str
             }
         ),
         format!(
-            "  time-varying eta(t): contracts ({norm_name}) for eta in ({}, {})",
+            "  time-varying eta(t): contracts ({norm_name}) for eta(t) in ({}, {})",
             fmt_end(tlo),
             fmt_end(thi)
         ),
         format!(
-            "  spectral radius at eta = 1: {r1:.4}{}; smallest {rbest:.4} at eta = {best:.4}",
+            "  spectral radius at eta = 1: {r1:.6}{}; smallest {rbest:.6} at eta = {best:.6}",
             if r1 < 1.0 { "" } else { " (unstable)" }
         ),
     ];
@@ -191,7 +216,17 @@ fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<Str
 pub fn run(args: Args) -> anyhow::Result<()> {
     let delay_steps = parse_delay(&args.delay_steps)?;
     let gains = parse_gains(&args.gains)?;
+    if let Some(text) = &args.lag {
+        anyhow::ensure!(
+            delay_steps == 0,
+            "--lag and --delay-steps both give the delay: use one"
+        );
+        let lag = parse_lag(text)?;
+        let (value, lines) = analyse_lagged(&gains, lag)?;
+        return print(&args, value, &lines);
+    }
     match gains {
+        Gains::Lag => Err(anyhow!("`--gains lag` needs --lag DELAY_MS:BANDWIDTH_HZ")),
         Gains::Given(g) if g == PiGains::PAPER && delay_steps == 0 => paper(&args),
         Gains::Given(g) => {
             let (value, lines) = analyse(g, delay_steps)?;
@@ -212,7 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             lines.insert(
                 0,
                 format!(
-                    "pi:h2, the noise-optimal gains: least noise gain at eta = 1 with spectral radius <= {} for every eta in [{}, {}] (no delay)",
+                    "pi:h2, the noise-optimal gains: least noise gain at eta = 1 with spectral radius <= {} for every constant eta in [{}, {}] (no delay; a bound for a fixed bias: the time-varying certificate is the contraction interval below)",
                     design.max_spectral_radius, design.eta_range.0, design.eta_range.1
                 ),
             );
@@ -221,6 +256,127 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             print(&args, value, &lines)
         }
     }
+}
+
+/// `--lag DELAY_MS:BANDWIDTH_HZ[:VELOCITY_LAG_MS]` at the benchmark's period.
+fn parse_lag(text: &str) -> anyhow::Result<LoopLag> {
+    let refuse = |why: String| {
+        anyhow!("`--lag` must be DELAY_MS:BANDWIDTH_HZ[:VELOCITY_LAG_MS] (e.g. 15:20), {why}, got \"{text}\"")
+    };
+    let parts: Vec<&str> = text.split(':').collect();
+    if !(2..=3).contains(&parts.len()) {
+        return Err(refuse("two or three numbers".into()));
+    }
+    let number = |name: &str, t: &str, range: &adaptigrip::plants::Range| -> anyhow::Result<f64> {
+        let v: f64 = t
+            .trim()
+            .parse()
+            .map_err(|_| refuse(format!("{name} is not a number")))?;
+        range.check(name, v).map_err(|e| anyhow!("--lag {e}"))
+    };
+    use adaptigrip::plants::ranges;
+    let defaults = Conditions::default();
+    let delay_ms = number("DELAY_MS", parts[0], &ranges::LAG_DELAY_MS)?;
+    let bandwidth_hz = number("BANDWIDTH_HZ", parts[1], &ranges::FORCE_BANDWIDTH_HZ)?;
+    let velocity_lag_s = match parts.get(2) {
+        Some(t) => number("VELOCITY_LAG_MS", t, &ranges::LAG_DELAY_MS)? * 1e-3,
+        None => defaults.velocity_lag_s,
+    };
+    let lag = LoopLag {
+        period_s: defaults.period_s,
+        force_delay_s: delay_ms * 1e-3,
+        force_bandwidth_hz: bandwidth_hz,
+        velocity_lag_s,
+    };
+    lag.validate().map_err(|e| anyhow!("--lag: {e}"))?;
+    Ok(lag)
+}
+
+/// The lagged-loop analysis of `gains` (the designed ones for [`Gains::Lag`]) on `lag`.
+fn analyse_lagged(gains: &Gains, lag: LoopLag) -> anyhow::Result<(Value, Vec<String>)> {
+    let mut value = json!({});
+    let mut lines = Vec::new();
+    let g = match gains {
+        Gains::Given(g) => *g,
+        Gains::H2 => PiGains::new(H2_P, H2_I),
+        Gains::Lag => {
+            let (design, g, _) = design_for_lag(lag)
+                .ok_or_else(|| anyhow!("no PI gains meet the lag design for {lag:?}"))?;
+            value["design"] = json!({
+                "objective": "noise gain (H2 norm from sensor noise to force) at eta = 1",
+                "nominal_spectral_radius": design.nominal_spectral_radius,
+                "max_spectral_radius": design.max_spectral_radius,
+                "eta_range": [design.eta_range.0, design.eta_range.1],
+                "delay_margin_s": design.delay_margin_s,
+            });
+            lines.push(format!(
+                "pi:lag, designed for this lag: least noise gain at eta = 1 with spectral radius <= {:.4} at eta = 1 and <= {:.4} for every constant eta in [{}, {}] and every delay within +-{} ms (bounds for a fixed bias)",
+                design.nominal_spectral_radius,
+                design.max_spectral_radius,
+                design.eta_range.0,
+                design.eta_range.1,
+                design.delay_margin_s * 1e3
+            ));
+            g
+        }
+    };
+    let l = LaggedLoop::new(g, lag);
+    lines.push(format!(
+        "gains P = K_P T = {}, I = K_I T = {}; force read {} ms late through a {} Hz filter, drive lag {} ms, period {} ms",
+        g.p,
+        g.i,
+        lag.force_delay_s * 1e3,
+        lag.force_bandwidth_hz,
+        lag.velocity_lag_s * 1e3,
+        lag.period_s * 1e3
+    ));
+    value["gains"] = json!({ "p": g.p, "i": g.i });
+    value["lag"] = json!({
+        "period_s": lag.period_s,
+        "force_delay_s": lag.force_delay_s,
+        "force_bandwidth_hz": lag.force_bandwidth_hz,
+        "velocity_lag_s": lag.velocity_lag_s,
+    });
+    match l.constant_eta_interval() {
+        Some((lo, hi)) => {
+            value["constant_eta_interval"] = json!([end(lo), end(hi)]);
+            lines.push(format!(
+                "  constant eta = k̂/k (a fixed estimate bias): spectral radius < 1 for eta in ({}, {})",
+                fmt_end(lo),
+                fmt_end(hi)
+            ));
+        }
+        None => lines.push("  unstable for every constant eta in [0.01, 1000]".into()),
+    }
+    value["stable"] = json!(l.constant_eta_interval().is_some());
+    match l.contraction_interval() {
+        Some((lo, hi)) => {
+            value["contraction_interval"] = json!([end(lo), end(hi)]);
+            lines.push(format!(
+                "  time-varying eta(t): contracts (||A(eta)||_W < 1, W the Lyapunov weight at the reference eta) for eta(t) in ({}, {})",
+                fmt_end(lo),
+                fmt_end(hi)
+            ));
+        }
+        None => lines.push("  time-varying eta(t): no contraction certificate found".into()),
+    }
+    let r1 = l.spectral_radius(1.0);
+    let (best, rbest) = l.smallest_radius();
+    value["spectral_radius_at_eta_1"] = end(r1);
+    value["min_spectral_radius"] = end(rbest);
+    value["min_spectral_radius_at_eta"] = json!(best);
+    lines.push(format!(
+        "  spectral radius at eta = 1: {r1:.6}{}; smallest {rbest:.6} at eta = {best:.6}",
+        if r1 < 1.0 { "" } else { " (unstable)" }
+    ));
+    let noise = l.noise_gain(1.0);
+    value["noise_gain_at_eta_1"] = end(noise);
+    lines.push(if noise.is_finite() {
+        format!("  noise gain at eta = 1 (H2): std of F per std of sensor noise = {noise:.4}")
+    } else {
+        "  noise gain at eta = 1 (H2): infinite (unstable at eta = 1)".into()
+    });
+    Ok((value, lines))
 }
 
 fn print(args: &Args, value: Value, lines: &[String]) -> anyhow::Result<()> {
@@ -299,14 +455,18 @@ fn paper(args: &Args) -> anyhow::Result<()> {
             }))?
         );
     } else {
-        outln!("stable interval of eta = k̂/k (||A(eta)|| < 1): ({lo:.7}, {hi:.7})");
+        outln!("time-varying contraction interval of eta = k̂/k (||A(eta)||_2 < 1: any eta(t) inside it contracts the error): ({lo:.7}, {hi:.7})");
         outln!(
             "  closed form ((3 - sqrt 3)/2, (3 + sqrt 3)/2) = ({:.7}, {:.7})",
             (3.0 - 3f64.sqrt()) / 2.0,
             (3.0 + 3f64.sqrt()) / 2.0
         );
         outln!("minimum ||A(I, P)|| = {min_norm:.4} at I = {i_lo}..{i_hi}, P = {p_lo}..{p_hi} (grid step 0.01)");
-        outln!("constant eta: spectral radius < 1 for every eta > {constant:.4}");
+        outln!("constant eta (a fixed estimate bias): spectral radius < 1 for every eta > {constant:.4}: the constant-eta stable set ({constant:.4}, inf)");
+        let (best, rbest) = DelayedLoop::new(PiGains::PAPER, 0)
+            .map(|l| l.smallest_radius())
+            .map_err(|e| anyhow!("{e}"))?;
+        outln!("smallest spectral radius {rbest:.6} at eta = {best:.6} (exactly 1/3 at 9/8)");
         if let Some(p) = &args.plot {
             outln!("wrote {}", p.display());
         }

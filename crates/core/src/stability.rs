@@ -18,8 +18,8 @@ mod delayed;
 #[cfg(feature = "alloc")]
 pub use delayed::{
     delayed_system_matrix, discrete_lyapunov, h2_gains, noise_gain, noise_system,
-    spectral_radius_of, DelayedLoop, DelayedLoopError, H2Design, PiGains, ETA_SCAN,
-    MAX_DELAY_STEPS,
+    smallest_delayed_radius, spectral_radius_of, DelayedLoop, DelayedLoopError, H2Design, PiGains,
+    ETA_SCAN, MAX_DELAY_STEPS,
 };
 #[cfg(feature = "alloc")]
 mod lagged;

@@ -363,6 +363,19 @@ impl DelayedLoop {
         self.best_eta
     }
 
+    /// The η with the smallest spectral radius and that radius, refined beyond the scan
+    /// (golden section around its best point), so a minimum at a cusp, where two eigenvalues
+    /// meet, is found: for the paper's gains without delay, 1/3 at η = 9/8.
+    ///
+    /// ```
+    /// use adaptigrip_core::stability::{DelayedLoop, PiGains};
+    /// let (eta, r) = DelayedLoop::new(PiGains::PAPER, 0).unwrap().smallest_radius();
+    /// assert!((eta - 1.125).abs() < 1e-6 && (r - 1.0 / 3.0).abs() < 1e-6);
+    /// ```
+    pub fn smallest_radius(&self) -> (f64, f64) {
+        smallest_delayed_radius(self.gains, self.delay_steps)
+    }
+
     /// The η the contraction norm is built at: 1 where the loop is stable at η = 1, else
     /// [`best_eta`](Self::best_eta).
     pub fn reference_eta(&self) -> f64 {
@@ -433,6 +446,22 @@ impl DelayedLoop {
     }
 }
 
+/// The η with the smallest spectral radius of A_D(η) for `gains` and `delay_steps`, and that
+/// radius, refined beyond a scan (see [`DelayedLoop::smallest_radius`]); it exists whether
+/// or not the loop is stable anywhere.
+///
+/// ```
+/// use adaptigrip_core::stability::{smallest_delayed_radius, PiGains};
+/// // The paper's gains with two periods of delay: unstable for every η, least unstable here.
+/// let (_, r) = smallest_delayed_radius(PiGains::PAPER, 2);
+/// assert!(r >= 1.0);
+/// ```
+pub fn smallest_delayed_radius(gains: PiGains, delay_steps: usize) -> (f64, f64) {
+    super::lagged::minimise_radius(|eta| {
+        spectral_radius_of(&delayed_system_matrix(eta, gains, delay_steps))
+    })
+}
+
 /// The loop driven by white noise w on the measured force, in the state
 /// x = [σ, e(t), …, e(t−D)] with σ(t) = s(t−1), the integrator before this period's update
 /// (so the noise enters without a direct feedthrough): x(t+1) = A x(t) + B w(t), e = C x.
@@ -493,7 +522,10 @@ pub fn noise_gain(gains: PiGains, delay_steps: usize, eta: f64) -> f64 {
 pub struct H2Design {
     /// The delay the design assumes, in periods.
     pub delay_steps: usize,
-    /// The η over which the loop must contract: [lo, hi].
+    /// The constant η over which the spectral radius bound holds: [lo, hi]. A bound for a
+    /// fixed estimate bias only; what a time-varying η(t) may do is the
+    /// [`DelayedLoop::contraction_interval`] of the resulting gains (for `pi:h2`, about
+    /// (0.43, 1.18)).
     pub eta_range: (f64, f64),
     /// The largest spectral radius allowed anywhere in `eta_range`.
     pub max_spectral_radius: f64,
