@@ -108,7 +108,7 @@ FIRMWARE_IMAGES := adaptigrip-firmware-lsm-pi adaptigrip-firmware-kalman-pi adap
 TEMPLATE_DIR := examples/firmware-custom
 TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
 
-.PHONY: bench bench-rig test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu
+.PHONY: bench bench-rig round-trip test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
@@ -118,6 +118,11 @@ bench: onnxruntime
 ## the default combinations, the lag-designed ones among them.
 bench-rig: onnxruntime
 	$(CARGO) run --release --quiet -- bench --conditions rig --seeds 3
+
+## The user's round trip on three rigs the identification is not told: record with the relay
+## experiment, identify, design for what was identified, bench under the true conditions.
+round-trip: onnxruntime
+	$(CARGO) run --release --quiet --example rig_round_trip --features sim,identify,lstm
 
 ## ONNX Runtime's shared library (from the onnxruntime==1.31.1 wheel), for the LSTM estimator.
 onnxruntime:

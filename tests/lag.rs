@@ -207,3 +207,51 @@ fn the_designed_loop_is_stable_over_its_delay_margin_and_the_paper_loop_is_not()
     let paper = LaggedLoop::new(adaptigrip::core::stability::PiGains::PAPER, lag);
     assert!(paper.spectral_radius(1.0) > 1.0);
 }
+
+#[test]
+fn identify_recovers_a_rig_it_was_not_told_from_a_relay_recording() {
+    use adaptigrip::identify::{identify, Recording};
+    let spring = linear(1.0);
+    let truth = Conditions {
+        duration_s: 30.0,
+        force_noise_n: 0.05,
+        force_delay_s: 0.015,
+        force_bandwidth_hz: 20.0,
+        backlash_mm: 0.03,
+        ..Conditions::default()
+    };
+    let combination: Combination = "kalman@lag+pi:lag".parse().unwrap();
+    let run = simulate(
+        &spring,
+        &combination.excited(),
+        &truth,
+        &ReferenceSpec::default(),
+    )
+    .unwrap();
+    // The relay keeps the force near its centre (the first target, 1 N) for its 4 s.
+    let relay: Vec<f64> = run
+        .trace
+        .records
+        .iter()
+        .filter(|r| r.time_s < 4.0)
+        .map(|r| r.force_n)
+        .collect();
+    assert!(relay.iter().all(|f| (0.3..1.9).contains(f)), "{relay:?}");
+    let rig = identify(&Recording::from(run.trace.records.as_slice())).unwrap();
+    assert!((rig.force_delay_s.value - 0.015).abs() < 0.002, "{rig:?}");
+    assert!(
+        (rig.force_bandwidth_hz.value / 20.0 - 1.0).abs() < 0.2,
+        "{rig:?}"
+    );
+    assert!(
+        (rig.force_noise_n.value / 0.05 - 1.0).abs() < 0.1,
+        "{rig:?}"
+    );
+    assert!((rig.backlash_mm.value - 0.03).abs() < 0.01, "{rig:?}");
+    assert!((rig.velocity_lag_s.value - 0.005).abs() < 0.001, "{rig:?}");
+    let toml = rig.conditions_toml();
+    assert!(
+        toml.starts_with("[conditions]\n") && toml.contains("force_delay_s = "),
+        "{toml}"
+    );
+}

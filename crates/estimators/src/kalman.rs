@@ -236,6 +236,9 @@ pub struct Kalman {
     smoothed: Option<(f64, f64)>,
     rejected_periods: u32,
     implausible_periods: u32,
+    /// Σ ν²/S and the count, over every measurement update tried since the last reset.
+    nis_sum: f64,
+    nis_count: u64,
 }
 
 impl Kalman {
@@ -250,7 +253,30 @@ impl Kalman {
             smoothed: None,
             rejected_periods: 0,
             implausible_periods: 0,
+            nis_sum: 0.0,
+            nis_count: 0,
         })
+    }
+
+    /// The mean normalized innovation squared ν²/S over every measurement update tried
+    /// since the last reset (gated ones included), and how many: 1 when the filter's model
+    /// of its own uncertainty is right, above 1 when it is overconfident. `None` before the
+    /// first update.
+    ///
+    /// ```
+    /// use adaptigrip_core::{Sample, StiffnessEstimator};
+    /// use adaptigrip_estimators::{Kalman, KalmanSettings};
+    /// let mut kalman = Kalman::new(KalmanSettings::default()).unwrap();
+    /// assert_eq!(kalman.mean_nis(), None);
+    /// for i in 0..300 {
+    ///     let x = 0.01 * i as f64;
+    ///     kalman.update(&Sample::new(0.01 * i as f64, 2.5 * x, x));
+    /// }
+    /// let (nis, updates) = kalman.mean_nis().unwrap();
+    /// assert!(updates > 100 && nis.is_finite());
+    /// ```
+    pub fn mean_nis(&self) -> Option<(f64, u64)> {
+        (self.nis_count > 0).then(|| (self.nis_sum / self.nis_count as f64, self.nis_count))
     }
 
     /// The settings in use.
@@ -402,6 +428,10 @@ impl Kalman {
         let mut ph = self.covariance * h.transpose();
         let mut innovation_variance = (h * ph)[0] + r;
         let nis = innovation * innovation / innovation_variance;
+        if nis.is_finite() {
+            self.nis_sum += nis;
+            self.nis_count += 1;
+        }
         if !(innovation_variance > 0.0 && nis <= s.innovation_gate) {
             self.rejected_periods += 1;
             if self.rejected_periods < s.max_rejected_periods {
@@ -471,5 +501,7 @@ impl StiffnessEstimator for Kalman {
     fn reset(&mut self) {
         self.reset_to_prior();
         self.last_raw = None;
+        self.nis_sum = 0.0;
+        self.nis_count = 0;
     }
 }

@@ -80,8 +80,13 @@ pub struct Identified {
     pub contact_samples: usize,
     /// How late the force reading is, in seconds.
     pub force_delay_s: Estimate,
-    /// The sensor's low-pass corner, in Hz (0: no filter found).
+    /// The sensor's low-pass corner, in Hz (0: no filter found; its uncertainty is then 0,
+    /// and [`filter_time_constant_s`](Self::filter_time_constant_s) says how fast a filter
+    /// could be and go unseen).
     pub force_bandwidth_hz: Estimate,
+    /// The sensor filter's time constant τ_f = 1/(2π · bandwidth), in seconds: the
+    /// parameter the fit works in, well defined where no filter is found (0 ± σ).
+    pub filter_time_constant_s: Estimate,
     /// The sensor's white-noise standard deviation, in newtons.
     pub force_noise_n: Estimate,
     /// The drive's backlash, in millimetres.
@@ -247,6 +252,10 @@ pub fn identify(recording: &Recording) -> Result<Identified, IdentifyError> {
             value: delay,
             uncertainty: delay_sigma,
         },
+        filter_time_constant_s: Estimate {
+            value: tau,
+            uncertainty: tau_sigma,
+        },
         force_bandwidth_hz: Estimate {
             value: bandwidth,
             uncertainty: bandwidth_sigma,
@@ -297,7 +306,16 @@ impl Identified {
         let mut out = String::from("[conditions]\n");
         out += &format!("period_s = {}\n", round_sig(self.period_s));
         out += &line("force_delay_s", &self.force_delay_s, "s");
-        out += &line("force_bandwidth_hz", &self.force_bandwidth_hz, "Hz");
+        if self.force_bandwidth_hz.value > 0.0 {
+            out += &line("force_bandwidth_hz", &self.force_bandwidth_hz, "Hz");
+        } else {
+            let tau = self.filter_time_constant_s.uncertainty;
+            out += &format!(
+                "force_bandwidth_hz = 0  # no filter found; one faster than {} Hz (τ_f = {} s) fits as well\n",
+                round_sig(1.0 / (std::f64::consts::TAU * tau)),
+                round_sig(tau)
+            );
+        }
         out += &line("force_noise_n", &self.force_noise_n, "N");
         out += &line("backlash_mm", &self.backlash_mm, "mm");
         out += &line("velocity_lag_s", &self.velocity_lag_s, "s");
