@@ -134,6 +134,25 @@ fn stability_on_a_rig_lag_labels_what_each_interval_certifies() {
 }
 
 #[test]
+fn run_identify_needs_host_mode() {
+    for mode in ["split", "onboard"] {
+        let (ok, _, stderr) = adaptigrip(&[
+            "run",
+            "--emulated",
+            "--combo",
+            "lsm+pi",
+            "--mode",
+            mode,
+            "--identify",
+        ]);
+        assert!(
+            !ok && stderr.contains("--identify") && stderr.contains("--mode host"),
+            "{mode}: {stderr}"
+        );
+    }
+}
+
+#[test]
 fn bench_table_names_pi_h2() {
     let (ok, stdout, stderr) =
         adaptigrip(&["bench", "--combos", "oracle:1+pi:h2", "--duration", "16"]);

@@ -325,6 +325,44 @@ fn run_emulated_json_reports_link_and_faults() {
     assert!(dir.path().join("trace.csv").exists());
 }
 
+/// `run --emulated --identify` drives the relay experiment on the firmware from the host
+/// and records what `identify` needs: the emulated board has no sensor delay, no filter and
+/// no backlash, and identify finds none of them, and the force stays under the limit.
+#[test]
+fn run_identify_records_a_trace_that_identify_reads_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_adaptigrip");
+    let out = std::process::Command::new(bin)
+        .args(["run", "--emulated", "--combo", "kalman+pi:h2", "--identify"])
+        .args(["--duration", "10", "--json", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(run["succeeded"], true, "{run}");
+    assert!(run["max_force_n"].as_f64().unwrap() < 15.0, "{run}");
+    let out = std::process::Command::new(bin)
+        .args(["identify", "--json", "--log"])
+        .arg(dir.path().join("trace.csv"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rig: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let value = |key: &str| rig[key]["value"].as_f64().unwrap();
+    assert!(value("force_delay_s") < 0.002, "{rig}");
+    assert!(value("backlash_mm") < 0.005, "{rig}");
+    assert!(
+        value("force_noise_n") > 0.0 && value("force_noise_n") < 0.05,
+        "{rig}"
+    );
+}
+
 /// The command: `run --emulated --mode onboard --combo lstm+pi --duration 20 --json`
 /// boots the lstm+pi image; it tracks within 1.5x of lstm+pi in host mode (ONNX Runtime on
 /// the host, the native network on the device, one model) and reports the tracking metrics,

@@ -60,6 +60,13 @@ pub struct Args {
     /// Tracking duration after contact, in s.
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     duration: f64,
+    /// Host mode only: start with a 4 s relay experiment after contact (the force driven up
+    /// and down through a ±0.15 N band around the first target, at 4 to 16 N/s), so that
+    /// the trace holds what `adaptigrip identify` needs; the device's force limit and
+    /// watchdog guard it as they guard every command. The plan goes on meanwhile, so the
+    /// metrics of a run shorter than three cycles count the experiment.
+    #[arg(long)]
+    identify: bool,
     /// Force limit configured on the gripper, in N.
     #[arg(long, value_name = "N", default_value_t = 15.0)]
     max_force: f64,
@@ -120,6 +127,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "--fault-host-silence-at must be a finite number of seconds >= 0, got {t}"
         );
     }
+    anyhow::ensure!(
+        !args.identify || matches!(args.mode, ModeArg::Host),
+        "--identify runs its experiment from the host: it needs --mode host (the device's own controller runs in split and onboard mode)"
+    );
     let out = out_dir(&args.out, args.force)?;
     // Host and split mode run the combination's parts here, so it must be a built-in one.
     let combo: Option<Combo> = match (&args.mode, &args.combo) {
@@ -375,7 +386,17 @@ fn run_combo(
         ModeArg::Split => run_split(link, &name, estimator, settings),
         _ => {
             let controller = combo.build_controller(&conditions)?;
-            run_host(link, &name, estimator, controller, settings)
+            if args.identify {
+                use adaptigrip::controllers::{ExcitationSettings, Excited};
+                let experiment = ExcitationSettings {
+                    max_velocity_mm_s: conditions.max_velocity_mm_s,
+                    ..ExcitationSettings::for_period(settings.period_s)
+                };
+                let controller = Excited::new(controller, experiment)?;
+                run_host(link, &name, estimator, controller, settings)
+            } else {
+                run_host(link, &name, estimator, controller, settings)
+            }
         }
     })
 }
