@@ -164,6 +164,8 @@ fn lag_names_parse_print_and_refuse_what_they_cannot_be() {
         "kalman@lag:15:20+pi:lag:15:20",
         "lstm@lag+pi:h2",
         "oracle:1+pi:lag:0:0",
+        "lstm@lag+mpc:lag",
+        "kalman@lag:15:20+mpc:lag:15:20",
     ] {
         let c: Combo = text.parse().unwrap();
         assert_eq!(c.to_string(), text);
@@ -254,4 +256,41 @@ fn identify_recovers_a_rig_it_was_not_told_from_a_relay_recording() {
         toml.starts_with("[conditions]\n") && toml.contains("force_delay_s = "),
         "{toml}"
     );
+}
+
+#[test]
+fn the_smith_predictor_hands_its_controller_the_force_now() {
+    use adaptigrip::controllers::{CompensatedLag, LagCompensated};
+    use adaptigrip::core::{Controller, Sample, Target};
+    /// Records the force it is handed.
+    struct Spy(Vec<f64>);
+    impl Controller for Spy {
+        fn update(&mut self, sample: &Sample, _: &Target, _: f64) -> f64 {
+            self.0.push(sample.force_n);
+            0.0
+        }
+        fn reset(&mut self) {}
+    }
+    // A 2 N/mm spring read 30 ms late through a 20 Hz filter: the reading is the position
+    // through the same lag, times k.
+    let (k, delay, bandwidth) = (2.0, 0.03, 20.0);
+    let lag = CompensatedLag {
+        period_s: 0.01,
+        force_delay_s: delay,
+        force_bandwidth_hz: bandwidth,
+        lead_s: 0.0,
+    };
+    let mut controller = LagCompensated::new(Spy(Vec::new()), lag).unwrap();
+    let mut sensor = adaptigrip::core::lag::LagLine::new(delay, bandwidth);
+    let position = |t: f64| 1.0 + 0.5 * (4.0 * t).sin();
+    for i in 0..300 {
+        let t = i as f64 * 0.01;
+        let reading = k * sensor.push(t, position(t));
+        controller.update(&Sample::new(t, reading, position(t)), &Target::now(2.0), k);
+    }
+    let handed = &controller.inner().0;
+    for (i, f) in handed.iter().enumerate() {
+        let truth = k * position(i as f64 * 0.01);
+        assert!((f - truth).abs() < 1e-9, "step {i}: {f} against {truth}");
+    }
 }

@@ -17,12 +17,14 @@
 #![warn(missing_docs)]
 
 mod excitation;
+mod lag_compensated;
 mod mifren;
 #[cfg(feature = "mpc")]
 mod mpc;
 mod pi;
 
 pub use excitation::{ExcitationSettings, Excited};
+pub use lag_compensated::{CompensatedLag, LagCompensated};
 pub use mifren::{Mifren, MifrenSettings};
 #[cfg(feature = "mpc")]
 pub use mpc::{Mpc, MpcSettings};

@@ -1,7 +1,7 @@
 //! Any estimator, fed positions that are as late as the force reading.
 
 use crate::{require_non_negative, EstimatorError};
-use adaptigrip_core::lag::{low_pass_step, time_constant_s};
+use adaptigrip_core::lag::LagLine;
 use adaptigrip_core::{Sample, StiffnessEstimator};
 
 /// The force sensor's lag that [`LagAligned`] puts on the positions: the same first-order
@@ -23,7 +23,7 @@ pub struct SensorLag {
 
 /// Most periods of history [`LagAligned`] keeps: a delay of up to 60 samples (0.6 s at
 /// 100 Hz).
-pub const MAX_ALIGNED_DELAY_SAMPLES: usize = 60;
+pub const MAX_ALIGNED_DELAY_SAMPLES: usize = adaptigrip_core::lag::MAX_LAG_LINE_SAMPLES;
 
 impl SensorLag {
     /// Checks both fields; the error names the wrong one.
@@ -49,10 +49,8 @@ impl SensorLag {
 /// with the affine law), so least squares, a Kalman filter or a network see the stiffness
 /// and not the lag. Time, force, tangential force and the ground truth pass unchanged.
 ///
-/// The low-pass is the sensor's own update ([`adaptigrip_core::lag::low_pass_step`]) with
-/// each sample's own period (so jitter is followed), and the delay is read by linear
-/// interpolation in a fixed ring of recent samples, as the simulated sensor reads its
-/// history; no heap, so it runs on the device.
+/// The positions go through [`adaptigrip_core::lag::LagLine`], the sensor's own low-pass and
+/// interpolated delay; no heap, so it runs on the device.
 ///
 /// ```
 /// use adaptigrip_core::{Sample, StiffnessEstimator};
@@ -72,12 +70,7 @@ impl SensorLag {
 pub struct LagAligned<E> {
     inner: E,
     lag: SensorLag,
-    /// The low-pass's last input and output, and the time of the last sample.
-    last: Option<(f64, f64, f64)>,
-    /// (time, filtered position) of recent samples, a ring of `len` entries ending at `head`.
-    history: [(f64, f64); MAX_ALIGNED_DELAY_SAMPLES + 2],
-    head: usize,
-    len: usize,
+    positions: LagLine,
 }
 
 impl<E: StiffnessEstimator> LagAligned<E> {
@@ -87,10 +80,7 @@ impl<E: StiffnessEstimator> LagAligned<E> {
         Ok(Self {
             inner,
             lag,
-            last: None,
-            history: [(0.0, 0.0); MAX_ALIGNED_DELAY_SAMPLES + 2],
-            head: 0,
-            len: 0,
+            positions: LagLine::new(lag.force_delay_s, lag.force_bandwidth_hz),
         })
     }
 
@@ -102,48 +92,6 @@ impl<E: StiffnessEstimator> LagAligned<E> {
     /// The lag the positions are given.
     pub fn lag(&self) -> SensorLag {
         self.lag
-    }
-
-    /// The position the force reading of `sample` belongs to: `sample.position_mm` through
-    /// the low-pass, `force_delay_s` back (the oldest kept value before the history).
-    fn aligned_position_mm(&mut self, sample: &Sample) -> f64 {
-        let (t, x) = (sample.time_s, sample.position_mm);
-        let filtered = match self.last {
-            // The sensor's own update, on the positions.
-            Some((t0, x0, y0)) if t > t0 => low_pass_step(
-                time_constant_s(self.lag.force_bandwidth_hz),
-                t - t0,
-                x0,
-                x,
-                y0,
-            ),
-            Some((_, _, y0)) if self.lag.force_bandwidth_hz > 0.0 => y0,
-            _ => x,
-        };
-        let filtered = if filtered.is_finite() { filtered } else { x };
-        self.last = Some((t, x, filtered));
-        let capacity = self.history.len();
-        self.head = (self.head + 1) % capacity;
-        self.history[self.head] = (t, filtered);
-        self.len = (self.len + 1).min(capacity);
-        if self.lag.force_delay_s <= 0.0 {
-            return filtered;
-        }
-        let wanted = t - self.lag.force_delay_s;
-        let mut later = self.history[self.head];
-        for back in 1..self.len {
-            let entry = self.history[(self.head + capacity - back) % capacity];
-            if entry.0 <= wanted {
-                let span = later.0 - entry.0;
-                if span <= 0.0 {
-                    return entry.1;
-                }
-                let w = (wanted - entry.0) / span;
-                return entry.1 + w * (later.1 - entry.1);
-            }
-            later = entry;
-        }
-        later.1
     }
 }
 
@@ -157,7 +105,7 @@ impl<E: StiffnessEstimator> StiffnessEstimator for LagAligned<E> {
             return self.inner.update(sample);
         }
         let aligned = Sample {
-            position_mm: self.aligned_position_mm(sample),
+            position_mm: self.positions.push(sample.time_s, sample.position_mm),
             ..*sample
         };
         self.inner.update(&aligned)
@@ -165,9 +113,7 @@ impl<E: StiffnessEstimator> StiffnessEstimator for LagAligned<E> {
 
     fn reset(&mut self) {
         self.inner.reset();
-        self.last = None;
-        self.head = 0;
-        self.len = 0;
+        self.positions.reset();
     }
 
     fn period_s(&self) -> Option<f64> {

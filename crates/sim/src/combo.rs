@@ -8,21 +8,24 @@
 //! `pi:h2` (the same PI with the gains that minimise the force noise from sensor noise, see
 //! [`adaptigrip_controllers::H2_P`]),
 //! `mpc` (model-predictive control over the previewed target, solved with clarabel),
-//! `mifren` (the MiFREN baseline), and `pi:lag` (the PI designed for the run's sensor lag
-//! and drive, with feed-forward of the plan; see [`LagSource`]).
+//! `mifren` (the MiFREN baseline), `pi:lag` (the PI designed for the run's sensor lag
+//! and drive, with feed-forward of the plan; see [`LagSource`]) and `mpc:lag` (the MPC in a
+//! Smith predictor for the sensor's lag).
 //!
-//! **Designed for the lag.** On a rig the force reading is low-passed and late. Two suffixes
+//! **Designed for the lag.** On a rig the force reading is low-passed and late. Three names
 //! design a combination for that:
 //! * `ESTIMATOR@lag` feeds the estimator positions as late as the force
 //!   ([`adaptigrip_estimators::LagAligned`]), so it fits force against positions of the same
 //!   instant;
 //! * controller `pi:lag` is the PI whose gains [`adaptigrip_core::stability::design_for_lag`]
 //!   designs for the delay, the sensor's filter and the drive's velocity lag, with the plan's
-//!   feed-forward read that far ahead.
+//!   feed-forward read that far ahead;
+//! * controller `mpc:lag` is the MPC inside [`adaptigrip_controllers::LagCompensated`]: it is
+//!   handed the force predicted for now and the plan read the loop's lag ahead.
 //!
-//! Plain `@lag` and `pi:lag` take the lag from the run's conditions (a scenario's
-//! `[conditions]`, or a preset); `@lag:DELAY_MS:BANDWIDTH_HZ` and
-//! `pi:lag:DELAY_MS:BANDWIDTH_HZ` take explicit values (what `adaptigrip identify` measured
+//! Plain `@lag`, `pi:lag` and `mpc:lag` take the lag from the run's conditions (a scenario's
+//! `[conditions]`, or a preset); `@lag:DELAY_MS:BANDWIDTH_HZ`,
+//! `pi:lag:DELAY_MS:BANDWIDTH_HZ` and `mpc:lag:DELAY_MS:BANDWIDTH_HZ` take explicit values (what `adaptigrip identify` measured
 //! on a rig), e.g. `kalman@lag:15:20+pi:lag:15:20`.
 
 use adaptigrip_controllers::{Mifren, MifrenSettings, PiSettings, StiffnessScaledPi};
@@ -244,6 +247,20 @@ pub fn lag_designed_pi(
     .map_err(|e| e.to_string())
 }
 
+/// The MPC as the combinations build it for `conditions`: their period and velocity limit,
+/// no wall-clock limit on a solve (a loaded machine must not change the results; the
+/// iteration limit still bounds every solve).
+#[cfg(feature = "mpc")]
+fn bench_mpc(conditions: &Conditions) -> Result<Mpc, String> {
+    Mpc::new(MpcSettings {
+        period_s: conditions.period_s,
+        max_velocity_mm_s: conditions.max_velocity_mm_s,
+        solver_time_limit_s: f64::INFINITY,
+        ..MpcSettings::default()
+    })
+    .map_err(|e| e.to_string())
+}
+
 /// Which controller.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ControllerKind {
@@ -259,6 +276,10 @@ pub enum ControllerKind {
     /// `pi:lag`: the stiffness-scaled PI designed for the sensor's lag and the drive
     /// ([`lag_designed_gains`]), with the plan's feed-forward [`LoopLag::lead_s`] ahead.
     PiLag(LagSource),
+    /// `mpc:lag`: the MPC inside a Smith predictor for the sensor's lag
+    /// ([`adaptigrip_controllers::LagCompensated`]), told the predicted force now and the
+    /// plan [`LoopLag::lead_s`] ahead.
+    MpcLag(LagSource),
 }
 
 /// A parsed `ESTIMATOR+CONTROLLER` combination.
@@ -332,9 +353,12 @@ impl FromStr for Combo {
             other if other.starts_with("pi:lag") => {
                 ControllerKind::PiLag(LagSource::parse(&other["pi:lag".len()..]).map_err(err)?)
             }
+            other if other.starts_with("mpc:lag") => {
+                ControllerKind::MpcLag(LagSource::parse(&other["mpc:lag".len()..]).map_err(err)?)
+            }
             other => {
                 return Err(err(format!(
-                    "unknown controller \"{other}\" (expected pi, pi:h2, pi:lag, pi:lag:DELAY_MS:BANDWIDTH_HZ, mpc or mifren)"
+                    "unknown controller \"{other}\" (expected pi, pi:h2, pi:lag, pi:lag:DELAY_MS:BANDWIDTH_HZ, mpc, mpc:lag, mpc:lag:DELAY_MS:BANDWIDTH_HZ or mifren)"
                 )))
             }
         };
@@ -376,6 +400,7 @@ impl fmt::Display for Combo {
             ControllerKind::Mifren => write!(f, "+mifren"),
             ControllerKind::Mpc => write!(f, "+mpc"),
             ControllerKind::PiLag(source) => write!(f, "+pi:{source}"),
+            ControllerKind::MpcLag(source) => write!(f, "+mpc:{source}"),
         }
     }
 }
@@ -517,16 +542,25 @@ impl Combo {
                 ))
             }
             #[cfg(feature = "mpc")]
-            ControllerKind::Mpc => {
-                let settings = MpcSettings {
+            ControllerKind::Mpc => Box::new(bench_mpc(conditions).map_err(err)?),
+            #[cfg(feature = "mpc")]
+            ControllerKind::MpcLag(source) => {
+                use adaptigrip_controllers::{CompensatedLag, LagCompensated};
+                let sensor = source.sensor_lag(conditions);
+                let lag = CompensatedLag {
                     period_s: conditions.period_s,
-                    max_velocity_mm_s: conditions.max_velocity_mm_s,
-                    // No wall-clock limit: a loaded machine must not change the results
-                    // (the iteration limit still bounds every solve).
-                    solver_time_limit_s: f64::INFINITY,
-                    ..MpcSettings::default()
+                    force_delay_s: sensor.force_delay_s,
+                    force_bandwidth_hz: sensor.force_bandwidth_hz,
+                    lead_s: source.loop_lag(conditions).lead_s(),
                 };
-                Box::new(Mpc::new(settings).map_err(|e| err(e.to_string()))?)
+                let mpc = bench_mpc(conditions).map_err(err)?;
+                Box::new(LagCompensated::new(mpc, lag).map_err(|e| err(e.to_string()))?)
+            }
+            #[cfg(not(feature = "mpc"))]
+            ControllerKind::MpcLag(_) => {
+                return Err(err(
+                    "this build has no MPC controller (enable the `mpc` feature)".into(),
+                ))
             }
             ControllerKind::Mifren => {
                 let settings = MifrenSettings {

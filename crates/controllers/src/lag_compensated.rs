@@ -1,0 +1,142 @@
+//! Any controller, told the force as it is now rather than as the late sensor reads it.
+
+use crate::{require_non_negative, require_positive, ControllerError};
+use adaptigrip_core::lag::LagLine;
+use adaptigrip_core::{Controller, Sample, Target, MAX_PREVIEW_STEPS};
+
+/// The lag [`LagCompensated`] compensates: the sensor's (what the reading trails the force
+/// by) and how far ahead the plan is read (the whole loop's lag, drive included).
+///
+/// ```
+/// let lag = adaptigrip_controllers::CompensatedLag {
+///     period_s: 0.01, force_delay_s: 0.015, force_bandwidth_hz: 20.0, lead_s: 0.028,
+/// };
+/// assert!(lag.validate().is_ok());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CompensatedLag {
+    /// Control period T, in seconds.
+    pub period_s: f64,
+    /// How late the force reading is, in seconds.
+    pub force_delay_s: f64,
+    /// The sensor's low-pass corner, in Hz (0: none).
+    pub force_bandwidth_hz: f64,
+    /// How far ahead the plan is handed to the inner controller, in seconds.
+    pub lead_s: f64,
+}
+
+impl CompensatedLag {
+    /// Checks every field; the error names the wrong one.
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        require_positive("period_s", self.period_s)?;
+        require_non_negative("force_delay_s", self.force_delay_s)?;
+        require_non_negative("force_bandwidth_hz", self.force_bandwidth_hz)?;
+        require_non_negative("lead_s", self.lead_s)?;
+        Ok(())
+    }
+}
+
+/// A Smith predictor around any controller (`mpc:lag` is the MPC in it).
+///
+/// The reading is the force low-passed and late; for an object whose force is locally
+/// linear in the position, F_now − F_read = k (x_now − x_read), x_read the position through
+/// the same lag ([`LagLine`]). So the inner controller is handed the predicted force now,
+/// F_read + k̂ (x − x_read), and the plan read `lead_s` ahead (its preview shifted and
+/// interpolated): it plans the true force so that the reading, `lead_s` later, follows the
+/// plan. What is left of the lag is the model's error: a wrong k̂ mispredicts by
+/// (k̂ − k)(x − x_read), which is why the estimator should be aligned too (`@lag`).
+///
+/// ```
+/// use adaptigrip_core::{Controller, Sample, Target};
+/// use adaptigrip_controllers::{CompensatedLag, LagCompensated, PiSettings, StiffnessScaledPi};
+/// let lag = CompensatedLag { period_s: 0.01, force_delay_s: 0.02, force_bandwidth_hz: 0.0, lead_s: 0.02 };
+/// let pi = StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap();
+/// let mut c = LagCompensated::new(pi, lag).unwrap();
+/// // At rest the prediction is the reading itself.
+/// let v = c.update(&Sample::new(0.0, 1.0, 0.0), &Target::now(1.0), 2.0);
+/// assert_eq!(v, 0.0);
+/// ```
+#[derive(Clone, Debug)]
+pub struct LagCompensated<C> {
+    inner: C,
+    lag: CompensatedLag,
+    positions: LagLine,
+    preview: [f64; MAX_PREVIEW_STEPS],
+}
+
+impl<C: Controller> LagCompensated<C> {
+    /// `inner`, compensated for `lag`; an invalid lag is refused, naming the field.
+    pub fn new(inner: C, lag: CompensatedLag) -> Result<Self, ControllerError> {
+        lag.validate()?;
+        Ok(Self {
+            inner,
+            lag,
+            positions: LagLine::new(lag.force_delay_s, lag.force_bandwidth_hz),
+            preview: [0.0; MAX_PREVIEW_STEPS],
+        })
+    }
+
+    /// The wrapped controller.
+    pub fn inner(&self) -> &C {
+        &self.inner
+    }
+
+    /// How many periods the plan is read ahead.
+    fn lead_periods(&self) -> f64 {
+        self.lag.lead_s / self.lag.period_s
+    }
+}
+
+impl<C: Controller> Controller for LagCompensated<C> {
+    fn update(&mut self, sample: &Sample, target: &Target<'_>, stiffness_n_per_mm: f64) -> f64 {
+        let predicted_force_n = if sample.position_mm.is_finite() && sample.time_s.is_finite() {
+            let read_position_mm = self.positions.push(sample.time_s, sample.position_mm);
+            let k = if stiffness_n_per_mm.is_finite() && stiffness_n_per_mm > 0.0 {
+                stiffness_n_per_mm
+            } else {
+                0.0
+            };
+            sample.force_n + k * (sample.position_mm - read_position_mm)
+        } else {
+            sample.force_n
+        };
+        // The plan `lead` ahead: F_d(t + lead + i T), interpolated between preview steps.
+        let lead = self.lead_periods();
+        let at = |x: f64| -> f64 {
+            let whole = libm::floor(x);
+            let w = x - whole;
+            let n = whole as usize;
+            let a = target.force_at_step_n(n);
+            let b = target.force_at_step_n(n + 1);
+            a + w * (b - a)
+        };
+        let steps = self.inner.preview_steps().min(MAX_PREVIEW_STEPS);
+        for (i, slot) in self.preview[..steps].iter_mut().enumerate() {
+            *slot = at(lead + (i + 1) as f64);
+        }
+        let shifted = Target {
+            force_n: at(lead),
+            preview_n: &self.preview[..steps],
+        };
+        let compensated = Sample {
+            force_n: predicted_force_n,
+            ..*sample
+        };
+        self.inner
+            .update(&compensated, &shifted, stiffness_n_per_mm)
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.positions.reset();
+    }
+
+    fn period_s(&self) -> Option<f64> {
+        self.inner.period_s()
+    }
+
+    fn preview_steps(&self) -> usize {
+        (self.inner.preview_steps() + libm::ceil(self.lead_periods()) as usize + 1)
+            .min(MAX_PREVIEW_STEPS)
+    }
+}
