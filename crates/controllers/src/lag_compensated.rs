@@ -102,20 +102,12 @@ impl<C: Controller> Controller for LagCompensated<C> {
         };
         // The plan `lead` ahead: F_d(t + lead + i T), interpolated between preview steps.
         let lead = self.lead_periods();
-        let at = |x: f64| -> f64 {
-            let whole = libm::floor(x);
-            let w = x - whole;
-            let n = whole as usize;
-            let a = target.force_at_step_n(n);
-            let b = target.force_at_step_n(n + 1);
-            a + w * (b - a)
-        };
         let steps = self.inner.preview_steps().min(MAX_PREVIEW_STEPS);
         for (i, slot) in self.preview[..steps].iter_mut().enumerate() {
-            *slot = at(lead + (i + 1) as f64);
+            *slot = target.force_at_step(lead + (i + 1) as f64);
         }
         let shifted = Target {
-            force_n: at(lead),
+            force_n: target.force_at_step(lead),
             preview_n: &self.preview[..steps],
         };
         let compensated = Sample {

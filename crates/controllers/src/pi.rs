@@ -162,15 +162,7 @@ impl StiffnessScaledPi {
         };
         let period_s = self.settings.period_s;
         let steps = lead_s / period_s;
-        let at = |x: f64| -> f64 {
-            let whole = libm::floor(x);
-            let w = x - whole;
-            let n = whole as usize;
-            let a = target.force_at_step_n(n);
-            let b = target.force_at_step_n(n + 1);
-            a + w * (b - a)
-        };
-        let rate = (at(steps + 1.0) - at(steps)) / period_s;
+        let rate = (target.force_at_step(steps + 1.0) - target.force_at_step(steps)) / period_s;
         if rate.is_finite() {
             rate
         } else {

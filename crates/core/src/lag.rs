@@ -72,7 +72,10 @@ pub const MAX_LAG_LINE_SAMPLES: usize = 60;
 /// use adaptigrip_core::lag::LagLine;
 /// let mut line = LagLine::new(0.02, 0.0);
 /// let out: Vec<f64> = (0..5).map(|i| line.push(i as f64 * 0.01, i as f64)).collect();
-/// assert_eq!(out, [0.0, 0.0, 0.0, 1.0, 2.0]); // two periods late
+/// // Two periods late (to rounding: the times are sums of 0.01).
+/// for (got, want) in out.iter().zip([0.0, 0.0, 0.0, 1.0, 2.0]) {
+///     assert!((got - want).abs() < 1e-9, "{out:?}");
+/// }
 /// ```
 #[derive(Clone, Debug)]
 pub struct LagLine {

@@ -144,4 +144,29 @@ impl<'a> Target<'a> {
             None => self.preview_n.last().copied().unwrap_or(self.force_n),
         }
     }
+
+    /// Target force `steps` periods ahead for a fractional `steps` >= 0, linearly interpolated
+    /// between [`force_at_step_n`](Self::force_at_step_n) values (what a controller that
+    /// reads the plan a lag ahead needs).
+    ///
+    /// ```
+    /// let preview = [2.0, 4.0];
+    /// let t = adaptigrip_core::Target { force_n: 1.0, preview_n: &preview };
+    /// assert_eq!(t.force_at_step(0.5), 1.5);
+    /// assert_eq!(t.force_at_step(1.25), 2.5);
+    /// assert_eq!(t.force_at_step(9.0), 4.0);
+    /// ```
+    pub fn force_at_step(&self, steps: f64) -> f64 {
+        let steps = if steps.is_finite() {
+            steps.max(0.0)
+        } else {
+            0.0
+        };
+        let whole = libm::floor(steps);
+        let w = steps - whole;
+        let n = whole as usize;
+        let a = self.force_at_step_n(n);
+        let b = self.force_at_step_n(n.saturating_add(1));
+        a + w * (b - a)
+    }
 }
