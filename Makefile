@@ -100,7 +100,7 @@ LOFO_TRAIN_ARGS ?= $(TRAIN_PROCESS_ARGS) --epochs 10 --max-minutes 20 --lr 2e-4 
 # shipped model (v5 came from this recipe); `make train MODEL_DIR=DIR` writes it elsewhere.
 MODEL_DIR ?= models
 MODEL_FILES := lstm.onnx lstm.json lstm.bin fixture.json loss_curve.svg history.json
-NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
+NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-stability -p adaptigrip-estimators -p adaptigrip-controllers -p adaptigrip-hw-stm32
 FIRMWARE_DIR := crates/hw-stm32/firmware
 FIRMWARE_OUT := $(FIRMWARE_DIR)/target/$(EMBEDDED_TARGET)/release
 FIRMWARE_BOARD_OUT := $(FIRMWARE_DIR)/target/board/$(EMBEDDED_TARGET)/release
@@ -169,8 +169,11 @@ package:
 	$(CARGO) package --workspace --no-verify --allow-dirty --quiet
 	@for f in target/package/*.crate; do printf '%s: ' $$f; tar tzf $$f | wc -l; done
 
+## The no_std crates for the MCU, and core with `alloc` (traces and metrics on a board
+## with a heap).
 no-std:
 	$(CARGO) build $(NO_STD_CRATES) --no-default-features --target $(EMBEDDED_TARGET)
+	$(CARGO) build -p adaptigrip-core --no-default-features --features alloc --target $(EMBEDDED_TARGET)
 
 ## The gripper firmware for the STM32F405: one image per built-in combination (lsm+pi,
 ## kalman+pi, lstm+pi, the LSTM's weights compiled in from models/lstm.bin) for the emulated

@@ -64,7 +64,7 @@ fn main() {
     });
     let result = runner.run(&stiffness_n_per_mm(), |k| {
         let report = check_convergence(
-            Box::new(LinearObject::new(k).expect("k in range")),
+            LinearObject::new(k).expect("k in range"),
             Rls::new(0.98, 1.0),
             StiffnessScaledPi::new(PiSettings::for_period(0.01)).expect("valid settings"),
             &ConvergenceCheck::default(),

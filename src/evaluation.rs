@@ -4,8 +4,8 @@
 //! first steps after contact are where an estimator knows least, the per-step loss after the
 //! first [`SETTLED_AFTER_STEPS`] steps of every sequence: its mean, median and 90th percentile.
 
-use crate::dataset::{sequence_loss, Sequence};
 use adaptigrip::core::StiffnessEstimator;
+use adaptigrip::dataset::{sequence_loss, Sequence};
 use adaptigrip::plants::Family;
 use rayon::prelude::*;
 use serde::Serialize;

@@ -11,13 +11,15 @@
 //!
 //! | module | crate | feature | what |
 //! | --- | --- | --- | --- |
-//! | [`core`] | `adaptigrip-core` | always | samples, the `Plant` / `StiffnessEstimator` / `Controller` traits, the closed loop and its step API, references, metrics, stability analysis (`no_std`) |
+//! | [`core`] | `adaptigrip-core` | always | samples, the `Plant` / `StiffnessEstimator` / `Controller` traits, the closed loop and its step API, references, metrics (`no_std`) |
+//! | [`stability`] | `adaptigrip-stability` | always | the stability analysis of the stiffness-scaled PI loop: the paper's interval, delayed and lagged measurements, H2 and lag-aware gains (`no_std` + `alloc`) |
 //! | [`estimators`] | `adaptigrip-estimators` | always; `lstm` | LSM, Kalman filter, fixed, oracle; the LSTM residual estimator with `lstm` |
 //! | [`controllers`] | `adaptigrip-controllers` | always; `mpc` | the stiffness-scaled PI, MiFREN; the MPC (clarabel) with `mpc` |
 //! | [`plants`] | `adaptigrip-plants` | always | the generalized-stiffness model, physical object models, actuator, sensor, lift, scenario files, the built-in object library |
 //! | `testing` | `adaptigrip-testing` | `testing` | proptest strategies and the convergence checker for your own parts |
 //! | `sim` | `adaptigrip-sim` | `sim`; `parallel` | simulate, bench (Table I), grasp over built-in or your own parts |
 //! | `report` | `adaptigrip-report` | `plots` | trace CSVs, SVG plots of runs and per-object comparisons, the `bench --out` directory, for your own results too |
+//! | `dataset` | `adaptigrip-dataset` | `dataset` | training and validation datasets for an estimator: open- and closed-loop grasps, numpy files |
 //! | `hardware` | `adaptigrip-hw-stm32` | `hardware`; `serial` | the STM32 gripper: wire protocol, firmware core, host driver, QEMU boot, run report |
 //!
 //! ```toml
@@ -46,6 +48,8 @@
 
 pub use adaptigrip_controllers as controllers;
 pub use adaptigrip_core as core;
+#[cfg(feature = "dataset")]
+pub use adaptigrip_dataset as dataset;
 pub use adaptigrip_estimators as estimators;
 #[cfg(feature = "hardware")]
 pub use adaptigrip_hw_stm32 as hardware;
@@ -56,5 +60,11 @@ pub use adaptigrip_plants as plants;
 pub use adaptigrip_report as report;
 #[cfg(feature = "sim")]
 pub use adaptigrip_sim as sim;
+pub use adaptigrip_stability as stability;
 #[cfg(feature = "testing")]
 pub use adaptigrip_testing as testing;
+
+/// The README's Rust examples, compiled and run as doc tests.
+#[cfg(all(doctest, feature = "cli"))]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

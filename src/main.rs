@@ -4,7 +4,6 @@
 //! `default-features = false`.
 
 mod cli;
-mod dataset;
 mod evaluation;
 mod replay;
 

@@ -1,7 +1,6 @@
 //! (b), (c) and the paper's ablation: the closed loop on simulated objects.
 
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
-use adaptigrip::core::stability::PiGains;
 use adaptigrip::core::{
     ClosedLoop, LoopError, LoopSettings, Plant, PlantError, Sample, Step, StiffnessEstimator,
 };
@@ -10,6 +9,7 @@ use adaptigrip::plants::scenario::{Conditions, ModelSpec, ObjectSpec, ReferenceS
 use adaptigrip::plants::LinearObject;
 use adaptigrip::sim::simulate;
 use adaptigrip::sim::{Combination, Combo};
+use adaptigrip::stability::PiGains;
 use adaptigrip_testing::{
     check_convergence, disturbance, eta_sequence, generalized_object, interval_with_margin,
     stiffness_n_per_mm, ConvergenceCheck, ScheduledOracle,
@@ -62,7 +62,7 @@ proptest! {
         etas in eta_sequence(13_000, 0.64, 2.36),
     ) {
         let report = check_convergence(
-            Box::new(LinearObject::new(k).unwrap()),
+            LinearObject::new(k).unwrap(),
             ScheduledOracle::new(etas),
             pi(),
             &LONG,
@@ -108,7 +108,7 @@ proptest! {
         eta in 0.8..1.25f64,
     ) {
         let check = ConvergenceCheck { duration_s: 40.0, tail_s: 10.0, ..LONG }.disturbed(&d);
-        let report = check_convergence(Box::new(LinearObject::new(k).unwrap()), Oracle::new(eta).unwrap(), pi(), &check).unwrap();
+        let report = check_convergence(LinearObject::new(k).unwrap(), Oracle::new(eta).unwrap(), pi(), &check).unwrap();
         let drift_per_period_n = k * d.drift_amplitude_mm * 2.0 * std::f64::consts::PI / d.drift_period_s * 0.01;
         let bound = 3.0 * d.force_noise_n + 20.0 * drift_per_period_n + 1e-6;
         prop_assert!(report.tail_rmse_n <= bound, "tail RMSE {} N > bound {} N", report.tail_rmse_n, bound);
@@ -123,7 +123,7 @@ proptest! {
         // Growth is about 10 % per period until contact is lost and regained, so the error
         // passes near zero now and then: look at the last 10 s, not the last instant.
         let check = ConvergenceCheck { duration_s: 30.0, tail_s: 10.0, ..LONG };
-        let report = check_convergence(Box::new(LinearObject::new(k).unwrap()), Oracle::new(0.6).unwrap(), pi(), &check).unwrap();
+        let report = check_convergence(LinearObject::new(k).unwrap(), Oracle::new(0.6).unwrap(), pi(), &check).unwrap();
         prop_assert!(!report.converged(1e-3), "k = {k}: tail error only {} N", report.max_tail_error_n);
     }
 }

@@ -244,7 +244,7 @@ fn the_force_limit_holds_in_every_mode() {
         s.config.max_force_n = 3.0;
         let r = run(mode, s);
         assert!(
-            r.faults.iter().any(|f| f.kind == "force_limit"),
+            r.faults.iter().any(|f| f.kind.name() == "force_limit"),
             "{mode:?}: {:?}",
             r.faults
         );
@@ -551,4 +551,69 @@ fn the_force_limit_is_a_bound_at_the_highest_velocity() {
         );
         assert!(fastest_mm_s > 50.0, "{max_force_n} N: {fastest_mm_s} mm/s");
     }
+}
+
+/// A user's own estimator, in host mode on the emulated gripper through the one library call
+/// (`qemu::run_host_emulated`: it finds an image, boots it, raises the link timeout and
+/// shuts QEMU down): a secant slope smoothed by an exponential moving average, which is no
+/// built-in part, tracks the trapezoid with the built-in PI.
+#[test]
+fn a_users_own_estimator_runs_in_host_mode_through_one_library_call() {
+    /// dF/dx between samples at least 0.05 mm apart, smoothed with weight 0.05.
+    struct SecantEma {
+        last: Option<(f64, f64)>,
+        estimate_n_per_mm: f64,
+    }
+    impl StiffnessEstimator for SecantEma {
+        fn update(&mut self, s: &Sample) -> f64 {
+            match self.last {
+                Some((f, x)) if (s.position_mm - x).abs() >= 0.05 => {
+                    let slope = ((s.force_n - f) / (s.position_mm - x)).clamp(0.05, 20.0);
+                    self.estimate_n_per_mm += 0.05 * (slope - self.estimate_n_per_mm);
+                    self.last = Some((s.force_n, s.position_mm));
+                }
+                None => self.last = Some((s.force_n, s.position_mm)),
+                _ => {}
+            }
+            self.estimate_n_per_mm
+        }
+        fn reset(&mut self) {
+            self.last = None;
+            self.estimate_n_per_mm = 0.5;
+        }
+    }
+    let estimator = SecantEma {
+        last: None,
+        estimate_n_per_mm: 0.5,
+    };
+    let controller = StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap();
+    let mut settings = RunSettings {
+        duration_s: 8.0,
+        ..RunSettings::default()
+    };
+    settings.config.watchdog_ms = 200;
+    let report = adaptigrip::hardware::qemu::run_host_emulated(
+        None,
+        "secant-ema+pi",
+        estimator,
+        controller,
+        &settings,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let metrics = report
+        .metrics
+        .as_ref()
+        .expect("a run that worked has metrics");
+    println!(
+        "secant-ema+pi in host mode: asymptotic error {:.4} N, link {:?}",
+        metrics.asymptotic_error_n, report.link
+    );
+    assert_eq!(report.mode.name(), "host");
+    assert!(report.failures.is_empty(), "{:?}", report.failures);
+    assert!(metrics.asymptotic_error_n < 0.15, "{metrics:?}");
+    assert!(
+        report.link.frames_ok as f64 >= 8.0 * 100.0,
+        "{:?}",
+        report.link
+    );
 }

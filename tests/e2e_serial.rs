@@ -66,8 +66,10 @@ fn run_over_pty(mode: &str, extra_args: &[&str]) -> Value {
 
 /// What a tracking run over the serial port must show: the error settles under 0.1 N, no
 /// fault, and the link carried the telemetry (100 Hz for the whole tracking time) with at
-/// most one frame lost: a frame QEMU was sending when the terminal was opened loses its head
-/// (rare: none in our runs); nothing else on a pseudo-terminal drops or alters a byte.
+/// most 1 % of its frames lost. A terminal is not a lossless pipe: on a loaded CI machine
+/// (two cores shared by QEMU, its I/O thread and the host) 2 of 876 frames reached the host
+/// with a bad CRC. The link's job is to detect and count such frames, and the loop's to
+/// ride through them; the count must also account for every frame it rejected.
 fn assert_tracks(v: &Value) {
     let error = v["asymptotic_error_n"]
         .as_f64()
@@ -87,8 +89,20 @@ fn assert_tracks(v: &Value) {
         count("frames_ok") as f64 >= DURATION_S * 100.0,
         "too few frames: {link}"
     );
-    assert!(count("frames_dropped") <= 1, "frames dropped: {link}");
-    assert!(count("telemetry_gaps") <= 1, "telemetry lost: {link}");
+    let frames_ok = count("frames_ok") as f64;
+    let dropped = count("frames_dropped");
+    assert!(
+        dropped as f64 <= (0.01 * frames_ok).max(1.0),
+        "more than 1 % of the frames dropped: {link}"
+    );
+    assert!(
+        count("crc_errors") <= dropped,
+        "CRC errors not counted as dropped frames: {link}"
+    );
+    assert!(
+        count("telemetry_gaps") as f64 <= (0.01 * frames_ok).max(1.0),
+        "more than 1 % of the telemetry lost: {link}"
+    );
 }
 
 // One test per mode: `assert_tracks(&run_over_pty(MODE, &[]))`.

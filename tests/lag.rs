@@ -3,13 +3,13 @@
 //! run never reads as a settled one.
 
 use adaptigrip::core::metrics::{evaluate, MetricsSettings};
-use adaptigrip::core::stability::{design_for_lag, LagDesign, LaggedLoop};
 use adaptigrip::core::Step;
 use adaptigrip::core::{ClosedLoop, LoopSettings, StepRecord};
 use adaptigrip::estimators::Oracle;
 use adaptigrip::plants::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
 use adaptigrip::sim::combo::{lag_designed_gains, LagSource};
 use adaptigrip::sim::{simulate, simulated_plant, Combination, Combo};
+use adaptigrip::stability::{design_for_lag, LagDesign, LaggedLoop};
 use proptest::prelude::*;
 
 /// Rig conditions without noise, drift, backlash or jitter, with the given lag.
@@ -206,7 +206,7 @@ fn the_designed_loop_is_stable_over_its_delay_margin_and_the_paper_loop_is_not()
             assert!(l.spectral_radius(eta) <= design.max_spectral_radius + 1e-12);
         }
     }
-    let paper = LaggedLoop::new(adaptigrip::core::stability::PiGains::PAPER, lag);
+    let paper = LaggedLoop::new(adaptigrip::stability::PiGains::PAPER, lag);
     assert!(paper.spectral_radius(1.0) > 1.0);
 }
 

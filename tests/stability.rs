@@ -1,6 +1,6 @@
 //! The stability analysis of section 4: contraction inside the interval, divergence outside.
 
-use adaptigrip::core::stability::{
+use adaptigrip::stability::{
     constant_eta_bound, norm_at, spectral_radius, stable_interval, system_matrix, NormGrid,
 };
 use adaptigrip_testing::eta_sequence;
@@ -79,4 +79,14 @@ proptest! {
     fn norm_exceeds_one_outside_interval(eta in prop_oneof![0.05..0.633f64, 2.367..20.0f64]) {
         prop_assert!(norm_at(eta) > 1.0);
     }
+}
+
+/// `stability --delay-steps` accepts exactly the delays the analysis handles (the range is
+/// written out in the plants crate, which does not depend on the analysis).
+#[test]
+fn the_delay_range_is_the_analysis_limit() {
+    assert_eq!(
+        adaptigrip::plants::ranges::DELAY_STEPS.max,
+        adaptigrip::stability::MAX_DELAY_STEPS as f64
+    );
 }

@@ -1,15 +1,16 @@
 //! `adaptigrip eval-estimators`.
 
 use super::gen_data::ClosedLoopArgs;
-use crate::dataset::Sequence;
-use crate::dataset::{
+use crate::evaluation::{estimate_all, score, EstimatorScore};
+use adaptigrip::dataset::Sequence;
+use adaptigrip::dataset::{
     closed_loop_json, make_split, read_split, DatasetSettings, Split, MAX_SEQUENCES,
 };
-use crate::evaluation::{estimate_all, score, EstimatorScore};
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
 use adaptigrip::plants::{Family, FamilySet, GeneratorSettings};
 use adaptigrip::report::plot::{line_chart, Series};
 use adaptigrip::sim::combo::default_model_path;
+use adaptigrip::sim::EstimatorKind;
 use indicatif::{ProgressBar, ProgressDrawTarget};
 use serde_json::json;
 use std::path::PathBuf;
@@ -82,27 +83,33 @@ fn score_estimators(
     let mut scores = Vec::new();
     let mut plotted = Vec::new();
     for name in names.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let (estimates, params) = match name {
-            "lsm" => (
+        let kind = name
+            .parse::<EstimatorKind>()
+            .map_err(|e| anyhow::anyhow!("--estimators {name}: {e}"))?;
+        let (estimates, params) = match &kind {
+            EstimatorKind::Lsm => (
                 estimate_all(sequences, period_s, || {
                     Ok(Lsm::new(LsmSettings::default())?)
                 })?,
                 None,
             ),
-            "kalman" => (
+            EstimatorKind::Kalman => (
                 estimate_all(sequences, period_s, || {
                     Ok(Kalman::new(KalmanSettings::default())?)
                 })?,
                 None,
             ),
-            "lstm" => {
+            EstimatorKind::Lstm(path) => {
+                let model = path.as_deref().unwrap_or(model);
                 let params = LstmEstimator::load(model)?.metadata().parameters;
                 (
                     estimate_all(sequences, period_s, || Ok(LstmEstimator::load(model)?))?,
                     Some(params),
                 )
             }
-            other => anyhow::bail!("unknown estimator \"{other}\" (expected lsm, kalman or lstm)"),
+            other => anyhow::bail!(
+                "--estimators {other}: eval-estimators scores the estimators that learn from the samples alone (lsm, kalman, lstm, lstm:PATH)"
+            ),
         };
         scores.push(score(name, sequences, &estimates, params));
         if let Some(e) = estimates.get(plot_sequence) {
@@ -141,9 +148,9 @@ fn each_family(args: &Args) -> anyhow::Result<()> {
                 families: family.map_or(FamilySet::PAPER, FamilySet::alone),
                 ..base.generator
             },
-            ..base
+            ..base.clone()
         };
-        let sequences = make_split(&settings, Split::Val, args.count, &|| {});
+        let sequences = make_split(&settings, Split::Val, args.count, &|| {})?;
         let (scores, _) = score_estimators(
             &args.estimators,
             &model,
@@ -248,7 +255,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 Some(args.count as u64),
                 ProgressDrawTarget::stderr(),
             );
-            let sequences = make_split(&settings, Split::Val, args.count, &|| bar.inc(1));
+            let sequences = make_split(&settings, Split::Val, args.count, &|| bar.inc(1))?;
             bar.finish_and_clear();
             (settings.generator.period_s, sequences, {
                 let mut source = json!({

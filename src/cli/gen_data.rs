@@ -1,6 +1,6 @@
 //! `adaptigrip gen-data`.
 
-use crate::dataset::{remove_stale_partials, write_dataset, DatasetSettings, LoopEstimator};
+use adaptigrip::dataset::{remove_stale_partials, write_dataset, DatasetSettings, LoopEstimator};
 use adaptigrip::plants::{FamilySet, GeneratorSettings};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
@@ -51,11 +51,11 @@ impl ClosedLoopArgs {
     /// checked by [`DatasetSettings::validate`].
     pub fn apply(&self, base: DatasetSettings) -> anyhow::Result<DatasetSettings> {
         let loop_estimator = match &self.loop_estimator {
-            Some(name) => Some(&*Box::leak(Box::new(LoopEstimator::new(
+            Some(name) => Some(std::sync::Arc::new(LoopEstimator::new(
                 name,
                 self.loop_estimator_fraction,
                 base.generator.period_s,
-            )?))),
+            )?)),
             None => None,
         };
         Ok(DatasetSettings {

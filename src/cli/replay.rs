@@ -1,7 +1,7 @@
 //! `adaptigrip replay`.
 
-use crate::dataset::sequence_loss;
 use crate::replay::{read_log, replay};
+use adaptigrip::dataset::sequence_loss;
 use adaptigrip::plants::scenario::Conditions;
 use adaptigrip::report::plot::{stacked_line_charts, Series};
 use adaptigrip::sim::combo::{Combo, ControllerKind, EstimatorKind};
@@ -42,11 +42,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(str::trim)
         .filter(|s| !s.is_empty())
     {
-        let kind = match name {
-            "lsm" => EstimatorKind::Lsm,
-            "kalman" => EstimatorKind::Kalman,
-            "lstm" => EstimatorKind::Lstm(args.model.clone()),
-            other => anyhow::bail!("unknown estimator \"{other}\" (expected lsm, kalman or lstm)"),
+        let kind = match name
+            .parse::<EstimatorKind>()
+            .map_err(|e| anyhow::anyhow!("--estimators {name}: {e}"))?
+        {
+            EstimatorKind::Lstm(None) => EstimatorKind::Lstm(args.model.clone()),
+            EstimatorKind::None => {
+                anyhow::bail!("--estimators none: \"none\" makes no estimate to replay")
+            }
+            kind => kind,
         };
         // The combination's own construction, so replay runs exactly what `run` deployed.
         let combo = Combo {

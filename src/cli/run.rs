@@ -255,6 +255,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 v["max_instructions"] = json!(max);
                 v["median_us_at_168_mhz"] = json!(median as f64 / 168.0);
                 v["max_us_at_168_mhz"] = json!(max as f64 / 168.0);
+                // The emulated-time figures are not a device's: left out, not beside it.
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("median_us");
+                    o.remove("max_us");
+                }
+                v["basis"] = json!("QEMU icount: instructions, at one cycle each on a 168 MHz Cortex-M4 (a lower bound)");
+            } else {
+                v["basis"] = json!("the board's cycle counter");
             }
             v
         }),
@@ -326,23 +334,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             report.device.state_bytes
         );
         if let Some(c) = step {
-            out!(
-                "device step       median {} cycles ({:.1} µs at {:.0} MHz), max {} ({:.1} µs), {} steps",
-                c.median_cycles,
-                c.median_us,
-                c.cycle_hz as f64 / 1e6,
-                c.max_cycles,
-                c.max_us,
-                c.steps
-            );
             if args.emulated {
-                let median = instructions(c.median_cycles, c.cycle_hz);
-                out!(
-                    "; {median} instructions median (QEMU icount): {:.0} µs at 168 MHz, one cycle each",
-                    median as f64 / 168.0
+                // One figure, with its basis: QEMU's counter measures emulated time, so the
+                // device figure is the instruction count at one cycle each at 168 MHz.
+                let (median, max) = (
+                    instructions(c.median_cycles, c.cycle_hz),
+                    instructions(c.max_cycles, c.cycle_hz),
+                );
+                outln!(
+                    "device step       median {median} instructions ({:.0} µs), max {max} ({:.0} µs), {} steps; µs at 168 MHz and one cycle per instruction (QEMU icount), a lower bound of a board's time",
+                    median as f64 / 168.0,
+                    max as f64 / 168.0,
+                    c.steps
+                );
+            } else {
+                outln!(
+                    "device step       median {} cycles ({:.1} µs), max {} ({:.1} µs), {} steps; the board's cycle counter at {:.0} MHz",
+                    c.median_cycles,
+                    c.median_us,
+                    c.max_cycles,
+                    c.max_us,
+                    c.steps,
+                    c.cycle_hz as f64 / 1e6,
                 );
             }
-            outln!();
         }
         outln!("wall time         {:.1} s", report.wall_s);
     }

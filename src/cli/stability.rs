@@ -1,14 +1,14 @@
 //! `adaptigrip stability`.
 
 use adaptigrip::controllers::{H2_I, H2_P};
-use adaptigrip::core::stability::{
+use adaptigrip::plants::ranges::{DELAY_STEPS, PI_GAIN_I, PI_GAIN_P};
+use adaptigrip::plants::Conditions;
+use adaptigrip::report::plot::heatmap;
+use adaptigrip::stability::{
     constant_eta_bound, delayed_system_matrix, design_for_lag, smallest_delayed_radius,
     spectral_radius_of, stable_interval, DelayedLoop, DelayedLoopError, H2Design, LaggedLoop,
     LoopLag, NormGrid, PiGains,
 };
-use adaptigrip::plants::ranges::{DELAY_STEPS, PI_GAIN_I, PI_GAIN_P};
-use adaptigrip::plants::Conditions;
-use adaptigrip::report::plot::heatmap;
 use anyhow::{anyhow, Context};
 use serde_json::{json, Value};
 use std::path::PathBuf;

@@ -12,7 +12,7 @@
 //!
 //! The main design decision: a controller is handed k̂ every period rather than owning an
 //! estimator, so any estimator composes with any controller and the loop's stability
-//! depends only on η = k̂/k (see `adaptigrip_core::stability`).
+//! depends only on η = k̂/k (see `adaptigrip_stability`).
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
 
@@ -30,57 +30,23 @@ pub use mifren::{Mifren, MifrenSettings};
 pub use mpc::{Mpc, MpcSettings};
 pub use pi::{PiSettings, StiffnessScaledPi, H2_I, H2_P};
 
-/// A setting that is out of range; the message names it.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum ControllerError {
-    /// `setting` had `value`, which breaks `rule`.
-    #[error("invalid controller setting {setting} = {value}: {rule}")]
-    InvalidSetting {
-        /// Which setting.
-        setting: &'static str,
-        /// Its value.
-        value: f64,
-        /// What it must satisfy.
-        rule: &'static str,
-    },
+/// An controller's setting error: core's [`SettingError`](adaptigrip_core::SettingError),
+/// the one setting error of every part.
+pub type ControllerError = adaptigrip_core::SettingError;
+
+pub(crate) use adaptigrip_core::SettingError;
+
+/// [`SettingError::require_positive`].
+pub(crate) fn require_positive(setting: &'static str, value: f64) -> Result<(), SettingError> {
+    SettingError::require_positive(setting, value)
 }
 
-pub(crate) fn require(
-    ok: bool,
-    setting: &'static str,
-    value: f64,
-    rule: &'static str,
-) -> Result<(), ControllerError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(ControllerError::InvalidSetting {
-            setting,
-            value,
-            rule,
-        })
-    }
+/// [`SettingError::require_non_negative`].
+pub(crate) fn require_non_negative(setting: &'static str, value: f64) -> Result<(), SettingError> {
+    SettingError::require_non_negative(setting, value)
 }
 
-/// [`require`] for a setting that must be finite and > 0.
-pub(crate) fn require_positive(setting: &'static str, value: f64) -> Result<(), ControllerError> {
-    require(
-        value.is_finite() && value > 0.0,
-        setting,
-        value,
-        "must be finite and > 0",
-    )
-}
-
-/// [`require`] for a setting that must be finite and >= 0.
-pub(crate) fn require_non_negative(
-    setting: &'static str,
-    value: f64,
-) -> Result<(), ControllerError> {
-    require(
-        value.is_finite() && value >= 0.0,
-        setting,
-        value,
-        "must be finite and >= 0",
-    )
-}
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

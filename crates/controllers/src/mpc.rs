@@ -1,7 +1,8 @@
 //! Model-predictive force control: a quadratic program over the horizon, solved by clarabel
 //! every period.
 
-use crate::{require, require_positive, ControllerError};
+use crate::{require_positive, ControllerError};
+use adaptigrip_core::SettingError;
 use adaptigrip_core::{Controller, Sample, Target};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -88,20 +89,20 @@ impl MpcSettings {
     pub fn validate(&self) -> Result<(), ControllerError> {
         let non_negative = |v: f64| v.is_finite() && v >= 0.0;
         require_positive("period_s", self.period_s)?;
-        require(
+        SettingError::require(
             (1..=1000).contains(&self.horizon_steps),
             "horizon_steps",
             self.horizon_steps as f64,
             "must be in 1..=1000",
         )?;
         require_positive("force_weight_per_n2", self.force_weight_per_n2)?;
-        require(
+        SettingError::require(
             non_negative(self.velocity_weight_s2_per_mm2),
             "velocity_weight_s2_per_mm2",
             self.velocity_weight_s2_per_mm2,
             "must be finite and >= 0",
         )?;
-        require(
+        SettingError::require(
             non_negative(self.velocity_change_weight_s2_per_mm2),
             "velocity_change_weight_s2_per_mm2",
             self.velocity_change_weight_s2_per_mm2,
@@ -112,20 +113,20 @@ impl MpcSettings {
         require_positive("max_force_n", self.max_force_n)?;
         require_positive("force_limit_penalty_per_n", self.force_limit_penalty_per_n)?;
         require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
-        require(
+        SettingError::require(
             self.max_stiffness_n_per_mm.is_finite()
                 && self.max_stiffness_n_per_mm >= self.min_stiffness_n_per_mm,
             "max_stiffness_n_per_mm",
             self.max_stiffness_n_per_mm,
             "must be finite and >= min_stiffness_n_per_mm",
         )?;
-        require(
+        SettingError::require(
             self.max_solver_iterations >= 1,
             "max_solver_iterations",
             f64::from(self.max_solver_iterations),
             "must be >= 1",
         )?;
-        require(
+        SettingError::require(
             self.solver_time_limit_s > 0.0,
             "solver_time_limit_s",
             self.solver_time_limit_s,
@@ -402,7 +403,7 @@ impl Mpc {
         );
         let mut problem = Problem::build(&settings, stiffness);
         let solver = problem.solver(&settings);
-        require(
+        SettingError::require(
             solver.is_some(),
             "horizon_steps",
             settings.horizon_steps as f64,

@@ -7,8 +7,8 @@ use adaptigrip_core::{Controller, Sample, Target};
 /// variance of the true force under white noise on the measured force (the H2 norm from
 /// measurement noise to force) at η = k̂/k = 1, subject to a spectral radius <= 0.85 for
 /// every constant η in [0.5, 2.5], with no measurement delay
-/// (`adaptigrip_core::stability::H2Design::DEFAULT`, solved by
-/// `adaptigrip_core::stability::h2_gains`; a test checks that these constants are its answer).
+/// (`adaptigrip_stability::H2Design::DEFAULT`, solved by
+/// `adaptigrip_stability::h2_gains`; a test checks that these constants are its answer).
 ///
 /// The interval [0.5, 2.5] holds the paper's admissible range (0.634, 2.366) and the LSTM's
 /// underestimates on the benchmark objects (its 1st percentile of η is 0.51); a radius of

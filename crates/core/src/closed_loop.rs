@@ -408,7 +408,7 @@ where
     #[cfg(feature = "alloc")]
     pub fn run(&mut self) -> Result<Trace, LoopError> {
         let period_s = self.plant.period_s();
-        let capacity = (self.settings.duration_s / period_s).ceil().max(0.0) as usize;
+        let capacity = libm::ceil(self.settings.duration_s / period_s).max(0.0) as usize;
         let mut records = alloc::vec::Vec::with_capacity(capacity.min(10_000_000));
         let summary = self.run_with(|r| records.push(*r))?;
         Ok(Trace {

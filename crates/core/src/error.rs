@@ -8,6 +8,7 @@
 /// assert_eq!(e.to_string(), "invalid force_n reading: NaN");
 /// ```
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum PlantError {
     /// A sensor produced a NaN or infinite value.
     #[error("invalid {quantity} reading: {value}")]
@@ -46,6 +47,7 @@ pub enum PlantError {
 /// assert!(e.to_string().contains("0.1 N"));
 /// ```
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum LoopError {
     /// The plant failed at `time_s`: seconds since tracking started, or since the approach
     /// started for a failure during the approach.
@@ -91,4 +93,65 @@ pub enum LoopError {
         /// The plant's period, in seconds.
         plant_period_s: f64,
     },
+}
+
+/// A setting that is out of range: which one, the value it had and the rule it breaks. The
+/// one setting error of every part (the estimators' and the controllers' settings, and your
+/// own parts'); no allocation, so the firmware's parts report it too.
+///
+/// ```
+/// use adaptigrip_core::SettingError;
+/// let e = SettingError::require_positive("period_s", 0.0).unwrap_err();
+/// assert_eq!(e.to_string(), "invalid setting period_s = 0: must be finite and > 0");
+/// assert!(SettingError::require_non_negative("noise_n", 0.0).is_ok());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error("invalid setting {setting} = {value}: {rule}")]
+pub struct SettingError {
+    /// Which setting.
+    pub setting: &'static str,
+    /// Its value (NaN for a setting that is not a number).
+    pub value: f64,
+    /// What it must satisfy.
+    pub rule: &'static str,
+}
+
+impl SettingError {
+    /// `Ok` if `ok`, else the error of `setting` = `value` breaking `rule`.
+    pub fn require(
+        ok: bool,
+        setting: &'static str,
+        value: f64,
+        rule: &'static str,
+    ) -> Result<(), Self> {
+        if ok {
+            Ok(())
+        } else {
+            Err(Self {
+                setting,
+                value,
+                rule,
+            })
+        }
+    }
+
+    /// [`require`](Self::require) for a setting that must be finite and > 0.
+    pub fn require_positive(setting: &'static str, value: f64) -> Result<(), Self> {
+        Self::require(
+            value.is_finite() && value > 0.0,
+            setting,
+            value,
+            "must be finite and > 0",
+        )
+    }
+
+    /// [`require`](Self::require) for a setting that must be finite and >= 0.
+    pub fn require_non_negative(setting: &'static str, value: f64) -> Result<(), Self> {
+        Self::require(
+            value.is_finite() && value >= 0.0,
+            setting,
+            value,
+            "must be finite and >= 0",
+        )
+    }
 }

@@ -3,8 +3,9 @@
 //! The vocabulary every other adaptigrip crate speaks: what a measurement is ([`Sample`]),
 //! what a force target is ([`Target`], [`Reference`]), the three roles of a force-tracking
 //! loop ([`Plant`], [`StiffnessEstimator`], [`Controller`]), the loop itself
-//! ([`ClosedLoop`]), the paper's tracking metrics ([`metrics`]) and the stability analysis of
-//! the stiffness-scaled PI loop ([`stability`]).
+//! ([`ClosedLoop`]), the paper's tracking metrics ([`metrics`]) and the sensor-lag model the
+//! simulated sensor and the lag-aware parts share ([`lag`]). The stability analysis of the
+//! stiffness-scaled PI loop is a crate of its own, `adaptigrip-stability`.
 //!
 //! The main design decision: the loop is three calls per control period
 //! (`estimator.update`, `controller.update`, `plant.actuate`) over plain `f64` values whose
@@ -39,7 +40,6 @@ pub mod lag;
 pub mod metrics;
 pub mod reference;
 mod sample;
-pub mod stability;
 mod traits;
 
 #[cfg(feature = "alloc")]
@@ -48,7 +48,12 @@ pub use closed_loop::{
     Approach, ApproachSettings, ClosedLoop, Estimate, LoopSettings, RunSummary, StepRecord,
     MAX_PREVIEW_STEPS, MAX_RUN_STEPS,
 };
-pub use error::{LoopError, PlantError};
+pub use error::{LoopError, PlantError, SettingError};
 pub use reference::{CoulombPlanner, Reference, Sine, Step, Trapezoid};
 pub use sample::{Sample, Target};
 pub use traits::{Controller, Plant, RemoteController, StiffnessEstimator};
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -60,57 +60,33 @@ pub use native_lstm::{
     BlobError, Head, NativeHeader, NativeLstm, NativeLstmEstimator, NativeModel,
 };
 
-/// A setting that is out of range; the message names it.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum EstimatorError {
-    /// `setting` had `value`, which breaks `rule`.
-    #[error("invalid estimator setting {setting} = {value}: {rule}")]
-    InvalidSetting {
-        /// Which setting.
-        setting: &'static str,
-        /// Its value.
-        value: f64,
-        /// What it must satisfy.
-        rule: &'static str,
-    },
-}
+/// An estimator's setting error: core's [`SettingError`](adaptigrip_core::SettingError),
+/// the one setting error of every part.
+pub type EstimatorError = adaptigrip_core::SettingError;
 
+pub(crate) use adaptigrip_core::SettingError;
+
+/// [`SettingError::require`].
 pub(crate) fn require(
     ok: bool,
     setting: &'static str,
     value: f64,
     rule: &'static str,
-) -> Result<(), EstimatorError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(EstimatorError::InvalidSetting {
-            setting,
-            value,
-            rule,
-        })
-    }
+) -> Result<(), SettingError> {
+    SettingError::require(ok, setting, value, rule)
 }
 
-/// [`require`] for a setting that must be finite and > 0.
-pub(crate) fn require_positive(setting: &'static str, value: f64) -> Result<(), EstimatorError> {
-    require(
-        value.is_finite() && value > 0.0,
-        setting,
-        value,
-        "must be finite and > 0",
-    )
+/// [`SettingError::require_positive`].
+pub(crate) fn require_positive(setting: &'static str, value: f64) -> Result<(), SettingError> {
+    SettingError::require_positive(setting, value)
 }
 
-/// [`require`] for a setting that must be finite and >= 0.
-pub(crate) fn require_non_negative(
-    setting: &'static str,
-    value: f64,
-) -> Result<(), EstimatorError> {
-    require(
-        value.is_finite() && value >= 0.0,
-        setting,
-        value,
-        "must be finite and >= 0",
-    )
+/// [`SettingError::require_non_negative`].
+pub(crate) fn require_non_negative(setting: &'static str, value: f64) -> Result<(), SettingError> {
+    SettingError::require_non_negative(setting, value)
 }
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

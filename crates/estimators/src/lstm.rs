@@ -33,6 +33,7 @@ pub const ONNXRUNTIME_VERSION: &str = "1.31.1";
 
 /// Why a model cannot be used.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum LstmError {
     /// ONNX Runtime's shared library could not be found or loaded.
     #[error("ONNX Runtime {ONNXRUNTIME_VERSION}: {0} (run `make onnxruntime`, or set ORT_DYLIB_PATH to libonnxruntime.so)")]
@@ -124,13 +125,11 @@ impl LstmMetadata {
     /// The feature standardization (`feature_mean`, `feature_std`), checked: a length other
     /// than the set's or a value out of range is an error naming the field.
     pub fn normalization(&self) -> Result<FeatureNormalization, crate::EstimatorError> {
-        let set = self
-            .feature_set()
-            .ok_or(crate::EstimatorError::InvalidSetting {
-                setting: "feature_version",
-                value: f64::NAN,
-                rule: "must name a feature set this build computes",
-            })?;
+        let set = self.feature_set().ok_or(crate::SettingError {
+            setting: "feature_version",
+            value: f64::NAN,
+            rule: "must name a feature set this build computes",
+        })?;
         FeatureNormalization::new(set, &self.feature_mean, &self.feature_std)
     }
 

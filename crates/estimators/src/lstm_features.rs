@@ -230,13 +230,12 @@ impl FeatureNormalization {
     /// standard deviation finite and within [`FEATURE_STD_RANGE`] (the error names
     /// `feature_mean` or `feature_std`).
     pub fn validate(&self) -> Result<(), crate::EstimatorError> {
-        self.check().map_err(
-            |(setting, _, value, rule)| crate::EstimatorError::InvalidSetting {
+        self.check()
+            .map_err(|(setting, _, value, rule)| crate::SettingError {
                 setting,
                 value,
                 rule,
-            },
-        )
+            })
     }
 
     /// The first value out of range: its field, index, value and the rule it breaks.

@@ -168,6 +168,7 @@ const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// Why a blob is refused. Each variant names the field that is wrong.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum BlobError {
     /// The blob ends inside `field`.
     #[error("blob truncated: {len} bytes, {field} needs {needed}")]
@@ -369,7 +370,7 @@ impl<'a> Reader<'a> {
 /// A setting check's failure ([`crate::require`] and the settings' `validate`) as the blob
 /// field's: an [`LsmSettings`] field gets its `lsm.` prefix, any other keeps its name.
 fn field_error(e: crate::EstimatorError) -> BlobError {
-    let crate::EstimatorError::InvalidSetting {
+    let crate::SettingError {
         setting,
         value,
         rule,

@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 
 /// Why a blob cannot be made from a model.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum OnnxImportError {
     /// The metadata could not be read or does not fit this build, or a file is unreadable.
     #[error(transparent)]

@@ -215,6 +215,7 @@ pub enum Drive {
 /// use adaptigrip_hw_stm32::firmware::DeviceParts;
 /// let parts = DeviceParts {
 ///     name: "lsm+pi",
+///     controller_name: "pi",
 ///     estimator: Lsm::new(LsmSettings::default()).unwrap(),
 ///     controller: StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
 /// };
@@ -223,6 +224,9 @@ pub enum Drive {
 pub struct DeviceParts<E, C> {
     /// The name reported at the handshake (at most 24 bytes), e.g. `lsm+pi`.
     pub name: &'static str,
+    /// The controller's name, reported at the handshake (at most 24 bytes), e.g. `pi`: a
+    /// split-mode host checks that it runs the controller it was asked for.
+    pub controller_name: &'static str,
     /// The estimator (onboard mode).
     pub estimator: E,
     /// The controller (split and onboard mode).
@@ -395,6 +399,7 @@ type DeviceLoop<E, C> = ClosedLoop<DevicePlant, E, C, DeviceReference>;
 /// use adaptigrip_hw_stm32::firmware::{DeviceParts, Firmware, FirmwareSettings};
 /// let parts = DeviceParts {
 ///     name: "lsm+pi",
+///     controller_name: "pi",
 ///     estimator: Lsm::new(LsmSettings::default()).unwrap(),
 ///     controller: StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
 /// };
@@ -411,6 +416,7 @@ pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     board: B,
     settings: FirmwareSettings,
     name: ComboName,
+    controller_name: ComboName,
     control: DeviceLoop<E, C>,
     preview: [f64; MAX_PREVIEW_STEPS],
     onboard: Onboard,
@@ -478,6 +484,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             board,
             settings,
             name: ComboName::new(parts.name),
+            controller_name: ComboName::new(parts.controller_name),
             control,
             preview: [0.0; MAX_PREVIEW_STEPS],
             onboard: Onboard::Idle,
@@ -731,6 +738,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                     nonce,
                     session: self.session,
                     combo: self.name,
+                    controller: self.controller_name,
+                    preview_steps: self.control.preview_steps().min(u16::MAX as usize) as u16,
                     control_period_us,
                     cycle_hz,
                     state_bytes: core::mem::size_of::<Self>() as u32,
@@ -765,10 +774,13 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         match message {
             HostMessage::Hello { .. } | HostMessage::Ping { .. } => {}
             HostMessage::Configure { config, .. } => {
+                // Split mode carries only the newest target: a controller that asks for a
+                // preview would get a flat one, so it runs in host or onboard mode only.
                 let device_modes_fit = config.mode == Mode::Host
                     || (self.parts_fit_the_period()
                         && (config.mode != Mode::Onboard
-                            || config.telemetry_every_ticks == self.settings.control_every_ticks));
+                            || config.telemetry_every_ticks == self.settings.control_every_ticks)
+                        && (config.mode != Mode::Split || self.control.preview_steps() == 0));
                 let within_board = config.max_force_n <= self.settings.hard_max_force_n;
                 if config.problem().is_some() || !device_modes_fit || !within_board {
                     self.refuse(FaultKind::BadConfig);
@@ -917,7 +929,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 stiffness_n_per_mm: self.split_stiffness_n_per_mm as f64,
                 preview_steps: self.control.preview_steps(),
             };
-            // The device knows only the newest target: the preview holds it.
+            // The device knows only the newest target (split mode is refused for a
+            // controller that asks for a preview); the buffer holds it all the same.
             self.preview = [estimate.target_force_n; MAX_PREVIEW_STEPS];
             let v = self.control.control(&sample, &estimate, &self.preview);
             let cycles = self.cycles().wrapping_sub(started);
@@ -1201,6 +1214,7 @@ mod tests {
     fn parts() -> DeviceParts<Lsm, StiffnessScaledPi> {
         DeviceParts {
             name: "lsm+pi",
+            controller_name: "pi",
             estimator: Lsm::new(LsmSettings::default()).unwrap(),
             controller: StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
         }
@@ -1532,6 +1546,7 @@ mod tests {
             FirmwareSettings::default(),
             DeviceParts {
                 name: "lsm+pi@1ms",
+                controller_name: "pi",
                 estimator: Lsm::new(LsmSettings::default()).unwrap(),
                 controller: StiffnessScaledPi::new(PiSettings::for_period(0.001)).unwrap(),
             },

@@ -23,6 +23,7 @@ pub const MAX_FRAME: usize = cobs::max_encoding_length(MAX_BODY + CRC_BYTES) + 1
 
 /// Why a frame could not be built or read.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum FrameError {
     /// The message does not fit in [`MAX_BODY`] bytes (encoding), or the bytes between two
     /// delimiters exceed [`MAX_FRAME`] (decoding).
@@ -287,6 +288,8 @@ mod tests {
                 nonce: u32::MAX,
                 session: u32::MAX,
                 combo: ComboName::new("a-combination-name-of-24"),
+                controller: ComboName::new("a-controller-name-of-24b"),
+                preview_steps: u16::MAX,
                 control_period_us: u32::MAX,
                 cycle_hz: u32::MAX,
                 state_bytes: u32::MAX,

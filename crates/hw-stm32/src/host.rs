@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 
 /// Why the gripper could not be driven.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum GripperError {
     /// The byte link failed.
     #[error("link error: {0}")]
@@ -59,6 +60,15 @@ pub enum GripperError {
         /// The host's, in µs.
         host_us: u32,
     },
+    /// Split mode was asked of an image whose controller wants a target preview: split
+    /// mode sends only the newest target, so the controller would track a flat preview.
+    #[error("the gripper's controller {controller} asks for {preview_steps} periods of target preview, and split mode sends only the newest target: run it in host or onboard mode")]
+    PreviewInSplitMode {
+        /// The image's controller.
+        controller: String,
+        /// The preview it asks for, in periods.
+        preview_steps: u16,
+    },
 }
 
 /// How often a request (the handshake, the configuration) is sent again until it is
@@ -75,6 +85,11 @@ const MAX_STEP_COSTS: usize = 1 << 20;
 pub struct DeviceInfo {
     /// The combination its image runs in split and onboard mode.
     pub combo: String,
+    /// The name of its image's controller (`pi`), which split mode runs.
+    pub controller: String,
+    /// The target preview its controller asks for, in periods (split mode is refused when
+    /// it is not 0).
+    pub preview_steps: u16,
     /// Its control period, in µs.
     pub control_period_us: u32,
     /// The frequency of its cycle counter, in Hz (0: none; step costs are then 0).
@@ -142,27 +157,12 @@ pub struct LinkStats {
 /// A fault the gripper reported.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct ReportedFault {
-    /// What happened.
-    pub kind: &'static str,
+    /// What happened (serialized by name, `"force_limit"`).
+    pub kind: FaultKind,
     /// Device time, in s.
     pub time_s: f64,
     /// Force at the time, in N.
     pub force_n: f64,
-}
-
-fn fault_name(kind: FaultKind) -> &'static str {
-    match kind {
-        FaultKind::Watchdog => "watchdog",
-        FaultKind::ForceLimit => "force_limit",
-        FaultKind::NotConfigured => "not_configured",
-        FaultKind::VersionMismatch => "version_mismatch",
-        FaultKind::BadConfig => "bad_config",
-        FaultKind::BadCommand => "bad_command",
-        FaultKind::StaleCommand => "stale_command",
-        FaultKind::ContactNotReached => "contact_not_reached",
-        FaultKind::ControlFailed => "control_failed",
-        FaultKind::WrongSession => "wrong_session",
-    }
 }
 
 /// The STM32 gripper as a [`Plant`]: `read` returns the newest telemetry (waiting for a fresh
@@ -232,6 +232,8 @@ impl<L: ByteLink> Stm32Gripper<L> {
             last_command_s: None,
             device: DeviceInfo {
                 combo: String::new(),
+                controller: String::new(),
+                preview_steps: 0,
                 control_period_us: 0,
                 cycle_hz: 0,
                 state_bytes: 0,
@@ -260,6 +262,8 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     accepted,
                     session,
                     combo,
+                    controller,
+                    preview_steps,
                     control_period_us,
                     cycle_hz,
                     state_bytes,
@@ -271,6 +275,8 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     *session,
                     DeviceInfo {
                         combo: combo.as_str().to_string(),
+                        controller: controller.as_str().to_string(),
+                        preview_steps: *preview_steps,
                         control_period_us: *control_period_us,
                         cycle_hz: *cycle_hz,
                         state_bytes: *state_bytes,
@@ -293,6 +299,12 @@ impl<L: ByteLink> Stm32Gripper<L> {
             return Err(GripperError::ForceLimitAboveBoard {
                 asked_n: settings.config.max_force_n,
                 board_n: board_limit_n,
+            });
+        }
+        if settings.config.mode == Mode::Split && g.device.preview_steps > 0 {
+            return Err(GripperError::PreviewInSplitMode {
+                controller: g.device.controller.clone(),
+                preview_steps: g.device.preview_steps,
             });
         }
         let host_us = (settings.period_s * 1e6).round() as u32;
@@ -479,7 +491,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 force_n,
             } => {
                 self.faults.push(ReportedFault {
-                    kind: fault_name(kind),
+                    kind,
                     time_s: time_us as f64 * 1e-6,
                     force_n: force_n as f64,
                 });

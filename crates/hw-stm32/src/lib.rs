@@ -43,3 +43,8 @@ pub mod qemu;
 pub mod runner;
 #[cfg(feature = "std")]
 pub mod session;
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

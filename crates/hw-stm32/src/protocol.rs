@@ -8,10 +8,12 @@
 use serde::{Deserialize, Serialize};
 
 /// The protocol version. A peer with another version is refused at the handshake.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
-/// Who computes the velocity command.
+/// Who computes the velocity command. Serialized by name (`"host"`, `"split"`,
+/// `"onboard"`) in JSON; on the wire (postcard) by index, as every enum.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// The host runs estimator and controller at 100 Hz and sends velocity commands.
     Host,
@@ -22,6 +24,27 @@ pub enum Mode {
     /// an [`OnboardPlan`] sent with [`HostMessage::Start`]; the host only supervises (its
     /// [`HostMessage::Heartbeat`]s feed the watchdog) and logs the telemetry.
     Onboard,
+}
+
+impl Mode {
+    /// The mode's name, as the command line's `--mode` and the JSON report spell it.
+    ///
+    /// ```
+    /// assert_eq!(adaptigrip_hw_stm32::protocol::Mode::Onboard.name(), "onboard");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Host => "host",
+            Mode::Split => "split",
+            Mode::Onboard => "onboard",
+        }
+    }
+}
+
+impl core::fmt::Display for Mode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// The force profile an onboard run tracks, as parameters (the device evaluates it).
@@ -368,8 +391,10 @@ pub struct Telemetry {
     pub wrong_session: u32,
 }
 
-/// What went wrong on the device.
+/// What went wrong on the device. Serialized by name (`"force_limit"`) in JSON; on the
+/// wire by index.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum FaultKind {
     /// No host command within the watchdog timeout: the motor was stopped.
     Watchdog,
@@ -396,6 +421,48 @@ pub enum FaultKind {
     WrongSession,
 }
 
+impl FaultKind {
+    /// The fault's name in reports (`force_limit`).
+    ///
+    /// ```
+    /// use adaptigrip_hw_stm32::protocol::FaultKind;
+    /// assert_eq!(FaultKind::ContactNotReached.name(), "contact_not_reached");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::Watchdog => "watchdog",
+            FaultKind::ForceLimit => "force_limit",
+            FaultKind::NotConfigured => "not_configured",
+            FaultKind::VersionMismatch => "version_mismatch",
+            FaultKind::BadConfig => "bad_config",
+            FaultKind::BadCommand => "bad_command",
+            FaultKind::StaleCommand => "stale_command",
+            FaultKind::ContactNotReached => "contact_not_reached",
+            FaultKind::ControlFailed => "control_failed",
+            FaultKind::WrongSession => "wrong_session",
+        }
+    }
+
+    /// Whether the device refused a command and stopped the motor for it (a fault of the
+    /// host's commands, not of the grasp).
+    pub fn is_refusal(self) -> bool {
+        matches!(
+            self,
+            FaultKind::StaleCommand
+                | FaultKind::BadCommand
+                | FaultKind::WrongSession
+                | FaultKind::NotConfigured
+                | FaultKind::ControlFailed
+        )
+    }
+}
+
+impl core::fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Gripper to host.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum DeviceMessage {
@@ -411,6 +478,12 @@ pub enum DeviceMessage {
         session: u32,
         /// The combination the firmware image runs in split and onboard mode.
         combo: ComboName,
+        /// The name of its controller (`pi`): split mode runs it on the host's estimate.
+        controller: ComboName,
+        /// The target preview its controller asks for, in periods
+        /// (`Controller::preview_steps`): split mode sends only the newest target, so the
+        /// device refuses split mode for a controller that asks for one.
+        preview_steps: u16,
         /// The device's control period, in µs (its parts were built for it).
         control_period_us: u32,
         /// The frequency of the cycle counter behind [`Telemetry::step_cycles`], in Hz.

@@ -5,6 +5,8 @@
 //! a count of the work it did. [`EmulatedGripper::boot_pty`] puts USART1 on a pseudo-terminal
 //! instead, for the serial-port path (`run --port`).
 
+use crate::runner::{run_host, run_onboard, run_split, RunError, RunReport, RunSettings};
+use adaptigrip_core::{Controller, StiffnessEstimator};
 use std::io::{BufRead, BufReader, Read};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
@@ -46,8 +48,99 @@ pub const NS_PER_INSTRUCTION: f64 = 8.0;
 /// link. The device's watchdog, which counts device time, still guards the motor.
 pub const EMULATED_LINK_TIMEOUT_S: f64 = 2.0;
 
+/// `settings` for a gripper emulated by QEMU: the link timeout raised to
+/// [`EMULATED_LINK_TIMEOUT_S`] where it is shorter.
+pub fn emulated_settings(settings: &RunSettings) -> RunSettings {
+    RunSettings {
+        link_timeout_s: settings.link_timeout_s.max(EMULATED_LINK_TIMEOUT_S),
+        ..settings.clone()
+    }
+}
+
+/// Why a run on the emulated gripper gave no report of its own.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EmulatedRunError {
+    /// No image, or QEMU could not start it.
+    #[error(transparent)]
+    Boot(#[from] QemuError),
+    /// The run failed; the error holds what it recorded ([`RunError::Loop`],
+    /// [`RunError::Failed`]).
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+/// Your estimator and controller in host mode on a gripper emulated by QEMU, in one call:
+/// the image is `firmware`, else `$ADAPTIGRIP_FIRMWARE`, else the checkout's
+/// [`DEFAULT_COMBO`] image (host mode uses none of the image's parts, only its protocol,
+/// drive and safety); it boots, the run goes over its serial port with
+/// [`emulated_settings`], and QEMU is shut down when the run ends, however it ends.
+///
+/// ```no_run
+/// use adaptigrip_hw_stm32::qemu::run_host_emulated;
+/// use adaptigrip_hw_stm32::runner::RunSettings;
+/// # use adaptigrip_core::{Controller, Sample, StiffnessEstimator, Target};
+/// # struct Mine;
+/// # impl StiffnessEstimator for Mine { fn update(&mut self, _: &Sample) -> f64 { 1.0 } fn reset(&mut self) {} }
+/// # struct P;
+/// # impl Controller for P { fn update(&mut self, s: &Sample, t: &Target, k: f64) -> f64 { (t.force_n - s.force_n) / k } fn reset(&mut self) {} }
+/// let report = run_host_emulated(None, "mine+p", Mine, P, &RunSettings::default())?;
+/// println!("{:?}", report.metrics);
+/// # Ok::<(), adaptigrip_hw_stm32::qemu::EmulatedRunError>(())
+/// ```
+pub fn run_host_emulated<E: StiffnessEstimator, C: Controller>(
+    firmware: Option<&Path>,
+    name: &str,
+    estimator: E,
+    controller: C,
+    settings: &RunSettings,
+) -> Result<RunReport, EmulatedRunError> {
+    let image = find_firmware(firmware, DEFAULT_COMBO)?;
+    let (_qemu, stream) = EmulatedGripper::boot(&image)?;
+    Ok(run_host(
+        stream,
+        name,
+        estimator,
+        controller,
+        &emulated_settings(settings),
+    )?)
+}
+
+/// Your estimator on the host in split mode, the image's controller on the emulated device:
+/// the image is `firmware`, else the checkout's image of `name` (whose controller it must
+/// run). Otherwise as [`run_host_emulated`].
+pub fn run_split_emulated<E: StiffnessEstimator>(
+    firmware: Option<&Path>,
+    name: &str,
+    estimator: E,
+    settings: &RunSettings,
+) -> Result<RunReport, EmulatedRunError> {
+    let image = find_firmware(firmware, name)?;
+    let (_qemu, stream) = EmulatedGripper::boot(&image)?;
+    Ok(run_split(
+        stream,
+        name,
+        estimator,
+        &emulated_settings(settings),
+    )?)
+}
+
+/// The image's own combination onboard on the emulated device (your own image: `firmware`,
+/// built from `examples/firmware-custom`); `combo`, where given, must be the image's.
+/// Otherwise as [`run_host_emulated`].
+pub fn run_onboard_emulated(
+    firmware: Option<&Path>,
+    combo: Option<&str>,
+    settings: &RunSettings,
+) -> Result<RunReport, EmulatedRunError> {
+    let image = find_firmware(firmware, combo.unwrap_or(DEFAULT_COMBO))?;
+    let (_qemu, stream) = EmulatedGripper::boot(&image)?;
+    Ok(run_onboard(stream, combo, &emulated_settings(settings))?)
+}
+
 /// Why the emulated gripper could not be started.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum QemuError {
     /// No firmware binary was found; the message says what to build and where it is looked for.
     #[error("no firmware image for {combo} found (looked at {looked}); `make firmware` in an adaptigrip checkout builds the images of lsm+pi, kalman+pi and lstm+pi (a combination of your own needs an image of your own: see examples/firmware-custom); pass `--firmware ELF` or set ADAPTIGRIP_FIRMWARE")]

@@ -10,7 +10,7 @@ use crate::host::{
     DeviceInfo, DriverSettings, GripperError, LinkStats, ReportedFault, Stm32Gripper,
 };
 use crate::link::{ByteLink, CorruptingLink, InjectedFaults};
-use crate::protocol::{Config, Mode, OnboardPlan, OnboardReference, Phase};
+use crate::protocol::{Config, FaultKind, Mode, OnboardPlan, OnboardReference, Phase};
 use crate::session::{run_split_with as split_session, DeviceClock};
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
 use adaptigrip_core::{
@@ -22,6 +22,7 @@ use std::time::Instant;
 
 /// Why a run on the gripper did not complete. Each message says what failed, once.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum RunError {
     /// The fault injector's settings are unusable.
     #[error("fault injection: {0}")]
@@ -43,8 +44,8 @@ pub enum RunError {
     Loop {
         /// The combination's name.
         name: String,
-        /// "host", "split" or "onboard".
-        mode: &'static str,
+        /// Host, split or onboard.
+        mode: Mode,
         /// What the loop said.
         error: LoopError,
         /// The report of the run up to the error.
@@ -58,8 +59,8 @@ pub enum RunError {
     Failed {
         /// The combination's name.
         name: String,
-        /// "host", "split" or "onboard".
-        mode: &'static str,
+        /// Host, split or onboard.
+        mode: Mode,
         /// The report of the run.
         report: Box<RunReport>,
     },
@@ -123,8 +124,8 @@ impl Default for RunSettings {
 pub struct RunReport {
     /// The combination.
     pub combo: String,
-    /// "host", "split" or "onboard".
-    pub mode: &'static str,
+    /// Host, split or onboard (serialized by name).
+    pub mode: Mode,
     /// What the gripper said about itself at the handshake.
     pub device: DeviceInfo,
     /// The cost of the device's control step (split: its controller; onboard: estimator
@@ -308,7 +309,13 @@ pub fn run_onboard<L: ByteLink>(
         })
     });
     finish(
-        &gripper, &name, "onboard", records, result, settings, started,
+        &gripper,
+        &name,
+        Mode::Onboard,
+        records,
+        result,
+        settings,
+        started,
     )
 }
 
@@ -317,7 +324,7 @@ pub fn run_onboard<L: ByteLink>(
 fn finish<L: ByteLink>(
     gripper: &Stm32Gripper<CorruptingLink<L>>,
     name: &str,
-    mode: &'static str,
+    mode: Mode,
     records: Vec<StepRecord>,
     result: Result<RunSummary, LoopError>,
     settings: &RunSettings,
@@ -450,7 +457,7 @@ fn onboard_session<L: ByteLink>(
     if gripper
         .faults()
         .iter()
-        .any(|f| f.kind == "contact_not_reached")
+        .any(|f| f.kind == FaultKind::ContactNotReached)
     {
         return Err(LoopError::ContactNotReached {
             timeout_s: plan.approach_timeout_s as f64,
@@ -499,19 +506,19 @@ where
     C: Controller,
 {
     let started = Instant::now();
-    let (mode, mode_name) = match controller {
-        Some(_) => (Mode::Host, "host"),
-        None => (Mode::Split, "split"),
+    let mode = match controller {
+        Some(_) => Mode::Host,
+        None => Mode::Split,
     };
     let mut gripper = connect(link, mode, settings)?;
     if mode == Mode::Split {
-        // The device runs its image's controller on the host's estimate: it must be the
-        // combination's.
-        let device = &gripper.device().combo;
-        if controller_of(device) != controller_of(name) {
+        // The device runs its image's controller (which it names at the handshake) on the
+        // host's estimate: it must be the combination's.
+        let device = gripper.device();
+        if device.controller != controller_of(name) {
             return Err(RunError::WrongImage {
                 asked: name.to_string(),
-                device: device.clone(),
+                device: device.combo.clone(),
             });
         }
     }
@@ -549,9 +556,7 @@ where
             sink,
         ),
     };
-    finish(
-        &gripper, name, mode_name, records, result, settings, started,
-    )
+    finish(&gripper, name, mode, records, result, settings, started)
 }
 
 /// The controller half of a combination's name (`lsm+pi` -> `pi`).
@@ -565,7 +570,7 @@ fn controller_of(combo: &str) -> &str {
 fn report<L: ByteLink>(
     gripper: &Stm32Gripper<CorruptingLink<L>>,
     name: &str,
-    mode_name: &'static str,
+    mode: Mode,
     trace: Trace,
     settings: &RunSettings,
     started: Instant,
@@ -606,7 +611,7 @@ fn report<L: ByteLink>(
         gripper
             .faults()
             .iter()
-            .find(|f| f.kind == "watchdog" && f.time_s >= last)
+            .find(|f| f.kind == FaultKind::Watchdog && f.time_s >= last)
             .map(|f| (f.time_s - last) * 1000.0)
     });
     let log = gripper.telemetry_log();
@@ -630,7 +635,7 @@ fn report<L: ByteLink>(
     let device_step = StepCost::of(gripper.step_cycles(), device.cycle_hz);
     RunReport {
         combo: name.to_string(),
-        mode: mode_name,
+        mode,
         device,
         device_step,
         metrics,
@@ -644,7 +649,10 @@ fn report<L: ByteLink>(
         injected: gripper.link().injected().into(),
         faults: gripper.faults().to_vec(),
         max_force_limit_n: settings.config.max_force_n as f64,
-        watchdog_tripped: gripper.faults().iter().any(|f| f.kind == "watchdog"),
+        watchdog_tripped: gripper
+            .faults()
+            .iter()
+            .any(|f| f.kind == FaultKind::Watchdog),
         watchdog_latency_ms,
         stop_latency_ms,
         max_force_after_silence_n,
@@ -677,18 +685,14 @@ fn failures_of(
             settings.duration_s
         ));
     }
-    let count = |kinds: &[&str]| faults.iter().filter(|f| kinds.contains(&f.kind)).count();
-    let trips = count(&["watchdog"]);
+    let trips = faults
+        .iter()
+        .filter(|f| f.kind == FaultKind::Watchdog)
+        .count();
     if trips > 0 {
         failures.push(format!("the watchdog stopped the motor {trips} time(s)"));
     }
-    let refusals = count(&[
-        "stale_command",
-        "bad_command",
-        "wrong_session",
-        "not_configured",
-        "control_failed",
-    ]);
+    let refusals = faults.iter().filter(|f| f.kind.is_refusal()).count();
     if refusals > 0 {
         failures.push(format!(
             "the gripper refused {refusals} command(s) and stopped the motor"

@@ -365,6 +365,7 @@ fn drain(fw: &mut Fw, decoder: &mut FrameDecoder<DeviceMessage>) -> Vec<DeviceMe
 fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
     let parts = DeviceParts {
         name: "lsm+pi",
+        controller_name: "pi",
         estimator: Lsm::new(LsmSettings::default()).unwrap(),
         controller: StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
     };

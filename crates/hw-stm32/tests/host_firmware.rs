@@ -14,7 +14,7 @@ use adaptigrip_hw_stm32::frame::{encode, FrameDecoder, MAX_FRAME};
 use adaptigrip_hw_stm32::host::{DriverSettings, GripperError, Stm32Gripper};
 use adaptigrip_hw_stm32::link::{ByteLink, CorruptingLink, EmulatedLink};
 use adaptigrip_hw_stm32::protocol::PROTOCOL_VERSION;
-use adaptigrip_hw_stm32::protocol::{status, Config, DeviceMessage, HostMessage, Mode};
+use adaptigrip_hw_stm32::protocol::{status, Config, DeviceMessage, FaultKind, HostMessage, Mode};
 use adaptigrip_hw_stm32::runner::{run_host, run_onboard, RunError, RunSettings};
 use adaptigrip_hw_stm32::session::run_split;
 use std::time::Duration;
@@ -38,6 +38,7 @@ fn device<E: StiffnessEstimator, C: Controller>(
 ) -> EmulatedLink<E, C> {
     let parts = DeviceParts {
         name,
+        controller_name: name.rsplit_once('+').map_or(name, |(_, c)| c),
         estimator,
         controller,
     };
@@ -155,7 +156,7 @@ fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
     let fault = gripper
         .faults()
         .iter()
-        .find(|f| f.kind == "watchdog")
+        .find(|f| f.kind == FaultKind::Watchdog)
         .copied()
         .expect("watchdog fault reported");
     let latency_s = fault.time_s - last_command_s;
@@ -186,7 +187,10 @@ fn the_force_limit_backs_off_and_reports() {
         peak = peak.max(s.force_n);
         gripper.actuate(5.0).unwrap();
     }
-    assert!(gripper.faults().iter().any(|f| f.kind == "force_limit"));
+    assert!(gripper
+        .faults()
+        .iter()
+        .any(|f| f.kind == FaultKind::ForceLimit));
     assert!(peak < 4.0 * 1.05, "peak {peak} N");
 }
 
@@ -445,7 +449,7 @@ fn onboard_mode_tracks_like_host_mode_for_each_built_in_combination() {
         );
         assert!(o <= 1.5 * h.max(0.01), "{name}: onboard {o} N, host {h} N");
         assert_eq!(onboard.combo, name);
-        assert_eq!(onboard.mode, "onboard");
+        assert_eq!(onboard.mode, Mode::Onboard);
         assert!(onboard.faults.is_empty(), "{name}: {:?}", onboard.faults);
         let records = &onboard.trace.records;
         assert_eq!(records.len(), 1600, "{name}: one record per period");
@@ -667,4 +671,102 @@ fn a_lossy_link_fails_the_run_and_the_trace_keeps_device_time() {
             }
         }
     }
+}
+
+/// A PI that asks for a preview of the target (a feed-forward controller would use it).
+struct PreviewPi(StiffnessScaledPi);
+
+impl Controller for PreviewPi {
+    fn update(
+        &mut self,
+        sample: &adaptigrip_core::Sample,
+        target: &adaptigrip_core::Target<'_>,
+        stiffness_n_per_mm: f64,
+    ) -> f64 {
+        self.0.update(sample, target, stiffness_n_per_mm)
+    }
+    fn reset(&mut self) {
+        self.0.reset()
+    }
+    fn preview_steps(&self) -> usize {
+        8
+    }
+    fn period_s(&self) -> Option<f64> {
+        self.0.period_s()
+    }
+}
+
+/// Split mode sends only the newest target, so an image whose controller asks for a preview
+/// is refused by name before anything moves, by the host (which the handshake told) and by
+/// the device itself (a host that skips the check gets a bad-configuration fault); host
+/// mode on the same image is fine.
+#[test]
+fn split_mode_is_refused_for_a_controller_that_asks_for_a_preview() {
+    let image = || {
+        device(
+            EmulatedObject::default(),
+            "lsm+ffpi",
+            lsm(),
+            PreviewPi(pi()),
+        )
+    };
+    match Stm32Gripper::connect(image(), settings(Mode::Split)) {
+        Err(GripperError::PreviewInSplitMode {
+            controller,
+            preview_steps,
+        }) => {
+            assert_eq!((controller.as_str(), preview_steps), ("ffpi", 8));
+        }
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("split mode connected with a preview controller"),
+    }
+    let text = GripperError::PreviewInSplitMode {
+        controller: "ffpi".into(),
+        preview_steps: 8,
+    }
+    .to_string();
+    assert!(text.contains("host or onboard mode"), "{text}");
+    assert!(Stm32Gripper::connect(image(), settings(Mode::Host)).is_ok());
+
+    // The device's own check, for a host that configures split mode without asking.
+    let mut l = image();
+    let mut buf = [0u8; MAX_FRAME];
+    let hello = HostMessage::Hello {
+        version: PROTOCOL_VERSION,
+        nonce: 1,
+    };
+    let n = encode(&hello, &mut buf).unwrap();
+    l.send(&buf[..n]).unwrap();
+    let configure = HostMessage::Configure {
+        session: l.firmware().session(),
+        config: Config {
+            mode: Mode::Split,
+            ..Config::default()
+        },
+    };
+    let n = encode(&configure, &mut buf).unwrap();
+    l.send(&buf[..n]).unwrap();
+    let mut decoder = FrameDecoder::<DeviceMessage>::new();
+    let mut replies = Vec::new();
+    let mut rx = [0u8; 256];
+    for _ in 0..5 {
+        let n = l.recv(&mut rx, Duration::from_millis(1)).unwrap();
+        replies.extend(
+            rx[..n]
+                .iter()
+                .filter_map(|&b| decoder.push(b))
+                .filter_map(Result::ok),
+        );
+    }
+    assert!(
+        replies.iter().any(|m| matches!(
+            m,
+            DeviceMessage::Fault {
+                kind: FaultKind::BadConfig,
+                ..
+            }
+        )),
+        "{replies:?}"
+    );
+    assert!(l.firmware().config().is_none(), "configured for split mode");
 }

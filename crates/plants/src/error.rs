@@ -1,32 +1,23 @@
 //! The crate's error type.
 
-/// Why a plant, an object or a generator could not be built.
+/// Why a plant, an object or a generator could not be built: a setting out of its domain
+/// (NaN, infinite, negative, or inconsistent with another), named as a path from the settings
+/// struct (`actuator.lag_s`). It is core's [`SettingError`](adaptigrip_core::SettingError), the
+/// one setting error of every part.
 ///
 /// ```
 /// use adaptigrip_plants::PlantsError;
-/// let e = PlantsError::InvalidSetting { setting: "period_s", value: -1.0, reason: "must be finite and > 0" };
-/// assert_eq!(e.to_string(), "invalid setting `period_s` = -1: must be finite and > 0");
+/// let e = PlantsError { setting: "period_s", value: -1.0, rule: "must be finite and > 0" };
+/// assert_eq!(e.to_string(), "invalid setting period_s = -1: must be finite and > 0");
 /// ```
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum PlantsError {
-    /// A setting is out of its domain (NaN, infinite, negative, or inconsistent with another).
-    #[error("invalid setting `{setting}` = {value}: {reason}")]
-    InvalidSetting {
-        /// The setting's name, as a path from the settings struct (`actuator.lag_s`, ...).
-        setting: &'static str,
-        /// The offending value (counts are converted to `f64`).
-        value: f64,
-        /// What the setting must satisfy.
-        reason: &'static str,
-    },
-}
+pub type PlantsError = adaptigrip_core::SettingError;
 
 /// Shorthand for the checks every `validate()` does.
-pub(crate) fn invalid(setting: &'static str, value: f64, reason: &'static str) -> PlantsError {
-    PlantsError::InvalidSetting {
+pub(crate) fn invalid(setting: &'static str, value: f64, rule: &'static str) -> PlantsError {
+    PlantsError {
         setting,
         value,
-        reason,
+        rule,
     }
 }
 

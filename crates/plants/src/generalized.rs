@@ -318,7 +318,7 @@ impl GeneratorSettings {
         let d = Self::default();
         let mut s = self;
         for _ in 0..32 {
-            let Err(PlantsError::InvalidSetting { setting, .. }) = s.validate() else {
+            let Err(PlantsError { setting, .. }) = s.validate() else {
                 return s;
             };
             match setting {

@@ -94,3 +94,8 @@ pub use simulated::{
     PROBE_DELTA_MM,
 };
 pub use standard_linear_solid::StandardLinearSolid;
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -59,6 +59,29 @@ pub trait ObjectModel: Send {
     }
 }
 
+/// A boxed object is an object, so code generic over `impl ObjectModel` takes one built at
+/// run time (a scenario file's, the library's) as well as a concrete type.
+impl ObjectModel for Box<dyn ObjectModel> {
+    fn advance(&mut self, time_s: f64, dt_s: f64, compression_mm: f64) -> f64 {
+        (**self).advance(time_s, dt_s, compression_mm)
+    }
+    fn boxed_clone(&self) -> Box<dyn ObjectModel> {
+        (**self).boxed_clone()
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn stiffness_n_per_mm(&self) -> Option<f64> {
+        (**self).stiffness_n_per_mm()
+    }
+    fn probe(&self, time_s: f64, dt_s: f64, compression_mm: f64) -> f64 {
+        (**self).probe(time_s, dt_s, compression_mm)
+    }
+    fn damaged(&self) -> bool {
+        (**self).damaged()
+    }
+}
+
 impl Clone for Box<dyn ObjectModel> {
     fn clone(&self) -> Self {
         self.boxed_clone()

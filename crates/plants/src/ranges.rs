@@ -394,7 +394,7 @@ pub const PERIOD_JITTER_S: Range = Range::closed(
 /// `stability --delay-steps`: how many control periods old the force measurement is.
 pub const DELAY_STEPS: Range = Range::closed(
     0.0,
-    adaptigrip_core::stability::MAX_DELAY_STEPS as f64,
+    20.0, // adaptigrip_stability::MAX_DELAY_STEPS (tests/stability.rs checks they agree)
     "control periods",
     "0.2 s at 100 Hz; the analysis solves on (D + 2)^2 unknowns, and a longer delay is only stable for tiny gains",
 );

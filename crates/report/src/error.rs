@@ -8,6 +8,7 @@ use std::path::PathBuf;
 /// The message already contains the underlying error, so [`source`](std::error::Error::source)
 /// is `None`: in an `anyhow` chain (`{:#}`) the cause is printed once.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ReportError {
     /// A directory could not be created.
     #[error("cannot create {}: {error}", .path.display())]

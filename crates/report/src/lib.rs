@@ -47,3 +47,8 @@ pub use report::{
     object_comparison_panels, sliding_rmse_points, stiffness_series, write_object_comparison,
     write_object_comparison_coloured, write_run, write_trace_csv, write_trace_csv_with_gaps,
 };
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -17,7 +17,7 @@
 //! * `ESTIMATOR@lag` feeds the estimator positions as late as the force
 //!   ([`adaptigrip_estimators::LagAligned`]), so it fits force against positions of the same
 //!   instant;
-//! * controller `pi:lag` is the PI whose gains [`adaptigrip_core::stability::design_for_lag`]
+//! * controller `pi:lag` is the PI whose gains [`adaptigrip_stability::design_for_lag`]
 //!   designs for the delay, the sensor's filter and the drive's velocity lag, with the plan's
 //!   feed-forward read that far ahead;
 //! * controller `mpc:lag` is the MPC inside [`adaptigrip_controllers::LagCompensated`]: it is
@@ -31,7 +31,6 @@
 use adaptigrip_controllers::{Mifren, MifrenSettings, PiSettings, StiffnessScaledPi};
 #[cfg(feature = "mpc")]
 use adaptigrip_controllers::{Mpc, MpcSettings};
-use adaptigrip_core::stability::{design_for_lag, LoopLag, PiGains};
 use adaptigrip_core::{Controller, StiffnessEstimator};
 #[cfg(feature = "lstm")]
 use adaptigrip_estimators::LstmEstimator;
@@ -39,6 +38,7 @@ use adaptigrip_estimators::{
     Fixed, Kalman, KalmanSettings, LagAligned, Lsm, LsmSettings, Oracle, SensorLag,
 };
 use adaptigrip_plants::{ranges, Conditions, Range};
+use adaptigrip_stability::{design_for_lag, LoopLag, PiGains};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -105,6 +105,59 @@ pub enum EstimatorKind {
     Fixed(f64),
     /// η times the true stiffness.
     Oracle(f64),
+}
+
+/// An estimator's name, as in a combination before its `+` (`lsm`, `kalman`, `lstm`,
+/// `lstm:PATH`, `fixed:K`, `oracle:ETA`, `none`): the one parser of estimator names, which
+/// combinations, `replay --estimators` and `eval-estimators --estimators` share. The error
+/// is the message alone (the caller names where the name came from).
+///
+/// ```
+/// use adaptigrip_sim::EstimatorKind;
+/// assert_eq!("fixed:5".parse::<EstimatorKind>(), Ok(EstimatorKind::Fixed(5.0)));
+/// assert_eq!(EstimatorKind::Oracle(0.5).to_string(), "oracle:0.5");
+/// assert!("fixed:-1".parse::<EstimatorKind>().unwrap_err().contains("fixed:K"));
+/// ```
+impl FromStr for EstimatorKind {
+    type Err = String;
+
+    fn from_str(estimator: &str) -> Result<Self, Self::Err> {
+        let estimator = estimator.trim();
+        Ok(match estimator.split_once(':') {
+            None if estimator == "lsm" => EstimatorKind::Lsm,
+            None if estimator == "kalman" => EstimatorKind::Kalman,
+            None if estimator == "none" => EstimatorKind::None,
+            None if estimator == "lstm" => EstimatorKind::Lstm(None),
+            Some(("lstm", path)) if !path.is_empty() => {
+                EstimatorKind::Lstm(Some(PathBuf::from(path)))
+            }
+            Some(("fixed", k)) => {
+                EstimatorKind::Fixed(ranged_number("fixed:K", k, &ranges::STIFFNESS_N_PER_MM)?)
+            }
+            Some(("oracle", eta)) => {
+                EstimatorKind::Oracle(ranged_number("oracle:ETA", eta, &ranges::ORACLE_ETA)?)
+            }
+            _ => {
+                return Err(format!(
+                    "unknown estimator \"{estimator}\" (expected lstm, lstm:PATH, lsm, kalman, fixed:K or oracle:ETA)"
+                ))
+            }
+        })
+    }
+}
+
+impl fmt::Display for EstimatorKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EstimatorKind::Lstm(None) => write!(f, "lstm"),
+            EstimatorKind::Lstm(Some(path)) => write!(f, "lstm:{}", path.display()),
+            EstimatorKind::Lsm => write!(f, "lsm"),
+            EstimatorKind::Kalman => write!(f, "kalman"),
+            EstimatorKind::None => write!(f, "none"),
+            EstimatorKind::Fixed(k) => write!(f, "fixed:{k}"),
+            EstimatorKind::Oracle(eta) => write!(f, "oracle:{eta}"),
+        }
+    }
 }
 
 /// A name's numeric parameter `text`, called `name` in the message, checked against `range`.
@@ -325,26 +378,7 @@ impl FromStr for Combo {
             }
             None => (estimator, None),
         };
-        let parameter =
-            |name: &str, value: &str, range: &Range| ranged_number(name, value, range).map_err(err);
-        let estimator = match estimator.split_once(':') {
-            None if estimator == "lsm" => EstimatorKind::Lsm,
-            None if estimator == "kalman" => EstimatorKind::Kalman,
-            None if estimator == "none" => EstimatorKind::None,
-            None if estimator == "lstm" => EstimatorKind::Lstm(None),
-            Some(("lstm", path)) if !path.is_empty() => EstimatorKind::Lstm(Some(PathBuf::from(path))),
-            Some(("fixed", k)) => {
-                EstimatorKind::Fixed(parameter("fixed:K", k, &ranges::STIFFNESS_N_PER_MM)?)
-            }
-            Some(("oracle", eta)) => {
-                EstimatorKind::Oracle(parameter("oracle:ETA", eta, &ranges::ORACLE_ETA)?)
-            }
-            _ => {
-                return Err(err(format!(
-                    "unknown estimator \"{estimator}\" (expected lstm, lstm:PATH, lsm, kalman, fixed:K or oracle:ETA)"
-                )))
-            }
-        };
+        let estimator: EstimatorKind = estimator.parse().map_err(err)?;
         let controller = match controller {
             "pi" => ControllerKind::Pi,
             "pi:h2" => ControllerKind::PiH2,
@@ -382,15 +416,7 @@ impl FromStr for Combo {
 
 impl fmt::Display for Combo {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match &self.estimator {
-            EstimatorKind::Lstm(None) => write!(f, "lstm")?,
-            EstimatorKind::Lstm(Some(path)) => write!(f, "lstm:{}", path.display())?,
-            EstimatorKind::Lsm => write!(f, "lsm")?,
-            EstimatorKind::Kalman => write!(f, "kalman")?,
-            EstimatorKind::None => write!(f, "none")?,
-            EstimatorKind::Fixed(k) => write!(f, "fixed:{k}")?,
-            EstimatorKind::Oracle(eta) => write!(f, "oracle:{eta}")?,
-        }
+        write!(f, "{}", self.estimator)?;
         if let Some(source) = &self.aligned {
             write!(f, "@{source}")?;
         }
@@ -631,7 +657,7 @@ mod tests {
 
     #[test]
     fn the_h2_constants_are_the_design_answer() {
-        use adaptigrip_core::stability::{h2_gains, H2Design, PiGains};
+        use adaptigrip_stability::{h2_gains, H2Design, PiGains};
         let design = H2Design::DEFAULT;
         let (g, _) = h2_gains(&design).unwrap();
         assert!((g.p - adaptigrip_controllers::H2_P).abs() < 1e-6, "{g:?}");

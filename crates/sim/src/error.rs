@@ -6,6 +6,7 @@ use adaptigrip_plants::PlantsError;
 /// Why a run, a benchmark or a grasp could not be carried out. Each variant names the
 /// object and the combination it happened to.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SimError {
     /// The object's model or the simulated plant rejected its parameters.
     #[error("object \"{object}\": {error}")]

@@ -15,7 +15,7 @@
 //! use adaptigrip_plants::LinearObject;
 //!
 //! let report = check_convergence(
-//!     Box::new(LinearObject::new(0.7).unwrap()),
+//!     LinearObject::new(0.7).unwrap(),
 //!     Oracle::new(1.0).unwrap(),
 //!     StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
 //!     &ConvergenceCheck::default(),
@@ -23,7 +23,6 @@
 //! assert!(report.final_error_n.abs() < 1e-6);
 //! ```
 
-use adaptigrip_core::stability::{DelayedLoop, PiGains};
 use adaptigrip_core::{
     ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, Sample, Step,
     StiffnessEstimator, Target, Trace,
@@ -32,8 +31,13 @@ use adaptigrip_plants::{
     GeneralizedObject, GeneratorSettings, LinearObject, ObjectModel, SensorSettings,
     SimulatedPlant, SimulationSettings, ZeroForceDrift,
 };
+use adaptigrip_stability::{DelayedLoop, PiGains};
 use proptest::prelude::*;
 use std::collections::VecDeque;
+
+/// The proptest this crate's strategies are written for, so a user's property tests need no
+/// second dependency on it (`use adaptigrip_testing::proptest::prelude::*;`).
+pub use proptest;
 
 /// Stiffness in the paper's range 0.05..8 N/mm, log-uniform (as the paper samples it).
 pub fn stiffness_n_per_mm() -> impl Strategy<Value = f64> {
@@ -83,7 +87,7 @@ pub fn eta_sequence(len: usize, lo: f64, hi: f64) -> impl Strategy<Value = Vec<f
 /// empty (lo > hi) after a large margin, since the delayed intervals are narrow.
 ///
 /// ```
-/// use adaptigrip_core::stability::PiGains;
+/// use adaptigrip_stability::PiGains;
 /// let (lo, hi) = adaptigrip_testing::interval_with_margin(0.0, 0, PiGains::PAPER);
 /// assert!((lo - 0.634).abs() < 1e-3 && (hi - 2.366).abs() < 1e-3);
 /// let (lo, hi) = adaptigrip_testing::interval_with_margin(0.0, 1, PiGains::PAPER);
@@ -262,7 +266,7 @@ impl ConvergenceCheck {
 }
 
 /// How a convergence check ended.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ConvergenceReport {
     /// True error F_d - F at the last step, in N (true force, not the noisy reading).
     pub final_error_n: f64,
@@ -283,13 +287,16 @@ impl ConvergenceReport {
 
 /// Closes the loop of `estimator` and `controller` on `object` and reports the force error
 /// at the end: approach at 2 mm/s until 0.5 N, then track a constant `target_n`.
+///
+/// `object` is any [`ObjectModel`]: a concrete one (`LinearObject::new(k)?`) or a boxed one
+/// built at run time (a scenario's, the library's).
 pub fn check_convergence<E: StiffnessEstimator, C: Controller>(
-    object: Box<dyn ObjectModel>,
+    object: impl ObjectModel + 'static,
     estimator: E,
     controller: C,
     check: &ConvergenceCheck,
 ) -> Result<ConvergenceReport, LoopError> {
-    let plant = SimulatedPlant::new(object, check.simulation)
+    let plant = SimulatedPlant::new(into_box(object), check.simulation)
         .map_err(|_| LoopError::InvalidSettings("simulation settings rejected by the plant"))?;
     let settings = LoopSettings {
         duration_s: check.duration_s,
@@ -315,4 +322,64 @@ pub fn check_convergence<E: StiffnessEstimator, C: Controller>(
         tail_rmse_n,
         trace,
     })
+}
+
+/// `object` boxed once: a box is passed on as it is, anything else is boxed.
+fn into_box(object: impl ObjectModel + 'static) -> Box<dyn ObjectModel> {
+    let mut slot = Some(object);
+    let any: &mut dyn std::any::Any = &mut slot;
+    match any.downcast_mut::<Option<Box<dyn ObjectModel>>>() {
+        Some(boxed) => boxed.take().expect("filled above"),
+        None => Box::new(slot.take().expect("filled above")),
+    }
+}
+
+/// The README's examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use adaptigrip_plants::LinearObject;
+
+    /// A deadbeat controller for a known stiffness: v = e / (k T).
+    struct Deadbeat;
+    impl Controller for Deadbeat {
+        fn update(
+            &mut self,
+            s: &adaptigrip_core::Sample,
+            t: &adaptigrip_core::Target,
+            k: f64,
+        ) -> f64 {
+            (t.force_n - s.force_n) / (k * 0.01)
+        }
+        fn reset(&mut self) {}
+    }
+    struct Known(f64);
+    impl StiffnessEstimator for Known {
+        fn update(&mut self, _: &adaptigrip_core::Sample) -> f64 {
+            self.0
+        }
+        fn reset(&mut self) {}
+    }
+
+    /// A concrete object and the same object boxed (as a scenario builds one) give the same
+    /// report: the box is passed on, not wrapped in another.
+    #[test]
+    fn a_boxed_object_checks_as_the_concrete_one() {
+        let check = ConvergenceCheck::default();
+        let concrete = check_convergence(
+            LinearObject::new(0.7).unwrap(),
+            Known(0.7),
+            Deadbeat,
+            &check,
+        )
+        .unwrap();
+        let boxed: Box<dyn ObjectModel> = Box::new(LinearObject::new(0.7).unwrap());
+        let from_box = check_convergence(boxed, Known(0.7), Deadbeat, &check).unwrap();
+        assert_eq!(concrete, from_box);
+        assert!(concrete.converged(1e-3), "{concrete:?}");
+    }
 }

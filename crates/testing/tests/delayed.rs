@@ -3,9 +3,9 @@
 //! diverges.
 
 use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
-use adaptigrip_core::stability::{DelayedLoop, PiGains};
 use adaptigrip_estimators::Oracle;
 use adaptigrip_plants::LinearObject;
+use adaptigrip_stability::{DelayedLoop, PiGains};
 use adaptigrip_testing::{
     check_convergence, eta_sequence, interval_with_margin, stiffness_n_per_mm, ConvergenceCheck,
     MeasurementDelay, ScheduledOracle,
@@ -94,7 +94,7 @@ proptest! {
             .unwrap()
             .current();
         let report = check_convergence(
-            Box::new(LinearObject::new(k).unwrap()),
+            LinearObject::new(k).unwrap(),
             ScheduledOracle::new(etas),
             MeasurementDelay::new(pi(g), d),
             &check(duration_s),
@@ -122,7 +122,7 @@ fn constant_eta_just_outside_the_interval_diverges() {
         let (lo, _) = DelayedLoop::new(g, d).unwrap().constant_eta_interval();
         let run = |eta: f64| {
             check_convergence(
-                Box::new(LinearObject::new(1.0).unwrap()),
+                LinearObject::new(1.0).unwrap(),
                 Oracle::new(eta).unwrap(),
                 MeasurementDelay::new(pi(g), d),
                 &check(60.0),

@@ -106,6 +106,7 @@ impl Controller for RateFeedForwardP {
 fn main() -> ! {
     run(DeviceParts {
         name: NAME,
+        controller_name: "ffp",
         estimator: SecantEma::new(),
         controller: RateFeedForwardP {
             period_s: CONTROL_PERIOD_S,

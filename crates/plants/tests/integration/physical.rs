@@ -428,7 +428,7 @@ fn breakable_object_breaks_in_the_plant_and_reports_damage() {
 
 fn assert_names<T: std::fmt::Debug>(result: Result<T, PlantsError>, setting: &str, rule: &str) {
     let err = result.expect_err(setting);
-    let PlantsError::InvalidSetting { setting: named, .. } = &err;
+    let PlantsError { setting: named, .. } = &err;
     assert_eq!(*named, setting);
     let message = err.to_string();
     assert!(

@@ -7,7 +7,7 @@ use adaptigrip_plants::{
 
 fn assert_names(result: Result<(), PlantsError>, setting: &str) {
     let err = result.expect_err(setting);
-    let PlantsError::InvalidSetting { setting: named, .. } = &err;
+    let PlantsError { setting: named, .. } = &err;
     assert_eq!(*named, setting);
     assert!(err.to_string().contains(setting), "{err}");
 }

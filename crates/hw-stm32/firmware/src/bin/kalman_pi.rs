@@ -11,6 +11,7 @@ use adaptigrip_firmware::{entry, paper_pi, run};
 fn main() -> ! {
     run(DeviceParts {
         name: "kalman+pi",
+        controller_name: "pi",
         estimator: Kalman::new(KalmanSettings::default()).expect("the default settings are valid"),
         controller: paper_pi(),
     })

@@ -10,6 +10,7 @@ use adaptigrip_firmware::{entry, paper_pi, run};
 fn main() -> ! {
     run(DeviceParts {
         name: "lsm+pi",
+        controller_name: "pi",
         estimator: Lsm::new(LsmSettings::default()).expect("the default settings are valid"),
         controller: paper_pi(),
     })

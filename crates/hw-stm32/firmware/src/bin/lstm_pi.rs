@@ -24,6 +24,7 @@ fn main() -> ! {
         NativeLstmEstimator::from_blob(&MODEL.0).expect("build.rs checked the blob");
     run(DeviceParts {
         name: "lstm+pi",
+        controller_name: "pi",
         estimator,
         controller: paper_pi(),
     })

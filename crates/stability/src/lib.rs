@@ -1,4 +1,7 @@
-//! Stability of the stiffness-scaled PI loop (paper, section 4).
+#![doc = include_str!("../README.md")]
+//!
+//! # The paper's analysis (section 4)
+//!
 //!
 //! With v_d(t+T) = (K_P e + K_I sum e) / k̂ and eta = k̂ / k, the error state
 //! a = [sum e, e] obeys a(t+T) = A a(t) + D, where
@@ -10,20 +13,29 @@
 //! so any time-varying eta(t) in it contracts the error; the minimum norm sqrt(1/2) ~ 0.707 is
 //! attained at I = 0.5 for every P in [0.5, 1.5]. For a constant eta the weaker condition
 //! spectral radius < 1 holds for every eta > 0.625.
+//!
+//! Beyond the paper's one-period loop: [`DelayedLoop`] (a measurement D periods old, the
+//! H2 design of [`h2_gains`]) and [`LaggedLoop`] (a sensor with a first-order filter and a
+//! fractional delay, the design of [`design_for_lag`]).
+//!
+//! This crate analyses one controller, the stiffness-scaled PI of `adaptigrip-controllers`,
+//! and is kept out of `adaptigrip-core` so that the loop's vocabulary does not carry a linear
+//! algebra library. It is `no_std` and needs `alloc` (the delayed and lagged systems are
+//! matrices of run-time size).
+#![cfg_attr(not(feature = "std"), no_std)]
+#![warn(missing_docs)]
+
+extern crate alloc;
 
 use nalgebra::Matrix2;
 
-#[cfg(feature = "alloc")]
 mod delayed;
-#[cfg(feature = "alloc")]
 pub use delayed::{
     delayed_system_matrix, discrete_lyapunov, h2_gains, noise_gain, noise_system,
     smallest_delayed_radius, spectral_radius_of, DelayedLoop, DelayedLoopError, H2Design, PiGains,
     ETA_SCAN, MAX_DELAY_STEPS,
 };
-#[cfg(feature = "alloc")]
 mod lagged;
-#[cfg(feature = "alloc")]
 pub use lagged::{
     design_for_lag, lag_gains, lagged_noise_gain, lagged_system, LagDesign, LaggedLoop, LoopLag,
     MAX_LAG_DELAY_PERIODS,
@@ -32,7 +44,7 @@ pub use lagged::{
 /// A(I, P), the error-dynamics matrix for normalised gains I and P.
 ///
 /// ```
-/// let a = adaptigrip_core::stability::system_matrix_ip(0.5, 1.0);
+/// let a = adaptigrip_stability::system_matrix_ip(0.5, 1.0);
 /// assert_eq!(a[(0, 0)], 0.5);
 /// assert_eq!(a[(1, 0)], -0.5);
 /// ```
@@ -43,8 +55,8 @@ pub fn system_matrix_ip(i: f64, p: f64) -> Matrix2<f64> {
 /// A(eta) for the default gains K_P = 1/T, K_I = 1/(2T).
 ///
 /// ```
-/// let a = adaptigrip_core::stability::system_matrix(1.0);
-/// assert_eq!(a, adaptigrip_core::stability::system_matrix_ip(0.5, 1.0));
+/// let a = adaptigrip_stability::system_matrix(1.0);
+/// assert_eq!(a, adaptigrip_stability::system_matrix_ip(0.5, 1.0));
 /// ```
 pub fn system_matrix(eta: f64) -> Matrix2<f64> {
     system_matrix_ip(0.5 / eta, 1.0 / eta)
@@ -53,7 +65,7 @@ pub fn system_matrix(eta: f64) -> Matrix2<f64> {
 /// Spectral norm (largest singular value) of a 2x2 matrix.
 ///
 /// ```
-/// let n = adaptigrip_core::stability::spectral_norm(&adaptigrip_core::stability::system_matrix(1.0));
+/// let n = adaptigrip_stability::spectral_norm(&adaptigrip_stability::system_matrix(1.0));
 /// assert!((n - 0.5_f64.sqrt()).abs() < 1e-12);
 /// ```
 pub fn spectral_norm(m: &Matrix2<f64>) -> f64 {
@@ -63,7 +75,7 @@ pub fn spectral_norm(m: &Matrix2<f64>) -> f64 {
 /// ||A(eta)||_2.
 ///
 /// ```
-/// assert!(adaptigrip_core::stability::norm_at(0.6) > 1.0);
+/// assert!(adaptigrip_stability::norm_at(0.6) > 1.0);
 /// ```
 pub fn norm_at(eta: f64) -> f64 {
     spectral_norm(&system_matrix(eta))
@@ -72,7 +84,7 @@ pub fn norm_at(eta: f64) -> f64 {
 /// Spectral radius (largest eigenvalue modulus) of a 2x2 matrix.
 ///
 /// ```
-/// let r = adaptigrip_core::stability::spectral_radius(&adaptigrip_core::stability::system_matrix(1.0));
+/// let r = adaptigrip_stability::spectral_radius(&adaptigrip_stability::system_matrix(1.0));
 /// assert!((r - 0.5).abs() < 1e-12); // eigenvalues 0.5 and 0
 /// ```
 pub fn spectral_radius(m: &Matrix2<f64>) -> f64 {
@@ -109,7 +121,7 @@ fn bisect(f: impl Fn(f64) -> f64, mut lo: f64, mut hi: f64, tolerance: f64) -> f
 /// [0.1, 10] for crossings of 1, each refined by bisection to 1e-13.
 ///
 /// ```
-/// let (lo, hi) = adaptigrip_core::stability::stable_interval();
+/// let (lo, hi) = adaptigrip_stability::stable_interval();
 /// assert!((lo - 0.6339746).abs() < 1e-7 && (hi - 2.3660254).abs() < 1e-7);
 /// ```
 pub fn stable_interval() -> (f64, f64) {
@@ -134,7 +146,7 @@ pub fn stable_interval() -> (f64, f64) {
 /// the bound for a constant estimate bias, weaker than the norm condition.
 ///
 /// ```
-/// let b = adaptigrip_core::stability::constant_eta_bound();
+/// let b = adaptigrip_stability::constant_eta_bound();
 /// assert!((b - 0.625).abs() < 1e-9);
 /// ```
 pub fn constant_eta_bound() -> f64 {
@@ -150,10 +162,9 @@ pub fn constant_eta_bound() -> f64 {
 /// (the paper's spectral-norm figure).
 ///
 /// ```
-/// let g = adaptigrip_core::stability::NormGrid::new(&[0.5], &[1.0]);
+/// let g = adaptigrip_stability::NormGrid::new(&[0.5], &[1.0]);
 /// assert!((g.norms[0][0] - 0.5_f64.sqrt()).abs() < 1e-12);
 /// ```
-#[cfg(feature = "alloc")]
 #[derive(Clone, Debug, PartialEq)]
 pub struct NormGrid {
     /// I values (rows).
@@ -164,7 +175,6 @@ pub struct NormGrid {
     pub norms: alloc::vec::Vec<alloc::vec::Vec<f64>>,
 }
 
-#[cfg(feature = "alloc")]
 impl NormGrid {
     /// Evaluates the norm at every grid point.
     pub fn new(i_values: &[f64], p_values: &[f64]) -> Self {
@@ -187,7 +197,7 @@ impl NormGrid {
     /// Evenly spaced grid over [i_lo, i_hi] x [p_lo, p_hi] with `n` points per axis.
     ///
     /// ```
-    /// let g = adaptigrip_core::stability::NormGrid::uniform((0.0, 1.0), (0.0, 2.0), 3);
+    /// let g = adaptigrip_stability::NormGrid::uniform((0.0, 1.0), (0.0, 2.0), 3);
     /// assert_eq!(g.p_values, vec![0.0, 1.0, 2.0]);
     /// ```
     pub fn uniform(i_range: (f64, f64), p_range: (f64, f64), n: usize) -> Self {
@@ -203,7 +213,7 @@ impl NormGrid {
     /// The smallest norm on the grid and every (I, P) within `tolerance` of it.
     ///
     /// ```
-    /// let g = adaptigrip_core::stability::NormGrid::uniform((0.0, 1.0), (0.0, 2.0), 21);
+    /// let g = adaptigrip_stability::NormGrid::uniform((0.0, 1.0), (0.0, 2.0), 21);
     /// let (min, at) = g.minimum(1e-9);
     /// assert!((min - 0.5_f64.sqrt()).abs() < 1e-9);
     /// assert!(at.iter().all(|&(i, p)| (i - 0.5).abs() < 1e-9 && (0.5..=1.5).contains(&p)));

@@ -39,7 +39,7 @@ use nalgebra::{DMatrix, DVector};
 /// paper's are P = 1, I = 0.5: K_P = 1/T, K_I = 1/(2T)).
 ///
 /// ```
-/// use adaptigrip_core::stability::PiGains;
+/// use adaptigrip_stability::PiGains;
 /// assert_eq!(PiGains::PAPER, PiGains::new(1.0, 0.5));
 /// assert!(PiGains::new(f64::NAN, 0.5).validate().is_err());
 /// ```
@@ -77,7 +77,7 @@ impl PiGains {
 /// old, for `gains` at η = k̂/k: state [s, e(t), …, e(t−D)] (see the module documentation).
 ///
 /// ```
-/// use adaptigrip_core::stability::{delayed_system_matrix, system_matrix, PiGains};
+/// use adaptigrip_stability::{delayed_system_matrix, system_matrix, PiGains};
 /// let a0 = delayed_system_matrix(1.3, PiGains::PAPER, 0);
 /// assert_eq!(a0.fixed_view::<2, 2>(0, 0).into_owned(), system_matrix(1.3));
 /// assert_eq!(delayed_system_matrix(1.0, PiGains::PAPER, 3).nrows(), 5);
@@ -109,7 +109,7 @@ pub fn delayed_system_matrix(eta: f64, gains: PiGains, delay_steps: usize) -> DM
 /// decomposition; NaN for a matrix with a non-finite entry.
 ///
 /// ```
-/// use adaptigrip_core::stability::{delayed_system_matrix, spectral_radius_of, PiGains};
+/// use adaptigrip_stability::{delayed_system_matrix, spectral_radius_of, PiGains};
 /// let r = spectral_radius_of(&delayed_system_matrix(1.0, PiGains::PAPER, 0));
 /// assert!((r - 0.5).abs() < 1e-12);
 /// ```
@@ -142,7 +142,7 @@ fn as_matrix2(m: &DMatrix<f64>) -> Option<nalgebra::Matrix2<f64>> {
 /// ```
 /// use nalgebra::DMatrix;
 /// let a = DMatrix::from_element(1, 1, 0.5);
-/// let x = adaptigrip_core::stability::discrete_lyapunov(&a, &DMatrix::identity(1, 1)).unwrap();
+/// let x = adaptigrip_stability::discrete_lyapunov(&a, &DMatrix::identity(1, 1)).unwrap();
 /// assert!((x[(0, 0)] - 4.0 / 3.0).abs() < 1e-12); // 1 / (1 − 0.25)
 /// ```
 pub fn discrete_lyapunov(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
@@ -162,6 +162,7 @@ pub const MAX_DELAY_STEPS: usize = 20;
 
 /// Why a [`DelayedLoop`] cannot be analysed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum DelayedLoopError {
     /// The gains are not finite and positive (the message says which).
     Gains(&'static str),
@@ -234,7 +235,7 @@ pub(super) fn containing(set: &[(f64, f64)], eta: f64) -> Option<(f64, f64)> {
 /// sets, contraction and noise gain.
 ///
 /// ```
-/// use adaptigrip_core::stability::{DelayedLoop, PiGains};
+/// use adaptigrip_stability::{DelayedLoop, PiGains};
 /// let paper = DelayedLoop::new(PiGains::PAPER, 0).unwrap();
 /// let (lo, hi) = paper.contraction_interval();
 /// assert!((lo - 0.6339746).abs() < 1e-7 && (hi - 2.3660254).abs() < 1e-7); // the paper's
@@ -368,7 +369,7 @@ impl DelayedLoop {
     /// meet, is found: for the paper's gains without delay, 1/3 at η = 9/8.
     ///
     /// ```
-    /// use adaptigrip_core::stability::{DelayedLoop, PiGains};
+    /// use adaptigrip_stability::{DelayedLoop, PiGains};
     /// let (eta, r) = DelayedLoop::new(PiGains::PAPER, 0).unwrap().smallest_radius();
     /// assert!((eta - 1.125).abs() < 1e-6 && (r - 1.0 / 3.0).abs() < 1e-6);
     /// ```
@@ -451,7 +452,7 @@ impl DelayedLoop {
 /// or not the loop is stable anywhere.
 ///
 /// ```
-/// use adaptigrip_core::stability::{smallest_delayed_radius, PiGains};
+/// use adaptigrip_stability::{smallest_delayed_radius, PiGains};
 /// // The paper's gains with two periods of delay: unstable for every η, least unstable here.
 /// let (_, r) = smallest_delayed_radius(PiGains::PAPER, 2);
 /// assert!(r >= 1.0);
@@ -468,7 +469,7 @@ pub fn smallest_delayed_radius(gains: PiGains, delay_steps: usize) -> (f64, f64)
 /// Same eigenvalues as [`delayed_system_matrix`]. Returns (A, B); C = [0, 1, 0, …].
 ///
 /// ```
-/// use adaptigrip_core::stability::{noise_system, PiGains};
+/// use adaptigrip_stability::{noise_system, PiGains};
 /// let (a, b) = noise_system(PiGains::PAPER, 0, 1.0);
 /// assert_eq!(a.nrows(), 2);
 /// assert_eq!(b.as_slice(), &[-1.0, 1.5]);
@@ -500,7 +501,7 @@ pub fn noise_system(gains: PiGains, delay_steps: usize, eta: f64) -> (DMatrix<f6
 /// loop is unstable at η).
 ///
 /// ```
-/// use adaptigrip_core::stability::{noise_gain, PiGains};
+/// use adaptigrip_stability::{noise_gain, PiGains};
 /// // The paper's gains pass sqrt(7/3) ~ 1.53 of the sensor noise into the true force at η = 1.
 /// assert!((noise_gain(PiGains::PAPER, 0, 1.0) - (7.0f64 / 3.0).sqrt()).abs() < 1e-9);
 /// ```
@@ -578,7 +579,7 @@ impl H2Design {
 /// convex in (P, I) and a grid is what finds the global basin).
 ///
 /// ```
-/// use adaptigrip_core::stability::{h2_gains, noise_gain, H2Design, PiGains};
+/// use adaptigrip_stability::{h2_gains, noise_gain, H2Design, PiGains};
 /// let (g, gain) = h2_gains(&H2Design::DEFAULT).unwrap();
 /// assert!(H2Design::DEFAULT.admits(g));
 /// assert!(gain < noise_gain(PiGains::PAPER, 0, 1.0));

@@ -27,14 +27,14 @@ use super::delayed::{
     components, containing, discrete_lyapunov, spectral_radius_of, GainSearch, PiGains,
     WeightedNorm,
 };
-use crate::lag::{low_pass_step, time_constant_s};
+use adaptigrip_core::lag::{low_pass_step, time_constant_s};
 use alloc::vec::Vec;
 use nalgebra::{DMatrix, DVector};
 
 /// The dynamics between a PI's command and its force reading, in seconds.
 ///
 /// ```
-/// use adaptigrip_core::stability::LoopLag;
+/// use adaptigrip_stability::LoopLag;
 /// let rig = LoopLag { force_delay_s: 0.015, force_bandwidth_hz: 20.0, ..LoopLag::none(0.01) };
 /// assert_eq!(rig.delay_periods(), 1.5);
 /// assert!(rig.validate().is_ok());
@@ -111,7 +111,7 @@ impl LoopLag {
     /// [`LagDesign::for_lag`] scales its decay rates to.
     ///
     /// ```
-    /// use adaptigrip_core::stability::LoopLag;
+    /// use adaptigrip_stability::LoopLag;
     /// let lag = LoopLag { force_delay_s: 0.015, velocity_lag_s: 0.005, ..LoopLag::none(0.01) };
     /// assert!((lag.lead_s() - 0.02).abs() < 1e-15);
     /// ```
@@ -138,7 +138,7 @@ impl LoopLag {
 /// noise w, at η with `gains` and `lag`. The true force error e is entry 1 of x.
 ///
 /// ```
-/// use adaptigrip_core::stability::{lagged_system, spectral_radius_of, LoopLag, PiGains};
+/// use adaptigrip_stability::{lagged_system, spectral_radius_of, LoopLag, PiGains};
 /// let (a, _) = lagged_system(1.0, PiGains::PAPER, &LoopLag::none(0.01));
 /// assert!((spectral_radius_of(&a) - 0.5).abs() < 1e-9); // the paper's loop at η = 1
 /// ```
@@ -182,7 +182,7 @@ pub fn lagged_system(eta: f64, gains: PiGains, lag: &LoopLag) -> (DMatrix<f64>, 
 /// `lag` at η (infinite where the loop is unstable there).
 ///
 /// ```
-/// use adaptigrip_core::stability::{lagged_noise_gain, noise_gain, LoopLag, PiGains};
+/// use adaptigrip_stability::{lagged_noise_gain, noise_gain, LoopLag, PiGains};
 /// let g = lagged_noise_gain(PiGains::PAPER, &LoopLag::none(0.01), 1.0);
 /// assert!((g - noise_gain(PiGains::PAPER, 0, 1.0)).abs() < 1e-9);
 /// ```
@@ -202,7 +202,7 @@ pub fn lagged_noise_gain(gains: PiGains, lag: &LoopLag, eta: f64) -> f64 {
 /// contraction interval, its noise gain and its smallest spectral radius.
 ///
 /// ```
-/// use adaptigrip_core::stability::{LaggedLoop, LoopLag, PiGains};
+/// use adaptigrip_stability::{LaggedLoop, LoopLag, PiGains};
 /// let rig = LoopLag { force_delay_s: 0.015, force_bandwidth_hz: 20.0, velocity_lag_s: 0.005, period_s: 0.01 };
 /// // The paper's gains are unstable on it at η = 1; slow gains are not.
 /// assert!(LaggedLoop::new(PiGains::PAPER, rig).spectral_radius(1.0) > 1.0);
@@ -430,7 +430,7 @@ impl LagDesign {
 /// for an invalid lag.
 ///
 /// ```
-/// use adaptigrip_core::stability::{design_for_lag, LoopLag};
+/// use adaptigrip_stability::{design_for_lag, LoopLag};
 /// let late = LoopLag { force_delay_s: 0.03, force_bandwidth_hz: 100.0, velocity_lag_s: 0.0, period_s: 0.01 };
 /// let (design, gains, _) = design_for_lag(late).unwrap();
 /// assert!(design.admits(gains));
@@ -457,7 +457,7 @@ pub fn design_for_lag(lag: LoopLag) -> Option<(LagDesign, PiGains, f64)> {
 /// I in (0, 0.3] by 0.005, the compass steps halved to 1e-6.
 ///
 /// ```
-/// use adaptigrip_core::stability::{lag_gains, LagDesign, LoopLag};
+/// use adaptigrip_stability::{lag_gains, LagDesign, LoopLag};
 /// let rig = LoopLag { force_delay_s: 0.015, force_bandwidth_hz: 20.0, velocity_lag_s: 0.005, period_s: 0.01 };
 /// let design = LagDesign::for_lag(rig);
 /// let (gains, noise) = lag_gains(&design).unwrap();
