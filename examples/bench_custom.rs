@@ -18,9 +18,8 @@ use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::plants::library::builtin_scenario;
 use adaptigrip::report::write_bench;
-use adaptigrip::sim::{bench, bench_table, Combination, Combo, SimulationResult};
+use adaptigrip::sim::{bench_table, Bench, BenchOutcome, Combination, Combo};
 use std::path::PathBuf;
-use std::sync::Mutex;
 
 /// Exponential moving average of the ten-sample secant slope dF/dx, in N/mm.
 struct Ema {
@@ -92,25 +91,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let out: Option<PathBuf> = std::env::args_os().nth(1).map(PathBuf::from);
     let scenario = builtin_scenario();
-    // `bench` hands the first seed's run of every object x combination to `keep`.
-    let kept: Mutex<Vec<SimulationResult>> = Mutex::new(Vec::new());
-    let report = bench(&scenario, &combinations, 1, &|| {}, &|run| {
-        if out.is_some() {
-            kept.lock()
-                .expect("no panics while holding the lock")
-                .push(run.clone());
-        }
-    })?;
+    // The first seed's run of every object x combination is kept for the plots.
+    let count = combinations.len();
+    let BenchOutcome { report, runs } = Bench::new(&scenario, combinations).keep_runs().run()?;
     println!(
         "{} objects x {} combinations, {} s per run, noise {} N",
         scenario.objects.len(),
-        combinations.len(),
+        count,
         scenario.conditions.duration_s,
         scenario.conditions.force_noise_n
     );
     print!("{}", bench_table(&report));
     if let Some(dir) = &out {
-        let runs = kept.into_inner().expect("no panics while holding the lock");
         write_bench(dir, &scenario, &report, &runs)?;
         println!(
             "wrote {} runs' CSVs, OBJECT.svg, summary.svg and bench.json to {}",

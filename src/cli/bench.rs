@@ -3,10 +3,9 @@
 use super::{load_scenario, out_dir};
 use adaptigrip::plants::ranges;
 use adaptigrip::report::write_bench;
-use adaptigrip::sim::{bench, bench_table, Combination, Combo, SimulationResult};
+use adaptigrip::sim::{bench_table, Bench, BenchOutcome, Combination, Combo};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// The combinations `bench` compares when `--combos` is not given. The `@lag`, `pi:lag` and
@@ -90,21 +89,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
             .expect("static template"),
     );
-    let kept: Mutex<Vec<SimulationResult>> = Mutex::new(Vec::new());
     let started = Instant::now();
-    let report = bench(&scenario, &combos, args.seeds, &|| bar.inc(1), &|r| {
-        if out.is_some() {
-            kept.lock()
-                .expect("no panics while holding the lock")
-                .push(r.clone());
-        }
-    })?;
+    let progress = || bar.inc(1);
+    let mut run = Bench::new(&scenario, combos.iter().cloned())
+        .seeds(args.seeds)
+        .on_progress(&progress);
+    if out.is_some() {
+        run = run.keep_runs();
+    }
+    let BenchOutcome { report, runs } = run.run()?;
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
 
     if let Some(dir) = out {
-        let kept = kept.into_inner().expect("no panics while holding the lock");
-        write_bench(dir, &scenario, &report, &kept)?;
+        write_bench(dir, &scenario, &report, &runs)?;
     }
 
     if args.json {

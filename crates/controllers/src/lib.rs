@@ -30,7 +30,7 @@ pub use mifren::{Mifren, MifrenSettings};
 pub use mpc::{Mpc, MpcSettings};
 pub use pi::{PiSettings, StiffnessScaledPi, H2_I, H2_P};
 
-/// An controller's setting error: core's [`SettingError`](adaptigrip_core::SettingError),
+/// A controller's setting error: core's [`SettingError`],
 /// the one setting error of every part.
 pub type ControllerError = adaptigrip_core::SettingError;
 

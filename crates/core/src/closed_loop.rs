@@ -274,6 +274,9 @@ pub struct ClosedLoop<P, E, C, R> {
     settings: LoopSettings,
     /// The controller's preview length, capped at [`MAX_PREVIEW_STEPS`] (asked once).
     preview_steps: usize,
+    /// The target preview of the current period: its first `preview_steps` entries are the
+    /// reference's targets 1, 2, ... periods ahead ([`estimate`](Self::estimate) fills it).
+    preview: [f64; MAX_PREVIEW_STEPS],
 }
 
 impl<P, E, C, R> ClosedLoop<P, E, C, R>
@@ -301,6 +304,7 @@ where
             reference,
             settings,
             preview_steps,
+            preview: [0.0; MAX_PREVIEW_STEPS],
         }
     }
 
@@ -344,9 +348,7 @@ where
     /// `sink`, not to a buffer), so a real-time host can record without a heap.
     pub fn run_with(&mut self, sink: impl FnMut(&StepRecord)) -> Result<RunSummary, LoopError> {
         self.run_periods(
-            |lp, time_s, period_s, sample, preview| {
-                lp.tracking_step(time_s, period_s, sample, preview)
-            },
+            |lp, time_s, period_s, sample| lp.tracking_step(time_s, period_s, sample),
             |lp, record| lp.actuate(record.time_s, record.velocity_command_mm_s),
             sink,
         )
@@ -361,13 +363,7 @@ where
     /// k̂ to the device.
     pub fn run_periods(
         &mut self,
-        mut decide: impl FnMut(
-            &mut Self,
-            f64,
-            f64,
-            &Sample,
-            &mut [f64; MAX_PREVIEW_STEPS],
-        ) -> StepRecord,
+        mut decide: impl FnMut(&mut Self, f64, f64, &Sample) -> StepRecord,
         mut command: impl FnMut(&mut Self, &StepRecord) -> Result<(), LoopError>,
         mut sink: impl FnMut(&StepRecord),
     ) -> Result<RunSummary, LoopError> {
@@ -377,13 +373,12 @@ where
             let mut sample = self.approach(start)?;
             let contact_time_s = sample.time_s;
             let steps = libm::round(self.settings.duration_s / period_s) as usize;
-            let mut preview = [0.0_f64; MAX_PREVIEW_STEPS];
             for step in 0..steps {
                 let time_s = step as f64 * period_s;
                 if step > 0 {
                     sample = self.read(time_s)?;
                 }
-                let record = decide(self, time_s, period_s, &sample, &mut preview);
+                let record = decide(self, time_s, period_s, &sample);
                 sink(&record);
                 command(self, &record)?;
             }
@@ -509,19 +504,14 @@ where
     }
 
     /// The estimator half of a tracking period, `time_s` after contact: the reference's
-    /// target (and the preview the controller wants, in `preview`) and the estimator's k̂.
-    /// Split mode sends these two to the device, whose controller closes the loop.
-    pub fn estimate(
-        &mut self,
-        time_s: f64,
-        period_s: f64,
-        sample: &Sample,
-        preview: &mut [f64; MAX_PREVIEW_STEPS],
-    ) -> Estimate {
+    /// target (and the preview the controller wants, kept in the loop: [`preview`](Self::preview))
+    /// and the estimator's k̂. Split mode sends these two to the device, whose controller
+    /// closes the loop.
+    pub fn estimate(&mut self, time_s: f64, period_s: f64, sample: &Sample) -> Estimate {
         let preview_steps = self.preview_steps;
         let target_force_n = self.reference.target_force_n(time_s, sample);
         self.reference
-            .preview_n(time_s, period_s, sample, &mut preview[..preview_steps]);
+            .preview_n(time_s, period_s, sample, &mut self.preview[..preview_steps]);
         let stiffness_n_per_mm = self.estimator.update(sample);
         Estimate {
             target_force_n,
@@ -533,31 +523,21 @@ where
     /// One whole tracking period, `time_s` after contact, without actuating: the
     /// [`estimate`](Self::estimate), then the controller's velocity command. The record holds
     /// everything the period decided; the caller actuates `record.velocity_command_mm_s`.
-    pub fn tracking_step(
-        &mut self,
-        time_s: f64,
-        period_s: f64,
-        sample: &Sample,
-        preview: &mut [f64; MAX_PREVIEW_STEPS],
-    ) -> StepRecord {
-        let estimate = self.estimate(time_s, period_s, sample, preview);
-        let velocity_mm_s = self.control(sample, &estimate, preview);
+    pub fn tracking_step(&mut self, time_s: f64, period_s: f64, sample: &Sample) -> StepRecord {
+        let estimate = self.estimate(time_s, period_s, sample);
+        let velocity_mm_s = self.control(sample, &estimate);
         StepRecord::of_period(time_s, sample, &estimate, velocity_mm_s)
     }
 
     /// The controller half of a tracking period: the velocity command for `sample` given an
-    /// [`Estimate`] (the target, k̂ and the preview's length in `preview`), made here or
-    /// received from elsewhere. Split mode runs it on the device with the host's estimate.
-    pub fn control(
-        &mut self,
-        sample: &Sample,
-        estimate: &Estimate,
-        preview: &[f64; MAX_PREVIEW_STEPS],
-    ) -> f64 {
+    /// [`Estimate`] (the target, k̂ and how much of the loop's preview holds), made here or
+    /// received from elsewhere (then with [`set_preview`](Self::set_preview)). Split mode runs
+    /// it on the device with the host's estimate.
+    pub fn control(&mut self, sample: &Sample, estimate: &Estimate) -> f64 {
         let steps = estimate.preview_steps.min(self.preview_steps);
         let target = Target {
             force_n: estimate.target_force_n,
-            preview_n: &preview[..steps],
+            preview_n: &self.preview[..steps],
         };
         self.controller
             .update(sample, &target, estimate.stiffness_n_per_mm)
@@ -567,6 +547,35 @@ where
     /// [`estimate`](Self::estimate) fills it.
     pub fn preview_steps(&self) -> usize {
         self.preview_steps
+    }
+
+    /// The preview of the newest [`estimate`](Self::estimate): the targets 1 to
+    /// [`preview_steps`](Self::preview_steps) periods ahead, in newtons.
+    pub fn preview(&self) -> &[f64] {
+        &self.preview[..self.preview_steps]
+    }
+
+    /// Sets the preview from targets received from elsewhere (`targets[i]` is i + 1
+    /// periods ahead), for a [`control`](Self::control) with an estimate made elsewhere:
+    /// past the end of `targets` (at most [`MAX_PREVIEW_STEPS`] are used) the last one holds;
+    /// none at all holds 0.
+    ///
+    /// ```
+    /// # use adaptigrip_core::*;
+    /// # struct P; impl Plant for P { fn period_s(&self) -> f64 { 0.01 } fn read(&mut self) -> Result<Sample, PlantError> { Ok(Sample::new(0.0, 0.0, 0.0)) } fn actuate(&mut self, _: f64) -> Result<(), PlantError> { Ok(()) } }
+    /// # struct E; impl StiffnessEstimator for E { fn update(&mut self, _: &Sample) -> f64 { 1.0 } fn reset(&mut self) {} }
+    /// # struct C; impl Controller for C { fn update(&mut self, _: &Sample, t: &Target, _: f64) -> f64 { t.preview_n.iter().sum() } fn reset(&mut self) {} fn preview_steps(&self) -> usize { 3 } }
+    /// let mut lp = ClosedLoop::new(P, E, C, Step { before_n: 1.0, after_n: 1.0, at_s: 0.0 }, LoopSettings::default());
+    /// lp.set_preview(&[2.0, 3.0]);
+    /// assert_eq!(lp.preview(), &[2.0, 3.0, 3.0]);
+    /// let estimate = Estimate { target_force_n: 2.0, stiffness_n_per_mm: 1.0, preview_steps: 3 };
+    /// assert_eq!(lp.control(&Sample::new(0.0, 0.0, 0.0), &estimate), 8.0);
+    /// ```
+    pub fn set_preview(&mut self, targets: &[f64]) {
+        let last = targets.last().copied().unwrap_or(0.0);
+        for (i, slot) in self.preview.iter_mut().enumerate() {
+            *slot = targets.get(i).copied().unwrap_or(last);
+        }
     }
 
     /// Prepares a new run with the same parts: a new reference and settings, estimator and

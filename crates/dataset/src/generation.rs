@@ -236,7 +236,7 @@ fn closed_loop_sequence(
     };
     let mut closed_loop = ClosedLoop::new(plant, estimator, controller, reference, loop_settings);
     let outcome = closed_loop.run_periods(
-        |lp, time_s, period_s, sample, preview| lp.tracking_step(time_s, period_s, sample, preview),
+        |lp, time_s, period_s, sample| lp.tracking_step(time_s, period_s, sample),
         |lp, record| {
             // Only a non-finite command is refused; hold still instead.
             if lp

@@ -131,7 +131,7 @@ fn check_target(dir: &Path, replace: bool) -> anyhow::Result<bool> {
 }
 
 /// Removes the temporary directories beside `dir` that an interrupted run left behind
-/// (a SIGINT or a kill skips the clean-up on drop): those named like [`sibling_dir`]'s
+/// (a SIGINT or a kill skips the clean-up on drop): those named like its staging directories
 /// whose process is gone. Returns what it removed, for the caller to say so.
 pub fn remove_stale_partials(dir: &Path) -> Vec<std::path::PathBuf> {
     let (parent, name) = parent_and_name(dir);

@@ -59,7 +59,7 @@ pub struct DatasetSettings {
     /// open-loop sequences never show.
     pub closed_loop_fraction: f64,
     /// Fraction of the closed-loop sequences (0 to 1) whose object is a random physical model
-    /// behind the 8 N/mm fingertip ([`random_physical_object`]: linear, Hertz, Kelvin-Voigt,
+    /// behind the 8 N/mm fingertip ([`random_physical_object`](crate::random_physical_object): linear, Hertz, Kelvin-Voigt,
     /// standard linear solid, Burgers, elasto-plastic or piecewise stiffening) instead of the
     /// sequence's generalized-stiffness object. These are the mechanics of the built-in object
     /// library (creep, plastic set, stiffness kinks, damping that reads as stiffness while the

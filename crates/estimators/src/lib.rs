@@ -60,7 +60,7 @@ pub use native_lstm::{
     BlobError, Head, NativeHeader, NativeLstm, NativeLstmEstimator, NativeModel,
 };
 
-/// An estimator's setting error: core's [`SettingError`](adaptigrip_core::SettingError),
+/// An estimator's setting error: core's [`SettingError`],
 /// the one setting error of every part.
 pub type EstimatorError = adaptigrip_core::SettingError;
 

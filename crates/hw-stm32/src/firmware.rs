@@ -44,7 +44,7 @@ use crate::protocol::{
 };
 use adaptigrip_core::{
     Approach, ApproachSettings, ClosedLoop, Controller, Estimate, LoopSettings, Plant, PlantError,
-    Reference, Sample, Step, StiffnessEstimator, Trapezoid, MAX_PREVIEW_STEPS,
+    Reference, Sample, Step, StiffnessEstimator, Trapezoid,
 };
 
 /// One reading of the board's sensors.
@@ -418,7 +418,6 @@ pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     name: ComboName,
     controller_name: ComboName,
     control: DeviceLoop<E, C>,
-    preview: [f64; MAX_PREVIEW_STEPS],
     onboard: Onboard,
     report: ControlReport,
     decoder: FrameDecoder<HostMessage>,
@@ -486,7 +485,6 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             name: ComboName::new(parts.name),
             controller_name: ComboName::new(parts.controller_name),
             control,
-            preview: [0.0; MAX_PREVIEW_STEPS],
             onboard: Onboard::Idle,
             report: ControlReport::default(),
             decoder: FrameDecoder::new(),
@@ -930,9 +928,9 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 preview_steps: self.control.preview_steps(),
             };
             // The device knows only the newest target (split mode is refused for a
-            // controller that asks for a preview); the buffer holds it all the same.
-            self.preview = [estimate.target_force_n; MAX_PREVIEW_STEPS];
-            let v = self.control.control(&sample, &estimate, &self.preview);
+            // controller that asks for a preview); the preview holds it all the same.
+            self.control.set_preview(&[estimate.target_force_n]);
+            let v = self.control.control(&sample, &estimate);
             let cycles = self.cycles().wrapping_sub(started);
             self.report = ControlReport {
                 control_step: self.report.control_step.wrapping_add(1),
@@ -985,9 +983,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             }
             let period_s = self.settings.control_period_s();
             let time_s = step as f64 * period_s;
-            let record = self
-                .control
-                .tracking_step(time_s, period_s, &sample, &mut self.preview);
+            let record = self.control.tracking_step(time_s, period_s, &sample);
             let v = record.velocity_command_mm_s;
             let _ = self.control.actuate(time_s, v);
             self.report = ControlReport {

@@ -169,11 +169,41 @@ pub enum Phase {
     Done,
 }
 
-/// The name of the combination a firmware image runs (e.g. `lstm+pi`): at most 24 bytes of
-/// UTF-8, zero-padded. Reported at the handshake so the host cannot run onboard or split mode
-/// against another combination than it asked for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// The name of the combination a firmware image runs (e.g. `lstm+pi`), or of its controller
+/// (`pi`): at most 24 bytes of UTF-8. Reported at the handshake so the host cannot run onboard
+/// or split mode against another combination than it asked for. On the wire it is its bytes
+/// with their length (postcard's byte string: `pi` is 3 bytes, not 24), so the handshake's
+/// answer stays short and gets through a link that corrupts a few bytes in a hundred.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ComboName([u8; 24]);
+
+impl Serialize for ComboName {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_bytes(self.as_str().as_bytes())
+    }
+}
+
+impl<'de> Deserialize<'de> for ComboName {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        /// Copies a byte string of at most 24 bytes of UTF-8 (hand-written: serde's derive
+        /// would read a fixed array).
+        struct Bytes;
+        impl serde::de::Visitor<'_> for Bytes {
+            type Value = ComboName;
+            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str("a name of at most 24 bytes of UTF-8")
+            }
+            fn visit_bytes<E: serde::de::Error>(self, bytes: &[u8]) -> Result<ComboName, E> {
+                let name = core::str::from_utf8(bytes).map_err(E::custom)?;
+                if name.len() > 24 || name.contains('\0') {
+                    return Err(E::invalid_length(name.len(), &self));
+                }
+                Ok(ComboName::new(name))
+            }
+        }
+        deserializer.deserialize_bytes(Bytes)
+    }
+}
 
 impl ComboName {
     /// `name`, cut at 24 bytes (at a character boundary).
@@ -528,6 +558,22 @@ mod tests {
         // out whole.
         let name = format!("{}é", "x".repeat(23));
         assert_eq!(ComboName::new(&name).as_str(), "x".repeat(23));
+    }
+
+    /// On the wire a name is its length and its bytes; a name over 24 bytes, one holding a
+    /// NUL and one that is not UTF-8 are refused, not cut or garbled.
+    #[test]
+    fn combo_names_travel_as_short_byte_strings_and_bad_ones_are_refused() {
+        let mut buf = [0u8; 64];
+        let wire = postcard::to_slice(&ComboName::new("pi"), &mut buf).unwrap();
+        assert_eq!(wire, &[2, b'p', b'i']);
+        let back: ComboName = postcard::from_bytes(wire).unwrap();
+        assert_eq!(back.as_str(), "pi");
+        let mut long = vec![25u8];
+        long.extend(std::iter::repeat_n(b'x', 25));
+        assert!(postcard::from_bytes::<ComboName>(&long).is_err());
+        assert!(postcard::from_bytes::<ComboName>(&[2, b'p', 0]).is_err());
+        assert!(postcard::from_bytes::<ComboName>(&[2, 0xC3, 0x28]).is_err());
     }
 
     #[test]

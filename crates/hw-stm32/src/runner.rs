@@ -540,9 +540,9 @@ where
                 loop_settings,
             )
             .run_periods(
-                |lp, time_s, period_s, sample, preview| {
+                |lp, time_s, period_s, sample| {
                     let time_s = clock.since_contact(time_s, sample);
-                    lp.tracking_step(time_s, period_s, sample, preview)
+                    lp.tracking_step(time_s, period_s, sample)
                 },
                 |lp, record| lp.actuate(record.time_s, record.velocity_command_mm_s),
                 sink,

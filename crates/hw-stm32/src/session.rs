@@ -59,9 +59,9 @@ where
         ClosedLoop::new(gripper, estimator, RemoteController, reference, *settings);
     let mut clock = DeviceClock::default();
     closed_loop.run_periods(
-        |lp, time_s, period_s, sample, preview| {
+        |lp, time_s, period_s, sample| {
             let time_s = clock.since_contact(time_s, sample);
-            let estimate = lp.estimate(time_s, period_s, sample, preview);
+            let estimate = lp.estimate(time_s, period_s, sample);
             let device_command_mm_s = lp
                 .plant()
                 .latest()

@@ -124,6 +124,12 @@ impl fmt::Display for Combination {
     }
 }
 
+/// The combination a [`Combo`] names, each run's parts built by [`Combo::build_estimator`]
+/// and [`Combo::build_controller`]. Its `lstm` is the ONNX Runtime estimator
+/// ([`LstmEstimator`](adaptigrip_estimators::LstmEstimator)), loaded for every run; the
+/// command line's `bench` uses [`Combination::with_native_lstm`]
+/// instead (the same weights on the native network, read once; outputs equal up to f32
+/// rounding, `check-model` measures the gap).
 impl From<Combo> for Combination {
     fn from(combo: Combo) -> Self {
         let name = combo.to_string();

@@ -13,7 +13,7 @@
 //! benchmark, the same metrics and the same report as the built-in ones.
 //!
 //! ```
-//! use adaptigrip_sim::{bench, bench_table, Combination, Combo};
+//! use adaptigrip_sim::{bench_table, Bench, Combination, Combo};
 //! use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
 //! use adaptigrip_estimators::Fixed;
 //! use adaptigrip_plants::{library, Scenario};
@@ -26,7 +26,7 @@
 //!
 //! let mut scenario = Scenario { objects: library::paper_objects()[..2].to_vec(), ..Default::default() };
 //! scenario.conditions.duration_s = 8.0;
-//! let report = bench(&scenario, &[mine, builtin], 1, &|| {}, &|_| {}).unwrap();
+//! let report = Bench::new(&scenario, [mine, builtin]).run().unwrap().report;
 //! assert_eq!(report.rows.len(), 4);
 //! assert!(bench_table(&report).contains("two+pi"));
 //! ```
@@ -37,6 +37,7 @@
 //! cores.
 #![warn(missing_docs)]
 
+mod bench_builder;
 mod combination;
 pub mod combo;
 mod error;
@@ -45,6 +46,7 @@ mod simulate;
 pub mod stats;
 mod table;
 
+pub use bench_builder::{Bench, BenchOutcome};
 pub use combination::{BoxedParts, BuildError, Combination};
 pub use combo::{Combo, ComboError, ControllerKind, EstimatorKind};
 pub use error::SimError;
