@@ -1,6 +1,6 @@
 //! A short identification experiment before any controller takes over.
 
-use crate::{require_non_negative, require_positive, ControllerError};
+use crate::{ControllerError, SettingError};
 use adaptigrip_core::{Controller, Sample, Target};
 
 /// Settings of [`Excited`].
@@ -45,13 +45,13 @@ impl ExcitationSettings {
 
     /// Checks every field; the error names the wrong one.
     pub fn validate(&self) -> Result<(), ControllerError> {
-        require_positive("period_s", self.period_s)?;
-        require_non_negative("duration_s", self.duration_s)?;
-        require_positive("band_n", self.band_n)?;
-        require_positive("rates_n_per_s.0", self.rates_n_per_s.0)?;
-        require_positive("rates_n_per_s.1", self.rates_n_per_s.1)?;
-        require_non_negative("min_centre_n", self.min_centre_n)?;
-        require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
+        SettingError::require_positive("period_s", self.period_s)?;
+        SettingError::require_non_negative("duration_s", self.duration_s)?;
+        SettingError::require_positive("band_n", self.band_n)?;
+        SettingError::require_positive("rates_n_per_s.0", self.rates_n_per_s.0)?;
+        SettingError::require_positive("rates_n_per_s.1", self.rates_n_per_s.1)?;
+        SettingError::require_non_negative("min_centre_n", self.min_centre_n)?;
+        SettingError::require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
         Ok(())
     }
 }

@@ -1,6 +1,6 @@
 //! Any controller, told the force as it is now rather than as the late sensor reads it.
 
-use crate::{require_non_negative, require_positive, ControllerError};
+use crate::{ControllerError, SettingError};
 use adaptigrip_core::lag::LagLine;
 use adaptigrip_core::{Controller, Sample, Target, MAX_PREVIEW_STEPS};
 
@@ -28,10 +28,10 @@ pub struct CompensatedLag {
 impl CompensatedLag {
     /// Checks every field; the error names the wrong one.
     pub fn validate(&self) -> Result<(), ControllerError> {
-        require_positive("period_s", self.period_s)?;
-        require_non_negative("force_delay_s", self.force_delay_s)?;
-        require_non_negative("force_bandwidth_hz", self.force_bandwidth_hz)?;
-        require_non_negative("lead_s", self.lead_s)?;
+        SettingError::require_positive("period_s", self.period_s)?;
+        SettingError::require_non_negative("force_delay_s", self.force_delay_s)?;
+        SettingError::require_non_negative("force_bandwidth_hz", self.force_bandwidth_hz)?;
+        SettingError::require_non_negative("lead_s", self.lead_s)?;
         Ok(())
     }
 }

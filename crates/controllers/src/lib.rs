@@ -36,16 +36,6 @@ pub type ControllerError = adaptigrip_core::SettingError;
 
 pub(crate) use adaptigrip_core::SettingError;
 
-/// [`SettingError::require_positive`].
-pub(crate) fn require_positive(setting: &'static str, value: f64) -> Result<(), SettingError> {
-    SettingError::require_positive(setting, value)
-}
-
-/// [`SettingError::require_non_negative`].
-pub(crate) fn require_non_negative(setting: &'static str, value: f64) -> Result<(), SettingError> {
-    SettingError::require_non_negative(setting, value)
-}
-
 /// The README's examples, compiled and run as doc tests.
 #[cfg(doctest)]
 #[doc = include_str!("../README.md")]

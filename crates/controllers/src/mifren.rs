@@ -1,7 +1,7 @@
 //! The MiFREN baseline: a model-free fuzzy-rules emulated network adapted online
 //! (Treesatayapun), the method the paper compares against.
 
-use crate::{require_non_negative, require_positive, ControllerError};
+use crate::{ControllerError, SettingError};
 use adaptigrip_core::{Controller, Sample, Target};
 
 /// Membership-function centres, in units of the input scale: NL, NS, Z, PS, PL.
@@ -55,13 +55,16 @@ impl MifrenSettings {
     /// assert!(s.validate().unwrap_err().to_string().contains("error_scale_n"));
     /// ```
     pub fn validate(&self) -> Result<(), ControllerError> {
-        require_positive("period_s", self.period_s)?;
-        require_positive("error_scale_n", self.error_scale_n)?;
-        require_positive("error_change_scale_n", self.error_change_scale_n)?;
-        require_non_negative("initial_velocity_mm_s", self.initial_velocity_mm_s)?;
-        require_non_negative("learning_rate_mm_s_per_n", self.learning_rate_mm_s_per_n)?;
-        require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
-        require_positive("max_consequent_mm_s", self.max_consequent_mm_s)?;
+        SettingError::require_positive("period_s", self.period_s)?;
+        SettingError::require_positive("error_scale_n", self.error_scale_n)?;
+        SettingError::require_positive("error_change_scale_n", self.error_change_scale_n)?;
+        SettingError::require_non_negative("initial_velocity_mm_s", self.initial_velocity_mm_s)?;
+        SettingError::require_non_negative(
+            "learning_rate_mm_s_per_n",
+            self.learning_rate_mm_s_per_n,
+        )?;
+        SettingError::require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
+        SettingError::require_positive("max_consequent_mm_s", self.max_consequent_mm_s)?;
         Ok(())
     }
 }

@@ -1,8 +1,7 @@
 //! Model-predictive force control: a quadratic program over the horizon, solved by clarabel
 //! every period.
 
-use crate::{require_positive, ControllerError};
-use adaptigrip_core::SettingError;
+use crate::{ControllerError, SettingError};
 use adaptigrip_core::{Controller, Sample, Target};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -88,14 +87,14 @@ impl MpcSettings {
     /// ```
     pub fn validate(&self) -> Result<(), ControllerError> {
         let non_negative = |v: f64| v.is_finite() && v >= 0.0;
-        require_positive("period_s", self.period_s)?;
+        SettingError::require_positive("period_s", self.period_s)?;
         SettingError::require(
             (1..=1000).contains(&self.horizon_steps),
             "horizon_steps",
             self.horizon_steps as f64,
             "must be in 1..=1000",
         )?;
-        require_positive("force_weight_per_n2", self.force_weight_per_n2)?;
+        SettingError::require_positive("force_weight_per_n2", self.force_weight_per_n2)?;
         SettingError::require(
             non_negative(self.velocity_weight_s2_per_mm2),
             "velocity_weight_s2_per_mm2",
@@ -108,11 +107,14 @@ impl MpcSettings {
             self.velocity_change_weight_s2_per_mm2,
             "must be finite and >= 0",
         )?;
-        require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
-        require_positive("max_velocity_change_mm_s", self.max_velocity_change_mm_s)?;
-        require_positive("max_force_n", self.max_force_n)?;
-        require_positive("force_limit_penalty_per_n", self.force_limit_penalty_per_n)?;
-        require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
+        SettingError::require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
+        SettingError::require_positive("max_velocity_change_mm_s", self.max_velocity_change_mm_s)?;
+        SettingError::require_positive("max_force_n", self.max_force_n)?;
+        SettingError::require_positive(
+            "force_limit_penalty_per_n",
+            self.force_limit_penalty_per_n,
+        )?;
+        SettingError::require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
         SettingError::require(
             self.max_stiffness_n_per_mm.is_finite()
                 && self.max_stiffness_n_per_mm >= self.min_stiffness_n_per_mm,

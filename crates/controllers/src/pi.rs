@@ -1,6 +1,6 @@
 //! The stiffness-scaled PI controller.
 
-use crate::{require_non_negative, require_positive, ControllerError};
+use crate::{ControllerError, SettingError};
 use adaptigrip_core::{Controller, Sample, Target};
 
 /// P = K_P T of the noise-optimal PI (`pi:h2`): the gains that minimise the steady-state
@@ -83,12 +83,12 @@ impl PiSettings {
     /// assert!(s.validate().unwrap_err().to_string().contains("max_velocity_mm_s"));
     /// ```
     pub fn validate(&self) -> Result<(), ControllerError> {
-        require_positive("period_s", self.period_s)?;
-        require_positive("proportional_gain_per_s", self.proportional_gain_per_s)?;
-        require_non_negative("integral_gain_per_s", self.integral_gain_per_s)?;
-        require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
+        SettingError::require_positive("period_s", self.period_s)?;
+        SettingError::require_positive("proportional_gain_per_s", self.proportional_gain_per_s)?;
+        SettingError::require_non_negative("integral_gain_per_s", self.integral_gain_per_s)?;
+        SettingError::require_positive("max_velocity_mm_s", self.max_velocity_mm_s)?;
         if let Some(lead_s) = self.feedforward_lead_s {
-            require_non_negative("feedforward_lead_s", lead_s)?;
+            SettingError::require_non_negative("feedforward_lead_s", lead_s)?;
         }
         Ok(())
     }

@@ -1,6 +1,6 @@
 //! Constant and ground-truth estimators.
 
-use crate::{require, EstimatorError};
+use crate::{EstimatorError, SettingError};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 
 /// A constant stiffness estimate: the paper's ablation, equivalent to hand-tuned PI gains.
@@ -19,7 +19,7 @@ pub struct Fixed {
 impl Fixed {
     /// k̂ = `stiffness_n_per_mm` for ever; it must be finite and > 0.
     pub fn new(stiffness_n_per_mm: f64) -> Result<Self, EstimatorError> {
-        require(
+        SettingError::require(
             stiffness_n_per_mm.is_finite() && stiffness_n_per_mm > 0.0,
             "stiffness_n_per_mm",
             stiffness_n_per_mm,
@@ -59,7 +59,7 @@ pub struct Oracle {
 impl Oracle {
     /// k̂ = `ratio` x true k; `ratio` must be finite and > 0.
     pub fn new(ratio: f64) -> Result<Self, EstimatorError> {
-        require(
+        SettingError::require(
             ratio.is_finite() && ratio > 0.0,
             "ratio",
             ratio,

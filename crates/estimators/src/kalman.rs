@@ -1,6 +1,6 @@
 //! A linear Kalman filter on the object's compliance and drift.
 
-use crate::{require, require_positive, EstimatorError};
+use crate::{EstimatorError, SettingError};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 use nalgebra::{Matrix2, RowVector2, Vector2};
 
@@ -97,22 +97,22 @@ impl KalmanSettings {
     /// assert!(s.validate().unwrap_err().to_string().contains("smoothing"));
     /// ```
     pub fn validate(&self) -> Result<(), EstimatorError> {
-        require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
-        require(
+        SettingError::require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
+        SettingError::require(
             self.max_stiffness_n_per_mm.is_finite()
                 && self.max_stiffness_n_per_mm > self.min_stiffness_n_per_mm,
             "max_stiffness_n_per_mm",
             self.max_stiffness_n_per_mm,
             "must be finite and > min_stiffness_n_per_mm",
         )?;
-        require(
+        SettingError::require(
             self.initial_stiffness_n_per_mm >= self.min_stiffness_n_per_mm
                 && self.initial_stiffness_n_per_mm <= self.max_stiffness_n_per_mm,
             "initial_stiffness_n_per_mm",
             self.initial_stiffness_n_per_mm,
             "must lie within [min_stiffness_n_per_mm, max_stiffness_n_per_mm]",
         )?;
-        require(
+        SettingError::require(
             self.initial_relative_uncertainty.is_finite()
                 && self.initial_relative_uncertainty > 0.0,
             "initial_relative_uncertainty",
@@ -141,21 +141,21 @@ impl KalmanSettings {
             ("min_force_change_n", self.min_force_change_n),
         ];
         for (setting, value) in non_negative {
-            require(
+            SettingError::require(
                 value.is_finite() && value >= 0.0,
                 setting,
                 value,
                 "must be finite and >= 0",
             )?;
         }
-        require(
+        SettingError::require(
             self.smoothing > 0.0 && self.smoothing <= 1.0,
             "smoothing",
             self.smoothing,
             "must be in (0, 1]",
         )?;
-        require_positive("innovation_gate", self.innovation_gate)?;
-        require(
+        SettingError::require_positive("innovation_gate", self.innovation_gate)?;
+        SettingError::require(
             self.max_rejected_periods >= 1,
             "max_rejected_periods",
             f64::from(self.max_rejected_periods),

@@ -1,6 +1,6 @@
 //! Any estimator, fed positions that are as late as the force reading.
 
-use crate::{require_non_negative, EstimatorError};
+use crate::{EstimatorError, SettingError};
 use adaptigrip_core::lag::LagLine;
 use adaptigrip_core::{Sample, StiffnessEstimator};
 
@@ -28,8 +28,8 @@ pub const MAX_ALIGNED_DELAY_SAMPLES: usize = adaptigrip_core::lag::MAX_LAG_LINE_
 impl SensorLag {
     /// Checks both fields; the error names the wrong one.
     pub fn validate(&self) -> Result<(), EstimatorError> {
-        require_non_negative("force_delay_s", self.force_delay_s)?;
-        require_non_negative("force_bandwidth_hz", self.force_bandwidth_hz)?;
+        SettingError::require_non_negative("force_delay_s", self.force_delay_s)?;
+        SettingError::require_non_negative("force_bandwidth_hz", self.force_bandwidth_hz)?;
         Ok(())
     }
 

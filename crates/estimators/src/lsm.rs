@@ -1,6 +1,6 @@
 //! The least-squares stiffness estimator with the paper's hold rule.
 
-use crate::{require, require_non_negative, require_positive, EstimatorError};
+use crate::{EstimatorError, SettingError};
 use adaptigrip_core::{Sample, StiffnessEstimator};
 
 /// Largest window the allocation-free ring buffer holds.
@@ -54,23 +54,23 @@ impl LsmSettings {
     /// assert!(s.validate().unwrap_err().to_string().contains("window"));
     /// ```
     pub fn validate(&self) -> Result<(), EstimatorError> {
-        require(
+        SettingError::require(
             (2..=MAX_LSM_WINDOW).contains(&self.window),
             "window",
             self.window as f64,
             "must be in 2..=64",
         )?;
-        require_non_negative("hold_threshold_n", self.hold_threshold_n)?;
-        require_non_negative("min_force_span_n", self.min_force_span_n)?;
-        require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
-        require(
+        SettingError::require_non_negative("hold_threshold_n", self.hold_threshold_n)?;
+        SettingError::require_non_negative("min_force_span_n", self.min_force_span_n)?;
+        SettingError::require_positive("min_stiffness_n_per_mm", self.min_stiffness_n_per_mm)?;
+        SettingError::require(
             self.max_stiffness_n_per_mm.is_finite()
                 && self.max_stiffness_n_per_mm > self.min_stiffness_n_per_mm,
             "max_stiffness_n_per_mm",
             self.max_stiffness_n_per_mm,
             "must be finite and > min_stiffness_n_per_mm",
         )?;
-        require(
+        SettingError::require(
             self.initial_stiffness_n_per_mm >= self.min_stiffness_n_per_mm
                 && self.initial_stiffness_n_per_mm <= self.max_stiffness_n_per_mm,
             "initial_stiffness_n_per_mm",

@@ -183,7 +183,7 @@ impl FeatureNormalization {
     ) -> Result<Self, crate::EstimatorError> {
         let n = features.len();
         for (setting, values) in [("feature_mean", mean), ("feature_std", std)] {
-            crate::require(
+            crate::SettingError::require(
                 values.len() == n,
                 setting,
                 values.len() as f64,

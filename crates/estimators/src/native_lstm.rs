@@ -367,7 +367,7 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// A setting check's failure ([`crate::require`] and the settings' `validate`) as the blob
+/// A setting check's failure ([`crate::SettingError::require`] and the settings' `validate`) as the blob
 /// field's: an [`LsmSettings`] field gets its `lsm.` prefix, any other keeps its name.
 fn field_error(e: crate::EstimatorError) -> BlobError {
     let crate::SettingError {
@@ -487,14 +487,14 @@ impl<'a> NativeModel<'a> {
             .map_err(field_error)?;
         let lo = r.f64(312, "stiffness_bounds")?;
         let hi = r.f64(320, "stiffness_bounds")?;
-        crate::require(
+        crate::SettingError::require(
             lo.is_finite() && lo > 0.0,
             "stiffness_bounds",
             lo,
             "k_min must be finite and > 0",
         )
         .map_err(field_error)?;
-        crate::require(
+        crate::SettingError::require(
             hi.is_finite() && hi > lo,
             "stiffness_bounds",
             hi,
@@ -511,11 +511,13 @@ impl<'a> NativeModel<'a> {
         };
         lsm.validate().map_err(field_error)?;
         let period_s = r.f64(368, "period_s")?;
-        crate::require_positive("period_s", period_s).map_err(field_error)?;
+        crate::SettingError::require_positive("period_s", period_s).map_err(field_error)?;
         let residual_bound = r.f32(376, "residual_bound")?;
-        crate::require_positive("residual_bound", residual_bound.into()).map_err(field_error)?;
+        crate::SettingError::require_positive("residual_bound", residual_bound.into())
+            .map_err(field_error)?;
         let clamp_beta = r.f32(380, "clamp_beta")?;
-        crate::require_positive("clamp_beta", clamp_beta.into()).map_err(field_error)?;
+        crate::SettingError::require_positive("clamp_beta", clamp_beta.into())
+            .map_err(field_error)?;
         let source_sha256 = r.take::<32>(384, "source_sha256")?;
         let weights =
             bytes
