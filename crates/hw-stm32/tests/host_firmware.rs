@@ -229,20 +229,8 @@ fn a_peer_with_another_protocol_version_is_refused() {
         session: l.firmware().session(),
         config: Config::default(),
     };
-    let n = encode(&configure, &mut buf).unwrap();
-    l.send(&buf[..n]).unwrap();
-    let mut decoder = FrameDecoder::<DeviceMessage>::new();
-    let mut replies = Vec::new();
-    let mut rx = [0u8; 256];
-    for _ in 0..5 {
-        let n = l.recv(&mut rx, Duration::from_millis(1)).unwrap();
-        replies.extend(
-            rx[..n]
-                .iter()
-                .filter_map(|&b| decoder.push(b))
-                .filter_map(Result::ok),
-        );
-    }
+    send_frame(&mut l, &configure);
+    let replies = replies(&mut l);
     assert!(
         replies.iter().any(|m| matches!(
             m,
@@ -744,8 +732,30 @@ fn split_mode_is_refused_for_a_controller_that_asks_for_a_preview() {
             ..Config::default()
         },
     };
-    let n = encode(&configure, &mut buf).unwrap();
+    send_frame(&mut l, &configure);
+    let replies = replies(&mut l);
+    assert!(
+        replies.iter().any(|m| matches!(
+            m,
+            DeviceMessage::Fault {
+                kind: FaultKind::BadConfig,
+                ..
+            }
+        )),
+        "{replies:?}"
+    );
+    assert!(l.firmware().config().is_none(), "configured for split mode");
+}
+
+/// Sends one framed message to the device.
+fn send_frame<L: ByteLink>(l: &mut L, message: &HostMessage) {
+    let mut buf = [0u8; MAX_FRAME];
+    let n = encode(message, &mut buf).unwrap();
     l.send(&buf[..n]).unwrap();
+}
+
+/// What the device sent in its next five milliseconds, decoded (bad frames left out).
+fn replies<L: ByteLink>(l: &mut L) -> Vec<DeviceMessage> {
     let mut decoder = FrameDecoder::<DeviceMessage>::new();
     let mut replies = Vec::new();
     let mut rx = [0u8; 256];
@@ -758,15 +768,5 @@ fn split_mode_is_refused_for_a_controller_that_asks_for_a_preview() {
                 .filter_map(Result::ok),
         );
     }
-    assert!(
-        replies.iter().any(|m| matches!(
-            m,
-            DeviceMessage::Fault {
-                kind: FaultKind::BadConfig,
-                ..
-            }
-        )),
-        "{replies:?}"
-    );
-    assert!(l.firmware().config().is_none(), "configured for split mode");
+    replies
 }
