@@ -205,10 +205,11 @@ examples: onnxruntime
 	$(CARGO) run --release --quiet --example bench_custom
 
 ## Criterion benchmarks: closed-loop steps per second; estimator update and control-step
-## latency (median, then p99 of single calls).
+## latency (median, then p99 of single calls); the MPC's two paths (closed form, clarabel).
 criterion: onnxruntime
 	$(CARGO) bench --bench closed_loop
 	$(CARGO) bench --bench estimators
+	$(CARGO) bench -p adaptigrip-controllers --features mpc --bench mpc
 
 ## Train the LSTM (gated 2 x 64 on adaptigrip-features-v2) in the seven stages above, each
 ## dataset generated once, and copy the result into MODEL_DIR (about 6 h on 2 cores).

@@ -13,7 +13,7 @@ use adaptigrip::estimators::{
 use adaptigrip::plants::{
     generate_sequence, GeneralizedObject, GeneratorSettings, SimulatedPlant, SimulationSettings,
 };
-use adaptigrip::sim::combo::default_model_path;
+use adaptigrip::sim::combination_spec::default_model_path;
 use criterion::{criterion_group, Criterion};
 use std::hint::black_box;
 use std::time::Instant;

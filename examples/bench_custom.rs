@@ -18,7 +18,7 @@ use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::plants::library::builtin_scenario;
 use adaptigrip::report::write_bench;
-use adaptigrip::sim::{bench_table, Bench, BenchOutcome, Combination, Combo};
+use adaptigrip::sim::{bench_table, Bench, BenchOutcome, Combination, CombinationSpec};
 use std::path::PathBuf;
 
 /// Exponential moving average of the ten-sample secant slope dF/dx, in N/mm.
@@ -87,7 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     });
     let mut combinations = vec![ema];
     for name in ["lsm+pi", "lstm+pi"] {
-        combinations.push(name.parse::<Combo>()?.into());
+        combinations.push(name.parse::<CombinationSpec>()?.into());
     }
     let out: Option<PathBuf> = std::env::args_os().nth(1).map(PathBuf::from);
     let scenario = builtin_scenario();

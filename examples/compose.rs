@@ -13,7 +13,7 @@ use adaptigrip::plants::scenario::Conditions;
 use adaptigrip::plants::{
     GeneralizedObject, GeneratorSettings, LinearObject, SimulatedPlant, SimulationSettings,
 };
-use adaptigrip::sim::Combo;
+use adaptigrip::sim::CombinationSpec;
 
 fn main() -> anyhow::Result<()> {
     let settings = LoopSettings {
@@ -39,7 +39,7 @@ fn main() -> anyhow::Result<()> {
     let name = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "fixed:5+pi".to_string());
-    let combo: Combo = name.parse()?;
+    let combo: CombinationSpec = name.parse()?;
     let conditions = Conditions::default();
     let plant = SimulatedPlant::new(
         Box::new(LinearObject::new(0.3)?),

@@ -21,6 +21,7 @@
 //! | `report` | `adaptigrip-report` | `plots` | trace CSVs, SVG plots of runs and per-object comparisons, the `bench --out` directory, for your own results too |
 //! | `dataset` | `adaptigrip-dataset` | `dataset` | training and validation datasets for an estimator: open- and closed-loop grasps, numpy files |
 //! | `hardware` | `adaptigrip-hw-stm32` | `hardware`; `serial` | the STM32 gripper: wire protocol, firmware core, host driver, QEMU boot, run report |
+//! | `deploy` | `adaptigrip-deploy` | `deploy` | a `Combination` and a reference on the gripper, in host, split or onboard mode, over any link or under QEMU |
 //!
 //! ```toml
 //! [dependencies]
@@ -50,6 +51,8 @@ pub use adaptigrip_controllers as controllers;
 pub use adaptigrip_core as core;
 #[cfg(feature = "dataset")]
 pub use adaptigrip_dataset as dataset;
+#[cfg(feature = "deploy")]
+pub use adaptigrip_deploy as deploy;
 pub use adaptigrip_estimators as estimators;
 #[cfg(feature = "hardware")]
 pub use adaptigrip_hw_stm32 as hardware;

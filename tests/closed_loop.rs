@@ -8,7 +8,7 @@ use adaptigrip::estimators::{Lsm, LsmSettings, Oracle};
 use adaptigrip::plants::scenario::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
 use adaptigrip::plants::LinearObject;
 use adaptigrip::sim::simulate;
-use adaptigrip::sim::{Combination, Combo};
+use adaptigrip::sim::{Combination, CombinationSpec};
 use adaptigrip::stability::PiGains;
 use adaptigrip_testing::{
     check_convergence, disturbance, eta_sequence, generalized_object, interval_with_margin,
@@ -381,7 +381,7 @@ fn mifren_adapts_on_every_linear_object_with_one_setting() {
         );
         assert!(r.metrics.max_force_n < 12.0, "k = {k}: {:?}", r.metrics);
     }
-    assert!("none+pi".parse::<Combo>().is_err());
+    assert!("none+pi".parse::<CombinationSpec>().is_err());
 }
 
 #[test]

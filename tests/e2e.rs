@@ -12,7 +12,7 @@ use adaptigrip::hardware::runner::{
     run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
 };
 use adaptigrip::plants::Conditions;
-use adaptigrip::sim::combo::Combo;
+use adaptigrip::sim::combination_spec::CombinationSpec;
 
 #[derive(Clone, Copy, Debug)]
 enum Mode {
@@ -30,7 +30,7 @@ fn boot(combo: &str) -> (EmulatedGripper, std::net::TcpStream) {
 /// A built-in combination on its own image, in `mode` (host mode builds its parts here).
 fn run_combo(combo: &str, mode: Mode, settings: &RunSettings) -> RunReport {
     let (_qemu, stream) = boot(combo);
-    let parsed: Combo = combo.parse().unwrap();
+    let parsed: CombinationSpec = combo.parse().unwrap();
     let conditions = Conditions::default();
     let estimator = || parsed.build_estimator(&conditions).unwrap();
     match mode {

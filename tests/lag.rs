@@ -7,8 +7,8 @@ use adaptigrip::core::Step;
 use adaptigrip::core::{ClosedLoop, LoopSettings, StepRecord};
 use adaptigrip::estimators::Oracle;
 use adaptigrip::plants::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
-use adaptigrip::sim::combo::{lag_designed_gains, LagSource};
-use adaptigrip::sim::{simulate, simulated_plant, Combination, Combo};
+use adaptigrip::sim::combination_spec::{lag_designed_gains, LagSource};
+use adaptigrip::sim::{simulate, simulated_plant, Combination, CombinationSpec};
 use adaptigrip::stability::{design_for_lag, LagDesign, LaggedLoop};
 use proptest::prelude::*;
 
@@ -58,7 +58,7 @@ proptest! {
         let (design, designed, _) = design_for_lag(lag).unwrap();
         prop_assert_eq!(designed, gains);
         prop_assert!(design.admits(gains));
-        let combo: Combo = "oracle:1+pi:lag".parse().unwrap();
+        let combo: CombinationSpec = "oracle:1+pi:lag".parse().unwrap();
         let mut controller = combo.build_controller(&conditions).unwrap();
         let estimator = Oracle::new(eta).unwrap();
         let plant = simulated_plant(&linear(k), &conditions).unwrap();
@@ -167,10 +167,10 @@ fn lag_names_parse_print_and_refuse_what_they_cannot_be() {
         "lstm@lag+mpc:lag",
         "kalman@lag:15:20+mpc:lag:15:20",
     ] {
-        let c: Combo = text.parse().unwrap();
+        let c: CombinationSpec = text.parse().unwrap();
         assert_eq!(c.to_string(), text);
     }
-    let c: Combo = "kalman@lag:15:20+pi".parse().unwrap();
+    let c: CombinationSpec = "kalman@lag:15:20+pi".parse().unwrap();
     assert_eq!(
         c.aligned,
         Some(LagSource::Explicit {
@@ -189,7 +189,7 @@ fn lag_names_parse_print_and_refuse_what_they_cannot_be() {
         ("lsm+pi:lag:15:abc", "lag BANDWIDTH_HZ needs a number"),
         ("none@lag+mifren", "no estimate to align"),
     ] {
-        let e = text.parse::<Combo>().unwrap_err();
+        let e = text.parse::<CombinationSpec>().unwrap_err();
         assert!(e.message.contains(message), "{text}: {}", e.message);
     }
 }

@@ -7,7 +7,7 @@ use adaptigrip::estimators::parity::{check_native_parity, check_parity, sha256_h
 use adaptigrip::estimators::{
     BlobError, LstmError, LstmEstimator, LstmMetadata, NativeLstmEstimator, NativeModel,
 };
-use adaptigrip::sim::combo::default_model_path;
+use adaptigrip::sim::combination_spec::default_model_path;
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
 

@@ -3,7 +3,7 @@
 use super::{load_scenario, out_dir};
 use adaptigrip::plants::ranges;
 use adaptigrip::report::write_bench;
-use adaptigrip::sim::{bench_table, Bench, BenchOutcome, Combination, Combo};
+use adaptigrip::sim::{bench_table, Bench, BenchOutcome, Combination, CombinationSpec};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -75,7 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let combos: Vec<Combination> = match args.lstm_runtime {
         LstmRuntime::Onnx => Combination::parse_list(&args.combos)?,
-        LstmRuntime::Native => Combo::parse_list(&args.combos)?
+        LstmRuntime::Native => CombinationSpec::parse_list(&args.combos)?
             .into_iter()
             .map(Combination::with_native_lstm)
             .collect::<Result<_, _>>()?,

@@ -9,7 +9,7 @@ use adaptigrip::dataset::{
 use adaptigrip::estimators::{Kalman, KalmanSettings, Lsm, LsmSettings, LstmEstimator};
 use adaptigrip::plants::{Family, FamilySet, GeneratorSettings};
 use adaptigrip::report::plot::{line_chart, Series};
-use adaptigrip::sim::combo::default_model_path;
+use adaptigrip::sim::combination_spec::default_model_path;
 use adaptigrip::sim::EstimatorKind;
 use indicatif::{ProgressBar, ProgressDrawTarget};
 use serde_json::json;

@@ -88,7 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "--duration {}",
             ranges::DURATION_S.message(d)
         );
-        ranges::check_steps("--duration", d, conditions.period_s).map_err(anyhow::Error::msg)?;
+        ranges::check_steps("--duration", d, conditions.period_s)?;
         settings.duration_s = d;
     }
     if let Some(a) = args.lift_acceleration {

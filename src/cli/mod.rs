@@ -96,7 +96,7 @@ fn override_conditions(
             ranges::DURATION_S.message(d)
         );
         conditions.duration_s = d;
-        ranges::check_steps("--duration", d, conditions.period_s).map_err(anyhow::Error::msg)?;
+        ranges::check_steps("--duration", d, conditions.period_s)?;
     }
     Ok(())
 }

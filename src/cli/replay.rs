@@ -4,7 +4,7 @@ use crate::replay::{read_log, replay};
 use adaptigrip::dataset::sequence_loss;
 use adaptigrip::plants::scenario::Conditions;
 use adaptigrip::report::plot::{stacked_line_charts, Series};
-use adaptigrip::sim::combo::{Combo, ControllerKind, EstimatorKind};
+use adaptigrip::sim::combination_spec::{CombinationSpec, ControllerKind, EstimatorKind};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -53,7 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             kind => kind,
         };
         // The combination's own construction, so replay runs exactly what `run` deployed.
-        let combo = Combo {
+        let combo = CombinationSpec {
             estimator: kind,
             controller: ControllerKind::Pi,
             aligned: None,

@@ -2,17 +2,17 @@
 //! under QEMU with `--emulated`).
 
 use super::out_dir;
+use adaptigrip::deploy::{device_reference, run_on_gripper, DeployError};
 use adaptigrip::hardware::link::ByteLink;
 use adaptigrip::hardware::link::SerialLink;
+use adaptigrip::hardware::protocol::Mode;
 use adaptigrip::hardware::qemu::{
     find_firmware, EmulatedGripper, QemuError, DEFAULT_COMBO, NS_PER_INSTRUCTION,
 };
-use adaptigrip::hardware::runner::{
-    run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
-};
-use adaptigrip::plants::Conditions;
+use adaptigrip::hardware::runner::{run_onboard, RunError, RunReport, RunSettings};
+use adaptigrip::plants::{ReferenceSpec, Scenario};
 use adaptigrip::report::write_trace_csv_with_gaps;
-use adaptigrip::sim::combo::Combo;
+use adaptigrip::sim::Combination;
 use serde_json::json;
 
 /// The longest run on the gripper, in s (the onboard plan's bound, for every mode: the
@@ -60,6 +60,10 @@ pub struct Args {
     /// Tracking duration after contact, in s.
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     duration: f64,
+    /// Track the `[reference]` of this scenario file (a trapezoid or a step; default the
+    /// paper's trapezoid). Its objects and conditions describe simulations and are not used.
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
     /// Host mode only: start with a 4 s relay experiment after contact (the force driven up
     /// and down through a ±0.15 N band around the first target, at 4 to 16 N/s), so that
     /// the trace holds what `adaptigrip identify` needs; the device's force limit and
@@ -133,11 +137,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let out = out_dir(&args.out, args.force)?;
     // Host and split mode run the combination's parts here, so it must be a built-in one.
-    let combo: Option<Combo> = match (&args.mode, &args.combo) {
+    let combination: Option<Combination> = match (&args.mode, &args.combo) {
         (ModeArg::Onboard, _) => None,
         (_, None) => anyhow::bail!("--combo is required in host and split mode"),
-        (_, Some(name)) => Some(name.parse::<Combo>().map_err(anyhow::Error::msg)?),
+        (_, Some(name)) => {
+            let c = name.parse::<Combination>().map_err(anyhow::Error::msg)?;
+            Some(if args.identify { c.excited() } else { c })
+        }
     };
+    let reference = match &args.scenario {
+        Some(path) => Scenario::from_path(path)?.reference,
+        None => ReferenceSpec::default(),
+    };
+    // Refused here, before a gripper is touched.
+    device_reference(&reference).map_err(|e| anyhow::anyhow!("--scenario: {e}"))?;
     let mut settings = RunSettings {
         duration_s: args.duration,
         fault_corrupt: args.fault_corrupt,
@@ -172,7 +185,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (outcome, device) = if args.emulated {
         let firmware = emulated_image(&args)?;
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
-        let outcome = run_combo(stream, &args, combo.as_ref(), &settings)?;
+        let outcome = run_combo(stream, &args, combination.as_ref(), &reference, &settings)?;
         drop(qemu);
         (
             outcome,
@@ -184,7 +197,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .as_deref()
             .ok_or_else(|| anyhow::anyhow!("--port PATH or --emulated is required"))?;
         let link = SerialLink::open(port, args.baud)?;
-        let outcome = run_combo(link, &args, combo.as_ref(), &settings)?;
+        let outcome = run_combo(link, &args, combination.as_ref(), &reference, &settings)?;
         (outcome, port.to_string())
     };
     // A run that failed part-way still has a record: it is written and printed like a
@@ -379,39 +392,31 @@ fn emulated_image(args: &Args) -> anyhow::Result<PathBuf> {
     }
 }
 
-/// Builds the combination for the gripper's control period and runs it in the chosen mode
-/// (onboard: the firmware's own, which must be `--combo` when given). The outer error is a
-/// part that could not be built; the inner one the run's.
+/// Runs the combination in the chosen mode, tracking `reference` (onboard without a
+/// combination: the firmware's own, which must be `--combo` when given). The outer error is
+/// a part that could not be built; the inner one the run's.
 fn run_combo(
     link: impl ByteLink,
     args: &Args,
-    combo: Option<&Combo>,
+    combination: Option<&Combination>,
+    reference: &ReferenceSpec,
     settings: &RunSettings,
 ) -> anyhow::Result<Result<RunReport, RunError>> {
-    let Some(combo) = combo else {
-        return Ok(run_onboard(link, args.combo.as_deref(), settings));
+    let Some(combination) = combination else {
+        let settings = RunSettings {
+            reference: device_reference(reference)?,
+            ..settings.clone()
+        };
+        return Ok(run_onboard(link, args.combo.as_deref(), &settings));
     };
-    let conditions = Conditions {
-        period_s: settings.period_s,
-        ..Conditions::default()
+    let mode = match args.mode {
+        ModeArg::Host => Mode::Host,
+        ModeArg::Split => Mode::Split,
+        ModeArg::Onboard => Mode::Onboard,
     };
-    let name = combo.to_string();
-    let estimator = combo.build_estimator(&conditions)?;
-    Ok(match args.mode {
-        ModeArg::Split => run_split(link, &name, estimator, settings),
-        _ => {
-            let controller = combo.build_controller(&conditions)?;
-            if args.identify {
-                use adaptigrip::controllers::{ExcitationSettings, Excited};
-                let experiment = ExcitationSettings {
-                    max_velocity_mm_s: conditions.max_velocity_mm_s,
-                    ..ExcitationSettings::for_period(settings.period_s)
-                };
-                let controller = Excited::new(controller, experiment)?;
-                run_host(link, &name, estimator, controller, settings)
-            } else {
-                run_host(link, &name, estimator, controller, settings)
-            }
-        }
-    })
+    match run_on_gripper(link, combination, mode, reference, settings) {
+        Ok(report) => Ok(Ok(report)),
+        Err(DeployError::Run(error)) => Ok(Err(error)),
+        Err(error) => Err(error.into()),
+    }
 }

@@ -2,7 +2,7 @@
 
 use super::{load_library, out_dir};
 use adaptigrip::report::write_run;
-use adaptigrip::sim::combo::Combo;
+use adaptigrip::sim::combination_spec::CombinationSpec;
 use adaptigrip::sim::{metrics_settings, simulate, Combination};
 use anyhow::Context;
 use serde_json::json;
@@ -18,7 +18,7 @@ pub struct Args {
     object: String,
     /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, fixed:5+pi, oracle:1+pi.
     #[arg(long)]
-    combo: Combo,
+    combo: CombinationSpec,
     /// A condition preset that replaces the scenario's [conditions]: `default` or `rig`
     /// (as for `bench`).
     #[arg(long, value_name = "PRESET")]

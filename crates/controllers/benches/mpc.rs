@@ -3,8 +3,12 @@
 //! preview, on a linear object of 0.5 N/mm with 0.02 N force noise, and a stiffness estimate
 //! that is 10 % high and wanders by ±20 %.
 //!
-//! Criterion reports the median; after it, a plain timing loop prints the median and p99 of
-//! single updates, which criterion's batched iterations cannot show.
+//! A period costs one of two very different amounts: the closed-form plan (no bound active,
+//! microseconds) or a clarabel solve (a bound active, a fraction of a millisecond). So each
+//! path is benched on its own, on a fixed input that takes it every time, beside the mixed
+//! trajectory. Criterion reports the medians; after it, a plain timing loop prints the median
+//! and p99 of single updates along the trajectory, split by the path each took, which
+//! criterion's batched iterations cannot show.
 
 use adaptigrip_controllers::{Mpc, MpcSettings};
 use adaptigrip_core::{Controller, Sample, Target};
@@ -97,6 +101,28 @@ fn mpc_update(c: &mut Criterion) {
     c.bench_function("mpc update (N = 20, trapezoid, k = 0.5 N/mm)", |b| {
         b.iter(|| black_box(l.control_step()))
     });
+    // From rest, each period: 0.1 N short needs 20 mm/s (no bound active, the closed form);
+    // 4 N short needs more than dv_max = 50 mm/s at once (clarabel).
+    for (path, force_n, expected_qp_solves) in [("closed-form", 1.9, 0), ("clarabel", 2.0, 1)] {
+        let mut mpc = Mpc::new(MpcSettings::default()).unwrap();
+        let preview = vec![if path == "clarabel" { 6.0 } else { 2.0 }; mpc.preview_steps()];
+        let target = Target {
+            force_n: preview[0],
+            preview_n: &preview,
+        };
+        let sample = Sample::new(0.0, force_n, 2.0);
+        mpc.update(&sample, &target, 1.0);
+        assert_eq!(mpc.qp_solves(), expected_qp_solves, "{path} bench input");
+        c.bench_function(
+            &format!("mpc update, {path} path (N = 20, from rest)"),
+            |b| {
+                b.iter(|| {
+                    mpc.reset();
+                    black_box(mpc.update(black_box(&sample), &target, black_box(1.0)))
+                })
+            },
+        );
+    }
 }
 
 /// Median and p99 of single updates, timed one by one (plant and preview outside the timing).
@@ -106,29 +132,51 @@ fn single_call_percentiles() {
     for _ in 0..1000 {
         l.control_step();
     }
-    let mut times_us: Vec<f64> = (0..CALLS)
+    // (latency in µs, whether clarabel solved) of each call.
+    let timed: Vec<(f64, bool)> = (0..CALLS)
         .map(|_| {
             let (sample, k, force_n) = l.inputs();
             let target = Target {
                 force_n,
                 preview_n: &l.preview_n,
             };
+            let solves_before = l.mpc.qp_solves();
             let start = Instant::now();
             let v = l.mpc.update(black_box(&sample), &target, black_box(k));
             let elapsed = start.elapsed();
             l.actuate(black_box(v));
-            elapsed.as_secs_f64() * 1e6
+            (
+                elapsed.as_secs_f64() * 1e6,
+                l.mpc.qp_solves() > solves_before,
+            )
         })
         .collect();
-    times_us.sort_by(f64::total_cmp);
-    println!("\nsingle-call latency");
     println!(
-        "{:<24} median {:>8.2} us   p99 {:>8.2} us   ({CALLS} single calls, {} fallbacks)",
-        "mpc update",
-        times_us[CALLS / 2],
-        times_us[CALLS * 99 / 100],
+        "\nsingle-call latency along the trajectory ({CALLS} calls, {} fallbacks)",
         l.mpc.fallbacks()
     );
+    for (path, clarabel) in [
+        ("all periods", None),
+        ("closed-form", Some(false)),
+        ("clarabel", Some(true)),
+    ] {
+        let mut times_us: Vec<f64> = timed
+            .iter()
+            .filter(|(_, c)| clarabel.is_none_or(|want| *c == want))
+            .map(|(t, _)| *t)
+            .collect();
+        if times_us.is_empty() {
+            println!("{path:<12} no calls");
+            continue;
+        }
+        times_us.sort_by(f64::total_cmp);
+        let n = times_us.len();
+        println!(
+            "{path:<12} median {:>8.2} us   p99 {:>8.2} us   ({n} calls)",
+            times_us[n / 2],
+            times_us[n * 99 / 100],
+        );
+    }
 }
 
 criterion_group!(benches, mpc_update);

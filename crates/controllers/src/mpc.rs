@@ -372,6 +372,8 @@ pub struct Mpc {
     planned_velocities_mm_s: Vec<f64>,
     predicted_forces_n: Vec<f64>,
     fallbacks: u64,
+    /// Updates whose unconstrained plan broke a bound, so that clarabel solved the QP.
+    qp_solves: u64,
     /// Whether to try the unconstrained plan before clarabel (off only in tests).
     fast_path: bool,
     /// Work space of the unconstrained solve: H (N × N) and g (N).
@@ -390,6 +392,7 @@ impl core::fmt::Debug for Mpc {
             .field("settings", &self.settings)
             .field("previous_command_mm_s", &self.previous_command_mm_s)
             .field("fallbacks", &self.fallbacks)
+            .field("qp_solves", &self.qp_solves)
             .finish_non_exhaustive()
     }
 }
@@ -421,6 +424,7 @@ impl Mpc {
             planned_velocities_mm_s: Vec::with_capacity(n),
             predicted_forces_n: Vec::with_capacity(n),
             fallbacks: 0,
+            qp_solves: 0,
             fast_path: true,
             scratch_h: Vec::with_capacity(n * n),
             scratch_g: Vec::with_capacity(n),
@@ -442,6 +446,29 @@ impl Mpc {
     /// ```
     pub fn fallbacks(&self) -> u64 {
         self.fallbacks
+    }
+
+    /// How many updates since construction needed clarabel, because the unconstrained plan
+    /// broke a bound (`reset` keeps it). The other updates took the closed-form plan; the two
+    /// paths cost microseconds and a fraction of a millisecond, so a latency figure means
+    /// little without this count.
+    ///
+    /// ```
+    /// use adaptigrip_core::{Controller, Sample, Target};
+    /// let settings = adaptigrip_controllers::MpcSettings {
+    ///     solver_time_limit_s: f64::INFINITY,
+    ///     ..Default::default()
+    /// };
+    /// let mut mpc = adaptigrip_controllers::Mpc::new(settings).unwrap();
+    /// // On target and at rest: the unconstrained plan (stay) meets every bound.
+    /// mpc.update(&Sample::new(0.0, 2.0, 0.0), &Target::now(2.0), 1.0);
+    /// assert_eq!(mpc.qp_solves(), 0);
+    /// // 4 N short from rest: the plan wants more than dv_max at once, so clarabel solves.
+    /// mpc.update(&Sample::new(0.01, 2.0, 0.0), &Target::now(6.0), 1.0);
+    /// assert_eq!(mpc.qp_solves(), 1);
+    /// ```
+    pub fn qp_solves(&self) -> u64 {
+        self.qp_solves
     }
 
     /// The last command returned, in mm/s (v_{-1} of the next QP).
@@ -601,6 +628,7 @@ impl Mpc {
         if self.fast_path && self.unconstrained_plan(f0, k, v_prev, target) {
             return Some(self.planned_velocities_mm_s[0]);
         }
+        self.qp_solves += 1;
         let problem = &mut self.problem;
         let stiffness_changed = k != self.stiffness_in_solver_n_per_mm;
         if stiffness_changed {

@@ -5,7 +5,7 @@ use adaptigrip_core::StiffnessEstimator;
 use adaptigrip_estimators::LsmSettings;
 use adaptigrip_plants::scenario::Conditions;
 use adaptigrip_plants::GeneratorSettings;
-use adaptigrip_sim::{Combination, Combo, EstimatorKind};
+use adaptigrip_sim::{Combination, CombinationSpec, EstimatorKind};
 use anyhow::ensure;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -179,7 +179,7 @@ impl LoopEstimator {
             (0.0..=1.0).contains(&fraction),
             "--loop-estimator-fraction must be in [0, 1], got {fraction:e}"
         );
-        let combo: Combo = format!("{name}+pi")
+        let combo: CombinationSpec = format!("{name}+pi")
             .parse()
             .map_err(|e| anyhow::anyhow!("--loop-estimator {name}: {e}"))?;
         ensure!(

@@ -40,6 +40,8 @@ pub mod native_lstm;
 pub mod onnx_import;
 #[cfg(feature = "lstm")]
 pub mod parity;
+#[cfg(feature = "std")]
+mod shared_native_lstm;
 
 pub use fixed::{Fixed, Oracle};
 pub use kalman::{Kalman, KalmanSettings};
@@ -59,6 +61,8 @@ pub use native_lstm::{encode_blob, NativeWeights};
 pub use native_lstm::{
     BlobError, Head, NativeHeader, NativeLstm, NativeLstmEstimator, NativeModel,
 };
+#[cfg(feature = "std")]
+pub use shared_native_lstm::SharedNativeLstmEstimator;
 
 /// An estimator's setting error: core's [`SettingError`],
 /// the one setting error of every part.

@@ -39,7 +39,7 @@
 
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::protocol::{
-    status, ComboName, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan,
+    status, CombinationName, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan,
     OnboardReference, Phase, Telemetry, PROTOCOL_VERSION,
 };
 use adaptigrip_core::{
@@ -259,13 +259,62 @@ impl Plant for DevicePlant {
     }
 }
 
-/// The reference of an onboard run: the core references the protocol can name.
+/// A reference the device can compute: the core references the protocol can name (an
+/// onboard plan's, and what the host runners track in every mode). Default: the paper's
+/// trapezoid.
+///
+/// ```
+/// use adaptigrip_core::{Sample, Reference, Step};
+/// use adaptigrip_hw_stm32::firmware::DeviceReference;
+/// let step = DeviceReference::from(Step { before_n: 1.0, after_n: 3.0, at_s: 2.0 });
+/// assert_eq!(step.target_force_n(2.5, &Sample::new(0.0, 0.0, 0.0)), 3.0);
+/// assert!(matches!(DeviceReference::default(), DeviceReference::Trapezoid(_)));
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum DeviceReference {
     /// A trapezoid.
     Trapezoid(Trapezoid),
     /// A step.
     Step(Step),
+}
+
+impl Default for DeviceReference {
+    fn default() -> Self {
+        Self::Trapezoid(Trapezoid::default())
+    }
+}
+
+impl From<Trapezoid> for DeviceReference {
+    fn from(r: Trapezoid) -> Self {
+        Self::Trapezoid(r)
+    }
+}
+
+impl From<Step> for DeviceReference {
+    fn from(r: Step) -> Self {
+        Self::Step(r)
+    }
+}
+
+/// The wire form (f32) of a device reference, for an onboard plan.
+impl From<DeviceReference> for OnboardReference {
+    fn from(r: DeviceReference) -> Self {
+        match r {
+            DeviceReference::Trapezoid(t) => Self::Trapezoid {
+                low_n: t.low_n as f32,
+                high_n: t.high_n as f32,
+                rise_s: t.rise_s as f32,
+                hold_high_s: t.hold_high_s as f32,
+                fall_s: t.fall_s as f32,
+                hold_low_s: t.hold_low_s as f32,
+            },
+            DeviceReference::Step(s) => Self::Step {
+                before_n: s.before_n as f32,
+                after_n: s.after_n as f32,
+                at_s: s.at_s as f32,
+            },
+        }
+    }
 }
 
 impl From<OnboardReference> for DeviceReference {
@@ -304,6 +353,12 @@ impl Reference for DeviceReference {
         match self {
             Self::Trapezoid(r) => r.target_force_n(time_s, sample),
             Self::Step(r) => r.target_force_n(time_s, sample),
+        }
+    }
+    fn cycle_s(&self) -> Option<f64> {
+        match self {
+            Self::Trapezoid(r) => r.cycle_s(),
+            Self::Step(r) => r.cycle_s(),
         }
     }
 }
@@ -415,8 +470,8 @@ type DeviceLoop<E, C> = ClosedLoop<DevicePlant, E, C, DeviceReference>;
 pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     board: B,
     settings: FirmwareSettings,
-    name: ComboName,
-    controller_name: ComboName,
+    name: CombinationName,
+    controller_name: CombinationName,
     control: DeviceLoop<E, C>,
     onboard: Onboard,
     report: ControlReport,
@@ -482,8 +537,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         Self {
             board,
             settings,
-            name: ComboName::new(parts.name),
-            controller_name: ComboName::new(parts.controller_name),
+            name: CombinationName::new(parts.name),
+            controller_name: CombinationName::new(parts.controller_name),
             control,
             onboard: Onboard::Idle,
             report: ControlReport::default(),

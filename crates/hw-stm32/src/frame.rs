@@ -182,7 +182,7 @@ impl<T: DeserializeOwned> FrameDecoder<T> {
 mod tests {
     use super::*;
     use crate::protocol::{
-        ComboName, Config, DeviceMessage, HostMessage, OnboardPlan, OnboardReference, Phase,
+        CombinationName, Config, DeviceMessage, HostMessage, OnboardPlan, OnboardReference, Phase,
         Telemetry,
     };
     use proptest::prelude::*;
@@ -287,8 +287,8 @@ mod tests {
                 accepted: true,
                 nonce: u32::MAX,
                 session: u32::MAX,
-                combo: ComboName::new("a-combination-name-of-24"),
-                controller: ComboName::new("a-controller-name-of-24b"),
+                combo: CombinationName::new("a-combination-name-of-24"),
+                controller: CombinationName::new("a-controller-name-of-24b"),
                 preview_steps: u16::MAX,
                 control_period_us: u32::MAX,
                 cycle_hz: u32::MAX,

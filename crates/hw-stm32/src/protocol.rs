@@ -175,37 +175,37 @@ pub enum Phase {
 /// with their length (postcard's byte string: `pi` is 3 bytes, not 24), so the handshake's
 /// answer stays short and gets through a link that corrupts a few bytes in a hundred.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ComboName([u8; 24]);
+pub struct CombinationName([u8; 24]);
 
-impl Serialize for ComboName {
+impl Serialize for CombinationName {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         serializer.serialize_bytes(self.as_str().as_bytes())
     }
 }
 
-impl<'de> Deserialize<'de> for ComboName {
+impl<'de> Deserialize<'de> for CombinationName {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
         /// Copies a byte string of at most 24 bytes of UTF-8 (hand-written: serde's derive
         /// would read a fixed array).
         struct Bytes;
         impl serde::de::Visitor<'_> for Bytes {
-            type Value = ComboName;
+            type Value = CombinationName;
             fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
                 f.write_str("a name of at most 24 bytes of UTF-8")
             }
-            fn visit_bytes<E: serde::de::Error>(self, bytes: &[u8]) -> Result<ComboName, E> {
+            fn visit_bytes<E: serde::de::Error>(self, bytes: &[u8]) -> Result<CombinationName, E> {
                 let name = core::str::from_utf8(bytes).map_err(E::custom)?;
                 if name.len() > 24 || name.contains('\0') {
                     return Err(E::invalid_length(name.len(), &self));
                 }
-                Ok(ComboName::new(name))
+                Ok(CombinationName::new(name))
             }
         }
         deserializer.deserialize_bytes(Bytes)
     }
 }
 
-impl ComboName {
+impl CombinationName {
     /// `name`, cut at 24 bytes (at a character boundary).
     pub fn new(name: &str) -> Self {
         let mut bytes = [0u8; 24];
@@ -507,9 +507,9 @@ pub enum DeviceMessage {
         /// The session the device opened (never 0): every later command must carry it.
         session: u32,
         /// The combination the firmware image runs in split and onboard mode.
-        combo: ComboName,
+        combo: CombinationName,
         /// The name of its controller (`pi`): split mode runs it on the host's estimate.
-        controller: ComboName,
+        controller: CombinationName,
         /// The target preview its controller asks for, in periods
         /// (`Controller::preview_steps`): split mode sends only the newest target, so the
         /// device refuses split mode for a controller that asks for one.
@@ -550,14 +550,14 @@ mod tests {
 
     #[test]
     fn combo_names_round_trip_and_cut_at_a_character_boundary() {
-        assert_eq!(ComboName::new("lstm+pi").as_str(), "lstm+pi");
-        assert_eq!(ComboName::new("").as_str(), "");
+        assert_eq!(CombinationName::new("lstm+pi").as_str(), "lstm+pi");
+        assert_eq!(CombinationName::new("").as_str(), "");
         let long = "a-name-that-is-longer-than-24-bytes";
-        assert_eq!(ComboName::new(long).as_str(), &long[..24]);
+        assert_eq!(CombinationName::new(long).as_str(), &long[..24]);
         // 23 ASCII bytes and a two-byte character: the character does not fit, and is left
         // out whole.
         let name = format!("{}é", "x".repeat(23));
-        assert_eq!(ComboName::new(&name).as_str(), "x".repeat(23));
+        assert_eq!(CombinationName::new(&name).as_str(), "x".repeat(23));
     }
 
     /// On the wire a name is its length and its bytes; a name over 24 bytes, one holding a
@@ -565,15 +565,15 @@ mod tests {
     #[test]
     fn combo_names_travel_as_short_byte_strings_and_bad_ones_are_refused() {
         let mut buf = [0u8; 64];
-        let wire = postcard::to_slice(&ComboName::new("pi"), &mut buf).unwrap();
+        let wire = postcard::to_slice(&CombinationName::new("pi"), &mut buf).unwrap();
         assert_eq!(wire, &[2, b'p', b'i']);
-        let back: ComboName = postcard::from_bytes(wire).unwrap();
+        let back: CombinationName = postcard::from_bytes(wire).unwrap();
         assert_eq!(back.as_str(), "pi");
         let mut long = vec![25u8];
         long.extend(std::iter::repeat_n(b'x', 25));
-        assert!(postcard::from_bytes::<ComboName>(&long).is_err());
-        assert!(postcard::from_bytes::<ComboName>(&[2, b'p', 0]).is_err());
-        assert!(postcard::from_bytes::<ComboName>(&[2, 0xC3, 0x28]).is_err());
+        assert!(postcard::from_bytes::<CombinationName>(&long).is_err());
+        assert!(postcard::from_bytes::<CombinationName>(&[2, b'p', 0]).is_err());
+        assert!(postcard::from_bytes::<CombinationName>(&[2, 0xC3, 0x28]).is_err());
     }
 
     #[test]

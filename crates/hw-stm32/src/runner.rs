@@ -1,21 +1,23 @@
-//! Running an estimator and a controller on the STM32 gripper with the paper's protocol
-//! (close slowly until 0.5 N, then track the trapezoid), over any [`ByteLink`]: a serial
+//! Running an estimator and a controller on the STM32 gripper (close slowly until the contact
+//! force, then track the settings' reference: by default the paper's 0.5 N and trapezoid),
+//! over any [`ByteLink`]: a serial
 //! port, the firmware under QEMU ([`crate::qemu`]), or the in-memory emulated link, in the
 //! three modes: [`run_host`] (the host runs both parts), [`run_split`] (the host runs the
 //! estimator, the device its controller) and [`run_onboard`] (the device runs both; the host
 //! supervises and logs). The report carries the paper's metrics with the link counters, the
 //! faults the gripper reported, the watchdog's latencies and the device's control-step cost.
 
+use crate::firmware::DeviceReference;
 use crate::host::{
     DeviceInfo, DriverSettings, GripperError, LinkStats, ReportedFault, Stm32Gripper,
 };
 use crate::link::{ByteLink, CorruptingLink, InjectedFaults};
-use crate::protocol::{Config, FaultKind, Mode, OnboardPlan, OnboardReference, Phase};
+use crate::protocol::{Config, FaultKind, Mode, OnboardPlan, Phase};
 use crate::session::{run_split_with as split_session, DeviceClock};
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
 use adaptigrip_core::{
     ApproachSettings, ClosedLoop, Controller, LoopError, LoopSettings, PlantError,
-    RemoteController, RunSummary, StepRecord, StiffnessEstimator, Trace, Trapezoid,
+    RemoteController, RunSummary, StepRecord, StiffnessEstimator, Trace,
 };
 use serde::Serialize;
 use std::time::Instant;
@@ -83,6 +85,12 @@ pub struct RunSettings {
     pub period_s: f64,
     /// Tracking duration after contact, in s.
     pub duration_s: f64,
+    /// The target force after contact (a reference the device can compute too, so that
+    /// every mode tracks the same one; default the paper's trapezoid).
+    pub reference: DeviceReference,
+    /// The approach before contact: closing velocity, contact force and timeout (default
+    /// the paper's).
+    pub approach: ApproachSettings,
     /// Probability of corrupting each byte in each direction.
     pub fault_corrupt: f64,
     /// Stop sending commands this many seconds into the run.
@@ -109,6 +117,8 @@ impl Default for RunSettings {
         Self {
             period_s: 0.01,
             duration_s: 20.0,
+            reference: DeviceReference::default(),
+            approach: ApproachSettings::default(),
             fault_corrupt: 0.0,
             fault_host_silence_at_s: None,
             config: Config::default(),
@@ -278,7 +288,7 @@ where
 }
 
 /// Runs the combination compiled into the gripper's firmware (onboard mode): the host sends
-/// the trapezoid and the approach as an [`OnboardPlan`], then only heartbeats, and records the
+/// the settings' reference and approach as an [`OnboardPlan`], then only heartbeats, and records the
 /// device's telemetry (its k̂, v_d and F_d in every record) as the trace. `combo`, when given,
 /// must be the combination the firmware reports at the handshake
 /// ([`RunError::WrongImage`] otherwise). The gripper is stopped at the end and on every error.
@@ -353,19 +363,11 @@ fn finish<L: ByteLink>(
     }
 }
 
-/// The trapezoid and the paper's approach, for the device.
+/// The settings' reference and approach, for the device.
 fn onboard_plan(settings: &RunSettings) -> OnboardPlan {
-    let t = Trapezoid::default();
-    let a = ApproachSettings::default();
+    let a = settings.approach;
     OnboardPlan {
-        reference: OnboardReference::Trapezoid {
-            low_n: t.low_n as f32,
-            high_n: t.high_n as f32,
-            rise_s: t.rise_s as f32,
-            hold_high_s: t.hold_high_s as f32,
-            fall_s: t.fall_s as f32,
-            hold_low_s: t.hold_low_s as f32,
-        },
+        reference: settings.reference.into(),
         approach_velocity_mm_s: a.velocity_mm_s as f32,
         contact_force_n: a.contact_force_n as f32,
         approach_timeout_s: a.timeout_s as f32,
@@ -522,10 +524,10 @@ where
             });
         }
     }
-    let reference = Trapezoid::default();
+    let reference = settings.reference;
     let loop_settings = LoopSettings {
         duration_s: settings.duration_s,
-        approach: Some(ApproachSettings::default()),
+        approach: Some(settings.approach),
     };
     let mut records = Vec::new();
     let sink = |record: &StepRecord| records.push(*record);
@@ -601,9 +603,17 @@ fn report<L: ByteLink>(
         settings,
     );
     // No figure of a run that failed: its metrics would read like a run's that worked.
-    let metrics = failures
-        .is_empty()
-        .then(|| evaluate(&trace.records, trace.period_s, &MetricsSettings::default()));
+    let metrics = failures.is_empty().then(|| {
+        // The sliding window is one cycle of the reference tracked (a step has none: the
+        // default's 8 s).
+        let d = MetricsSettings::default();
+        let cycle_s = adaptigrip_core::Reference::cycle_s(&settings.reference).unwrap_or(d.cycle_s);
+        evaluate(
+            &trace.records,
+            trace.period_s,
+            &MetricsSettings { cycle_s, ..d },
+        )
+    });
     let silence = settings
         .fault_host_silence_at_s
         .and(gripper.last_command_s());

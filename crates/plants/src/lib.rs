@@ -83,10 +83,10 @@ pub use linear::LinearObject;
 pub use object::ObjectModel;
 pub use physical::{MAX_COMPRESSION_MM, MAX_PARAMETER, MAX_STEP_S, MIN_PARAMETER, MIN_STEP_S};
 pub use piecewise::PiecewiseObject;
-pub use ranges::{Range, RangeError};
+pub use ranges::{Range, RangeError, StepsError};
 pub use scenario::{
     Conditions, DriftSpec, ModelSpec, ObjectSpec, ReferenceSpec, Scenario, ScenarioError,
-    CONDITION_PRESETS,
+    SpecError, CONDITION_PRESETS,
 };
 pub use sensor::SensorSettings;
 pub use simulated::{

@@ -451,23 +451,49 @@ pub const TABLE: &[(&str, Range)] = &[
     ("stability --gains I", PI_GAIN_I),
 ];
 
+/// A run whose duration is too few or too many control periods ([`TRACKING_STEPS`]).
+///
+/// ```
+/// use adaptigrip_plants::ranges::check_steps;
+/// let e = check_steps("duration_s", 5.0, 1.0).unwrap_err();
+/// assert_eq!(e.steps, 5.0);
+/// assert!(e.to_string().contains("at least 10"));
+/// ```
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "`{key}` = {duration_s} s at a period of {period_s} s is {steps} control periods: a run needs at least 10 and at most 1e6 ({})",
+    TRACKING_STEPS.why
+)]
+pub struct StepsError {
+    /// The duration's key or flag, as the user wrote it.
+    pub key: String,
+    /// The run's duration.
+    pub duration_s: f64,
+    /// The control period.
+    pub period_s: f64,
+    /// `duration_s / period_s`, rounded.
+    pub steps: f64,
+}
+
 /// The number of tracking periods of `duration_s` at `period_s`, checked against
 /// [`TRACKING_STEPS`]; the error names `key` (the duration's key or flag).
 ///
 /// ```
 /// use adaptigrip_plants::ranges::check_steps;
 /// assert!(check_steps("duration_s", 80.0, 0.01).is_ok());
-/// assert!(check_steps("duration_s", 5.0, 1.0).unwrap_err().contains("at least 10"));
+/// assert!(check_steps("duration_s", 5.0, 1.0).is_err());
 /// ```
-pub fn check_steps(key: &str, duration_s: f64, period_s: f64) -> Result<(), String> {
+pub fn check_steps(key: &str, duration_s: f64, period_s: f64) -> Result<(), StepsError> {
     let steps = (duration_s / period_s).round();
     if TRACKING_STEPS.contains(steps) {
         Ok(())
     } else {
-        Err(format!(
-            "`{key}` = {duration_s} s at a period of {period_s} s is {steps} control periods: a run needs at least 10 and at most 1e6 ({})",
-            TRACKING_STEPS.why
-        ))
+        Err(StepsError {
+            key: key.to_string(),
+            duration_s,
+            period_s,
+            steps,
+        })
     }
 }
 

@@ -48,6 +48,43 @@ pub struct ScenarioError {
     pub message: String,
 }
 
+/// A part of a scenario (its conditions, reference or an object) whose values break their
+/// documented ranges ([`crate::ranges`]) or a rule between two of them. The message names the
+/// key, the value and the range or rule; the part's name is the caller's to add.
+///
+/// ```
+/// use adaptigrip_plants::{Conditions, SpecError};
+/// let slow = Conditions { period_s: 10.0, duration_s: 5.0, ..Conditions::default() };
+/// let Err(SpecError::OutOfRange(e)) = slow.validate() else { panic!() };
+/// assert_eq!((e.key.as_str(), e.value), ("period_s", 10.0));
+/// ```
+#[non_exhaustive]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SpecError {
+    /// A value outside its documented range.
+    #[error(transparent)]
+    OutOfRange(#[from] r::RangeError),
+    /// A run of too few or too many control periods.
+    #[error(transparent)]
+    Steps(#[from] r::StepsError),
+    /// A trapezoid whose high force is below its low one.
+    #[error("`high_n` = {high_n} must be >= low_n ({low_n})")]
+    HighBelowLow {
+        /// The trapezoid's low force.
+        low_n: f64,
+        /// Its high force.
+        high_n: f64,
+    },
+    /// A sinusoid that would ask for a force at or below zero.
+    #[error("`amplitude_n` = {amplitude_n} must be below mean_n ({mean_n}): the target force must stay positive")]
+    AmplitudeNotBelowMean {
+        /// The sinusoid's mean force.
+        mean_n: f64,
+        /// Its amplitude.
+        amplitude_n: f64,
+    },
+}
+
 /// The conditions a run is simulated under (the benchmark defaults of `docs/architecture.md`), recorded in
 /// every result.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -176,11 +213,11 @@ impl Conditions {
     /// use adaptigrip_plants::Conditions;
     /// assert!(Conditions::default().validate().is_ok());
     /// let long = Conditions { duration_s: 1e9, ..Conditions::default() };
-    /// assert!(long.validate().unwrap_err().contains("(0, 3600] s"));
+    /// assert!(long.validate().unwrap_err().to_string().contains("(0, 3600] s"));
     /// let slow = Conditions { period_s: 10.0, duration_s: 5.0, ..Conditions::default() };
-    /// assert!(slow.validate().unwrap_err().contains("[1e-4, 1] s"));
+    /// assert!(slow.validate().unwrap_err().to_string().contains("[1e-4, 1] s"));
     /// ```
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SpecError> {
         let checks = [
             ("period_s", self.period_s, r::PERIOD_S),
             ("duration_s", self.duration_s, r::DURATION_S),
@@ -222,9 +259,13 @@ impl Conditions {
             ("period_jitter_s", self.period_jitter_s, r::PERIOD_JITTER_S),
         ];
         for (key, value, range) in checks {
-            range.check(key, value).map_err(|e| e.to_string())?;
+            range.check(key, value)?;
         }
-        r::check_steps("duration_s", self.duration_s, self.period_s)
+        Ok(r::check_steps(
+            "duration_s",
+            self.duration_s,
+            self.period_s,
+        )?)
     }
 }
 
@@ -264,9 +305,9 @@ impl ReferenceSpec {
     /// use adaptigrip_plants::ReferenceSpec;
     /// assert!(ReferenceSpec::default().validate().is_ok());
     /// let fast = ReferenceSpec::Sine(Sine { mean_n: 3.0, amplitude_n: 1.0, period_s: 1e-308 });
-    /// assert!(fast.validate().unwrap_err().contains("period_s"));
+    /// assert!(fast.validate().unwrap_err().to_string().contains("period_s"));
     /// ```
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SpecError> {
         let checks: Vec<(&str, f64, Range)> = match *self {
             Self::Trapezoid(t) => vec![
                 ("low_n", t.low_n, r::FORCE_N),
@@ -288,18 +329,17 @@ impl ReferenceSpec {
             ],
         };
         for (key, value, range) in checks {
-            range
-                .check(key, value)
-                .map_err(|e| format!("reference {e}"))?;
+            range.check(key, value)?;
         }
         match *self {
-            Self::Trapezoid(t) if t.high_n < t.low_n => {
-                Err(format!("reference `high_n` must be >= low_n ({})", t.low_n))
-            }
-            Self::Sine(t) if t.amplitude_n >= t.mean_n => Err(
-                "reference `amplitude_n` must be below mean_n: the target force must stay positive"
-                    .into(),
-            ),
+            Self::Trapezoid(t) if t.high_n < t.low_n => Err(SpecError::HighBelowLow {
+                low_n: t.low_n,
+                high_n: t.high_n,
+            }),
+            Self::Sine(t) if t.amplitude_n >= t.mean_n => Err(SpecError::AmplitudeNotBelowMean {
+                mean_n: t.mean_n,
+                amplitude_n: t.amplitude_n,
+            }),
             _ => Ok(()),
         }
     }
@@ -506,9 +546,9 @@ impl ObjectSpec {
     /// ```
     /// use adaptigrip_plants::{ModelSpec, ObjectSpec};
     /// let stiff = ObjectSpec::new("steel", ModelSpec::Linear { stiffness_n_per_mm: 1e200 });
-    /// assert!(stiff.validate().unwrap_err().contains("[1e-9, 1e9] N/mm"));
+    /// assert!(stiff.validate().unwrap_err().to_string().contains("[1e-9, 1e9] N/mm"));
     /// ```
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SpecError> {
         use ModelSpec::*;
         let k = r::STIFFNESS_N_PER_MM;
         let c = r::DAMPING_N_S_PER_MM;
@@ -593,7 +633,7 @@ impl ObjectSpec {
                 .filter_map(|(key, value, range)| value.map(|v| (key, v, range))),
         );
         for (key, value, range) in checks {
-            range.check(key, value).map_err(|e| e.to_string())?;
+            range.check(key, value)?;
         }
         Ok(())
     }
@@ -945,7 +985,7 @@ fn parse_conditions(table: &Table, file: &str) -> Result<Conditions, ScenarioErr
         "period_s"
     };
     r::check_steps("duration_s", conditions.duration_s, conditions.period_s)
-        .map_err(|message| f.err(key, message))?;
+        .map_err(|e| f.err(key, e.to_string()))?;
     Ok(conditions)
 }
 

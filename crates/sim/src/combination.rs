@@ -1,6 +1,6 @@
 //! A named estimator + controller factory: what every runner takes.
 
-use crate::combo::{Combo, ComboError};
+use crate::combination_spec::{CombinationError, CombinationSpec};
 use crate::SimError;
 use adaptigrip_controllers::{ExcitationSettings, Excited};
 use adaptigrip_core::{Controller, StiffnessEstimator};
@@ -27,7 +27,7 @@ type Factory = dyn Fn(&Conditions) -> Result<BoxedParts, BuildError> + Send + Sy
 /// loop refuses parts whose declared period differs from the plant's.
 ///
 /// ```
-/// use adaptigrip_sim::{Combination, Combo, Conditions};
+/// use adaptigrip_sim::{Combination, CombinationSpec, Conditions};
 /// use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
 /// use adaptigrip_estimators::{Lsm, LsmSettings};
 ///
@@ -37,7 +37,7 @@ type Factory = dyn Fn(&Conditions) -> Result<BoxedParts, BuildError> + Send + Sy
 /// assert_eq!(mine.name(), "my-lsm+pi");
 /// assert!(mine.build(&Conditions::default()).is_ok());
 ///
-/// let builtin = Combination::from("fixed:5+pi".parse::<Combo>().unwrap());
+/// let builtin = Combination::from("fixed:5+pi".parse::<CombinationSpec>().unwrap());
 /// assert_eq!(builtin.name(), "fixed:5+pi");
 /// ```
 #[derive(Clone)]
@@ -124,19 +124,19 @@ impl fmt::Display for Combination {
     }
 }
 
-/// The combination a [`Combo`] names, each run's parts built by [`Combo::build_estimator`]
-/// and [`Combo::build_controller`]. Its `lstm` is the ONNX Runtime estimator
+/// The combination a [`CombinationSpec`] names, each run's parts built by [`CombinationSpec::build_estimator`]
+/// and [`CombinationSpec::build_controller`]. Its `lstm` is the ONNX Runtime estimator
 /// ([`LstmEstimator`](adaptigrip_estimators::LstmEstimator)), loaded for every run; the
 /// command line's `bench` uses [`Combination::with_native_lstm`]
 /// instead (the same weights on the native network, read once; outputs equal up to f32
 /// rounding, `check-model` measures the gap).
-impl From<Combo> for Combination {
-    fn from(combo: Combo) -> Self {
+impl From<CombinationSpec> for Combination {
+    fn from(combo: CombinationSpec) -> Self {
         let name = combo.to_string();
         Self {
             name,
             factory: Arc::new(move |conditions| {
-                // A ComboError names the combination, which the runner's error names too.
+                // A CombinationError names the combination, which the runner's error names too.
                 let parts = combo
                     .build_estimator(conditions)
                     .and_then(|e| Ok((e, combo.build_controller(conditions)?)));
@@ -146,7 +146,7 @@ impl From<Combo> for Combination {
     }
 }
 
-/// A built-in combination by its `ESTIMATOR+CONTROLLER` name (see [`Combo`]).
+/// A built-in combination by its `ESTIMATOR+CONTROLLER` name (see [`CombinationSpec`]).
 ///
 /// ```
 /// let c: adaptigrip_sim::Combination = "kalman+pi".parse().unwrap();
@@ -154,10 +154,10 @@ impl From<Combo> for Combination {
 /// assert!("kalman+pid".parse::<adaptigrip_sim::Combination>().is_err());
 /// ```
 impl FromStr for Combination {
-    type Err = ComboError;
+    type Err = CombinationError;
 
     fn from_str(name: &str) -> Result<Self, Self::Err> {
-        Ok(name.parse::<Combo>()?.into())
+        Ok(name.parse::<CombinationSpec>()?.into())
     }
 }
 
@@ -168,36 +168,36 @@ impl Combination {
     /// Runtime) instead of [`LstmEstimator`](adaptigrip_estimators::LstmEstimator): the same
     /// weights, read from the ONNX model itself (checked against its metadata), the same
     /// outputs up to f32 rounding, about twice as fast per step. The model is read once,
-    /// here; any other combination is returned as [`From<Combo>`] makes it. The name is the
+    /// here; any other combination is returned as [`From<CombinationSpec>`] makes it. The name is the
     /// combination's own (`lstm+pi`).
     ///
     /// ```
     /// let c = adaptigrip_sim::Combination::with_native_lstm("lstm+pi".parse().unwrap()).unwrap();
     /// assert_eq!(c.name(), "lstm+pi");
     /// ```
-    pub fn with_native_lstm(combo: Combo) -> Result<Self, ComboError> {
+    pub fn with_native_lstm(combo: CombinationSpec) -> Result<Self, CombinationError> {
         use adaptigrip_estimators::onnx_import::blob_from_onnx;
-        use adaptigrip_estimators::NativeLstmEstimator;
-        let crate::combo::EstimatorKind::Lstm(path) = &combo.estimator else {
+        use adaptigrip_estimators::SharedNativeLstmEstimator;
+        let crate::combination_spec::EstimatorKind::Lstm(path) = &combo.estimator else {
             return Ok(combo.into());
         };
-        let err = |message: String| ComboError {
+        let err = |message: String| CombinationError {
             combo: combo.to_string(),
             message,
         };
         let model = combo.lstm_model_path(path)?;
         let blob = blob_from_onnx(&model, &model.with_extension("json"))
             .map_err(|e| err(e.to_string()))?;
-        // Checked once here, so that a run cannot fail on it.
-        NativeLstmEstimator::<'_, 2, 64>::from_blob(&blob).map_err(|e| err(e.to_string()))?;
-        // One copy for the whole process, shared by every run's estimator.
-        let blob: &'static [u8] = Box::leak(blob.into_boxed_slice());
+        // One copy of the weights, shared by every run's estimator (and freed with the
+        // last of them); checked once here, so that a run cannot fail on it.
+        let blob: Arc<[u8]> = blob.into();
+        SharedNativeLstmEstimator::new(blob.clone()).map_err(|e| err(e.to_string()))?;
         let name = combo.to_string();
         Ok(Self {
             name,
             factory: Arc::new(move |conditions| {
-                let estimator = NativeLstmEstimator::<'static, 2, 64>::from_blob(blob)
-                    .map_err(|e| e.to_string())?;
+                let estimator =
+                    SharedNativeLstmEstimator::new(blob.clone()).map_err(|e| e.to_string())?;
                 let estimator = combo
                     .align(Box::new(estimator), conditions)
                     .map_err(|e| e.message)?;
@@ -215,8 +215,8 @@ impl Combination {
     /// let list = adaptigrip_sim::Combination::parse_list("lsm+pi, fixed:5+pi").unwrap();
     /// assert_eq!(list[1].name(), "fixed:5+pi");
     /// ```
-    pub fn parse_list(text: &str) -> Result<Vec<Self>, ComboError> {
-        Ok(Combo::parse_list(text)?
+    pub fn parse_list(text: &str) -> Result<Vec<Self>, CombinationError> {
+        Ok(CombinationSpec::parse_list(text)?
             .into_iter()
             .map(Self::from)
             .collect())

@@ -1,7 +1,7 @@
 //! Why a simulation could not run.
 
 use adaptigrip_core::LoopError;
-use adaptigrip_plants::PlantsError;
+use adaptigrip_plants::{PlantsError, SpecError};
 
 /// Why a run, a benchmark or a grasp could not be carried out. Each variant names the
 /// object and the combination it happened to.
@@ -15,6 +15,15 @@ pub enum SimError {
         object: String,
         /// What the plant said.
         error: PlantsError,
+    },
+    /// A part of the scenario (`conditions`, `reference`, `object "name"`) breaks its
+    /// documented ranges or a rule between its values.
+    #[error("{part}: {error}")]
+    Spec {
+        /// Which part.
+        part: String,
+        /// What is wrong with it.
+        error: SpecError,
     },
     /// The combination's factory could not build its parts.
     #[error("{combination}: {error}")]

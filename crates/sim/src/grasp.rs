@@ -134,7 +134,7 @@ pub fn grasp_parts<E: StiffnessEstimator, C: Controller>(
         )));
     }
     ranges::check_steps("grasp duration", settings.duration_s, conditions.period_s)
-        .map_err(SimError::Invalid)?;
+        .map_err(|e| SimError::Invalid(e.to_string()))?;
     let plant = LiftedPlant::new(
         simulated_plant(object, conditions)?,
         mass_kg,

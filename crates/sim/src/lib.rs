@@ -8,12 +8,12 @@
 //! The main design decision: **a runner takes a [`Combination`], a name with a factory**
 //! that builds a fresh estimator and controller for each run from the run's
 //! [`Conditions`] (its period and velocity limit). The built-in `ESTIMATOR+CONTROLLER`
-//! names ([`Combo`], e.g. `lsm+pi`, `lstm+mpc`) are one way to make a combination, your own
+//! names ([`CombinationSpec`], e.g. `lsm+pi`, `lstm+mpc`) are one way to make a combination, your own
 //! parts are another, and both travel the same path: a user's estimator gets the same
 //! benchmark, the same metrics and the same report as the built-in ones.
 //!
 //! ```
-//! use adaptigrip_sim::{bench_table, Bench, Combination, Combo};
+//! use adaptigrip_sim::{bench_table, Bench, Combination, CombinationSpec};
 //! use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
 //! use adaptigrip_estimators::Fixed;
 //! use adaptigrip_plants::{library, Scenario};
@@ -22,7 +22,7 @@
 //! let mine = Combination::new("two+pi", |conditions| {
 //!     Ok((Fixed::new(2.0)?, StiffnessScaledPi::new(PiSettings::for_period(conditions.period_s))?))
 //! });
-//! let builtin: Combination = "lsm+pi".parse::<Combo>().unwrap().into();
+//! let builtin: Combination = "lsm+pi".parse::<CombinationSpec>().unwrap().into();
 //!
 //! let mut scenario = Scenario { objects: library::paper_objects()[..2].to_vec(), ..Default::default() };
 //! scenario.conditions.duration_s = 8.0;
@@ -39,7 +39,7 @@
 
 mod bench_builder;
 mod combination;
-pub mod combo;
+pub mod combination_spec;
 mod error;
 mod grasp;
 mod simulate;
@@ -48,7 +48,7 @@ mod table;
 
 pub use bench_builder::{Bench, BenchOutcome};
 pub use combination::{BoxedParts, BuildError, Combination};
-pub use combo::{Combo, ComboError, ControllerKind, EstimatorKind};
+pub use combination_spec::{CombinationError, CombinationSpec, ControllerKind, EstimatorKind};
 pub use error::SimError;
 pub use grasp::{
     grasp, grasp_all, grasp_parameters, grasp_parts, GraspResult, GraspRow, GraspSettings,

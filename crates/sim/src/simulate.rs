@@ -61,18 +61,24 @@ pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> Simu
     }
 }
 
+/// The error of the scenario part `part` (`conditions`, `reference`, `object "name"`).
+fn spec_error(part: &str) -> impl FnOnce(adaptigrip_plants::SpecError) -> SimError + '_ {
+    move |error| SimError::Spec {
+        part: part.to_string(),
+        error,
+    }
+}
+
 /// The simulated plant of `object` under `conditions`, after checking both against their
 /// documented ranges ([`adaptigrip_plants::ranges`]); errors name the object.
 pub fn simulated_plant(
     object: &ObjectSpec,
     conditions: &Conditions,
 ) -> Result<SimulatedPlant, SimError> {
-    conditions
-        .validate()
-        .map_err(|e| SimError::Invalid(format!("conditions: {e}")))?;
+    conditions.validate().map_err(spec_error("conditions"))?;
     object
         .validate()
-        .map_err(|e| SimError::Invalid(format!("object \"{}\": {e}", object.name)))?;
+        .map_err(spec_error(&format!("object \"{}\"", object.name)))?;
     let named = |error| SimError::Object {
         object: object.name.clone(),
         error,
@@ -115,7 +121,7 @@ pub fn simulate_parts<E: StiffnessEstimator, C: Controller>(
     conditions: &Conditions,
     reference: &ReferenceSpec,
 ) -> Result<SimulationResult, SimError> {
-    reference.validate().map_err(SimError::Invalid)?;
+    reference.validate().map_err(spec_error("reference"))?;
     let plant = simulated_plant(object, conditions)?;
     let mut closed_loop = ClosedLoop::new(
         plant,
@@ -171,11 +177,11 @@ pub(crate) fn check_finite(
 /// Runs `combination` (freshly built for `conditions`) on `object`, tracking `reference`.
 ///
 /// ```
-/// use adaptigrip_sim::{simulate, Combination, Combo, Conditions, ReferenceSpec};
+/// use adaptigrip_sim::{simulate, Combination, CombinationSpec, Conditions, ReferenceSpec};
 /// use adaptigrip_plants::{ModelSpec, ObjectSpec};
 ///
 /// let foam = ObjectSpec::new("foam", ModelSpec::Linear { stiffness_n_per_mm: 0.4 });
-/// let combo: Combination = "lsm+pi".parse::<Combo>().unwrap().into();
+/// let combo: Combination = "lsm+pi".parse::<CombinationSpec>().unwrap().into();
 /// let conditions = Conditions { duration_s: 16.0, ..Conditions::default() };
 /// let r = simulate(&foam, &combo, &conditions, &ReferenceSpec::default()).unwrap();
 /// assert!(r.metrics.asymptotic_error_n < 0.1);
@@ -320,12 +326,15 @@ pub fn bench(
     scenario
         .conditions
         .validate()
-        .map_err(|e| SimError::Invalid(format!("conditions: {e}")))?;
-    scenario.reference.validate().map_err(SimError::Invalid)?;
+        .map_err(spec_error("conditions"))?;
+    scenario
+        .reference
+        .validate()
+        .map_err(spec_error("reference"))?;
     for object in &scenario.objects {
         object
             .validate()
-            .map_err(|e| SimError::Invalid(format!("object \"{}\": {e}", object.name)))?;
+            .map_err(spec_error(&format!("object \"{}\"", object.name)))?;
     }
     let mut names = std::collections::HashSet::new();
     for c in combinations {

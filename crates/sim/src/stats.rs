@@ -1,45 +1,9 @@
 //! Means and 95 % confidence intervals (Student t) of the benchmark's metrics.
 
-/// Two-sided 95 % quantiles t_{0.975, df} of Student's t distribution for df = 1 to 30.
-const T_975: [f64; 30] = [
-    12.706_204_736,
-    4.302_652_730,
-    3.182_446_305,
-    2.776_445_105,
-    2.570_581_836,
-    2.446_911_851,
-    2.364_624_252,
-    2.306_004_135,
-    2.262_157_163,
-    2.228_138_852,
-    2.200_985_160,
-    2.178_812_830,
-    2.160_368_656,
-    2.144_786_688,
-    2.131_449_546,
-    2.119_905_299,
-    2.109_815_578,
-    2.100_922_040,
-    2.093_024_054,
-    2.085_963_447,
-    2.079_613_845,
-    2.073_873_068,
-    2.068_657_610,
-    2.063_898_562,
-    2.059_538_553,
-    2.055_529_439,
-    2.051_830_516,
-    2.048_407_142,
-    2.045_229_642,
-    2.042_272_456,
-];
-
-/// The 0.975 quantile of the standard normal distribution.
-const Z_975: f64 = 1.959_963_984_540_054;
+use statrs::distribution::{ContinuousCDF, StudentsT};
 
 /// The 0.975 quantile t_{0.975, df} of Student's t distribution with `df` degrees of
-/// freedom: exact (to 1e-9) for df ≤ 30 from a table, above that the Cornish-Fisher
-/// expansion in 1/df (error below 1e-6 there). `df = 0` has none (`NaN`).
+/// freedom (statrs' inverse CDF). `df = 0` has none (`NaN`).
 ///
 /// ```
 /// use adaptigrip_sim::stats::t_975;
@@ -48,19 +12,9 @@ const Z_975: f64 = 1.959_963_984_540_054;
 /// assert!(t_975(0).is_nan());
 /// ```
 pub fn t_975(df: u64) -> f64 {
-    match df {
-        0 => f64::NAN,
-        1..=30 => T_975[df as usize - 1],
-        _ => {
-            let z = Z_975;
-            let n = df as f64;
-            let (z3, z5, z7, z9) = (z.powi(3), z.powi(5), z.powi(7), z.powi(9));
-            z + (z3 + z) / (4.0 * n)
-                + (5.0 * z5 + 16.0 * z3 + 3.0 * z) / (96.0 * n * n)
-                + (3.0 * z7 + 19.0 * z5 + 17.0 * z3 - 15.0 * z) / (384.0 * n.powi(3))
-                + (79.0 * z9 + 776.0 * z7 + 1482.0 * z5 - 1920.0 * z3 - 945.0 * z)
-                    / (92_160.0 * n.powi(4))
-        }
+    match StudentsT::new(0.0, 1.0, df as f64) {
+        Ok(t) if df > 0 => t.inverse_cdf(0.975),
+        _ => f64::NAN,
     }
 }
 
@@ -114,12 +68,25 @@ mod tests {
     }
 
     #[test]
-    fn the_expansion_joins_the_table() {
+    fn quantiles_match_published_tables() {
+        // Published t_{0.975, df}: 12.706205 (1), 3.182446 (3), 2.228139 (10), 2.042272 (30).
+        for (df, published) in [
+            (1, 12.706_204_7),
+            (3, 3.182_446_3),
+            (10, 2.228_138_9),
+            (30, 2.042_272_5),
+        ] {
+            assert!(
+                (t_975(df) - published).abs() < 1e-6,
+                "df {df}: {}",
+                t_975(df)
+            );
+        }
         // t_{0.975,31} = 2.039513, t_{0.975,60} = 2.000298, t_{0.975,120} = 1.979930
         assert!((t_975(31) - 2.039_513_4).abs() < 1e-6, "{}", t_975(31));
         assert!((t_975(60) - 2.000_297_8).abs() < 1e-6, "{}", t_975(60));
         assert!((t_975(120) - 1.979_930_4).abs() < 1e-6, "{}", t_975(120));
-        for df in 30..200 {
+        for df in 1..200 {
             assert!(t_975(df + 1) < t_975(df), "decreasing at {df}");
         }
     }

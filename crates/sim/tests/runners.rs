@@ -140,7 +140,7 @@ fn the_runners_refuse_settings_outside_the_documented_ranges() {
                    reference: ReferenceSpec,
                    needles: &[&str]| {
         let err = simulate(object, &combo, &conditions, &reference).unwrap_err();
-        assert!(matches!(err, SimError::Invalid(_)), "{err}");
+        assert!(matches!(err, SimError::Spec { .. }), "{err}");
         for n in needles {
             assert!(err.to_string().contains(n), "no {n:?} in {err}");
         }

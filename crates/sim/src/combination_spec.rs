@@ -46,7 +46,7 @@ use std::str::FromStr;
 /// A combination name that cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("combo \"{combo}\": {message}")]
-pub struct ComboError {
+pub struct CombinationError {
     /// The combination as written.
     pub combo: String,
     /// What is wrong with it.
@@ -278,7 +278,7 @@ pub fn lag_designed_gains(lag: &LoopLag) -> Option<PiGains> {
 ///
 /// ```
 /// use adaptigrip_core::Controller;
-/// use adaptigrip_sim::combo::{lag_designed_pi, LagSource};
+/// use adaptigrip_sim::combination_spec::{lag_designed_pi, LagSource};
 /// let pi = lag_designed_pi(&LagSource::Conditions, &adaptigrip_plants::Conditions::rig()).unwrap();
 /// assert!(pi.preview_steps() > 0); // it reads the plan ahead
 /// ```
@@ -335,17 +335,20 @@ pub enum ControllerKind {
     MpcLag(LagSource),
 }
 
-/// A parsed `ESTIMATOR+CONTROLLER` combination.
+/// The description of a built-in combination, a parsed `ESTIMATOR+CONTROLLER` name: what a
+/// [`Combination`](crate::Combination) is built from, as an
+/// [`ObjectSpec`](adaptigrip_plants::ObjectSpec) is what an object is built from. Runners take
+/// a `Combination` (built-in or a user's own); this type only names the built-in parts.
 ///
 /// ```
-/// use adaptigrip_sim::combo::{Combo, EstimatorKind};
-/// let c: Combo = "fixed:0.8+pi".parse().unwrap();
+/// use adaptigrip_sim::combination_spec::{CombinationSpec, EstimatorKind};
+/// let c: CombinationSpec = "fixed:0.8+pi".parse().unwrap();
 /// assert_eq!(c.estimator, EstimatorKind::Fixed(0.8));
 /// assert_eq!(c.to_string(), "fixed:0.8+pi");
-/// assert!("lsm+pid".parse::<Combo>().is_err());
+/// assert!("lsm+pid".parse::<CombinationSpec>().is_err());
 /// ```
 #[derive(Debug, Clone, PartialEq)]
-pub struct Combo {
+pub struct CombinationSpec {
     /// The estimator.
     pub estimator: EstimatorKind,
     /// The controller.
@@ -355,11 +358,11 @@ pub struct Combo {
     pub aligned: Option<LagSource>,
 }
 
-impl FromStr for Combo {
-    type Err = ComboError;
+impl FromStr for CombinationSpec {
+    type Err = CombinationError;
 
     fn from_str(text: &str) -> Result<Self, Self::Err> {
-        let err = |message: String| ComboError {
+        let err = |message: String| CombinationError {
             combo: text.to_string(),
             message,
         };
@@ -414,7 +417,7 @@ impl FromStr for Combo {
     }
 }
 
-impl fmt::Display for Combo {
+impl fmt::Display for CombinationSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}", self.estimator)?;
         if let Some(source) = &self.aligned {
@@ -431,14 +434,14 @@ impl fmt::Display for Combo {
     }
 }
 
-impl Combo {
+impl CombinationSpec {
     /// Parses a comma-separated list of combinations.
     ///
     /// ```
-    /// let list = adaptigrip_sim::Combo::parse_list("lsm+pi, fixed:5+pi").unwrap();
+    /// let list = adaptigrip_sim::CombinationSpec::parse_list("lsm+pi, fixed:5+pi").unwrap();
     /// assert_eq!(list.len(), 2);
     /// ```
-    pub fn parse_list(text: &str) -> Result<Vec<Self>, ComboError> {
+    pub fn parse_list(text: &str) -> Result<Vec<Self>, CombinationError> {
         text.split(',')
             .map(str::trim)
             .filter(|s| !s.is_empty())
@@ -450,7 +453,7 @@ impl Combo {
     pub fn build_estimator(
         &self,
         conditions: &Conditions,
-    ) -> Result<Box<dyn StiffnessEstimator + Send>, ComboError> {
+    ) -> Result<Box<dyn StiffnessEstimator + Send>, CombinationError> {
         let estimator = self.build_bare_estimator(conditions)?;
         self.align(estimator, conditions)
     }
@@ -461,15 +464,16 @@ impl Combo {
         &self,
         estimator: Box<dyn StiffnessEstimator + Send>,
         conditions: &Conditions,
-    ) -> Result<Box<dyn StiffnessEstimator + Send>, ComboError> {
+    ) -> Result<Box<dyn StiffnessEstimator + Send>, CombinationError> {
         let Some(source) = &self.aligned else {
             return Ok(estimator);
         };
-        let aligned =
-            LagAligned::new(estimator, source.sensor_lag(conditions)).map_err(|e| ComboError {
+        let aligned = LagAligned::new(estimator, source.sensor_lag(conditions)).map_err(|e| {
+            CombinationError {
                 combo: self.to_string(),
                 message: e.to_string(),
-            })?;
+            }
+        })?;
         Ok(Box::new(aligned))
     }
 
@@ -478,8 +482,8 @@ impl Combo {
     fn build_bare_estimator(
         &self,
         conditions: &Conditions,
-    ) -> Result<Box<dyn StiffnessEstimator + Send>, ComboError> {
-        let err = |message: String| ComboError {
+    ) -> Result<Box<dyn StiffnessEstimator + Send>, CombinationError> {
+        let err = |message: String| CombinationError {
             combo: self.to_string(),
             message,
         };
@@ -517,7 +521,10 @@ impl Combo {
     /// shipped model ([`default_model_path`]); an error lists where it looked when there is
     /// none.
     #[cfg(feature = "lstm")]
-    pub(crate) fn lstm_model_path(&self, path: &Option<PathBuf>) -> Result<PathBuf, ComboError> {
+    pub(crate) fn lstm_model_path(
+        &self,
+        path: &Option<PathBuf>,
+    ) -> Result<PathBuf, CombinationError> {
         let explicit = path.is_some();
         let path = path.clone().unwrap_or_else(default_model_path);
         if !explicit && !path.is_file() {
@@ -525,7 +532,7 @@ impl Combo {
                 .iter()
                 .map(|p| p.display().to_string())
                 .collect();
-            return Err(ComboError {
+            return Err(CombinationError {
                 combo: self.to_string(),
                 message: format!(
                     "no LSTM model found (looked at {}); set ADAPTIGRIP_MODEL to a model file or name one with lstm:PATH.onnx",
@@ -540,8 +547,8 @@ impl Combo {
     pub fn build_controller(
         &self,
         conditions: &Conditions,
-    ) -> Result<Box<dyn Controller + Send>, ComboError> {
-        let err = |message: String| ComboError {
+    ) -> Result<Box<dyn Controller + Send>, CombinationError> {
+        let err = |message: String| CombinationError {
             combo: self.to_string(),
             message,
         };
@@ -623,7 +630,7 @@ mod tests {
             ("oracle:1e4+pi", "[1e-3, 1000], got 1e4"),
         ];
         for (text, message) in cases {
-            let e = text.parse::<Combo>().unwrap_err();
+            let e = text.parse::<CombinationSpec>().unwrap_err();
             assert_eq!(e.combo, text);
             assert!(e.message.contains(message), "{text}: {}", e.message);
         }
@@ -638,18 +645,18 @@ mod tests {
             "lsm+pi:h2",
             "kalman+pi:h2",
         ] {
-            let c: Combo = text.parse().unwrap();
+            let c: CombinationSpec = text.parse().unwrap();
             assert_eq!(c.controller, ControllerKind::PiH2, "{text}");
             assert_eq!(c.to_string(), text);
         }
-        assert!("none+pi:h2".parse::<Combo>().is_err());
-        let e = "lsm+pi:h3".parse::<Combo>().unwrap_err();
+        assert!("none+pi:h2".parse::<CombinationSpec>().is_err());
+        let e = "lsm+pi:h3".parse::<CombinationSpec>().unwrap_err();
         assert!(e.message.contains("pi:h2"), "{}", e.message);
     }
 
     #[test]
     fn pi_h2_builds_the_noise_optimal_gains() {
-        let c: Combo = "fixed:2+pi:h2".parse().unwrap();
+        let c: CombinationSpec = "fixed:2+pi:h2".parse().unwrap();
         let conditions = Conditions::default();
         let controller = c.build_controller(&conditions).unwrap();
         assert_eq!(controller.period_s(), Some(conditions.period_s));
@@ -676,7 +683,7 @@ mod tests {
             "oracle:0.001+pi",
             "oracle:1000+mpc",
         ] {
-            assert!(text.parse::<Combo>().is_ok(), "{text}");
+            assert!(text.parse::<CombinationSpec>().is_ok(), "{text}");
         }
     }
 }

@@ -1,0 +1,173 @@
+//! Deploying a [`Combination`] to the STM32 gripper, with a reference, in host, split or
+//! onboard mode: the hardware counterpart of `adaptigrip_sim::simulate`, which takes the same
+//! combination and reference.
+//!
+//! The runners of `adaptigrip_hw_stm32::runner` take parts (an estimator, a controller); this
+//! crate builds them from a `Combination` for the gripper's control period, turns the
+//! scenario's reference into one the device computes, and checks, in split and onboard mode,
+//! that the firmware image runs the combination's controller or the combination itself.
+#![warn(missing_docs)]
+
+/// The README's examples, compiled as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
+
+use adaptigrip_hw_stm32::firmware::DeviceReference;
+use adaptigrip_hw_stm32::link::ByteLink;
+use adaptigrip_hw_stm32::protocol::Mode;
+use adaptigrip_hw_stm32::qemu::{emulated_settings, find_firmware, EmulatedGripper, QemuError};
+use adaptigrip_hw_stm32::runner::{
+    run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
+};
+use adaptigrip_plants::{Conditions, ReferenceSpec};
+use adaptigrip_sim::{BuildError, Combination};
+use std::path::Path;
+
+/// Why a combination could not be deployed, or its run failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DeployError {
+    /// The reference is one the device cannot compute.
+    #[error("the gripper tracks trapezoid and step references; a {kind} reference cannot run on it (the device computes the target in onboard mode, and every mode tracks the same one)")]
+    UnsupportedReference {
+        /// The reference's kind (`sine`).
+        kind: &'static str,
+    },
+    /// The combination's parts could not be built.
+    #[error("{combination}: {error}")]
+    Build {
+        /// The combination's name.
+        combination: String,
+        /// What its factory said.
+        error: BuildError,
+    },
+    /// The firmware image could not be found or booted under QEMU.
+    #[error(transparent)]
+    Emulation(#[from] QemuError),
+    /// The run did not complete; its report, where it got that far, is in the error.
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+impl DeployError {
+    /// What the run recorded before it failed, where it got that far.
+    pub fn report(&self) -> Option<&RunReport> {
+        match self {
+            Self::Run(e) => e.report(),
+            _ => None,
+        }
+    }
+}
+
+/// The reference the device computes for `reference`: trapezoids and steps (a sine is
+/// refused).
+///
+/// ```
+/// use adaptigrip_deploy::device_reference;
+/// use adaptigrip_plants::ReferenceSpec;
+/// assert!(device_reference(&ReferenceSpec::default()).is_ok());
+/// let sine = ReferenceSpec::Sine(adaptigrip_core::Sine { mean_n: 3.0, amplitude_n: 1.0, period_s: 4.0 });
+/// assert!(device_reference(&sine).unwrap_err().to_string().contains("sine"));
+/// ```
+pub fn device_reference(reference: &ReferenceSpec) -> Result<DeviceReference, DeployError> {
+    match *reference {
+        ReferenceSpec::Trapezoid(t) => Ok(DeviceReference::from(t)),
+        ReferenceSpec::Step(s) => Ok(DeviceReference::from(s)),
+        ReferenceSpec::Sine(_) => Err(DeployError::UnsupportedReference { kind: "sine" }),
+    }
+}
+
+/// Runs `combination` on the gripper behind `link` in `mode`, tracking `reference` after the
+/// settings' approach. Host mode builds both parts, split mode only the estimator (the
+/// image's controller must be the combination's), onboard mode none: the image must run
+/// the combination itself, under its name. The parts are built for `settings.period_s`
+/// under otherwise default [`Conditions`]. The gripper is stopped at the end and on every
+/// error, and a failed run's report is in the error ([`DeployError::report`]).
+pub fn run_on_gripper<L: ByteLink>(
+    link: L,
+    combination: &Combination,
+    mode: Mode,
+    reference: &ReferenceSpec,
+    settings: &RunSettings,
+) -> Result<RunReport, DeployError> {
+    let settings = RunSettings {
+        reference: device_reference(reference)?,
+        ..settings.clone()
+    };
+    let name = combination.name();
+    if mode == Mode::Onboard {
+        return Ok(run_onboard(link, Some(name), &settings)?);
+    }
+    let conditions = Conditions {
+        period_s: settings.period_s,
+        ..Conditions::default()
+    };
+    let (estimator, controller) =
+        combination
+            .build(&conditions)
+            .map_err(|error| DeployError::Build {
+                combination: name.to_string(),
+                error,
+            })?;
+    Ok(match mode {
+        Mode::Split => run_split(link, name, estimator, &settings)?,
+        _ => run_host(link, name, estimator, controller, &settings)?,
+    })
+}
+
+/// [`run_on_gripper`] on the firmware under QEMU: the image is `firmware`, else the
+/// checkout's `make firmware` image of the combination (in host mode, whose parts run on the
+/// host, the default image when the combination has none). It boots the image, raises the
+/// link timeout for emulation ([`emulated_settings`]) and shuts QEMU down afterwards.
+pub fn run_emulated(
+    firmware: Option<&Path>,
+    combination: &Combination,
+    mode: Mode,
+    reference: &ReferenceSpec,
+    settings: &RunSettings,
+) -> Result<RunReport, DeployError> {
+    use adaptigrip_hw_stm32::qemu::DEFAULT_COMBO;
+    let image = match find_firmware(firmware, combination.name()) {
+        Err(QemuError::NoFirmware { .. }) if mode == Mode::Host => {
+            find_firmware(firmware, DEFAULT_COMBO)?
+        }
+        other => other?,
+    };
+    let (_qemu, stream) = EmulatedGripper::boot(&image)?;
+    run_on_gripper(
+        stream,
+        combination,
+        mode,
+        reference,
+        &emulated_settings(settings),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use adaptigrip_core::{Reference, Step, Trapezoid};
+
+    #[test]
+    fn references_keep_their_values_on_the_way_to_the_device() {
+        let step = ReferenceSpec::Step(Step {
+            before_n: 1.0,
+            after_n: 4.0,
+            at_s: 3.0,
+        });
+        let device = device_reference(&step).unwrap();
+        let s = adaptigrip_core::Sample::new(0.0, 0.0, 0.0);
+        assert_eq!(device.target_force_n(2.9, &s), 1.0);
+        assert_eq!(device.target_force_n(3.1, &s), 4.0);
+        let trapezoid = device_reference(&ReferenceSpec::default()).unwrap();
+        let t = Trapezoid::default();
+        for i in 0..200 {
+            let time_s = i as f64 * 0.05;
+            assert_eq!(
+                trapezoid.target_force_n(time_s, &s),
+                t.target_force_n(time_s, &s)
+            );
+        }
+    }
+}
