@@ -6,11 +6,15 @@ use anyhow::{bail, Context};
 use std::path::Path;
 
 /// Accepted header names per quantity (first match wins), with the unit they imply.
-const TIME: &[&str] = &["time_s", "time", "t"];
+/// `sample_time_s` first: in a trace of adaptigrip's, the sample's own clock, which the
+/// estimator saw (`time_s` counts from contact).
+const TIME: &[&str] = &["sample_time_s", "time_s", "time", "t"];
 const FORCE: &[&str] = &["force_n", "force", "f"];
 const POSITION: &[&str] = &["position_mm", "position", "x"];
 const TRUTH: &[&str] = &["true_stiffness_n_per_mm", "stiffness_n_per_mm", "k"];
 const VELOCITY: &[&str] = &["velocity_command_mm_s", "velocity_mm_s", "velocity", "v"];
+/// The estimate the recorded run's own estimator made.
+const ESTIMATE: &[&str] = &["stiffness_estimate_n_per_mm"];
 
 /// A recorded trace.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,6 +25,10 @@ pub struct Log {
     pub true_stiffness_n_per_mm: Option<Vec<f64>>,
     /// The commanded velocity per sample, when the file has it, in mm/s.
     pub velocity_command_mm_s: Option<Vec<f64>>,
+    /// The recorded run's own k̂ per sample, when the file has it, in N/mm: a replay of the
+    /// same estimator over a trace that holds every sample it saw gives it again, bit for
+    /// bit.
+    pub recorded_estimate_n_per_mm: Option<Vec<f64>>,
 }
 
 fn column(headers: &csv::StringRecord, names: &[&str]) -> Option<usize> {
@@ -79,7 +87,9 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
     );
     let k = column(&headers, TRUTH);
     let v = column(&headers, VELOCITY);
+    let e = column(&headers, ESTIMATE);
     let mut velocity = Vec::new();
+    let mut recorded = Vec::new();
     let mut samples = Vec::new();
     let mut truth = Vec::new();
     let mut record = csv::StringRecord::new();
@@ -125,6 +135,9 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
         if let Some(v) = v {
             velocity.push(number(v)?);
         }
+        if let Some(e) = e {
+            recorded.push(number(e)?);
+        }
         if let Some(k) = k {
             // Empty cells (real hardware has no truth) make the truth unavailable.
             let text = record.get(k).unwrap_or("");
@@ -150,6 +163,7 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
         samples,
         true_stiffness_n_per_mm: true_stiffness_n_per_mm.filter(|v| !v.is_empty()),
         velocity_command_mm_s: v.map(|_| velocity),
+        recorded_estimate_n_per_mm: e.map(|_| recorded),
     })
 }
 

@@ -199,8 +199,53 @@ fn simulate_json_and_output_files() {
         assert!(dir.path().join(file).exists(), "{file} not written");
     }
     let csv = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 1 + 1600);
+    let phases: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.rsplit(',').next())
+        .collect();
+    assert_eq!(phases.iter().filter(|p| **p == "tracking").count(), 1600);
+    // The approach's rows first (every sample the estimator saw), then the tracking rows.
+    let approach = phases.iter().take_while(|p| **p == "approach").count();
+    assert!(
+        approach > 0 && approach + 1600 == phases.len(),
+        "{approach}"
+    );
     assert!(csv.starts_with("time_s,force_n,target_force_n"));
+}
+
+/// `replay` over a simulated run's trace.csv gives the run's own estimator's k̂ again, bit
+/// for bit (the file holds the approach's samples and each sample's own clock), and says
+/// so; another estimator does not.
+#[test]
+fn replay_reproduces_the_recorded_estimate_bit_for_bit() {
+    for (combo, own) in [("lsm+pi", "lsm"), ("kalman+pi", "kalman")] {
+        let dir = tempfile::tempdir().unwrap();
+        let (ok, _, stderr) = adaptigrip(&[
+            "simulate",
+            "--object",
+            "tofu",
+            "--combo",
+            combo,
+            "--duration",
+            "8",
+            "--out",
+            dir.path().to_str().unwrap(),
+        ]);
+        assert!(ok, "{stderr}");
+        let v = json(&[
+            "replay",
+            "--log",
+            dir.path().join("trace.csv").to_str().unwrap(),
+            "--estimators",
+            "lsm,kalman",
+            "--json",
+        ]);
+        for r in v["estimators"].as_array().unwrap() {
+            let same = r["name"] == own;
+            assert_eq!(r["identical_to_recorded"], same, "{combo}: {r}");
+        }
+    }
 }
 
 #[test]
@@ -430,7 +475,14 @@ fn replay_runs_estimators_over_a_recorded_trace() {
         plot.to_str().unwrap(),
         "--json",
     ]);
-    assert_eq!(v["samples"], 800);
+    // Every row, the approach's too: every sample the run's estimator saw.
+    let rows = std::fs::read_to_string(dir.path().join("trace.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert!(rows > 800, "{rows}");
+    assert_eq!(v["samples"], rows);
     let rows = v["estimators"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     for r in rows {

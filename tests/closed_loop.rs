@@ -494,3 +494,104 @@ fn a_run_of_more_than_1e7_periods_is_refused_before_anything_moves() {
         assert_eq!(closed_loop.plant().finger_position_mm(), 0.0);
     }
 }
+
+/// A trace holds every sample the estimator saw, the approach's included, on the sample's own
+/// clock: fed the recorded samples in order, a fresh estimator of the same kind gives the
+/// recorded k̂ again, bit for bit, for any object and seed. Without the approach (the
+/// tracking records alone) it does not: the estimator's state at contact is missing.
+#[test]
+fn a_trace_replays_to_the_recorded_estimate_bit_for_bit() {
+    let config = ProptestConfig {
+        cases: 24,
+        ..ProptestConfig::default()
+    };
+    proptest!(config, |(k in 0.05f64..8.0, seed in 0u64..1000, kind in 0usize..3)| {
+        let combo = ["lsm+pi", "kalman+pi", "fixed:1+pi"][kind];
+        let conditions = Conditions { duration_s: 4.0, seed, ..Conditions::default() };
+        let result = simulate(
+            &linear("replayed", k),
+            &combo.parse::<Combination>().unwrap(),
+            &conditions,
+            &ReferenceSpec::default(),
+        )
+        .unwrap();
+        let trace = &result.trace;
+        prop_assert!(!trace.approach.is_empty(), "{combo}: no approach recorded");
+        let spec: CombinationSpec = combo.parse().unwrap();
+        let replay = |records: &mut dyn Iterator<Item = &adaptigrip::core::StepRecord>| {
+            let mut estimator = spec.build_estimator(&conditions).unwrap();
+            records
+                .map(|r| {
+                    let sample = Sample {
+                        tangential_force_n: r.tangential_force_n,
+                        true_stiffness_n_per_mm: r.true_stiffness_n_per_mm,
+                        ..Sample::new(r.sample_time_s, r.force_n, r.position_mm)
+                    };
+                    (estimator.update(&sample).to_bits(), r.stiffness_estimate_n_per_mm.to_bits())
+                })
+                .collect::<Vec<_>>()
+        };
+        let all = replay(&mut trace.approach.iter().chain(&trace.records));
+        prop_assert_eq!(all.len(), trace.approach.len() + trace.records.len());
+        for (i, (replayed, recorded)) in all.iter().enumerate() {
+            prop_assert_eq!(replayed, recorded, "{} row {}", combo, i);
+        }
+        // The approach's records count time from its start, up to the contact.
+        let last = trace.approach.last().unwrap();
+        prop_assert!(last.time_s < trace.summary.approach_s + 1e-9);
+        prop_assert_eq!(trace.records[0].sample_time_s, trace.summary.contact_time_s);
+        if kind < 2 {
+            // The estimator carries state across the approach: without it the replay differs.
+            let tracking_only = replay(&mut trace.records.iter());
+            prop_assert!(tracking_only.iter().any(|(a, b)| a != b), "{combo}: no state from the approach");
+        }
+    });
+}
+
+/// An estimator that uses the sample's clock (a user's may: a time-weighted fit, a rate
+/// limit) replays bit for bit only on the recorded `sample_time_s`, not on the loop's time
+/// since contact.
+#[test]
+fn a_clock_reading_estimator_replays_on_the_samples_own_clock() {
+    use adaptigrip::core::{ApproachSettings, StepRecord, Trapezoid};
+    use adaptigrip::plants::{SimulatedPlant, SimulationSettings};
+    /// k̂ drifts with the sample time (in a way that amplifies its last bits).
+    #[derive(Default)]
+    struct Clocked(f64);
+    impl StiffnessEstimator for Clocked {
+        fn update(&mut self, s: &Sample) -> f64 {
+            self.0 = 0.5 + 0.1 * (1e3 * s.time_s).sin().abs() + 1e-3 * self.0;
+            self.0
+        }
+        fn reset(&mut self) {
+            self.0 = 0.0;
+        }
+    }
+    let plant = SimulatedPlant::new(
+        Box::new(LinearObject::new(0.5).unwrap()),
+        SimulationSettings::default(),
+    )
+    .unwrap();
+    let settings = LoopSettings {
+        duration_s: 3.0,
+        approach: Some(ApproachSettings::default()),
+    };
+    let trace = ClosedLoop::new(
+        plant,
+        Clocked::default(),
+        pi(),
+        Trapezoid::default(),
+        settings,
+    )
+    .run()
+    .unwrap();
+    let replay = |time: fn(&StepRecord) -> f64| {
+        let mut e = Clocked::default();
+        trace.approach.iter().chain(&trace.records).all(|r| {
+            let k = e.update(&Sample::new(time(r), r.force_n, r.position_mm));
+            k.to_bits() == r.stiffness_estimate_n_per_mm.to_bits()
+        })
+    };
+    assert!(replay(|r| r.sample_time_s));
+    assert!(!replay(|r| r.time_s));
+}

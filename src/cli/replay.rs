@@ -69,11 +69,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .true_stiffness_n_per_mm
                 .as_ref()
                 .map(|truth| sequence_loss(k, truth));
+            // Whether this estimator gives the recorded run's k̂ again, bit for bit: true for
+            // the run's own estimator on a trace that holds every sample it saw.
+            let identical = log.recorded_estimate_n_per_mm.as_ref().map(|recorded| {
+                recorded.len() == k.len()
+                    && recorded
+                        .iter()
+                        .zip(k)
+                        .all(|(a, b)| a.to_bits() == b.to_bits())
+            });
             json!({
                 "name": name,
                 "median_n_per_mm": median(k),
                 "final_n_per_mm": k.last().copied(),
                 "mean_loss": loss,
+                "identical_to_recorded": identical,
             })
         })
         .collect();
@@ -128,10 +138,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 r["median_n_per_mm"].as_f64().unwrap_or(f64::NAN),
                 r["final_n_per_mm"].as_f64().unwrap_or(f64::NAN)
             );
-            match r["mean_loss"].as_f64() {
-                Some(l) => outln!(", mean loss {l:.4} against the recorded truth"),
-                None => outln!(),
+            if let Some(l) = r["mean_loss"].as_f64() {
+                out!(", mean loss {l:.4} against the recorded truth");
             }
+            if r["identical_to_recorded"].as_bool() == Some(true) {
+                out!("; the recorded k̂, bit for bit");
+            }
+            outln!();
         }
     }
     Ok(())

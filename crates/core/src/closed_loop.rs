@@ -102,7 +102,8 @@ impl LoopSettings {
     }
 }
 
-/// What happened in one tracking period.
+/// What happened in one period: a tracking period's record, or an approach period's (see
+/// [`Trace::approach`]).
 ///
 /// ```
 /// let r = adaptigrip_core::StepRecord::default();
@@ -127,6 +128,11 @@ pub struct StepRecord {
     pub true_stiffness_n_per_mm: Option<f64>,
     /// Commanded velocity for the next period, in mm/s.
     pub velocity_command_mm_s: f64,
+    /// The sample's own timestamp (the plant's clock), in seconds: what the estimator saw.
+    /// `time_s` is the loop's time since contact, which differs from it in the last bits,
+    /// and by the contact time; a replay feeds the estimator this one.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub sample_time_s: f64,
 }
 
 impl StepRecord {
@@ -155,6 +161,36 @@ impl StepRecord {
             stiffness_estimate_n_per_mm: estimate.stiffness_n_per_mm,
             true_stiffness_n_per_mm: sample.true_stiffness_n_per_mm,
             velocity_command_mm_s,
+            sample_time_s: sample.time_s,
+        }
+    }
+
+    /// The record of an approach period: `sample`, `elapsed_s` after the approach began,
+    /// the estimator's k̂ after seeing it, the contact force the approach closes until (as
+    /// the target) and the closing velocity commanded.
+    ///
+    /// ```
+    /// use adaptigrip_core::{Sample, StepRecord};
+    /// let r = StepRecord::of_approach(0.2, &Sample::new(5.2, 0.1, 1.0), 0.8, 0.5, 2.0);
+    /// assert_eq!((r.time_s, r.sample_time_s, r.target_force_n), (0.2, 5.2, 0.5));
+    /// ```
+    pub fn of_approach(
+        elapsed_s: f64,
+        sample: &Sample,
+        stiffness_estimate_n_per_mm: f64,
+        contact_force_n: f64,
+        velocity_command_mm_s: f64,
+    ) -> Self {
+        Self {
+            time_s: elapsed_s,
+            force_n: sample.force_n,
+            target_force_n: contact_force_n,
+            position_mm: sample.position_mm,
+            tangential_force_n: sample.tangential_force_n,
+            stiffness_estimate_n_per_mm,
+            true_stiffness_n_per_mm: sample.true_stiffness_n_per_mm,
+            velocity_command_mm_s,
+            sample_time_s: sample.time_s,
         }
     }
 
@@ -190,7 +226,7 @@ pub struct RunSummary {
 ///
 /// ```
 /// use adaptigrip_core::{StepRecord, Trace};
-/// let t = Trace { period_s: 0.01, records: vec![StepRecord::default(); 3], summary: Default::default() };
+/// let t = Trace { period_s: 0.01, records: vec![StepRecord::default(); 3], ..Default::default() };
 /// assert!((t.duration_s() - 0.03).abs() < 1e-12);
 /// ```
 #[cfg(feature = "alloc")]
@@ -203,6 +239,12 @@ pub struct Trace {
     pub records: alloc::vec::Vec<StepRecord>,
     /// Totals of the run.
     pub summary: RunSummary,
+    /// One record per approach period: the samples the estimator saw before contact (and
+    /// its k̂ after each), so that the trace holds every sample the estimator saw. Each
+    /// record's `time_s` is the time since the approach began (`summary.approach_s` at
+    /// contact); empty for a run without an approach, or one recorded without it.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub approach: alloc::vec::Vec<StepRecord>,
 }
 
 #[cfg(feature = "alloc")]
@@ -363,14 +405,28 @@ where
     /// k̂ to the device.
     pub fn run_periods(
         &mut self,
+        decide: impl FnMut(&mut Self, f64, f64, &Sample) -> StepRecord,
+        command: impl FnMut(&mut Self, &StepRecord) -> Result<(), LoopError>,
+        sink: impl FnMut(&StepRecord),
+    ) -> Result<RunSummary, LoopError> {
+        self.run_periods_with_approach(decide, command, sink, |_| {})
+    }
+
+    /// [`run_periods`](Self::run_periods), handing `approach_sink` the record of every
+    /// approach period ([`StepRecord::of_approach`]) as it happens: with the tracking
+    /// records, every sample the estimator saw, so that a recording can be replayed through
+    /// the estimator and give its k̂ again, bit for bit.
+    pub fn run_periods_with_approach(
+        &mut self,
         mut decide: impl FnMut(&mut Self, f64, f64, &Sample) -> StepRecord,
         mut command: impl FnMut(&mut Self, &StepRecord) -> Result<(), LoopError>,
         mut sink: impl FnMut(&StepRecord),
+        mut approach_sink: impl FnMut(&StepRecord),
     ) -> Result<RunSummary, LoopError> {
         let result = (|| {
             let period_s = self.check()?;
             let start = self.read(0.0)?;
-            let mut sample = self.approach(start)?;
+            let mut sample = self.approach_recorded(start, &mut approach_sink)?;
             let contact_time_s = sample.time_s;
             let steps = libm::round(self.settings.duration_s / period_s) as usize;
             for step in 0..steps {
@@ -405,11 +461,18 @@ where
         let period_s = self.plant.period_s();
         let capacity = libm::ceil(self.settings.duration_s / period_s).max(0.0) as usize;
         let mut records = alloc::vec::Vec::with_capacity(capacity.min(10_000_000));
-        let summary = self.run_with(|r| records.push(*r))?;
+        let mut approach = alloc::vec::Vec::new();
+        let summary = self.run_periods_with_approach(
+            |lp, time_s, period_s, sample| lp.tracking_step(time_s, period_s, sample),
+            |lp, record| lp.actuate(record.time_s, record.velocity_command_mm_s),
+            |r| records.push(*r),
+            |r| approach.push(*r),
+        )?;
         Ok(Trace {
             period_s,
             records,
             summary,
+            approach,
         })
     }
 
@@ -489,10 +552,22 @@ where
         approach: &mut Approach,
         sample: &Sample,
     ) -> Result<Option<f64>, LoopError> {
+        Ok(self
+            .approach_period(approach, sample)?
+            .map(|record| record.velocity_command_mm_s))
+    }
+
+    /// [`approach_step`](Self::approach_step), returning the period's record
+    /// ([`StepRecord::of_approach`]) instead of only the velocity, or `None` at contact.
+    pub fn approach_period(
+        &mut self,
+        approach: &mut Approach,
+        sample: &Sample,
+    ) -> Result<Option<StepRecord>, LoopError> {
         if sample.force_n >= approach.settings.contact_force_n {
             return Ok(None);
         }
-        self.estimator.update(sample);
+        let stiffness_n_per_mm = self.estimator.update(sample);
         approach.max_force_n = approach.max_force_n.max(sample.force_n);
         if sample.time_s - approach.start_time_s >= approach.settings.timeout_s {
             return Err(LoopError::ContactNotReached {
@@ -500,7 +575,13 @@ where
                 force_n: approach.max_force_n,
             });
         }
-        Ok(Some(approach.settings.velocity_mm_s))
+        Ok(Some(StepRecord::of_approach(
+            sample.time_s - approach.start_time_s,
+            sample,
+            stiffness_n_per_mm,
+            approach.settings.contact_force_n,
+            approach.settings.velocity_mm_s,
+        )))
     }
 
     /// The estimator half of a tracking period, `time_s` after contact: the reference's
@@ -593,12 +674,22 @@ where
     /// contact sample. Used by [`run_with`](Self::run_with) and by loops that track
     /// differently (split mode).
     pub fn approach(&mut self, first: Sample) -> Result<Sample, LoopError> {
+        self.approach_recorded(first, &mut |_| {})
+    }
+
+    /// [`approach`](Self::approach), handing `sink` each approach period's record.
+    fn approach_recorded(
+        &mut self,
+        first: Sample,
+        sink: &mut impl FnMut(&StepRecord),
+    ) -> Result<Sample, LoopError> {
         let mut sample = first;
         if let Some(settings) = self.settings.approach {
             let mut approach = Approach::new(settings, &first);
-            while let Some(velocity_mm_s) = self.approach_step(&mut approach, &sample)? {
-                let elapsed_s = sample.time_s - first.time_s;
-                self.actuate(elapsed_s, velocity_mm_s)?;
+            while let Some(record) = self.approach_period(&mut approach, &sample)? {
+                sink(&record);
+                let elapsed_s = record.time_s;
+                self.actuate(elapsed_s, record.velocity_command_mm_s)?;
                 sample = self.read(elapsed_s)?;
             }
         }

@@ -310,6 +310,9 @@ pub fn run_onboard<L: ByteLink>(
     }
     let mut records = Vec::new();
     let result = onboard_session(&mut gripper, settings, &mut records);
+    // The device's estimator saw its approach samples on the device; telemetry carries
+    // tracking periods only.
+    let approach = Vec::new();
     let stopped = adaptigrip_core::Plant::stop(&mut gripper);
     let duration_s = records.len() as f64 * settings.period_s;
     let result = result.and_then(|summary| {
@@ -322,11 +325,18 @@ pub fn run_onboard<L: ByteLink>(
         &gripper,
         &name,
         Mode::Onboard,
-        records,
+        Recorded { records, approach },
         result,
         settings,
         started,
     )
+}
+
+/// What a run recorded: its tracking periods and, where the host ran the estimator, the
+/// approach periods it saw before contact.
+struct Recorded {
+    records: Vec<StepRecord>,
+    approach: Vec<StepRecord>,
 }
 
 /// The report of a run whose loop ended with `result`: the report itself, or the loop's
@@ -335,7 +345,7 @@ fn finish<L: ByteLink>(
     gripper: &Stm32Gripper<CorruptingLink<L>>,
     name: &str,
     mode: Mode,
-    records: Vec<StepRecord>,
+    Recorded { records, approach }: Recorded,
     result: Result<RunSummary, LoopError>,
     settings: &RunSettings,
     started: Instant,
@@ -345,6 +355,7 @@ fn finish<L: ByteLink>(
         period_s: settings.period_s,
         records,
         summary,
+        approach,
     };
     let report = report(gripper, name, mode, trace, settings, started);
     match result {
@@ -441,6 +452,7 @@ fn onboard_session<L: ByteLink>(
                         stiffness_estimate_n_per_mm: t.stiffness_n_per_mm as f64,
                         true_stiffness_n_per_mm: None,
                         velocity_command_mm_s: t.velocity_command_mm_s as f64,
+                        sample_time_s: now_s,
                     });
                 }
             }
@@ -530,7 +542,9 @@ where
         approach: Some(settings.approach),
     };
     let mut records = Vec::new();
+    let mut approach = Vec::new();
     let sink = |record: &StepRecord| records.push(*record);
+    let approach_sink = |record: &StepRecord| approach.push(*record);
     let result = match controller {
         Some(controller) => {
             let mut clock = DeviceClock::default();
@@ -541,13 +555,14 @@ where
                 reference,
                 loop_settings,
             )
-            .run_periods(
+            .run_periods_with_approach(
                 |lp, time_s, period_s, sample| {
                     let time_s = clock.since_contact(time_s, sample);
                     lp.tracking_step(time_s, period_s, sample)
                 },
                 |lp, record| lp.actuate(record.time_s, record.velocity_command_mm_s),
                 sink,
+                approach_sink,
             )
         }
         None => split_session(
@@ -556,9 +571,11 @@ where
             reference,
             &loop_settings,
             sink,
+            approach_sink,
         ),
     };
-    finish(&gripper, name, mode, records, result, settings, started)
+    let recorded = Recorded { records, approach };
+    finish(&gripper, name, mode, recorded, result, settings, started)
 }
 
 /// The controller half of a combination's name (`lsm+pi` -> `pi`).

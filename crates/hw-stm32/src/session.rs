@@ -31,24 +31,33 @@ where
 {
     let period_s = gripper.period_s();
     let mut records = Vec::new();
-    let summary = run_split_with(gripper, estimator, reference, settings, |record| {
-        records.push(*record)
-    })?;
+    let mut approach = Vec::new();
+    let summary = run_split_with(
+        gripper,
+        estimator,
+        reference,
+        settings,
+        |record| records.push(*record),
+        |record| approach.push(*record),
+    )?;
     Ok(Trace {
         period_s,
         records,
         summary,
+        approach,
     })
 }
 
-/// [`run_split`], handing each period's record to `sink` as it is made: a caller keeps
-/// what was recorded when the run fails.
+/// [`run_split`], handing each tracking period's record to `sink` and each approach
+/// period's to `approach_sink` as it is made: a caller keeps what was recorded when the run
+/// fails.
 pub fn run_split_with<L, E, R>(
     gripper: &mut Stm32Gripper<L>,
     estimator: E,
     reference: R,
     settings: &LoopSettings,
     sink: impl FnMut(&StepRecord),
+    approach_sink: impl FnMut(&StepRecord),
 ) -> Result<RunSummary, LoopError>
 where
     L: ByteLink,
@@ -58,7 +67,7 @@ where
     let mut closed_loop =
         ClosedLoop::new(gripper, estimator, RemoteController, reference, *settings);
     let mut clock = DeviceClock::default();
-    closed_loop.run_periods(
+    closed_loop.run_periods_with_approach(
         |lp, time_s, period_s, sample| {
             let time_s = clock.since_contact(time_s, sample);
             let estimate = lp.estimate(time_s, period_s, sample);
@@ -77,6 +86,7 @@ where
                 })
         },
         sink,
+        approach_sink,
     )
 }
 

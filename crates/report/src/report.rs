@@ -10,10 +10,15 @@ use adaptigrip_core::{StepRecord, Trace};
 use adaptigrip_sim::SimulationResult;
 use std::path::Path;
 
-/// Writes a trace as CSV with one row per control period and a header naming units:
-/// `time_s`, `force_n`, `target_force_n`, `position_mm`, `tangential_force_n`,
-/// `stiffness_estimate_n_per_mm`, `true_stiffness_n_per_mm` (empty where the plant does not
-/// know it) and `velocity_command_mm_s`.
+/// Writes a trace as CSV with one row per control period, the approach's first, and a header
+/// naming units: `time_s` (since contact: negative in the approach), `force_n`,
+/// `target_force_n` (in the approach, the contact force it closes until), `position_mm`,
+/// `tangential_force_n`, `stiffness_estimate_n_per_mm`, `true_stiffness_n_per_mm` (empty
+/// where the plant does not know it), `velocity_command_mm_s`, `sample_time_s` (the
+/// sample's own clock, what the estimator saw) and `phase` (`approach` or `tracking`).
+/// With the approach rows, the file holds every sample the estimator saw, so `replay`
+/// gives its k̂ again, bit for bit (every number is written in its shortest form that
+/// reads back to the same value).
 pub fn write_trace_csv(path: &Path, trace: &Trace) -> Result<(), ReportError> {
     write_trace_csv_with_gaps(path, trace, None)
 }
@@ -40,14 +45,27 @@ pub fn write_trace_csv_with_gaps(
         "stiffness_estimate_n_per_mm",
         "true_stiffness_n_per_mm",
         "velocity_command_mm_s",
+        "sample_time_s",
+        "phase",
     ];
     if gaps.is_some() {
         header.push("telemetry_gap");
     }
     w.write_record(&header).map_err(named)?;
-    for (i, r) in trace.records.iter().enumerate() {
+    // Approach records count time from the approach's start; the file counts it from contact.
+    let approach_s = trace.summary.approach_s;
+    let approach = trace
+        .approach
+        .iter()
+        .map(|r| (r.time_s - approach_s, r, "approach", None));
+    let tracking = trace
+        .records
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (r.time_s, r, "tracking", Some(i)));
+    for (time_s, r, phase, index) in approach.chain(tracking) {
         let mut row = vec![
-            r.time_s.to_string(),
+            time_s.to_string(),
             r.force_n.to_string(),
             r.target_force_n.to_string(),
             r.position_mm.to_string(),
@@ -57,9 +75,12 @@ pub fn write_trace_csv_with_gaps(
                 .map(|k| k.to_string())
                 .unwrap_or_default(),
             r.velocity_command_mm_s.to_string(),
+            r.sample_time_s.to_string(),
+            phase.to_string(),
         ];
         if let Some(gaps) = gaps {
-            row.push(gaps.get(i).copied().unwrap_or(0).to_string());
+            let gap = index.and_then(|i| gaps.get(i)).copied().unwrap_or(0);
+            row.push(gap.to_string());
         }
         w.write_record(&row).map_err(named)?;
     }
