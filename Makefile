@@ -148,7 +148,7 @@ fmt:
 lint:
 	$(CARGO) clippy --workspace --all-targets --all-features -- -D warnings
 	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet -- -D warnings
-	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet --no-default-features --target-dir target/board -- -D warnings
+	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet --no-default-features --features board --target-dir target/board -- -D warnings
 	cd $(TEMPLATE_DIR) && $(CARGO) clippy --release --quiet -- -D warnings
 
 unit: onnxruntime
@@ -183,7 +183,7 @@ no-std:
 ## its budgets (512 KiB flash, 64 KiB static RAM).
 firmware: setup
 	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet
-	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet --no-default-features --target-dir target/board
+	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet --no-default-features --features board --target-dir target/board
 	cd $(TEMPLATE_DIR) && $(CARGO) build --release --quiet
 	@printf '%-44s %12s %16s\n' image "flash (B)" "static RAM (B)"
 	@for f in $(FIRMWARE_IMAGES:%=$(FIRMWARE_OUT)/%) $(FIRMWARE_IMAGES:%=$(FIRMWARE_BOARD_OUT)/%) $(TEMPLATE_ELF); do \

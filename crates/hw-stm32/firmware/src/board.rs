@@ -1,137 +1,156 @@
-//! The real board: a load-cell amplifier on ADC1 (PA0 normal force, PA1 tangential force),
-//! a quadrature encoder on TIM3 (PA6/PA7, AF2), and an H-bridge driven by TIM4's PWM
-//! (PB6 closes, PB7 opens, AF2) at 20 kHz. Every conversion is one function with its
-//! constants in units; a port to another sensor or motor changes those (see README.md).
+//! The real board, on `stm32f4xx-hal`: clocks from the 8 MHz crystal through the PLL to
+//! 168 MHz, TIM2's update interrupt as the 1 kHz tick, USART1 (PA9 TX, PA10 RX, AF7) with its
+//! receive interrupt, a load-cell amplifier on ADC1 (PA0 normal force, PA1 tangential force),
+//! a quadrature encoder on TIM3 (PA6/PA7) in encoder mode, an H-bridge on TIM4's PWM (PB6
+//! closes, PB7 opens) at 20 kHz, and the DWT cycle counter for the control step's cost. Every
+//! conversion is one function with its constants in units; a port to another sensor or motor
+//! changes those (see README.md).
 //!
-//! Clocks: the core runs on the 16 MHz HSI it boots on, so APB1 timers and the ADC run at
-//! 16 MHz; nothing here waits on a PLL.
+//! Why this HAL: `stm32f4xx-hal` is the maintained HAL of this family (stm32-rs), blocking and
+//! interrupt-driven without an async runtime, which fits a loop that must finish a step in
+//! one tick; `embassy-stm32` would bring an executor the firmware core does not need.
 
+use crate::{received, ticked, BAUD, CPU_HZ, TICK_HZ};
 use adaptigrip_hw_stm32::firmware::{Board, SensorReading};
-use core::ptr::{read_volatile, write_volatile};
+use core::cell::RefCell;
+use cortex_m::interrupt::Mutex;
+use stm32f4xx_hal::adc::config::{AdcConfig, SampleTime};
+use stm32f4xx_hal::adc::Adc;
+use stm32f4xx_hal::gpio::{Analog, PA0, PA1};
+use stm32f4xx_hal::pac::{self, interrupt, Interrupt, ADC1, TIM2, TIM3, TIM4, USART1};
+use stm32f4xx_hal::prelude::*;
+use stm32f4xx_hal::qei::Qei;
+use stm32f4xx_hal::rcc::Config;
+use stm32f4xx_hal::serial::{Rx, Serial, Tx};
+use stm32f4xx_hal::timer::{CounterHz, Event, PwmChannel};
 
-const RCC_AHB1ENR: *mut u32 = 0x4002_3830 as *mut u32;
-const RCC_APB1ENR: *mut u32 = 0x4002_3840 as *mut u32;
-const RCC_APB2ENR: *mut u32 = 0x4002_3844 as *mut u32;
-const GPIOA: usize = 0x4002_0000;
-const GPIOB: usize = 0x4002_0400;
-const ADC1: usize = 0x4001_2000;
-const TIM3: usize = 0x4000_0400;
-const TIM4: usize = 0x4000_0800;
-
+/// The board's crystal (HSE), in Hz.
+const HSE_HZ: u32 = 8_000_000;
 /// Force sensor: newtons per ADC count (12 bit, 3.3 V full scale; a 20 N amplifier range).
 const FORCE_N_PER_COUNT: f32 = 20.0 / 4095.0;
-/// Force sensor zero offset, in counts (the amplifier's mid-rail output at 0 N).
+/// Force sensor zero offset, in counts (the amplifier's output at 0 N).
 const FORCE_ZERO_COUNTS: f32 = 0.0;
 /// Encoder: finger travel per quadrature count, in mm (a 0.5 mm lead screw, 500 lines x 4).
 const MM_PER_COUNT: f32 = 0.5 / 2000.0;
-/// PWM period in timer counts (16 MHz / 800 = 20 kHz).
-const PWM_PERIOD: u32 = 800;
+/// Motor PWM frequency, in Hz (above hearing, within the H-bridge's switching rating).
+const PWM_HZ: u32 = 20_000;
 
-fn reg(base: usize, offset: usize) -> *mut u32 {
-    (base + offset) as *mut u32
+/// The tick timer, owned by its interrupt once set up.
+static TICK_TIMER: Mutex<RefCell<Option<CounterHz<TIM2>>>> = Mutex::new(RefCell::new(None));
+/// USART1's receiver, owned by its interrupt once set up.
+static UART_RX: Mutex<RefCell<Option<Rx<USART1>>>> = Mutex::new(RefCell::new(None));
+
+/// USART1's transmitter.
+pub struct Port {
+    tx: Tx<USART1>,
 }
 
-fn write(r: *mut u32, value: u32) {
-    // SAFETY: `r` is a memory-mapped register of this chip (addresses from RM0090).
-    unsafe { write_volatile(r, value) }
-}
-
-fn read(r: *mut u32) -> u32 {
-    // SAFETY: as in `write`.
-    unsafe { read_volatile(r) }
-}
-
-fn modify(r: *mut u32, clear: u32, set: u32) {
-    write(r, (read(r) & !clear) | set);
-}
-
-/// Sets pin `pin` of `port` to alternate function `af` (or analog when `af` is None).
-fn pin_mode(port: usize, pin: u32, af: Option<u32>) {
-    let (mode, shift) = (if af.is_some() { 0b10 } else { 0b11 }, pin * 2);
-    modify(reg(port, 0x00), 0b11 << shift, mode << shift);
-    if let Some(af) = af {
-        let (afr, shift) = if pin < 8 {
-            (0x20, pin * 4)
-        } else {
-            (0x24, (pin - 8) * 4)
-        };
-        modify(reg(port, afr), 0xf << shift, af << shift);
+impl Port {
+    /// Writes `byte` if the transmitter takes it now.
+    pub fn try_write(&mut self, byte: u8) -> bool {
+        use embedded_hal_nb::serial::Write;
+        self.tx.write(byte).is_ok()
     }
 }
 
 /// The board's sensors and motor.
 pub struct Stm32Board {
+    adc: Adc<ADC1>,
+    force_pin: PA0<Analog>,
+    tangential_pin: PA1<Analog>,
+    encoder: Qei<TIM3>,
     encoder_last: u16,
     encoder_counts: i32,
+    close: PwmChannel<TIM4, 0>,
+    open: PwmChannel<TIM4, 1>,
 }
 
-impl Stm32Board {
-    /// Configures ADC1, TIM3 (encoder) and TIM4 (PWM), motor off.
-    pub fn new() -> Self {
-        modify(RCC_AHB1ENR, 0, 0b11); // GPIOA, GPIOB
-        modify(RCC_APB1ENR, 0, (1 << 1) | (1 << 2)); // TIM3, TIM4
-        modify(RCC_APB2ENR, 0, 1 << 8); // ADC1
-        pin_mode(GPIOA, 0, None);
-        pin_mode(GPIOA, 1, None);
-        pin_mode(GPIOA, 6, Some(2));
-        pin_mode(GPIOA, 7, Some(2));
-        pin_mode(GPIOB, 6, Some(2));
-        pin_mode(GPIOB, 7, Some(2));
-        // ADC1: 12 bit, single conversions, 84-cycle sampling on channels 0 and 1.
-        write(reg(ADC1, 0x0C), (0b100 << 3) | 0b100); // SMPR2
-        write(reg(ADC1, 0x08), 1); // CR2: ADON
-                                   // TIM3: encoder mode 3 (both edges of both inputs), full 16-bit range.
-        write(reg(TIM3, 0x08), 0b011); // SMCR: SMS
-        write(reg(TIM3, 0x18), 0b01 | (0b01 << 8)); // CCMR1: CC1S, CC2S = TI1, TI2
-        write(reg(TIM3, 0x2C), 0xffff); // ARR
-        write(reg(TIM3, 0x00), 1); // CR1: CEN
-                                   // TIM4: PWM mode 1 on channels 1 and 2.
-        write(reg(TIM4, 0x2C), PWM_PERIOD - 1); // ARR
-        write(
-            reg(TIM4, 0x18),
-            (0b110 << 4) | (1 << 3) | (0b110 << 12) | (1 << 11),
-        ); // CCMR1
-        write(reg(TIM4, 0x20), 0b1 | (0b1 << 4)); // CCER: CC1E, CC2E
-        write(reg(TIM4, 0x34), 0);
-        write(reg(TIM4, 0x38), 0);
-        write(reg(TIM4, 0x00), (1 << 7) | 1); // CR1: ARPE, CEN
-        Self {
-            encoder_last: read(reg(TIM3, 0x24)) as u16,
-            encoder_counts: 0,
-        }
-    }
+/// Sets up the clock tree (168 MHz from the PLL), the peripherals and the tick, motor off.
+pub fn init() -> (Stm32Board, Port) {
+    let dp = pac::Peripherals::take().expect("taken once, at boot");
+    let mut cp = cortex_m::Peripherals::take().expect("taken once, at boot");
+    // SYSCLK 168 MHz (the F405's maximum), APB1 42 MHz (its maximum; timers 84 MHz), APB2
+    // 84 MHz (USART1, ADC1), from the crystal through the PLL.
+    let mut rcc = dp.RCC.freeze(
+        Config::hse(HSE_HZ.Hz())
+            .sysclk(CPU_HZ.Hz())
+            .hclk(CPU_HZ.Hz())
+            .pclk1(42.MHz())
+            .pclk2(84.MHz()),
+    );
+    // The control step's cost, in CPU cycles.
+    cp.DCB.enable_trace();
+    cp.DWT.enable_cycle_counter();
 
-    /// One conversion of ADC1 channel `channel`, in counts.
-    fn adc(&mut self, channel: u32) -> u32 {
-        write(reg(ADC1, 0x34), channel); // SQR3: first conversion
-        modify(reg(ADC1, 0x08), 0, 1 << 30); // SWSTART
-        let mut spins = 0;
-        while read(reg(ADC1, 0x00)) & (1 << 1) == 0 {
-            spins += 1;
-            if spins > 10_000 {
-                return u32::MAX; // no end of conversion: reported as a NaN force
-            }
-        }
-        read(reg(ADC1, 0x4C)) & 0xfff
+    let gpioa = dp.GPIOA.split(&mut rcc);
+    let gpiob = dp.GPIOB.split(&mut rcc);
+
+    let serial: Serial<USART1> = dp
+        .USART1
+        .serial((gpioa.pa9, gpioa.pa10), BAUD.bps(), &mut rcc)
+        .expect("115200 8N1 is a valid configuration at 84 MHz");
+    let (tx, mut rx) = serial.split();
+    rx.listen();
+    cortex_m::interrupt::free(|cs| UART_RX.borrow(cs).replace(Some(rx)));
+
+    let mut tick = dp.TIM2.counter_hz(&mut rcc);
+    tick.start(TICK_HZ.Hz())
+        .expect("1 kHz is within TIM2's range");
+    tick.listen(Event::Update);
+    cortex_m::interrupt::free(|cs| TICK_TIMER.borrow(cs).replace(Some(tick)));
+
+    let (_pwm, (ch1, ch2, ..)) = dp.TIM4.pwm_hz(PWM_HZ.Hz(), &mut rcc);
+    let mut close = ch1.with(gpiob.pb6);
+    let mut open = ch2.with(gpiob.pb7);
+    close.set_duty(0);
+    open.set_duty(0);
+    close.enable();
+    open.enable();
+
+    let encoder = Qei::new(dp.TIM3, (gpioa.pa6, gpioa.pa7), &mut rcc);
+    let adc = Adc::new(dp.ADC1, true, AdcConfig::default(), &mut rcc);
+
+    // SAFETY: the handlers below own what they touch (moved into their statics above).
+    unsafe {
+        cortex_m::peripheral::NVIC::unmask(Interrupt::USART1);
+        cortex_m::peripheral::NVIC::unmask(Interrupt::TIM2);
     }
+    let encoder_last = encoder.count();
+    let board = Stm32Board {
+        adc,
+        force_pin: gpioa.pa0.into_analog(),
+        tangential_pin: gpioa.pa1.into_analog(),
+        encoder,
+        encoder_last,
+        encoder_counts: 0,
+        close,
+        open,
+    };
+    (board, Port { tx })
 }
 
-fn counts_to_n(counts: u32) -> f32 {
-    if counts == u32::MAX {
-        f32::NAN
-    } else {
-        (counts as f32 - FORCE_ZERO_COUNTS) * FORCE_N_PER_COUNT
-    }
+/// CPU cycles from the DWT cycle counter (CYCCNT, wrapping at 2^32: 25.6 s at 168 MHz; a
+/// step's cost is a difference of two readings).
+pub fn cycles() -> u32 {
+    cortex_m::peripheral::DWT::cycle_count()
+}
+
+fn counts_to_n(counts: u16) -> f32 {
+    (counts as f32 - FORCE_ZERO_COUNTS) * FORCE_N_PER_COUNT
 }
 
 impl Board for Stm32Board {
     fn read_sensors(&mut self) -> SensorReading {
-        let now = read(reg(TIM3, 0x24)) as u16;
+        let now = self.encoder.count();
         self.encoder_counts += now.wrapping_sub(self.encoder_last) as i16 as i32;
         self.encoder_last = now;
+        let force = self.adc.convert(&self.force_pin, SampleTime::Cycles_84);
+        let tangential = self
+            .adc
+            .convert(&self.tangential_pin, SampleTime::Cycles_84);
         SensorReading {
-            force_n: counts_to_n(self.adc(0)),
-            tangential_force_n: counts_to_n(self.adc(1)),
+            force_n: counts_to_n(force),
+            tangential_force_n: counts_to_n(tangential),
             position_mm: self.encoder_counts as f32 * MM_PER_COUNT,
         }
     }
@@ -142,13 +161,38 @@ impl Board for Stm32Board {
         } else {
             0.0
         };
-        let compare = (duty.abs() * PWM_PERIOD as f32) as u32;
+        let max = self.close.get_max_duty();
+        let compare = (duty.abs() * max as f32) as u16;
         let (close, open) = if duty >= 0.0 {
             (compare, 0)
         } else {
             (0, compare)
         };
-        write(reg(TIM4, 0x34), close); // CCR1
-        write(reg(TIM4, 0x38), open); // CCR2
+        self.close.set_duty(close);
+        self.open.set_duty(open);
     }
+}
+
+#[interrupt]
+fn TIM2() {
+    cortex_m::interrupt::free(|cs| {
+        if let Some(timer) = TICK_TIMER.borrow(cs).borrow_mut().as_mut() {
+            timer.clear_all_flags();
+        }
+    });
+    ticked();
+}
+
+#[interrupt]
+fn USART1() {
+    use embedded_hal_nb::serial::Read;
+    cortex_m::interrupt::free(|cs| {
+        if let Some(rx) = UART_RX.borrow(cs).borrow_mut().as_mut() {
+            // Every byte waiting; an overrun or framing error drops the byte, which the
+            // framing's CRC then catches.
+            while let Ok(byte) = rx.read() {
+                received(byte);
+            }
+        }
+    });
 }
