@@ -214,25 +214,31 @@ fn simulate_json_and_output_files() {
     assert!(csv.starts_with("time_s,force_n,target_force_n"));
 }
 
+/// A directory holding `simulate --out` of `combo` on `object` for 8 s (its `trace.csv`).
+fn simulated_trace(object: &str, combo: &str) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, _, stderr) = adaptigrip(&[
+        "simulate",
+        "--object",
+        object,
+        "--combo",
+        combo,
+        "--duration",
+        "8",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    dir
+}
+
 /// `replay` over a simulated run's trace.csv gives the run's own estimator's k̂ again, bit
 /// for bit (the file holds the approach's samples and each sample's own clock), and says
 /// so; another estimator does not.
 #[test]
 fn replay_reproduces_the_recorded_estimate_bit_for_bit() {
     for (combo, own) in [("lsm+pi", "lsm"), ("kalman+pi", "kalman")] {
-        let dir = tempfile::tempdir().unwrap();
-        let (ok, _, stderr) = adaptigrip(&[
-            "simulate",
-            "--object",
-            "tofu",
-            "--combo",
-            combo,
-            "--duration",
-            "8",
-            "--out",
-            dir.path().to_str().unwrap(),
-        ]);
-        assert!(ok, "{stderr}");
+        let dir = simulated_trace("tofu", combo);
         let v = json(&[
             "replay",
             "--log",
@@ -451,19 +457,7 @@ fn grasp_json_shape_and_files() {
 
 #[test]
 fn replay_runs_estimators_over_a_recorded_trace() {
-    let dir = tempfile::tempdir().unwrap();
-    let (ok, _, stderr) = adaptigrip(&[
-        "simulate",
-        "--object",
-        "tomato",
-        "--combo",
-        "lsm+pi",
-        "--duration",
-        "8",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
-    assert!(ok, "{stderr}");
+    let dir = simulated_trace("tomato", "lsm+pi");
     let plot = dir.path().join("replay.svg");
     let v = json(&[
         "replay",

@@ -7,7 +7,7 @@ use adaptigrip::hardware::link::ByteLink;
 use adaptigrip::hardware::link::SerialLink;
 use adaptigrip::hardware::protocol::Mode;
 use adaptigrip::hardware::qemu::{
-    find_firmware, EmulatedGripper, QemuError, DEFAULT_COMBO, NS_PER_INSTRUCTION,
+    find_firmware_for_mode, EmulatedGripper, DEFAULT_COMBO, NS_PER_INSTRUCTION,
 };
 use adaptigrip::hardware::runner::{run_onboard, RunError, RunReport, RunSettings};
 use adaptigrip::plants::{ReferenceSpec, Scenario};
@@ -384,11 +384,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// mode, which does not use the image's parts, falls back to the default image).
 fn emulated_image(args: &Args) -> anyhow::Result<PathBuf> {
     let combo = args.combo.as_deref().unwrap_or(DEFAULT_COMBO);
-    match find_firmware(args.firmware.as_deref(), combo) {
-        Err(QemuError::NoFirmware { .. }) if matches!(args.mode, ModeArg::Host) => {
-            Ok(find_firmware(args.firmware.as_deref(), DEFAULT_COMBO)?)
+    Ok(find_firmware_for_mode(
+        args.firmware.as_deref(),
+        combo,
+        args.mode.into(),
+    )?)
+}
+
+impl From<ModeArg> for Mode {
+    fn from(mode: ModeArg) -> Self {
+        match mode {
+            ModeArg::Host => Mode::Host,
+            ModeArg::Split => Mode::Split,
+            ModeArg::Onboard => Mode::Onboard,
         }
-        other => Ok(other?),
     }
 }
 
@@ -409,12 +418,7 @@ fn run_combo(
         };
         return Ok(run_onboard(link, args.combo.as_deref(), &settings));
     };
-    let mode = match args.mode {
-        ModeArg::Host => Mode::Host,
-        ModeArg::Split => Mode::Split,
-        ModeArg::Onboard => Mode::Onboard,
-    };
-    match run_on_gripper(link, combination, mode, reference, settings) {
+    match run_on_gripper(link, combination, args.mode.into(), reference, settings) {
         Ok(report) => Ok(Ok(report)),
         Err(DeployError::Run(error)) => Ok(Err(error)),
         Err(error) => Err(error.into()),

@@ -16,7 +16,9 @@ pub struct ReadmeDoctests;
 use adaptigrip_hw_stm32::firmware::DeviceReference;
 use adaptigrip_hw_stm32::link::ByteLink;
 use adaptigrip_hw_stm32::protocol::Mode;
-use adaptigrip_hw_stm32::qemu::{emulated_settings, find_firmware, EmulatedGripper, QemuError};
+use adaptigrip_hw_stm32::qemu::{
+    emulated_settings, find_firmware_for_mode, EmulatedGripper, QemuError,
+};
 use adaptigrip_hw_stm32::runner::{
     run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
 };
@@ -127,13 +129,7 @@ pub fn run_emulated(
     reference: &ReferenceSpec,
     settings: &RunSettings,
 ) -> Result<RunReport, DeployError> {
-    use adaptigrip_hw_stm32::qemu::DEFAULT_COMBO;
-    let image = match find_firmware(firmware, combination.name()) {
-        Err(QemuError::NoFirmware { .. }) if mode == Mode::Host => {
-            find_firmware(firmware, DEFAULT_COMBO)?
-        }
-        other => other?,
-    };
+    let image = find_firmware_for_mode(firmware, combination.name(), mode)?;
     let (_qemu, stream) = EmulatedGripper::boot(&image)?;
     run_on_gripper(
         stream,

@@ -225,6 +225,22 @@ pub fn find_firmware(explicit: Option<&Path>, combo: &str) -> Result<PathBuf, Qe
     Ok(found)
 }
 
+/// [`find_firmware`] for a run in `mode`: host mode uses none of the image's parts (only its
+/// protocol, drive and safety), so a combination without an image of its own runs on the
+/// [`DEFAULT_COMBO`] image; split and onboard mode need the combination's own.
+pub fn find_firmware_for_mode(
+    explicit: Option<&Path>,
+    combo: &str,
+    mode: crate::protocol::Mode,
+) -> Result<PathBuf, QemuError> {
+    match find_firmware(explicit, combo) {
+        Err(QemuError::NoFirmware { .. }) if mode == crate::protocol::Mode::Host => {
+            find_firmware(explicit, DEFAULT_COMBO)
+        }
+        other => other,
+    }
+}
+
 /// A QEMU process running the firmware; killed on drop.
 pub struct EmulatedGripper {
     child: Child,

@@ -477,16 +477,21 @@ impl CombinationSpec {
         Ok(Box::new(aligned))
     }
 
+    /// The error of this combination: `message` says what is wrong with it.
+    fn error(&self, message: String) -> CombinationError {
+        CombinationError {
+            combo: self.to_string(),
+            message,
+        }
+    }
+
     /// The estimator without its `@lag` alignment. The Kalman filter is told the
     /// conditions' force noise (its measurement model).
     fn build_bare_estimator(
         &self,
         conditions: &Conditions,
     ) -> Result<Box<dyn StiffnessEstimator + Send>, CombinationError> {
-        let err = |message: String| CombinationError {
-            combo: self.to_string(),
-            message,
-        };
+        let err = |message: String| self.error(message);
         Ok(match &self.estimator {
             #[cfg(feature = "lstm")]
             EstimatorKind::Lstm(path) => {
@@ -548,10 +553,7 @@ impl CombinationSpec {
         &self,
         conditions: &Conditions,
     ) -> Result<Box<dyn Controller + Send>, CombinationError> {
-        let err = |message: String| CombinationError {
-            combo: self.to_string(),
-            message,
-        };
+        let err = |message: String| self.error(message);
         Ok(match self.controller {
             ControllerKind::Pi | ControllerKind::PiH2 => {
                 let gains = if self.controller == ControllerKind::PiH2 {
