@@ -7,9 +7,12 @@
 use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::estimators::{Lsm, LsmSettings};
+use adaptigrip::hardware::host::{DriverSettings, Stm32Gripper};
+use adaptigrip::hardware::protocol::{Config, Mode as WireMode, Phase, RunEnd};
 use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper, EMULATED_LINK_TIMEOUT_S};
 use adaptigrip::hardware::runner::{
-    run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
+    download_onboard, onboard_plan, run_host, run_onboard, run_split, RunError, RunReport,
+    RunSettings,
 };
 use adaptigrip::plants::Conditions;
 use adaptigrip::sim::combination_spec::CombinationSpec;
@@ -178,13 +181,90 @@ fn corrupt_bytes_are_counted_and_dropped_and_the_run_completes() {
     );
 }
 
-/// In every mode the host falls silent 5 s in: the device's watchdog stops the motor within
-/// its 50 ms, and the fingers come to rest.
+/// In host and split mode the host falls silent 5 s in: the device's watchdog stops the
+/// motor within its 50 ms, and the fingers come to rest. (Onboard mode needs no host: see
+/// `an_onboard_run_finishes_after_the_host_disconnects_and_downloads_on_reconnect`.)
 #[test]
 fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
-    for mode in [Mode::Host, Mode::Split, Mode::Onboard] {
+    for mode in [Mode::Host, Mode::Split] {
         watchdog_in(mode);
     }
+}
+
+/// The host configures and starts an onboard run, records its telemetry live for 3 s of
+/// tracking, and disconnects (no stop); the device finishes the 10 s plan alone; the host
+/// reconnects and downloads the record. The record has every step and says the run
+/// completed; the steps the host saw live are in it as their telemetry carried them, so the
+/// record's tracking error over them is the live telemetry's.
+#[test]
+fn an_onboard_run_finishes_after_the_host_disconnects_and_downloads_on_reconnect() {
+    let (qemu, mut stream) = boot("lsm+pi");
+    let s = settings(10.0);
+    let driver = DriverSettings {
+        config: Config {
+            mode: WireMode::Onboard,
+            ..s.config
+        },
+        period_s: s.period_s,
+        link_timeout_s: s.link_timeout_s,
+        ..DriverSettings::default()
+    };
+    let mut live = std::collections::BTreeMap::new();
+    let started = {
+        let mut gripper = Stm32Gripper::connect(&mut stream, driver).unwrap();
+        let started = gripper.start_onboard(onboard_plan(&s)).unwrap();
+        loop {
+            let t = gripper.next_telemetry().unwrap();
+            if t.phase == Phase::Tracking {
+                live.insert(t.control_step, t);
+                if t.control_step >= 300 {
+                    break;
+                }
+            }
+        }
+        gripper.detach();
+        started
+    };
+    drop(stream);
+    let wall = std::time::Instant::now();
+    let again = std::net::TcpStream::connect(("127.0.0.1", qemu.port)).unwrap();
+    again.set_nodelay(true).unwrap();
+    let r = download_onboard(again, Some("lsm+pi"), &s).unwrap_or_else(|e| panic!("{e}"));
+    let record = r.device_record.unwrap();
+    println!(
+        "reconnected; run {} {:?} after {:.1} s, {} steps downloaded, {} seen live",
+        record.run,
+        record.end,
+        wall.elapsed().as_secs_f64(),
+        r.trace.records.len(),
+        live.len()
+    );
+    assert_eq!((record.run, record.end), (started.run, RunEnd::Completed));
+    assert_eq!(r.trace.records.len(), 1000, "every step of the plan");
+    assert_eq!(r.trace_gaps, 0);
+    assert!(r.failures.is_empty(), "{:?}", r.failures);
+    assert!(r.metrics.is_some());
+    // The steps seen live: in the record as their telemetry carried them.
+    let mut live_error = 0.0;
+    let mut record_error = 0.0;
+    for (step, t) in &live {
+        let row = &r.trace.records[*step as usize];
+        assert_eq!(row.force_n, t.force_n as f64, "step {step}");
+        assert_eq!(row.target_force_n, t.target_force_n as f64, "step {step}");
+        assert_eq!(row.position_mm, t.position_mm as f64, "step {step}");
+        assert_eq!(
+            row.stiffness_estimate_n_per_mm, t.stiffness_n_per_mm as f64,
+            "step {step}"
+        );
+        live_error += (t.target_force_n - t.force_n).abs() as f64;
+        record_error += (row.target_force_n - row.force_n).abs();
+    }
+    assert_eq!(live_error, record_error);
+    println!(
+        "mean |F_d - F| over the {} live steps: {:.4} N, live and recorded",
+        live.len(),
+        live_error / live.len() as f64
+    );
 }
 
 fn watchdog_in(mode: Mode) {
@@ -420,12 +500,16 @@ fn run_emulated_onboard_lstm_reports_metrics_link_and_step_cost() {
         implied_us < 0.2 * 10_000.0,
         "the LSTM step implies {implied_us} µs"
     );
+    // Every control step of the 20 s is in the record (a header and 2000 rows), however
+    // busy the host was: steps the live telemetry missed come from the device's record.
     let trace = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
-    assert!(
-        trace.lines().count() >= 2000,
+    assert_eq!(
+        trace.lines().count(),
+        2001,
         "{} lines",
         trace.lines().count()
     );
+    assert_eq!(v["trace_gaps"], 0, "{v}");
 }
 
 /// A user's own firmware: the template crate `examples/firmware-custom` (its own estimator

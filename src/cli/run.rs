@@ -9,7 +9,9 @@ use adaptigrip::hardware::protocol::Mode;
 use adaptigrip::hardware::qemu::{
     find_firmware_for_mode, EmulatedGripper, DEFAULT_COMBO, NS_PER_INSTRUCTION,
 };
-use adaptigrip::hardware::runner::{run_onboard, RunError, RunReport, RunSettings};
+use adaptigrip::hardware::runner::{
+    download_onboard, run_onboard, start_onboard_detached, RunError, RunReport, RunSettings,
+};
 use adaptigrip::plants::{ReferenceSpec, Scenario};
 use adaptigrip::report::write_trace_csv_with_gaps;
 use adaptigrip::sim::Combination;
@@ -26,8 +28,8 @@ enum ModeArg {
     Host,
     /// The host runs the estimator and sends F_d and k̂; the firmware runs the controller.
     Split,
-    /// The firmware runs estimator and controller; the host sends the plan, then only
-    /// heartbeats, and logs.
+    /// The firmware runs estimator and controller to the plan's end; the host sends the
+    /// plan and logs (or leaves, with --detach).
     Onboard,
 }
 
@@ -104,6 +106,14 @@ pub struct Args {
     /// Overwrite the files of a non-empty `--out` directory (refused without it).
     #[arg(long)]
     force: bool,
+    /// Onboard, on a port: start the plan and leave; the device runs it to its end alone
+    /// and keeps its record (read it with --download).
+    #[arg(long, conflicts_with_all = ["download", "emulated", "out"])]
+    detach: bool,
+    /// Onboard, on a port: attach to the gripper, wait for its newest onboard run to end,
+    /// and download the device's record of it as the run's trace and report.
+    #[arg(long, conflicts_with = "emulated")]
+    download: bool,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -134,6 +144,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
         !args.identify || matches!(args.mode, ModeArg::Host),
         "--identify runs its experiment from the host: it needs --mode host (the device's own controller runs in split and onboard mode)"
+    );
+    anyhow::ensure!(
+        !(args.detach || args.download) || matches!(args.mode, ModeArg::Onboard),
+        "--detach and --download belong to onboard mode (--mode onboard): in host and split mode the host closes the loop"
     );
     let out = out_dir(&args.out, args.force)?;
     // Host and split mode run the combination's parts here, so it must be a built-in one.
@@ -200,6 +214,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let outcome = run_combo(link, &args, combination.as_ref(), &reference, &settings)?;
         (outcome, port.to_string())
     };
+    let Some(outcome) = outcome else {
+        return Ok(());
+    };
     // A run that failed part-way still has a record: it is written and printed like a
     // finished one (with the error), and the exit code says it failed.
     let (report, failure) = match outcome {
@@ -234,7 +251,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "device": device,
         "combo": report.combo,
         "mode": report.mode,
-        "duration_s": args.duration,
+        "duration_s": report.planned_s,
         "succeeded": failure.is_none(),
         "failures": report.failures,
         "tracked_s": report.tracked_s,
@@ -246,6 +263,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "trace_gaps": report.trace_gaps,
         "longest_gap_s": report.longest_gap_s,
         "telemetry_loss": report.telemetry_loss,
+        "steps_recovered": report.steps_recovered,
+        "device_record": report.device_record,
         "link": report.link,
         "injected_corruptions": report.injected,
         "faults": report.faults,
@@ -403,24 +422,52 @@ impl From<ModeArg> for Mode {
 
 /// Runs the combination in the chosen mode, tracking `reference` (onboard without a
 /// combination: the firmware's own, which must be `--combo` when given). The outer error is
-/// a part that could not be built; the inner one the run's.
+/// a part that could not be built; the inner one the run's; `None` when `--detach` left the
+/// run to the device, with nothing recorded here.
 fn run_combo(
     link: impl ByteLink,
     args: &Args,
     combination: Option<&Combination>,
     reference: &ReferenceSpec,
     settings: &RunSettings,
-) -> anyhow::Result<Result<RunReport, RunError>> {
+) -> anyhow::Result<Option<Result<RunReport, RunError>>> {
     let Some(combination) = combination else {
         let settings = RunSettings {
             reference: device_reference(reference)?,
             ..settings.clone()
         };
-        return Ok(run_onboard(link, args.combo.as_deref(), &settings));
+        let combo = args.combo.as_deref();
+        if args.detach {
+            let started = start_onboard_detached(link, combo, &settings)?;
+            let s = started.summary;
+            if args.json {
+                outln!(
+                    "{}",
+                    json!({
+                        "detached": true,
+                        "combo": started.device.combo,
+                        "run": s.run,
+                        "planned_steps": s.planned_steps,
+                        "record_capacity": s.capacity,
+                        "control_period_us": s.control_period_us,
+                    })
+                );
+            } else {
+                outln!(
+                    "{} took onboard run {} ({} steps of {} µs) and runs it alone; `adaptigrip run --port PATH --mode onboard --download` reads its record",
+                    started.device.combo, s.run, s.planned_steps, s.control_period_us
+                );
+            }
+            return Ok(None);
+        }
+        if args.download {
+            return Ok(Some(download_onboard(link, combo, &settings)));
+        }
+        return Ok(Some(run_onboard(link, combo, &settings)));
     };
     match run_on_gripper(link, combination, args.mode.into(), reference, settings) {
-        Ok(report) => Ok(Ok(report)),
-        Err(DeployError::Run(error)) => Ok(Err(error)),
+        Ok(report) => Ok(Some(Ok(report))),
+        Err(DeployError::Run(error)) => Ok(Some(Err(error))),
         Err(error) => Err(error.into()),
     }
 }

@@ -15,19 +15,25 @@
 //!   runs [`ClosedLoop::control`] (its controller) on the newest sample.
 //! - **onboard** mode: after [`HostMessage::Start`] the device runs
 //!   [`ClosedLoop::approach_step`] until contact, then [`ClosedLoop::tracking_step`]
-//!   (estimator and controller) every control period for the plan's duration, and holds. The
-//!   host sends only heartbeats; if they stop for the watchdog timeout, the device stops the
-//!   motor (the fingers hold their position: the lead screw does not back-drive), reports a
-//!   `Watchdog` fault and ends the run ([`Phase::Done`]).
+//!   (estimator and controller) every control period for the plan's duration, and holds
+//!   ([`Phase::Done`]). No host is needed after the start: the device's own supervision (the
+//!   force limit, sensor sanity, the plan's duration) ends the run, and a `Hello` (a host
+//!   reconnecting) keeps it. Every tracking step goes into a RAM record
+//!   ([`RECORD_CAPACITY`] steps, evenly decimated for a longer run) that the host reads with
+//!   [`HostMessage::RecordSummary`] and [`HostMessage::RecordSteps`], live or afterwards.
 //!
 //! In every mode the velocity loop runs every tick (1 kHz) and the supervision comes first,
 //! overriding whatever a controller asks:
 //!
 //! - **sessions**: each `Hello` opens a session whose identifier the device chooses; a
 //!   command of another session, or not newer than the session's newest, is refused and
-//!   stops the motor. A `Hello` ends every motion, the force limit's back-off included.
-//! - **the watchdog**: no valid command (onboard: heartbeat) for `watchdog_ms`, at most
-//!   [`Config::MAX_WATCHDOG_MS`]: the motor stops, whatever drove it.
+//!   stops the motor. A `Hello` ends every motion but an onboard run, the force limit's
+//!   back-off included; a session opened during an onboard run may stop it, and must
+//!   configure before it commands anything else.
+//! - **the watchdog**: no valid command for `watchdog_ms`, at most
+//!   [`Config::MAX_WATCHDOG_MS`]: the motor stops, whatever the host drove (in onboard mode
+//!   only a host's `Open` or `Velocity` is the host's; the run and its back-off are the
+//!   device's own).
 //! - **the force limit is a bound**: the device brakes when the force plus what a stop from
 //!   the current velocity can still add on the stiffest contact it can meet
 //!   ([`FirmwareSettings::stopping_force_n`]) would pass the limit, then backs off; and it
@@ -40,7 +46,8 @@
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::protocol::{
     status, CombinationName, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan,
-    OnboardReference, Phase, Telemetry, PROTOCOL_VERSION,
+    OnboardReference, Phase, RecordSummary, RecordedStep, RunEnd, StepEntry, Telemetry,
+    PROTOCOL_VERSION,
 };
 use adaptigrip_core::{
     Approach, ApproachSettings, ClosedLoop, Controller, Estimate, LoopSettings, Plant, PlantError,
@@ -430,6 +437,11 @@ impl TxQueue {
         }
     }
 
+    /// Bytes the queue can still take.
+    fn free(&self) -> usize {
+        self.buf.len() - self.len
+    }
+
     fn pop(&mut self) -> Option<u8> {
         if self.len == 0 {
             return None;
@@ -439,6 +451,93 @@ impl TxQueue {
         self.len -= 1;
         Some(b)
     }
+}
+
+/// Steps an onboard run's record holds by default: 2048 steps of 24 bytes (48 KiB of the
+/// STM32F405's 128 KiB), 20.48 s at every 10 ms step; a longer run is decimated
+/// ([`RecordSummary::stride`]).
+pub const RECORD_CAPACITY: usize = 2048;
+
+/// Bytes of the UART queue a record download leaves free, so that telemetry and faults
+/// always fit beside it.
+const DOWNLOAD_RESERVE: usize = 3 * MAX_FRAME;
+
+/// The device's record of its newest onboard run: the summary and up to `N` steps. When it is
+/// full, every second step is dropped and the stride doubles, so a run of any length keeps an
+/// evenly spaced record of it within a fixed RAM budget. Entry `i` is step `i * stride`.
+struct RunRecord<const N: usize> {
+    summary: RecordSummary,
+    entries: [StepEntry; N],
+}
+
+impl<const N: usize> RunRecord<N> {
+    fn new(control_period_us: u32) -> Self {
+        Self {
+            summary: RecordSummary {
+                stride: 1,
+                capacity: N as u32,
+                control_period_us,
+                ..RecordSummary::default()
+            },
+            entries: [StepEntry::default(); N],
+        }
+    }
+
+    /// A new run, started at `now_us`, of `planned_steps` tracking steps.
+    fn start(&mut self, now_us: u64, planned_steps: u32) {
+        self.summary = RecordSummary {
+            run: self.summary.run.wrapping_add(1).max(1),
+            end: RunEnd::Running,
+            started_us: now_us,
+            contact_us: 0,
+            steps: 0,
+            planned_steps,
+            stride: 1,
+            entries: 0,
+            ..self.summary
+        };
+    }
+
+    /// Records tracking step `step` (the steps come in order from 0).
+    fn push(&mut self, step: u32, entry: StepEntry) {
+        let s = &mut self.summary;
+        s.steps = s.steps.max(step.saturating_add(1));
+        if !step.is_multiple_of(s.stride) {
+            return;
+        }
+        if s.entries as usize >= N {
+            // Full: keep every second entry (the steps at twice the stride).
+            let kept = N.div_ceil(2);
+            for i in 0..kept {
+                self.entries[i] = self.entries[2 * i];
+            }
+            s.entries = kept as u32;
+            s.stride = s.stride.saturating_mul(2);
+            if !step.is_multiple_of(s.stride) {
+                return;
+            }
+        }
+        if let Some(slot) = self.entries.get_mut(s.entries as usize) {
+            *slot = entry;
+            s.entries += 1;
+        }
+    }
+
+    /// The first recorded step at or after `step`, with its entry.
+    fn recorded_from(&self, step: u32) -> Option<(u32, StepEntry)> {
+        let stride = self.summary.stride.max(1);
+        let index = step.div_ceil(stride);
+        let entry = self.entries.get(index as usize)?;
+        (index < self.summary.entries).then(|| (index * stride, *entry))
+    }
+}
+
+/// A record download in progress: the run, and the steps still to send.
+#[derive(Clone, Copy, Debug)]
+struct Download {
+    run: u32,
+    next_step: u32,
+    end_step: u32,
 }
 
 /// The device's closed loop: [`DevicePlant`], the image's parts and the onboard reference.
@@ -467,7 +566,12 @@ type DeviceLoop<E, C> = ClosedLoop<DevicePlant, E, C, DeviceReference>;
 /// assert_eq!(fw.board().duty(), 0.0);
 /// assert!(fw.pop_tx().is_some());
 /// ```
-pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
+pub struct Firmware<
+    B: Board,
+    E: StiffnessEstimator,
+    C: Controller,
+    const RECORD: usize = RECORD_CAPACITY,
+> {
     board: B,
     settings: FirmwareSettings,
     name: CombinationName,
@@ -485,6 +589,13 @@ pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
     /// Commands refused for another session, since boot.
     wrong_session: u32,
     config: Option<Config>,
+    /// Whether the session in force sent the configuration (a session opened during an
+    /// onboard run keeps the run's configuration, but must configure before it commands).
+    session_configured: bool,
+    /// The newest onboard run's record.
+    record: RunRecord<RECORD>,
+    /// The record download in progress.
+    download: Option<Download>,
     motor_active: bool,
     velocity_setpoint_mm_s: f32,
     split_target_n: f32,
@@ -515,9 +626,23 @@ pub struct Firmware<B: Board, E: StiffnessEstimator, C: Controller> {
 }
 
 impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
-    /// Firmware on `board` running `parts` in split and onboard mode; unconfigured, motor
-    /// off.
+    /// Firmware on `board` running `parts` in split and onboard mode, with a record of
+    /// [`RECORD_CAPACITY`] steps; unconfigured, motor off.
     pub fn new(board: B, settings: FirmwareSettings, parts: DeviceParts<E, C>) -> Self {
+        Self::with_record_capacity(board, settings, parts)
+    }
+}
+
+impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
+    Firmware<B, E, C, RECORD>
+{
+    /// As [`Firmware::new`], with a record of `RECORD` steps (at least 2), for a board with
+    /// less RAM to spare, or a test of the record's decimation.
+    pub fn with_record_capacity(
+        board: B,
+        settings: FirmwareSettings,
+        parts: DeviceParts<E, C>,
+    ) -> Self {
         let plant = DevicePlant {
             period_s: settings.control_period_s(),
             sample: Sample::new(0.0, 0.0, 0.0),
@@ -549,6 +674,9 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             hello_nonce: 0,
             wrong_session: 0,
             config: None,
+            session_configured: false,
+            record: RunRecord::new((settings.control_period_s() * 1e6) as u32),
+            download: None,
             motor_active: false,
             velocity_setpoint_mm_s: 0.0,
             split_target_n: 0.0,
@@ -635,6 +763,11 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         self.onboard.phase()
     }
 
+    /// The summary of the newest onboard run's record (what `RecordSummary` answers).
+    pub fn record_summary(&self) -> RecordSummary {
+        self.record.summary
+    }
+
     /// The combination's closed loop (its estimator and controller).
     pub fn control_loop(&self) -> &DeviceLoop<E, C> {
         &self.control
@@ -680,7 +813,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
 
     fn status(&self) -> u8 {
         let mut s = 0;
-        if self.config.is_some() {
+        if self.config.is_some() && self.session_configured {
             s |= status::CONFIGURED;
         }
         if self.motor_active {
@@ -701,20 +834,29 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         s
     }
 
-    /// Stops the motor (the fingers hold position) and ends a split or onboard run.
+    /// Ends an onboard run in progress for `end` (its record says so); the motor is
+    /// stopped by the caller.
+    fn end_run(&mut self, end: RunEnd) {
+        if self.onboard.active() {
+            self.onboard = Onboard::Done;
+            self.record.summary.end = end;
+        }
+    }
+
+    /// Stops the motor (the fingers hold position) and ends a split or onboard run (one
+    /// not ended for another reason first: by a host's stop).
     fn stop_motor(&mut self) {
         self.braking |= self.motor_active || self.force_limited;
         self.motor_active = false;
         self.split_active = false;
         self.velocity_setpoint_mm_s = 0.0;
-        if self.onboard.active() {
-            self.onboard = Onboard::Done;
-        }
+        self.end_run(RunEnd::Stopped);
     }
 
     /// A command the device will not carry out: the motor stops (whatever drove it before is
     /// not trusted either), and the host is told why.
     fn refuse(&mut self, kind: FaultKind) {
+        self.end_run(RunEnd::Fault(kind));
         self.stop_motor();
         self.fault(kind);
     }
@@ -772,8 +914,14 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         let session = match message {
             HostMessage::Hello { version, nonce } => {
                 self.version_ok = version == PROTOCOL_VERSION;
-                self.config = None;
-                self.end_motion();
+                self.session_configured = false;
+                // An onboard run is the device's: it goes on under its configuration, whoever
+                // opens a session (a host that reconnects to download it). Every other motion
+                // ends with the session that commanded it.
+                if !self.onboard.active() {
+                    self.config = None;
+                    self.end_motion();
+                }
                 // A host repeats its Hello (with one nonce) until it hears the answer: the
                 // repeats keep the session, so the answer to any of them names it. Another
                 // nonce (a host reconnecting, a replayed recording) opens a new one.
@@ -810,7 +958,8 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             HostMessage::Configure { session, .. }
             | HostMessage::Velocity { session, .. }
             | HostMessage::Start { session, .. }
-            | HostMessage::Heartbeat { session, .. }
+            | HostMessage::RecordSummary { session }
+            | HostMessage::RecordSteps { session, .. }
             | HostMessage::Split { session, .. }
             | HostMessage::Stop { session }
             | HostMessage::Open { session, .. } => session,
@@ -826,6 +975,24 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         }
         match message {
             HostMessage::Hello { .. } | HostMessage::Ping { .. } => {}
+            HostMessage::RecordSummary { .. } => {
+                let summary = self.record.summary;
+                self.send(&DeviceMessage::Summary(summary));
+            }
+            HostMessage::RecordSteps {
+                from_step, count, ..
+            } => {
+                self.download = Some(Download {
+                    run: self.record.summary.run,
+                    next_step: from_step,
+                    end_step: from_step.saturating_add(count),
+                });
+            }
+            HostMessage::Configure { .. } if self.onboard.active() => {
+                // The run's configuration holds until it ends: a new one would change its
+                // limits under it.
+                self.refuse(FaultKind::BadConfig);
+            }
             HostMessage::Configure { config, .. } => {
                 // Split mode carries only the newest target: a controller that asks for a
                 // preview would get a flat one, so it runs in host or onboard mode only.
@@ -840,14 +1007,22 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                     return;
                 }
                 self.config = Some(config);
+                self.session_configured = true;
                 self.end_motion();
                 self.commanded(None);
                 self.send(&DeviceMessage::Configured(config));
             }
-            _ if self.config.is_none() => self.refuse(FaultKind::NotConfigured),
+            // A stop is obeyed from the session in force even before it configured: a host
+            // that reconnected during an onboard run may end it.
+            HostMessage::Stop { .. } if self.config.is_none() => {
+                self.refuse(FaultKind::NotConfigured)
+            }
             HostMessage::Stop { .. } => {
                 self.stop_motor();
                 self.commanded(None);
+            }
+            _ if self.config.is_none() || !self.session_configured => {
+                self.refuse(FaultKind::NotConfigured)
             }
             HostMessage::Open {
                 seq, velocity_mm_s, ..
@@ -933,19 +1108,6 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 self.start_onboard(&plan);
                 self.commanded(Some(seq));
             }
-            HostMessage::Heartbeat { seq, .. } => {
-                let onboard = self.config.is_some_and(|c| c.mode == Mode::Onboard);
-                if !self.fresh(seq) {
-                    self.refuse(FaultKind::StaleCommand);
-                    return;
-                }
-                if !onboard {
-                    // In host and split mode only commands keep the motor going.
-                    self.refuse(FaultKind::BadCommand);
-                    return;
-                }
-                self.commanded(Some(seq));
-            }
         }
     }
 
@@ -959,11 +1121,23 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             }),
         };
         self.control.restart(plan.reference.into(), settings);
+        let steps = libm::round(plan.duration_s as f64 / self.settings.control_period_s()) as u32;
+        self.record.start(self.now_us, steps);
+        self.download = None;
         self.onboard = Onboard::Approach(None);
         self.report = ControlReport::default();
         self.split_active = false;
         self.motor_active = true;
         self.velocity_setpoint_mm_s = 0.0;
+    }
+
+    /// The velocity command in force, in mm/s (0 with the motor stopped).
+    fn velocity_command_mm_s(&self) -> f32 {
+        if self.motor_active {
+            self.velocity_setpoint_mm_s
+        } else {
+            0.0
+        }
     }
 
     /// The cycle counter now (0 without one).
@@ -1018,12 +1192,12 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                     return;
                 }
                 Ok(None) => {
-                    let period_s = self.settings.control_period_s();
-                    let duration_s = self.control.settings().duration_s;
-                    let steps = libm::round(duration_s / period_s) as u32;
+                    let steps = self.record.summary.planned_steps;
+                    self.record.summary.contact_us = self.now_us;
                     self.onboard = Onboard::Tracking { step: 0, steps };
                 }
                 Err(_) => {
+                    self.end_run(RunEnd::Fault(FaultKind::ContactNotReached));
                     self.stop_motor();
                     self.fault(FaultKind::ContactNotReached);
                     return;
@@ -1033,6 +1207,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         if let Onboard::Tracking { step, steps } = self.onboard {
             if step >= steps {
                 // The plan's duration is tracked: hold, and say so.
+                self.end_run(RunEnd::Completed);
                 self.stop_motor();
                 return;
             }
@@ -1048,6 +1223,17 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 step_cycles: self.cycles().wrapping_sub(started),
             };
             self.command(v, limit);
+            // What the step saw and decided, as its telemetry reports it (the command within
+            // the limits, or 0 where it failed).
+            let entry = StepEntry {
+                force_n: self.last_reading.force_n,
+                tangential_force_n: self.last_reading.tangential_force_n,
+                position_mm: self.last_reading.position_mm,
+                target_force_n: self.report.target_force_n,
+                stiffness_n_per_mm: self.report.stiffness_n_per_mm,
+                velocity_command_mm_s: self.velocity_command_mm_s(),
+            };
+            self.record.push(step, entry);
             if let Onboard::Tracking { step, .. } = &mut self.onboard {
                 *step += 1;
             }
@@ -1061,6 +1247,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             let closing_mm_s = self.closing_limit_mm_s();
             self.velocity_setpoint_mm_s = (velocity_mm_s as f32).clamp(-limit_mm_s, closing_mm_s);
         } else {
+            self.end_run(RunEnd::Fault(FaultKind::ControlFailed));
             self.stop_motor();
             self.fault(FaultKind::ControlFailed);
         }
@@ -1115,14 +1302,20 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
         }
         self.ticks += 1;
 
-        // A configured session whose host was heard from within the watchdog time.
+        // A configured session whose host was heard from within the watchdog time, or a
+        // device that needs no host: in onboard mode, nothing but a host's `Open` or
+        // `Velocity` is driven from the host, so only those need the host alive; an onboard
+        // run, and the back-off of its force limit, are the device's own.
         let mut within_watchdog = false;
         if let Some(config) = self.config {
             // Watchdog: host silent longer than the timeout stops the motor, and whatever
             // else drove it (the force limit's back-off too).
             let silent_us = now_us.saturating_sub(self.last_command_us);
-            within_watchdog = silent_us <= config.watchdog_ms as u64 * 1000;
+            let host_driven = self.motor_active && !self.onboard.active();
+            let autonomous = config.mode == Mode::Onboard && !host_driven;
+            within_watchdog = autonomous || silent_us <= config.watchdog_ms as u64 * 1000;
             if (self.motor_active || self.force_limited) && !within_watchdog {
+                self.end_run(RunEnd::Fault(FaultKind::Watchdog));
                 self.stop_motor();
                 self.force_limited = false;
                 self.watchdog_tripped = true;
@@ -1158,6 +1351,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
             }
             if !finite {
                 // A sensor that reads NaN cannot be controlled on: hold still.
+                self.end_run(RunEnd::SensorInvalid);
                 self.stop_motor();
             }
             // The control step runs on its clock even while the force limit backs off (whose
@@ -1237,16 +1431,42 @@ impl<B: Board, E: StiffnessEstimator, C: Controller> Firmware<B, E, C> {
                 control_step: self.report.control_step,
                 target_force_n: self.report.target_force_n,
                 stiffness_n_per_mm: self.report.stiffness_n_per_mm,
-                velocity_command_mm_s: if self.motor_active {
-                    self.velocity_setpoint_mm_s
-                } else {
-                    0.0
-                },
+                velocity_command_mm_s: self.velocity_command_mm_s(),
                 step_cycles: self.report.step_cycles,
                 wrong_session: self.wrong_session,
             };
             self.telemetry_seq = self.telemetry_seq.wrapping_add(1);
             self.send(&DeviceMessage::Telemetry(telemetry));
+        }
+        self.send_record_steps();
+    }
+
+    /// Queues the download's next recorded steps while the UART queue has room beside the
+    /// telemetry's reserve; the download ends at its last step, at the record's end, or
+    /// when a new run replaces the record.
+    fn send_record_steps(&mut self) {
+        while let Some(download) = self.download {
+            if self.tx.free() < MAX_FRAME + DOWNLOAD_RESERVE {
+                return;
+            }
+            let recorded = (download.run == self.record.summary.run)
+                .then(|| self.record.recorded_from(download.next_step))
+                .flatten()
+                .filter(|(step, _)| *step < download.end_step);
+            let Some((step, entry)) = recorded else {
+                self.download = None;
+                return;
+            };
+            self.download = Some(Download {
+                next_step: step + 1,
+                ..download
+            });
+            let message = DeviceMessage::Step(RecordedStep {
+                run: download.run,
+                step,
+                entry,
+            });
+            self.send(&message);
         }
     }
 }
@@ -1297,7 +1517,8 @@ mod tests {
             HostMessage::Configure { session: s, .. }
             | HostMessage::Velocity { session: s, .. }
             | HostMessage::Start { session: s, .. }
-            | HostMessage::Heartbeat { session: s, .. }
+            | HostMessage::RecordSummary { session: s }
+            | HostMessage::RecordSteps { session: s, .. }
             | HostMessage::Split { session: s, .. }
             | HostMessage::Stop { session: s }
             | HostMessage::Open { session: s, .. } => *s = session,
@@ -1468,11 +1689,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn an_onboard_run_approaches_tracks_for_its_duration_and_holds() {
-        // The fake sensor reads 1 N: contact (0.5 N) at the first control period, then 1 s
-        // of tracking toward 2 N, then the motor stops.
-        let mut fw = onboard(1.0);
+    /// An onboard-configured firmware that has just taken the run of [`plan`].
+    fn started(force_n: f32) -> TestFirmware {
+        let mut fw = onboard(force_n);
         send(
             &mut fw,
             &HostMessage::Start {
@@ -1481,51 +1700,230 @@ mod tests {
                 plan: plan(),
             },
         );
-        assert_eq!(fw.phase(), Phase::Approach);
-        let mut t = 0;
-        let beat = |fw: &mut TestFirmware, t: u64| {
-            fw.tick(t * 1000);
-            send(
-                fw,
-                &HostMessage::Heartbeat {
-                    session: 0,
-                    seq: 2 + t as u32,
-                },
-            );
-        };
-        for _ in 0..10 {
-            t += 1;
-            beat(&mut fw, t);
+        fw
+    }
+
+    /// Every message the firmware has queued for the host.
+    fn replies(fw: &mut TestFirmware) -> Vec<DeviceMessage> {
+        let mut decoder = FrameDecoder::<DeviceMessage>::new();
+        let mut out = Vec::new();
+        while let Some(b) = fw.pop_tx() {
+            if let Some(Ok(m)) = decoder.push(b) {
+                out.push(m);
+            }
         }
-        assert_eq!(fw.phase(), Phase::Tracking);
-        assert!(fw.board().duty > 0.0, "closing toward 2 N");
-        for _ in 0..1000 {
-            t += 1;
-            beat(&mut fw, t);
-        }
-        assert_eq!(fw.phase(), Phase::Done);
-        assert_eq!(fw.board().duty, 0.0);
+        out
     }
 
     #[test]
-    fn onboard_host_silence_stops_the_motor_and_ends_the_run() {
-        let mut fw = onboard(1.0);
-        send(
-            &mut fw,
-            &HostMessage::Start {
-                session: 0,
-                seq: 1,
-                plan: plan(),
-            },
-        );
-        // No heartbeat: the 50 ms watchdog fires at tick 51.
-        for t in 1..=50 {
+    fn an_onboard_run_approaches_tracks_for_its_duration_and_holds_with_no_host() {
+        // The fake sensor reads 1 N: contact (0.5 N) at the first control period, then 1 s
+        // of tracking toward 2 N, then the motor stops. The host says nothing after the
+        // start: an onboard run needs no host.
+        let mut fw = started(1.0);
+        assert_eq!(fw.phase(), Phase::Approach);
+        assert_eq!(fw.record_summary().end, RunEnd::Running);
+        for t in 1..=10 {
             fw.tick(t * 1000);
         }
-        assert!(fw.board().duty > 0.0);
-        fw.tick(51_000);
+        assert_eq!(fw.phase(), Phase::Tracking);
+        assert_eq!(fw.record_summary().contact_us, 10_000);
+        for t in 11..=1000 {
+            fw.tick(t * 1000);
+        }
+        assert_eq!(fw.phase(), Phase::Tracking, "the watchdog stopped a run");
+        assert!(fw.board().duty > 0.0, "closing toward 2 N");
+        for t in 1001..=1020 {
+            fw.tick(t * 1000);
+        }
         assert_eq!(fw.phase(), Phase::Done);
         assert_eq!(fw.board().duty, 0.0);
+        let summary = fw.record_summary();
+        assert_eq!(summary.end, RunEnd::Completed);
+        assert_eq!((summary.steps, summary.planned_steps), (100, 100));
+        assert_eq!((summary.entries, summary.stride), (100, 1));
+        assert_eq!(summary.run, 1);
+    }
+
+    /// The record downloaded after the run holds every step, with the values the live
+    /// telemetry carried; a `Hello` (a host reconnecting) keeps the run going and its
+    /// record, and the new session may stop the run but not command it.
+    #[test]
+    fn an_onboard_record_survives_a_reconnect_and_matches_the_telemetry() {
+        let mut fw = started(1.0);
+        let mut live = std::collections::BTreeMap::new();
+        for t in 1..=400 {
+            fw.tick(t * 1000);
+            for m in replies(&mut fw) {
+                if let DeviceMessage::Telemetry(t) = m {
+                    if t.phase == Phase::Tracking {
+                        live.insert(t.control_step, t);
+                    }
+                }
+            }
+        }
+        // A host reconnects mid-run: a new session, the run goes on.
+        let old = fw.session();
+        send(
+            &mut fw,
+            &HostMessage::Hello {
+                version: PROTOCOL_VERSION,
+                nonce: 77,
+            },
+        );
+        assert_ne!(fw.session(), old);
+        assert_eq!(
+            fw.phase(),
+            Phase::Tracking,
+            "a Hello ended the device's run"
+        );
+        for t in 401..=1100 {
+            fw.tick(t * 1000);
+        }
+        replies(&mut fw);
+        assert_eq!(fw.record_summary().end, RunEnd::Completed);
+        send(&mut fw, &HostMessage::RecordSummary { session: 0 });
+        let summary = replies(&mut fw).into_iter().find_map(|m| match m {
+            DeviceMessage::Summary(s) => Some(s),
+            _ => None,
+        });
+        assert_eq!(summary, Some(fw.record_summary()));
+        send(
+            &mut fw,
+            &HostMessage::RecordSteps {
+                session: 0,
+                from_step: 0,
+                count: 1000,
+            },
+        );
+        let mut downloaded = Vec::new();
+        for t in 1101..=1400 {
+            fw.tick(t * 1000);
+            for m in replies(&mut fw) {
+                if let DeviceMessage::Step(s) = m {
+                    downloaded.push(s);
+                }
+            }
+        }
+        let steps: Vec<u32> = downloaded.iter().map(|s| s.step).collect();
+        assert_eq!(
+            steps,
+            (0..100).collect::<Vec<_>>(),
+            "every step, once, in order"
+        );
+        assert!(downloaded.iter().all(|s| s.run == 1));
+        assert!(!live.is_empty());
+        for (step, t) in &live {
+            let e = downloaded[*step as usize].entry;
+            assert_eq!(
+                (
+                    e.force_n,
+                    e.position_mm,
+                    e.target_force_n,
+                    e.stiffness_n_per_mm
+                ),
+                (
+                    t.force_n,
+                    t.position_mm,
+                    t.target_force_n,
+                    t.stiffness_n_per_mm
+                ),
+                "step {step}"
+            );
+            assert_eq!(
+                e.velocity_command_mm_s, t.velocity_command_mm_s,
+                "step {step}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_session_opened_during_an_onboard_run_may_stop_it_but_not_command_it() {
+        for command in [velocity(5, 1.0), HostMessage::Stop { session: 0 }] {
+            let mut fw = started(1.0);
+            for t in 1..=50 {
+                fw.tick(t * 1000);
+            }
+            send(
+                &mut fw,
+                &HostMessage::Hello {
+                    version: PROTOCOL_VERSION,
+                    nonce: 9,
+                },
+            );
+            assert_eq!(fw.phase(), Phase::Tracking);
+            send(&mut fw, &command);
+            fw.tick(51_000);
+            assert_eq!(fw.phase(), Phase::Done, "{command:?}");
+            let expected = match command {
+                HostMessage::Stop { .. } => RunEnd::Stopped,
+                _ => RunEnd::Fault(FaultKind::NotConfigured),
+            };
+            assert_eq!(fw.record_summary().end, expected);
+        }
+        // A configuration during the run would change its limits: refused, and it stops
+        // the run too.
+        let mut fw = started(1.0);
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config: Config::default(),
+            },
+        );
+        assert_eq!(fw.record_summary().end, RunEnd::Fault(FaultKind::BadConfig));
+    }
+
+    #[test]
+    fn a_nan_reading_ends_an_onboard_run_and_its_record_says_so() {
+        let mut fw = started(1.0);
+        for t in 1..=30 {
+            fw.tick(t * 1000);
+        }
+        fw.board_mut().force_n = f32::NAN;
+        fw.tick(31_000);
+        assert_eq!(fw.phase(), Phase::Done);
+        assert_eq!(fw.board().duty, 0.0);
+        assert_eq!(fw.record_summary().end, RunEnd::SensorInvalid);
+        assert_eq!(fw.record_summary().steps, 3);
+    }
+
+    proptest! {
+        /// The record of a run of any length within any capacity: at most the capacity,
+        /// evenly decimated (entry i is step i x stride), from step 0 to the last step at
+        /// the stride, and the stride the least power of two that fits.
+        #[test]
+        fn a_record_keeps_an_evenly_decimated_run_within_its_capacity(
+            steps in 0u32..5000,
+            small in any::<bool>(),
+        ) {
+            fn check<const N: usize>(steps: u32) -> Result<(), TestCaseError> {
+                let mut record = RunRecord::<N>::new(10_000);
+                record.start(0, steps);
+                for step in 0..steps {
+                    let entry = StepEntry { force_n: step as f32, ..StepEntry::default() };
+                    record.push(step, entry);
+                }
+                let s = record.summary;
+                prop_assert_eq!(s.steps, steps);
+                prop_assert!(s.entries as usize <= N);
+                prop_assert!(s.stride.is_power_of_two());
+                let expected = steps.div_ceil(s.stride);
+                prop_assert_eq!(s.entries, expected);
+                // The least stride: at half of it the run would not fit.
+                if s.stride > 1 {
+                    prop_assert!(steps.div_ceil(s.stride / 2) as usize > N);
+                }
+                for i in 0..s.entries {
+                    prop_assert_eq!(record.entries[i as usize].force_n, (i * s.stride) as f32);
+                    let found = record.recorded_from(i * s.stride).map(|(step, _)| step);
+                    prop_assert_eq!(found, Some(i * s.stride));
+                }
+                prop_assert!(record.recorded_from(s.entries * s.stride).is_none());
+                Ok(())
+            }
+            if small { check::<7>(steps)? } else { check::<64>(steps)? }
+        }
     }
 
     #[test]
@@ -1541,13 +1939,13 @@ mod tests {
             },
         );
         assert_eq!(fw.phase(), Phase::Idle);
-        // Heartbeats do not keep a host-mode velocity alive past the watchdog.
+        // Read-only requests do not keep a host-mode velocity alive past the watchdog.
         send(&mut fw, &velocity(2, 10.0));
         for t in 1..=60 {
             fw.tick(t * 1000);
-            send(&mut fw, &HostMessage::Heartbeat { session: 0, seq: 3 });
+            send(&mut fw, &HostMessage::RecordSummary { session: 0 });
         }
-        assert_eq!(fw.board().duty, 0.0, "heartbeats fed a host-mode watchdog");
+        assert_eq!(fw.board().duty, 0.0, "a record request fed the watchdog");
         // In onboard mode, a plan with a non-finite level is refused; during a run, a velocity
         // command is refused and stops the run.
         let mut fw = onboard(1.0);

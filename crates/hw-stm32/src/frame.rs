@@ -182,8 +182,8 @@ impl<T: DeserializeOwned> FrameDecoder<T> {
 mod tests {
     use super::*;
     use crate::protocol::{
-        CombinationName, Config, DeviceMessage, HostMessage, OnboardPlan, OnboardReference, Phase,
-        Telemetry,
+        CombinationName, Config, DeviceMessage, FaultKind, HostMessage, OnboardPlan,
+        OnboardReference, Phase, RecordSummary, RecordedStep, RunEnd, StepEntry, Telemetry,
     };
     use proptest::prelude::*;
 
@@ -270,9 +270,10 @@ mod tests {
                     duration_s: 20.0,
                 },
             },
-            HostMessage::Heartbeat {
+            HostMessage::RecordSteps {
                 session: u32::MAX,
-                seq: u32::MAX,
+                from_step: u32::MAX,
+                count: u32::MAX,
             },
         ];
         for m in host {
@@ -295,6 +296,30 @@ mod tests {
                 state_bytes: u32::MAX,
                 hard_max_force_n: f32::MAX,
             },
+            DeviceMessage::Summary(RecordSummary {
+                run: u32::MAX,
+                end: RunEnd::Fault(FaultKind::WrongSession),
+                started_us: u64::MAX,
+                contact_us: u64::MAX,
+                steps: u32::MAX,
+                planned_steps: u32::MAX,
+                stride: u32::MAX,
+                entries: u32::MAX,
+                capacity: u32::MAX,
+                control_period_us: u32::MAX,
+            }),
+            DeviceMessage::Step(RecordedStep {
+                run: u32::MAX,
+                step: u32::MAX,
+                entry: StepEntry {
+                    force_n: f32::MAX,
+                    tangential_force_n: f32::MAX,
+                    position_mm: f32::MAX,
+                    target_force_n: f32::MAX,
+                    stiffness_n_per_mm: f32::MAX,
+                    velocity_command_mm_s: f32::MAX,
+                },
+            }),
         ];
         for m in device {
             let f = frame(&m);

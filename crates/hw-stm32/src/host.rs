@@ -7,11 +7,12 @@
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::link::ByteLink;
 use crate::protocol::{
-    status, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan, Phase, Telemetry,
-    PROTOCOL_VERSION,
+    status, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan, Phase, RecordSummary,
+    RecordedStep, RunEnd, Telemetry, PROTOCOL_VERSION,
 };
 use adaptigrip_core::{Plant, PlantError, Sample};
 use serde::Serialize;
+use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
 /// Why the gripper could not be driven.
@@ -79,6 +80,18 @@ const RESEND: Duration = Duration::from_millis(25);
 
 /// The most control-step costs and telemetry records a driver keeps (hours of a 100 Hz run).
 const MAX_STEP_COSTS: usize = 1 << 20;
+
+/// The most telemetry records waiting for [`Stm32Gripper::next_telemetry`] (a driver whose
+/// caller reads only the newest, as host mode does, keeps the newest of them).
+const MAX_QUEUED_TELEMETRY: usize = 4096;
+
+/// How long a record download waits for the next step before it asks again for what is
+/// missing.
+const DOWNLOAD_QUIET: Duration = Duration::from_millis(300);
+
+/// How many rounds in a row that brought no step a record download makes before it gives
+/// up on the steps still missing.
+const DOWNLOAD_ROUNDS: usize = 3;
 
 /// What the gripper said about itself at the handshake.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -187,6 +200,14 @@ pub struct Stm32Gripper<L: ByteLink> {
     step_cycles: Vec<u32>,
     last_control_step: Option<u32>,
     log: Vec<LoggedTelemetry>,
+    /// Every telemetry record not yet taken by `next_telemetry`, in order.
+    queue: VecDeque<Telemetry>,
+    /// The newest record summary the device sent.
+    summary: Option<RecordSummary>,
+    /// Recorded steps received and not yet taken by a download.
+    steps: Vec<RecordedStep>,
+    /// Set by [`Stm32Gripper::detach`]: the drop sends no `Stop`.
+    detached: bool,
 }
 
 /// What the driver keeps of every telemetry record, for the latency analysis of a run.
@@ -206,6 +227,58 @@ impl<L: ByteLink> Stm32Gripper<L> {
         if let Some(problem) = settings.config.problem() {
             return Err(GripperError::Refused(problem));
         }
+        let mut g = Self::attach(link, settings)?;
+        let board_limit_n = g.device.hard_max_force_n;
+        if settings.config.max_force_n > board_limit_n {
+            return Err(GripperError::ForceLimitAboveBoard {
+                asked_n: settings.config.max_force_n,
+                board_n: board_limit_n,
+            });
+        }
+        if settings.config.mode == Mode::Split && g.device.preview_steps > 0 {
+            return Err(GripperError::PreviewInSplitMode {
+                controller: g.device.controller.clone(),
+                preview_steps: g.device.preview_steps,
+            });
+        }
+        let host_us = (settings.period_s * 1e6).round() as u32;
+        if settings.config.mode != Mode::Host && g.device.control_period_us != host_us {
+            return Err(GripperError::PeriodMismatch {
+                device_us: g.device.control_period_us,
+                host_us,
+            });
+        }
+        let timeout = Duration::from_secs_f64(settings.handshake_timeout_s);
+        let configure = HostMessage::Configure {
+            session: g.session,
+            config: settings.config,
+        };
+        let configured = g.request(&configure, timeout, "the configuration", |m| match m {
+            DeviceMessage::Configured(_) => Some(true),
+            DeviceMessage::Fault {
+                kind: FaultKind::BadConfig,
+                ..
+            } => Some(false),
+            _ => None,
+        })?;
+        if !configured {
+            return Err(GripperError::Refused(
+                "the gripper reported a bad configuration",
+            ));
+        }
+        // Telemetry queued before the configuration took effect describes the old state.
+        g.latest = None;
+        g.last_read_seq = None;
+        g.queue.clear();
+        Ok(g)
+    }
+
+    /// Opens a session without configuring the gripper: the handshake only (refusing another
+    /// protocol version). A host that reconnects to a device whose onboard run goes on, or
+    /// ended while no host listened, attaches and downloads its record
+    /// ([`Stm32Gripper::record_summary`], [`Stm32Gripper::download_record`]); the session
+    /// may `Stop` the run, and must configure before it commands anything else.
+    pub fn attach(link: L, settings: DriverSettings) -> Result<Self, GripperError> {
         for (name, value_s) in [
             ("link_timeout_s", settings.link_timeout_s),
             ("handshake_timeout_s", settings.handshake_timeout_s),
@@ -242,6 +315,10 @@ impl<L: ByteLink> Stm32Gripper<L> {
             step_cycles: Vec::new(),
             last_control_step: None,
             log: Vec::new(),
+            queue: VecDeque::new(),
+            summary: None,
+            steps: Vec::new(),
+            detached: false,
         };
         // Requests are repeated every RESEND: a gripper still booting (its UART not yet
         // enabled) drops what arrives before it listens, and a corrupted frame is dropped.
@@ -294,46 +371,6 @@ impl<L: ByteLink> Stm32Gripper<L> {
         }
         g.session = hello.2;
         g.device = hello.3;
-        let board_limit_n = g.device.hard_max_force_n;
-        if settings.config.max_force_n > board_limit_n {
-            return Err(GripperError::ForceLimitAboveBoard {
-                asked_n: settings.config.max_force_n,
-                board_n: board_limit_n,
-            });
-        }
-        if settings.config.mode == Mode::Split && g.device.preview_steps > 0 {
-            return Err(GripperError::PreviewInSplitMode {
-                controller: g.device.controller.clone(),
-                preview_steps: g.device.preview_steps,
-            });
-        }
-        let host_us = (settings.period_s * 1e6).round() as u32;
-        if settings.config.mode != Mode::Host && g.device.control_period_us != host_us {
-            return Err(GripperError::PeriodMismatch {
-                device_us: g.device.control_period_us,
-                host_us,
-            });
-        }
-        let configure = HostMessage::Configure {
-            session: g.session,
-            config: settings.config,
-        };
-        let configured = g.request(&configure, timeout, "the configuration", |m| match m {
-            DeviceMessage::Configured(_) => Some(true),
-            DeviceMessage::Fault {
-                kind: FaultKind::BadConfig,
-                ..
-            } => Some(false),
-            _ => None,
-        })?;
-        if !configured {
-            return Err(GripperError::Refused(
-                "the gripper reported a bad configuration",
-            ));
-        }
-        // Telemetry queued before the configuration took effect describes the old state.
-        g.latest = None;
-        g.last_read_seq = None;
         Ok(g)
     }
 
@@ -466,6 +503,10 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     self.stats.telemetry_gaps += (ahead - 1) as u64;
                 }
                 self.latest = Some(t);
+                if self.queue.len() >= MAX_QUEUED_TELEMETRY {
+                    self.queue.pop_front();
+                }
+                self.queue.push_back(t);
                 self.stats.wrong_session_commands = t.wrong_session;
                 if self.log.len() < MAX_STEP_COSTS {
                     self.log.push(LoggedTelemetry {
@@ -484,6 +525,16 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     self.last_control_step = Some(t.control_step);
                 }
                 true
+            }
+            DeviceMessage::Summary(summary) => {
+                self.summary = Some(summary);
+                false
+            }
+            DeviceMessage::Step(step) => {
+                if self.steps.len() < MAX_STEP_COSTS {
+                    self.steps.push(step);
+                }
+                false
             }
             DeviceMessage::Fault {
                 kind,
@@ -594,8 +645,13 @@ impl<L: ByteLink> Stm32Gripper<L> {
         self.send_command(&message)
     }
 
-    /// Onboard mode: starts the device's run of `plan`.
-    pub fn start_onboard(&mut self, plan: OnboardPlan) -> Result<(), PlantError> {
+    /// Onboard mode: starts the device's run of `plan`, and makes sure it started. The
+    /// host asks for the record's summary after the `Start`: the device answers in order, so
+    /// a summary of a new run means the `Start` arrived, and one of the old run means it was
+    /// lost on the way and is sent again (with a new sequence number; a `Start` the device
+    /// took is never repeated, since a second one during a run would be refused and stop
+    /// it). Returns the new run's summary.
+    pub fn start_onboard(&mut self, plan: OnboardPlan) -> Result<RecordSummary, PlantError> {
         if self.settings.config.mode != Mode::Onboard {
             return Err(PlantError::Device(
                 "start is an onboard-mode command; configure Mode::Onboard".into(),
@@ -606,29 +662,162 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 "onboard plan refused: {problem}"
             )));
         }
-        self.command_seq = self.command_seq.wrapping_add(1);
-        let message = HostMessage::Start {
-            session: self.session,
-            seq: self.command_seq,
-            plan,
-        };
-        self.send_command(&message)
+        let device_error = |e: GripperError| PlantError::Device(e.to_string());
+        let before = self.record_summary().map_err(device_error)?;
+        let faults_before = self.faults.len();
+        let timeout = Duration::from_secs_f64(self.settings.handshake_timeout_s);
+        let start = Instant::now();
+        loop {
+            self.command_seq = self.command_seq.wrapping_add(1);
+            let message = HostMessage::Start {
+                session: self.session,
+                seq: self.command_seq,
+                plan,
+            };
+            self.send_command(&message)?;
+            let summary = self.record_summary().map_err(device_error)?;
+            if summary.run != before.run {
+                return Ok(summary);
+            }
+            if let Some(fault) = self.faults[faults_before..]
+                .iter()
+                .find(|f| f.kind.is_refusal())
+            {
+                return Err(PlantError::Device(format!(
+                    "the gripper refused the onboard start ({})",
+                    fault.kind
+                )));
+            }
+            if start.elapsed() >= timeout {
+                return Err(PlantError::Device(format!(
+                    "the gripper did not take the onboard start within {timeout:?}"
+                )));
+            }
+        }
     }
 
-    /// Onboard mode: tells the device the host is alive (feeds its watchdog).
-    pub fn heartbeat(&mut self) -> Result<(), PlantError> {
-        self.command_seq = self.command_seq.wrapping_add(1);
-        let message = HostMessage::Heartbeat {
+    /// The summary of the device's newest onboard run (asked until it is answered, at most
+    /// the handshake's timeout).
+    pub fn record_summary(&mut self) -> Result<RecordSummary, GripperError> {
+        let timeout = Duration::from_secs_f64(self.settings.handshake_timeout_s);
+        let message = HostMessage::RecordSummary {
             session: self.session,
-            seq: self.command_seq,
         };
-        self.send_command(&message)
+        self.summary = None;
+        let summary = self.request(&message, timeout, "the record summary", |m| match m {
+            DeviceMessage::Summary(s) => Some(*s),
+            _ => None,
+        })?;
+        self.summary = Some(summary);
+        Ok(summary)
     }
 
-    /// The next telemetry record (waiting for one newer than the last read, at most the link
-    /// timeout; a lost link sends `Stop` and is an error).
+    /// Downloads the steps `wanted` (tracking steps since contact) of run `run` from the
+    /// device's record: asks for them in ranges, collects the answers until the link has
+    /// been quiet for a while, and asks again for what is still missing, a few rounds.
+    /// Returns what arrived, by step; a step the device no longer holds (another run
+    /// replaced the record, or it was decimated away) is simply absent.
+    pub fn download_record(
+        &mut self,
+        run: u32,
+        wanted: &[u32],
+    ) -> Result<BTreeMap<u32, RecordedStep>, GripperError> {
+        let mut got = BTreeMap::new();
+        let mut idle_rounds = 0;
+        // Rounds go on while they bring steps, and a few more when they bring none.
+        while idle_rounds < DOWNLOAD_ROUNDS {
+            let missing: Vec<u32> = wanted
+                .iter()
+                .copied()
+                .filter(|s| !got.contains_key(s))
+                .collect();
+            if missing.is_empty() {
+                break;
+            }
+            let before = got.len();
+            for (from_step, count) in ranges(&missing) {
+                self.steps.clear();
+                let message = HostMessage::RecordSteps {
+                    session: self.session,
+                    from_step,
+                    count,
+                };
+                self.send(&message)?;
+                // The device answers in step order; the range is done at its last step, or
+                // when nothing more comes.
+                let last = from_step + (count - 1);
+                let mut quiet_since = Instant::now();
+                loop {
+                    self.pump(Duration::from_millis(20))?;
+                    let before = got.len();
+                    let mut done = false;
+                    for step in self.steps.drain(..) {
+                        if step.run == run {
+                            done |= step.step >= last;
+                            got.insert(step.step, step);
+                        }
+                    }
+                    if got.len() > before {
+                        quiet_since = Instant::now();
+                    }
+                    if done || quiet_since.elapsed() >= DOWNLOAD_QUIET {
+                        break;
+                    }
+                }
+            }
+            if got.len() == before {
+                idle_rounds += 1;
+            }
+        }
+        got.retain(|step, _| wanted.binary_search(step).is_ok());
+        Ok(got)
+    }
+
+    /// Waits until the device's newest onboard run is no longer running, asking for its
+    /// summary every 100 ms, at most `timeout`; the last summary either way.
+    pub fn await_run_end(&mut self, timeout: Duration) -> Result<RecordSummary, GripperError> {
+        let start = Instant::now();
+        loop {
+            let summary = self.record_summary()?;
+            if summary.end != RunEnd::Running || start.elapsed() >= timeout {
+                return Ok(summary);
+            }
+            // Keep reading (telemetry flows meanwhile) without asking again at once.
+            let pause = Instant::now();
+            while pause.elapsed() < Duration::from_millis(100) {
+                self.pump(Duration::from_millis(20))?;
+            }
+        }
+    }
+
+    /// Leaves the device as it is: no `Stop` is sent, now or on drop. An onboard run goes on
+    /// to its end on the device's own supervision; reconnect and [`Stm32Gripper::attach`] to
+    /// download its record.
+    pub fn detach(mut self) {
+        self.detached = true;
+    }
+
+    /// The next telemetry record in the order the device sent them: every record received,
+    /// none skipped when several arrive at once (waiting at most the link timeout for one; a
+    /// lost link sends `Stop` and is an error).
     pub fn next_telemetry(&mut self) -> Result<Telemetry, PlantError> {
-        self.fresh_telemetry().map_err(|e| self.fail(e))
+        let timeout = Duration::from_secs_f64(self.settings.link_timeout_s);
+        let start = Instant::now();
+        loop {
+            if let Some(t) = self.queue.pop_front() {
+                self.last_read_seq = Some(t.seq);
+                self.first_read_s.get_or_insert(t.time_us as f64 * 1e-6);
+                return Ok(t);
+            }
+            let since_frame = self.last_frame_at.elapsed().min(start.elapsed());
+            if since_frame >= timeout {
+                return Err(self.fail(GripperError::LinkLost(timeout)));
+            }
+            let wait = Duration::from_millis(20).min(timeout - since_frame);
+            if let Err(e) = self.pump(wait) {
+                return Err(self.fail(e));
+            }
+        }
     }
 
     /// Opens the fingers at `velocity_mm_s`.
@@ -693,8 +882,41 @@ impl<L: ByteLink> Plant for Stm32Gripper<L> {
 
 impl<L: ByteLink> Drop for Stm32Gripper<L> {
     fn drop(&mut self) {
+        if self.detached {
+            return;
+        }
         let _ = self.send(&HostMessage::Stop {
             session: self.session,
         });
+    }
+}
+
+/// Steps apart that one download request still spans: asking again for up to this many
+/// steps the host has costs less than another round trip.
+const RANGE_GAP: u32 = 64;
+
+/// `steps` (sorted) as ranges `(first, count)` to ask for: consecutive steps, and runs of
+/// them less than [`RANGE_GAP`] apart, in one range.
+fn ranges(steps: &[u32]) -> Vec<(u32, u32)> {
+    let mut out: Vec<(u32, u32)> = Vec::new();
+    for &s in steps {
+        match out.last_mut() {
+            Some((first, count)) if s < *first + *count + RANGE_GAP => *count = s - *first + 1,
+            _ => out.push((s, 1)),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ranges;
+
+    #[test]
+    fn download_ranges_cover_every_step_asked_for_and_join_near_ones() {
+        assert_eq!(ranges(&[]), vec![]);
+        assert_eq!(ranges(&[3, 4, 5]), vec![(3, 3)]);
+        assert_eq!(ranges(&[3, 10, 66]), vec![(3, 64)]);
+        assert_eq!(ranges(&[3, 200, 201]), vec![(3, 1), (200, 2)]);
     }
 }

@@ -16,9 +16,11 @@
 //!   ([`runner::run_host`]);
 //! - **split**: the host runs the estimator and sends F_d and k̂; the device runs its
 //!   controller on the newest sample every control period ([`runner::run_split`]);
-//! - **onboard**: the device runs both, from a plan (reference and approach) the host sends;
-//!   the host supervises with heartbeats and logs ([`runner::run_onboard`]). A gripper with
-//!   no PC in the loop uses the same firmware core without a host session.
+//! - **onboard**: the device runs both, from a plan (reference, approach and duration) the
+//!   host sends, to its end with no host; it keeps a record of every step, and the host logs
+//!   the telemetry and downloads what it missed ([`runner::run_onboard`]), or starts the run,
+//!   leaves and downloads the record later ([`runner::start_onboard_detached`],
+//!   [`runner::download_onboard`]).
 //!
 //! Telemetry carries the device's k̂, F_d and v_d, and the cycles of its control step, in
 //! every mode.

@@ -28,6 +28,17 @@ impl<L: ByteLink + ?Sized> ByteLink for Box<L> {
     }
 }
 
+/// A borrowed link: the caller keeps it after the driver is done (to reconnect to a device
+/// whose onboard run goes on, for one).
+impl<L: ByteLink + ?Sized> ByteLink for &mut L {
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        (**self).send(bytes)
+    }
+    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
+        (**self).recv(buf, timeout)
+    }
+}
+
 /// A TCP connection, e.g. to QEMU's `-serial tcp:...` port.
 impl ByteLink for std::net::TcpStream {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
@@ -161,6 +172,16 @@ impl<E: StiffnessEstimator, C: Controller> EmulatedLink<E, C> {
     /// From now on the device sends nothing (its UART is cut).
     pub fn go_silent(&mut self) {
         self.silent = true;
+    }
+
+    /// Runs the device for `duration` of device time with no host on the link: what it
+    /// sends meanwhile is lost, as a UART's bytes are with nothing plugged in.
+    pub fn run_unattended(&mut self, duration: Duration) {
+        for _ in 0..duration.as_millis() {
+            self.now_us += 1000;
+            self.firmware.tick(self.now_us);
+            while self.firmware.pop_tx().is_some() {}
+        }
     }
 }
 

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The protocol version. A peer with another version is refused at the handshake.
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;
 
 /// Who computes the velocity command. Serialized by name (`"host"`, `"split"`,
 /// `"onboard"`) in JSON; on the wire (postcard) by index, as every enum.
@@ -21,8 +21,10 @@ pub enum Mode {
     /// firmware runs its combination's controller with the latest of both.
     Split,
     /// The firmware runs estimator and controller itself, on the reference and approach of
-    /// an [`OnboardPlan`] sent with [`HostMessage::Start`]; the host only supervises (its
-    /// [`HostMessage::Heartbeat`]s feed the watchdog) and logs the telemetry.
+    /// an [`OnboardPlan`] sent with [`HostMessage::Start`], to the plan's end with no host:
+    /// the device's own supervision (force limit, sensor sanity, the plan's duration) stops
+    /// it, and it keeps a [`RecordSummary`] and the run's steps ([`RecordedStep`]) for the
+    /// host to download, live or afterwards. The host may disconnect after the start.
     Onboard,
 }
 
@@ -233,7 +235,9 @@ pub struct Config {
     /// Who computes the velocity command.
     pub mode: Mode,
     /// Host silence after which the motor stops, in ms: in `1..=`[`Config::MAX_WATCHDOG_MS`]
-    /// (the device's range, not the host's choice).
+    /// (the device's range, not the host's choice). It guards what the host drives: every
+    /// motion in host and split mode; in onboard mode a host's `Open` or `Velocity`, not the
+    /// device's own run.
     pub watchdog_ms: u16,
     /// Normal force above which the firmware backs off and reports a fault, in N.
     pub max_force_n: f32,
@@ -329,12 +333,24 @@ pub enum HostMessage {
         /// What to run.
         plan: OnboardPlan,
     },
-    /// Onboard mode: the host is alive (feeds the watchdog; carries no command).
-    Heartbeat {
-        /// The session the message belongs to.
+    /// Asks for the summary of the device's newest onboard run (answered by
+    /// [`DeviceMessage::Summary`]). Read-only: accepted in any mode, configured or not, and
+    /// it neither moves nor stops anything.
+    RecordSummary {
+        /// The session the request belongs to.
         session: u32,
-        /// The message's sequence number.
-        seq: u32,
+    },
+    /// Asks for the recorded steps of the newest onboard run in `[from_step, from_step +
+    /// count)`: the device answers one [`DeviceMessage::Step`] per recorded step in the range,
+    /// as fast as its link carries them beside the telemetry. Read-only, as `RecordSummary`;
+    /// a new request replaces one not yet answered.
+    RecordSteps {
+        /// The session the request belongs to.
+        session: u32,
+        /// The first tracking step asked for.
+        from_step: u32,
+        /// How many steps from it.
+        count: u32,
     },
     /// Split mode: the target force and the host's stiffness estimate.
     Split {
@@ -362,6 +378,118 @@ pub enum HostMessage {
         /// Opening speed, in mm/s (> 0).
         velocity_mm_s: f32,
     },
+}
+
+/// How the newest onboard run ended (or that it has not).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunEnd {
+    /// No onboard run since boot.
+    #[default]
+    NotStarted,
+    /// Approaching or tracking now.
+    Running,
+    /// It tracked the plan's whole duration.
+    Completed,
+    /// A host's `Stop` or `Open` ended it.
+    Stopped,
+    /// A fault ended it: the contact was not reached, the controller failed, or the device
+    /// refused a command (a refusal stops the motor).
+    Fault(FaultKind),
+    /// A non-finite sensor reading ended it (the motor stopped; nothing drives it on such a
+    /// reading).
+    SensorInvalid,
+}
+
+impl RunEnd {
+    /// Whether the run tracked its plan to the end.
+    pub fn completed(self) -> bool {
+        self == RunEnd::Completed
+    }
+}
+
+impl core::fmt::Display for RunEnd {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            RunEnd::NotStarted => f.write_str("no onboard run has started"),
+            RunEnd::Running => f.write_str("the run is still going"),
+            RunEnd::Completed => f.write_str("the run tracked its whole plan"),
+            RunEnd::Stopped => f.write_str("a host's stop ended the run"),
+            RunEnd::Fault(kind) => write!(f, "the fault {kind} ended the run"),
+            RunEnd::SensorInvalid => f.write_str("a non-finite sensor reading ended the run"),
+        }
+    }
+}
+
+/// What the device knows of its newest onboard run, kept in its RAM until the next `Start`
+/// (a `Hello` keeps it: a host that reconnects downloads it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RecordSummary {
+    /// Onboard runs started since boot: this one's number (0: none yet). Every
+    /// [`RecordedStep`] carries it, so steps of another run are never mixed in.
+    pub run: u32,
+    /// How it ended, or that it goes on.
+    pub end: RunEnd,
+    /// Device time of the `Start`, in µs.
+    pub started_us: u64,
+    /// Device time of the contact (the first tracking step's sample), in µs; 0 before it.
+    pub contact_us: u64,
+    /// Tracking steps run so far (step `n`'s time after contact is `n` control periods).
+    pub steps: u32,
+    /// The tracking steps the plan asked for.
+    pub planned_steps: u32,
+    /// The record keeps every `stride`-th step (1: every step; doubled each time the record
+    /// fills, so that a long run fits in RAM, evenly decimated).
+    pub stride: u32,
+    /// Steps in the record.
+    pub entries: u32,
+    /// The record's capacity, in steps.
+    pub capacity: u32,
+    /// The device's control period, in µs.
+    pub control_period_us: u32,
+}
+
+/// One tracking step as the device recorded it: the sample its estimator and controller saw,
+/// and what they made of it (the same values its telemetry carries live).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepEntry {
+    /// Normal force, in N.
+    pub force_n: f32,
+    /// Tangential force, in N.
+    pub tangential_force_n: f32,
+    /// Finger position, in mm.
+    pub position_mm: f32,
+    /// The target force F_d, in N.
+    pub target_force_n: f32,
+    /// The device's stiffness estimate k̂, in N/mm.
+    pub stiffness_n_per_mm: f32,
+    /// The velocity command v_d, in mm/s.
+    pub velocity_command_mm_s: f32,
+}
+
+/// What a tracking step's telemetry carries of it: the step as the record keeps it.
+impl From<&Telemetry> for StepEntry {
+    fn from(t: &Telemetry) -> Self {
+        Self {
+            force_n: t.force_n,
+            tangential_force_n: t.tangential_force_n,
+            position_mm: t.position_mm,
+            target_force_n: t.target_force_n,
+            stiffness_n_per_mm: t.stiffness_n_per_mm,
+            velocity_command_mm_s: t.velocity_command_mm_s,
+        }
+    }
+}
+
+/// A recorded step, as [`HostMessage::RecordSteps`] is answered.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RecordedStep {
+    /// The run it belongs to ([`RecordSummary::run`]).
+    pub run: u32,
+    /// Tracking steps since contact.
+    pub step: u32,
+    /// What the device recorded.
+    pub entry: StepEntry,
 }
 
 /// Status bits of [`Telemetry::status`].
@@ -533,6 +661,10 @@ pub enum DeviceMessage {
     Configured(Config),
     /// A telemetry record.
     Telemetry(Telemetry),
+    /// The summary of the newest onboard run (answers [`HostMessage::RecordSummary`]).
+    Summary(RecordSummary),
+    /// One recorded step (answers [`HostMessage::RecordSteps`]).
+    Step(RecordedStep),
     /// A fault report.
     Fault {
         /// What happened.

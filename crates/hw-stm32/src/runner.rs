@@ -12,7 +12,9 @@ use crate::host::{
     DeviceInfo, DriverSettings, GripperError, LinkStats, ReportedFault, Stm32Gripper,
 };
 use crate::link::{ByteLink, CorruptingLink, InjectedFaults};
-use crate::protocol::{Config, FaultKind, Mode, OnboardPlan, Phase};
+use crate::protocol::{
+    Config, FaultKind, Mode, OnboardPlan, Phase, RecordSummary, RunEnd, StepEntry,
+};
 use crate::session::{run_split_with as split_session, DeviceClock};
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
 use adaptigrip_core::{
@@ -20,7 +22,8 @@ use adaptigrip_core::{
     RemoteController, RunSummary, StepRecord, StiffnessEstimator, Trace,
 };
 use serde::Serialize;
-use std::time::Instant;
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
 
 /// Why a run on the gripper did not complete. Each message says what failed, once.
 #[derive(Debug, thiserror::Error)]
@@ -53,6 +56,9 @@ pub enum RunError {
         /// The report of the run up to the error.
         report: Box<RunReport>,
     },
+    /// The device did not take the onboard run (the message says what it answered).
+    #[error("the gripper did not start the onboard run: {0}")]
+    NotStarted(String),
     /// The loop ran to its end, but the run did not do what it was asked: it ended before
     /// its plan, the watchdog or a refusal stopped the motor, or more telemetry was lost
     /// than the bound allows. `report` has what it recorded, and says why
@@ -161,6 +167,14 @@ pub struct RunReport {
     pub longest_gap_s: f64,
     /// The share of the telemetry records lost on the way, in [0, 1].
     pub telemetry_loss: f64,
+    /// Onboard: the tracking steps whose telemetry the host missed and downloaded from the
+    /// device's record instead; every step missing after that is in `trace_gaps`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub steps_recovered: Option<u64>,
+    /// Onboard: the device's summary of its run (how it ended, its steps, the record's
+    /// decimation).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub device_record: Option<RecordSummary>,
     /// Link counters.
     pub link: LinkStats,
     /// Bytes the fault injector corrupted.
@@ -288,10 +302,13 @@ where
 }
 
 /// Runs the combination compiled into the gripper's firmware (onboard mode): the host sends
-/// the settings' reference and approach as an [`OnboardPlan`], then only heartbeats, and records the
-/// device's telemetry (its k̂, v_d and F_d in every record) as the trace. `combo`, when given,
-/// must be the combination the firmware reports at the handshake
-/// ([`RunError::WrongImage`] otherwise). The gripper is stopped at the end and on every error.
+/// the settings' reference and approach as an [`OnboardPlan`] and records the device's
+/// telemetry (its k̂, v_d and F_d in every record) as the trace, one row per tracking step;
+/// a step whose telemetry the link lost is downloaded from the device's own record after the
+/// run, and one the record lacks too is counted in the report's `trace_gaps` and marked
+/// where it is missing (`row_gaps`). `combo`, when given, must be the combination the
+/// firmware reports at the handshake ([`RunError::WrongImage`] otherwise). The gripper is
+/// stopped at the end and on every error.
 pub fn run_onboard<L: ByteLink>(
     link: L,
     combo: Option<&str>,
@@ -299,20 +316,10 @@ pub fn run_onboard<L: ByteLink>(
 ) -> Result<RunReport, RunError> {
     let started = Instant::now();
     let mut gripper = connect(link, Mode::Onboard, settings)?;
-    let name = gripper.device().combo.clone();
-    if let Some(asked) = combo {
-        if asked != name {
-            return Err(RunError::WrongImage {
-                asked: asked.to_string(),
-                device: name,
-            });
-        }
-    }
+    let name = checked_image(&gripper, combo)?;
     let mut records = Vec::new();
-    let result = onboard_session(&mut gripper, settings, &mut records);
-    // The device's estimator saw its approach samples on the device; telemetry carries
-    // tracking periods only.
-    let approach = Vec::new();
+    let mut outcome = OnboardOutcome::default();
+    let result = onboard_session(&mut gripper, settings, &mut records, &mut outcome);
     let stopped = adaptigrip_core::Plant::stop(&mut gripper);
     let duration_s = records.len() as f64 * settings.period_s;
     let result = result.and_then(|summary| {
@@ -321,15 +328,181 @@ pub fn run_onboard<L: ByteLink>(
             error,
         })
     });
+    // The device's estimator saw its approach samples on the device; telemetry carries
+    // tracking periods only.
+    let recorded = Recorded {
+        records,
+        approach: Vec::new(),
+        period_s: settings.period_s,
+        outcome: Some(outcome),
+    };
     finish(
         &gripper,
         &name,
         Mode::Onboard,
-        Recorded { records, approach },
+        recorded,
         result,
         settings,
         started,
     )
+}
+
+/// The image's combination, checked against the one asked for.
+fn checked_image<L: ByteLink>(
+    gripper: &Stm32Gripper<L>,
+    combo: Option<&str>,
+) -> Result<String, RunError> {
+    let name = gripper.device().combo.clone();
+    match combo {
+        Some(asked) if asked != name => Err(RunError::WrongImage {
+            asked: asked.to_string(),
+            device: name,
+        }),
+        _ => Ok(name),
+    }
+}
+
+/// An onboard run the device took, to finish with no host.
+#[derive(Debug, Clone)]
+pub struct DetachedRun {
+    /// What the gripper said about itself at the handshake.
+    pub device: DeviceInfo,
+    /// The run's summary when the host left (its number identifies it in the download).
+    pub summary: RecordSummary,
+}
+
+/// Starts the settings' plan onboard and leaves: the host configures, sends the plan, sees
+/// the device take it, and disconnects without stopping anything. The device runs it to
+/// completion on its own supervision (force limit, sensor sanity, the plan's duration)
+/// and keeps its record; [`download_onboard`] reads it back later, over a new connection.
+pub fn start_onboard_detached<L: ByteLink>(
+    link: L,
+    combo: Option<&str>,
+    settings: &RunSettings,
+) -> Result<DetachedRun, RunError> {
+    let mut gripper = connect(link, Mode::Onboard, settings)?;
+    checked_image(&gripper, combo)?;
+    let plan = onboard_plan(settings);
+    let summary = gripper
+        .start_onboard(plan)
+        .map_err(|e| RunError::NotStarted(e.to_string()))?;
+    let device = gripper.device().clone();
+    gripper.detach();
+    Ok(DetachedRun { device, summary })
+}
+
+/// Reconnects to a gripper whose onboard run was started with [`start_onboard_detached`]
+/// (or by any host), waits for the run to end (at most the settings' approach timeout and
+/// duration, and a few seconds), and downloads the device's record of it as the run's
+/// trace: the report of a run as [`run_onboard`]'s, from what the device recorded. A
+/// record the device had to decimate (a run longer than its capacity) gives a trace at its
+/// stride. `combo`, when given, must be the image's.
+pub fn download_onboard<L: ByteLink>(
+    link: L,
+    combo: Option<&str>,
+    settings: &RunSettings,
+) -> Result<RunReport, RunError> {
+    let started = Instant::now();
+    let driver = driver_settings(Mode::Onboard, settings);
+    let link = CorruptingLink::new(link, settings.fault_corrupt, settings.seed)
+        .map_err(RunError::FaultInjection)?;
+    let mut gripper = Stm32Gripper::attach(link, driver).map_err(RunError::Connect)?;
+    let name = checked_image(&gripper, combo)?;
+    let bound = Duration::from_secs_f64(settings.approach.timeout_s + settings.duration_s + 5.0);
+    let device_error = |e: crate::host::GripperError| LoopError::Plant {
+        time_s: 0.0,
+        error: PlantError::Device(e.to_string()),
+    };
+    let mut outcome = OnboardOutcome::default();
+    let mut records = Vec::new();
+    let mut period_s = settings.period_s;
+    // The plan is the device's: its duration, not the settings', is what the run is held to.
+    let mut settings = settings.clone();
+    let result = gripper
+        .await_run_end(bound)
+        .map_err(device_error)
+        .and_then(|summary| {
+            outcome.device_record = Some(summary);
+            settings.duration_s = summary.planned_steps as f64 * settings.period_s;
+            let stride = summary.stride.max(1);
+            period_s = settings.period_s * stride as f64;
+            let wanted: Vec<u32> = (0..summary.entries).map(|i| i * stride).collect();
+            let got = gripper
+                .download_record(summary.run, &wanted)
+                .map_err(device_error)?;
+            let contact_s = summary.contact_us as f64 * 1e-6;
+            let at = |step: u32| contact_s + step as f64 * settings.period_s;
+            records = got
+                .values()
+                .map(|s| step_record(s.step, &s.entry, settings.period_s, at(s.step)))
+                .collect();
+            outcome.recovered = records.len() as u64;
+            if summary.end == RunEnd::Running {
+                return Err(LoopError::Plant {
+                    time_s: records.len() as f64 * period_s,
+                    error: PlantError::Device(format!(
+                        "the onboard run was still going after {:.1} s",
+                        bound.as_secs_f64()
+                    )),
+                });
+            }
+            if summary.end == RunEnd::Fault(FaultKind::ContactNotReached) {
+                return Err(LoopError::ContactNotReached {
+                    timeout_s: settings.approach.timeout_s,
+                    force_n: f64::NAN,
+                });
+            }
+            Ok(RunSummary {
+                steps: records.len(),
+                approach_s: summary.contact_us.saturating_sub(summary.started_us) as f64 * 1e-6,
+                contact_time_s: contact_s,
+            })
+        });
+    let recorded = Recorded {
+        records,
+        approach: Vec::new(),
+        period_s,
+        outcome: Some(outcome),
+    };
+    let report = finish(
+        &gripper,
+        &name,
+        Mode::Onboard,
+        recorded,
+        result,
+        &settings,
+        started,
+    );
+    // The session leaves the device as it found it: an ended run needs no stop, and a stop
+    // would be a command of a session that did not configure.
+    gripper.detach();
+    report
+}
+
+/// A tracking step (of the device's record, or its telemetry) as a trace row; its sample
+/// was taken at device time `sample_time_s`.
+fn step_record(step: u32, entry: &StepEntry, period_s: f64, sample_time_s: f64) -> StepRecord {
+    let time_s = step as f64 * period_s;
+    StepRecord {
+        time_s,
+        force_n: entry.force_n as f64,
+        target_force_n: entry.target_force_n as f64,
+        position_mm: entry.position_mm as f64,
+        tangential_force_n: entry.tangential_force_n as f64,
+        stiffness_estimate_n_per_mm: entry.stiffness_n_per_mm as f64,
+        true_stiffness_n_per_mm: None,
+        velocity_command_mm_s: entry.velocity_command_mm_s as f64,
+        sample_time_s,
+    }
+}
+
+/// What an onboard run's host learnt from the device's record.
+#[derive(Debug, Clone, Copy, Default)]
+struct OnboardOutcome {
+    /// Steps downloaded from the record (those the live telemetry missed, or all of them).
+    recovered: u64,
+    /// The device's summary of the run.
+    device_record: Option<RecordSummary>,
 }
 
 /// What a run recorded: its tracking periods and, where the host ran the estimator, the
@@ -337,6 +510,10 @@ pub fn run_onboard<L: ByteLink>(
 struct Recorded {
     records: Vec<StepRecord>,
     approach: Vec<StepRecord>,
+    /// The trace's period: the control period, or an onboard record's stride of it.
+    period_s: f64,
+    /// Onboard: what the device's record added.
+    outcome: Option<OnboardOutcome>,
 }
 
 /// The report of a run whose loop ended with `result`: the report itself, or the loop's
@@ -345,19 +522,24 @@ fn finish<L: ByteLink>(
     gripper: &Stm32Gripper<CorruptingLink<L>>,
     name: &str,
     mode: Mode,
-    Recorded { records, approach }: Recorded,
+    Recorded {
+        records,
+        approach,
+        period_s,
+        outcome,
+    }: Recorded,
     result: Result<RunSummary, LoopError>,
     settings: &RunSettings,
     started: Instant,
 ) -> Result<RunReport, RunError> {
     let summary = result.as_ref().copied().unwrap_or_default();
     let trace = Trace {
-        period_s: settings.period_s,
+        period_s,
         records,
         summary,
         approach,
     };
-    let report = report(gripper, name, mode, trace, settings, started);
+    let report = report(gripper, name, mode, trace, outcome, settings, started);
     match result {
         Ok(_) if report.failures.is_empty() => Ok(report),
         Ok(_) => Err(RunError::Failed {
@@ -374,8 +556,8 @@ fn finish<L: ByteLink>(
     }
 }
 
-/// The settings' reference and approach, for the device.
-fn onboard_plan(settings: &RunSettings) -> OnboardPlan {
+/// The settings' reference, approach and duration as the plan an onboard run sends.
+pub fn onboard_plan(settings: &RunSettings) -> OnboardPlan {
     let a = settings.approach;
     OnboardPlan {
         reference: settings.reference.into(),
@@ -390,12 +572,14 @@ fn onboard_plan(settings: &RunSettings) -> OnboardPlan {
 /// come to rest, in s.
 const AFTER_RUN_S: f64 = 0.2;
 
-/// Starts the onboard run and follows it to its end, pushing one record per tracking period
-/// (from the telemetry) to `records`.
+/// Starts the onboard run and follows it to its end, pushing one record per tracking step
+/// (from the telemetry) to `records`; then downloads from the device's record every step
+/// whose telemetry did not arrive (`outcome` counts them).
 fn onboard_session<L: ByteLink>(
     gripper: &mut Stm32Gripper<L>,
     settings: &RunSettings,
     records: &mut Vec<StepRecord>,
+    outcome: &mut OnboardOutcome,
 ) -> Result<RunSummary, LoopError> {
     let plan = onboard_plan(settings);
     let period_s = settings.period_s;
@@ -406,12 +590,14 @@ fn onboard_session<L: ByteLink>(
     let mut started = false;
     let mut done_at_s: Option<f64> = None;
     let mut max_force_n = f64::NEG_INFINITY;
+    // The steps seen live, by number.
+    let mut live: BTreeMap<u32, StepRecord> = BTreeMap::new();
     // The device ends the run itself; this bounds a device that never does.
     let bound_s = (plan.approach_timeout_s + plan.duration_s) as f64 + 2.0;
     loop {
         let t = gripper
             .next_telemetry()
-            .map_err(plant_error(records.len() as f64 * period_s))?;
+            .map_err(plant_error(live.len() as f64 * period_s))?;
         let now_s = t.time_us as f64 * 1e-6;
         let first = *first_s.get_or_insert(now_s);
         max_force_n = max_force_n.max(t.force_n as f64);
@@ -421,9 +607,6 @@ fn onboard_session<L: ByteLink>(
             }
             continue;
         }
-        gripper
-            .heartbeat()
-            .map_err(plant_error(records.len() as f64 * period_s))?;
         match t.phase {
             Phase::Idle if !started && now_s - first > 1.0 => {
                 return Err(LoopError::Plant {
@@ -439,27 +622,15 @@ fn onboard_session<L: ByteLink>(
                 started = true;
                 let time_s = t.control_step as f64 * period_s;
                 contact_s.get_or_insert(now_s - time_s);
-                let fresh = records
-                    .last()
-                    .is_none_or(|r| time_s > r.time_s + 0.5 * period_s);
-                if fresh {
-                    records.push(StepRecord {
-                        time_s,
-                        force_n: t.force_n as f64,
-                        target_force_n: t.target_force_n as f64,
-                        position_mm: t.position_mm as f64,
-                        tangential_force_n: t.tangential_force_n as f64,
-                        stiffness_estimate_n_per_mm: t.stiffness_n_per_mm as f64,
-                        true_stiffness_n_per_mm: None,
-                        velocity_command_mm_s: t.velocity_command_mm_s as f64,
-                        sample_time_s: now_s,
-                    });
-                }
+                let entry = StepEntry::from(&t);
+                live.entry(t.control_step)
+                    .or_insert_with(|| step_record(t.control_step, &entry, period_s, now_s));
             }
             Phase::Done if started => done_at_s = Some(now_s),
             Phase::Done => {}
         }
         if now_s - first > bound_s {
+            records.extend(live.into_values());
             return Err(LoopError::Plant {
                 time_s: records.len() as f64 * period_s,
                 error: PlantError::Device(format!(
@@ -468,6 +639,33 @@ fn onboard_session<L: ByteLink>(
             });
         }
     }
+    // What the live telemetry missed, from the device's record.
+    let device_error = |e: crate::host::GripperError| LoopError::Plant {
+        time_s: live.len() as f64 * period_s,
+        error: PlantError::Device(format!("reading the device's record: {e}")),
+    };
+    let summary = gripper.record_summary().map_err(device_error)?;
+    outcome.device_record = Some(summary);
+    let stride = summary.stride.max(1);
+    let missing: Vec<u32> = (0..summary.steps)
+        .filter(|step| !live.contains_key(step) && step.is_multiple_of(stride))
+        .filter(|step| step / stride < summary.entries)
+        .collect();
+    if !missing.is_empty() {
+        let got = gripper
+            .download_record(summary.run, &missing)
+            .map_err(device_error)?;
+        let contact = summary.contact_us as f64 * 1e-6;
+        for (step, recorded) in got {
+            let sample_time_s = contact + step as f64 * period_s;
+            live.insert(
+                step,
+                step_record(step, &recorded.entry, period_s, sample_time_s),
+            );
+            outcome.recovered += 1;
+        }
+    }
+    records.extend(live.into_values());
     if gripper
         .faults()
         .iter()
@@ -487,14 +685,9 @@ fn onboard_session<L: ByteLink>(
     })
 }
 
-fn connect<L: ByteLink>(
-    link: L,
-    mode: Mode,
-    settings: &RunSettings,
-) -> Result<Stm32Gripper<CorruptingLink<L>>, RunError> {
-    let link = CorruptingLink::new(link, settings.fault_corrupt, settings.seed)
-        .map_err(RunError::FaultInjection)?;
-    let driver = DriverSettings {
+/// The driver's settings for a run in `mode`.
+fn driver_settings(mode: Mode, settings: &RunSettings) -> DriverSettings {
+    DriverSettings {
         config: Config {
             mode,
             ..settings.config
@@ -503,8 +696,17 @@ fn connect<L: ByteLink>(
         silence_at_s: settings.fault_host_silence_at_s,
         link_timeout_s: settings.link_timeout_s,
         ..DriverSettings::default()
-    };
-    Stm32Gripper::connect(link, driver).map_err(RunError::Connect)
+    }
+}
+
+fn connect<L: ByteLink>(
+    link: L,
+    mode: Mode,
+    settings: &RunSettings,
+) -> Result<Stm32Gripper<CorruptingLink<L>>, RunError> {
+    let link = CorruptingLink::new(link, settings.fault_corrupt, settings.seed)
+        .map_err(RunError::FaultInjection)?;
+    Stm32Gripper::connect(link, driver_settings(mode, settings)).map_err(RunError::Connect)
 }
 
 fn run<L, E, C>(
@@ -574,7 +776,12 @@ where
             approach_sink,
         ),
     };
-    let recorded = Recorded { records, approach };
+    let recorded = Recorded {
+        records,
+        approach,
+        period_s: settings.period_s,
+        outcome: None,
+    };
     finish(&gripper, name, mode, recorded, result, settings, started)
 }
 
@@ -591,6 +798,7 @@ fn report<L: ByteLink>(
     name: &str,
     mode: Mode,
     trace: Trace,
+    outcome: Option<OnboardOutcome>,
     settings: &RunSettings,
     started: Instant,
 ) -> RunReport {
@@ -611,14 +819,39 @@ fn report<L: ByteLink>(
     } else {
         0.0
     };
-    let failures = failures_of(
+    // Onboard, a record the telemetry lost may still be in the device's: what counts is
+    // the share of the trace's steps missing after the download.
+    let loss = match outcome {
+        Some(_) => {
+            let rows = trace.records.len() as f64;
+            let missing = trace_gaps as f64;
+            if rows + missing > 0.0 {
+                missing / (rows + missing)
+            } else {
+                0.0
+            }
+        }
+        None => telemetry_loss,
+    };
+    let device_record = outcome.and_then(|o| o.device_record);
+    let mut failures = failures_of(
         !trace.records.is_empty(),
         tracked_s + 0.5 * period_s >= settings.duration_s,
         tracked_s,
         gripper.faults(),
-        telemetry_loss,
+        loss,
+        if outcome.is_some() {
+            "tracking steps (after the download from the device's record)"
+        } else {
+            "telemetry"
+        },
         settings,
     );
+    if let Some(record) = device_record {
+        if !record.end.completed() {
+            failures.push(format!("on the device, {}", record.end));
+        }
+    }
     // No figure of a run that failed: its metrics would read like a run's that worked.
     let metrics = failures.is_empty().then(|| {
         // The sliding window is one cycle of the reference tracked (a step has none: the
@@ -672,6 +905,8 @@ fn report<L: ByteLink>(
         trace_gaps,
         longest_gap_s,
         telemetry_loss,
+        steps_recovered: outcome.map(|o| o.recovered),
+        device_record,
         link,
         injected: gripper.link().injected().into(),
         faults: gripper.faults().to_vec(),
@@ -698,6 +933,7 @@ fn failures_of(
     tracked_s: f64,
     faults: &[ReportedFault],
     telemetry_loss: f64,
+    lost_what: &str,
     settings: &RunSettings,
 ) -> Vec<String> {
     let mut failures = Vec::new();
@@ -727,7 +963,7 @@ fn failures_of(
     }
     if telemetry_loss > settings.max_telemetry_loss {
         failures.push(format!(
-            "{:.1} % of the telemetry was lost (the bound is {:.1} %)",
+            "{:.1} % of the {lost_what} was lost (the bound is {:.1} %)",
             100.0 * telemetry_loss,
             100.0 * settings.max_telemetry_loss
         ));

@@ -26,6 +26,9 @@ use adaptigrip_hw_stm32::frame::{encode, FrameDecoder, MAX_FRAME};
 use adaptigrip_hw_stm32::protocol::{Config, DeviceMessage, HostMessage, Mode, PROTOCOL_VERSION};
 use proptest::prelude::*;
 
+mod common;
+use common::{cases, drain};
+
 /// A sensor fault in one tick's reading.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Glitch {
@@ -84,9 +87,13 @@ enum SeqPick {
 enum Command {
     Configure(Config),
     Velocity(f32),
-    Split { target_n: f32, stiffness: f32 },
+    Split {
+        target_n: f32,
+        stiffness: f32,
+    },
     Open(f32),
-    Heartbeat,
+    /// A read-only request: the record's summary (`None`) or its steps from a step.
+    Record(Option<u32>),
     Stop,
 }
 
@@ -145,7 +152,7 @@ fn command() -> impl Strategy<Value = Command> {
         2 => (value_f32(-1.0..25.0), value_f32(-0.1..10.0))
             .prop_map(|(target_n, stiffness)| Command::Split { target_n, stiffness }),
         1 => value_f32(-5.0..120.0).prop_map(Command::Open),
-        1 => Just(Command::Heartbeat),
+        1 => prop::option::of(0u32..200).prop_map(Command::Record),
         2 => Just(Command::Stop),
     ]
 }
@@ -269,6 +276,11 @@ impl Model {
             self.wrong_session += 1;
             return self.refused();
         }
+        if let Command::Record(_) = command {
+            // Read-only: answered in the session in force, configured or not; it neither
+            // feeds the watchdog nor stops anything.
+            return;
+        }
         if let Command::Configure(config) = command {
             if Self::accepts_config(&config) {
                 self.config = Some(config);
@@ -305,9 +317,9 @@ impl Model {
                     && stiffness.is_finite()
                     && stiffness > 0.0
             }
-            // Heartbeats belong to onboard mode, which these sequences do not configure.
-            Command::Heartbeat => false,
-            Command::Configure(_) | Command::Stop => unreachable!("handled above"),
+            Command::Configure(_) | Command::Stop | Command::Record(_) => {
+                unreachable!("handled above")
+            }
         };
         if !valid {
             return self.refused();
@@ -346,20 +358,14 @@ fn message(session: u32, seq: u32, command: Command) -> HostMessage {
             seq,
             velocity_mm_s,
         },
-        Command::Heartbeat => HostMessage::Heartbeat { session, seq },
+        Command::Record(None) => HostMessage::RecordSummary { session },
+        Command::Record(Some(from_step)) => HostMessage::RecordSteps {
+            session,
+            from_step,
+            count: 50,
+        },
         Command::Stop => HostMessage::Stop { session },
     }
-}
-
-/// The device's messages queued since the last call.
-fn drain(fw: &mut Fw, decoder: &mut FrameDecoder<DeviceMessage>) -> Vec<DeviceMessage> {
-    let mut out = Vec::new();
-    while let Some(b) = fw.pop_tx() {
-        if let Some(Ok(m)) = decoder.push(b) {
-            out.push(m);
-        }
-    }
-    out
 }
 
 fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
@@ -456,9 +462,12 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
                                 seq,
                                 velocity_mm_s,
                             } => (session, seq, Command::Open(velocity_mm_s)),
-                            HostMessage::Heartbeat { session, seq } => {
-                                (session, seq, Command::Heartbeat)
+                            HostMessage::RecordSummary { session } => {
+                                (session, 0, Command::Record(None))
                             }
+                            HostMessage::RecordSteps {
+                                session, from_step, ..
+                            } => (session, 0, Command::Record(Some(from_step))),
                             HostMessage::Stop { session } => (session, 0, Command::Stop),
                             HostMessage::Start { .. }
                             | HostMessage::Hello { .. }
@@ -617,16 +626,9 @@ fn opening() -> Vec<Op> {
     ]
 }
 
-fn cases() -> u32 {
-    std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(10_000)
-}
-
 proptest! {
     #![proptest_config(ProptestConfig {
-        cases: cases(),
+        cases: cases(10_000),
         failure_persistence: None,
         ..ProptestConfig::default()
     })]

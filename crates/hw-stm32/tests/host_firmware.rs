@@ -13,9 +13,12 @@ use adaptigrip_hw_stm32::firmware::{DeviceParts, Firmware, FirmwareSettings};
 use adaptigrip_hw_stm32::frame::{encode, FrameDecoder, MAX_FRAME};
 use adaptigrip_hw_stm32::host::{DriverSettings, GripperError, Stm32Gripper};
 use adaptigrip_hw_stm32::link::{ByteLink, CorruptingLink, EmulatedLink};
+use adaptigrip_hw_stm32::protocol::RunEnd;
 use adaptigrip_hw_stm32::protocol::PROTOCOL_VERSION;
 use adaptigrip_hw_stm32::protocol::{status, Config, DeviceMessage, FaultKind, HostMessage, Mode};
-use adaptigrip_hw_stm32::runner::{run_host, run_onboard, RunError, RunSettings};
+use adaptigrip_hw_stm32::runner::{
+    download_onboard, run_host, run_onboard, start_onboard_detached, RunError, RunSettings,
+};
 use adaptigrip_hw_stm32::session::run_split;
 use std::time::Duration;
 
@@ -452,37 +455,113 @@ fn onboard_mode_tracks_like_host_mode_for_each_built_in_combination() {
     }
 }
 
-/// The host falls silent during an onboard run: the device stops the motor (holds) within
-/// the watchdog timeout, reports it, and ends its run; the report carries the latencies.
+/// The host starts an onboard run and leaves; the device runs the plan to its end alone
+/// (what it sends meanwhile is lost), and a host that reconnects downloads every step of it:
+/// the same trace, to the bit, as a host that stayed and recorded the telemetry live.
 #[test]
-fn onboard_host_silence_holds_position_and_is_reported() {
+fn an_onboard_run_goes_on_without_the_host_and_downloads_afterwards() {
+    let settings = run_settings(8.0);
+    let live = run_onboard(link(EmulatedObject::default()), None, &settings).unwrap();
+    let mut device = link(EmulatedObject::default());
+    let started = start_onboard_detached(&mut device, Some("lsm+pi"), &settings).unwrap();
+    assert_eq!(started.summary.end, RunEnd::Running);
+    assert_eq!(started.summary.planned_steps, 800);
+    device.run_unattended(Duration::from_secs(12));
+    assert_eq!(device.firmware().record_summary().end, RunEnd::Completed);
+    let r = download_onboard(&mut device, Some("lsm+pi"), &settings).unwrap();
+    let record = r.device_record.expect("the device's summary");
+    assert_eq!(
+        (record.run, record.end),
+        (started.summary.run, RunEnd::Completed)
+    );
+    assert_eq!(r.trace.records.len(), 800, "every step of the plan");
+    assert_eq!(r.steps_recovered, Some(800));
+    assert_eq!(r.trace_gaps, 0);
+    assert!(r.failures.is_empty(), "{:?}", r.failures);
+    // The device ran the same plan on the same object, in lockstep with the emulated link:
+    // its record is the live trace (the values; the clocks of the start may differ).
+    let fields = |t: &adaptigrip_core::Trace| -> Vec<[f64; 5]> {
+        t.records
+            .iter()
+            .map(|r| {
+                [
+                    r.time_s,
+                    r.force_n,
+                    r.target_force_n,
+                    r.stiffness_estimate_n_per_mm,
+                    r.velocity_command_mm_s,
+                ]
+            })
+            .collect()
+    };
+    let (a, b) = (fields(&live.trace), fields(&r.trace));
+    assert_eq!(a.len(), b.len());
+    let differing = a.iter().zip(&b).filter(|(x, y)| x != y).count();
+    let e_live = live.metrics.unwrap().asymptotic_error_n;
+    let e_download = r.metrics.unwrap().asymptotic_error_n;
+    assert_eq!(
+        differing, 0,
+        "the downloaded record differs from the live trace"
+    );
+    assert_eq!(e_live, e_download);
+    // The host never stopped the run: its record has no fault, the fingers hold the grasp.
+    assert!(r.trace.records.last().unwrap().force_n > 0.3);
+}
+
+/// Steps whose telemetry the link lost are downloaded from the device's record: with a
+/// byte in a hundred corrupted both ways (about half the telemetry lost), the onboard
+/// trace still has every step, the steps recovered are counted, and the run passes.
+#[test]
+fn an_onboard_run_on_a_lossy_link_recovers_its_steps_from_the_device_record() {
     let settings = RunSettings {
-        fault_host_silence_at_s: Some(3.0),
+        fault_corrupt: 0.01,
         ..run_settings(8.0)
     };
-    // The run failed (the watchdog ended it), and its report says so.
-    let r = failed_report(run_onboard(
-        link(EmulatedObject::default()),
-        None,
-        &settings,
-    ));
-    assert!(r.watchdog_tripped, "{:?}", r.faults);
-    let latency = r.watchdog_latency_ms.unwrap();
-    assert!(latency <= 60.0, "watchdog after {latency} ms");
-    // 50 ms of timeout and a tick, then the braking: the device reports the finger at rest
-    // the tick it is, so the stop is seen to the millisecond.
-    let stop = r.stop_latency_ms.expect("fingers came to rest");
-    println!("watchdog {latency} ms, at rest {stop} ms after the last heartbeat");
-    assert!(stop <= 60.0, "at rest {stop} ms after the last heartbeat");
-    assert!(
-        r.trace.duration_s() < 8.0,
-        "tracking went on without the host"
+    let r = run_onboard(link(EmulatedObject::default()), None, &settings).unwrap();
+    assert!(r.telemetry_loss > 0.2, "loss {}", r.telemetry_loss);
+    let recovered = r.steps_recovered.unwrap();
+    println!(
+        "telemetry lost {:.1} %, {recovered} steps downloaded, {} missing",
+        100.0 * r.telemetry_loss,
+        r.trace_gaps
     );
-    let end = r.trace.records.last().unwrap();
+    assert!(recovered > 100, "{recovered}");
+    assert_eq!(r.trace.records.len() as u64 + r.trace_gaps, 800);
+    assert_eq!(
+        r.row_gaps.iter().map(|&g| g as u64).sum::<u64>(),
+        r.trace_gaps,
+        "a missing step is marked where it is missing"
+    );
+    assert!(r.trace_gaps <= 8, "{} steps lost", r.trace_gaps);
+    assert!(r.metrics.is_some(), "{:?}", r.failures);
+}
+
+/// A contact the approach never reaches: the device ends its run and says why; the run
+/// fails, with no metrics.
+#[test]
+fn an_onboard_run_whose_contact_is_not_reached_fails_and_says_why() {
+    let far = EmulatedObject {
+        gap_mm: 20.0,
+        ..EmulatedObject::default()
+    };
+    let mut settings = run_settings(3.0);
+    settings.approach.timeout_s = 2.0;
+    let error = run_onboard(link(far), None, &settings).unwrap_err();
     assert!(
-        end.force_n > 0.3,
-        "the grasp was dropped: {} N",
-        end.force_n
+        matches!(
+            error,
+            RunError::Loop {
+                error: adaptigrip_core::LoopError::ContactNotReached { .. },
+                ..
+            }
+        ),
+        "{error}"
+    );
+    let r = error.report().unwrap();
+    assert!(r.metrics.is_none());
+    assert_eq!(
+        r.device_record.unwrap().end,
+        RunEnd::Fault(FaultKind::ContactNotReached)
     );
 }
 
@@ -545,13 +624,10 @@ fn a_run_the_watchdog_ended_before_contact_fails_without_metrics() {
         fault_host_silence_at_s: Some(1.0),
         ..RunSettings::default()
     };
-    let runs = [
-        (
-            "host",
-            run_host(link(far), "lsm+pi", lsm(), pi(), &settings),
-        ),
-        ("onboard", run_onboard(link(far), Some("lsm+pi"), &settings)),
-    ];
+    let runs = [(
+        "host",
+        run_host(link(far), "lsm+pi", lsm(), pi(), &settings),
+    )];
     for (mode, result) in runs {
         let text = result
             .as_ref()
@@ -576,8 +652,9 @@ fn a_run_the_watchdog_ended_before_contact_fails_without_metrics() {
     }
 }
 
-/// A host that falls silent mid-run: the watchdog stops the motor, the run fails with a
-/// truncated trace and no metrics.
+/// A host that falls silent mid-run in host mode: the watchdog stops the motor, the run
+/// fails with a truncated trace and no metrics. (An onboard run needs no host: see
+/// `an_onboard_run_goes_on_without_the_host_and_downloads_afterwards`.)
 #[test]
 fn a_run_cut_short_by_the_watchdog_fails_and_says_why() {
     let settings = RunSettings {
@@ -585,9 +662,11 @@ fn a_run_cut_short_by_the_watchdog_fails_and_says_why() {
         fault_host_silence_at_s: Some(3.0),
         ..RunSettings::default()
     };
-    let r = failed_report(run_onboard(
+    let r = failed_report(run_host(
         link(EmulatedObject::default()),
-        Some("lsm+pi"),
+        "lsm+pi",
+        lsm(),
+        pi(),
         &settings,
     ));
     assert!(r.metrics.is_none());
