@@ -104,6 +104,7 @@ NO_STD_CRATES := -p adaptigrip-core -p adaptigrip-stability -p adaptigrip-estima
 FIRMWARE_DIR := crates/hw-stm32/firmware
 FIRMWARE_OUT := $(FIRMWARE_DIR)/target/$(EMBEDDED_TARGET)/release
 FIRMWARE_BOARD_OUT := $(FIRMWARE_DIR)/target/board/$(EMBEDDED_TARGET)/release
+FIRMWARE_HIL_OUT := $(FIRMWARE_DIR)/target/hil/$(EMBEDDED_TARGET)/release
 FIRMWARE_IMAGES := adaptigrip-firmware-lsm-pi adaptigrip-firmware-kalman-pi adaptigrip-firmware-lstm-pi
 TEMPLATE_DIR := examples/firmware-custom
 TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
@@ -149,6 +150,7 @@ lint:
 	$(CARGO) clippy --workspace --all-targets --all-features -- -D warnings
 	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet -- -D warnings
 	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet --no-default-features --features board --target-dir target/board -- -D warnings
+	cd $(FIRMWARE_DIR) && $(CARGO) clippy --release --quiet --no-default-features --features hil --target-dir target/hil -- -D warnings
 	cd $(TEMPLATE_DIR) && $(CARGO) clippy --release --quiet -- -D warnings
 
 unit: onnxruntime
@@ -184,10 +186,11 @@ no-std:
 firmware: setup
 	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet
 	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet --no-default-features --features board --target-dir target/board
+	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet --no-default-features --features hil --target-dir target/hil
 	cd $(TEMPLATE_DIR) && $(CARGO) build --release --quiet
 	@printf '%-44s %12s %16s\n' image "flash (B)" "static RAM (B)"
-	@for f in $(FIRMWARE_IMAGES:%=$(FIRMWARE_OUT)/%) $(FIRMWARE_IMAGES:%=$(FIRMWARE_BOARD_OUT)/%) $(TEMPLATE_ELF); do \
-	  size $$f | awk -v name="$$(echo $$f | sed 's|.*/target/board/.*/|board: |; s|.*/||')" \
+	@for f in $(FIRMWARE_IMAGES:%=$(FIRMWARE_OUT)/%) $(FIRMWARE_IMAGES:%=$(FIRMWARE_BOARD_OUT)/%) $(FIRMWARE_IMAGES:%=$(FIRMWARE_HIL_OUT)/%) $(TEMPLATE_ELF); do \
+	  size $$f | awk -v name="$$(echo $$f | sed 's|.*/target/board/.*/|board: |; s|.*/target/hil/.*/|hil: |; s|.*/||')" \
 	    'NR == 2 { printf "%-44s %12d %16d\n", name, $$1 + $$2, $$2 + $$3 }'; done
 	@size $(FIRMWARE_OUT)/adaptigrip-firmware-lstm-pi | awk 'NR == 2 && ($$1 + $$2 > 512 * 1024 || $$2 + $$3 > 64 * 1024) { print "the lstm+pi image exceeds its budget"; exit 1 }'
 

@@ -701,3 +701,64 @@ fn a_users_own_estimator_runs_in_host_mode_through_one_library_call() {
         report.link
     );
 }
+
+/// Hardware in the loop: the `hil` build of the lsm+pi image runs onboard on library objects
+/// whose plant is computed here (`adaptigrip-plants`, the benchmark's conditions), one
+/// sample in and one motor duty out per 1 kHz tick. Each run tracks its whole plan and the
+/// device records every step; two runs with the same seed give the same record, bit for bit
+/// (the firmware runs in lockstep with the plant, whatever QEMU's or the host's speed).
+#[test]
+fn the_firmware_in_the_loop_tracks_library_objects_and_repeats_itself() {
+    use adaptigrip::deploy::hil::{find_hil_firmware, run_hil};
+    use adaptigrip::plants::{library, ReferenceSpec};
+    let image = find_hil_firmware("lsm+pi").unwrap_or_else(|e| panic!("{e}"));
+    let conditions = Conditions {
+        duration_s: 4.0,
+        ..Conditions::default()
+    };
+    let reference = ReferenceSpec::default();
+    let objects = library::builtin_scenario().objects;
+    for name in ["tofu", "cake"] {
+        let object = objects.iter().find(|o| o.name == name).unwrap();
+        let first =
+            run_hil(&image, object, &conditions, &reference).unwrap_or_else(|e| panic!("{e}"));
+        let again =
+            run_hil(&image, object, &conditions, &reference).unwrap_or_else(|e| panic!("{e}"));
+        println!(
+            "{name}: {} ticks in {:.1} s, asymptotic error {:.4} N (again {:.4} N)",
+            first.ticks,
+            first.wall_s,
+            first.metrics.asymptotic_error_n,
+            again.metrics.asymptotic_error_n
+        );
+        assert_eq!(first.record.end, RunEnd::Completed);
+        assert_eq!(first.records.len(), 400, "{name}: every step of the plan");
+        let bits = |r: &adaptigrip::deploy::hil::HilRun| -> Vec<[u64; 4]> {
+            r.records
+                .iter()
+                .map(|s| {
+                    [
+                        s.force_n.to_bits(),
+                        s.position_mm.to_bits(),
+                        s.stiffness_estimate_n_per_mm.to_bits(),
+                        s.velocity_command_mm_s.to_bits(),
+                    ]
+                })
+                .collect()
+        };
+        assert_eq!(
+            bits(&first),
+            bits(&again),
+            "{name}: the same seed, another record"
+        );
+        assert_eq!(
+            first.ticks, again.ticks,
+            "{name}: the run ended at another tick"
+        );
+        assert!(
+            first.metrics.asymptotic_error_n < 0.15,
+            "{name}: {} N",
+            first.metrics.asymptotic_error_n
+        );
+    }
+}

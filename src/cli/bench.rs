@@ -19,9 +19,24 @@ pub struct Args {
     /// Scenario file (TOML); the built-in objects when omitted.
     #[arg(long, value_name = "FILE")]
     objects: Option<PathBuf>,
-    /// Comma-separated combinations.
-    #[arg(long, value_name = "LIST", default_value = DEFAULT_COMBOS)]
-    combos: String,
+    /// Comma-separated combinations (default: the list above; with --hil, lsm+pi,lstm+pi).
+    #[arg(long, value_name = "LIST")]
+    combos: Option<String>,
+    /// Hardware in the loop: run each combination's firmware image (its `hil` build, from
+    /// `make firmware`) under QEMU, on each object's plant computed here, in lockstep with
+    /// it; the same table. The image runs its combination onboard.
+    #[arg(long)]
+    hil: bool,
+    /// With --hil: who runs the force loop. Onboard only: the device runs estimator and
+    /// controller on the plant's samples.
+    #[arg(
+        long,
+        value_enum,
+        value_name = "MODE",
+        requires = "hil",
+        default_value = "onboard"
+    )]
+    mode: HilMode,
     /// Noise seeds per object x combination (metrics are averaged over them).
     #[arg(value_parser = super::whole_number::<u64>, long, value_name = "N", default_value_t = 1)]
     seeds: u64,
@@ -48,6 +63,17 @@ pub struct Args {
     lstm_runtime: LstmRuntime,
 }
 
+/// Who runs the force loop of a bench in the loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum HilMode {
+    /// The firmware runs estimator and controller.
+    Onboard,
+}
+
+/// The combinations a bench in the loop compares when `--combos` is not given: the images
+/// `make firmware` builds for the paper's comparison.
+const HIL_COMBOS: &str = "lsm+pi,lstm+pi";
+
 /// What computes the `lstm` estimator of the bench's combinations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum LstmRuntime {
@@ -73,9 +99,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         !scenario.objects.is_empty(),
         "the scenario has no [[object]]"
     );
+    if args.hil {
+        return bench_hil(&args, &scenario);
+    }
+    let names = args.combos.as_deref().unwrap_or(DEFAULT_COMBOS);
     let combos: Vec<Combination> = match args.lstm_runtime {
-        LstmRuntime::Onnx => Combination::parse_list(&args.combos)?,
-        LstmRuntime::Native => CombinationSpec::parse_list(&args.combos)?
+        LstmRuntime::Onnx => Combination::parse_list(names)?,
+        LstmRuntime::Native => CombinationSpec::parse_list(names)?
             .into_iter()
             .map(Combination::with_native_lstm)
             .collect::<Result<_, _>>()?,
@@ -143,6 +173,72 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         out!("{}", bench_table(&report));
         outln!();
         outln!("wall time {wall_s:.1} s");
+    }
+    Ok(())
+}
+
+/// `bench --hil`: every object with each combination's `hil` image, in the loop.
+fn bench_hil(args: &Args, scenario: &adaptigrip::plants::Scenario) -> anyhow::Result<()> {
+    let HilMode::Onboard = args.mode;
+    anyhow::ensure!(
+        args.out.is_none(),
+        "--out is not written by --hil yet: the table and --json are"
+    );
+    let names: Vec<&str> = args
+        .combos
+        .as_deref()
+        .unwrap_or(HIL_COMBOS)
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
+    anyhow::ensure!(!names.is_empty(), "--combos names no combination");
+    let images = adaptigrip::deploy::hil::hil_images(&names)?;
+    let total = (scenario.objects.len() * images.len()) as u64 * args.seeds;
+    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
+            .expect("static template"),
+    );
+    let started = Instant::now();
+    let ticks = std::cell::Cell::new(0u64);
+    let on_run =
+        |_: &adaptigrip::plants::ObjectSpec, _: &str, run: &adaptigrip::deploy::hil::HilRun| {
+            ticks.set(ticks.get() + u64::from(run.ticks));
+            bar.inc(1);
+        };
+    let report = adaptigrip::deploy::hil::bench_hil(scenario, &images, args.seeds, &on_run)?;
+    bar.finish_and_clear();
+    let wall_s = started.elapsed().as_secs_f64();
+    if args.json {
+        let mut v = super::without_nulls(serde_json::to_value(&report)?);
+        v["hil"] = serde_json::json!({
+            "mode": "onboard",
+            "images": images.iter().map(|(c, p)| serde_json::json!({"combo": c, "image": p.display().to_string()})).collect::<Vec<_>>(),
+            "ticks": ticks.get(),
+            "wall_s": wall_s,
+        });
+        outln!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let c = &report.conditions;
+        outln!(
+            "adaptigrip bench --hil: {} objects x {} firmware images x {} seed(s), onboard under QEMU in lockstep with the plant; {} s per run, noise {} N, lag {} s, fingertip {} N/mm",
+            scenario.objects.len(),
+            images.len(),
+            report.seeds,
+            c.duration_s,
+            c.force_noise_n,
+            c.velocity_lag_s,
+            c.fingertip_n_per_mm
+        );
+        outln!();
+        out!("{}", bench_table(&report));
+        outln!();
+        outln!(
+            "wall time {wall_s:.1} s ({} firmware ticks, {:.0} per s)",
+            ticks.get(),
+            ticks.get() as f64 / wall_s.max(1e-9)
+        );
     }
     Ok(())
 }

@@ -6,12 +6,15 @@
 //! crate builds them from a `Combination` for the gripper's control period, turns the
 //! scenario's reference into one the device computes, and checks, in split and onboard mode,
 //! that the firmware image runs the combination's controller or the combination itself.
+//! [`hil`] runs a firmware image in lockstep with a simulated plant (hardware in the loop).
 #![warn(missing_docs)]
 
 /// The README's examples, compiled as doc tests.
 #[cfg(doctest)]
 #[doc = include_str!("../README.md")]
 pub struct ReadmeDoctests;
+
+pub mod hil;
 
 use adaptigrip_hw_stm32::firmware::DeviceReference;
 use adaptigrip_hw_stm32::link::ByteLink;

@@ -783,8 +783,14 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         self.tx.dropped_frames
     }
 
-    /// The next byte for the UART.
+    /// The next byte for the UART. A record download in progress refills the queue as it
+    /// drains, so the download goes as fast as the UART, between ticks as well as in them
+    /// (a device whose ticks wait on something, the plant of a run in the loop, still
+    /// answers).
     pub fn pop_tx(&mut self) -> Option<u8> {
+        if self.tx.len == 0 && self.download.is_some() {
+            self.send_record_steps();
+        }
         self.tx.pop()
     }
 

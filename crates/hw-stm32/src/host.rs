@@ -790,6 +790,13 @@ impl<L: ByteLink> Stm32Gripper<L> {
         }
     }
 
+    /// Reads what the link has, waiting at most `wait`, and handles every complete frame
+    /// (telemetry, faults, record answers): a caller that drives something else between
+    /// reads (a plant in the loop) keeps the log current with it.
+    pub fn poll(&mut self, wait: Duration) -> Result<(), GripperError> {
+        self.pump(wait).map(|_| ())
+    }
+
     /// Leaves the device as it is: no `Stop` is sent, now or on drop. An onboard run goes on
     /// to its end on the device's own supervision; reconnect and [`Stm32Gripper::attach`] to
     /// download its record.

@@ -676,6 +676,31 @@ pub enum DeviceMessage {
     },
 }
 
+/// Hardware in the loop: the sensor sample of one 1 kHz tick, from the host's plant to a
+/// firmware image built with its sensors and motor on a second serial link (the `hil`
+/// build). The image runs tick `tick` on it, and answers [`HilActuation`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HilSample {
+    /// The tick this sample is for (1, 2, ...: the device's time is `tick` ms).
+    pub tick: u32,
+    /// Normal force, in N.
+    pub force_n: f32,
+    /// Tangential force, in N.
+    pub tangential_force_n: f32,
+    /// Finger position, in mm.
+    pub position_mm: f32,
+}
+
+/// Hardware in the loop: the motor duty the image set in tick `tick`, for the host's plant
+/// to apply for the next millisecond.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HilActuation {
+    /// The tick it answers.
+    pub tick: u32,
+    /// Motor duty in [-1, 1] (positive closes).
+    pub duty: f32,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

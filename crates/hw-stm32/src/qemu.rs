@@ -36,6 +36,11 @@ pub const DEFAULT_COMBO: &str = "lsm+pi";
 pub const CHECKOUT_FIRMWARE_DIR: &str =
     "crates/hw-stm32/firmware/target/thumbv7em-none-eabihf/release";
 
+/// Where a checkout's `make firmware` puts the hardware-in-the-loop images (the `hil` build:
+/// sensors and motor on USART2, to a plant on the host), relative to the checkout.
+pub const CHECKOUT_HIL_FIRMWARE_DIR: &str =
+    "crates/hw-stm32/firmware/target/hil/thumbv7em-none-eabihf/release";
+
 /// QEMU's virtual time per guest instruction under `-icount shift=3`, in ns. Every run
 /// counts instructions this way, so that device time and the device's cycle counter
 /// (SysTick at the modelled 168 MHz) measure work done, not how fast the host emulates:
@@ -255,6 +260,29 @@ impl EmulatedGripper {
     /// `nodelay` matters: QEMU writes the serial port a byte at a time, and Nagle's algorithm
     /// against the host's delayed ACKs would hold telemetry back by up to 40 ms.
     pub fn boot(firmware: &Path) -> Result<(Self, TcpStream), QemuError> {
+        let (qemu, mut streams) = Self::boot_with_serials(firmware, 1, "shift=3")?;
+        Ok((qemu, streams.remove(0)))
+    }
+
+    /// Boots a `hil` build of the firmware (`make firmware` puts them under
+    /// [`CHECKOUT_HIL_FIRMWARE_DIR`]) with two serial ports, each on a local TCP socket: the
+    /// first is USART1, the protocol link; the second USART2, the link to the plant (one
+    /// `HilSample` in, one `HilActuation` out per tick). The plant paces the firmware, so
+    /// QEMU need not keep virtual time to real time while the CPU sleeps (`sleep=off`):
+    /// virtual time skips the idle wait for the next sample instead of sitting it out.
+    pub fn boot_hil(firmware: &Path) -> Result<(Self, TcpStream, TcpStream), QemuError> {
+        let (qemu, mut streams) = Self::boot_with_serials(firmware, 2, "shift=3,sleep=off")?;
+        let plant = streams.remove(1);
+        Ok((qemu, streams.remove(0), plant))
+    }
+
+    /// Boots `firmware` with `count` serial ports on local TCP sockets, connected in order
+    /// (QEMU waits for each connection before it opens the next port and starts the CPU).
+    fn boot_with_serials(
+        firmware: &Path,
+        count: usize,
+        icount: &str,
+    ) -> Result<(Self, Vec<TcpStream>), QemuError> {
         let fail = |what: String| QemuError::Qemu(what);
         if !firmware.is_file() {
             return Err(QemuError::NoFirmware {
@@ -262,15 +290,30 @@ impl EmulatedGripper {
                 looked: firmware.display().to_string(),
             });
         }
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .map_err(|e| fail(format!("cannot find a free local TCP port: {e}")))?
-            .port();
-        let child = Command::new("qemu-system-arm")
+        let mut listeners = Vec::new();
+        for _ in 0..count {
+            // Bound together, so that the ports are distinct; released before QEMU binds them.
+            let listener = std::net::TcpListener::bind("127.0.0.1:0")
+                .map_err(|e| fail(format!("cannot find a free local TCP port: {e}")))?;
+            listeners.push(listener);
+        }
+        let ports: Vec<u16> = listeners
+            .iter()
+            .map(|l| l.local_addr().map(|a| a.port()))
+            .collect::<Result<_, _>>()
+            .map_err(|e| fail(format!("cannot find a free local TCP port: {e}")))?;
+        drop(listeners);
+        let port = ports[0];
+        let mut command = Command::new("qemu-system-arm");
+        command
             .args(["-M", "netduinoplus2", "-nographic", "-monitor", "none"])
-            .args(["-icount", "shift=3"])
-            .arg("-serial")
-            .arg(format!("tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on"))
+            .args(["-icount", icount]);
+        for p in &ports {
+            command
+                .arg("-serial")
+                .arg(format!("tcp:127.0.0.1:{p},server=on,wait=on,nodelay=on"));
+        }
+        let child = command
             .arg("-kernel")
             .arg(firmware)
             .stdin(Stdio::null())
@@ -283,6 +326,17 @@ impl EmulatedGripper {
                 ))
             })?;
         let mut guard = Self { child, port };
+        let mut streams = Vec::new();
+        for &port in &ports {
+            streams.push(guard.connect(port)?);
+        }
+        Ok((guard, streams))
+    }
+
+    /// Connects to QEMU's serial port `port`, waiting up to 10 s for it to listen.
+    fn connect(&mut self, port: u16) -> Result<TcpStream, QemuError> {
+        let fail = |what: String| QemuError::Qemu(what);
+        let guard = self;
         let start = Instant::now();
         loop {
             match TcpStream::connect(("127.0.0.1", port)) {
@@ -290,7 +344,7 @@ impl EmulatedGripper {
                     stream
                         .set_nodelay(true)
                         .map_err(|e| fail(format!("cannot set TCP_NODELAY: {e}")))?;
-                    return Ok((guard, stream));
+                    return Ok(stream);
                 }
                 Err(_) if start.elapsed() < Duration::from_secs(10) => {
                     let status = guard

@@ -426,16 +426,9 @@ pub fn download_onboard<L: ByteLink>(
             settings.duration_s = summary.planned_steps as f64 * settings.period_s;
             let stride = summary.stride.max(1);
             period_s = settings.period_s * stride as f64;
-            let wanted: Vec<u32> = (0..summary.entries).map(|i| i * stride).collect();
-            let got = gripper
-                .download_record(summary.run, &wanted)
-                .map_err(device_error)?;
+            records =
+                download_trace(&mut gripper, &summary, settings.period_s).map_err(device_error)?;
             let contact_s = summary.contact_us as f64 * 1e-6;
-            let at = |step: u32| contact_s + step as f64 * settings.period_s;
-            records = got
-                .values()
-                .map(|s| step_record(s.step, &s.entry, settings.period_s, at(s.step)))
-                .collect();
             outcome.recovered = records.len() as u64;
             if summary.end == RunEnd::Running {
                 return Err(LoopError::Plant {
@@ -477,6 +470,27 @@ pub fn download_onboard<L: ByteLink>(
     // would be a command of a session that did not configure.
     gripper.detach();
     report
+}
+
+/// Downloads every step of the device's record of the run `summary` describes, as trace
+/// rows at the control period `period_s` (a decimated record's rows are `stride` periods
+/// apart); a step that did not arrive is left out.
+pub fn download_trace<L: ByteLink>(
+    gripper: &mut Stm32Gripper<L>,
+    summary: &RecordSummary,
+    period_s: f64,
+) -> Result<Vec<StepRecord>, GripperError> {
+    let stride = summary.stride.max(1);
+    let wanted: Vec<u32> = (0..summary.entries).map(|i| i * stride).collect();
+    let got = gripper.download_record(summary.run, &wanted)?;
+    let contact_s = summary.contact_us as f64 * 1e-6;
+    Ok(got
+        .values()
+        .map(|s| {
+            let sample_time_s = contact_s + s.step as f64 * period_s;
+            step_record(s.step, &s.entry, period_s, sample_time_s)
+        })
+        .collect())
 }
 
 /// A tracking step (of the device's record, or its telemetry) as a trace row; its sample

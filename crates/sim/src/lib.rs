@@ -54,8 +54,9 @@ pub use grasp::{
     grasp, grasp_all, grasp_parameters, grasp_parts, GraspResult, GraspRow, GraspSettings,
 };
 pub use simulate::{
-    bench, loop_settings, metrics_settings, simulate, simulate_parts, simulated_plant,
-    simulation_settings, BenchAverage, BenchReport, BenchRow, BenchRun, SimulationResult,
+    bench, bench_report, loop_settings, metrics_settings, simulate, simulate_parts,
+    simulated_plant, simulation_settings, BenchAverage, BenchReport, BenchRow, BenchRun,
+    SimulationResult,
 };
 pub use table::{bench_table, grasp_table};
 

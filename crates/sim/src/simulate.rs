@@ -366,15 +366,30 @@ pub fn bench(
         }
         Ok(result.metrics)
     });
+    let metrics = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let names: Vec<&str> = combinations.iter().map(Combination::name).collect();
+    Ok(bench_report(scenario, &names, seeds, &metrics))
+}
+
+/// The benchmark's report from the metrics of its runs, given in job order: objects in the
+/// scenario's order, then `combinations`, then the seeds (`seeds` of them per cell). The
+/// statistics are [`bench()`]'s; a bench of runs made elsewhere (the firmware in the loop)
+/// gets the same report and table.
+pub fn bench_report(
+    scenario: &Scenario,
+    combinations: &[&str],
+    seeds: u64,
+    metrics: &[TrackingMetrics],
+) -> BenchReport {
+    let mut results = metrics.iter().copied();
     let mut rows = Vec::new();
     // Per cell, the metrics of every seed, in seed order (for the averages' intervals).
     let mut per_seed: Vec<Vec<TrackingMetrics>> = Vec::new();
-    let mut results = results.into_iter();
     for object in &scenario.objects {
         for combination in combinations {
             let mut metrics = Vec::new();
             for result in results.by_ref().take(seeds as usize) {
-                metrics.push(result?);
+                metrics.push(result);
             }
             let n = metrics.len() as f64;
             let errors: Vec<f64> = metrics.iter().map(|m| m.asymptotic_error_n).collect();
@@ -383,7 +398,7 @@ pub fn bench(
             let (probing_time_s, probing_time_ci95_s) = mean_ci95(&probing);
             rows.push(BenchRow {
                 object: object.name.clone(),
-                combo: combination.name().to_string(),
+                combo: combination.to_string(),
                 asymptotic_error_n,
                 asymptotic_error_ci95_n,
                 probing_time_s,
@@ -431,7 +446,7 @@ pub fn bench(
             let (probing_time_s, probing_time_ci95_s) =
                 mean_ci95(&over_objects(|m| m.probing_time_s));
             BenchAverage {
-                combo: combination.name().to_string(),
+                combo: combination.to_string(),
                 asymptotic_error_n,
                 asymptotic_error_ci95_n,
                 asymptotic_error_floor_multiple: (noise_floor_n > 0.0)
@@ -446,13 +461,13 @@ pub fn bench(
             }
         })
         .collect();
-    Ok(BenchReport {
+    BenchReport {
         conditions: scenario.conditions,
         seeds,
         noise_floor_n,
         rows,
         averages,
-    })
+    }
 }
 
 #[cfg(test)]

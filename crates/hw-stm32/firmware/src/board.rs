@@ -196,3 +196,11 @@ fn USART1() {
         }
     });
 }
+
+/// Nothing waits for the main loop beyond the tick and USART1's bytes.
+pub fn poll() {}
+
+/// No input of its own waits for [`poll`].
+pub fn input_waiting(_cs: &cortex_m::interrupt::CriticalSection) -> bool {
+    false
+}

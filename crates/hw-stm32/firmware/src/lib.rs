@@ -5,7 +5,7 @@
 //! `lstm+pi`) is a few lines that build its parts and call it, and so is a user's own image
 //! (the template in `examples/firmware-custom/` of the adaptigrip repository).
 //!
-//! Two builds, one feature each:
+//! Three builds, one feature each:
 //!
 //! - **`emulation`** (the default), for QEMU's `netduinoplus2`: the board is `EmulatedBoard`
 //!   (a motor, encoder and object simulated inside the firmware), and the glue keeps to what
@@ -19,13 +19,21 @@
 //!   receive interrupt, TIM4's PWM for the motor, TIM3 in encoder mode, ADC1 for the force
 //!   sensor, and the DWT cycle counter (CYCCNT) for the step cost. It compiles here; it cannot
 //!   run under QEMU, which models neither the PLL nor these peripherals.
+//! - **`hil`**, hardware in the loop under QEMU: the glue of `emulation`, with the sensors and
+//!   the motor on USART2 (QEMU's second serial port) to a plant on the host. Each tick runs
+//!   on the host's sample for it and answers the duty it set; without a sample no tick runs,
+//!   so the firmware goes in lockstep with the plant (`adaptigrip_deploy::hil`).
 #![no_std]
 
-#[cfg(all(feature = "emulation", feature = "board"))]
-compile_error!("features `emulation` and `board` are two builds: pick one (`--no-default-features --features board` for a real board)");
-#[cfg(not(any(feature = "emulation", feature = "board")))]
+#[cfg(any(
+    all(feature = "emulation", feature = "board"),
+    all(feature = "emulation", feature = "hil"),
+    all(feature = "board", feature = "hil")
+))]
+compile_error!("features `emulation`, `hil` and `board` are three builds: pick one (`--no-default-features --features board` for a real board, `--features hil` for hardware in the loop)");
+#[cfg(not(any(feature = "emulation", feature = "board", feature = "hil")))]
 compile_error!(
-    "pick a build: feature `emulation` (QEMU, the default) or `board` (a real STM32F405)"
+    "pick a build: feature `emulation` (QEMU, the default), `hil` (QEMU, the plant on the host) or `board` (a real STM32F405)"
 );
 
 use core::cell::RefCell;
@@ -47,12 +55,12 @@ pub use cortex_m_rt::entry;
 
 #[cfg(feature = "board")]
 mod board;
-#[cfg(feature = "emulation")]
+#[cfg(any(feature = "emulation", feature = "hil"))]
 mod emulated;
 
 #[cfg(feature = "board")]
 use board as platform;
-#[cfg(feature = "emulation")]
+#[cfg(any(feature = "emulation", feature = "hil"))]
 use emulated as platform;
 
 /// CPU clock, in Hz: what the cycle counter counts.
@@ -113,6 +121,7 @@ pub fn run<E: StiffnessEstimator, C: Controller>(parts: DeviceParts<E, C>) -> ! 
     let mut done: u32 = 0;
     let mut pending_tx: Option<u8> = None;
     loop {
+        platform::poll();
         while let Some(byte) =
             cortex_m::interrupt::free(|cs| RX.borrow(cs).borrow_mut().pop_front())
         {
@@ -135,6 +144,7 @@ pub fn run<E: StiffnessEstimator, C: Controller>(parts: DeviceParts<E, C>) -> ! 
         cortex_m::interrupt::free(|cs| {
             let idle = pending_tx.is_none()
                 && RX.borrow(cs).borrow().is_empty()
+                && !platform::input_waiting(cs)
                 && TICKS.load(Ordering::Relaxed) == done;
             if idle {
                 cortex_m::asm::wfi();
