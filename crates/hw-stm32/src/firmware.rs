@@ -592,6 +592,9 @@ pub struct Firmware<
     /// Whether the session in force sent the configuration (a session opened during an
     /// onboard run keeps the run's configuration, but must configure before it commands).
     session_configured: bool,
+    /// Whether the force limit in force latched during an onboard run (its back-off is then
+    /// the device's own, and needs no host).
+    run_force_limit: bool,
     /// The newest onboard run's record.
     record: RunRecord<RECORD>,
     /// The record download in progress.
@@ -675,6 +678,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             wrong_session: 0,
             config: None,
             session_configured: false,
+            run_force_limit: false,
             record: RunRecord::new((settings.control_period_s() * 1e6) as u32),
             download: None,
             motor_active: false,
@@ -961,11 +965,24 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                 self.send(&DeviceMessage::Pong { nonce });
                 return;
             }
+            // Read-only, so of no session: any host may read the record, and a request of an
+            // old session is no reason to stop anything.
+            HostMessage::RecordSummary { nonce } => {
+                let summary = self.record.summary;
+                self.send(&DeviceMessage::Summary { nonce, summary });
+                return;
+            }
+            HostMessage::RecordSteps { from_step, count } => {
+                self.download = Some(Download {
+                    run: self.record.summary.run,
+                    next_step: from_step,
+                    end_step: from_step.saturating_add(count),
+                });
+                return;
+            }
             HostMessage::Configure { session, .. }
             | HostMessage::Velocity { session, .. }
             | HostMessage::Start { session, .. }
-            | HostMessage::RecordSummary { session }
-            | HostMessage::RecordSteps { session, .. }
             | HostMessage::Split { session, .. }
             | HostMessage::Stop { session }
             | HostMessage::Open { session, .. } => session,
@@ -980,20 +997,10 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             return;
         }
         match message {
-            HostMessage::Hello { .. } | HostMessage::Ping { .. } => {}
-            HostMessage::RecordSummary { .. } => {
-                let summary = self.record.summary;
-                self.send(&DeviceMessage::Summary(summary));
-            }
-            HostMessage::RecordSteps {
-                from_step, count, ..
-            } => {
-                self.download = Some(Download {
-                    run: self.record.summary.run,
-                    next_step: from_step,
-                    end_step: from_step.saturating_add(count),
-                });
-            }
+            HostMessage::Hello { .. }
+            | HostMessage::Ping { .. }
+            | HostMessage::RecordSummary { .. }
+            | HostMessage::RecordSteps { .. } => {}
             HostMessage::Configure { .. } if self.onboard.active() => {
                 // The run's configuration holds until it ends: a new one would change its
                 // limits under it.
@@ -1317,8 +1324,11 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             // Watchdog: host silent longer than the timeout stops the motor, and whatever
             // else drove it (the force limit's back-off too).
             let silent_us = now_us.saturating_sub(self.last_command_us);
-            let host_driven = self.motor_active && !self.onboard.active();
-            let autonomous = config.mode == Mode::Onboard && !host_driven;
+            // The device's own: its run, and the back-off of a force limit its run hit (a
+            // back-off after a host's command is the host's, under the watchdog).
+            let autonomous = config.mode == Mode::Onboard
+                && (self.onboard.active()
+                    || (self.force_limited && self.run_force_limit && !self.motor_active));
             within_watchdog = autonomous || silent_us <= config.watchdog_ms as u64 * 1000;
             if (self.motor_active || self.force_limited) && !within_watchdog {
                 self.end_run(RunEnd::Fault(FaultKind::Watchdog));
@@ -1344,6 +1354,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             if finite && within_watchdog && predicted_n >= config.max_force_n && !self.force_limited
             {
                 self.force_limited = true;
+                self.run_force_limit = self.onboard.active();
                 self.velocity_error_sum = 0.0;
                 self.fault(FaultKind::ForceLimit);
             } else if self.force_limited
@@ -1523,12 +1534,13 @@ mod tests {
             HostMessage::Configure { session: s, .. }
             | HostMessage::Velocity { session: s, .. }
             | HostMessage::Start { session: s, .. }
-            | HostMessage::RecordSummary { session: s }
-            | HostMessage::RecordSteps { session: s, .. }
             | HostMessage::Split { session: s, .. }
             | HostMessage::Stop { session: s }
             | HostMessage::Open { session: s, .. } => *s = session,
-            HostMessage::Hello { .. } | HostMessage::Ping { .. } => {}
+            HostMessage::Hello { .. }
+            | HostMessage::Ping { .. }
+            | HostMessage::RecordSummary { .. }
+            | HostMessage::RecordSteps { .. } => {}
         }
         m
     }
@@ -1788,16 +1800,15 @@ mod tests {
         }
         replies(&mut fw);
         assert_eq!(fw.record_summary().end, RunEnd::Completed);
-        send(&mut fw, &HostMessage::RecordSummary { session: 0 });
+        send(&mut fw, &HostMessage::RecordSummary { nonce: 5 });
         let summary = replies(&mut fw).into_iter().find_map(|m| match m {
-            DeviceMessage::Summary(s) => Some(s),
+            DeviceMessage::Summary { nonce: 5, summary } => Some(summary),
             _ => None,
         });
         assert_eq!(summary, Some(fw.record_summary()));
         send(
             &mut fw,
             &HostMessage::RecordSteps {
-                session: 0,
                 from_step: 0,
                 count: 1000,
             },
@@ -1880,6 +1891,52 @@ mod tests {
         assert_eq!(fw.record_summary().end, RunEnd::Fault(FaultKind::BadConfig));
     }
 
+    /// Record requests are of no session: one from an old session, or before any Hello of
+    /// this host, is answered and stops nothing.
+    #[test]
+    fn a_record_request_of_any_session_stops_no_run() {
+        let mut fw = started(1.0);
+        for t in 1..=30 {
+            fw.tick(t * 1000);
+        }
+        send_raw(&mut fw, &HostMessage::RecordSummary { nonce: 77 });
+        send_raw(
+            &mut fw,
+            &HostMessage::RecordSteps {
+                from_step: 0,
+                count: 10,
+            },
+        );
+        fw.tick(31_000);
+        assert_eq!(fw.phase(), Phase::Tracking);
+        assert_eq!(fw.wrong_session_commands(), 0);
+        let answered = replies(&mut fw).into_iter().any(|m| {
+            matches!(
+                m,
+                DeviceMessage::Summary { nonce: 77, summary } if summary.run == 1
+            )
+        });
+        assert!(answered);
+    }
+
+    /// In onboard mode a force limit that a host's command ran into is the host's: after its
+    /// `Stop`, the back-off stops at the watchdog when the host falls silent (only a run's
+    /// back-off is the device's own).
+    #[test]
+    fn a_back_off_after_a_host_command_stays_under_the_watchdog_in_onboard_mode() {
+        let mut fw = onboard(1.0);
+        send(&mut fw, &velocity(1, 10.0));
+        fw.board_mut().force_n = 30.0;
+        fw.tick(1000);
+        assert!(fw.force_limited());
+        send(&mut fw, &HostMessage::Stop { session: 0 });
+        for t in 2..=100 {
+            fw.tick(t * 1000);
+        }
+        assert!(!fw.force_limited(), "the back-off outlived the watchdog");
+        assert_eq!(fw.board().duty, 0.0);
+    }
+
     #[test]
     fn a_nan_reading_ends_an_onboard_run_and_its_record_says_so() {
         let mut fw = started(1.0);
@@ -1949,7 +2006,7 @@ mod tests {
         send(&mut fw, &velocity(2, 10.0));
         for t in 1..=60 {
             fw.tick(t * 1000);
-            send(&mut fw, &HostMessage::RecordSummary { session: 0 });
+            send(&mut fw, &HostMessage::RecordSummary { nonce: 5 });
         }
         assert_eq!(fw.board().duty, 0.0, "a record request fed the watchdog");
         // In onboard mode, a plan with a non-finite level is refused; during a run, a velocity

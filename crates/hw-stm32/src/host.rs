@@ -45,6 +45,9 @@ pub enum GripperError {
     /// A value handed to the driver was unusable.
     #[error("invalid command: {0}")]
     InvalidCommand(&'static str),
+    /// The device's record summary does not hold together (a foreign or broken image).
+    #[error("the gripper's record summary is inconsistent: {0}")]
+    Inconsistent(&'static str),
     /// The force limit asked for exceeds the board's own.
     #[error("a force limit of {asked_n} N is above this gripper's own limit: --max-force must be in (0, {board_n}] N")]
     ForceLimitAboveBoard {
@@ -202,8 +205,6 @@ pub struct Stm32Gripper<L: ByteLink> {
     log: Vec<LoggedTelemetry>,
     /// Every telemetry record not yet taken by `next_telemetry`, in order.
     queue: VecDeque<Telemetry>,
-    /// The newest record summary the device sent.
-    summary: Option<RecordSummary>,
     /// Recorded steps received and not yet taken by a download.
     steps: Vec<RecordedStep>,
     /// Set by [`Stm32Gripper::detach`]: the drop sends no `Stop`.
@@ -222,12 +223,17 @@ pub struct LoggedTelemetry {
 }
 
 impl<L: ByteLink> Stm32Gripper<L> {
-    /// Connects: handshake (refusing another protocol version), then configuration.
+    /// Connects: handshake (refusing another protocol version), then configuration. A
+    /// configuration during the device's onboard run is refused, and the refusal ends that
+    /// run (a new configuration would change its limits under it): to read a run that goes
+    /// on, [`attach`](Self::attach).
     pub fn connect(link: L, settings: DriverSettings) -> Result<Self, GripperError> {
         if let Some(problem) = settings.config.problem() {
             return Err(GripperError::Refused(problem));
         }
         let mut g = Self::attach(link, settings)?;
+        // From here the session commands the gripper: every error path and the drop stop it.
+        g.detached = false;
         let board_limit_n = g.device.hard_max_force_n;
         if settings.config.max_force_n > board_limit_n {
             return Err(GripperError::ForceLimitAboveBoard {
@@ -316,9 +322,10 @@ impl<L: ByteLink> Stm32Gripper<L> {
             last_control_step: None,
             log: Vec::new(),
             queue: VecDeque::new(),
-            summary: None,
             steps: Vec::new(),
-            detached: false,
+            // An attached session owns no motion: dropping it (after a failed handshake, or
+            // a download) must not stop a run it only reads. `connect` takes charge.
+            detached: true,
         };
         // Requests are repeated every RESEND: a gripper still booting (its UART not yet
         // enabled) drops what arrives before it listens, and a corrupted frame is dropped.
@@ -526,10 +533,6 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 }
                 true
             }
-            DeviceMessage::Summary(summary) => {
-                self.summary = Some(summary);
-                false
-            }
             DeviceMessage::Step(step) => {
                 if self.steps.len() < MAX_STEP_COSTS {
                     self.steps.push(step);
@@ -700,15 +703,18 @@ impl<L: ByteLink> Stm32Gripper<L> {
     /// the handshake's timeout).
     pub fn record_summary(&mut self) -> Result<RecordSummary, GripperError> {
         let timeout = Duration::from_secs_f64(self.settings.handshake_timeout_s);
-        let message = HostMessage::RecordSummary {
-            session: self.session,
-        };
-        self.summary = None;
+        let nonce: u32 = rand::random();
+        let message = HostMessage::RecordSummary { nonce };
         let summary = self.request(&message, timeout, "the record summary", |m| match m {
-            DeviceMessage::Summary(s) => Some(*s),
+            DeviceMessage::Summary {
+                nonce: answered,
+                summary,
+            } if *answered == nonce => Some(*summary),
             _ => None,
         })?;
-        self.summary = Some(summary);
+        if let Some(problem) = implausible(&summary) {
+            return Err(GripperError::Inconsistent(problem));
+        }
         Ok(summary)
     }
 
@@ -737,11 +743,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
             let before = got.len();
             for (from_step, count) in ranges(&missing) {
                 self.steps.clear();
-                let message = HostMessage::RecordSteps {
-                    session: self.session,
-                    from_step,
-                    count,
-                };
+                let message = HostMessage::RecordSteps { from_step, count };
                 self.send(&message)?;
                 // The device answers in step order; the range is done at its last step, or
                 // when nothing more comes.
@@ -896,6 +898,30 @@ impl<L: ByteLink> Drop for Stm32Gripper<L> {
             session: self.session,
         });
     }
+}
+
+/// The most steps a record may claim: far above any image's RAM (2048 steps of 24 bytes are
+/// 48 KiB), and a bound on what the host allocates for a download.
+const MAX_RECORD_STEPS: u32 = 1 << 20;
+
+/// Why a record summary cannot be a device's, or `None`: the entries within the capacity and
+/// the bound, the stride a power of two, the steps the entries cover within the plan's.
+fn implausible(s: &RecordSummary) -> Option<&'static str> {
+    if s.capacity > MAX_RECORD_STEPS || s.entries > s.capacity {
+        return Some("more entries than its capacity, or a capacity beyond any device's RAM");
+    }
+    if !s.stride.is_power_of_two() {
+        return Some("a stride that is not a power of two");
+    }
+    if s.steps > s.planned_steps || s.steps.div_ceil(s.stride) != s.entries {
+        return Some("entries that do not cover its steps at its stride");
+    }
+    let plan_us = u64::from(s.planned_steps) * u64::from(s.control_period_us);
+    let max_us = (OnboardPlan::MAX_DURATION_S as f64 * 1e6) as u64 + u64::from(s.control_period_us);
+    if s.control_period_us == 0 || plan_us > max_us {
+        return Some("a plan longer than an onboard plan may be, or no control period");
+    }
+    None
 }
 
 /// Steps apart that one download request still spans: asking again for up to this many

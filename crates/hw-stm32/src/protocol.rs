@@ -284,7 +284,8 @@ impl Config {
 
 /// Host to gripper.
 ///
-/// Every command but `Hello` and `Ping` carries the `session` the device chose in its answer
+/// Every command but `Hello`, `Ping` and the read-only record requests carries the `session`
+/// the device chose in its answer
 /// to the newest `Hello`: a command of any other session (a host that reconnected, a replay of
 /// an old recording) is refused with [`FaultKind::WrongSession`], counted in
 /// [`Telemetry::wrong_session`], and stops the motor.
@@ -334,19 +335,19 @@ pub enum HostMessage {
         plan: OnboardPlan,
     },
     /// Asks for the summary of the device's newest onboard run (answered by
-    /// [`DeviceMessage::Summary`]). Read-only: accepted in any mode, configured or not, and
-    /// it neither moves nor stops anything.
+    /// [`DeviceMessage::Summary`] with the nonce). Read-only, and so of no session: answered
+    /// to any host, in any mode, configured or not, and it neither moves nor stops anything
+    /// (a host following a run while another reads it stops nothing).
     RecordSummary {
-        /// The session the request belongs to.
-        session: u32,
+        /// Echoed in the answer, so that an answer to an earlier request is not taken for
+        /// this one's.
+        nonce: u32,
     },
     /// Asks for the recorded steps of the newest onboard run in `[from_step, from_step +
     /// count)`: the device answers one [`DeviceMessage::Step`] per recorded step in the range,
-    /// as fast as its link carries them beside the telemetry. Read-only, as `RecordSummary`;
-    /// a new request replaces one not yet answered.
+    /// as fast as its link carries them beside the telemetry. Read-only and of no session,
+    /// as `RecordSummary`; a new request replaces one not yet answered.
     RecordSteps {
-        /// The session the request belongs to.
-        session: u32,
         /// The first tracking step asked for.
         from_step: u32,
         /// How many steps from it.
@@ -662,7 +663,12 @@ pub enum DeviceMessage {
     /// A telemetry record.
     Telemetry(Telemetry),
     /// The summary of the newest onboard run (answers [`HostMessage::RecordSummary`]).
-    Summary(RecordSummary),
+    Summary {
+        /// The request's nonce.
+        nonce: u32,
+        /// The summary.
+        summary: RecordSummary,
+    },
     /// One recorded step (answers [`HostMessage::RecordSteps`]).
     Step(RecordedStep),
     /// A fault report.

@@ -408,21 +408,28 @@ pub fn download_onboard<L: ByteLink>(
         .map_err(RunError::FaultInjection)?;
     let mut gripper = Stm32Gripper::attach(link, driver).map_err(RunError::Connect)?;
     let name = checked_image(&gripper, combo)?;
-    let bound = Duration::from_secs_f64(settings.approach.timeout_s + settings.duration_s + 5.0);
     let device_error = |e: crate::host::GripperError| LoopError::Plant {
         time_s: 0.0,
         error: PlantError::Device(e.to_string()),
     };
+    // The device's plan, not the settings', bounds the wait: its duration, and the longest
+    // approach a plan may have.
+    let bound = gripper.record_summary().map(|s| {
+        let plan_s = s.planned_steps as f64 * s.control_period_us as f64 * 1e-6;
+        Duration::from_secs_f64(plan_s + OnboardPlan::MAX_APPROACH_S as f64 + 5.0)
+    });
     let mut outcome = OnboardOutcome::default();
     let mut records = Vec::new();
     let mut period_s = settings.period_s;
     // The plan is the device's: its duration, not the settings', is what the run is held to.
     let mut settings = settings.clone();
-    let result = gripper
-        .await_run_end(bound)
+    let result = bound
+        .and_then(|bound| gripper.await_run_end(bound))
         .map_err(device_error)
         .and_then(|summary| {
             outcome.device_record = Some(summary);
+            // The device's control period: its steps are that far apart.
+            settings.period_s = summary.control_period_us as f64 * 1e-6;
             settings.duration_s = summary.planned_steps as f64 * settings.period_s;
             let stride = summary.stride.max(1);
             period_s = settings.period_s * stride as f64;
@@ -433,10 +440,9 @@ pub fn download_onboard<L: ByteLink>(
             if summary.end == RunEnd::Running {
                 return Err(LoopError::Plant {
                     time_s: records.len() as f64 * period_s,
-                    error: PlantError::Device(format!(
-                        "the onboard run was still going after {:.1} s",
-                        bound.as_secs_f64()
-                    )),
+                    error: PlantError::Device(
+                        "the onboard run was still going when the wait for it ended".into(),
+                    ),
                 });
             }
             if summary.end == RunEnd::Fault(FaultKind::ContactNotReached) {
@@ -598,10 +604,11 @@ fn onboard_session<L: ByteLink>(
     let plan = onboard_plan(settings);
     let period_s = settings.period_s;
     let plant_error = |time_s: f64| move |error| LoopError::Plant { time_s, error };
-    gripper.start_onboard(plan).map_err(plant_error(0.0))?;
-    let mut first_s: Option<f64> = None;
+    // The device confirmed the start (a new run in its record): telemetry before the
+    // start's device time is of the state before it.
+    let start = gripper.start_onboard(plan).map_err(plant_error(0.0))?;
+    let first_s = start.started_us as f64 * 1e-6;
     let mut contact_s: Option<f64> = None;
-    let mut started = false;
     let mut done_at_s: Option<f64> = None;
     let mut max_force_n = f64::NEG_INFINITY;
     // The steps seen live, by number.
@@ -612,8 +619,10 @@ fn onboard_session<L: ByteLink>(
         let t = gripper
             .next_telemetry()
             .map_err(plant_error(live.len() as f64 * period_s))?;
+        if t.time_us < start.started_us {
+            continue;
+        }
         let now_s = t.time_us as f64 * 1e-6;
-        let first = *first_s.get_or_insert(now_s);
         max_force_n = max_force_n.max(t.force_n as f64);
         if let Some(done) = done_at_s {
             if now_s - done >= AFTER_RUN_S {
@@ -622,28 +631,19 @@ fn onboard_session<L: ByteLink>(
             continue;
         }
         match t.phase {
-            Phase::Idle if !started && now_s - first > 1.0 => {
-                return Err(LoopError::Plant {
-                    time_s: 0.0,
-                    error: PlantError::Device(
-                        "the gripper did not start the onboard run within 1 s".into(),
-                    ),
-                });
-            }
-            Phase::Idle => {}
-            Phase::Approach => started = true,
+            Phase::Idle | Phase::Approach => {}
             Phase::Tracking => {
-                started = true;
                 let time_s = t.control_step as f64 * period_s;
                 contact_s.get_or_insert(now_s - time_s);
                 let entry = StepEntry::from(&t);
                 live.entry(t.control_step)
                     .or_insert_with(|| step_record(t.control_step, &entry, period_s, now_s));
             }
-            Phase::Done if started => done_at_s = Some(now_s),
-            Phase::Done => {}
+            Phase::Done => done_at_s = Some(now_s),
         }
-        if now_s - first > bound_s {
+        // A run seen done has ended, however late the host saw it (a link that lost the
+        // start's confirmation a while).
+        if done_at_s.is_none() && now_s - first_s > bound_s {
             records.extend(live.into_values());
             return Err(LoopError::Plant {
                 time_s: records.len() as f64 * period_s,
@@ -690,8 +690,10 @@ fn onboard_session<L: ByteLink>(
             force_n: max_force_n,
         });
     }
-    let first_s = first_s.unwrap_or(0.0);
-    let contact_time_s = contact_s.unwrap_or(first_s);
+    let contact_time_s = match summary.contact_us {
+        0 => contact_s.unwrap_or(first_s),
+        us => us as f64 * 1e-6,
+    };
     Ok(RunSummary {
         steps: records.len(),
         approach_s: contact_time_s - first_s,
@@ -986,15 +988,40 @@ fn failures_of(
 }
 
 /// For each record, the periods missing since the one before it (device time over the
-/// period, less one): the telemetry lost between two rows of the trace.
+/// period, less one; for the first, since contact at time 0): the telemetry lost before each
+/// row of the trace.
 fn row_gaps(records: &[StepRecord], period_s: f64) -> Vec<u32> {
     let mut previous: Option<f64> = None;
     records
         .iter()
         .map(|r| {
-            let gap = previous.map_or(0.0, |p| ((r.time_s - p) / period_s).round() - 1.0);
+            let gap = match previous {
+                Some(p) => ((r.time_s - p) / period_s).round() - 1.0,
+                None => (r.time_s / period_s).round(),
+            };
             previous = Some(r.time_s);
             gap.clamp(0.0, u32::MAX as f64) as u32
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(time_s: f64) -> StepRecord {
+        StepRecord {
+            time_s,
+            ..step_record(0, &StepEntry::default(), 0.01, 0.0)
+        }
+    }
+
+    /// Steps missing before the first row count as missing too: a trace that starts at step
+    /// 3 lost steps 0 to 2.
+    #[test]
+    fn the_steps_missing_before_the_first_row_are_counted() {
+        let rows = [at(0.03), at(0.04), at(0.07)];
+        assert_eq!(row_gaps(&rows, 0.01), vec![3, 0, 2]);
+        assert_eq!(row_gaps(&[at(0.0), at(0.01)], 0.01), vec![0, 0]);
+    }
 }

@@ -269,17 +269,17 @@ impl Model {
         now_us: u64,
         board: &EmulatedBoard,
     ) {
+        if let Command::Record(_) = command {
+            // Read-only and of no session: answered to anyone, configured or not; it
+            // neither feeds the watchdog nor stops anything.
+            return;
+        }
         if !self.version_ok {
             return self.refused();
         }
         if session != self.session() {
             self.wrong_session += 1;
             return self.refused();
-        }
-        if let Command::Record(_) = command {
-            // Read-only: answered in the session in force, configured or not; it neither
-            // feeds the watchdog nor stops anything.
-            return;
         }
         if let Command::Configure(config) = command {
             if Self::accepts_config(&config) {
@@ -358,9 +358,8 @@ fn message(session: u32, seq: u32, command: Command) -> HostMessage {
             seq,
             velocity_mm_s,
         },
-        Command::Record(None) => HostMessage::RecordSummary { session },
+        Command::Record(None) => HostMessage::RecordSummary { nonce: seq },
         Command::Record(Some(from_step)) => HostMessage::RecordSteps {
-            session,
             from_step,
             count: 50,
         },
@@ -462,12 +461,10 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
                                 seq,
                                 velocity_mm_s,
                             } => (session, seq, Command::Open(velocity_mm_s)),
-                            HostMessage::RecordSummary { session } => {
-                                (session, 0, Command::Record(None))
+                            HostMessage::RecordSummary { .. } => (0, 0, Command::Record(None)),
+                            HostMessage::RecordSteps { from_step, .. } => {
+                                (0, 0, Command::Record(Some(from_step)))
                             }
-                            HostMessage::RecordSteps {
-                                session, from_step, ..
-                            } => (session, 0, Command::Record(Some(from_step))),
                             HostMessage::Stop { session } => (session, 0, Command::Stop),
                             HostMessage::Start { .. }
                             | HostMessage::Hello { .. }

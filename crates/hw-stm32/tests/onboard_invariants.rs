@@ -271,12 +271,10 @@ fn check(ops: Vec<Op>, object: EmulatedObject, max_force_n: f32) -> Result<(), T
                     }
                 }
             }
-            Op::Summary => send(&mut fw, |session| HostMessage::RecordSummary { session }),
-            Op::Steps { from_step, count } => send(&mut fw, |session| HostMessage::RecordSteps {
-                session,
-                from_step,
-                count,
-            }),
+            Op::Summary => send(&mut fw, |_| HostMessage::RecordSummary { nonce: 1 }),
+            Op::Steps { from_step, count } => {
+                send(&mut fw, |_| HostMessage::RecordSteps { from_step, count })
+            }
             Op::Stop => {
                 let active = matches!(fw.phase(), Phase::Approach | Phase::Tracking);
                 send(&mut fw, |session| HostMessage::Stop { session });

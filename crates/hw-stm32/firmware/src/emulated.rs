@@ -222,8 +222,9 @@ mod hil {
                 return;
             }
             let byte = read(USART2_DR) as u8;
-            // A full queue drops the byte; the frame it belonged to fails its CRC, and the
-            // host, which waits for this tick's answer, sends the sample again.
+            // A full queue drops the byte, and the frame it belonged to fails its CRC: the
+            // tick's answer never comes, and the host's run ends with `NoAnswer`. The host
+            // sends one sample (about 20 bytes) per answer, so 256 bytes never fill.
             free(|cs| {
                 let _ = RX2.borrow(cs).borrow_mut().push_back(byte);
             });
