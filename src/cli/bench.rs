@@ -114,11 +114,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let out = out_dir(&args.out, args.force)?;
 
     let total = (scenario.objects.len() * combos.len()) as u64 * args.seeds;
-    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
-            .expect("static template"),
-    );
+    let bar = runs_bar(total);
     let started = Instant::now();
     let progress = || bar.inc(1);
     let mut run = Bench::new(&scenario, combos.iter().cloned())
@@ -177,6 +173,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The progress bar of `total` runs, on stderr.
+fn runs_bar(total: u64) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
+            .expect("static template"),
+    );
+    bar
+}
+
 /// `bench --hil`: every object with each combination's `hil` image, in the loop.
 fn bench_hil(args: &Args, scenario: &adaptigrip::plants::Scenario) -> anyhow::Result<()> {
     let HilMode::Onboard = args.mode;
@@ -195,11 +201,7 @@ fn bench_hil(args: &Args, scenario: &adaptigrip::plants::Scenario) -> anyhow::Re
     anyhow::ensure!(!names.is_empty(), "--combos names no combination");
     let images = adaptigrip::deploy::hil::hil_images(&names)?;
     let total = (scenario.objects.len() * images.len()) as u64 * args.seeds;
-    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
-            .expect("static template"),
-    );
+    let bar = runs_bar(total);
     let started = Instant::now();
     let ticks = std::cell::Cell::new(0u64);
     let on_run =
