@@ -109,7 +109,7 @@ FIRMWARE_IMAGES := adaptigrip-firmware-lsm-pi adaptigrip-firmware-kalman-pi adap
 TEMPLATE_DIR := examples/firmware-custom
 TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
 
-.PHONY: bench bench-rig round-trip test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu
+.PHONY: bench bench-rig round-trip test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu python python-test python-bench
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
@@ -131,7 +131,7 @@ onnxruntime:
 
 ## Build, formatting, lints, every test (all features, and the lean library build), the
 ## no_std build, the examples, the docs, the packages and the end-to-end tests.
-test: setup fmt lint unit lean no-std examples docs package e2e
+test: setup fmt lint unit lean no-std examples docs package e2e python-test
 
 setup:
 	@rustup target list --installed 2>/dev/null | grep -q $(EMBEDDED_TARGET) || rustup target add $(EMBEDDED_TARGET)
@@ -201,6 +201,22 @@ qemu:
 ## and over a pseudo-terminal, the serial-port path), one test at a time.
 e2e: firmware qemu onnxruntime
 	$(CARGO) test --release --test e2e --test e2e_serial -- --test-threads=1
+
+## The Python package (crates/python): its wheel, built by maturin into target/wheels, and
+## installed with its test requirements into a fresh virtual environment, target/python-venv.
+python:
+	@tools/python-wheel.sh > /dev/null
+
+## pytest against the installed wheel: the runners give the command line's figures, Python
+## estimators and controllers in the loop (benched, property-tested, raising), a Python
+## estimator in host mode on the firmware under QEMU, the README's Python example.
+python-test: python firmware qemu onnxruntime
+	$(CARGO) build --release --quiet
+	target/python-venv/bin/python -m pytest crates/python/tests -q
+
+## A Python estimator's cost per control step beside the native lsm's (median wall times).
+python-bench: python
+	target/python-venv/bin/python crates/python/bench/overhead.py
 
 examples: onnxruntime
 	$(CARGO) run --quiet --example compose --features sim

@@ -19,6 +19,7 @@
 //! | `testing` | `adaptigrip-testing` | `testing` | proptest strategies and the convergence checker for your own parts |
 //! | `sim` | `adaptigrip-sim` | `sim`; `parallel` | simulate, bench (Table I), grasp over built-in or your own parts |
 //! | `report` | `adaptigrip-report` | `plots` | trace CSVs, SVG plots of runs and per-object comparisons, the `bench --out` directory, for your own results too |
+//! | `recording` | `adaptigrip-recording` | `recording` | MCAP recordings of runs (one JSON-schema channel per signal group, the run clock as timestamps, the run's metadata), written and read back |
 //! | `dataset` | `adaptigrip-dataset` | `dataset` | training and validation datasets for an estimator: open- and closed-loop grasps, numpy files |
 //! | `hardware` | `adaptigrip-hw-stm32` | `hardware`; `serial` | the STM32 gripper: wire protocol, firmware core, host driver, QEMU boot, run report |
 //! | `deploy` | `adaptigrip-deploy` | `deploy` | a `Combination` and a reference on the gripper, in host, split or onboard mode, over any link or under QEMU |
@@ -47,6 +48,8 @@
 //! repository and in each crate's documentation.
 #![warn(missing_docs)]
 
+#[cfg(feature = "json")]
+pub mod analysis;
 pub use adaptigrip_controllers as controllers;
 pub use adaptigrip_core as core;
 #[cfg(feature = "dataset")]
@@ -59,6 +62,8 @@ pub use adaptigrip_hw_stm32 as hardware;
 #[cfg(feature = "identify")]
 pub use adaptigrip_identify as identify;
 pub use adaptigrip_plants as plants;
+#[cfg(feature = "recording")]
+pub use adaptigrip_recording as recording;
 #[cfg(feature = "plots")]
 pub use adaptigrip_report as report;
 #[cfg(feature = "sim")]

@@ -1,5 +1,5 @@
-//! Replaying a recorded trace through stiffness estimators: a `trace.csv` from `run`,
-//! `simulate` or `grasp`, or any CSV with time, force and position columns.
+//! Replaying a recorded trace through stiffness estimators: a `trace.csv` or `run.mcap` from
+//! `run`, `simulate` or `grasp`, or any CSV with time, force and position columns.
 
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use anyhow::{bail, Context};
@@ -39,12 +39,19 @@ fn column(headers: &csv::StringRecord, names: &[&str]) -> Option<usize> {
     })
 }
 
-/// Reads `path`. Errors name the file, the line (of the file, counting the header as line
+/// Reads `path`: an MCAP recording (a `run.mcap`, told by its `.mcap` extension or its
+/// magic bytes; see [`read_mcap_log`]) or a CSV. Errors name the file, the line (of the file, counting the header as line
 /// 1 and blank lines too) and the column of anything unusable: a missing column, a value
 /// that is not a finite number, time that does not increase, a true stiffness that is not a
 /// finite number > 0. An empty true-stiffness cell (hardware has no truth) makes the truth
 /// unavailable for the whole trace.
 pub fn read_log(path: &Path) -> anyhow::Result<Log> {
+    let mcap_extension = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if mcap_extension || adaptigrip::recording::is_mcap_file(path) {
+        return read_mcap_log(path);
+    }
     let name = path.display();
     let bytes = std::fs::read(path).with_context(|| format!("cannot open {name}"))?;
     // The file line of a position: csv's own line count starts a record at the blank lines
@@ -167,6 +174,84 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
     })
 }
 
+/// Reads an MCAP recording of a run (`run.mcap`, as `simulate`, `grasp` and `run` write
+/// it) as [`read_log`] reads its `trace.csv`: every row, the approach's first, at its
+/// `sample_time_s`, with the same checks (finite numbers, increasing time, a true
+/// stiffness > 0 where there is one); errors name the file, and the row by phase and
+/// index.
+pub fn read_mcap_log(path: &Path) -> anyhow::Result<Log> {
+    let name = path.display();
+    let run = adaptigrip::recording::read_run_mcap(path)?;
+    let rows: Vec<(&str, usize, &adaptigrip::core::StepRecord)> = run
+        .trace
+        .approach
+        .iter()
+        .enumerate()
+        .map(|(i, r)| ("approach", i, r))
+        .chain(
+            run.trace
+                .records
+                .iter()
+                .enumerate()
+                .map(|(i, r)| ("tracking", i, r)),
+        )
+        .collect();
+    let mut samples: Vec<Sample> = Vec::with_capacity(rows.len());
+    let mut truth = Vec::with_capacity(rows.len());
+    for &(phase, i, r) in &rows {
+        let at = || format!("{name}: {phase} row {i}");
+        for (field, v) in [
+            ("sample_time_s", r.sample_time_s),
+            ("force_n", r.force_n),
+            ("position_mm", r.position_mm),
+            ("velocity_command_mm_s", r.velocity_command_mm_s),
+            ("stiffness_estimate_n_per_mm", r.stiffness_estimate_n_per_mm),
+        ] {
+            if !v.is_finite() {
+                bail!("{} `{field}`: {v} is not finite", at());
+            }
+        }
+        if let Some(k) = r.true_stiffness_n_per_mm {
+            if !(k.is_finite() && k > 0.0) {
+                bail!(
+                    "{} `true_stiffness_n_per_mm`: {k} is not a stiffness > 0",
+                    at()
+                );
+            }
+        }
+        let sample = Sample::new(r.sample_time_s, r.force_n, r.position_mm);
+        if let Some(prev) = samples.last() {
+            if sample.time_s <= prev.time_s {
+                bail!(
+                    "{}: time {} s does not increase (previous sample {} s)",
+                    at(),
+                    sample.time_s,
+                    prev.time_s
+                );
+            }
+        }
+        samples.push(sample);
+        truth.push(r.true_stiffness_n_per_mm);
+    }
+    if samples.len() < 2 {
+        bail!("{name}: fewer than two samples");
+    }
+    Ok(Log {
+        samples,
+        true_stiffness_n_per_mm: truth.into_iter().collect::<Option<Vec<f64>>>(),
+        velocity_command_mm_s: Some(
+            rows.iter()
+                .map(|(_, _, r)| r.velocity_command_mm_s)
+                .collect(),
+        ),
+        recorded_estimate_n_per_mm: Some(
+            rows.iter()
+                .map(|(_, _, r)| r.stiffness_estimate_n_per_mm)
+                .collect(),
+        ),
+    })
+}
+
 /// The estimates of a fresh `estimator` over the log.
 pub fn replay(log: &Log, estimator: &mut dyn StiffnessEstimator) -> Vec<f64> {
     estimator.reset();
@@ -216,6 +301,20 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("does not increase"));
+    }
+
+    /// A `.mcap` name is read as a recording: a file that is not one is refused as such,
+    /// naming it.
+    #[test]
+    fn an_mcap_name_on_another_file_is_refused_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("run.mcap");
+        std::fs::write(&p, "t,F,x\n0,1,0\n0.01,1,0\n").unwrap();
+        let e = read_log(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("is not an MCAP file") && e.contains("run.mcap"),
+            "{e}"
+        );
     }
 
     /// A trace's truth column: a simulated trace's cells are read, an empty column (real

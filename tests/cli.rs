@@ -254,6 +254,101 @@ fn replay_reproduces_the_recorded_estimate_bit_for_bit() {
     }
 }
 
+/// `replay` reads a run's `run.mcap` as it reads its `trace.csv` (by the extension, or by
+/// the magic bytes under another name) and gives the same result, bit for bit.
+#[test]
+fn replay_gives_the_same_result_on_run_mcap_as_on_trace_csv() {
+    let dir = simulated_trace("tofu", "lsm+pi");
+    let replay = |file: &std::path::Path| {
+        let mut v = json(&[
+            "replay",
+            "--log",
+            file.to_str().unwrap(),
+            "--estimators",
+            "lsm,kalman",
+            "--json",
+        ]);
+        assert_eq!(v["log"], file.to_str().unwrap());
+        v.as_object_mut().unwrap().remove("log");
+        v
+    };
+    let csv = replay(&dir.path().join("trace.csv"));
+    let mcap = replay(&dir.path().join("run.mcap"));
+    assert_eq!(csv, mcap);
+    assert_eq!(
+        mcap["estimators"][0]["identical_to_recorded"], true,
+        "{mcap}"
+    );
+    let renamed = dir.path().join("recording.bin");
+    std::fs::copy(dir.path().join("run.mcap"), &renamed).unwrap();
+    assert_eq!(replay(&renamed), csv);
+    // A damaged recording is refused naming the file.
+    let bytes = std::fs::read(dir.path().join("run.mcap")).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let (ok, _, stderr) = adaptigrip(&["replay", "--log", cut.to_str().unwrap()]);
+    assert!(!ok && stderr.contains("cut.mcap"), "{stderr}");
+}
+
+/// `simulate --out` writes a `run.mcap` beside `trace.csv` that the recording reader reads
+/// with the right counts, the metadata of the run and the same rows, bit for bit.
+#[test]
+fn simulate_out_writes_a_run_mcap_with_the_trace_rows() {
+    let dir = simulated_trace("tomato", "lsm+pi");
+    let run = adaptigrip::recording::read_run_mcap(&dir.path().join("run.mcap")).unwrap();
+    assert_eq!(run.trace.records.len(), 800);
+    assert!(!run.trace.approach.is_empty());
+    assert_eq!(run.trace.period_s, 0.01);
+    assert_eq!(run.schemas, 5);
+    let topics: Vec<&str> = run.channels.iter().map(|c| c.topic.as_str()).collect();
+    assert_eq!(
+        topics,
+        ["/force", "/position", "/stiffness", "/command", "/events"]
+    );
+    let rows = (run.trace.approach.len() + run.trace.records.len()) as u64;
+    for c in &run.channels[..4] {
+        assert_eq!(c.messages, rows, "{c:?}");
+        assert_eq!(
+            (c.schema_encoding.as_str(), c.message_encoding.as_str()),
+            ("jsonschema", "json")
+        );
+    }
+    let kinds: Vec<&str> = run.events.iter().map(|e| e.kind.as_str()).collect();
+    assert_eq!(kinds, ["run_start", "contact", "run_end"]);
+    let m = &run.metadata;
+    assert_eq!(
+        (m.source.as_str(), m.combination.as_str()),
+        ("simulate", "lsm+pi")
+    );
+    assert_eq!(m.object.as_deref(), Some("tomato"));
+    assert_eq!(m.conditions.as_ref().unwrap()["duration_s"], 8.0);
+    assert_eq!(m.model_sha256, None, "no LSTM ran");
+    assert_eq!(m.adaptigrip_version, env!("CARGO_PKG_VERSION"));
+    // The same rows as trace.csv (whose numbers read back exactly too).
+    let csv = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
+    let csv_rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(csv_rows.len() as u64, rows);
+    for (row, r) in csv_rows.iter().zip(run.rows()) {
+        let cell = |i: usize| row[i].parse::<f64>().unwrap().to_bits();
+        assert_eq!(cell(1), r.force_n.to_bits());
+        assert_eq!(cell(3), r.position_mm.to_bits());
+        assert_eq!(cell(5), r.stiffness_estimate_n_per_mm.to_bits());
+        assert_eq!(cell(8), r.sample_time_s.to_bits());
+    }
+    // An lstm run records the model's hash.
+    let lstm = simulated_trace("tomato", "lstm+pi");
+    let run = adaptigrip::recording::read_run_mcap(&lstm.path().join("run.mcap")).unwrap();
+    let sha = run.metadata.model_sha256.unwrap();
+    assert_eq!(sha.len(), 64, "{sha}");
+    let shipped: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string("models/lstm.json").unwrap()).unwrap();
+    assert_eq!(shipped["model_sha256"], sha.as_str());
+}
+
 #[test]
 fn bench_json_shape_and_determinism() {
     let dir = tempfile::tempdir().unwrap();
@@ -452,6 +547,12 @@ fn grasp_json_shape_and_files() {
     for run in ["water_balloon/lsm_pi", "cake/fixed_5_pi"] {
         let run = dir.path().join(run);
         assert!(run.join("trace.csv").exists() && run.join("grasp.svg").exists());
+        let recorded = adaptigrip::recording::read_run_mcap(&run.join("run.mcap")).unwrap();
+        assert_eq!(recorded.metadata.source, "grasp");
+        assert!(!recorded.trace.records.is_empty());
+        let end = recorded.events.last().unwrap();
+        assert_eq!(end.kind.as_str(), "run_end");
+        assert!(end.data["grasp"]["slipped"].is_boolean(), "{end:?}");
     }
 }
 

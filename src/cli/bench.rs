@@ -8,11 +8,8 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// The combinations `bench` compares when `--combos` is not given. The `@lag`, `pi:lag` and
-/// `mpc:lag` ones are designed for the scenario's own conditions (its sensor delay and filter and its
-/// drive), so every scenario, a preset or a file's `[conditions]`, is benched with the loop
-/// designed for it.
-pub const DEFAULT_COMBOS: &str = "lstm+pi,lstm+pi:h2,lstm@lag+pi:lag,lsm+pi,kalman+pi,kalman@lag+pi:lag,lstm+mpc,lstm@lag+mpc:lag,none+mifren,oracle:1+pi,fixed:5+pi,fixed:0.8+pi";
+/// The combinations `bench` compares when `--combos` is not given.
+pub use adaptigrip::sim::combination_spec::DEFAULT_BENCH_COMBOS as DEFAULT_COMBOS;
 
 #[derive(clap::Args)]
 pub struct Args {

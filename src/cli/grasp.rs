@@ -3,7 +3,8 @@
 use super::out_dir;
 use adaptigrip::plants::library::{grasp_objects, library_scenario};
 use adaptigrip::plants::ranges;
-use adaptigrip::plants::scenario::Scenario;
+use adaptigrip::plants::scenario::{Conditions, Scenario};
+use adaptigrip::recording::{RunEvent, RunMetadata};
 use adaptigrip::report::plot::{stacked_line_charts, Series};
 use adaptigrip::report::{stiffness_series, write_trace_csv};
 use adaptigrip::sim::{grasp_all, grasp_table, Combination, GraspResult, GraspSettings};
@@ -13,7 +14,7 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 /// The combinations of the paper's ablation.
-pub const DEFAULT_GRASP_COMBOS: &str = "lstm+pi,fixed:5+pi,fixed:0.8+pi";
+pub use adaptigrip::sim::combination_spec::DEFAULT_GRASP_COMBOS;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -39,7 +40,7 @@ pub struct Args {
     /// Print JSON instead of the table.
     #[arg(long)]
     json: bool,
-    /// Write each grasp's trace.csv and a plot of F, F_d, F_T and k̂ here.
+    /// Write each grasp's trace.csv, run.mcap and a plot of F, F_d, F_T and k̂ here.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Overwrite the files of a non-empty `--out` directory (refused without it).
@@ -110,9 +111,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .push(r.clone());
         }
     })?;
+    let mut written = 0;
     if let Some(dir) = out {
         for result in kept.into_inner().expect("no panics while holding the lock") {
-            write_grasp_run(dir, &result)?;
+            write_grasp_run(dir, &result, &conditions, &settings)?;
+            written += 1;
         }
     }
     if args.json {
@@ -124,18 +127,55 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     } else {
         out!("{}", grasp_table(&rows));
+        if let Some(dir) = &args.out {
+            outln!(
+                "wrote {}/OBJECT/COMBO/{{trace.csv,run.mcap,grasp.svg}} for {written} grasps",
+                dir.display()
+            );
+        }
     }
     Ok(())
 }
 
-/// `DIR/OBJECT/COMBO/{trace.csv,grasp.svg}`: the paper's Figs. 11-12 panels.
-fn write_grasp_run(dir: &std::path::Path, result: &GraspResult) -> anyhow::Result<()> {
+/// `DIR/OBJECT/COMBO/{trace.csv,run.mcap,grasp.svg}`: the trace, its MCAP recording and
+/// the paper's Figs. 11-12 panels.
+fn write_grasp_run(
+    dir: &std::path::Path,
+    result: &GraspResult,
+    conditions: &Conditions,
+    settings: &GraspSettings,
+) -> anyhow::Result<()> {
     let run_dir = dir
         .join(&result.row.object)
         .join(result.row.combo.replace([':', '+'], "_"));
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("cannot create {}", run_dir.display()))?;
     write_trace_csv(&run_dir.join("trace.csv"), &result.trace)?;
+    let row = &result.row;
+    let metadata = RunMetadata::new("grasp", row.combo.as_str())
+        .object(row.object.as_str())
+        .conditions(conditions)
+        .model_sha256(super::record::model_sha256(&row.combo))
+        .with("grasp_settings", serde_json::to_string(settings)?);
+    let verdict = match (row.slipped, row.damaged) {
+        (false, false) => "held",
+        (true, false) => "slipped",
+        (false, true) => "damaged",
+        (true, true) => "slipped and damaged",
+    };
+    let mut events = RunEvent::lifecycle(
+        &result.trace,
+        format!(
+            "finished: {verdict}, peak force {:.3} N, tracking RMSE {:.4} N",
+            row.peak_force_n, row.rmse_n
+        ),
+    );
+    if let Some(end) = events.last_mut() {
+        end.data.insert("grasp".into(), serde_json::to_value(row)?);
+        end.data
+            .insert("outcome".into(), serde_json::to_value(result.outcome)?);
+    }
+    super::record::write(&run_dir, &result.trace, &metadata, &events)?;
     let records = &result.trace.records;
     let pick = |f: fn(&adaptigrip::core::StepRecord) -> f64| -> Vec<(f64, f64)> {
         records.iter().map(|r| (r.time_s, f(r))).collect()

@@ -24,6 +24,7 @@ mod export_native;
 mod gen_data;
 mod grasp;
 mod identify;
+mod record;
 mod replay;
 mod run;
 mod simulate;
@@ -64,7 +65,8 @@ enum Command {
     Grasp(grasp::Args),
     /// Run a combination on the STM32 gripper (a serial port, or the firmware under QEMU).
     Run(run::Args),
-    /// Run stiffness estimators over a recorded trace (from `run` or any CSV) and plot them.
+    /// Run stiffness estimators over a recorded trace (a `trace.csv` or `run.mcap` from `run`,
+    /// `simulate` or `grasp`, or any CSV) and plot them.
     Replay(replay::Args),
     /// Identify a rig from a recorded run (sensor delay, bandwidth and noise, backlash,
     /// velocity lag, period jitter) and print it as a scenario's [conditions] block.
@@ -159,22 +161,7 @@ pub(crate) fn whole_number<T: std::str::FromStr>(s: &str) -> Result<T, String> {
         .map_err(|_| format!("must be a whole number >= 0, got {s}"))
 }
 
-/// `value` with every object member whose value is null left out, at every depth: the
-/// project's JSON has no null (an absent value is an absent key). Arrays keep their length:
-/// a null element is an error of the code that made it, caught by the CLI tests.
-pub(crate) fn without_nulls(value: serde_json::Value) -> serde_json::Value {
-    use serde_json::Value;
-    match value {
-        Value::Object(map) => Value::Object(
-            map.into_iter()
-                .filter(|(_, v)| !v.is_null())
-                .map(|(k, v)| (k, without_nulls(v)))
-                .collect(),
-        ),
-        Value::Array(items) => Value::Array(items.into_iter().map(without_nulls).collect()),
-        other => other,
-    }
-}
+pub(crate) use adaptigrip::analysis::without_nulls;
 
 /// Writing to stdout failed because its reader closed the pipe. Any other write error stays
 /// an ordinary error (a full disk behind a redirect is reported, not ignored).

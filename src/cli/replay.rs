@@ -10,8 +10,9 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// A CSV with time (s), force (N) and position (mm) columns, e.g. a `run` trace.
-    #[arg(long, value_name = "FILE.csv")]
+    /// A CSV with time (s), force (N) and position (mm) columns, e.g. a `run` trace, or
+    /// the `run.mcap` recording beside it (told by its `.mcap` extension or magic bytes).
+    #[arg(long, value_name = "FILE.csv|FILE.mcap")]
     log: PathBuf,
     /// Comma-separated estimators: lsm, kalman, lstm.
     #[arg(long, value_name = "LIST", default_value = "lsm,kalman,lstm")]

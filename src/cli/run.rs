@@ -13,6 +13,7 @@ use adaptigrip::hardware::runner::{
     download_onboard, run_onboard, start_onboard_detached, RunError, RunReport, RunSettings,
 };
 use adaptigrip::plants::{ReferenceSpec, Scenario};
+use adaptigrip::recording::{EventKind, Phase, RunEvent, RunMetadata};
 use adaptigrip::report::write_trace_csv_with_gaps;
 use adaptigrip::sim::Combination;
 use serde_json::json;
@@ -100,7 +101,8 @@ pub struct Args {
     /// Fault injection: the host stops sending commands this many seconds into the run.
     #[arg(long, value_name = "S")]
     fault_host_silence_at: Option<f64>,
-    /// Write the trace as CSV here.
+    /// Write the trace as CSV, its MCAP recording (run.mcap) and the report (report.json)
+    /// here.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Overwrite the files of a non-empty `--out` directory (refused without it).
@@ -315,6 +317,33 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let path = dir.join("report.json");
         std::fs::write(&path, text + "\n")
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+        let metadata = RunMetadata::new("run", report.combo.as_str())
+            .reference(&reference)
+            .firmware(&report.device)
+            // The host knows the model only where it runs the estimator (host, split).
+            .model_sha256(
+                combination
+                    .as_ref()
+                    .and_then(|c| super::record::model_sha256(c.name())),
+            )
+            .with("mode", summary["mode"].as_str().unwrap_or_default())
+            .with("device", device.as_str())
+            .with(
+                "settings",
+                json!({
+                    "duration_s": args.duration,
+                    "max_force_n": args.max_force,
+                    "watchdog_ms": args.watchdog_ms,
+                    "link_timeout_s": settings.link_timeout_s,
+                    "max_telemetry_loss": settings.max_telemetry_loss,
+                    "fault_corrupt": args.fault_corrupt,
+                    "fault_host_silence_at_s": args.fault_host_silence_at,
+                    "identify": args.identify,
+                })
+                .to_string(),
+            );
+        let events = run_events(&report, failure.as_ref())?;
+        super::record::write(dir, &report.trace, &metadata, &events)?;
     }
     if args.json {
         outln!("{summary}");
@@ -392,11 +421,104 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
         outln!("wall time         {:.1} s", report.wall_s);
+        if let Some(dir) = &args.out {
+            outln!(
+                "wrote             {}/{{trace.csv,run.mcap,report.json}}",
+                dir.display()
+            );
+        }
     }
     match failure {
         Some(error) => Err(error),
         None => Ok(()),
     }
+}
+
+/// The events of a run on the gripper for its `run.mcap`: its start and contact, every fault
+/// the device reported (on the device's clock, placed by the contact's time), every
+/// telemetry gap before a row, the link's counters, each reason it failed and its end.
+fn run_events(
+    report: &RunReport,
+    failure: Option<&anyhow::Error>,
+) -> anyhow::Result<Vec<RunEvent>> {
+    let trace = &report.trace;
+    let (approach_s, contact_s) = (trace.summary.approach_s, trace.summary.contact_time_s);
+    let mut events = vec![RunEvent::run_start(trace), RunEvent::contact(trace)];
+    for f in &report.faults {
+        events.push(
+            RunEvent::since_contact(
+                EventKind::Fault,
+                f.time_s - contact_s,
+                approach_s,
+                format!("{} at F = {:.3} N", f.kind, f.force_n),
+            )
+            .with("fault", serde_json::to_value(f.kind)?)
+            .with("force_n", f.force_n)
+            .with("device_time_s", f.time_s),
+        );
+    }
+    for (record, &gap) in trace.records.iter().zip(&report.row_gaps) {
+        if gap > 0 {
+            events.push(
+                RunEvent::new(
+                    EventKind::TelemetryGap,
+                    Phase::Tracking,
+                    record.time_s,
+                    format!("{gap} telemetry records lost before this row"),
+                )
+                .with("records_lost", gap),
+            );
+        }
+    }
+    let message = match failure {
+        None => "succeeded".to_string(),
+        Some(error) => format!("failed: {error:#}"),
+    };
+    let mut end = RunEvent::run_end(trace, message)
+        .with("succeeded", failure.is_none())
+        .with("failures", report.failures.clone())
+        .with("watchdog_tripped", report.watchdog_tripped);
+    if let Some(record) = &report.device_record {
+        end = end.with("device_record", serde_json::to_value(record)?);
+    }
+    if let Some(metrics) = &report.metrics {
+        end = end.with("metrics", serde_json::to_value(metrics)?);
+    }
+    let l = &report.link;
+    events.push(
+        RunEvent::new(
+            EventKind::Link,
+            Phase::Tracking,
+            end.time_s,
+            format!(
+                "link: {} frames ok, {} dropped ({} CRC), {} telemetry gaps ({:.1} % lost)",
+                l.frames_ok,
+                l.frames_dropped,
+                l.crc_errors,
+                l.telemetry_gaps,
+                100.0 * report.telemetry_loss
+            ),
+        )
+        .with("link", serde_json::to_value(l)?)
+        .with("telemetry_loss", report.telemetry_loss)
+        .with("trace_gaps", report.trace_gaps)
+        .with("longest_gap_s", report.longest_gap_s)
+        .with("steps_recovered", report.steps_recovered)
+        .with(
+            "injected_corruptions",
+            serde_json::to_value(report.injected)?,
+        ),
+    );
+    for reason in &report.failures {
+        events.push(RunEvent::new(
+            EventKind::Failure,
+            Phase::Tracking,
+            end.time_s,
+            reason.as_str(),
+        ));
+    }
+    events.push(end);
+    Ok(events)
 }
 
 /// The image to boot: `--firmware`, or the `make firmware` image of the combination (host

@@ -1,11 +1,10 @@
 //! `adaptigrip simulate`.
 
 use super::{load_library, out_dir};
-use adaptigrip::report::write_run;
+use adaptigrip::report::{write_run, write_simulation_mcap};
 use adaptigrip::sim::combination_spec::CombinationSpec;
-use adaptigrip::sim::{metrics_settings, simulate, Combination};
+use adaptigrip::sim::{metrics_settings, simulate, Combination, SimulationSummary};
 use anyhow::Context;
-use serde_json::json;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -34,7 +33,8 @@ pub struct Args {
     /// Noise seed (overrides the scenario's conditions).
     #[arg(value_parser = super::whole_number::<u64>, long, value_name = "N")]
     seed: Option<u64>,
-    /// Write trace.csv and SVG plots into this directory.
+    /// Write trace.csv, run.mcap (the same rows as an MCAP recording) and SVG plots into
+    /// this directory.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Overwrite the files of a non-empty `--out` directory (refused without it).
@@ -75,30 +75,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &scenario.conditions,
         &scenario.reference,
     )?;
+    let m = &result.metrics;
     if let Some(dir) = out_dir(&args.out, args.force)? {
         write_run(
             dir,
             &result,
             metrics_settings(&scenario.reference, &scenario.conditions).cycle_s,
         )?;
+        let extra: &[(&str, &str)] = if args.identify {
+            &[("identify", "true")]
+        } else {
+            &[]
+        };
+        write_simulation_mcap(
+            dir,
+            "simulate",
+            &result,
+            &scenario.conditions,
+            &scenario.reference,
+            extra,
+        )?;
     }
-    let m = &result.metrics;
     if args.json {
         outln!(
             "{}",
-            super::without_nulls(json!({
-                "object": result.object,
-                "combo": result.combo.to_string(),
-                "asymptotic_error_n": m.asymptotic_error_n,
-                "probing_time_s": m.probing_time_s,
-                "settled": m.settled,
-                "max_force_n": m.max_force_n,
-                "overshoot_n": m.overshoot_n,
-                "rmse_n": m.rmse_n,
-                "approach_s": result.trace.summary.approach_s,
-                "conditions": scenario.conditions,
-                "reference": scenario.reference,
-            }))
+            super::without_nulls(serde_json::to_value(SimulationSummary::of(
+                &result,
+                &scenario.conditions,
+                &scenario.reference
+            ))?)
         );
     } else {
         outln!("object            {object}");
@@ -115,7 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         outln!("approach          {:.2} s", result.trace.summary.approach_s);
         if let Some(dir) = &args.out {
             outln!(
-                "wrote             {}/{{trace.csv,force.svg,stiffness.svg,rmse.svg}}",
+                "wrote             {}/{{trace.csv,run.mcap,force.svg,stiffness.svg,rmse.svg}}",
                 dir.display()
             );
         }

@@ -1,12 +1,12 @@
 //! `adaptigrip stability`.
 
+use adaptigrip::analysis::{delayed_loop, end, fmt_end};
 use adaptigrip::controllers::{H2_I, H2_P};
 use adaptigrip::plants::ranges::{DELAY_STEPS, PI_GAIN_I, PI_GAIN_P};
 use adaptigrip::plants::Conditions;
 use adaptigrip::report::plot::heatmap;
 use adaptigrip::stability::{
-    constant_eta_bound, delayed_system_matrix, design_for_lag, smallest_delayed_radius,
-    spectral_radius_of, stable_interval, DelayedLoop, DelayedLoopError, H2Design, LaggedLoop,
+    constant_eta_bound, design_for_lag, stable_interval, DelayedLoop, H2Design, LaggedLoop,
     LoopLag, NormGrid, PiGains,
 };
 use anyhow::{anyhow, Context};
@@ -96,121 +96,9 @@ fn parse_gains(text: &str) -> anyhow::Result<Gains> {
     Ok(Gains::Given(PiGains::new(p, i)))
 }
 
-/// A finite number, or the string "inf" for an unbounded end or an infinite gain (JSON has
-/// no infinity, and the project's JSON has no null).
-fn end(v: f64) -> Value {
-    if v.is_finite() {
-        json!(v)
-    } else {
-        json!("inf")
-    }
-}
-
-fn fmt_end(v: f64) -> String {
-    if v.is_finite() {
-        format!("{v:.7}")
-    } else {
-        "inf".into()
-    }
-}
-
 /// The delayed-loop analysis of `gains` as JSON and as text lines.
 fn analyse(gains: PiGains, delay_steps: usize) -> anyhow::Result<(Value, Vec<String>)> {
-    let head = format!(
-        "gains P = K_P T = {}, I = K_I T = {}; force measured {delay_steps} period(s) late",
-        gains.p, gains.i
-    );
-    let l = match DelayedLoop::new(gains, delay_steps) {
-        Ok(l) => l,
-        Err(DelayedLoopError::NeverStable) => {
-            let why = format!(
-                "unstable for every constant eta in [0.01, 1000] (small gains need P > D I: here {} vs {})",
-                gains.p,
-                delay_steps as f64 * gains.i
-            );
-            let r1 = spectral_radius_of(&delayed_system_matrix(1.0, gains, delay_steps));
-            let (best, rbest) = smallest_delayed_radius(gains, delay_steps);
-            return Ok((
-                // No interval and no noise gain: their keys are left out.
-                json!({
-                    "gains": { "p": gains.p, "i": gains.i },
-                    "delay_steps": delay_steps,
-                    "stable": false,
-                    "why": why,
-                    "spectral_radius_at_eta_1": end(r1),
-                    "min_spectral_radius": end(rbest),
-                    "min_spectral_radius_at_eta": best,
-                }),
-                vec![
-                    head,
-                    format!("  {why}"),
-                    format!("  spectral radius at eta = 1: {r1:.6}; smallest {rbest:.6} at eta = {best:.6}"),
-                ],
-            ));
-        }
-        Err(e) => {
-            return Err(anyhow!(
-                "cannot analyse gains {gains:?} with {delay_steps} period(s) of delay: {e}"
-            ))
-        }
-    };
-    let (clo, chi) = l.constant_eta_interval();
-    let (tlo, thi) = l.contraction_interval();
-    let r1 = l.spectral_radius(1.0);
-    let (best, rbest) = l.smallest_radius();
-    let noise = l.noise_gain(1.0);
-    let norm_name = if delay_steps == 0 && l.weight().is_identity(0.0) {
-        "||A(eta)||_2 < 1, the paper's norm".to_string()
-    } else {
-        format!(
-            "||A(eta)||_W < 1, W the Lyapunov weight at eta = {:.4}",
-            l.reference_eta()
-        )
-    };
-    let mut lines = vec![
-        head,
-        format!(
-            "  constant eta = k̂/k (a fixed estimate bias): spectral radius < 1 for eta in ({}, {}){}",
-            fmt_end(clo),
-            fmt_end(chi),
-            if l.constant_eta_set_is_interval() {
-                ""
-            } else {
-                " (and other disjoint parts)"
-            }
-        ),
-        format!(
-            "  time-varying eta(t): contracts ({norm_name}) for eta(t) in ({}, {})",
-            fmt_end(tlo),
-            fmt_end(thi)
-        ),
-        format!(
-            "  spectral radius at eta = 1: {r1:.6}{}; smallest {rbest:.6} at eta = {best:.6}",
-            if r1 < 1.0 { "" } else { " (unstable)" }
-        ),
-    ];
-    if noise.is_finite() {
-        lines.push(format!(
-            "  noise gain at eta = 1 (H2): std of F per std of sensor noise = {noise:.4}"
-        ));
-    } else {
-        lines.push("  noise gain at eta = 1 (H2): infinite (unstable at eta = 1)".into());
-    }
-    let value = json!({
-        "gains": { "p": gains.p, "i": gains.i },
-        "delay_steps": delay_steps,
-        "stable": true,
-        "constant_eta_interval": [end(clo), end(chi)],
-        "constant_eta_set_is_interval": l.constant_eta_set_is_interval(),
-        "contraction_interval": [end(tlo), end(thi)],
-        "contraction_reference_eta": l.reference_eta(),
-        "spectral_radius_at_eta_1": end(r1),
-        "min_spectral_radius": rbest,
-        "min_spectral_radius_at_eta": best,
-        "weighted_norm_at_eta_1": end(l.weighted_norm(1.0)),
-        "noise_gain_at_eta_1": end(noise),
-    });
-    Ok((value, lines))
+    delayed_loop(gains, delay_steps).map_err(anyhow::Error::msg)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {

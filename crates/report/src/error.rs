@@ -53,6 +53,14 @@ pub enum ReportError {
         /// What went wrong.
         message: String,
     },
+    /// An MCAP recording could not be written (its message names the file too).
+    #[error("{message}")]
+    Recording {
+        /// The `.mcap` file.
+        path: PathBuf,
+        /// What the recording writer said.
+        message: String,
+    },
 }
 
 impl ReportError {
@@ -63,7 +71,8 @@ impl ReportError {
             | Self::Write { path, .. }
             | Self::Csv { path, .. }
             | Self::Json { path, .. }
-            | Self::Draw { path, .. } => path,
+            | Self::Draw { path, .. }
+            | Self::Recording { path, .. } => path,
         }
     }
 }

@@ -39,10 +39,12 @@
 mod bench;
 mod error;
 pub mod plot;
+mod recording;
 mod report;
 
 pub use bench::{bench_csv_name, write_bench};
 pub use error::ReportError;
+pub use recording::{model_sha256, simulation_recording, write_simulation_mcap, RUN_MCAP};
 pub use report::{
     object_comparison_panels, sliding_rmse_points, stiffness_series, write_object_comparison,
     write_object_comparison_coloured, write_run, write_trace_csv, write_trace_csv_with_gaps,

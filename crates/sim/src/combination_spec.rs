@@ -90,6 +90,21 @@ pub fn default_model_path() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("models/lstm.onnx"))
 }
 
+/// The combinations a benchmark compares when it is given none (`adaptigrip bench`, Python's
+/// `bench()`). The `@lag`, `pi:lag` and `mpc:lag` ones are designed for the scenario's own
+/// conditions (its sensor delay and filter and its drive), so every scenario, a preset or a
+/// file's `[conditions]`, is benched with the loop designed for it.
+///
+/// ```
+/// let list = adaptigrip_sim::CombinationSpec::parse_list(adaptigrip_sim::combination_spec::DEFAULT_BENCH_COMBOS).unwrap();
+/// assert_eq!(list.len(), 12);
+/// ```
+pub const DEFAULT_BENCH_COMBOS: &str = "lstm+pi,lstm+pi:h2,lstm@lag+pi:lag,lsm+pi,kalman+pi,kalman@lag+pi:lag,lstm+mpc,lstm@lag+mpc:lag,none+mifren,oracle:1+pi,fixed:5+pi,fixed:0.8+pi";
+
+/// The combinations the grasp test compares when it is given none: the paper's ablation
+/// (the LSTM's estimate against a fixed stiff and a fixed soft one).
+pub const DEFAULT_GRASP_COMBOS: &str = "lstm+pi,fixed:5+pi,fixed:0.8+pi";
+
 /// Which stiffness estimator.
 #[derive(Debug, Clone, PartialEq)]
 pub enum EstimatorKind {

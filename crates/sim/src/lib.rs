@@ -56,7 +56,7 @@ pub use grasp::{
 pub use simulate::{
     bench, bench_report, loop_settings, metrics_settings, simulate, simulate_parts,
     simulated_plant, simulation_settings, BenchAverage, BenchReport, BenchRow, BenchRun,
-    SimulationResult,
+    SimulationResult, SimulationSummary,
 };
 pub use table::{bench_table, grasp_table};
 

@@ -25,6 +25,70 @@ pub struct SimulationResult {
     pub metrics: TrackingMetrics,
 }
 
+/// What `adaptigrip simulate --json` prints of a run (and Python's `simulate()` returns, with
+/// the trace): its metrics, the approach's duration, and the conditions and reference it ran
+/// under.
+///
+/// ```
+/// use adaptigrip_plants::library::library_scenario;
+/// use adaptigrip_sim::{simulate, SimulationSummary};
+/// let scenario = library_scenario();
+/// let mut conditions = scenario.conditions;
+/// conditions.duration_s = 3.0;
+/// let run = simulate(scenario.object("tofu").unwrap(), &"lsm+pi".parse().unwrap(), &conditions, &scenario.reference).unwrap();
+/// let summary = SimulationSummary::of(&run, &conditions, &scenario.reference);
+/// assert_eq!(summary.asymptotic_error_n, run.metrics.asymptotic_error_n);
+/// ```
+#[derive(Debug, Clone, Serialize)]
+pub struct SimulationSummary {
+    /// The object's name.
+    pub object: String,
+    /// The combination's name.
+    pub combo: String,
+    /// Mean |F_d − F| after the probing time, in N.
+    pub asymptotic_error_n: f64,
+    /// Time to settle after contact, in s.
+    pub probing_time_s: f64,
+    /// Whether the error settled.
+    pub settled: bool,
+    /// The largest force, in N.
+    pub max_force_n: f64,
+    /// The largest overshoot above the target, in N.
+    pub overshoot_n: f64,
+    /// RMSE of the error over the whole run, in N.
+    pub rmse_n: f64,
+    /// The approach's duration, in s.
+    pub approach_s: f64,
+    /// The conditions it ran under.
+    pub conditions: Conditions,
+    /// The target it tracked.
+    pub reference: ReferenceSpec,
+}
+
+impl SimulationSummary {
+    /// The summary of `result`, run under `conditions` tracking `reference`.
+    pub fn of(
+        result: &SimulationResult,
+        conditions: &Conditions,
+        reference: &ReferenceSpec,
+    ) -> Self {
+        let m = &result.metrics;
+        Self {
+            object: result.object.clone(),
+            combo: result.combo.clone(),
+            asymptotic_error_n: m.asymptotic_error_n,
+            probing_time_s: m.probing_time_s,
+            settled: m.settled,
+            max_force_n: m.max_force_n,
+            overshoot_n: m.overshoot_n,
+            rmse_n: m.rmse_n,
+            approach_s: result.trace.summary.approach_s,
+            conditions: *conditions,
+            reference: *reference,
+        }
+    }
+}
+
 /// The simulated plant's settings for `conditions` and `object`.
 ///
 /// ```

@@ -1,0 +1,478 @@
+//! # adaptigrip from Python
+//!
+//! The extension module `adaptigrip._native` of the Python package `adaptigrip` (built with
+//! maturin: `make python`). It exposes the runners of the framework to Python (`simulate`,
+//! `bench`, `grasp`, `stability`, `check_convergence`, `run_emulated`), each returning plain
+//! dicts with the keys of the command line's `--json` and traces as numpy arrays, and it lets
+//! a Python object be the loop's estimator or controller (the module `parts`): the Rust loop
+//! calls it every period through an adapter that implements the trait.
+//!
+//! The core crates do not depend on this one; it depends on the `adaptigrip` facade with the
+//! features it needs and nothing of the command line.
+
+use adaptigrip::deploy::run_emulated as deploy_emulated;
+use adaptigrip::hardware::protocol::Mode;
+use adaptigrip::hardware::runner::RunSettings;
+use adaptigrip::sim::{
+    grasp_all, metrics_settings, simulate as sim_simulate, Bench, Combination, CombinationSpec,
+    GraspSettings,
+};
+use adaptigrip::stability::PiGains;
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyString;
+use std::path::PathBuf;
+
+mod convert;
+mod errors;
+mod parts;
+mod property;
+
+use convert::ScenarioError;
+use errors::{AdaptigripError, DeviceError, LoopError, PartError};
+use parts::{builtin, combine, LstmRuntime, PyCombination, PyPart, PySample, Side};
+
+use adaptigrip::sim::combination_spec::{DEFAULT_BENCH_COMBOS, DEFAULT_GRASP_COMBOS};
+
+/// An estimator and a controller, each a built-in name (`"lsm"`, `"pi"`) or a Python object
+/// (a class, instantiated for every run, or an instance: used as it is by `simulate`, copied
+/// for every run of `bench`), as one combination every runner takes.
+#[pyclass(name = "Combination", module = "adaptigrip", frozen)]
+struct PyCombinationArg {
+    estimator: Py<PyAny>,
+    controller: Py<PyAny>,
+    name: Option<String>,
+}
+
+#[pymethods]
+impl PyCombinationArg {
+    #[new]
+    #[pyo3(signature = (estimator, controller=None, name=None))]
+    fn new(
+        py: Python<'_>,
+        estimator: &Bound<'_, PyAny>,
+        controller: Option<&Bound<'_, PyAny>>,
+        name: Option<String>,
+    ) -> PyResult<Self> {
+        let pi = PyString::new(py, "pi");
+        let controller = controller.unwrap_or(pi.as_any());
+        // Checked now, so that a wrong part is named where it was given.
+        side(estimator, "estimator", LstmRuntime::Onnx)?;
+        side(controller, "controller", LstmRuntime::Onnx)?;
+        Ok(Self {
+            estimator: estimator.clone().unbind(),
+            controller: controller.clone().unbind(),
+            name,
+        })
+    }
+
+    /// The name reports and tables show.
+    #[getter]
+    fn name(&self, py: Python<'_>) -> PyResult<String> {
+        Ok(self
+            .build(py, true, LstmRuntime::Onnx)?
+            .combination
+            .name()
+            .to_string())
+    }
+
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        Ok(format!("Combination({:?})", self.name(py)?))
+    }
+}
+
+impl PyCombinationArg {
+    fn build(&self, py: Python<'_>, shared: bool, runtime: LstmRuntime) -> PyResult<PyCombination> {
+        combine(
+            side(self.estimator.bind(py), "estimator", runtime)?,
+            side(self.controller.bind(py), "controller", runtime)?,
+            self.name.clone(),
+            shared,
+        )
+    }
+}
+
+/// A built-in part by name (an `lstm` on `runtime`) or a Python part.
+fn side(arg: &Bound<'_, PyAny>, role: &str, runtime: LstmRuntime) -> PyResult<Side> {
+    if let Ok(name) = arg.cast::<PyString>() {
+        let name = name.to_str()?;
+        return if role == "estimator" {
+            Side::estimator(name, runtime)
+        } else {
+            Side::controller(name)
+        };
+    }
+    Ok(Side::Python(PyPart::new(arg, role)?))
+}
+
+/// A combination argument: an `"ESTIMATOR+CONTROLLER"` name or a `Combination`.
+fn combination(arg: &Bound<'_, PyAny>, shared: bool, lstm: LstmRuntime) -> PyResult<PyCombination> {
+    if let Ok(name) = arg.cast::<PyString>() {
+        let spec: CombinationSpec = name
+            .to_str()?
+            .parse()
+            .map_err(|e: adaptigrip::sim::CombinationError| PyValueError::new_err(e.to_string()))?;
+        let combination = builtin(spec, lstm)?;
+        return Ok(PyCombination {
+            combination,
+            fault: None,
+        });
+    }
+    if let Ok(c) = arg.cast::<PyCombinationArg>() {
+        return c.get().build(arg.py(), shared, lstm);
+    }
+    if let Ok((estimator, controller)) = arg.extract::<(Bound<'_, PyAny>, Bound<'_, PyAny>)>() {
+        return combine(
+            side(&estimator, "estimator", lstm)?,
+            side(&controller, "controller", lstm)?,
+            None,
+            shared,
+        );
+    }
+    Err(PyTypeError::new_err(
+        "a combination is a name such as \"lsm+pi\", an adaptigrip.Combination, or an (estimator, controller) pair",
+    ))
+}
+
+fn lstm_runtime(name: &str) -> PyResult<LstmRuntime> {
+    match name {
+        "native" => Ok(LstmRuntime::Native),
+        "onnx" => Ok(LstmRuntime::Onnx),
+        other => Err(PyValueError::new_err(format!(
+            "lstm_runtime must be \"native\" or \"onnx\", got \"{other}\""
+        ))),
+    }
+}
+
+/// An output directory as the command line's `--out`: made if missing, refused if it holds
+/// anything unless `force`.
+fn out_dir(dir: &Option<PathBuf>, force: bool) -> PyResult<()> {
+    if let Some(d) = dir {
+        let occupied = std::fs::read_dir(d).is_ok_and(|mut entries| entries.next().is_some());
+        if occupied && !force {
+            return Err(PyValueError::new_err(format!(
+                "out {} exists and is not empty: its files would be replaced; pass force=True to overwrite them, or choose another directory",
+                d.display()
+            )));
+        }
+        std::fs::create_dir_all(d).map_err(|e| {
+            pyo3::exceptions::PyOSError::new_err(format!(
+                "cannot create output directory {}: {e}",
+                d.display()
+            ))
+        })?;
+    }
+    Ok(())
+}
+
+/// One combination on one object, as `adaptigrip simulate --json`, plus the trace.
+#[pyfunction]
+#[pyo3(signature = (object, combination, *, scenario=None, conditions=None, duration_s=None, seed=None, out=None, force=false))]
+#[allow(clippy::too_many_arguments)]
+fn simulate<'py>(
+    py: Python<'py>,
+    object: &Bound<'py, PyAny>,
+    combination: &Bound<'py, PyAny>,
+    scenario: Option<&Bound<'py, PyAny>>,
+    conditions: Option<&Bound<'py, PyAny>>,
+    duration_s: Option<f64>,
+    seed: Option<u64>,
+    out: Option<PathBuf>,
+    force: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let mut scenario = convert::scenario(scenario)?;
+    convert::conditions(&mut scenario, conditions, duration_s, seed)?;
+    let object = convert::object(object, &scenario)?;
+    let combo = self::combination(combination, true, LstmRuntime::Onnx)?;
+    out_dir(&out, force)?;
+    let result = py
+        .detach(|| {
+            sim_simulate(
+                &object,
+                &combo.combination,
+                &scenario.conditions,
+                &scenario.reference,
+            )
+        })
+        .map_err(|e| errors::sim_error(py, e, &combo))?;
+    if let Some(dir) = &out {
+        let written = adaptigrip::report::write_run(
+            dir,
+            &result,
+            metrics_settings(&scenario.reference, &scenario.conditions).cycle_s,
+        )
+        .and_then(|()| {
+            adaptigrip::report::write_simulation_mcap(
+                dir,
+                "simulate",
+                &result,
+                &scenario.conditions,
+                &scenario.reference,
+                &[("client", "python")],
+            )
+        });
+        written.map_err(|e| pyo3::exceptions::PyOSError::new_err(e.to_string()))?;
+    }
+    let summary =
+        adaptigrip::sim::SimulationSummary::of(&result, &scenario.conditions, &scenario.reference);
+    let dict = convert::report_dict(py, &summary)?;
+    dict.set_item("trace", convert::trace_dict(py, &result.trace)?)?;
+    Ok(dict)
+}
+
+/// The benchmark, as `adaptigrip bench --json`.
+#[pyfunction]
+#[pyo3(signature = (combinations=None, *, scenario=None, objects=None, conditions=None, duration_s=None, seeds=1, seed=None, lstm_runtime="native", out=None, force=false))]
+#[pyo3(name = "bench")]
+#[allow(clippy::too_many_arguments)]
+fn bench_py<'py>(
+    py: Python<'py>,
+    combinations: Option<Vec<Bound<'py, PyAny>>>,
+    scenario: Option<&Bound<'py, PyAny>>,
+    objects: Option<Vec<String>>,
+    conditions: Option<&Bound<'py, PyAny>>,
+    duration_s: Option<f64>,
+    seeds: u64,
+    seed: Option<u64>,
+    lstm_runtime: &str,
+    out: Option<PathBuf>,
+    force: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let runtime = self::lstm_runtime(lstm_runtime)?;
+    let mut scenario = match scenario {
+        Some(s) => convert::scenario(Some(s))?,
+        None => adaptigrip::plants::library::builtin_scenario(),
+    };
+    convert::conditions(&mut scenario, conditions, duration_s, seed)?;
+    if let Some(names) = objects {
+        let library = adaptigrip::plants::library::library_scenario();
+        let pool = if scenario.objects.is_empty() {
+            &library
+        } else {
+            &scenario
+        };
+        let mut picked = Vec::new();
+        for name in &names {
+            let found = pool.object(name).or_else(|| library.object(name));
+            picked.push(found.cloned().ok_or_else(|| {
+                ScenarioError::new_err(format!(
+                    "no object \"{name}\" (adaptigrip.objects() lists them)"
+                ))
+            })?);
+        }
+        scenario.objects = picked;
+    }
+    if scenario.objects.is_empty() {
+        return Err(ScenarioError::new_err("the scenario has no [[object]]"));
+    }
+    if !adaptigrip::plants::ranges::BENCH_SEEDS.contains(seeds as f64) {
+        return Err(PyValueError::new_err(format!(
+            "seeds {}",
+            adaptigrip::plants::ranges::BENCH_SEEDS.message(seeds as f64)
+        )));
+    }
+    let combos: Vec<PyCombination> = match combinations {
+        Some(list) => list
+            .iter()
+            .map(|c| combination(c, false, runtime))
+            .collect::<PyResult<_>>()?,
+        None => DEFAULT_BENCH_COMBOS
+            .split(',')
+            .map(|name| combination(PyString::new(py, name).as_any(), false, runtime))
+            .collect::<PyResult<_>>()?,
+    };
+    if combos.is_empty() {
+        return Err(PyValueError::new_err("combinations names no combination"));
+    }
+    out_dir(&out, force)?;
+    let keep = out.is_some();
+    let outcome = py
+        .detach(|| {
+            let mut run =
+                Bench::new(&scenario, combos.iter().map(|c| c.combination.clone())).seeds(seeds);
+            if keep {
+                run = run.keep_runs();
+            }
+            run.run()
+        })
+        .map_err(|e| errors::sim_errors(py, e, &combos))?;
+    if let Some(dir) = &out {
+        adaptigrip::report::write_bench(dir, &scenario, &outcome.report, &outcome.runs)
+            .map_err(|e| pyo3::exceptions::PyOSError::new_err(e.to_string()))?;
+    }
+    convert::report_dict(py, &outcome.report)
+}
+
+/// The grasp-and-lift test, as `adaptigrip grasp --json`.
+#[pyfunction]
+#[pyo3(signature = (combinations=None, *, names=None, scenario=None, duration_s=None, lift_acceleration_m_s2=None, seed=None))]
+fn grasp<'py>(
+    py: Python<'py>,
+    combinations: Option<Vec<Bound<'py, PyAny>>>,
+    names: Option<Vec<String>>,
+    scenario: Option<&Bound<'py, PyAny>>,
+    duration_s: Option<f64>,
+    lift_acceleration_m_s2: Option<f64>,
+    seed: Option<u64>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (mut conditions, pool) = match scenario {
+        Some(s) => {
+            let s = convert::scenario(Some(s))?;
+            (s.conditions, s.objects)
+        }
+        None => (
+            adaptigrip::plants::Scenario::default().conditions,
+            adaptigrip::plants::library::library_scenario().objects,
+        ),
+    };
+    let objects = match (&names, scenario) {
+        (Some(names), _) => names
+            .iter()
+            .map(|name| {
+                pool.iter()
+                    .find(|o| &o.name == name)
+                    .cloned()
+                    .ok_or_else(|| ScenarioError::new_err(format!("no object \"{name}\"")))
+            })
+            .collect::<PyResult<Vec<_>>>()?,
+        (None, Some(_)) => pool,
+        (None, None) => adaptigrip::plants::library::grasp_objects(),
+    };
+    if objects.is_empty() {
+        return Err(ScenarioError::new_err("no object to grasp"));
+    }
+    if let Some(s) = seed {
+        conditions.seed = s;
+    }
+    let mut settings = GraspSettings::default();
+    if let Some(d) = duration_s {
+        let mut probe = adaptigrip::plants::Scenario {
+            conditions,
+            ..Default::default()
+        };
+        convert::conditions(&mut probe, None, Some(d), None)?;
+        settings.duration_s = d;
+    }
+    if let Some(a) = lift_acceleration_m_s2 {
+        settings.lift.acceleration_m_s2 = a;
+    }
+    settings
+        .lift
+        .validate()
+        .map_err(|e| PyValueError::new_err(format!("lift_acceleration_m_s2: {e}")))?;
+    let combos: Vec<PyCombination> = match combinations {
+        Some(list) => list
+            .iter()
+            .map(|c| combination(c, false, LstmRuntime::Onnx))
+            .collect::<PyResult<_>>()?,
+        None => DEFAULT_GRASP_COMBOS
+            .split(',')
+            .map(|n| combination(PyString::new(py, n).as_any(), false, LstmRuntime::Onnx))
+            .collect::<PyResult<_>>()?,
+    };
+    let list: Vec<Combination> = combos.iter().map(|c| c.combination.clone()).collect();
+    let rows = py
+        .detach(|| grasp_all(&objects, &list, &conditions, &settings, &|_| {}))
+        .map_err(|e| errors::sim_errors(py, e, &combos))?;
+    let value = serde_json::json!({ "rows": rows, "settings": settings, "conditions": conditions });
+    convert::to_python(py, value)
+}
+
+/// The delayed-loop stability analysis of the stiffness-scaled PI, as
+/// `adaptigrip stability --delay-steps D --gains P,I --json` (the `delayed` block of the
+/// paper's case).
+#[pyfunction]
+#[pyo3(signature = (delay_steps=0, gains=(1.0, 0.5)))]
+fn stability<'py>(
+    py: Python<'py>,
+    delay_steps: usize,
+    gains: (f64, f64),
+) -> PyResult<Bound<'py, PyAny>> {
+    let (value, _lines) =
+        adaptigrip::analysis::delayed_loop(PiGains::new(gains.0, gains.1), delay_steps)
+            .map_err(PyValueError::new_err)?;
+    convert::to_python(py, value)
+}
+
+/// The built-in objects (`adaptigrip objects`), as dicts of their `[[object]]` tables.
+#[pyfunction]
+fn objects(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    convert::report_dict(py, &adaptigrip::plants::library::library_scenario().objects)
+}
+
+/// A combination on the firmware under QEMU, as `adaptigrip run --emulated --json`: host
+/// mode runs the combination here (a Python part included) and sends a velocity command
+/// every 10 ms; split and onboard mode as the command line's.
+#[pyfunction]
+#[pyo3(signature = (combination, *, mode="host", firmware=None, duration_s=10.0, scenario=None))]
+fn run_emulated<'py>(
+    py: Python<'py>,
+    combination: &Bound<'py, PyAny>,
+    mode: &str,
+    firmware: Option<PathBuf>,
+    duration_s: f64,
+    scenario: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let mode = match mode {
+        "host" => Mode::Host,
+        "split" => Mode::Split,
+        "onboard" => Mode::Onboard,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "mode must be \"host\", \"split\" or \"onboard\", got \"{other}\""
+            )))
+        }
+    };
+    let reference = match scenario {
+        Some(s) => convert::scenario(Some(s))?.reference,
+        None => adaptigrip::plants::ReferenceSpec::default(),
+    };
+    let combo = self::combination(combination, true, LstmRuntime::Onnx)?;
+    let settings = RunSettings {
+        duration_s,
+        ..RunSettings::default()
+    };
+    let outcome = py.detach(|| {
+        deploy_emulated(
+            firmware.as_deref(),
+            &combo.combination,
+            mode,
+            &reference,
+            &settings,
+        )
+    });
+    match outcome {
+        Ok(report) => {
+            let dict = convert::report_dict(py, &report)?;
+            dict.set_item("succeeded", report.failures.is_empty())?;
+            dict.set_item("trace", convert::trace_dict(py, &report.trace)?)?;
+            Ok(dict)
+        }
+        Err(error) => Err(errors::deploy_error(py, error, &combo)),
+    }
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add("AdaptigripError", py.get_type::<AdaptigripError>())?;
+    m.add("LoopError", py.get_type::<LoopError>())?;
+    m.add("PartError", py.get_type::<PartError>())?;
+    m.add("DeviceError", py.get_type::<DeviceError>())?;
+    m.add("ScenarioError", py.get_type::<ScenarioError>())?;
+    m.add(
+        "ConvergenceError",
+        py.get_type::<property::ConvergenceError>(),
+    )?;
+    m.add_class::<PySample>()?;
+    m.add_class::<PyCombinationArg>()?;
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_py, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp, m)?)?;
+    m.add_function(wrap_pyfunction!(stability, m)?)?;
+    m.add_function(wrap_pyfunction!(objects, m)?)?;
+    m.add_function(wrap_pyfunction!(run_emulated, m)?)?;
+    m.add_function(wrap_pyfunction!(property::check_convergence, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,38 @@
+"""A Python estimator in host mode on the firmware under QEMU: the host loop calls it every
+10 ms and sends the velocity command over the link (`make firmware` builds the images,
+`make qemu` installs qemu-system-arm; `make python-test` does both first)."""
+
+import math
+
+import pytest
+
+import adaptigrip
+from conftest import Boom, Ema
+
+
+def test_a_python_estimator_runs_in_host_mode_on_the_emulated_gripper():
+    report = adaptigrip.run_emulated(adaptigrip.Combination(Ema, "pi", name="ema+pi"), mode="host", duration_s=6)
+    assert report["succeeded"], report["failures"]
+    assert report["combo"] == "ema+pi" and report["mode"] == "host"
+    trace = report["trace"]
+    tracking = trace["phase"].count("tracking")
+    assert tracking >= 0.9 * 600
+    metrics = report["metrics"]
+    assert metrics["asymptotic_error_n"] < 0.15
+    assert math.isfinite(metrics["max_force_n"]) and metrics["max_force_n"] < report["max_force_limit_n"]
+    # The estimate the loop used is the Python one's: an EMA moves in steps of alpha.
+    k = trace["stiffness_estimate_n_per_mm"]
+    assert k[0] == 1.0 and len(set(k.tolist())) > 10
+
+
+def test_an_exception_on_the_gripper_stops_it_and_is_raised():
+    with pytest.raises(adaptigrip.PartError) as info:
+        adaptigrip.run_emulated(adaptigrip.Combination(Boom), mode="host", duration_s=6)
+    assert "Boom.update raised ZeroDivisionError" in str(info.value)
+    assert "the gripper was stopped" in str(info.value)
+    assert isinstance(info.value.__cause__, ZeroDivisionError)
+
+
+def test_a_missing_image_is_a_device_error(tmp_path):
+    with pytest.raises(adaptigrip.DeviceError):
+        adaptigrip.run_emulated("lsm+pi", mode="onboard", firmware=tmp_path / "none.elf", duration_s=2)
