@@ -118,20 +118,26 @@ pub fn conditions(
         };
     }
     if let Some(d) = duration_s {
-        if !ranges::DURATION_S.contains(d) {
-            return Err(ScenarioError::new_err(format!(
-                "duration_s {}",
-                ranges::DURATION_S.message(d)
-            )));
-        }
-        ranges::check_steps("duration_s", d, scenario.conditions.period_s)
-            .map_err(|e| ScenarioError::new_err(e.to_string()))?;
+        check_duration(d, scenario.conditions.period_s)?;
         scenario.conditions.duration_s = d;
     }
     if let Some(s) = seed {
         scenario.conditions.seed = s;
     }
     Ok(())
+}
+
+/// `duration_s` as the command line's `--duration` takes it: in its range, and a whole
+/// number of control periods of `period_s`.
+pub fn check_duration(duration_s: f64, period_s: f64) -> PyResult<()> {
+    if !ranges::DURATION_S.contains(duration_s) {
+        return Err(ScenarioError::new_err(format!(
+            "duration_s {}",
+            ranges::DURATION_S.message(duration_s)
+        )));
+    }
+    ranges::check_steps("duration_s", duration_s, period_s)
+        .map_err(|e| ScenarioError::new_err(e.to_string()))
 }
 
 /// A JSON value as Python objects, nulls left out (the command line's `--json`).

@@ -346,11 +346,7 @@ fn grasp<'py>(
     }
     let mut settings = GraspSettings::default();
     if let Some(d) = duration_s {
-        let mut probe = adaptigrip::plants::Scenario {
-            conditions,
-            ..Default::default()
-        };
-        convert::conditions(&mut probe, None, Some(d), None)?;
+        convert::check_duration(d, conditions.period_s)?;
         settings.duration_s = d;
     }
     if let Some(a) = lift_acceleration_m_s2 {

@@ -107,12 +107,14 @@ pub fn is_mcap_file(path: &Path) -> bool {
         && has_mcap_magic(&head)
 }
 
+#[derive(PartialEq)]
 struct RawChannel {
     topic: String,
     schema_id: u16,
     message_encoding: String,
 }
 
+#[derive(PartialEq)]
 struct RawSchema {
     name: String,
     encoding: String,
@@ -122,7 +124,7 @@ struct RawSchema {
 /// Everything of the file this crate reads: the records, checked by the MCAP reader.
 #[derive(Default)]
 struct Records {
-    schemas: HashMap<u16, RawSchema>,
+    schemas: BTreeMap<u16, RawSchema>,
     channels: BTreeMap<u16, RawChannel>,
     /// (channel id, data), in file order.
     messages: Vec<(u16, Vec<u8>)>,
@@ -162,6 +164,24 @@ fn scan(path: &Path, bytes: &[u8]) -> Result<Records, RecordingError> {
     Ok(out)
 }
 
+/// Keeps `value` as the definition of `id` in `map`: a record may be repeated (the summary
+/// section repeats them) but not redefined.
+fn define_once<T: PartialEq>(
+    map: &mut BTreeMap<u16, T>,
+    id: u16,
+    value: T,
+    what: &str,
+) -> Result<(), String> {
+    match map.get(&id) {
+        Some(known) if *known != value => Err(format!("{what} {id} is defined twice, differently")),
+        Some(_) => Ok(()),
+        None => {
+            map.insert(id, value);
+            Ok(())
+        }
+    }
+}
+
 /// Keeps what `record` holds for the recording; a schema or channel redefined with other
 /// content, or a second run-metadata record, is an error.
 fn take(path: &Path, record: Record<'_>, out: &mut Records) -> Result<(), RecordingError> {
@@ -179,22 +199,7 @@ fn take(path: &Path, record: Record<'_>, out: &mut Records) -> Result<(), Record
                 encoding: header.encoding,
                 data: data.into_owned(),
             };
-            match out.schemas.get(&header.id) {
-                Some(s)
-                    if s.name != schema.name
-                        || s.encoding != schema.encoding
-                        || s.data != schema.data =>
-                {
-                    return Err(invalid(format!(
-                        "schema {} is defined twice, differently",
-                        header.id
-                    )))
-                }
-                Some(_) => {}
-                None => {
-                    out.schemas.insert(header.id, schema);
-                }
-            }
+            define_once(&mut out.schemas, header.id, schema, "schema").map_err(invalid)?;
         }
         Record::Channel(c) => {
             let channel = RawChannel {
@@ -202,22 +207,7 @@ fn take(path: &Path, record: Record<'_>, out: &mut Records) -> Result<(), Record
                 schema_id: c.schema_id,
                 message_encoding: c.message_encoding,
             };
-            match out.channels.get(&c.id) {
-                Some(k)
-                    if k.topic != channel.topic
-                        || k.schema_id != channel.schema_id
-                        || k.message_encoding != channel.message_encoding =>
-                {
-                    return Err(invalid(format!(
-                        "channel {} is defined twice, differently",
-                        c.id
-                    )))
-                }
-                Some(_) => {}
-                None => {
-                    out.channels.insert(c.id, channel);
-                }
-            }
+            define_once(&mut out.channels, c.id, channel, "channel").map_err(invalid)?;
         }
         Record::Message { header, data } => {
             if !out.channels.contains_key(&header.channel_id) {
