@@ -595,3 +595,96 @@ fn a_clock_reading_estimator_replays_on_the_samples_own_clock() {
     assert!(replay(|r| r.sample_time_s));
     assert!(!replay(|r| r.time_s));
 }
+
+/// An estimator that answers 1 N/mm until period `at`, then `value` from there on.
+struct BreaksAt {
+    calls: usize,
+    at: usize,
+    value: f64,
+}
+impl StiffnessEstimator for BreaksAt {
+    fn update(&mut self, _: &Sample) -> f64 {
+        self.calls += 1;
+        if self.calls > self.at {
+            self.value
+        } else {
+            1.0
+        }
+    }
+    fn reset(&mut self) {}
+}
+
+/// A simulated plant that counts the commands it carried out and whether it was stopped.
+struct Watched {
+    object: adaptigrip::plants::SimulatedPlant,
+    commands: usize,
+    stopped: bool,
+}
+impl Plant for Watched {
+    fn period_s(&self) -> f64 {
+        self.object.period_s()
+    }
+    fn read(&mut self) -> Result<Sample, PlantError> {
+        self.object.read()
+    }
+    fn actuate(&mut self, velocity_mm_s: f64) -> Result<(), PlantError> {
+        self.commands += 1;
+        self.object.actuate(velocity_mm_s)
+    }
+    fn stop(&mut self) -> Result<(), PlantError> {
+        self.stopped = true;
+        self.object.stop()
+    }
+}
+
+fn broken_estimate() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(f64::NEG_INFINITY),
+        Just(0.0),
+        Just(-0.0),
+        -1e6f64..0.0,
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    /// A k̂ that is not finite and positive, in any period: the run fails in that period
+    /// with the value and its time, nothing stands in for it (no record of it, no command
+    /// from it), and the plant is stopped.
+    #[test]
+    fn a_broken_estimate_fails_the_run_in_its_period(at in 0usize..100, value in broken_estimate()) {
+        let mut plant = Watched {
+            object: adaptigrip::plants::SimulatedPlant::new(
+                Box::new(LinearObject::new(1.0).unwrap()),
+                Default::default(),
+            )
+            .unwrap(),
+            commands: 0,
+            stopped: false,
+        };
+        let settings = LoopSettings { duration_s: 1.0, approach: None };
+        let step = Step { before_n: 1.0, after_n: 1.0, at_s: 0.0 };
+        let mut records = Vec::new();
+        let result = ClosedLoop::new(
+            &mut plant,
+            BreaksAt { calls: 0, at, value },
+            pi(),
+            step,
+            settings,
+        )
+        .run_with(|r| records.push(*r));
+        match result {
+            Err(LoopError::InvalidEstimate { time_s, value: got }) => {
+                prop_assert!((time_s - at as f64 * 0.01).abs() < 1e-9, "at {} s", time_s);
+                prop_assert!(got.to_bits() == value.to_bits(), "{} for {}", got, value);
+            }
+            other => prop_assert!(false, "{:?}", other),
+        }
+        prop_assert_eq!(records.len(), at);
+        prop_assert_eq!(plant.commands, at);
+        prop_assert!(plant.stopped);
+    }
+}

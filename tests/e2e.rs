@@ -292,13 +292,20 @@ fn watchdog_in(mode: Mode) {
             r.trace.summary, r.faults
         )
     });
-    assert!(latency <= 60.0, "{mode:?}: watchdog after {latency} ms");
-    // 50 ms of timeout and a tick, then the device brakes and reports the finger at rest
-    // the tick it is: the stop at the fingers within 60 ms of the last command.
+    // On the device's clock (the fault carries the time of the last command the device
+    // applied), so the host's scheduling does not enter: the 50 ms timeout, then the first
+    // tick past it.
+    let watchdog_ms = RunSettings::default().config.watchdog_ms as f64;
+    assert!(
+        latency > watchdog_ms && latency <= watchdog_ms + 1.0 + 1e-6,
+        "{mode:?}: watchdog after {latency} ms"
+    );
+    // Then the device brakes and reports the finger at rest the tick it is: the stop at the
+    // fingers within 60 ms of the last command.
     let stop = r.stop_latency_ms.expect("fingers came to rest");
     println!("{mode:?}: watchdog {latency:.1} ms, at rest {stop:.1} ms after the last command");
     assert!(
-        stop <= 60.0,
+        stop >= latency && stop <= 60.0,
         "{mode:?}: at rest {stop} ms after the last command"
     );
     let peak = r.max_force_after_silence_n.unwrap();

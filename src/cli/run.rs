@@ -383,10 +383,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
         if let Some(ms) = report.watchdog_latency_ms {
-            outln!("watchdog          tripped {ms:.1} ms after the last command");
+            outln!("watchdog          tripped {ms:.1} ms after the last command (device clock)");
         }
         if let Some(ms) = report.stop_latency_ms {
-            outln!("stop              fingers at rest {ms:.1} ms after the last command");
+            outln!("stop              fingers at rest {ms:.1} ms after the last command (device clock)");
         }
         outln!(
             "firmware          {} (control period {} µs, state {} bytes)",

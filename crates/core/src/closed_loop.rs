@@ -435,6 +435,12 @@ where
                     sample = self.read(time_s)?;
                 }
                 let record = decide(self, time_s, period_s, &sample);
+                // A broken estimate is the estimator's fault: the run stops here, before the
+                // record (and anything downstream) takes it as a stiffness.
+                let k = record.stiffness_estimate_n_per_mm;
+                if !(k.is_finite() && k > 0.0) {
+                    return Err(LoopError::InvalidEstimate { time_s, value: k });
+                }
                 sink(&record);
                 command(self, &record)?;
             }
@@ -568,6 +574,13 @@ where
             return Ok(None);
         }
         let stiffness_n_per_mm = self.estimator.update(sample);
+        if !(stiffness_n_per_mm.is_finite() && stiffness_n_per_mm > 0.0) {
+            // Nothing acts on k̂ before contact, but a part that returns it is broken.
+            return Err(LoopError::InvalidEstimate {
+                time_s: sample.time_s - approach.start_time_s,
+                value: stiffness_n_per_mm,
+            });
+        }
         approach.max_force_n = approach.max_force_n.max(sample.force_n);
         if sample.time_s - approach.start_time_s >= approach.settings.timeout_s {
             return Err(LoopError::ContactNotReached {

@@ -93,6 +93,27 @@ pub enum LoopError {
         /// The plant's period, in seconds.
         plant_period_s: f64,
     },
+    /// The estimator returned a k̂ that is not finite and positive: a fault of the part,
+    /// which no controller can act on (the stiffness-scaled PI divides by it). The run was
+    /// stopped in that period, before anything acted on it, and nothing stands in for the
+    /// value.
+    ///
+    /// ```
+    /// use adaptigrip_core::LoopError;
+    /// let e = LoopError::InvalidEstimate { time_s: 0.25, value: f64::NAN };
+    /// assert_eq!(
+    ///     e.to_string(),
+    ///     "the estimator returned k̂ = NaN N/mm at t = 0.25 s: an estimate must be finite and > 0"
+    /// );
+    /// ```
+    #[error("the estimator returned k̂ = {value} N/mm at t = {time_s} s: an estimate must be finite and > 0")]
+    InvalidEstimate {
+        /// Seconds since tracking started, or since the approach started for an estimate
+        /// during the approach.
+        time_s: f64,
+        /// What the estimator returned.
+        value: f64,
+    },
 }
 
 /// A setting that is out of range: which one, the value it had and the rule it breaks. The

@@ -61,7 +61,10 @@ pub trait Plant {
 ///
 /// [`update`](StiffnessEstimator::update) is the real-time call: once per period, with the
 /// latest sample, returning k̂ in N/mm. Implementations must always return a finite, positive
-/// value within their configured bounds, whatever the sample holds (NaN, spikes, no contact).
+/// value within their configured bounds, whatever the sample holds (NaN, spikes, no contact):
+/// any other value is a fault of the part, and [`ClosedLoop`](crate::ClosedLoop) stops the
+/// run in that period with [`LoopError::InvalidEstimate`](crate::LoopError::InvalidEstimate)
+/// (the firmware, onboard, with its `ControlFailed` fault).
 ///
 /// ```
 /// use adaptigrip_core::{Sample, StiffnessEstimator};

@@ -40,8 +40,11 @@
 //!   caps the closing velocity so that such a stop fits under the limit even when the finger
 //!   meets that contact in free space ([`FirmwareSettings::safe_closing_mm_s`]).
 //! - **the NaN policy**: a non-finite sensor reading stops the motor, and nothing drives it
-//!   (no command, no back-off, no brake on a velocity it cannot measure) until the readings
-//!   are finite again.
+//!   toward the object (no command, no back-off) until the readings are finite again. A
+//!   closing finger is still braked to rest on the encoder when only the force (or the
+//!   tangential force) reading is bad, so a failing force sensor cannot push it past the
+//!   limit; with the encoder bad too, nothing measures the motion, and the motor gets no
+//!   duty at all.
 
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::protocol::{
@@ -50,8 +53,8 @@ use crate::protocol::{
     PROTOCOL_VERSION,
 };
 use adaptigrip_core::{
-    Approach, ApproachSettings, ClosedLoop, Controller, Estimate, LoopSettings, Plant, PlantError,
-    Reference, Sample, Step, StiffnessEstimator, Trapezoid,
+    Approach, ApproachSettings, ClosedLoop, Controller, Estimate, LoopError, LoopSettings, Plant,
+    PlantError, Reference, Sample, Step, StepRecord, StiffnessEstimator, Trapezoid,
 };
 
 /// One reading of the board's sensors.
@@ -817,6 +820,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             kind,
             time_us: self.now_us,
             force_n: self.last_reading.force_n,
+            last_command_us: self.last_command_us,
         };
         self.send(&message);
     }
@@ -1209,10 +1213,14 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                     self.record.summary.contact_us = self.now_us;
                     self.onboard = Onboard::Tracking { step: 0, steps };
                 }
-                Err(_) => {
-                    self.end_run(RunEnd::Fault(FaultKind::ContactNotReached));
+                Err(error) => {
+                    let kind = match error {
+                        LoopError::InvalidEstimate { .. } => FaultKind::EstimateInvalid,
+                        _ => FaultKind::ContactNotReached,
+                    };
+                    self.end_run(RunEnd::Fault(kind));
                     self.stop_motor();
-                    self.fault(FaultKind::ContactNotReached);
+                    self.fault(kind);
                     return;
                 }
             }
@@ -1226,8 +1234,18 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             }
             let period_s = self.settings.control_period_s();
             let time_s = step as f64 * period_s;
-            let record = self.control.tracking_step(time_s, period_s, &sample);
-            let v = record.velocity_command_mm_s;
+            let estimate = self.control.estimate(time_s, period_s, &sample);
+            let k = estimate.stiffness_n_per_mm;
+            if !(k.is_finite() && k > 0.0) {
+                // The estimator's fault: the run ends here, before the controller divides by
+                // it, and the record keeps the steps before it (as the host's loop does).
+                self.end_run(RunEnd::Fault(FaultKind::EstimateInvalid));
+                self.stop_motor();
+                self.fault(FaultKind::EstimateInvalid);
+                return;
+            }
+            let v = self.control.control(&sample, &estimate);
+            let record = StepRecord::of_period(time_s, &sample, &estimate, v);
             let _ = self.control.actuate(time_s, v);
             self.report = ControlReport {
                 control_step: step,
@@ -1271,13 +1289,31 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
     /// brake's lag may overshoot into opening, never the other way). The direction is fixed
     /// on that first tick, not at the stop: a stop between ticks sees an estimate up to a
     /// tick old, which the property test showed is too stale near the force limit.
+    ///
+    /// The closing speed is the larger of the filtered and the newest difference: the filter
+    /// lags a finger that reverses, and a stop that read the filter alone saw a finger
+    /// closing at 7 mm/s as at rest and let it coast past the force limit (the property
+    /// test's case, kept as a regression test).
     fn brake_holds(&mut self) -> bool {
+        let closing_mm_s = self.closing_mm_s();
         if self.brake_direction == 0.0 {
-            self.brake_direction = if self.velocity_mm_s > 0.0 { 1.0 } else { -1.0 };
+            self.brake_direction = if closing_mm_s > 0.0 { 1.0 } else { -1.0 };
         }
         self.brake_direction > 0.0
-            && self.velocity_mm_s > self.settings.rest_mm_s
+            && closing_mm_s > self.settings.rest_mm_s
             && self.raw_velocity_mm_s > 0.0
+    }
+
+    /// The measured closing speed a stop brakes on, in mm/s: the larger of the filtered
+    /// velocity and the newest encoder difference.
+    fn closing_mm_s(&self) -> f32 {
+        self.velocity_mm_s.max(self.raw_velocity_mm_s)
+    }
+
+    /// A stop's braking duty on a closing finger (`brake_holds`): opposing the motion in
+    /// proportion to the measured closing speed, never closing.
+    fn brake_duty(&self) -> f32 {
+        -self.settings.brake_gain * self.closing_mm_s().max(0.0) * self.settings.duty_per_mm_s
     }
 
     /// The velocity loop's duty toward `setpoint_mm_s`: feed-forward and PI on the measured
@@ -1298,19 +1334,20 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         let dt_s = 1.0 / self.settings.tick_hz;
         let reading = self.board.read_sensors();
         self.last_reading = reading;
-        let finite = reading.force_n.is_finite()
-            && reading.position_mm.is_finite()
-            && reading.tangential_force_n.is_finite();
-        // Velocity from encoder differences, lightly filtered (2 ms).
+        let encoder_finite = reading.position_mm.is_finite();
+        let finite =
+            reading.force_n.is_finite() && encoder_finite && reading.tangential_force_n.is_finite();
+        // Velocity from encoder differences, lightly filtered (2 ms), on every finite encoder
+        // reading (a stop brakes on it even while the force reading is bad).
         // After non-finite readings, the difference spans the ticks since the last finite
         // one (not one tick: that would read the gap's travel as a speed).
-        if let (Some((prev, at)), true) = (self.previous_position_mm, finite) {
+        if let (Some((prev, at)), true) = (self.previous_position_mm, encoder_finite) {
             let ticks = self.ticks.wrapping_add(1).saturating_sub(at).max(1) as f32;
             let raw = (reading.position_mm - prev) / (dt_s * ticks);
             self.raw_velocity_mm_s = raw;
             self.velocity_mm_s += (raw - self.velocity_mm_s) * 0.5;
         }
-        if finite {
+        if encoder_finite {
             self.previous_position_mm = Some((reading.position_mm, self.ticks.wrapping_add(1)));
         }
         self.ticks += 1;
@@ -1392,7 +1429,12 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         let (drive, duty) = if !finite {
             self.braking |= self.motor_active || self.force_limited;
             self.velocity_error_sum = 0.0;
-            (Drive::Off, 0.0)
+            if encoder_finite && self.braking && self.brake_holds() {
+                // The force is not known, the motion is: a closing finger brakes to rest.
+                (Drive::Brake, self.brake_duty())
+            } else {
+                (Drive::Off, 0.0)
+            }
         } else if self.force_limited && within_watchdog {
             self.braking = false;
             self.brake_direction = 0.0;
@@ -1413,8 +1455,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             // A stop of a closing finger brakes (the duty opposes the motion) until it is at
             // rest, so that it stops within a few ms instead of running on into the object.
             self.velocity_error_sum = 0.0;
-            let duty = -self.settings.brake_gain * self.velocity_mm_s * self.settings.duty_per_mm_s;
-            (Drive::Brake, duty)
+            (Drive::Brake, self.brake_duty())
         } else if self.braking && self.velocity_mm_s.abs() > self.settings.rest_mm_s {
             // An opening finger stops on the motor's own braking (no duty): a reversed duty
             // could overshoot into closing, and an opening never presses harder.

@@ -179,6 +179,9 @@ pub struct ReportedFault {
     pub time_s: f64,
     /// Force at the time, in N.
     pub force_n: f64,
+    /// Device time of the newest host message that had fed the device's watchdog, in s (0:
+    /// none since boot).
+    pub last_command_s: f64,
 }
 
 /// The STM32 gripper as a [`Plant`]: `read` returns the newest telemetry (waiting for a fresh
@@ -543,11 +546,13 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 kind,
                 time_us,
                 force_n,
+                last_command_us,
             } => {
                 self.faults.push(ReportedFault {
                     kind,
                     time_s: time_us as f64 * 1e-6,
                     force_n: force_n as f64,
+                    last_command_s: last_command_us as f64 * 1e-6,
                 });
                 false
             }

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The protocol version. A peer with another version is refused at the handshake.
-pub const PROTOCOL_VERSION: u16 = 5;
+pub const PROTOCOL_VERSION: u16 = 6;
 
 /// Who computes the velocity command. Serialized by name (`"host"`, `"split"`,
 /// `"onboard"`) in JSON; on the wire (postcard) by index, as every enum.
@@ -573,11 +573,15 @@ pub enum FaultKind {
     StaleCommand,
     /// Onboard: the contact force was not reached within the plan's approach timeout.
     ContactNotReached,
-    /// The device's controller or estimator produced a non-finite value: motor stopped.
+    /// The device's controller produced a non-finite velocity command: motor stopped.
     ControlFailed,
     /// A command carrying another session than the one the newest `Hello` opened (a host
     /// that reconnected, or a replay): refused, counted, and the motor stopped.
     WrongSession,
+    /// Onboard: the device's estimator returned a k̂ that is not finite and positive (the
+    /// fault's `force_n` field carries the force of that period): the run ended in that
+    /// period, before its controller acted on it, and the motor stopped.
+    EstimateInvalid,
 }
 
 impl FaultKind {
@@ -599,6 +603,7 @@ impl FaultKind {
             FaultKind::ContactNotReached => "contact_not_reached",
             FaultKind::ControlFailed => "control_failed",
             FaultKind::WrongSession => "wrong_session",
+            FaultKind::EstimateInvalid => "estimate_invalid",
         }
     }
 
@@ -612,6 +617,7 @@ impl FaultKind {
                 | FaultKind::WrongSession
                 | FaultKind::NotConfigured
                 | FaultKind::ControlFailed
+                | FaultKind::EstimateInvalid
         )
     }
 }
@@ -679,6 +685,11 @@ pub enum DeviceMessage {
         time_us: u64,
         /// The force at the time, in N.
         force_n: f32,
+        /// Device time of the newest host message that fed the watchdog (a valid command,
+        /// configuration or stop), in µs (0: none since boot): the watchdog's silence, and
+        /// the latency from the host's last command to a fault, on the device's clock
+        /// rather than the host's.
+        last_command_us: u64,
     },
 }
 

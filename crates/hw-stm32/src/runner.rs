@@ -185,12 +185,13 @@ pub struct RunReport {
     pub max_force_limit_n: f64,
     /// Whether the gripper's watchdog fired.
     pub watchdog_tripped: bool,
-    /// From the last command the host sent to the watchdog's fault report, in ms (with
-    /// `--fault-host-silence-at`).
+    /// From the last command the device applied to its watchdog's fault, in ms, on the
+    /// device's clock (with `--fault-host-silence-at`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub watchdog_latency_ms: Option<f64>,
-    /// From the last command the host sent to the first telemetry record with the fingers at
-    /// rest (below 0.5 mm/s) after the watchdog fired, in ms.
+    /// From the last command the device applied to the first telemetry record with the
+    /// fingers at rest (below 0.5 mm/s) after its watchdog fired, in ms, on the device's
+    /// clock.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stop_latency_ms: Option<f64>,
     /// Largest force measured after the host went silent, in N.
@@ -880,27 +881,30 @@ fn report<L: ByteLink>(
             &MetricsSettings { cycle_s, ..d },
         )
     });
-    let silence = settings
-        .fault_host_silence_at_s
-        .and(gripper.last_command_s());
-    let watchdog_latency_ms = silence.and_then(|last| {
+    // Latencies on the device's clock: from the newest command the device had applied when
+    // its watchdog fired (the fault carries its time) to the fault, and to the first record
+    // with the fingers at rest (the device's own 1 kHz velocity measurement below 0.5 mm/s,
+    // reported the tick it is). The host's view of when its last command went out lags the
+    // device by however late it read the telemetry, which a loaded machine makes long.
+    let watchdog = settings.fault_host_silence_at_s.and_then(|_| {
         gripper
             .faults()
             .iter()
-            .find(|f| f.kind == FaultKind::Watchdog && f.time_s >= last)
-            .map(|f| (f.time_s - last) * 1000.0)
+            .find(|f| f.kind == FaultKind::Watchdog && f.last_command_s > 0.0)
+            .copied()
     });
+    let watchdog_latency_ms = watchdog.map(|f| (f.time_s - f.last_command_s) * 1000.0);
     let log = gripper.telemetry_log();
-    // At rest: the device's own velocity measurement (1 kHz encoder differences, filtered)
-    // below 0.5 mm/s.
-    let stop_latency_ms = silence
-        .zip(watchdog_latency_ms)
-        .and_then(|(last, fault_ms)| {
-            let tripped_s = last + fault_ms / 1000.0;
-            log.iter()
-                .find(|r| r.time_s >= tripped_s && r.velocity_mm_s.abs() < 0.5)
-                .map(|r| (r.time_s - last) * 1000.0)
-        });
+    let stop_latency_ms = watchdog.and_then(|f| {
+        log.iter()
+            .find(|r| r.time_s >= f.time_s && r.velocity_mm_s.abs() < 0.5)
+            .map(|r| (r.time_s - f.last_command_s) * 1000.0)
+    });
+    let silence = settings.fault_host_silence_at_s.and(
+        watchdog
+            .map(|f| f.last_command_s)
+            .or(gripper.last_command_s()),
+    );
     let max_force_after_silence_n = silence.map(|last| {
         log.iter()
             .filter(|r| r.time_s >= last)

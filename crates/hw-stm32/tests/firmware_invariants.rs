@@ -9,11 +9,14 @@
 //!
 //! - the motor is driven by a command only in a configured session, with a fresh valid
 //!   command not undone since, within the watchdog time of the last valid command, and on a
-//!   finite reading (a non-finite one gets no duty at all);
+//!   finite reading (a non-finite one gets no duty but a brake's on a finger the encoder
+//!   still sees closing, and none at all when the encoder reading is the bad one);
 //! - the force limit's back-off drives only in a configured session, within the watchdog
 //!   time, on a finite reading: a `Hello` ends every motion, back-off included;
 //! - the force never passes the configured limit (nor the board's), at any velocity the
-//!   device allows, on objects up to 60 N/mm behind the 8 N/mm fingertip;
+//!   device allows, on objects up to 60 N/mm behind the 8 N/mm fingertip, a bad force
+//!   reading included (the device brakes on the encoder); only a finger that coasts because
+//!   its encoder reads NaN may go past it, by exactly the coast the model computes;
 //! - the configuration in force and the count of wrong-session commands are the model's.
 
 use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
@@ -225,11 +228,11 @@ struct Model {
     wrong_session: u32,
     /// The force limit of the newest configuration.
     limit_n: Option<f32>,
-    /// What the force may reach above the limit until it is back under it and the finger
-    /// has stopped closing: what a stop from the velocity at a (re)configuration or a Hello
-    /// still adds (a new limit takes effect at once, the finger's momentum does not), or
-    /// without bound after the finger coasted on a non-finite reading (no duty, so not the
-    /// device's to bound).
+    /// What the force may reach above the limit until the stop it covers can add nothing
+    /// more: what a stop from the velocity at a (re)configuration or a Hello still adds (a
+    /// new limit takes effect at once, the finger's momentum does not), or the whole coast
+    /// of a finger closing when its encoder read NaN (no duty, so not the device's to
+    /// bound).
     allowance_n: f32,
 }
 
@@ -497,12 +500,14 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
                     let glitch =
                         glitch.filter(|_| (from..from.saturating_add(glitched)).contains(&i));
                     fw.board_mut().glitch = glitch;
-                    let closing_before = fw.board().inner.velocity_mm_s() > 0.5;
                     if glitch.is_some() {
                         model.commanded = false;
-                        if closing_before {
-                            model.allowance_n = f32::INFINITY;
-                        }
+                    }
+                    if glitch == Some(Glitch::PositionNan) {
+                        // Nothing measures the motion: the finger coasts (at most to where
+                        // a coast from here ends).
+                        let coast_n = coasted_force_n(&object, &fw.board().inner);
+                        model.allowance_n = model.allowance_n.max(coast_n);
                     }
                     if !model.within_watchdog(now_us) {
                         model.commanded = false;
@@ -510,8 +515,22 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
                     fw.tick(now_us);
                     let duty = fw.board().inner.duty();
                     let drive = fw.drive();
-                    if glitch.is_some() {
-                        prop_assert_eq!(duty, 0.0, "duty on a {:?} reading", glitch);
+                    match glitch {
+                        Some(Glitch::PositionNan) => {
+                            prop_assert_eq!(duty, 0.0, "duty on a {:?} reading", glitch);
+                            prop_assert_eq!(fw.drive(), Drive::Off);
+                        }
+                        Some(_) => {
+                            // At most a brake, which never closes.
+                            prop_assert!(
+                                matches!(fw.drive(), Drive::Off | Drive::Brake) && duty <= 0.0,
+                                "{:?} with duty {} on a {:?} reading",
+                                fw.drive(),
+                                duty,
+                                glitch
+                            );
+                        }
+                        None => {}
                     }
                     match drive {
                         Drive::Command => {
@@ -553,9 +572,9 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
                         object
                     );
                     prop_assert!(force_n <= hard_max_n.max(model.allowance_n) + 1e-3);
-                    // The allowance lasts until the stop it covers is over: the force back
-                    // under the limit, the finger no longer closing.
-                    if force_n <= limit_n && fw.board().inner.velocity_mm_s() <= 0.5 {
+                    // The allowance lasts until the stop it covers is over: even a coast from
+                    // here (no brake at all) would stay under the limit.
+                    if coasted_force_n(&object, &fw.board().inner) <= limit_n {
                         model.allowance_n = 0.0;
                     }
                 }
@@ -607,6 +626,15 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
     Ok(())
 }
 
+/// The force where a finger that coasts from now on (no duty: the emulated motor's speed
+/// decays with its time constant, step by step) comes to rest: the most that any stop from
+/// here can reach, since every brake opposes the motion.
+fn coasted_force_n(object: &EmulatedObject, board: &EmulatedBoard) -> f32 {
+    let q = (-object.step_s / object.motor_time_constant_s).exp();
+    let travel_mm = board.velocity_mm_s().max(0.0) * object.step_s * q / (1.0 - q);
+    object.force_n(board.position_mm() + travel_mm)
+}
+
 /// A session's opening: a Hello and a valid host-mode configuration (so that most
 /// sequences reach the states where the motor may run).
 fn opening() -> Vec<Op> {
@@ -640,4 +668,84 @@ proptest! {
         let ops = if opened { opening().into_iter().chain(ops).collect() } else { ops };
         check(ops, object)?;
     }
+}
+
+fn configure(watchdog_ms: u16, max_force_n: f32, max_velocity_mm_s: f32) -> Op {
+    Op::Send(
+        SessionPick::Current,
+        SeqPick::Next,
+        Command::Configure(Config {
+            mode: Mode::Host,
+            watchdog_ms,
+            max_force_n,
+            max_velocity_mm_s,
+            telemetry_every_ticks: 10,
+        }),
+    )
+}
+
+fn velocity(seq: SeqPick, velocity_mm_s: f32) -> Op {
+    Op::Send(SessionPick::Current, seq, Command::Velocity(velocity_mm_s))
+}
+
+fn ticks(ticks: u16, glitch: Option<Glitch>, from: u16, glitched: u16) -> Op {
+    Op::Ticks {
+        ticks,
+        glitch,
+        from,
+        glitched,
+    }
+}
+
+fn noiseless(gap_mm: f32, stiffness: f32) -> EmulatedObject {
+    EmulatedObject {
+        gap_mm,
+        stiffness,
+        force_noise_n: 0.0,
+        ..EmulatedObject::default()
+    }
+}
+
+/// The force sensor reads NaN from just before contact on a stiff object (6.65 N/mm with
+/// the fingertip), the finger closing at the 57 mm/s a 2.1 N limit allows: the device brakes
+/// on the encoder, and the force stays under the limit. (It once coasted on: 2.1028 N.)
+#[test]
+fn a_nan_force_reading_while_closing_brakes_under_the_limit() {
+    let mut ops = opening();
+    ops.extend([
+        configure(41, 2.100411, 89.50257),
+        velocity(SeqPick::Next, 110.54629),
+        ticks(68, Some(Glitch::ForceNan), 41, 27),
+    ]);
+    check(ops, noiseless(2.3505695, 39.672726)).unwrap();
+}
+
+/// At 16.4 N the limit is lowered to 0.5 N, and a Hello of another version ends the
+/// session in the same breath, while the finger reverses (closing at 8.6 mm/s, its filtered
+/// velocity still near zero): the stop brakes on the newest encoder difference and adds no
+/// more than a stop from that speed. (It once took the finger for at rest and coasted 14 mN
+/// past that.)
+#[test]
+fn a_stop_brakes_a_reversing_finger_its_filtered_velocity_calls_at_rest() {
+    let mut ops = opening();
+    ops.extend([
+        configure(52, 20.0, 100.0),
+        velocity(SeqPick::Next, 0.0),
+        velocity(SeqPick::Next, 0.0),
+        configure(201, 0.5, 10.0),
+        velocity(SeqPick::Next, 100.0),
+        ticks(50, None, 0, 1),
+        ticks(2, None, 0, 1),
+        velocity(SeqPick::Any(4), 143.71846),
+        ticks(4, None, 0, 1),
+        configure(1, 0.5, 10.0),
+        Op::Hello {
+            good_version: false,
+        },
+        Op::Hello {
+            good_version: false,
+        },
+        ticks(11, None, 0, 1),
+    ]);
+    check(ops, noiseless(0.21287581, 28.825214)).unwrap();
 }

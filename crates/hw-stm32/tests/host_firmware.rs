@@ -849,3 +849,91 @@ fn replies<L: ByteLink>(l: &mut L) -> Vec<DeviceMessage> {
     }
     replies
 }
+
+/// Answers 1 N/mm for its first `good` calls, then `value`.
+struct BreaksAfter {
+    calls: u32,
+    good: u32,
+    value: f64,
+}
+impl StiffnessEstimator for BreaksAfter {
+    fn update(&mut self, _: &adaptigrip_core::Sample) -> f64 {
+        self.calls += 1;
+        if self.calls > self.good {
+            self.value
+        } else {
+            1.0
+        }
+    }
+    fn reset(&mut self) {
+        self.calls = 0;
+    }
+}
+
+/// A k̂ that is not finite and positive fails the run, in host mode (the host's estimator)
+/// and onboard (the device's): the gripper is stopped, the run reports no metrics, and its
+/// failure says what the estimator returned; onboard, the device's record ends on the
+/// `estimate_invalid` fault with the steps before it. Nothing stands in for the value.
+#[test]
+fn a_broken_estimate_fails_the_run_in_host_mode_and_onboard() {
+    let object = EmulatedObject::default();
+    let settings = run_settings(4.0);
+    for value in [f64::NAN, f64::INFINITY, 0.0, -1.0] {
+        let broken = || BreaksAfter {
+            calls: 0,
+            good: 300,
+            value,
+        };
+        let error = run_host(link(object), "broken+pi", broken(), pi(), &settings).unwrap_err();
+        let text = chain(&error);
+        assert!(
+            text.contains(&format!("the estimator returned k̂ = {value} N/mm")),
+            "{text}"
+        );
+        let report = error.report().expect("a report of the failed run");
+        assert!(report.metrics.is_none(), "{value}: metrics of a failed run");
+        assert!(!report.failures.is_empty());
+        assert!(
+            report
+                .trace
+                .records
+                .iter()
+                .all(|r| r.stiffness_estimate_n_per_mm == 1.0),
+            "{value}: a record holds the broken estimate"
+        );
+
+        let onboard = run_onboard(
+            device(object, "broken+pi", broken(), pi()),
+            Some("broken+pi"),
+            &settings,
+        );
+        let report = match &onboard {
+            Ok(r) => r,
+            Err(e) => e.report().expect("a report of the failed run"),
+        };
+        let record = report.device_record.expect("the device's record");
+        assert_eq!(
+            record.end,
+            RunEnd::Fault(FaultKind::EstimateInvalid),
+            "{value}: {:?}",
+            report.failures
+        );
+        assert!(
+            report
+                .faults
+                .iter()
+                .any(|f| f.kind == FaultKind::EstimateInvalid),
+            "{:?}",
+            report.faults
+        );
+        assert!(report.metrics.is_none(), "{value}: metrics of a failed run");
+        assert!(!report.failures.is_empty());
+        // The tracking steps before the fault: the 300 good calls less the approach's (1.5 s
+        // of it on this object), and not one after.
+        let approach_calls = record.contact_us / 10_000;
+        assert!(
+            record.steps > 0 && record.steps as u64 + approach_calls <= 301,
+            "{record:?}"
+        );
+    }
+}

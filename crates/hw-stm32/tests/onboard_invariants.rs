@@ -8,10 +8,9 @@
 //! - the motor is driven by a command only during the device's own run, or for a host
 //!   command within the watchdog time (host silence never ends a run: no run ends on the
 //!   watchdog);
-//! - a non-finite reading gets no duty, and ends a run in progress (its record says
-//!   `SensorInvalid`);
-//! - the force never passes the configured limit, except by what a stop the device had no
-//!   say in adds (a finger coasting on a non-finite reading);
+//! - a non-finite force reading gets no duty but a brake's on a finger the encoder sees
+//!   closing, and ends a run in progress (its record says `SensorInvalid`);
+//! - the force never passes the configured limit, a NaN force reading included;
 //! - a run never tracks more steps than its plan, and it ends only as its record says;
 //! - the record holds at most its capacity, evenly decimated (a power-of-two stride, entry i
 //!   the step i x stride), and each recorded step the host downloads is the step its
@@ -212,9 +211,6 @@ fn check(ops: Vec<Op>, object: EmulatedObject, max_force_n: f32) -> Result<(), T
     let mut now_us = 0u64;
     // The newest host command that drives the motor (an `Open`), while it is in force.
     let mut host_command_us: Option<u64> = None;
-    // What the force may reach above the limit: unbounded after a coast on a NaN reading
-    // of a closing finger, until it is back under the limit and no longer closing.
-    let mut allowance_n = 0.0f32;
     let mut seen = Seen::default();
     let mut run = fw.record_summary().run;
     // Whether the session in force sent the configuration (one opened during a run has
@@ -304,14 +300,17 @@ fn check(ops: Vec<Op>, object: EmulatedObject, max_force_n: f32) -> Result<(), T
                     let glitch = nan > 0 && (from..from.saturating_add(nan)).contains(&i);
                     fw.board_mut().nan = glitch;
                     let active = matches!(fw.phase(), Phase::Approach | Phase::Tracking);
-                    if glitch && fw.board().inner.velocity_mm_s() > 0.5 {
-                        allowance_n = f32::INFINITY;
-                    }
                     fw.tick(now_us);
                     let summary = fw.record_summary();
                     let duty = fw.board().inner.duty();
                     if glitch {
-                        prop_assert_eq!(duty, 0.0, "duty on a NaN reading");
+                        // At most a brake on the encoder, which never closes.
+                        prop_assert!(
+                            matches!(fw.drive(), Drive::Off | Drive::Brake) && duty <= 0.0,
+                            "{:?} with duty {} on a NaN reading",
+                            fw.drive(),
+                            duty
+                        );
                         host_command_us = None;
                         if active {
                             prop_assert_eq!(fw.phase(), Phase::Done);
@@ -345,15 +344,13 @@ fn check(ops: Vec<Op>, object: EmulatedObject, max_force_n: f32) -> Result<(), T
                         prop_assert!(summary.end != RunEnd::Running);
                     }
                     let force_n = fw.board().inner.true_force_n();
+                    // A NaN force reading included: the device brakes on the encoder.
                     prop_assert!(
-                        force_n <= max_force_n.max(allowance_n) + 1e-3,
+                        force_n <= max_force_n + 1e-3,
                         "{} N above the limit {} N",
                         force_n,
                         max_force_n
                     );
-                    if force_n <= max_force_n && fw.board().inner.velocity_mm_s() <= 0.5 {
-                        allowance_n = 0.0;
-                    }
                 }
                 fw.board_mut().nan = false;
             }

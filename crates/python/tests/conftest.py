@@ -100,3 +100,17 @@ class Boom(Ema):
         if sample.force_n > 1.0:
             raise ZeroDivisionError("boom at 1 N")
         return super().update(sample)
+
+
+class BreaksAfter:
+    """An estimator that answers 1 N/mm for the first second, then `value` (NaN, infinite,
+    zero or negative: a broken estimate, returned rather than raised)."""
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, sample: adaptigrip.Sample) -> float:
+        return self.value if sample.time_s > 1.0 else 1.0

@@ -7,7 +7,7 @@ import math
 import pytest
 
 import adaptigrip
-from conftest import Boom, Ema
+from conftest import Boom, BreaksAfter, Ema
 
 
 def test_a_python_estimator_runs_in_host_mode_on_the_emulated_gripper():
@@ -31,6 +31,11 @@ def test_an_exception_on_the_gripper_stops_it_and_is_raised():
     assert "Boom.update raised ZeroDivisionError" in str(info.value)
     assert "the gripper was stopped" in str(info.value)
     assert isinstance(info.value.__cause__, ZeroDivisionError)
+
+
+def test_a_broken_estimate_on_the_gripper_stops_it_and_fails_the_run():
+    with pytest.raises(adaptigrip.DeviceError, match="the estimator returned k̂ = NaN N/mm"):
+        adaptigrip.run_emulated(adaptigrip.Combination(BreaksAfter(math.nan), "pi"), mode="host", duration_s=4)
 
 
 def test_a_missing_image_is_a_device_error(tmp_path):

@@ -2,12 +2,13 @@
 tested, and their exceptions."""
 
 import math
+import re
 import threading
 
 import pytest
 
 import adaptigrip
-from conftest import Boom, Ema, PythonPi
+from conftest import Boom, BreaksAfter, Ema, PythonPi
 
 
 def test_an_ema_estimator_in_python_is_benched_beside_lsm_pi(cli):
@@ -184,3 +185,15 @@ def test_check_convergence_passes_a_good_estimator_and_shrinks_a_bad_one():
         adaptigrip.check_convergence(Biased, cases=16)
     with pytest.raises(adaptigrip.PartError, match="Boom.update"):
         adaptigrip.check_convergence(Boom, cases=4)
+
+
+@pytest.mark.parametrize("value, printed", [(math.nan, "NaN"), (math.inf, "inf"), (0.0, "0"), (-1.0, "-1")])
+def test_a_broken_estimate_fails_the_run_naming_the_value(value, printed):
+    # Returned, not raised: nothing holds the previous estimate in its place, and no figure
+    # of the run is reported.
+    combo = adaptigrip.Combination(BreaksAfter(value), "pi", name="broken+pi")
+    expected = re.escape(f"the estimator returned k̂ = {printed} N/mm at t = ")
+    with pytest.raises(adaptigrip.LoopError, match=expected):
+        adaptigrip.simulate("tofu", combo, duration_s=4)
+    with pytest.raises(adaptigrip.LoopError, match=expected):
+        adaptigrip.bench([combo], objects=["tofu", "cake"], duration_s=4, seeds=1)

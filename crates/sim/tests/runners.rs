@@ -426,3 +426,48 @@ fn the_native_lstm_gives_the_onnx_runtime_numbers() {
         );
     }
 }
+
+/// A broken estimate (NaN, infinite, zero, negative) fails `simulate` and the bench, naming
+/// the combination, the value and the time: nothing holds a previous estimate in its place,
+/// so no figure of such a run is ever tabulated.
+#[test]
+fn a_broken_estimate_fails_simulate_and_the_bench_naming_the_value() {
+    struct Broken(f64, u32);
+    impl StiffnessEstimator for Broken {
+        fn update(&mut self, _: &Sample) -> f64 {
+            self.1 += 1;
+            if self.1 > 200 {
+                self.0
+            } else {
+                1.0
+            }
+        }
+        fn reset(&mut self) {
+            self.1 = 0;
+        }
+    }
+    let scenario = short_scenario(1);
+    for value in [f64::NAN, f64::INFINITY, 0.0, -0.0, -1.0] {
+        let combo = Combination::new("broken+pi", move |c| {
+            Ok((
+                Broken(value, 0),
+                StiffnessScaledPi::new(PiSettings::for_period(c.period_s))?,
+            ))
+        });
+        let err = adaptigrip_sim::simulate(
+            &scenario.objects[0],
+            &combo,
+            &scenario.conditions,
+            &scenario.reference,
+        )
+        .unwrap_err();
+        let text = err.to_string();
+        assert!(text.starts_with("broken+pi on \"weight\": "), "{text}");
+        assert!(
+            text.contains(&format!("the estimator returned k̂ = {value} N/mm at t = ")),
+            "{text}"
+        );
+        let err = bench(&scenario, &[combo], 1, &|| {}, &|_| {}).unwrap_err();
+        assert!(err.to_string().contains("the estimator returned"), "{err}");
+    }
+}

@@ -20,7 +20,9 @@ from ._native import (
 )
 
 class Estimator(Protocol):
-    def update(self, sample: Sample) -> float: ...
+    def update(self, sample: Sample) -> float:
+        """k̂ in N/mm, finite and > 0: any other value fails the run (``LoopError``, or
+        ``DeviceError`` on the gripper) naming it and its time."""
     def reset(self) -> None: ...
 
 class Controller(Protocol):
