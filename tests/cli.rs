@@ -1317,9 +1317,10 @@ fn replay_names_the_file_line_of_a_bad_truth_cell() {
 }
 
 /// `run` bounds its work before it touches a gripper: a duration beyond an hour, a
-/// non-finite one, a NaN force limit, a corruption rate outside [0, 1] or a zero link
-/// timeout are refused with
-/// the valid range, and no QEMU is booted or port opened for them.
+/// non-finite one or one of fewer than 10 control periods, a NaN force limit, a plan whose
+/// target the force limit would hold it below (the default trapezoid's 6 N under 2 N), a
+/// corruption rate outside [0, 1] or a zero link timeout are refused with the valid range,
+/// in every mode, and no QEMU is booted or port opened for them.
 #[test]
 fn run_refuses_unbounded_or_meaningless_settings_before_connecting() {
     let base = ["run", "--port", "/nonexistent/tty", "--combo", "lsm+pi"];
@@ -1333,6 +1334,22 @@ fn run_refuses_unbounded_or_meaningless_settings_before_connecting() {
             "--duration must be in (0, 3600] s",
         ),
         (&["--max-force", "nan"][..], "--max-force must be"),
+        (
+            &["--duration", "0.001"][..],
+            "--duration = 0.001 s at a period of 0.01 s is 0 control periods: a run needs at least 10",
+        ),
+        (
+            &["--duration", "0.01", "--mode", "onboard"][..],
+            "is 1 control periods: a run needs at least 10",
+        ),
+        (
+            &["--max-force", "2", "--mode", "onboard"][..],
+            "the plan's highest target, 6 N, is not below the force limit (--max-force = 2 N)",
+        ),
+        (
+            &["--max-force", "6", "--mode", "split"][..],
+            "is not below the force limit (--max-force = 6 N)",
+        ),
         (&["--fault-corrupt", "2"][..], "[0, 1]"),
         (
             &["--link-timeout-ms", "0"][..],

@@ -103,3 +103,35 @@ fn a_late_burst_never_settles() {
     assert!(!m.settled);
     assert!((m.probing_time_s - 10.0).abs() < 1e-9);
 }
+
+/// A loop held off its target (a 100 N plan the finger stays 65 N short of, as a force limit
+/// or a stalled finger leaves it) has a perfectly steady sliding RMSE, and is not settled:
+/// settled means the target was reached. The same steady error on a target it is small
+/// against settles.
+#[test]
+fn a_steady_error_the_size_of_the_target_is_not_settled() {
+    let held: Vec<StepRecord> = (0..1000)
+        .map(|i| StepRecord {
+            time_s: i as f64 * 0.01,
+            force_n: 35.0,
+            target_force_n: 100.0,
+            ..Default::default()
+        })
+        .collect();
+    let m = evaluate(&held, 0.01, &one_second_cycles());
+    assert!((m.asymptotic_error_n - 65.0).abs() < 1e-9, "{m:?}");
+    assert!(!m.settled, "{m:?}");
+    assert_eq!(
+        m.probing_time_s, 10.0,
+        "an unsettled run probes for its whole length"
+    );
+    let close: Vec<StepRecord> = held
+        .iter()
+        .map(|r| StepRecord {
+            force_n: 99.0,
+            ..*r
+        })
+        .collect();
+    let m = evaluate(&close, 0.01, &one_second_cycles());
+    assert!(m.settled, "{m:?}");
+}

@@ -2,7 +2,7 @@
 //! under QEMU with `--emulated`).
 
 use super::out_dir;
-use adaptigrip::deploy::{device_reference, run_on_gripper, DeployError};
+use adaptigrip::deploy::{check_run, device_reference, run_on_gripper, DeployError};
 use adaptigrip::hardware::link::ByteLink;
 use adaptigrip::hardware::link::SerialLink;
 use adaptigrip::hardware::protocol::Mode;
@@ -198,6 +198,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None if args.emulated => adaptigrip::hardware::qemu::EMULATED_LINK_TIMEOUT_S,
         None => settings.link_timeout_s,
     };
+    // What the device or the loop cannot honour is refused before a gripper is touched (a
+    // download's plan is the device's own).
+    if !args.download {
+        let planned = RunSettings {
+            reference: device_reference(&reference)?,
+            ..settings.clone()
+        };
+        check_run(&planned).map_err(|e| anyhow::anyhow!("{}", flag_names(&e.to_string())))?;
+    }
     let (outcome, device) = if args.emulated {
         let firmware = emulated_image(&args)?;
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
@@ -592,4 +601,12 @@ fn run_combo(
         Err(DeployError::Run(error)) => Ok(Some(Err(error))),
         Err(error) => Err(error.into()),
     }
+}
+
+/// A deploy check's message as the command line's user reads it: its keys as the flags that
+/// set them.
+fn flag_names(message: &str) -> String {
+    message
+        .replace("`duration_s`", "--duration")
+        .replace("`max_force_n`", "--max-force")
 }

@@ -15,11 +15,14 @@
 //!   quarter of the DFT's bin spacing). Sensor noise spreads over every frequency and puts
 //!   about σ √(3/N) into one line (0.002 N for σ = 0.05 N over 16 s at 100 Hz); a loop
 //!   that oscillates puts its whole oscillation there.
-//! * **Settled**: the sliding RMSE ended inside the probing band *and* the oscillation is at
+//! * **Settled**: the sliding RMSE ended inside the probing band, the oscillation is at
 //!   most `oscillation_multiple` × the noise floor (`noise_floor_n`, never taken below
-//!   0.01 N). A run that does not settle gets the run's length as its probing time, so an
-//!   oscillating loop, whose sliding RMSE is steady from the start, can never show a short
-//!   one.
+//!   0.01 N), *and* the target was reached: E is at most `reach_fraction` of the rms target
+//!   over the same last cycles (or at most that noise floor). A loop held off its target (by
+//!   a force limit, a stalled finger, a saturated command) has a steady sliding RMSE of the
+//!   order of the target itself, and does not count as settled. A run that does not settle
+//!   gets the run's length as its probing time, so an oscillating loop, whose sliding RMSE
+//!   is steady from the start, can never show a short one.
 
 use crate::StepRecord;
 use alloc::vec::Vec;
@@ -33,6 +36,7 @@ use alloc::vec::Vec;
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default))]
 pub struct MetricsSettings {
     /// Sliding-RMSE window: one reference cycle, in seconds.
     pub cycle_s: f64,
@@ -51,6 +55,9 @@ pub struct MetricsSettings {
     /// The lowest frequency counted as an oscillation, in Hz: slower periodic error is the
     /// plan's own (a trapezoid's ramps, a sine), which the asymptotic error already holds.
     pub oscillation_min_hz: f64,
+    /// The largest asymptotic error a settled run may keep, as a fraction of the rms target
+    /// over the last cycles: beyond it the target was not reached.
+    pub reach_fraction: f64,
 }
 
 impl Default for MetricsSettings {
@@ -63,6 +70,7 @@ impl Default for MetricsSettings {
             noise_floor_n: 0.02,
             oscillation_multiple: 1.0,
             oscillation_min_hz: 1.0,
+            reach_fraction: 0.3,
         }
     }
 }
@@ -257,8 +265,21 @@ pub fn evaluate(
         period_s,
         settings.oscillation_min_hz,
     );
-    let limit_n = settings.oscillation_multiple * settings.noise_floor_n.max(0.01);
+    let floor_n = settings.noise_floor_n.max(0.01);
+    let limit_n = settings.oscillation_multiple * floor_n;
     if oscillation_n.is_nan() || oscillation_n > limit_n {
+        settled = false;
+    }
+    // The target reached: a steady error the size of the target is a loop held off it.
+    let tail = &records[records.len() - tail_steps..];
+    let target_rms_n = libm::sqrt(
+        tail.iter()
+            .map(|r| r.target_force_n * r.target_force_n)
+            .sum::<f64>()
+            / tail.len().max(1) as f64,
+    );
+    let reached = asymptotic_error_n <= (settings.reach_fraction * target_rms_n).max(floor_n);
+    if !reached {
         settled = false;
     }
     if !settled {

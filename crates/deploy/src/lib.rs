@@ -25,7 +25,7 @@ use adaptigrip_hw_stm32::qemu::{
 use adaptigrip_hw_stm32::runner::{
     run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
 };
-use adaptigrip_plants::{Conditions, ReferenceSpec};
+use adaptigrip_plants::{ranges, Conditions, ReferenceSpec};
 use adaptigrip_sim::{BuildError, Combination};
 use std::path::Path;
 
@@ -39,6 +39,11 @@ pub enum DeployError {
         /// The reference's kind (`sine`).
         kind: &'static str,
     },
+    /// The run asks for what the device or the loop cannot honour (a duration out of range,
+    /// a plan whose target the force limit would hold it below): refused before anything
+    /// moves, naming the value and its range.
+    #[error("{0}")]
+    Invalid(String),
     /// The combination's parts could not be built.
     #[error("{combination}: {error}")]
     Build {
@@ -83,6 +88,42 @@ pub fn device_reference(reference: &ReferenceSpec) -> Result<DeviceReference, De
     }
 }
 
+/// Checks, before anything moves, what a run on the gripper asks for: the tracking duration
+/// (within [`ranges::DURATION_S`], and 10 to 1e6 control periods at the settings' period, as
+/// every simulated run), and a plan the force limit lets it track (its highest target below
+/// `config.max_force_n`: the device holds the force under the limit, so such a run could only
+/// fail to reach its target).
+///
+/// ```
+/// use adaptigrip_deploy::check_run;
+/// use adaptigrip_hw_stm32::runner::RunSettings;
+/// assert!(check_run(&RunSettings::default()).is_ok());
+/// let short = RunSettings { duration_s: 0.001, ..RunSettings::default() };
+/// assert!(check_run(&short).unwrap_err().to_string().contains("at least 10"));
+/// let mut strong = RunSettings::default();
+/// strong.config.max_force_n = 2.0; // the default trapezoid goes up to 4 N
+/// assert!(check_run(&strong).unwrap_err().to_string().contains("force limit"));
+/// ```
+pub fn check_run(settings: &RunSettings) -> Result<(), DeployError> {
+    let invalid = |e: &dyn std::fmt::Display| DeployError::Invalid(e.to_string());
+    ranges::DURATION_S
+        .check("duration_s", settings.duration_s)
+        .map_err(|e| invalid(&e))?;
+    ranges::check_steps("duration_s", settings.duration_s, settings.period_s)
+        .map_err(|e| invalid(&e))?;
+    let peak_n = match settings.reference {
+        DeviceReference::Trapezoid(t) => t.low_n.max(t.high_n),
+        DeviceReference::Step(s) => s.before_n.max(s.after_n),
+    };
+    let limit_n = settings.config.max_force_n as f64;
+    if peak_n >= limit_n {
+        return Err(DeployError::Invalid(format!(
+            "the plan's highest target, {peak_n} N, is not below the force limit (`max_force_n` = {limit_n} N): the device holds the force under its limit, so the run could not reach its target; lower the reference or raise the limit (at most the board's own, 20 N on the built-in one)"
+        )));
+    }
+    Ok(())
+}
+
 /// Runs `combination` on the gripper behind `link` in `mode`, tracking `reference` after the
 /// settings' approach. Host mode builds both parts, split mode only the estimator (the
 /// image's controller must be the combination's), onboard mode none: the image must run
@@ -100,6 +141,7 @@ pub fn run_on_gripper<L: ByteLink>(
         reference: device_reference(reference)?,
         ..settings.clone()
     };
+    check_run(&settings)?;
     let name = combination.name();
     if mode == Mode::Onboard {
         return Ok(run_onboard(link, Some(name), &settings)?);
@@ -132,6 +174,10 @@ pub fn run_emulated(
     reference: &ReferenceSpec,
     settings: &RunSettings,
 ) -> Result<RunReport, DeployError> {
+    check_run(&RunSettings {
+        reference: device_reference(reference)?,
+        ..settings.clone()
+    })?;
     let image = find_firmware_for_mode(firmware, combination.name(), mode)?;
     let (_qemu, stream) = EmulatedGripper::boot(&image)?;
     run_on_gripper(

@@ -816,11 +816,17 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
     }
 
     fn fault(&mut self, kind: FaultKind) {
+        self.fault_about(kind, f32::NAN);
+    }
+
+    /// A fault about a value a part produced (the estimate, the command), which it carries.
+    fn fault_about(&mut self, kind: FaultKind, value: f32) {
         let message = DeviceMessage::Fault {
             kind,
             time_us: self.now_us,
             force_n: self.last_reading.force_n,
             last_command_us: self.last_command_us,
+            value,
         };
         self.send(&message);
     }
@@ -1214,13 +1220,15 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                     self.onboard = Onboard::Tracking { step: 0, steps };
                 }
                 Err(error) => {
-                    let kind = match error {
-                        LoopError::InvalidEstimate { .. } => FaultKind::EstimateInvalid,
-                        _ => FaultKind::ContactNotReached,
+                    let (kind, value) = match error {
+                        LoopError::InvalidEstimate { value, .. } => {
+                            (FaultKind::EstimateInvalid, value as f32)
+                        }
+                        _ => (FaultKind::ContactNotReached, f32::NAN),
                     };
                     self.end_run(RunEnd::Fault(kind));
                     self.stop_motor();
-                    self.fault(kind);
+                    self.fault_about(kind, value);
                     return;
                 }
             }
@@ -1241,7 +1249,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                 // it, and the record keeps the steps before it (as the host's loop does).
                 self.end_run(RunEnd::Fault(FaultKind::EstimateInvalid));
                 self.stop_motor();
-                self.fault(FaultKind::EstimateInvalid);
+                self.fault_about(FaultKind::EstimateInvalid, k as f32);
                 return;
             }
             let v = self.control.control(&sample, &estimate);
@@ -1280,7 +1288,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         } else {
             self.end_run(RunEnd::Fault(FaultKind::ControlFailed));
             self.stop_motor();
-            self.fault(FaultKind::ControlFailed);
+            self.fault_about(FaultKind::ControlFailed, velocity_mm_s as f32);
         }
     }
 

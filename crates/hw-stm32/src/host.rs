@@ -182,6 +182,9 @@ pub struct ReportedFault {
     /// Device time of the newest host message that had fed the device's watchdog, in s (0:
     /// none since boot).
     pub last_command_s: f64,
+    /// The value a part produced that the fault is about (the estimate of an
+    /// `estimate_invalid`, the command of a `control_failed`); NaN for the others.
+    pub value: f64,
 }
 
 /// The STM32 gripper as a [`Plant`]: `read` returns the newest telemetry (waiting for a fresh
@@ -547,12 +550,14 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 time_us,
                 force_n,
                 last_command_us,
+                value,
             } => {
                 self.faults.push(ReportedFault {
                     kind,
                     time_s: time_us as f64 * 1e-6,
                     force_n: force_n as f64,
                     last_command_s: last_command_us as f64 * 1e-6,
+                    value: value as f64,
                 });
                 false
             }

@@ -579,8 +579,8 @@ pub enum FaultKind {
     /// that reconnected, or a replay): refused, counted, and the motor stopped.
     WrongSession,
     /// Onboard: the device's estimator returned a k̂ that is not finite and positive (the
-    /// fault's `force_n` field carries the force of that period): the run ended in that
-    /// period, before its controller acted on it, and the motor stopped.
+    /// fault carries it): the run ended in that period, before its controller acted on it,
+    /// and the motor stopped.
     EstimateInvalid,
 }
 
@@ -617,7 +617,6 @@ impl FaultKind {
                 | FaultKind::WrongSession
                 | FaultKind::NotConfigured
                 | FaultKind::ControlFailed
-                | FaultKind::EstimateInvalid
         )
     }
 }
@@ -690,6 +689,10 @@ pub enum DeviceMessage {
         /// the latency from the host's last command to a fault, on the device's clock
         /// rather than the host's.
         last_command_us: u64,
+        /// The value a part produced that the fault is about: the estimate k̂ in N/mm for
+        /// `EstimateInvalid`, the velocity command in mm/s for `ControlFailed`; NaN for
+        /// every other fault.
+        value: f32,
     },
 }
 

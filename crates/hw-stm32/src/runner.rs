@@ -851,9 +851,16 @@ fn report<L: ByteLink>(
         None => telemetry_loss,
     };
     let device_record = outcome.and_then(|o| o.device_record);
+    // Whether the plan was tracked to its end: by the device's own record where the host
+    // has it (a last step whose telemetry and download were both lost does not make a run
+    // that completed on the device read as one that ended early), else by the trace.
+    let covers_plan = match device_record {
+        Some(record) => record.end.completed() && record.steps >= record.planned_steps,
+        None => tracked_s + 0.5 * period_s >= settings.duration_s,
+    };
     let mut failures = failures_of(
         !trace.records.is_empty(),
-        tracked_s + 0.5 * period_s >= settings.duration_s,
+        covers_plan,
         tracked_s,
         gripper.faults(),
         loss,
@@ -974,6 +981,12 @@ fn failures_of(
         .count();
     if trips > 0 {
         failures.push(format!("the watchdog stopped the motor {trips} time(s)"));
+    }
+    if let Some(f) = faults.iter().find(|f| f.kind == FaultKind::EstimateInvalid) {
+        failures.push(format!(
+            "the device's estimator returned k̂ = {} N/mm at device time {:.3} s: an estimate must be finite and > 0, and the device stopped the run there",
+            f.value, f.time_s
+        ));
     }
     let refusals = faults.iter().filter(|f| f.kind.is_refusal()).count();
     if refusals > 0 {

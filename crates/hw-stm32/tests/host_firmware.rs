@@ -927,7 +927,17 @@ fn a_broken_estimate_fails_the_run_in_host_mode_and_onboard() {
             report.faults
         );
         assert!(report.metrics.is_none(), "{value}: metrics of a failed run");
-        assert!(!report.failures.is_empty());
+        let said = format!("the device's estimator returned k̂ = {value} N/mm at device time");
+        assert!(
+            report.failures.iter().any(|f| f.contains(&said)),
+            "{:?}",
+            report.failures
+        );
+        assert!(
+            !report.failures.iter().any(|f| f.contains("refused")),
+            "a broken estimate is no refused command: {:?}",
+            report.failures
+        );
         // The tracking steps before the fault: the 300 good calls less the approach's (1.5 s
         // of it on this object), and not one after.
         let approach_calls = record.contact_us / 10_000;

@@ -3,6 +3,7 @@
 `make qemu` installs qemu-system-arm; `make python-test` does both first)."""
 
 import math
+import re
 
 import pytest
 
@@ -36,6 +37,18 @@ def test_an_exception_on_the_gripper_stops_it_and_is_raised():
 def test_a_broken_estimate_on_the_gripper_stops_it_and_fails_the_run():
     with pytest.raises(adaptigrip.DeviceError, match="the estimator returned k̂ = NaN N/mm"):
         adaptigrip.run_emulated(adaptigrip.Combination(BreaksAfter(math.nan), "pi"), mode="host", duration_s=4)
+
+
+@pytest.mark.parametrize("mode", ["host", "split", "onboard"])
+def test_what_the_gripper_cannot_honour_is_a_value_error_before_anything_boots(tmp_path, mode):
+    # The image does not exist: a check after the image search would raise DeviceError.
+    missing = tmp_path / "none.elf"
+    for duration_s, needle in [(0.001, "at least 10"), (3601.0, "(0, 3600] s"), (50_000.0, "(0, 3600] s")]:
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            adaptigrip.run_emulated("lsm+pi", mode=mode, firmware=missing, duration_s=duration_s)
+    strong = {"reference": {"kind": "step", "before_n": 1.0, "after_n": 19.9, "at_s": 1.0}}
+    with pytest.raises(ValueError, match="not below the force limit"):
+        adaptigrip.run_emulated("lsm+pi", mode=mode, firmware=missing, duration_s=4, scenario=strong)
 
 
 def test_a_missing_image_is_a_device_error(tmp_path):

@@ -78,7 +78,8 @@ def test_an_exception_stops_the_loop_and_is_raised_naming_the_call():
         adaptigrip.simulate("tofu", adaptigrip.Combination(Boom), duration_s=8)
     message = str(info.value)
     assert "Boom.update raised ZeroDivisionError: boom at 1 N" in message
-    assert "invalid velocity command" in message  # the plant refused the gated command
+    # The adapter's NaN answer is a broken estimate: the loop stopped in that period.
+    assert "the estimator returned k̂ = NaN N/mm" in message
     assert isinstance(info.value.__cause__, ZeroDivisionError)
     assert isinstance(info.value, adaptigrip.LoopError)
 
@@ -122,11 +123,11 @@ class RaisesAtOnce(Ema):
         raise ValueError("no estimate yet")
 
 
-def test_an_exception_during_the_approach_stops_the_run_at_contact():
+def test_an_exception_during_the_approach_stops_the_run_in_that_period():
     with pytest.raises(adaptigrip.PartError, match="RaisesAtOnce.update raised ValueError: no estimate yet") as info:
         adaptigrip.simulate("tofu", adaptigrip.Combination(RaisesAtOnce), duration_s=5)
-    # The approach drives at its own velocity; the first tracking period's command is refused.
-    assert "plant error at t = 0 s: invalid velocity command" in str(info.value)
+    # The estimator's first call, at the approach's first sample: nothing waits for contact.
+    assert "the estimator returned k̂ = NaN N/mm at t = 0 s" in str(info.value)
 
 
 def test_an_exception_in_a_grasp_is_the_loops_error():
