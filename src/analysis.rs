@@ -27,6 +27,25 @@ pub fn fmt_end(v: f64) -> String {
     }
 }
 
+/// A number as a person reads it: to 12 significant digits (no float noise: `22.7`, not
+/// `22.700000000000003`), plain in [0.01, 1e4), in exponent form outside (`1e-300`, not
+/// three hundred digits).
+///
+/// ```
+/// assert_eq!(adaptigrip::analysis::short(0.5), "0.5");
+/// assert_eq!(adaptigrip::analysis::short(1e-300), "1e-300");
+/// assert_eq!(adaptigrip::analysis::short(0.0227 * 1e3), "22.7");
+/// assert_eq!(adaptigrip::analysis::short(0.0), "0");
+/// ```
+pub fn short(v: f64) -> String {
+    let v = format!("{v:.11e}").parse::<f64>().unwrap_or(v);
+    if v.is_finite() && v != 0.0 && (v.abs() >= 1e4 || v.abs() < 1e-2) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// The delayed-loop analysis of the stiffness-scaled PI with `gains`, the force measured
 /// `delay_steps` periods late: as JSON (the keys of `adaptigrip stability --json`) and as the
 /// text lines the command prints. An error says why the loop cannot be analysed.
@@ -38,15 +57,16 @@ pub fn fmt_end(v: f64) -> String {
 pub fn delayed_loop(gains: PiGains, delay_steps: usize) -> Result<(Value, Vec<String>), String> {
     let head = format!(
         "gains P = K_P T = {}, I = K_I T = {}; force measured {delay_steps} period(s) late",
-        gains.p, gains.i
+        short(gains.p),
+        short(gains.i)
     );
     let l = match DelayedLoop::new(gains, delay_steps) {
         Ok(l) => l,
         Err(DelayedLoopError::NeverStable) => {
             let why = format!(
                 "unstable for every constant eta in [0.01, 1000] (small gains need P > D I: here {} vs {})",
-                gains.p,
-                delay_steps as f64 * gains.i
+                short(gains.p),
+                short(delay_steps as f64 * gains.i)
             );
             let r1 = spectral_radius_of(&delayed_system_matrix(1.0, gains, delay_steps));
             let (best, rbest) = smallest_delayed_radius(gains, delay_steps);
@@ -70,7 +90,9 @@ pub fn delayed_loop(gains: PiGains, delay_steps: usize) -> Result<(Value, Vec<St
         }
         Err(e) => {
             return Err(format!(
-                "cannot analyse gains {gains:?} with {delay_steps} period(s) of delay: {e}"
+                "cannot analyse gains P = {}, I = {} with {delay_steps} period(s) of delay: {e}",
+                short(gains.p),
+                short(gains.i)
             ))
         }
     };

@@ -677,6 +677,20 @@ fn out_of_range_settings_are_refused_with_the_range() {
         &["bench", "--combos", "lsm+pi", "--seeds", "1000000"],
         &["--seeds", "[1, 1000]"],
     );
+    // A negative or fractional count is told the range too, not only "a whole number".
+    for seeds in ["-3", "2.5", "0"] {
+        refused(
+            &["bench", "--combos", "lsm+pi", "--seeds", seeds],
+            &["--seeds", "must be a whole number in [1, 1000]"],
+        );
+    }
+    // A lag longer than a design covers: refused by mpc:lag as by pi:lag, in ms and periods.
+    for combo in ["lsm+pi:lag:1000:1e5", "lsm+mpc:lag:1000:1e5"] {
+        refused(
+            &["simulate", "--object", "linear_1", "--combo", combo],
+            &["the lag's delay, 1000 ms, is 100 periods of 10 ms"],
+        );
+    }
     refused(
         &["grasp", "--duration", "1e9"],
         &["--duration", "(0, 3600] s"],

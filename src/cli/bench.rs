@@ -35,7 +35,7 @@ pub struct Args {
     )]
     mode: HilMode,
     /// Noise seeds per object x combination (metrics are averaged over them).
-    #[arg(value_parser = super::whole_number::<u64>, long, value_name = "N", default_value_t = 1)]
+    #[arg(value_parser = bench_seeds, long, value_name = "N", default_value_t = 1)]
     seeds: u64,
     /// A condition preset that replaces the scenario's [conditions]: `default` (the
     /// benchmark's) or `rig` (a lead-screw gripper with a strain-gauge force sensor: delay,
@@ -240,4 +240,14 @@ fn bench_hil(args: &Args, scenario: &adaptigrip::plants::Scenario) -> anyhow::Re
         );
     }
     Ok(())
+}
+
+/// `--seeds`: a whole number in the bench's range, said with the range whatever is wrong
+/// (`-3` is told `[1, 1000]`, not only that it is no whole number).
+fn bench_seeds(s: &str) -> Result<u64, String> {
+    let range = ranges::BENCH_SEEDS;
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.fract() == 0.0 && range.contains(v) => Ok(v as u64),
+        _ => Err(format!("must be a whole number in {range}, got {s}")),
+    }
 }

@@ -1,6 +1,6 @@
 //! `adaptigrip stability`.
 
-use adaptigrip::analysis::{delayed_loop, end, fmt_end};
+use adaptigrip::analysis::{delayed_loop, end, fmt_end, short};
 use adaptigrip::controllers::{H2_I, H2_P};
 use adaptigrip::plants::ranges::{DELAY_STEPS, PI_GAIN_I, PI_GAIN_P};
 use adaptigrip::plants::Conditions;
@@ -211,12 +211,12 @@ fn analyse_lagged(gains: &Gains, lag: LoopLag) -> anyhow::Result<(Value, Vec<Str
     let l = LaggedLoop::new(g, lag);
     lines.push(format!(
         "gains P = K_P T = {}, I = K_I T = {}; force read {} ms late through a {} Hz filter, drive lag {} ms, period {} ms",
-        g.p,
-        g.i,
-        lag.force_delay_s * 1e3,
-        lag.force_bandwidth_hz,
-        lag.velocity_lag_s * 1e3,
-        lag.period_s * 1e3
+        short(g.p),
+        short(g.i),
+        short(lag.force_delay_s * 1e3),
+        short(lag.force_bandwidth_hz),
+        short(lag.velocity_lag_s * 1e3),
+        short(lag.period_s * 1e3)
     ));
     value["gains"] = json!({ "p": g.p, "i": g.i });
     value["lag"] = json!({

@@ -80,11 +80,16 @@ impl Default for MetricsSettings {
 /// ```
 /// use adaptigrip_core::{metrics::{evaluate, MetricsSettings}, StepRecord};
 /// let records: Vec<StepRecord> = (0..100)
-///     .map(|i| StepRecord { time_s: i as f64 * 0.1, force_n: 1.0, target_force_n: 1.5, ..Default::default() })
+///     .map(|i| StepRecord { time_s: i as f64 * 0.1, force_n: 1.4, target_force_n: 1.5, ..Default::default() })
 ///     .collect();
 /// let m = evaluate(&records, 0.1, &MetricsSettings { cycle_s: 1.0, ..Default::default() });
-/// assert!((m.asymptotic_error_n - 0.5).abs() < 1e-12);
+/// assert!((m.asymptotic_error_n - 0.1).abs() < 1e-12);
+/// assert!(m.settled);
 /// assert_eq!(m.probing_time_s, 0.0);
+/// // Held a third short of the target: steady, but the target was not reached.
+/// let held: Vec<StepRecord> = records.iter().map(|r| StepRecord { force_n: 1.0, ..*r }).collect();
+/// let m = evaluate(&held, 0.1, &MetricsSettings { cycle_s: 1.0, ..Default::default() });
+/// assert!(!m.settled);
 /// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]

@@ -183,8 +183,11 @@ pub struct ReportedFault {
     /// none since boot).
     pub last_command_s: f64,
     /// The value a part produced that the fault is about (the estimate of an
-    /// `estimate_invalid`, the command of a `control_failed`); NaN for the others.
-    pub value: f64,
+    /// `estimate_invalid`, the command of a `control_failed`); none for the others. Left out
+    /// of JSON (JSON has no NaN or infinity, which such a value often is): the run's
+    /// `failures` say it in words.
+    #[serde(skip)]
+    pub value: Option<f64>,
 }
 
 /// The STM32 gripper as a [`Plant`]: `read` returns the newest telemetry (waiting for a fresh
@@ -557,7 +560,10 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     time_s: time_us as f64 * 1e-6,
                     force_n: force_n as f64,
                     last_command_s: last_command_us as f64 * 1e-6,
-                    value: value as f64,
+                    // A part's non-finite output is carried as it is; the other faults
+                    // carry NaN for "no value".
+                    value: matches!(kind, FaultKind::EstimateInvalid | FaultKind::ControlFailed)
+                        .then_some(value as f64),
                 });
                 false
             }

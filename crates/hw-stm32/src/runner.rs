@@ -985,7 +985,8 @@ fn failures_of(
     if let Some(f) = faults.iter().find(|f| f.kind == FaultKind::EstimateInvalid) {
         failures.push(format!(
             "the device's estimator returned k̂ = {} N/mm at device time {:.3} s: an estimate must be finite and > 0, and the device stopped the run there",
-            f.value, f.time_s
+            f.value.unwrap_or(f64::NAN),
+            f.time_s
         ));
     }
     let refusals = faults.iter().filter(|f| f.kind.is_refusal()).count();

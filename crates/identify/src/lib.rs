@@ -277,12 +277,13 @@ pub fn identify(recording: &Recording) -> Result<Identified, IdentifyError> {
 }
 
 impl Identified {
-    /// `base` with every identified field replaced (period, sensor delay, bandwidth and
-    /// noise, backlash, velocity lag, jitter); the rest (the object-side values, the bias
-    /// drift, which one run cannot tell from the object's creep) as in `base`.
+    /// `base` with every identified field replaced (the nominal period,
+    /// [`nominal_period_s`], sensor delay, bandwidth and noise, backlash, velocity lag,
+    /// jitter); the rest (the object-side values, the bias drift, which one run cannot tell
+    /// from the object's creep) as in `base`.
     pub fn conditions(&self, base: &Conditions) -> Conditions {
         Conditions {
-            period_s: self.period_s,
+            period_s: nominal_period_s(self.period_s),
             force_delay_s: self.force_delay_s.value,
             force_bandwidth_hz: self.force_bandwidth_hz.value,
             force_noise_n: self.force_noise_n.value,
@@ -304,7 +305,15 @@ impl Identified {
             )
         };
         let mut out = String::from("[conditions]\n");
-        out += &format!("period_s = {}\n", round_sig(self.period_s));
+        let nominal_s = nominal_period_s(self.period_s);
+        if nominal_s == round_sig(self.period_s) {
+            out += &format!("period_s = {nominal_s}\n");
+        } else {
+            out += &format!(
+                "period_s = {nominal_s}  # the loop's nominal period; the samples' median spacing is {} s\n",
+                round_sig(self.period_s)
+            );
+        }
         out += &line("force_delay_s", &self.force_delay_s, "s");
         if self.force_bandwidth_hz.value > 0.0 {
             out += &line("force_bandwidth_hz", &self.force_bandwidth_hz, "Hz");
@@ -321,6 +330,30 @@ impl Identified {
         out += &line("velocity_lag_s", &self.velocity_lag_s, "s");
         out += &line("period_jitter_s", &self.period_jitter_s, "s");
         out
+    }
+}
+
+/// The control period a loop was built for, from the median spacing of its samples: that
+/// spacing to 2 significant digits when it lies within 1 % of it (a loop's period is a
+/// round number; a real clock runs a little off it, and a part built for 0.01 s refuses a
+/// plant at 0.01005 s), else to 4.
+///
+/// ```
+/// use adaptigrip_identify::nominal_period_s;
+/// assert_eq!(nominal_period_s(0.01005), 0.01);
+/// assert_eq!(nominal_period_s(0.0125), 0.0125);
+/// ```
+pub fn nominal_period_s(median_spacing_s: f64) -> f64 {
+    if !(median_spacing_s.is_finite() && median_spacing_s > 0.0) {
+        return median_spacing_s;
+    }
+    let magnitude = 10f64.powf(median_spacing_s.log10().floor() - 1.0);
+    let round = (median_spacing_s / magnitude).round() * magnitude;
+    let round = format!("{round:.2e}").parse::<f64>().unwrap_or(round);
+    if (round - median_spacing_s).abs() <= 0.01 * median_spacing_s {
+        round
+    } else {
+        round_sig(median_spacing_s)
     }
 }
 

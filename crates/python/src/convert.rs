@@ -22,6 +22,11 @@ pyo3::create_exception!(
 /// and validator of scenario files ([`Scenario::from_toml`]) and its errors name the key.
 fn dict_to_toml(value: &Bound<'_, PyAny>, wrap: Option<&str>) -> PyResult<String> {
     let py = value.py();
+    if let Some((key, number)) = non_finite(value, "")? {
+        return Err(ScenarioError::new_err(format!(
+            "<dict>: key `{key}` is {number}: every number of a scenario must be finite"
+        )));
+    }
     let text: String = py
         .import("json")?
         .getattr("dumps")?
@@ -37,6 +42,64 @@ fn dict_to_toml(value: &Bound<'_, PyAny>, wrap: Option<&str>) -> PyResult<String
     let table: toml::Value = serde_json::from_value(json)
         .map_err(|e| ScenarioError::new_err(format!("<dict>: {e} (TOML has no null)")))?;
     toml::to_string(&table).map_err(|e| ScenarioError::new_err(format!("<dict>: {e}")))
+}
+
+/// The first float in `value` (a dict's values, a list's items, nested) that is NaN or
+/// infinite, with its key path (`object.0.stiffness_n_per_mm`), so that the error names it
+/// instead of JSON's column.
+fn non_finite(value: &Bound<'_, PyAny>, path: &str) -> PyResult<Option<(String, f64)>> {
+    let join = |key: &str| {
+        if path.is_empty() {
+            key.to_string()
+        } else {
+            format!("{path}.{key}")
+        }
+    };
+    if let Ok(dict) = value.cast::<PyDict>() {
+        for (k, v) in dict.iter() {
+            if let Some(found) = non_finite(&v, &join(&k.str()?.to_string_lossy()))? {
+                return Ok(Some(found));
+            }
+        }
+    } else if let Ok(list) = value.cast::<pyo3::types::PyList>() {
+        for (i, v) in list.iter().enumerate() {
+            if let Some(found) = non_finite(&v, &join(&i.to_string()))? {
+                return Ok(Some(found));
+            }
+        }
+    } else if let Ok(float) = value.cast::<pyo3::types::PyFloat>() {
+        let x = float.value();
+        if !x.is_finite() {
+            return Ok(Some((path.to_string(), x)));
+        }
+    }
+    Ok(None)
+}
+
+/// A whole-number argument `name` within `range`, or a `ValueError` that says the range
+/// (a negative number is not a bare `OverflowError`).
+pub fn whole_number(
+    name: &str,
+    value: i64,
+    range: &adaptigrip::plants::ranges::Range,
+) -> PyResult<u64> {
+    if value >= 0 && range.contains(value as f64) {
+        Ok(value as u64)
+    } else {
+        Err(PyValueError::new_err(format!(
+            "{name} must be a whole number in {range}, got {value}"
+        )))
+    }
+}
+
+/// A noise seed: any whole number >= 0.
+pub fn seed(value: Option<i64>) -> PyResult<Option<u64>> {
+    match value {
+        Some(v) if v < 0 => Err(PyValueError::new_err(format!(
+            "seed must be a whole number >= 0, got {v}"
+        ))),
+        other => Ok(other.map(|v| v as u64)),
+    }
 }
 
 fn parse_toml(text: &str, file: &str) -> PyResult<Scenario> {

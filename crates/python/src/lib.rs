@@ -176,10 +176,11 @@ fn simulate<'py>(
     scenario: Option<&Bound<'py, PyAny>>,
     conditions: Option<&Bound<'py, PyAny>>,
     duration_s: Option<f64>,
-    seed: Option<u64>,
+    seed: Option<i64>,
     out: Option<PathBuf>,
     force: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let seed = convert::seed(seed)?;
     let mut scenario = convert::scenario(scenario)?;
     convert::conditions(&mut scenario, conditions, duration_s, seed)?;
     let object = convert::object(object, &scenario)?;
@@ -232,13 +233,15 @@ fn bench_py<'py>(
     objects: Option<Vec<String>>,
     conditions: Option<&Bound<'py, PyAny>>,
     duration_s: Option<f64>,
-    seeds: u64,
-    seed: Option<u64>,
+    seeds: i64,
+    seed: Option<i64>,
     lstm_runtime: &str,
     out: Option<PathBuf>,
     force: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let runtime = self::lstm_runtime(lstm_runtime)?;
+    let seeds = convert::whole_number("seeds", seeds, &adaptigrip::plants::ranges::BENCH_SEEDS)?;
+    let seed = convert::seed(seed)?;
     let mut scenario = match scenario {
         Some(s) => convert::scenario(Some(s))?,
         None => adaptigrip::plants::library::builtin_scenario(),
@@ -313,8 +316,9 @@ fn grasp<'py>(
     scenario: Option<&Bound<'py, PyAny>>,
     duration_s: Option<f64>,
     lift_acceleration_m_s2: Option<f64>,
-    seed: Option<u64>,
+    seed: Option<i64>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let seed = convert::seed(seed)?;
     let (mut conditions, pool) = match scenario {
         Some(s) => {
             let s = convert::scenario(Some(s))?;
@@ -381,9 +385,14 @@ fn grasp<'py>(
 #[pyo3(signature = (delay_steps=0, gains=(1.0, 0.5)))]
 fn stability<'py>(
     py: Python<'py>,
-    delay_steps: usize,
+    delay_steps: i64,
     gains: (f64, f64),
 ) -> PyResult<Bound<'py, PyAny>> {
+    let delay_steps = convert::whole_number(
+        "delay_steps",
+        delay_steps,
+        &adaptigrip::plants::ranges::DELAY_STEPS,
+    )? as usize;
     let (value, _lines) =
         adaptigrip::analysis::delayed_loop(PiGains::new(gains.0, gains.1), delay_steps)
             .map_err(PyValueError::new_err)?;

@@ -100,3 +100,20 @@ def test_bad_input_is_named():
         adaptigrip.simulate("tofu", 42)
     with pytest.raises(ValueError, match="seeds"):
         adaptigrip.bench(["lsm+pi"], seeds=0)
+
+
+def test_bad_numbers_are_named_with_their_range():
+    # A NaN in a dict names its key (not JSON's column), and a negative count is a
+    # ValueError with the range, not a bare OverflowError.
+    with pytest.raises(adaptigrip.ScenarioError, match="key `stiffness_n_per_mm` is NaN"):
+        adaptigrip.simulate({"name": "s", "model": "linear", "stiffness_n_per_mm": float("nan")}, "lsm+pi")
+    with pytest.raises(adaptigrip.ScenarioError, match="key `conditions.force_noise_n` is inf"):
+        adaptigrip.bench(["lsm+pi"], scenario={"conditions": {"force_noise_n": float("inf")}})
+    with pytest.raises(ValueError, match=r"seeds must be a whole number in \[1, 1000\], got -3"):
+        adaptigrip.bench(["lsm+pi"], seeds=-3)
+    with pytest.raises(ValueError, match="seed must be a whole number >= 0, got -1"):
+        adaptigrip.simulate("tofu", "lsm+pi", seed=-1)
+    with pytest.raises(ValueError, match="seed must be a whole number >= 0, got -1"):
+        adaptigrip.grasp(["lsm+pi"], names=["cake"], seed=-1)
+    with pytest.raises(ValueError, match=r"delay_steps must be a whole number in \[0, 20\] control periods, got -1"):
+        adaptigrip.stability(delay_steps=-1)

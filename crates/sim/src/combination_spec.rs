@@ -256,7 +256,7 @@ impl fmt::Display for LagSource {
             Self::Explicit {
                 force_delay_s,
                 force_bandwidth_hz,
-            } => write!(f, "lag:{}:{}", force_delay_s * 1e3, force_bandwidth_hz),
+            } => write!(f, "lag:{}:{}", round_ms(*force_delay_s), force_bandwidth_hz),
         }
     }
 }
@@ -302,9 +302,13 @@ pub fn lag_designed_pi(
     conditions: &Conditions,
 ) -> Result<StiffnessScaledPi, String> {
     let lag = source.loop_lag(conditions);
-    lag.validate().map_err(str::to_string)?;
-    let gains = lag_designed_gains(&lag)
-        .ok_or_else(|| format!("no PI gains meet the lag design for {lag:?}, even relaxed"))?;
+    check_lag(&lag)?;
+    let gains = lag_designed_gains(&lag).ok_or_else(|| {
+        format!(
+            "no PI gains meet the lag design for {}, even relaxed",
+            describe_lag(&lag)
+        )
+    })?;
     StiffnessScaledPi::new(PiSettings {
         proportional_gain_per_s: gains.p / conditions.period_s,
         integral_gain_per_s: gains.i / conditions.period_s,
@@ -313,6 +317,49 @@ pub fn lag_designed_pi(
         period_s: conditions.period_s,
     })
     .map_err(|e| e.to_string())
+}
+
+/// A loop's lag in words: `a 15 ms delay, a 20 Hz sensor filter and a 5 ms drive lag at a
+/// 10 ms period`.
+///
+/// ```
+/// use adaptigrip_sim::combination_spec::describe_lag;
+/// let lag = adaptigrip_stability::LoopLag { period_s: 0.01, force_delay_s: 0.015, force_bandwidth_hz: 20.0, velocity_lag_s: 0.005 };
+/// assert_eq!(describe_lag(&lag), "a 15 ms delay, a 20 Hz sensor filter and a 5 ms drive lag at a 10 ms period");
+/// ```
+pub fn describe_lag(lag: &LoopLag) -> String {
+    let filter = if lag.force_bandwidth_hz > 0.0 {
+        format!("a {} Hz sensor filter", lag.force_bandwidth_hz)
+    } else {
+        "no sensor filter".to_string()
+    };
+    format!(
+        "a {} ms delay, {filter} and a {} ms drive lag at a {} ms period",
+        round_ms(lag.force_delay_s),
+        round_ms(lag.velocity_lag_s),
+        round_ms(lag.period_s)
+    )
+}
+
+/// Seconds as milliseconds, without float noise (`0.015` s is `15`, not `15.000000000000002`).
+fn round_ms(s: f64) -> f64 {
+    (s * 1e3 * 1e6).round() / 1e6
+}
+
+/// Checks a lag a design is asked for (`pi:lag` and `mpc:lag` alike): [`LoopLag::validate`],
+/// with the delay's limit said in milliseconds and periods.
+fn check_lag(lag: &LoopLag) -> Result<(), String> {
+    use adaptigrip_stability::MAX_LAG_DELAY_PERIODS;
+    if lag.period_s > 0.0 && lag.delay_periods() > MAX_LAG_DELAY_PERIODS {
+        return Err(format!(
+            "the lag's delay, {} ms, is {} periods of {} ms: a lag design covers at most {MAX_LAG_DELAY_PERIODS} ({} ms at this period)",
+            round_ms(lag.force_delay_s),
+            (lag.delay_periods() * 1e3).round() / 1e3,
+            round_ms(lag.period_s),
+            round_ms(MAX_LAG_DELAY_PERIODS * lag.period_s)
+        ));
+    }
+    lag.validate().map_err(str::to_string)
 }
 
 /// The MPC as the combinations build it for `conditions`: their period and velocity limit,
@@ -596,6 +643,7 @@ impl CombinationSpec {
             #[cfg(feature = "mpc")]
             ControllerKind::MpcLag(source) => {
                 use adaptigrip_controllers::{CompensatedLag, LagCompensated};
+                check_lag(&source.loop_lag(conditions)).map_err(err)?;
                 let sensor = source.sensor_lag(conditions);
                 let lag = CompensatedLag {
                     period_s: conditions.period_s,
@@ -627,6 +675,40 @@ impl CombinationSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A name with explicit lag values prints as it was written (22.7 ms is 0.0227 s, whose
+    /// product with 1e3 is 22.700000000000003: no float noise in tables and reports).
+    #[test]
+    fn explicit_lag_names_print_as_written() {
+        for name in [
+            "lstm@lag:22.7:0+pi:lag:22.7:0",
+            "kalman@lag:15:20+mpc:lag:15:20",
+            "lsm@lag:0.3:7.5+pi:lag:0.3:7.5",
+        ] {
+            let spec: CombinationSpec = name.parse().unwrap();
+            assert_eq!(spec.to_string(), name);
+        }
+    }
+
+    /// A lag longer than a design covers is refused by `pi:lag` and `mpc:lag` alike, before
+    /// anything runs, in milliseconds and periods; one within it builds.
+    #[cfg(feature = "mpc")]
+    #[test]
+    fn both_lag_designs_refuse_a_delay_beyond_twenty_periods() {
+        let conditions = Conditions::default();
+        for controller in ["pi:lag", "mpc:lag"] {
+            let spec: CombinationSpec = format!("lsm+{controller}:1000:1e5").parse().unwrap();
+            let e = spec.build_controller(&conditions).err().expect("refused");
+            assert!(
+                e.to_string().contains(
+                    "the lag's delay, 1000 ms, is 100 periods of 10 ms: a lag design covers at most 20 (200 ms at this period)"
+                ),
+                "{controller}: {e}"
+            );
+            let spec: CombinationSpec = format!("lsm+{controller}:50:20").parse().unwrap();
+            assert!(spec.build_controller(&conditions).is_ok(), "{controller}");
+        }
+    }
 
     #[test]
     fn parameters_outside_their_range_are_refused_with_it() {

@@ -214,6 +214,7 @@ pub fn grasp_all(
     settings: &GraspSettings,
     keep: &(dyn Fn(&GraspResult) + Sync),
 ) -> Result<Vec<GraspRow>, SimError> {
+    crate::simulate::distinct_names(combinations)?;
     for object in objects {
         grasp_parameters(object)?;
     }

@@ -400,15 +400,7 @@ pub fn bench(
             .validate()
             .map_err(spec_error(&format!("object \"{}\"", object.name)))?;
     }
-    let mut names = std::collections::HashSet::new();
-    for c in combinations {
-        if !names.insert(c.name()) {
-            return Err(SimError::Invalid(format!(
-                "combination \"{}\" is named twice: every column needs its own name",
-                c.name()
-            )));
-        }
-    }
+    distinct_names(combinations)?;
     let jobs: Vec<(usize, usize, u64)> = (0..scenario.objects.len())
         .flat_map(|o| (0..combinations.len()).flat_map(move |c| (0..seeds).map(move |s| (o, c, s))))
         .collect();
@@ -433,6 +425,21 @@ pub fn bench(
     let metrics = results.into_iter().collect::<Result<Vec<_>, _>>()?;
     let names: Vec<&str> = combinations.iter().map(Combination::name).collect();
     Ok(bench_report(scenario, &names, seeds, &metrics))
+}
+
+/// Refuses a list of combinations in which a name comes twice: every column of a bench and
+/// every row group of a grasp table is one combination's.
+pub(crate) fn distinct_names(combinations: &[Combination]) -> Result<(), SimError> {
+    let mut names = std::collections::HashSet::new();
+    for c in combinations {
+        if !names.insert(c.name()) {
+            return Err(SimError::Invalid(format!(
+                "combination \"{}\" is named twice: every column needs its own name",
+                c.name()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The benchmark's report from the metrics of its runs, given in job order: objects in the

@@ -59,6 +59,16 @@ fn two_columns_with_one_name_are_refused() {
     let err = bench(&short_scenario(1), &combos, 1, &|| {}, &|_| {}).unwrap_err();
     assert!(matches!(err, SimError::Invalid(_)), "{err}");
     assert!(err.to_string().contains("named twice"), "{err}");
+    // The grasp table too: two row groups of one name are refused before any grasp runs.
+    let err = adaptigrip_sim::grasp_all(
+        &grasp_objects()[..1],
+        &combos,
+        &Scenario::default().conditions,
+        &GraspSettings::default(),
+        &|_| {},
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("named twice"), "{err}");
 }
 
 #[test]
