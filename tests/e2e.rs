@@ -267,6 +267,69 @@ fn an_onboard_run_finishes_after_the_host_disconnects_and_downloads_on_reconnect
     );
 }
 
+/// A link that stops hearing the device once `after_bytes` came (a cable pulled on the
+/// device's transmit side): the host's bytes still go out, so a `Stop` would reach the
+/// device.
+struct GoesDeaf<L> {
+    inner: L,
+    after_bytes: usize,
+    received: usize,
+}
+
+impl<L: adaptigrip::hardware::link::ByteLink> adaptigrip::hardware::link::ByteLink for GoesDeaf<L> {
+    fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.inner.send(bytes)
+    }
+    fn recv(&mut self, buf: &mut [u8], timeout: std::time::Duration) -> std::io::Result<usize> {
+        if self.received >= self.after_bytes {
+            std::thread::sleep(timeout);
+            return Ok(0);
+        }
+        let n = self.inner.recv(buf, timeout)?;
+        self.received += n;
+        Ok(n)
+    }
+}
+
+/// Onboard mode's link-loss rule on the firmware: the host stops hearing the device 2 to 3 s
+/// into a 10 s onboard run, and after the link timeout it detaches instead of stopping the
+/// run (its commands still reach the device, so a `Stop` would have ended it); the run fails
+/// saying so. The device completes the plan alone, and a reconnecting host downloads every
+/// step of it.
+#[test]
+fn a_lost_link_detaches_from_an_onboard_run_and_the_device_completes_it() {
+    let (qemu, stream) = boot("lsm+pi");
+    stream.set_nodelay(true).unwrap();
+    let s = settings(10.0);
+    let error = run_onboard(
+        GoesDeaf {
+            inner: stream.try_clone().unwrap(),
+            after_bytes: 20_000,
+            received: 0,
+        },
+        Some("lsm+pi"),
+        &s,
+    )
+    .unwrap_err();
+    let text = format!(
+        "{error}: {}",
+        std::error::Error::source(&error).map_or(String::new(), |e| e.to_string())
+    );
+    println!("{text}");
+    assert!(
+        text.contains("the host detached from it without a Stop"),
+        "{text}"
+    );
+    drop(stream);
+    let again = std::net::TcpStream::connect(("127.0.0.1", qemu.port)).unwrap();
+    again.set_nodelay(true).unwrap();
+    let r = download_onboard(again, Some("lsm+pi"), &s).unwrap_or_else(|e| panic!("{e}"));
+    let record = r.device_record.unwrap();
+    assert_eq!(record.end, RunEnd::Completed, "{:?}", r.failures);
+    assert_eq!(r.trace.records.len(), 1000, "every step of the plan");
+    assert!(r.failures.is_empty(), "{:?}", r.failures);
+}
+
 fn watchdog_in(mode: Mode) {
     // The run fails (the watchdog ended it), and its report says so and why.
     let r = run_failing(
@@ -300,12 +363,17 @@ fn watchdog_in(mode: Mode) {
         latency > watchdog_ms && latency <= watchdog_ms + 1.0 + 1e-6,
         "{mode:?}: watchdog after {latency} ms"
     );
-    // Then the device brakes and reports the finger at rest the tick it is: the stop at the
-    // fingers within 60 ms of the last command.
+    // Then the device stops the finger and reports it at rest the tick it is (below 0.5 mm/s
+    // on its filtered velocity). A closing finger is braked to rest within a few ms; an
+    // opening one (the plan's fall) is not braked, since a reversed duty could overshoot
+    // into closing: it coasts on the motor's own braking, v0 e^(-t/5 ms), which from the
+    // 100 mm/s velocity limit takes 5 ln(100 / 0.5) = 26.5 ms, and 2 ms more for the filter.
+    // (Once seen: 68 ms, a finger opening at about 10 mm/s when the host fell silent.)
     let stop = r.stop_latency_ms.expect("fingers came to rest");
     println!("{mode:?}: watchdog {latency:.1} ms, at rest {stop:.1} ms after the last command");
+    let coast_ms = 5.0 * (100.0f64 / 0.5).ln() + 2.0;
     assert!(
-        stop >= latency && stop <= 60.0,
+        stop >= latency && stop <= latency + coast_ms,
         "{mode:?}: at rest {stop} ms after the last command"
     );
     let peak = r.max_force_after_silence_n.unwrap();

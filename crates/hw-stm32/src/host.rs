@@ -218,6 +218,9 @@ pub struct Stm32Gripper<L: ByteLink> {
     steps: Vec<RecordedStep>,
     /// Set by [`Stm32Gripper::detach`]: the drop sends no `Stop`.
     detached: bool,
+    /// An onboard run the device took in this session ([`Stm32Gripper::start_onboard`]), not
+    /// seen ended: losing the link then detaches from it instead of stopping it.
+    onboard_run: bool,
 }
 
 /// What the driver keeps of every telemetry record, for the latency analysis of a run.
@@ -335,6 +338,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
             // An attached session owns no motion: dropping it (after a failed handshake, or
             // a download) must not stop a run it only reads. `connect` takes charge.
             detached: true,
+            onboard_run: false,
         };
         // Requests are repeated every RESEND: a gripper still booting (its UART not yet
         // enabled) drops what arrives before it listens, and a corrupted frame is dropped.
@@ -476,8 +480,19 @@ impl<L: ByteLink> Stm32Gripper<L> {
         self.send(message).map_err(|e| self.fail(e))
     }
 
-    /// Sends `Stop` (best effort) and turns `e` into the plant error the loop reports.
+    /// Sends `Stop` (best effort) and turns `e` into the plant error the loop reports; but
+    /// a lost link during an onboard run detaches from it (no `Stop`, now or on drop): the
+    /// run is the device's, which needs no host, and a host that reconnects downloads it.
     fn fail(&mut self, e: GripperError) -> PlantError {
+        if self.onboard_run && matches!(e, GripperError::LinkLost(_)) {
+            self.detached = true;
+            return PlantError::LinkLost {
+                silent_ms: match e {
+                    GripperError::LinkLost(t) => t.as_millis().min(u32::MAX as u128) as u32,
+                    _ => 0,
+                },
+            };
+        }
         let _ = self.send(&HostMessage::Stop {
             session: self.session,
         });
@@ -696,6 +711,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
             self.send_command(&message)?;
             let summary = self.record_summary().map_err(device_error)?;
             if summary.run != before.run {
+                self.onboard_run = true;
                 return Ok(summary);
             }
             if let Some(fault) = self.faults[faults_before..]
@@ -822,6 +838,19 @@ impl<L: ByteLink> Stm32Gripper<L> {
         self.detached = true;
     }
 
+    /// Whether this session left the device as it is: [`detach`](Self::detach), or a link
+    /// lost during an onboard run (which goes on on the device).
+    pub fn is_detached(&self) -> bool {
+        self.detached
+    }
+
+    /// The onboard run this session started has been seen ended (its record or telemetry
+    /// said so): from now on a lost link is an error that stops the motor, as in every
+    /// other state.
+    pub fn onboard_run_ended(&mut self) {
+        self.onboard_run = false;
+    }
+
     /// The next telemetry record in the order the device sent them: every record received,
     /// none skipped when several arrive at once (waiting at most the link timeout for one; a
     /// lost link sends `Stop` and is an error).
@@ -898,6 +927,10 @@ impl<L: ByteLink> Plant for Stm32Gripper<L> {
     }
 
     fn stop(&mut self) -> Result<(), PlantError> {
+        if self.detached {
+            // Detached from an onboard run on a lost link: the run is the device's.
+            return Ok(());
+        }
         self.send(&HostMessage::Stop {
             session: self.session,
         })

@@ -321,6 +321,21 @@ pub fn run_onboard<L: ByteLink>(
     let mut records = Vec::new();
     let mut outcome = OnboardOutcome::default();
     let result = onboard_session(&mut gripper, settings, &mut records, &mut outcome);
+    // A link lost during the run detached from it: the device goes on alone, and the error
+    // says so and how to get the record.
+    let result = result.map_err(|e| match e {
+        LoopError::Plant {
+            time_s,
+            error: PlantError::LinkLost { silent_ms },
+        } if gripper.is_detached() => LoopError::Plant {
+            time_s,
+            error: PlantError::Device(format!(
+                "the link was silent for {silent_ms} ms during onboard run {run}: the host detached from it without a Stop, and the device runs it to its end alone; reconnect and download its record (`adaptigrip run --port PATH --mode onboard --download`, or runner::download_onboard)",
+                run = outcome.started_run.unwrap_or(0)
+            )),
+        },
+        other => other,
+    });
     let stopped = adaptigrip_core::Plant::stop(&mut gripper);
     let duration_s = records.len() as f64 * settings.period_s;
     let result = result.and_then(|summary| {
@@ -524,6 +539,8 @@ struct OnboardOutcome {
     recovered: u64,
     /// The device's summary of the run.
     device_record: Option<RecordSummary>,
+    /// The run's number in the device's record, once the device took the start.
+    started_run: Option<u32>,
 }
 
 /// What a run recorded: its tracking periods and, where the host ran the estimator, the
@@ -608,6 +625,7 @@ fn onboard_session<L: ByteLink>(
     // The device confirmed the start (a new run in its record): telemetry before the
     // start's device time is of the state before it.
     let start = gripper.start_onboard(plan).map_err(plant_error(0.0))?;
+    outcome.started_run = Some(start.run);
     let first_s = start.started_us as f64 * 1e-6;
     let mut contact_s: Option<f64> = None;
     let mut done_at_s: Option<f64> = None;
@@ -617,9 +635,16 @@ fn onboard_session<L: ByteLink>(
     // The device ends the run itself; this bounds a device that never does.
     let bound_s = (plan.approach_timeout_s + plan.duration_s) as f64 + 2.0;
     loop {
-        let t = gripper
-            .next_telemetry()
-            .map_err(plant_error(live.len() as f64 * period_s))?;
+        let t = match gripper.next_telemetry() {
+            Ok(t) => t,
+            Err(error) => {
+                // The steps seen live are the run's record so far (a failed run keeps what
+                // it recorded).
+                let time_s = live.len() as f64 * period_s;
+                records.extend(std::mem::take(&mut live).into_values());
+                return Err(LoopError::Plant { time_s, error });
+            }
+        };
         if t.time_us < start.started_us {
             continue;
         }
@@ -640,7 +665,10 @@ fn onboard_session<L: ByteLink>(
                 live.entry(t.control_step)
                     .or_insert_with(|| step_record(t.control_step, &entry, period_s, now_s));
             }
-            Phase::Done => done_at_s = Some(now_s),
+            Phase::Done => {
+                done_at_s = Some(now_s);
+                gripper.onboard_run_ended();
+            }
         }
         // A run seen done has ended, however late the host saw it (a link that lost the
         // start's confirmation a while).

@@ -947,3 +947,65 @@ fn a_broken_estimate_fails_the_run_in_host_mode_and_onboard() {
         );
     }
 }
+
+/// A link whose device side falls silent once the host has received `after_bytes` (the
+/// host's commands still reach the device), and on which the device's time stands still
+/// while the host waits in vain (an emulated device ticks only when read).
+struct FallsSilent<'a> {
+    inner: &'a mut EmulatedLink<Lsm, StiffnessScaledPi>,
+    after_bytes: usize,
+    received: usize,
+}
+impl ByteLink for FallsSilent<'_> {
+    fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.inner.send(bytes)
+    }
+    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> std::io::Result<usize> {
+        if self.received >= self.after_bytes {
+            std::thread::sleep(timeout);
+            return Ok(0);
+        }
+        let n = self.inner.recv(buf, timeout)?;
+        self.received += n;
+        Ok(n)
+    }
+}
+
+/// The link-loss rule of onboard mode: a link lost during an onboard run detaches from it
+/// (no `Stop`: the run is the device's, which needs no host), and the run fails saying so
+/// and how to download; the device completes its plan alone, and a host that reconnects
+/// downloads every step. (In host and split mode a lost link still stops the motor: see
+/// `a_silent_device_is_a_lost_link_and_the_stop_is_sent`.)
+#[test]
+fn a_lost_link_detaches_from_an_onboard_run_which_the_device_completes() {
+    let settings = run_settings(60.0);
+    let mut device = link(EmulatedObject::default());
+    let error = run_onboard(
+        FallsSilent {
+            inner: &mut device,
+            after_bytes: 20_000,
+            received: 0,
+        },
+        Some("lsm+pi"),
+        &settings,
+    )
+    .unwrap_err();
+    let text = chain(&error);
+    assert!(
+        text.contains("the host detached from it without a Stop"),
+        "{text}"
+    );
+    assert!(text.contains("--download"), "{text}");
+    let report = error.report().expect("a report of the run so far");
+    assert!(report.metrics.is_none());
+    assert!(!report.trace.records.is_empty(), "the steps seen live");
+    // Still running on the device: no Stop reached it.
+    assert_eq!(device.firmware().record_summary().end, RunEnd::Running);
+    device.run_unattended(Duration::from_secs(70));
+    let summary = device.firmware().record_summary();
+    assert_eq!(summary.end, RunEnd::Completed);
+    let r = download_onboard(&mut device, Some("lsm+pi"), &settings).unwrap();
+    assert_eq!(r.device_record.map(|s| s.end), Some(RunEnd::Completed));
+    assert!(r.failures.is_empty(), "{:?}", r.failures);
+    assert!(r.metrics.is_some());
+}
