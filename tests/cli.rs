@@ -1330,6 +1330,34 @@ fn replay_names_the_file_line_of_a_bad_truth_cell() {
     );
 }
 
+/// The README's download needs no `--combo` (it reads whatever run the device holds): it
+/// gets as far as opening the port, where a start without the image's name is refused by
+/// the argument parser.
+#[test]
+fn a_download_needs_no_combo() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run1");
+    let out = out.to_str().unwrap();
+    let (ok, _, stderr) = adaptigrip(&[
+        "run",
+        "--port",
+        "/nonexistent/tty",
+        "--mode",
+        "onboard",
+        "--download",
+        "--out",
+        out,
+    ]);
+    assert!(!ok);
+    assert!(!stderr.contains("--combo"), "{stderr}");
+    assert!(
+        stderr.contains("/nonexistent/tty"),
+        "it did not try the port: {stderr}"
+    );
+    let (ok, _, stderr) = adaptigrip(&["run", "--port", "/nonexistent/tty", "--mode", "onboard"]);
+    assert!(!ok && stderr.contains("--combo"), "{stderr}");
+}
+
 /// `run` bounds its work before it touches a gripper: a duration beyond an hour, a
 /// non-finite one or one of fewer than 10 control periods, a NaN force limit, a plan whose
 /// target the force limit would hold it below (the default trapezoid's 6 N under 2 N), a

@@ -54,8 +54,9 @@ pub struct Args {
     #[arg(value_parser = super::whole_number::<u32>, long, default_value_t = 115_200)]
     baud: u32,
     /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, lstm+pi. Onboard: the combination the firmware
-    /// must run (any name an image reports; optional with --firmware).
-    #[arg(long, required_unless_present = "firmware")]
+    /// must run (any name an image reports; optional with --firmware, and with --download,
+    /// which reads whatever run the device holds and checks the name only when given).
+    #[arg(long, required_unless_present_any = ["firmware", "download"])]
     combo: Option<String>,
     /// Who runs the force loop.
     #[arg(long, value_enum, default_value = "host")]
