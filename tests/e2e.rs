@@ -267,30 +267,6 @@ fn an_onboard_run_finishes_after_the_host_disconnects_and_downloads_on_reconnect
     );
 }
 
-/// A link that stops hearing the device once `after_bytes` came (a cable pulled on the
-/// device's transmit side): the host's bytes still go out, so a `Stop` would reach the
-/// device.
-struct GoesDeaf<L> {
-    inner: L,
-    after_bytes: usize,
-    received: usize,
-}
-
-impl<L: adaptigrip::hardware::link::ByteLink> adaptigrip::hardware::link::ByteLink for GoesDeaf<L> {
-    fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
-        self.inner.send(bytes)
-    }
-    fn recv(&mut self, buf: &mut [u8], timeout: std::time::Duration) -> std::io::Result<usize> {
-        if self.received >= self.after_bytes {
-            std::thread::sleep(timeout);
-            return Ok(0);
-        }
-        let n = self.inner.recv(buf, timeout)?;
-        self.received += n;
-        Ok(n)
-    }
-}
-
 /// Onboard mode's link-loss rule on the firmware: the host stops hearing the device 2 to 3 s
 /// into a 10 s onboard run, and after the link timeout it detaches instead of stopping the
 /// run (its commands still reach the device, so a `Stop` would have ended it); the run fails
@@ -302,11 +278,7 @@ fn a_lost_link_detaches_from_an_onboard_run_and_the_device_completes_it() {
     stream.set_nodelay(true).unwrap();
     let s = settings(10.0);
     let error = run_onboard(
-        GoesDeaf {
-            inner: stream.try_clone().unwrap(),
-            after_bytes: 20_000,
-            received: 0,
-        },
+        adaptigrip::hardware::link::GoesDeaf::new(stream.try_clone().unwrap(), 20_000),
         Some("lsm+pi"),
         &s,
     )

@@ -227,6 +227,57 @@ pub struct InjectedFaults {
     pub corrupted_to_host: u64,
 }
 
+/// Fault injection for link-loss tests: a link that stops hearing the device once
+/// `after_bytes` have come from it (a cable cut on the device's transmit side), while the
+/// host's bytes still go out, so a `Stop` the host sent would still reach the device. A
+/// `recv` after that waits its whole timeout for nothing (an emulated device, which ticks
+/// only when read, stands still meanwhile).
+///
+/// ```
+/// use adaptigrip_hw_stm32::link::{ByteLink, GoesDeaf};
+/// use std::time::Duration;
+/// struct Chatty;
+/// impl ByteLink for Chatty {
+///     fn send(&mut self, _: &[u8]) -> std::io::Result<()> { Ok(()) }
+///     fn recv(&mut self, buf: &mut [u8], _: Duration) -> std::io::Result<usize> { buf[0] = 7; Ok(1) }
+/// }
+/// let mut link = GoesDeaf::new(Chatty, 1);
+/// let mut buf = [0u8; 4];
+/// assert_eq!(link.recv(&mut buf, Duration::ZERO).unwrap(), 1);
+/// assert_eq!(link.recv(&mut buf, Duration::ZERO).unwrap(), 0);
+/// ```
+pub struct GoesDeaf<L> {
+    inner: L,
+    after_bytes: usize,
+    received: usize,
+}
+
+impl<L: ByteLink> GoesDeaf<L> {
+    /// `inner`, deaf once `after_bytes` were received.
+    pub fn new(inner: L, after_bytes: usize) -> Self {
+        Self {
+            inner,
+            after_bytes,
+            received: 0,
+        }
+    }
+}
+
+impl<L: ByteLink> ByteLink for GoesDeaf<L> {
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.inner.send(bytes)
+    }
+    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
+        if self.received >= self.after_bytes {
+            std::thread::sleep(timeout);
+            return Ok(0);
+        }
+        let n = self.inner.recv(buf, timeout)?;
+        self.received += n;
+        Ok(n)
+    }
+}
+
 /// Corrupts each byte, in both directions, with probability `rate` (one random bit flipped),
 /// from a seeded generator: `--fault-corrupt RATE`.
 pub struct CorruptingLink<L> {

@@ -12,7 +12,7 @@ use adaptigrip_hw_stm32::emulation::{EmulatedBoard, EmulatedObject};
 use adaptigrip_hw_stm32::firmware::{DeviceParts, Firmware, FirmwareSettings};
 use adaptigrip_hw_stm32::frame::{encode, FrameDecoder, MAX_FRAME};
 use adaptigrip_hw_stm32::host::{DriverSettings, GripperError, Stm32Gripper};
-use adaptigrip_hw_stm32::link::{ByteLink, CorruptingLink, EmulatedLink};
+use adaptigrip_hw_stm32::link::{ByteLink, CorruptingLink, EmulatedLink, GoesDeaf};
 use adaptigrip_hw_stm32::protocol::RunEnd;
 use adaptigrip_hw_stm32::protocol::PROTOCOL_VERSION;
 use adaptigrip_hw_stm32::protocol::{status, Config, DeviceMessage, FaultKind, HostMessage, Mode};
@@ -948,29 +948,6 @@ fn a_broken_estimate_fails_the_run_in_host_mode_and_onboard() {
     }
 }
 
-/// A link whose device side falls silent once the host has received `after_bytes` (the
-/// host's commands still reach the device), and on which the device's time stands still
-/// while the host waits in vain (an emulated device ticks only when read).
-struct FallsSilent<'a> {
-    inner: &'a mut EmulatedLink<Lsm, StiffnessScaledPi>,
-    after_bytes: usize,
-    received: usize,
-}
-impl ByteLink for FallsSilent<'_> {
-    fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
-        self.inner.send(bytes)
-    }
-    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> std::io::Result<usize> {
-        if self.received >= self.after_bytes {
-            std::thread::sleep(timeout);
-            return Ok(0);
-        }
-        let n = self.inner.recv(buf, timeout)?;
-        self.received += n;
-        Ok(n)
-    }
-}
-
 /// The link-loss rule of onboard mode: a link lost during an onboard run detaches from it
 /// (no `Stop`: the run is the device's, which needs no host), and the run fails saying so
 /// and how to download; the device completes its plan alone, and a host that reconnects
@@ -981,11 +958,7 @@ fn a_lost_link_detaches_from_an_onboard_run_which_the_device_completes() {
     let settings = run_settings(60.0);
     let mut device = link(EmulatedObject::default());
     let error = run_onboard(
-        FallsSilent {
-            inner: &mut device,
-            after_bytes: 20_000,
-            received: 0,
-        },
+        GoesDeaf::new(&mut device, 20_000),
         Some("lsm+pi"),
         &settings,
     )
