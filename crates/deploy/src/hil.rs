@@ -133,6 +133,7 @@ pub fn run_hil(
     conditions: &Conditions,
     reference: &ReferenceSpec,
 ) -> Result<HilRun, HilError> {
+    check_period(conditions)?;
     let started = Instant::now();
     let plan = OnboardPlan {
         reference: device_reference(reference)?.into(),
@@ -296,6 +297,20 @@ pub fn find_hil_firmware(combo: &str) -> Result<PathBuf, HilError> {
     }
 }
 
+/// Refuses conditions whose control period is not the firmware's own (its images run their
+/// parts every 10 ticks of its 1 kHz loop): a run in the loop cannot honour another, and a
+/// report that named one would not be the run's.
+fn check_period(conditions: &Conditions) -> Result<(), HilError> {
+    let device_s = FirmwareSettings::default().control_period_s();
+    if (conditions.period_s - device_s).abs() > 1e-9 * device_s {
+        return Err(HilError::Deploy(DeployError::Invalid(format!(
+            "the scenario's `period_s` = {} s: the firmware's control period is {device_s} s, which a run in the loop keeps; set `period_s = {device_s}` or leave it out",
+            conditions.period_s
+        ))));
+    }
+    Ok(())
+}
+
 /// Every object of `scenario` with every image, `seeds` plant seeds each (seed `s` is
 /// `conditions.seed + s`, as in the simulated bench), run in the loop one after the other;
 /// `on_run` sees each run as it ends. The report is the simulated bench's
@@ -306,6 +321,7 @@ pub fn bench_hil(
     seeds: u64,
     on_run: &dyn Fn(&ObjectSpec, &str, &HilRun),
 ) -> Result<BenchReport, HilError> {
+    check_period(&scenario.conditions)?;
     let seeds = seeds.max(1);
     let mut metrics = Vec::new();
     for object in &scenario.objects {

@@ -98,3 +98,52 @@ fn a_reference_the_device_cannot_compute_is_refused_before_the_gripper_is_touche
         );
     }
 }
+
+/// What a run on the gripper cannot honour is refused before any link is touched (the
+/// gripper here would have moved): a duration of fewer than 10 periods, a plan above the
+/// force limit; and a bench in the loop refuses a scenario period that is not the
+/// firmware's, which it used to ignore and report.
+#[test]
+fn what_the_gripper_cannot_honour_is_refused_before_it_moves() {
+    let lsm_pi: Combination = "lsm+pi".parse().unwrap();
+    let reference = ReferenceSpec::default();
+    let cases = [
+        (
+            RunSettings {
+                duration_s: 0.05,
+                ..RunSettings::default()
+            },
+            "a run needs at least 10",
+        ),
+        (
+            {
+                let mut s = RunSettings::default();
+                s.config.max_force_n = 5.0;
+                s
+            },
+            "the plan's highest target, 6 N, is not below the force limit",
+        ),
+    ];
+    for (settings, needle) in cases {
+        let mut device = gripper();
+        let error =
+            run_on_gripper(&mut device, &lsm_pi, Mode::Host, &reference, &settings).unwrap_err();
+        assert!(matches!(error, DeployError::Invalid(_)), "{error}");
+        assert!(error.to_string().contains(needle), "{error}");
+        assert_eq!(device.now_us(), 0, "the link was used: {error}");
+    }
+    let mut scenario = adaptigrip_plants::Scenario::default();
+    scenario.objects = adaptigrip_plants::library::paper_objects()[..1].to_vec();
+    scenario.conditions.period_s = 0.05;
+    let images = [(
+        "lsm+pi".to_string(),
+        std::path::PathBuf::from("/nonexistent.elf"),
+    )];
+    let error = adaptigrip_deploy::hil::bench_hil(&scenario, &images, 1, &|_, _, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("`period_s` = 0.05 s: the firmware's control period is 0.01 s"),
+        "{error}"
+    );
+}
