@@ -132,8 +132,10 @@ fn what_the_gripper_cannot_honour_is_refused_before_it_moves() {
         assert!(error.to_string().contains(needle), "{error}");
         assert_eq!(device.now_us(), 0, "the link was used: {error}");
     }
-    let mut scenario = adaptigrip_plants::Scenario::default();
-    scenario.objects = adaptigrip_plants::library::paper_objects()[..1].to_vec();
+    let mut scenario = adaptigrip_plants::Scenario {
+        objects: adaptigrip_plants::library::paper_objects()[..1].to_vec(),
+        ..adaptigrip_plants::Scenario::default()
+    };
     scenario.conditions.period_s = 0.05;
     let images = [(
         "lsm+pi".to_string(),
