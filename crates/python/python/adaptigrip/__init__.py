@@ -10,9 +10,9 @@ Any object with ``update(sample) -> float`` (k̂ in N/mm) and ``reset()`` is an 
 any object with ``update(sample, target_force_n, stiffness_n_per_mm) -> float`` (the
 velocity command in mm/s) and ``reset()`` is a controller. Pair them, or pair one with a
 built-in part by name, in a :class:`Combination`; the Rust loop calls them every period.
-An exception they raise stops the loop in that period (a controller's during the approach,
-which does not call it, at contact) and is raised again as :class:`PartError` (the original
-is its ``__cause__``). An estimate that is not finite and > 0 fails the run too.
+An exception they raise stops the loop in that period (an estimator's during the approach
+too) and is raised again as :class:`PartError` (the original is its ``__cause__``). An
+estimate that is not finite and > 0 fails the run too.
 """
 
 from typing import Protocol
