@@ -199,14 +199,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None if args.emulated => adaptigrip::hardware::qemu::EMULATED_LINK_TIMEOUT_S,
         None => settings.link_timeout_s,
     };
-    // What the device or the loop cannot honour is refused before a gripper is touched (a
-    // download's plan is the device's own).
     if !args.download {
-        let planned = RunSettings {
-            reference: device_reference(&reference)?,
-            ..settings.clone()
-        };
-        check_run(&planned).map_err(|e| anyhow::anyhow!("{}", flag_names(&e.to_string())))?;
+        refuse_what_cannot_be_honoured(&reference, &settings)?;
     }
     let (outcome, device) = if args.emulated {
         let firmware = emulated_image(&args)?;
@@ -602,6 +596,19 @@ fn run_combo(
         Err(DeployError::Run(error)) => Ok(Some(Err(error))),
         Err(error) => Err(error.into()),
     }
+}
+
+/// What the device or the loop cannot honour, refused before a gripper is touched
+/// ([`check_run`]; a download's plan is the device's own, so it is not checked).
+fn refuse_what_cannot_be_honoured(
+    reference: &ReferenceSpec,
+    settings: &RunSettings,
+) -> anyhow::Result<()> {
+    let planned = RunSettings {
+        reference: device_reference(reference)?,
+        ..settings.clone()
+    };
+    check_run(&planned).map_err(|e| anyhow::anyhow!("{}", flag_names(&e.to_string())))
 }
 
 /// A deploy check's message as the command line's user reads it: its keys as the flags that

@@ -437,10 +437,7 @@ where
                 let record = decide(self, time_s, period_s, &sample);
                 // A broken estimate is the estimator's fault: the run stops here, before the
                 // record (and anything downstream) takes it as a stiffness.
-                let k = record.stiffness_estimate_n_per_mm;
-                if !(k.is_finite() && k > 0.0) {
-                    return Err(LoopError::InvalidEstimate { time_s, value: k });
-                }
+                LoopError::check_estimate(time_s, record.stiffness_estimate_n_per_mm)?;
                 sink(&record);
                 command(self, &record)?;
             }
@@ -574,13 +571,8 @@ where
             return Ok(None);
         }
         let stiffness_n_per_mm = self.estimator.update(sample);
-        if !(stiffness_n_per_mm.is_finite() && stiffness_n_per_mm > 0.0) {
-            // Nothing acts on k̂ before contact, but a part that returns it is broken.
-            return Err(LoopError::InvalidEstimate {
-                time_s: sample.time_s - approach.start_time_s,
-                value: stiffness_n_per_mm,
-            });
-        }
+        // Nothing acts on k̂ before contact, but a part that returns a broken one is broken.
+        LoopError::check_estimate(sample.time_s - approach.start_time_s, stiffness_n_per_mm)?;
         approach.max_force_n = approach.max_force_n.max(sample.force_n);
         if sample.time_s - approach.start_time_s >= approach.settings.timeout_s {
             return Err(LoopError::ContactNotReached {

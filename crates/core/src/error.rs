@@ -116,6 +116,25 @@ pub enum LoopError {
     },
 }
 
+impl LoopError {
+    /// `Ok` for an estimate k̂ a controller can act on (finite and > 0), else
+    /// [`LoopError::InvalidEstimate`] at `time_s`: the one rule of every loop, on the host and
+    /// on the device.
+    ///
+    /// ```
+    /// use adaptigrip_core::LoopError;
+    /// assert!(LoopError::check_estimate(0.0, 1.5).is_ok());
+    /// assert!(LoopError::check_estimate(0.0, -0.0).is_err());
+    /// ```
+    pub fn check_estimate(time_s: f64, value: f64) -> Result<(), Self> {
+        if value.is_finite() && value > 0.0 {
+            Ok(())
+        } else {
+            Err(Self::InvalidEstimate { time_s, value })
+        }
+    }
+}
+
 /// A setting that is out of range: which one, the value it had and the rule it breaks. The
 /// one setting error of every part (the estimators' and the controllers' settings, and your
 /// own parts'); no allocation, so the firmware's parts report it too.

@@ -64,7 +64,7 @@ pub trait Plant {
 /// value within their configured bounds, whatever the sample holds (NaN, spikes, no contact):
 /// any other value is a fault of the part, and [`ClosedLoop`](crate::ClosedLoop) stops the
 /// run in that period with [`LoopError::InvalidEstimate`](crate::LoopError::InvalidEstimate)
-/// (the firmware, onboard, with its `ControlFailed` fault).
+/// (the firmware, onboard, with its `estimate_invalid` fault).
 ///
 /// ```
 /// use adaptigrip_core::{Sample, StiffnessEstimator};

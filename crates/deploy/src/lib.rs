@@ -101,7 +101,7 @@ pub fn device_reference(reference: &ReferenceSpec) -> Result<DeviceReference, De
 /// let short = RunSettings { duration_s: 0.001, ..RunSettings::default() };
 /// assert!(check_run(&short).unwrap_err().to_string().contains("at least 10"));
 /// let mut strong = RunSettings::default();
-/// strong.config.max_force_n = 2.0; // the default trapezoid goes up to 4 N
+/// strong.config.max_force_n = 2.0; // the default trapezoid goes up to 6 N
 /// assert!(check_run(&strong).unwrap_err().to_string().contains("force limit"));
 /// ```
 pub fn check_run(settings: &RunSettings) -> Result<(), DeployError> {

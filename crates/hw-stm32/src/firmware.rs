@@ -1244,7 +1244,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             let time_s = step as f64 * period_s;
             let estimate = self.control.estimate(time_s, period_s, &sample);
             let k = estimate.stiffness_n_per_mm;
-            if !(k.is_finite() && k > 0.0) {
+            if LoopError::check_estimate(time_s, k).is_err() {
                 // The estimator's fault: the run ends here, before the controller divides by
                 // it, and the record keeps the steps before it (as the host's loop does).
                 self.end_run(RunEnd::Fault(FaultKind::EstimateInvalid));

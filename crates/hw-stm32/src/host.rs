@@ -486,16 +486,11 @@ impl<L: ByteLink> Stm32Gripper<L> {
     fn fail(&mut self, e: GripperError) -> PlantError {
         if self.onboard_run && matches!(e, GripperError::LinkLost(_)) {
             self.detached = true;
-            return PlantError::LinkLost {
-                silent_ms: match e {
-                    GripperError::LinkLost(t) => t.as_millis().min(u32::MAX as u128) as u32,
-                    _ => 0,
-                },
-            };
+        } else {
+            let _ = self.send(&HostMessage::Stop {
+                session: self.session,
+            });
         }
-        let _ = self.send(&HostMessage::Stop {
-            session: self.session,
-        });
         match e {
             GripperError::LinkLost(t) => PlantError::LinkLost {
                 silent_ms: t.as_millis().min(u32::MAX as u128) as u32,
