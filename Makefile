@@ -105,7 +105,7 @@ FIRMWARE_DIR := crates/hw-stm32/firmware
 FIRMWARE_OUT := $(FIRMWARE_DIR)/target/$(EMBEDDED_TARGET)/release
 FIRMWARE_BOARD_OUT := $(FIRMWARE_DIR)/target/board/$(EMBEDDED_TARGET)/release
 FIRMWARE_HIL_OUT := $(FIRMWARE_DIR)/target/hil/$(EMBEDDED_TARGET)/release
-FIRMWARE_IMAGES := adaptigrip-firmware-lsm-pi adaptigrip-firmware-kalman-pi adaptigrip-firmware-lstm-pi
+FIRMWARE_IMAGES := adaptigrip-firmware-designed
 TEMPLATE_DIR := examples/firmware-custom
 TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
 
@@ -177,12 +177,14 @@ no-std:
 	$(CARGO) build $(NO_STD_CRATES) --no-default-features --target $(EMBEDDED_TARGET)
 	$(CARGO) build -p adaptigrip-core --no-default-features --features alloc --target $(EMBEDDED_TARGET)
 
-## The gripper firmware for the STM32F405: one image per built-in combination (lsm+pi,
-## kalman+pi, lstm+pi, the LSTM's weights compiled in from models/lstm.bin) for the emulated
-## board (run under QEMU by `run --emulated` and the end-to-end tests) and for the real
-## board, and the template of a user's own image (examples/firmware-custom). Prints flash
-## (text + data) and static RAM (data + bss) of each, and fails if the LSTM image exceeds
-## its budgets (512 KiB flash, 64 KiB static RAM).
+## The gripper firmware for the STM32F405: the built-in image, which builds every built-in
+## combination the device carries from the design the host sends (lsm, kalman, lstm with its
+## weights compiled in from models/lstm.bin, fixed:K; @lag; the PI with any gains and
+## feed-forward), for the emulated board (run under QEMU by `run --emulated` and the
+## end-to-end tests), the real board and hardware in the loop, and the template of a user's
+## own image (examples/firmware-custom). Prints flash (text + data) and static RAM (data +
+## bss) of each, and fails if the built-in image exceeds its budgets (512 KiB flash, 64 KiB
+## static RAM).
 firmware: setup
 	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet
 	cd $(FIRMWARE_DIR) && $(CARGO) build --release --quiet --no-default-features --features board --target-dir target/board
@@ -192,7 +194,7 @@ firmware: setup
 	@for f in $(FIRMWARE_IMAGES:%=$(FIRMWARE_OUT)/%) $(FIRMWARE_IMAGES:%=$(FIRMWARE_BOARD_OUT)/%) $(FIRMWARE_IMAGES:%=$(FIRMWARE_HIL_OUT)/%) $(TEMPLATE_ELF); do \
 	  size $$f | awk -v name="$$(echo $$f | sed 's|.*/target/board/.*/|board: |; s|.*/target/hil/.*/|hil: |; s|.*/||')" \
 	    'NR == 2 { printf "%-44s %12d %16d\n", name, $$1 + $$2, $$2 + $$3 }'; done
-	@size $(FIRMWARE_OUT)/adaptigrip-firmware-lstm-pi | awk 'NR == 2 && ($$1 + $$2 > 512 * 1024 || $$2 + $$3 > 64 * 1024) { print "the lstm+pi image exceeds its budget"; exit 1 }'
+	@size $(FIRMWARE_OUT)/adaptigrip-firmware-designed | awk 'NR == 2 && ($$1 + $$2 > 512 * 1024 || $$2 + $$3 > 64 * 1024) { print "the built-in image exceeds its budget"; exit 1 }'
 
 qemu:
 	@tools/provision-qemu.sh

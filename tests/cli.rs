@@ -1409,6 +1409,41 @@ fn run_refuses_unbounded_or_meaningless_settings_before_connecting() {
     }
 }
 
+/// A combination designed for the rig's lag is not run on a gripper whose rig is not given
+/// (it would be designed for no lag), and one the device does not carry is not sent to it:
+/// both refused, saying what to do, before any port is opened.
+#[test]
+fn run_refuses_a_lag_design_without_the_rig_and_parts_the_device_lacks() {
+    for (args, needle) in [
+        (
+            &["--combo", "lstm@lag+pi:lag", "--mode", "host"][..],
+            "lstm@lag+pi:lag is designed for the rig's lag, and the rig is not given: pass --conditions PRESET or --scenario FILE",
+        ),
+        (
+            &["--combo", "kalman+mpc:lag", "--mode", "onboard"][..],
+            "is designed for the rig's lag",
+        ),
+        (
+            &["--combo", "kalman+mpc:lag:15:20", "--mode", "onboard"][..],
+            "kalman+mpc:lag:15:20 cannot run on the device in onboard mode: the device runs the stiffness-scaled PI",
+        ),
+        (
+            &["--combo", "oracle:1+pi", "--mode", "onboard"][..],
+            "needs the object's true stiffness",
+        ),
+    ] {
+        let args: Vec<&str> = ["run", "--port", "/nonexistent/tty"]
+            .iter()
+            .chain(args)
+            .copied()
+            .collect();
+        let (ok, _, stderr) = adaptigrip(&args);
+        assert!(!ok, "{args:?} accepted");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(!stderr.contains("/nonexistent/tty"), "{args:?}: {stderr}");
+    }
+}
+
 /// A reader that closes the pipe early (`adaptigrip objects | head -1`) ends the command
 /// quietly: exit status 0 and no panic message, for text and JSON output alike.
 #[test]

@@ -1,5 +1,6 @@
-//! End to end on the real firmware images: `make firmware` builds one per built-in
-//! combination, QEMU's netduinoplus2 (an STM32F405) runs it, and the host driver talks to it
+//! End to end on the real firmware image: `make firmware` builds the built-in one, which
+//! runs every built-in combination from its design, QEMU's netduinoplus2 (an STM32F405) runs
+//! it, and the host driver talks to it
 //! over the emulated USART1 through a local TCP socket, in host, split and onboard mode. Run
 //! by `make e2e` (part of `make test`), one test at a time: each boots its own QEMU and runs
 //! in real time.
@@ -9,7 +10,9 @@ use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::estimators::{Lsm, LsmSettings};
 use adaptigrip::hardware::host::{DriverSettings, Stm32Gripper};
 use adaptigrip::hardware::protocol::{Config, Mode as WireMode, Phase, RunEnd};
-use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper, EMULATED_LINK_TIMEOUT_S};
+use adaptigrip::hardware::qemu::{
+    find_firmware, EmulatedGripper, DESIGNED_IMAGE, EMULATED_LINK_TIMEOUT_S,
+};
 use adaptigrip::hardware::runner::{
     download_onboard, onboard_plan, run_host, run_onboard, run_split, RunError, RunReport,
     RunSettings,
@@ -24,10 +27,22 @@ enum Mode {
     Onboard,
 }
 
-/// Boots the `make firmware` image of `combo` under QEMU.
+/// Boots the `make firmware` built-in image under QEMU, to run `combo`.
 fn boot(combo: &str) -> (EmulatedGripper, std::net::TcpStream) {
-    let firmware = find_firmware(None, combo).unwrap_or_else(|e| panic!("{e}"));
+    let firmware = find_firmware(None, combo, DESIGNED_IMAGE).unwrap_or_else(|e| panic!("{e}"));
     EmulatedGripper::boot(&firmware).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// `settings` with the design of the built-in `combo` under the default conditions, for the
+/// built-in image to build (split and onboard mode).
+fn designed(combo: &str, mode: WireMode, settings: &RunSettings) -> RunSettings {
+    let spec: CombinationSpec = combo.parse().unwrap();
+    let design = adaptigrip::deploy::device_design(&spec, &Conditions::default(), mode)
+        .unwrap_or_else(|e| panic!("{e}"));
+    RunSettings {
+        design: Some(design),
+        ..settings.clone()
+    }
 }
 
 /// A built-in combination on its own image, in `mode` (host mode builds its parts here).
@@ -44,8 +59,17 @@ fn run_combo(combo: &str, mode: Mode, settings: &RunSettings) -> RunReport {
             parsed.build_controller(&conditions).unwrap(),
             settings,
         ),
-        Mode::Split => run_split(stream, combo, estimator(), settings),
-        Mode::Onboard => run_onboard(stream, Some(combo), settings),
+        Mode::Split => run_split(
+            stream,
+            combo,
+            estimator(),
+            &designed(combo, WireMode::Split, settings),
+        ),
+        Mode::Onboard => run_onboard(
+            stream,
+            Some(combo),
+            &designed(combo, WireMode::Onboard, settings),
+        ),
     }
     .unwrap_or_else(|e| panic!("{combo} in {mode:?} mode: {e}"))
 }
@@ -85,7 +109,11 @@ fn run_failing(mode: Mode, settings: RunSettings) -> RunReport {
 fn try_run(mode: Mode, settings: RunSettings) -> Result<RunReport, RunError> {
     if let Mode::Onboard = mode {
         let (_qemu, stream) = boot("lsm+pi");
-        return run_onboard(stream, Some("lsm+pi"), &settings);
+        return run_onboard(
+            stream,
+            Some("lsm+pi"),
+            &designed("lsm+pi", WireMode::Onboard, &settings),
+        );
     }
     let (_qemu, stream) = boot("lsm+pi");
     let updates = std::rc::Rc::new(std::cell::Cell::new(0));
@@ -199,7 +227,7 @@ fn the_watchdog_stops_the_motor_when_the_host_falls_silent() {
 #[test]
 fn an_onboard_run_finishes_after_the_host_disconnects_and_downloads_on_reconnect() {
     let (qemu, mut stream) = boot("lsm+pi");
-    let s = settings(10.0);
+    let s = designed("lsm+pi", WireMode::Onboard, &settings(10.0));
     let driver = DriverSettings {
         config: Config {
             mode: WireMode::Onboard,
@@ -207,6 +235,7 @@ fn an_onboard_run_finishes_after_the_host_disconnects_and_downloads_on_reconnect
         },
         period_s: s.period_s,
         link_timeout_s: s.link_timeout_s,
+        design: s.design,
         ..DriverSettings::default()
     };
     let mut live = std::collections::BTreeMap::new();
@@ -276,7 +305,7 @@ fn an_onboard_run_finishes_after_the_host_disconnects_and_downloads_on_reconnect
 fn a_lost_link_detaches_from_an_onboard_run_and_the_device_completes_it() {
     let (qemu, stream) = boot("lsm+pi");
     stream.set_nodelay(true).unwrap();
-    let s = settings(10.0);
+    let s = designed("lsm+pi", WireMode::Onboard, &settings(10.0));
     let error = run_onboard(
         adaptigrip::hardware::link::GoesDeaf::new(stream.try_clone().unwrap(), 20_000),
         Some("lsm+pi"),
@@ -405,7 +434,15 @@ fn onboard_against_host(combo: &str) -> (RunReport, RunReport) {
     );
     println!("{combo}: asymptotic error host {h:.4} N, onboard {o:.4} N");
     assert!(o <= 1.5 * h, "{combo}: onboard {o} N, host {h} N");
-    assert_eq!(onboard.device.combo, combo);
+    // The built-in image ran the combination's design, and says so.
+    assert_eq!(onboard.combo, combo);
+    let design = onboard.device.design.expect("the device names its design");
+    assert_eq!(
+        Some(design),
+        designed(combo, WireMode::Onboard, &s).design,
+        "{combo}"
+    );
+    assert_eq!(onboard.device_record.unwrap().design, Some(design));
     let step = onboard.device_step.expect("step cost reported");
     assert!(step.steps >= 1500 && step.median_cycles > 0, "{step:?}");
     println!("{combo}: device step {step:?}");
@@ -487,6 +524,78 @@ fn run_identify_records_a_trace_that_identify_reads_back() {
     assert!(
         value("force_noise_n") > 0.0 && value("force_noise_n") < 0.05,
         "{rig}"
+    );
+}
+
+/// A designed combination goes onto the built-in image by parameter: `run --emulated --mode
+/// onboard --conditions rig --combo lstm@lag+pi:lag` sends the LSTM aligned to the rig's lag
+/// and the PI designed for it; the device runs it to the plan's end, and its handshake's
+/// answer, its record and the written report.json name that design, gains and lag included.
+/// A value outside the device's range is refused by the device, naming it.
+#[test]
+fn a_designed_combination_is_configured_onboard_by_parameter_and_named_in_its_record() {
+    let rig = Conditions::rig();
+    let spec: CombinationSpec = "lstm@lag+pi:lag".parse().unwrap();
+    let expected = adaptigrip::deploy::device_design(&spec, &rig, WireMode::Onboard).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args([
+            "run",
+            "--emulated",
+            "--mode",
+            "onboard",
+            "--conditions",
+            "rig",
+        ])
+        .args([
+            "--combo",
+            "lstm@lag+pi:lag",
+            "--duration",
+            "4",
+            "--json",
+            "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{v}");
+    let expected_json = serde_json::to_value(expected).unwrap();
+    assert_eq!(v["combo"], "lstm@lag+pi:lag");
+    assert_eq!(v["firmware"]["design"], expected_json);
+    assert_eq!(v["device_record"]["design"], expected_json);
+    assert_eq!(v["device_record"]["end"], "completed");
+    assert_eq!(
+        expected_json["aligned"]["force_delay_s"].as_f64().unwrap() as f32,
+        rig.force_delay_s as f32
+    );
+    assert!(v["asymptotic_error_n"].is_f64(), "{v}");
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+            .unwrap();
+    assert_eq!(written["device_record"]["design"], expected_json);
+    // 1e-5 N/mm is a fixed:K the host accepts and the device does not.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args([
+            "run",
+            "--emulated",
+            "--mode",
+            "onboard",
+            "--combo",
+            "fixed:1e-5+pi",
+        ])
+        .args(["--duration", "2", "--json"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {stderr}");
+    assert!(
+        stderr.contains(
+            "the gripper refused the design: fixed:K stiffness (N/mm) = 0.00001 is outside the device's range [0.001, 1000]"
+        ),
+        "{stderr}"
     );
 }
 
@@ -749,7 +858,7 @@ fn a_users_own_estimator_runs_in_host_mode_through_one_library_call() {
     );
 }
 
-/// Hardware in the loop: the `hil` build of the lsm+pi image runs onboard on library objects
+/// Hardware in the loop: the `hil` build of the built-in image runs lsm+pi onboard on library objects
 /// whose plant is computed here (`adaptigrip-plants`, the benchmark's conditions), one
 /// sample in and one motor duty out per 1 kHz tick. Each run tracks its whole plan and the
 /// device records every step; two runs with the same seed give the same record, bit for bit
@@ -759,6 +868,7 @@ fn the_firmware_in_the_loop_tracks_library_objects_and_repeats_itself() {
     use adaptigrip::deploy::hil::{find_hil_firmware, run_hil};
     use adaptigrip::plants::{library, ReferenceSpec};
     let image = find_hil_firmware("lsm+pi").unwrap_or_else(|e| panic!("{e}"));
+    let design = designed("lsm+pi", WireMode::Onboard, &RunSettings::default()).design;
     let conditions = Conditions {
         duration_s: 4.0,
         ..Conditions::default()
@@ -767,10 +877,10 @@ fn the_firmware_in_the_loop_tracks_library_objects_and_repeats_itself() {
     let objects = library::builtin_scenario().objects;
     for name in ["tofu", "cake"] {
         let object = objects.iter().find(|o| o.name == name).unwrap();
-        let first =
-            run_hil(&image, object, &conditions, &reference).unwrap_or_else(|e| panic!("{e}"));
-        let again =
-            run_hil(&image, object, &conditions, &reference).unwrap_or_else(|e| panic!("{e}"));
+        let first = run_hil(&image, object, &conditions, &reference, design)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let again = run_hil(&image, object, &conditions, &reference, design)
+            .unwrap_or_else(|e| panic!("{e}"));
         println!(
             "{name}: {} ticks in {:.1} s, asymptotic error {:.4} N (again {:.4} N)",
             first.ticks,

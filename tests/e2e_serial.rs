@@ -5,7 +5,7 @@
 //! Run by `make e2e` (part of `make test`), one test at a time: each boots its own QEMU and
 //! runs in real time.
 
-use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper};
+use adaptigrip::hardware::qemu::{find_firmware, EmulatedGripper, DESIGNED_IMAGE};
 use serde_json::Value;
 use std::process::Command;
 use std::time::Instant;
@@ -19,7 +19,7 @@ const DURATION_S: f64 = 6.0;
 /// host 200 ms of silence and the host the gripper 2 s (`--link-timeout-ms`), as in
 /// tests/e2e.rs: QEMU, its I/O thread and the host share two cores in CI.
 fn run_over_pty(mode: &str, extra_args: &[&str]) -> Value {
-    let firmware = find_firmware(None, "lsm+pi").unwrap_or_else(|e| panic!("{e}"));
+    let firmware = find_firmware(None, "lsm+pi", DESIGNED_IMAGE).unwrap_or_else(|e| panic!("{e}"));
     let (_qemu, pty) = EmulatedGripper::boot_pty(&firmware).unwrap_or_else(|e| panic!("{e}"));
     let started = Instant::now();
     let out = Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
@@ -133,7 +133,7 @@ fn onboard_mode_tracks_the_trapezoid_over_a_serial_port() {
 /// `report.json`, every step of the plan in it.
 #[test]
 fn onboard_mode_runs_with_no_host_and_its_record_downloads_over_a_serial_port() {
-    let firmware = find_firmware(None, "lsm+pi").unwrap_or_else(|e| panic!("{e}"));
+    let firmware = find_firmware(None, "lsm+pi", DESIGNED_IMAGE).unwrap_or_else(|e| panic!("{e}"));
     let (_qemu, pty) = EmulatedGripper::boot_pty(&firmware).unwrap_or_else(|e| panic!("{e}"));
     let adaptigrip = |args: &[&str]| {
         let out = Command::new(env!("CARGO_BIN_EXE_adaptigrip"))

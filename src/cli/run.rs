@@ -2,20 +2,20 @@
 //! under QEMU with `--emulated`).
 
 use super::out_dir;
-use adaptigrip::deploy::{check_run, device_reference, run_on_gripper, DeployError};
+use adaptigrip::deploy::{check_run, device_design, device_reference, run_on_gripper, DeployError};
 use adaptigrip::hardware::link::ByteLink;
 use adaptigrip::hardware::link::SerialLink;
 use adaptigrip::hardware::protocol::Mode;
 use adaptigrip::hardware::qemu::{
-    find_firmware_for_mode, EmulatedGripper, DEFAULT_COMBO, NS_PER_INSTRUCTION,
+    find_firmware_for_mode, image_name, EmulatedGripper, DESIGNED_IMAGE, NS_PER_INSTRUCTION,
 };
 use adaptigrip::hardware::runner::{
     download_onboard, run_onboard, start_onboard_detached, RunError, RunReport, RunSettings,
 };
-use adaptigrip::plants::{ReferenceSpec, Scenario};
+use adaptigrip::plants::{Conditions, ReferenceSpec, Scenario};
 use adaptigrip::recording::{EventKind, Phase, RunEvent, RunMetadata};
 use adaptigrip::report::write_trace_csv_with_gaps;
-use adaptigrip::sim::Combination;
+use adaptigrip::sim::{Combination, CombinationSpec};
 use serde_json::json;
 
 /// The longest run on the gripper, in s (the onboard plan's bound, for every mode: the
@@ -53,9 +53,12 @@ pub struct Args {
     /// Serial baud rate.
     #[arg(value_parser = super::whole_number::<u32>, long, default_value_t = 115_200)]
     baud: u32,
-    /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, lstm+pi. Onboard: the combination the firmware
-    /// must run (any name an image reports; optional with --firmware, and with --download,
-    /// which reads whatever run the device holds and checks the name only when given).
+    /// ESTIMATOR+CONTROLLER, e.g. lsm+pi, lstm@lag+pi:lag. In split and onboard mode a
+    /// built-in combination is sent to the built-in image as its design (the PI's gains and
+    /// feed-forward, the alignment's lag, the estimator's parameters), designed for the
+    /// rig's conditions; any other name must be the one the image reports (an image of your
+    /// own). Optional onboard with --firmware, and with --download, which reads whatever run
+    /// the device holds and checks the name only when given.
     #[arg(long, required_unless_present_any = ["firmware", "download"])]
     combo: Option<String>,
     /// Who runs the force loop.
@@ -65,9 +68,15 @@ pub struct Args {
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     duration: f64,
     /// Track the `[reference]` of this scenario file (a trapezoid or a step; default the
-    /// paper's trapezoid). Its objects and conditions describe simulations and are not used.
+    /// paper's trapezoid), on a rig of its `[conditions]` (what lag-designed parts are
+    /// designed for, and the Kalman filter's noise; `identify` prints such a block). Its
+    /// objects describe simulations and are not used.
     #[arg(long, value_name = "FILE")]
     scenario: Option<PathBuf>,
+    /// A condition preset for the rig, replacing the scenario's [conditions]: `default`
+    /// or `rig` (as `bench --conditions`).
+    #[arg(long, value_name = "PRESET")]
+    conditions: Option<String>,
     /// Host mode only: start with a 4 s relay experiment after contact (the force driven up
     /// and down through a ±0.15 N band around the first target, at 4 to 16 N/s), so that
     /// the trace holds what `adaptigrip identify` needs; the device's force limit and
@@ -162,10 +171,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Some(if args.identify { c.excited() } else { c })
         }
     };
-    let reference = match &args.scenario {
-        Some(path) => Scenario::from_path(path)?.reference,
-        None => ReferenceSpec::default(),
-    };
+    let scenario = args
+        .scenario
+        .as_deref()
+        .map(Scenario::from_path)
+        .transpose()?;
+    let reference = scenario
+        .as_ref()
+        .map_or_else(ReferenceSpec::default, |s| s.reference);
+    let conditions = rig_conditions(&args, scenario.as_ref())?;
     // Refused here, before a gripper is touched.
     device_reference(&reference).map_err(|e| anyhow::anyhow!("--scenario: {e}"))?;
     let mut settings = RunSettings {
@@ -202,10 +216,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.download {
         refuse_what_cannot_be_honoured(&reference, &settings)?;
     }
+    settings.design = onboard_design(&args, &conditions, &settings)?;
     let (outcome, device) = if args.emulated {
         let firmware = emulated_image(&args)?;
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
-        let outcome = run_combo(stream, &args, combination.as_ref(), &reference, &settings)?;
+        let outcome = run_combo(
+            stream,
+            &args,
+            combination.as_ref(),
+            &reference,
+            &conditions,
+            &settings,
+        )?;
         drop(qemu);
         (
             outcome,
@@ -217,7 +239,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .as_deref()
             .ok_or_else(|| anyhow::anyhow!("--port PATH or --emulated is required"))?;
         let link = SerialLink::open(port, args.baud)?;
-        let outcome = run_combo(link, &args, combination.as_ref(), &reference, &settings)?;
+        let outcome = run_combo(
+            link,
+            &args,
+            combination.as_ref(),
+            &reference,
+            &conditions,
+            &settings,
+        )?;
         (outcome, port.to_string())
     };
     let Some(outcome) = outcome else {
@@ -525,15 +554,66 @@ fn run_events(
     Ok(events)
 }
 
-/// The image to boot: `--firmware`, or the `make firmware` image of the combination (host
-/// mode, which does not use the image's parts, falls back to the default image).
+/// The image to boot: `--firmware`, or the `make firmware` image: the built-in one for a
+/// built-in combination (and in host mode, which does not use the image's parts), else the
+/// image of the combination's name.
 fn emulated_image(args: &Args) -> anyhow::Result<PathBuf> {
-    let combo = args.combo.as_deref().unwrap_or(DEFAULT_COMBO);
+    let combo = args.combo.as_deref().unwrap_or("lstm+pi");
+    let image = match combo.parse::<CombinationSpec>() {
+        Ok(_) => DESIGNED_IMAGE.to_string(),
+        Err(_) => image_name(combo),
+    };
     Ok(find_firmware_for_mode(
         args.firmware.as_deref(),
         combo,
+        &image,
         args.mode.into(),
     )?)
+}
+
+/// The rig's conditions: the scenario's `[conditions]`, or `--conditions PRESET`, else the
+/// benchmark's default. A combination designed for the conditions' lag (`@lag`, `pi:lag`
+/// without values) is refused without them: designed for no lag, it would read like a
+/// lag design and be none.
+fn rig_conditions(args: &Args, scenario: Option<&Scenario>) -> anyhow::Result<Conditions> {
+    let mut conditions = scenario.map_or_else(Conditions::default, |s| s.conditions);
+    super::override_conditions(&mut conditions, args.conditions.as_deref(), None)?;
+    let spec = args
+        .combo
+        .as_deref()
+        .and_then(|c| c.parse::<CombinationSpec>().ok());
+    if let Some(spec) = spec.filter(CombinationSpec::designed_for_conditions) {
+        anyhow::ensure!(
+            scenario.is_some() || args.conditions.is_some(),
+            "{spec} is designed for the rig's lag, and the rig is not given: pass --conditions PRESET or --scenario FILE (its [conditions], e.g. the block `adaptigrip identify` prints), or name the lag in the combination (@lag:DELAY_MS:BANDWIDTH_HZ, pi:lag:DELAY_MS:BANDWIDTH_HZ)"
+        );
+    }
+    Ok(conditions)
+}
+
+/// Onboard mode with a built-in combination: its design for the rig's conditions at the
+/// run's period, which the built-in image builds ([`device_design`]); `None` for an image's
+/// own combination (a name that is not a built-in one) and in the other modes (which
+/// [`run_on_gripper`] designs for).
+fn onboard_design(
+    args: &Args,
+    conditions: &Conditions,
+    settings: &RunSettings,
+) -> anyhow::Result<Option<adaptigrip::hardware::protocol::PartsDesign>> {
+    let spec = args
+        .combo
+        .as_deref()
+        .and_then(|c| c.parse::<CombinationSpec>().ok());
+    match (args.mode, spec) {
+        (ModeArg::Onboard, Some(spec)) => {
+            let conditions = Conditions {
+                period_s: settings.period_s,
+                ..*conditions
+            };
+            Ok(Some(device_design(&spec, &conditions, Mode::Onboard)?))
+        }
+        _ => Ok(None),
+    }
 }
 
 impl From<ModeArg> for Mode {
@@ -555,6 +635,7 @@ fn run_combo(
     args: &Args,
     combination: Option<&Combination>,
     reference: &ReferenceSpec,
+    conditions: &Conditions,
     settings: &RunSettings,
 ) -> anyhow::Result<Option<Result<RunReport, RunError>>> {
     let Some(combination) = combination else {
@@ -591,7 +672,14 @@ fn run_combo(
         }
         return Ok(Some(run_onboard(link, combo, &settings)));
     };
-    match run_on_gripper(link, combination, args.mode.into(), reference, settings) {
+    match run_on_gripper(
+        link,
+        combination,
+        args.mode.into(),
+        reference,
+        conditions,
+        settings,
+    ) {
         Ok(report) => Ok(Some(Ok(report))),
         Err(DeployError::Run(error)) => Ok(Some(Err(error))),
         Err(error) => Err(error.into()),

@@ -664,6 +664,27 @@ where
         }
     }
 
+    /// Puts other parts in the loop (a device whose host sent a new design), and returns the
+    /// old ones: the preview follows the new controller's. The plant, reference and settings
+    /// stay.
+    ///
+    /// ```
+    /// # use adaptigrip_core::*;
+    /// # struct P; impl Plant for P { fn period_s(&self) -> f64 { 0.01 } fn read(&mut self) -> Result<Sample, PlantError> { Ok(Sample::new(0.0, 0.0, 0.0)) } fn actuate(&mut self, _: f64) -> Result<(), PlantError> { Ok(()) } }
+    /// # struct E; impl StiffnessEstimator for E { fn update(&mut self, _: &Sample) -> f64 { 1.0 } fn reset(&mut self) {} }
+    /// # struct C(usize); impl Controller for C { fn update(&mut self, _: &Sample, _: &Target, _: f64) -> f64 { 0.0 } fn reset(&mut self) {} fn preview_steps(&self) -> usize { self.0 } }
+    /// let mut lp = ClosedLoop::new(P, E, C(0), Step { before_n: 1.0, after_n: 1.0, at_s: 0.0 }, LoopSettings::default());
+    /// lp.replace_parts(E, C(4));
+    /// assert_eq!(lp.preview_steps(), 4);
+    /// ```
+    pub fn replace_parts(&mut self, estimator: E, controller: C) -> (E, C) {
+        self.preview_steps = controller.preview_steps().min(MAX_PREVIEW_STEPS);
+        (
+            core::mem::replace(&mut self.estimator, estimator),
+            core::mem::replace(&mut self.controller, controller),
+        )
+    }
+
     /// Prepares a new run with the same parts: a new reference and settings, estimator and
     /// controller reset. A device that runs one combination for many grasps (onboard mode)
     /// keeps one loop and restarts it per grasp.

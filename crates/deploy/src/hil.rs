@@ -1,7 +1,9 @@
-//! Hardware in the loop under QEMU: a firmware image's own combination, onboard, on a plant
-//! of `adaptigrip-plants` computed here.
+//! Hardware in the loop under QEMU: a combination onboard, on a plant of `adaptigrip-plants`
+//! computed here: a built-in combination on the built-in image, configured with the design
+//! the host makes of it for the run's conditions ([`crate::device_design`]), or an image's
+//! own combination.
 //!
-//! The image is a `hil` build (`make firmware` builds one per built-in combination): its
+//! The image is a `hil` build (`make firmware` builds the built-in one): its
 //! sensors and motor are USART2, QEMU's second serial port. Each 1 kHz tick the host sends
 //! the plant's sample for that tick ([`HilSample`]), the firmware runs the tick on it (the
 //! velocity loop, supervision and, every 10th tick, its estimator and controller), and
@@ -17,7 +19,7 @@
 //! one every run uses: the host configures, sends the plan and, when the device reports its
 //! run done, downloads the device's record as the run's trace.
 
-use crate::{device_reference, DeployError};
+use crate::{device_design, device_reference, DeployError};
 use adaptigrip_core::metrics::{evaluate, TrackingMetrics};
 use adaptigrip_core::{Plant, PlantError, StepRecord};
 use adaptigrip_hw_stm32::firmware::FirmwareSettings;
@@ -25,14 +27,16 @@ use adaptigrip_hw_stm32::frame::{encode, FrameDecoder, MAX_FRAME};
 use adaptigrip_hw_stm32::host::{DeviceInfo, DriverSettings, GripperError, Stm32Gripper};
 use adaptigrip_hw_stm32::link::ByteLink;
 use adaptigrip_hw_stm32::protocol::{
-    Config, HilActuation, HilSample, Mode, OnboardPlan, Phase, RecordSummary, RunEnd,
+    Config, HilActuation, HilSample, Mode, OnboardPlan, PartsDesign, Phase, RecordSummary, RunEnd,
 };
 use adaptigrip_hw_stm32::qemu::{
-    image_name, EmulatedGripper, QemuError, CHECKOUT_HIL_FIRMWARE_DIR,
+    image_name, EmulatedGripper, QemuError, CHECKOUT_HIL_FIRMWARE_DIR, DESIGNED_IMAGE,
 };
 use adaptigrip_hw_stm32::runner::download_trace;
 use adaptigrip_plants::{Conditions, ObjectSpec, ReferenceSpec, Scenario};
-use adaptigrip_sim::{bench_report, metrics_settings, simulated_plant, BenchReport, SimError};
+use adaptigrip_sim::{
+    bench_report, metrics_settings, simulated_plant, BenchReport, CombinationSpec, SimError,
+};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -57,7 +61,7 @@ pub enum HilError {
     #[error(transparent)]
     Deploy(#[from] DeployError),
     /// No `hil` image of the combination.
-    #[error("no hardware-in-the-loop image of {combo}: looked at {} (`make firmware` in an adaptigrip checkout builds those of lsm+pi, kalman+pi and lstm+pi, and run from its root; or set ADAPTIGRIP_HIL_FIRMWARE_DIR)", looked.display())]
+    #[error("no hardware-in-the-loop image of {combo}: looked at {} (`make firmware` in an adaptigrip checkout builds the built-in one, adaptigrip-firmware-designed, which runs every built-in combination the device carries; run from the checkout's root, or set ADAPTIGRIP_HIL_FIRMWARE_DIR to the folder of the `hil` images)", looked.display())]
     NoImage {
         /// The combination.
         combo: String,
@@ -126,12 +130,14 @@ fn motor_speed_mm_s() -> f64 {
 }
 
 /// Runs the `hil` image `image` onboard on `object` under `conditions`, tracking
-/// `reference` after the conditions' approach, for the conditions' duration.
+/// `reference` after the conditions' approach, for the conditions' duration: the parts of
+/// `design` (the built-in image), or the image's own (`None`).
 pub fn run_hil(
     image: &Path,
     object: &ObjectSpec,
     conditions: &Conditions,
     reference: &ReferenceSpec,
+    design: Option<PartsDesign>,
 ) -> Result<HilRun, HilError> {
     check_period(conditions)?;
     let started = Instant::now();
@@ -158,6 +164,7 @@ pub fn run_hil(
         },
         period_s: 0.01,
         link_timeout_s: 5.0,
+        design,
         ..DriverSettings::default()
     };
     let mut gripper = Stm32Gripper::connect(protocol, driver)?;
@@ -278,15 +285,20 @@ pub fn hil_images(combos: &[&str]) -> Result<Vec<(String, PathBuf)>, HilError> {
         .collect()
 }
 
-/// The `hil` image of `combo` (`adaptigrip-firmware-<combo>`, as [`image_name`] spells it)
-/// in `$ADAPTIGRIP_HIL_FIRMWARE_DIR`, else in the checkout's `make firmware` build,
+/// The `hil` image of `combo`: [`DESIGNED_IMAGE`] for a built-in combination (its name
+/// parses), else `adaptigrip-firmware-<combo>` ([`image_name`]), in
+/// `$ADAPTIGRIP_HIL_FIRMWARE_DIR`, else in the checkout's `make firmware` build,
 /// [`CHECKOUT_HIL_FIRMWARE_DIR`] relative to the current directory (run from the checkout's
 /// root).
 pub fn find_hil_firmware(combo: &str) -> Result<PathBuf, HilError> {
     let dir = std::env::var_os("ADAPTIGRIP_HIL_FIRMWARE_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(CHECKOUT_HIL_FIRMWARE_DIR));
-    let path = dir.join(image_name(combo));
+    let image = match combo.parse::<CombinationSpec>() {
+        Ok(_) => DESIGNED_IMAGE.to_string(),
+        Err(_) => image_name(combo),
+    };
+    let path = dir.join(image);
     if path.is_file() {
         Ok(path)
     } else {
@@ -311,10 +323,12 @@ fn check_period(conditions: &Conditions) -> Result<(), HilError> {
     Ok(())
 }
 
-/// Every object of `scenario` with every image, `seeds` plant seeds each (seed `s` is
-/// `conditions.seed + s`, as in the simulated bench), run in the loop one after the other;
-/// `on_run` sees each run as it ends. The report is the simulated bench's
-/// ([`bench_report`]), so its table is `bench`'s.
+/// Every object of `scenario` with every combination and its image, `seeds` plant seeds
+/// each (seed `s` is `conditions.seed + s`, as in the simulated bench), run in the loop one
+/// after the other; `on_run` sees each run as it ends. A built-in combination is sent as its
+/// design for the scenario's conditions ([`device_design`]: `pi:lag` designed for their lag,
+/// the Kalman filter for their noise); another must be what its image runs. The report is
+/// the simulated bench's ([`bench_report`]), so its table is `bench`'s.
 pub fn bench_hil(
     scenario: &Scenario,
     images: &[(String, PathBuf)],
@@ -323,16 +337,23 @@ pub fn bench_hil(
 ) -> Result<BenchReport, HilError> {
     check_period(&scenario.conditions)?;
     let seeds = seeds.max(1);
+    let designs = images
+        .iter()
+        .map(|(combo, _)| match combo.parse::<CombinationSpec>() {
+            Ok(spec) => device_design(&spec, &scenario.conditions, Mode::Onboard).map(Some),
+            Err(_) => Ok(None),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let mut metrics = Vec::new();
     for object in &scenario.objects {
-        for (combo, image) in images {
+        for ((combo, image), design) in images.iter().zip(&designs) {
             for s in 0..seeds {
                 let conditions = Conditions {
                     seed: scenario.conditions.seed.wrapping_add(s),
                     ..scenario.conditions
                 };
-                let run = run_hil(image, object, &conditions, &scenario.reference)?;
-                if run.device.combo != *combo {
+                let run = run_hil(image, object, &conditions, &scenario.reference, *design)?;
+                if design.is_none() && run.device.combo != *combo {
                     return Err(HilError::Failed {
                         object: object.name.clone(),
                         combo: combo.clone(),

@@ -18,15 +18,19 @@ pub mod hil;
 
 use adaptigrip_hw_stm32::firmware::DeviceReference;
 use adaptigrip_hw_stm32::link::ByteLink;
-use adaptigrip_hw_stm32::protocol::Mode;
+use adaptigrip_hw_stm32::protocol::{
+    ControllerDesign, EstimatorDesign, LagDesign, Mode, PartsDesign,
+};
 use adaptigrip_hw_stm32::qemu::{
-    emulated_settings, find_firmware_for_mode, EmulatedGripper, QemuError,
+    emulated_settings, find_firmware_for_mode, image_name, EmulatedGripper, QemuError,
+    DESIGNED_IMAGE,
 };
 use adaptigrip_hw_stm32::runner::{
     run_host, run_onboard, run_split, RunError, RunReport, RunSettings,
 };
 use adaptigrip_plants::{ranges, Conditions, ReferenceSpec};
-use adaptigrip_sim::{BuildError, Combination};
+use adaptigrip_sim::combination_spec::EstimatorKind;
+use adaptigrip_sim::{BuildError, Combination, CombinationSpec};
 use std::path::Path;
 
 /// Why a combination could not be deployed, or its run failed.
@@ -44,6 +48,17 @@ pub enum DeployError {
     /// moves, naming the value and its range.
     #[error("{0}")]
     Invalid(String),
+    /// The combination cannot run on the device in the mode asked for (a part the device
+    /// does not carry): the message says which, and what runs instead.
+    #[error("{combination} cannot run on the device in {mode} mode: {reason}")]
+    NotOnDevice {
+        /// The combination's name.
+        combination: String,
+        /// The mode asked for.
+        mode: Mode,
+        /// Which part, and why.
+        reason: String,
+    },
     /// The combination's parts could not be built.
     #[error("{combination}: {error}")]
     Build {
@@ -124,21 +139,110 @@ pub fn check_run(settings: &RunSettings) -> Result<(), DeployError> {
     Ok(())
 }
 
+/// The design a designable image builds `spec` from under `conditions`, for a run in
+/// `mode`: the estimator with its parameters (the Kalman filter told the conditions' noise),
+/// the `@lag` alignment, and the PI's gains and feed-forward exactly as the host's own
+/// [`CombinationSpec::pi_settings`] makes them (`pi:lag` designed for the conditions' lag or
+/// the name's). In split mode the estimator is the host's. A part the device does not carry
+/// (the MPC, MiFREN, an oracle, an LSTM of another model) is refused, saying what runs it.
+///
+/// ```
+/// use adaptigrip_deploy::device_design;
+/// use adaptigrip_hw_stm32::protocol::{ControllerDesign, Mode};
+/// let spec = "kalman@lag+pi:lag".parse().unwrap();
+/// let design = device_design(&spec, &adaptigrip_plants::Conditions::rig(), Mode::Onboard).unwrap();
+/// let ControllerDesign::Pi { feedforward_lead_s, .. } = design.controller;
+/// assert!(feedforward_lead_s.unwrap() > 0.0);
+/// assert!(device_design(&"lsm+mpc".parse().unwrap(), &Default::default(), Mode::Onboard).is_err());
+/// ```
+pub fn device_design(
+    spec: &CombinationSpec,
+    conditions: &Conditions,
+    mode: Mode,
+) -> Result<PartsDesign, DeployError> {
+    let not_on_device = |reason: &str| DeployError::NotOnDevice {
+        combination: spec.to_string(),
+        mode,
+        reason: reason.to_string(),
+    };
+    let estimator = match (&spec.estimator, mode) {
+        (_, Mode::Split) => EstimatorDesign::Host,
+        (EstimatorKind::Lsm, _) => EstimatorDesign::Lsm,
+        (EstimatorKind::Kalman, _) => EstimatorDesign::Kalman {
+            force_noise_n: conditions.force_noise_n as f32,
+        },
+        (EstimatorKind::Lstm(None), _) => EstimatorDesign::Lstm,
+        (EstimatorKind::Fixed(k), _) => EstimatorDesign::Fixed {
+            stiffness_n_per_mm: *k as f32,
+        },
+        (EstimatorKind::Lstm(Some(_)), _) => return Err(not_on_device(
+            "the device's LSTM is the network compiled into its image (models/lstm.bin); a model of your own needs an image built with it (examples/firmware-custom), or host or split mode",
+        )),
+        (EstimatorKind::Oracle(_), _) => return Err(not_on_device(
+            "the oracle estimator needs the object's true stiffness, which only a simulation knows",
+        )),
+        (EstimatorKind::None, _) => return Err(not_on_device(
+            "the estimator \"none\" goes with MiFREN, which runs in host mode only",
+        )),
+    };
+    let aligned = match (&spec.aligned, mode) {
+        (Some(source), Mode::Onboard) => {
+            let lag = source.sensor_lag(conditions);
+            Some(LagDesign {
+                force_delay_s: lag.force_delay_s as f32,
+                force_bandwidth_hz: lag.force_bandwidth_hz as f32,
+            })
+        }
+        _ => None,
+    };
+    let settings = spec
+        .pi_settings(conditions)
+        .map_err(|e| not_on_device(&e.message))?
+        .ok_or_else(|| {
+            not_on_device(
+                "the device runs the stiffness-scaled PI (pi, pi:h2, pi:lag, pi:P:I); the MPC and MiFREN run in host mode",
+            )
+        })?;
+    let period_s = settings.period_s;
+    Ok(PartsDesign {
+        estimator,
+        aligned,
+        controller: ControllerDesign::Pi {
+            p: (settings.proportional_gain_per_s * period_s) as f32,
+            i: (settings.integral_gain_per_s * period_s) as f32,
+            feedforward_lead_s: settings.feedforward_lead_s.map(|lead| lead as f32),
+            max_velocity_mm_s: settings.max_velocity_mm_s as f32,
+        },
+    })
+}
+
 /// Runs `combination` on the gripper behind `link` in `mode`, tracking `reference` after the
-/// settings' approach. Host mode builds both parts, split mode only the estimator (the
-/// image's controller must be the combination's), onboard mode none: the image must run
-/// the combination itself, under its name. The parts are built for `settings.period_s`
-/// under otherwise default [`Conditions`]. The gripper is stopped at the end and on every
-/// error, and a failed run's report is in the error ([`DeployError::report`]).
+/// settings' approach, its parts built for `conditions` (the rig's: its lag, noise and
+/// velocity limit; a lag-designed combination is designed for them) at the device's period
+/// `settings.period_s`. Host mode builds both parts on the host; split mode the estimator,
+/// and onboard mode none: a built-in combination is sent to a designable image as its
+/// design ([`device_design`]), and a combination of a user's own parts must be what the
+/// image runs, under its name. The gripper is stopped at the end and on every error, and a
+/// failed run's report is in the error ([`DeployError::report`]).
 pub fn run_on_gripper<L: ByteLink>(
     link: L,
     combination: &Combination,
     mode: Mode,
     reference: &ReferenceSpec,
+    conditions: &Conditions,
     settings: &RunSettings,
 ) -> Result<RunReport, DeployError> {
+    let conditions = Conditions {
+        period_s: settings.period_s,
+        ..*conditions
+    };
+    let design = match (combination.spec(), mode) {
+        (Some(spec), Mode::Split | Mode::Onboard) => Some(device_design(spec, &conditions, mode)?),
+        _ => None,
+    };
     let settings = RunSettings {
         reference: device_reference(reference)?,
+        design,
         ..settings.clone()
     };
     check_run(&settings)?;
@@ -146,10 +250,6 @@ pub fn run_on_gripper<L: ByteLink>(
     if mode == Mode::Onboard {
         return Ok(run_onboard(link, Some(name), &settings)?);
     }
-    let conditions = Conditions {
-        period_s: settings.period_s,
-        ..Conditions::default()
-    };
     let (estimator, controller) =
         combination
             .build(&conditions)
@@ -164,27 +264,35 @@ pub fn run_on_gripper<L: ByteLink>(
 }
 
 /// [`run_on_gripper`] on the firmware under QEMU: the image is `firmware`, else the
-/// checkout's `make firmware` image of the combination (in host mode, whose parts run on the
-/// host, the default image when the combination has none). It boots the image, raises the
-/// link timeout for emulation ([`emulated_settings`]) and shuts QEMU down afterwards.
+/// checkout's `make firmware` image of the combination (the built-in, designable one for a
+/// built-in combination, and in host mode, whose parts run on the host). It boots the image,
+/// raises the link timeout for emulation ([`emulated_settings`]) and shuts QEMU down
+/// afterwards.
 pub fn run_emulated(
     firmware: Option<&Path>,
     combination: &Combination,
     mode: Mode,
     reference: &ReferenceSpec,
+    conditions: &Conditions,
     settings: &RunSettings,
 ) -> Result<RunReport, DeployError> {
     check_run(&RunSettings {
         reference: device_reference(reference)?,
         ..settings.clone()
     })?;
-    let image = find_firmware_for_mode(firmware, combination.name(), mode)?;
+    let name = combination.name();
+    let image = match combination.spec() {
+        Some(_) => DESIGNED_IMAGE.to_string(),
+        None => image_name(name),
+    };
+    let image = find_firmware_for_mode(firmware, name, &image, mode)?;
     let (_qemu, stream) = EmulatedGripper::boot(&image)?;
     run_on_gripper(
         stream,
         combination,
         mode,
         reference,
+        conditions,
         &emulated_settings(settings),
     )
 }

@@ -6,22 +6,28 @@ use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip_core::{Sine, Step};
 use adaptigrip_deploy::{run_on_gripper, DeployError};
 use adaptigrip_estimators::{Lsm, LsmSettings};
+use adaptigrip_hw_stm32::designed::{build, DesignedController, DesignedEstimator};
 use adaptigrip_hw_stm32::emulation::{EmulatedBoard, EmulatedObject};
 use adaptigrip_hw_stm32::firmware::{DeviceParts, Firmware, FirmwareSettings};
 use adaptigrip_hw_stm32::link::EmulatedLink;
-use adaptigrip_hw_stm32::protocol::Mode;
+use adaptigrip_hw_stm32::protocol::{
+    ControllerDesign, DesignParameter, EstimatorDesign, LagDesign, Mode, PartsDesign,
+};
 use adaptigrip_hw_stm32::runner::{RunError, RunSettings};
-use adaptigrip_plants::ReferenceSpec;
+use adaptigrip_plants::{Conditions, ReferenceSpec};
 use adaptigrip_sim::Combination;
 
-/// The `lsm+pi` image on an emulated board with the default object.
-fn gripper() -> EmulatedLink<Lsm, StiffnessScaledPi> {
-    let parts = DeviceParts {
-        name: "lsm+pi",
-        controller_name: "pi",
-        estimator: Lsm::new(LsmSettings::default()).unwrap(),
-        controller: StiffnessScaledPi::new(PiSettings::for_period(0.01)).unwrap(),
-    };
+/// The built-in image's core (every built-in part but the LSTM, which needs the network)
+/// on an emulated board with the default object, booted as `lsm+pi`.
+fn gripper() -> EmulatedLink<DesignedEstimator<'static>, DesignedController> {
+    let parts = DeviceParts::designed(
+        "lsm+pi",
+        "pi",
+        PartsDesign::paper_pi(EstimatorDesign::Lsm),
+        |design, period_s| build(design, period_s, None),
+        0.01,
+    )
+    .unwrap();
     EmulatedLink::new(Firmware::new(
         EmulatedBoard::new(EmulatedObject::default(), 7),
         FirmwareSettings::default(),
@@ -46,8 +52,15 @@ fn settings() -> RunSettings {
 fn every_mode_tracks_the_reference_it_is_given() {
     let lsm_pi: Combination = "lsm+pi".parse().unwrap();
     for mode in [Mode::Host, Mode::Split, Mode::Onboard] {
-        let report = run_on_gripper(gripper(), &lsm_pi, mode, &STEP, &settings())
-            .unwrap_or_else(|e| panic!("{mode:?}: {e}"));
+        let report = run_on_gripper(
+            gripper(),
+            &lsm_pi,
+            mode,
+            &STEP,
+            &Conditions::default(),
+            &settings(),
+        )
+        .unwrap_or_else(|e| panic!("{mode:?}: {e}"));
         assert_eq!(report.mode, mode);
         let records = &report.trace.records;
         assert!(records.len() >= 790, "{mode:?}: {} records", records.len());
@@ -71,11 +84,27 @@ fn a_users_own_combination_runs_in_host_mode_and_is_refused_onboard() {
             StiffnessScaledPi::new(PiSettings::for_period(c.period_s))?,
         ))
     });
-    let report = run_on_gripper(gripper(), &mine, Mode::Host, &STEP, &settings()).unwrap();
+    let report = run_on_gripper(
+        gripper(),
+        &mine,
+        Mode::Host,
+        &STEP,
+        &Conditions::default(),
+        &settings(),
+    )
+    .unwrap();
     assert_eq!(report.combo, "my-lsm+pi");
     assert!(report.metrics.is_some());
     // Onboard, the device runs its image's own combination, which is not this one.
-    let err = run_on_gripper(gripper(), &mine, Mode::Onboard, &STEP, &settings()).unwrap_err();
+    let err = run_on_gripper(
+        gripper(),
+        &mine,
+        Mode::Onboard,
+        &STEP,
+        &Conditions::default(),
+        &settings(),
+    )
+    .unwrap_err();
     assert!(
         matches!(err, DeployError::Run(RunError::WrongImage { .. })),
         "{err}"
@@ -91,7 +120,15 @@ fn a_reference_the_device_cannot_compute_is_refused_before_the_gripper_is_touche
     });
     let lsm_pi: Combination = "lsm+pi".parse().unwrap();
     for mode in [Mode::Host, Mode::Split, Mode::Onboard] {
-        let err = run_on_gripper(gripper(), &lsm_pi, mode, &sine, &settings()).unwrap_err();
+        let err = run_on_gripper(
+            gripper(),
+            &lsm_pi,
+            mode,
+            &sine,
+            &Conditions::default(),
+            &settings(),
+        )
+        .unwrap_err();
         assert!(
             matches!(err, DeployError::UnsupportedReference { kind: "sine" }),
             "{err}"
@@ -126,8 +163,15 @@ fn what_the_gripper_cannot_honour_is_refused_before_it_moves() {
     ];
     for (settings, needle) in cases {
         let mut device = gripper();
-        let error =
-            run_on_gripper(&mut device, &lsm_pi, Mode::Host, &reference, &settings).unwrap_err();
+        let error = run_on_gripper(
+            &mut device,
+            &lsm_pi,
+            Mode::Host,
+            &reference,
+            &Conditions::default(),
+            &settings,
+        )
+        .unwrap_err();
         assert!(matches!(error, DeployError::Invalid(_)), "{error}");
         assert!(error.to_string().contains(needle), "{error}");
         assert_eq!(device.now_us(), 0, "the link was used: {error}");
@@ -147,5 +191,114 @@ fn what_the_gripper_cannot_honour_is_refused_before_it_moves() {
     assert!(
         error.contains("`period_s` = 0.05 s: the firmware's control period is 0.01 s"),
         "{error}"
+    );
+}
+
+/// A designed combination goes to the device as its parameters: onboard, the device builds
+/// the Kalman filter told the rig's noise, aligned to the named lag, and the PI designed for
+/// it; its handshake and its record name that design, which is the host's own for the
+/// conditions. In split mode the host estimates and the device runs the designed PI.
+#[test]
+fn a_designed_combination_runs_onboard_by_parameter_and_its_record_names_it() {
+    let conditions = Conditions {
+        force_noise_n: 0.03,
+        ..Conditions::default()
+    };
+    let combo: Combination = "kalman@lag:15:20+pi:lag:15:20".parse().unwrap();
+    let expected =
+        adaptigrip_deploy::device_design(combo.spec().unwrap(), &conditions, Mode::Onboard)
+            .unwrap();
+    assert_eq!(
+        expected.estimator,
+        EstimatorDesign::Kalman {
+            force_noise_n: 0.03
+        }
+    );
+    assert_eq!(
+        expected.aligned,
+        Some(LagDesign {
+            force_delay_s: 0.015,
+            force_bandwidth_hz: 20.0
+        })
+    );
+    let ControllerDesign::Pi {
+        p,
+        feedforward_lead_s,
+        ..
+    } = expected.controller;
+    assert!(p < 1.0 && feedforward_lead_s.is_some(), "{expected:?}");
+    let report = run_on_gripper(
+        gripper(),
+        &combo,
+        Mode::Onboard,
+        &STEP,
+        &conditions,
+        &settings(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(report.combo, "kalman@lag:15:20+pi:lag:15:20");
+    assert_eq!(report.device.design, Some(expected));
+    assert_eq!(report.device_record.unwrap().design, Some(expected));
+    assert!(report.metrics.is_some(), "{:?}", report.failures);
+    // Split mode: the host's estimate, the device's PI (with gains and no feed-forward:
+    // split mode sends no preview).
+    let split: Combination = "kalman@lag:15:20+pi:0.6:0.1".parse().unwrap();
+    let report = run_on_gripper(
+        gripper(),
+        &split,
+        Mode::Split,
+        &STEP,
+        &conditions,
+        &settings(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let design = report.device.design.unwrap();
+    assert_eq!(design.estimator, EstimatorDesign::Host);
+    assert_eq!(design.to_string(), "host+pi:0.6:0.1");
+}
+
+/// A design value outside the device's range is refused by the device, naming it, before
+/// anything moves; so is a part the device does not carry, by the host.
+#[test]
+fn a_design_out_of_the_devices_range_is_refused_naming_the_value() {
+    // 1e-5 N/mm is within the host's fixed:K range but not the device's.
+    let soft: Combination = "fixed:1e-5+pi".parse().unwrap();
+    let err = run_on_gripper(
+        gripper(),
+        &soft,
+        Mode::Onboard,
+        &STEP,
+        &Conditions::default(),
+        &settings(),
+    )
+    .unwrap_err();
+    let DeployError::Run(RunError::Connect(
+        adaptigrip_hw_stm32::host::GripperError::DesignRefused(problem),
+    )) = &err
+    else {
+        panic!("{err}");
+    };
+    assert_eq!(problem.parameter, DesignParameter::FixedStiffness);
+    assert!(
+        err.to_string().contains(
+            "fixed:K stiffness (N/mm) = 0.00001 is outside the device's range [0.001, 1000]"
+        ),
+        "{err}"
+    );
+    let mpc: Combination = "lsm+mpc".parse().unwrap();
+    let err = run_on_gripper(
+        gripper(),
+        &mpc,
+        Mode::Onboard,
+        &STEP,
+        &Conditions::default(),
+        &settings(),
+    )
+    .unwrap_err();
+    assert!(matches!(err, DeployError::NotOnDevice { .. }), "{err}");
+    assert!(
+        err.to_string()
+            .contains("the MPC and MiFREN run in host mode"),
+        "{err}"
     );
 }

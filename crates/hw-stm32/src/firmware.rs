@@ -48,9 +48,9 @@
 
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::protocol::{
-    status, CombinationName, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan,
-    OnboardReference, Phase, RecordSummary, RecordedStep, RunEnd, StepEntry, Telemetry,
-    PROTOCOL_VERSION,
+    status, CombinationName, Config, DesignParameter, DesignProblem, DeviceMessage,
+    EstimatorDesign, FaultKind, HostMessage, Mode, OnboardPlan, OnboardReference, PartsDesign,
+    Phase, RecordSummary, RecordedStep, RunEnd, StepEntry, Telemetry, PROTOCOL_VERSION,
 };
 use adaptigrip_core::{
     Approach, ApproachSettings, ClosedLoop, Controller, Estimate, LoopError, LoopSettings, Plant,
@@ -224,6 +224,8 @@ pub enum Drive {
 /// use adaptigrip_estimators::{Lsm, LsmSettings};
 /// use adaptigrip_hw_stm32::firmware::DeviceParts;
 /// let parts = DeviceParts {
+///     design: None,
+///     designer: None,
 ///     name: "lsm+pi",
 ///     controller_name: "pi",
 ///     estimator: Lsm::new(LsmSettings::default()).unwrap(),
@@ -231,6 +233,10 @@ pub enum Drive {
 /// };
 /// assert_eq!(parts.name, "lsm+pi");
 /// ```
+///
+/// A designable image (the built-in one) gives a `designer` instead of fixed parts' only
+/// description: the host's design then rebuilds them on `Configure`
+/// ([`crate::designed`], [`DeviceParts::designed`]).
 pub struct DeviceParts<E, C> {
     /// The name reported at the handshake (at most 24 bytes), e.g. `lsm+pi`.
     pub name: &'static str,
@@ -241,6 +247,50 @@ pub struct DeviceParts<E, C> {
     pub estimator: E,
     /// The controller (split and onboard mode).
     pub controller: C,
+    /// The design `estimator` and `controller` were built from (`None`: parts of the
+    /// image's own, which no design describes).
+    pub design: Option<PartsDesign>,
+    /// Builds the parts of a design the host sends with `Configure` (`None`: the image's
+    /// parts are fixed, and a design is refused).
+    pub designer: Option<Designer<E, C>>,
+}
+
+/// Builds an estimator and a controller from a design for a control period in s, or names
+/// the design's value it refuses.
+pub type Designer<E, C> = fn(&PartsDesign, f64) -> Result<(E, C), DesignProblem>;
+
+impl<E, C> DeviceParts<E, C> {
+    /// The parts of a designable image: `boot` built by `designer` for `period_s` (what
+    /// runs until a host sends a design of its own, and again after each `Configure` that
+    /// sends none).
+    ///
+    /// ```
+    /// use adaptigrip_hw_stm32::designed::build;
+    /// use adaptigrip_hw_stm32::firmware::DeviceParts;
+    /// use adaptigrip_hw_stm32::protocol::{EstimatorDesign, PartsDesign};
+    /// let parts = DeviceParts::designed(
+    ///     "lsm+pi", "pi", PartsDesign::paper_pi(EstimatorDesign::Lsm),
+    ///     |design, period_s| build(design, period_s, None), 0.01,
+    /// ).unwrap();
+    /// assert!(parts.designer.is_some());
+    /// ```
+    pub fn designed(
+        name: &'static str,
+        controller_name: &'static str,
+        boot: PartsDesign,
+        designer: Designer<E, C>,
+        period_s: f64,
+    ) -> Result<Self, DesignProblem> {
+        let (estimator, controller) = designer(&boot, period_s)?;
+        Ok(Self {
+            name,
+            controller_name,
+            estimator,
+            controller,
+            design: Some(boot),
+            designer: Some(designer),
+        })
+    }
 }
 
 /// The plant the device's `ClosedLoop` sees: the newest sensor sample, and the velocity it
@@ -487,7 +537,7 @@ impl<const N: usize> RunRecord<N> {
     }
 
     /// A new run, started at `now_us`, of `planned_steps` tracking steps.
-    fn start(&mut self, now_us: u64, planned_steps: u32) {
+    fn start(&mut self, now_us: u64, planned_steps: u32, design: Option<PartsDesign>) {
         self.summary = RecordSummary {
             run: self.summary.run.wrapping_add(1).max(1),
             end: RunEnd::Running,
@@ -497,6 +547,7 @@ impl<const N: usize> RunRecord<N> {
             planned_steps,
             stride: 1,
             entries: 0,
+            design,
             ..self.summary
         };
     }
@@ -555,6 +606,8 @@ type DeviceLoop<E, C> = ClosedLoop<DevicePlant, E, C, DeviceReference>;
 /// use adaptigrip_hw_stm32::emulation::{EmulatedBoard, EmulatedObject};
 /// use adaptigrip_hw_stm32::firmware::{DeviceParts, Firmware, FirmwareSettings};
 /// let parts = DeviceParts {
+///     design: None,
+///     designer: None,
 ///     name: "lsm+pi",
 ///     controller_name: "pi",
 ///     estimator: Lsm::new(LsmSettings::default()).unwrap(),
@@ -580,6 +633,12 @@ pub struct Firmware<
     name: CombinationName,
     controller_name: CombinationName,
     control: DeviceLoop<E, C>,
+    /// Rebuilds the parts from a host's design (a designable image).
+    designer: Option<Designer<E, C>>,
+    /// The design the image boots with, which a `Configure` without one restores.
+    boot_design: Option<PartsDesign>,
+    /// The design of the parts in force.
+    design: Option<PartsDesign>,
     onboard: Onboard,
     report: ControlReport,
     decoder: FrameDecoder<HostMessage>,
@@ -671,6 +730,9 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             name: CombinationName::new(parts.name),
             controller_name: CombinationName::new(parts.controller_name),
             control,
+            designer: parts.designer,
+            boot_design: parts.design,
+            design: parts.design,
             onboard: Onboard::Idle,
             report: ControlReport::default(),
             decoder: FrameDecoder::new(),
@@ -706,6 +768,11 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             last_reading: SensorReading::default(),
             now_us: 0,
         }
+    }
+
+    /// The design of the parts in force (`None`: an image's own parts).
+    pub fn design(&self) -> Option<PartsDesign> {
+        self.design
     }
 
     /// The board (e.g. to inspect an emulated object in tests).
@@ -898,6 +965,60 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
 
     /// Whether the image's parts were built for the device's control period (a part that
     /// declares another is refused before anything moves, as on the host).
+    /// Puts the parts of a `Configure`'s design in force, for a configuration in `mode`:
+    /// the design asked for, else the image's own (`boot_design`). Returns the parts it
+    /// replaced and their design (`Some(None)` where nothing was replaced), for a refusal of
+    /// the rest of the configuration to restore. A design the image cannot build, or the
+    /// host's estimate outside split mode, is refused naming the value
+    /// ([`DeviceMessage::DesignRefused`], then a `BadConfig` fault) with nothing changed:
+    /// `None` then.
+    #[allow(clippy::type_complexity)]
+    fn take_design(
+        &mut self,
+        asked: Option<PartsDesign>,
+        mode: Mode,
+    ) -> Option<Option<(E, C, Option<PartsDesign>)>> {
+        let Some(designer) = self.designer else {
+            // Fixed parts: only their own (no design) is theirs to run.
+            if asked.is_some() {
+                self.refuse(FaultKind::BadConfig);
+                return None;
+            }
+            return Some(None);
+        };
+        let Some(design) = asked.or(self.boot_design) else {
+            return Some(None);
+        };
+        let host_estimate = design.estimator == EstimatorDesign::Host && mode != Mode::Split;
+        if self.design == Some(design) && !host_estimate {
+            // In force already (a host repeating its `Configure`, or the image's own parts
+            // again): nothing to rebuild, and the network's blob is not checked again.
+            return Some(None);
+        }
+        let built = match design.problem() {
+            Some(problem) => Err(problem),
+            None if host_estimate => Err(DesignProblem {
+                parameter: DesignParameter::Estimator,
+                value: f32::NAN,
+                min: f32::NAN,
+                max: f32::NAN,
+            }),
+            None => designer(&design, self.settings.control_period_s()),
+        };
+        match built {
+            Ok((estimator, controller)) => {
+                let (estimator, controller) = self.control.replace_parts(estimator, controller);
+                let previous = self.design.replace(design);
+                Some(Some((estimator, controller, previous)))
+            }
+            Err(problem) => {
+                self.send(&DeviceMessage::DesignRefused(problem));
+                self.refuse(FaultKind::BadConfig);
+                None
+            }
+        }
+    }
+
     fn parts_fit_the_period(&self) -> bool {
         self.control.check().is_ok()
     }
@@ -965,6 +1086,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                     cycle_hz,
                     state_bytes: core::mem::size_of::<Self>() as u32,
                     hard_max_force_n: self.settings.hard_max_force_n,
+                    takes_design: self.designer.is_some(),
                 });
                 if !self.version_ok {
                     self.fault(FaultKind::VersionMismatch);
@@ -1016,7 +1138,10 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                 // limits under it.
                 self.refuse(FaultKind::BadConfig);
             }
-            HostMessage::Configure { config, .. } => {
+            HostMessage::Configure { config, design, .. } => {
+                let Some(previous) = self.take_design(design, config.mode) else {
+                    return;
+                };
                 // Split mode carries only the newest target: a controller that asks for a
                 // preview would get a flat one, so it runs in host or onboard mode only.
                 let device_modes_fit = config.mode == Mode::Host
@@ -1026,6 +1151,11 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                         && (config.mode != Mode::Split || self.control.preview_steps() == 0));
                 let within_board = config.max_force_n <= self.settings.hard_max_force_n;
                 if config.problem().is_some() || !device_modes_fit || !within_board {
+                    // Refused as a whole: the parts and the configuration in force stay.
+                    if let Some((estimator, controller, design)) = previous {
+                        self.control.replace_parts(estimator, controller);
+                        self.design = design;
+                    }
                     self.refuse(FaultKind::BadConfig);
                     return;
                 }
@@ -1033,7 +1163,10 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                 self.session_configured = true;
                 self.end_motion();
                 self.commanded(None);
-                self.send(&DeviceMessage::Configured(config));
+                self.send(&DeviceMessage::Configured {
+                    config,
+                    design: self.design,
+                });
             }
             // A stop is obeyed from the session in force even before it configured: a host
             // that reconnected during an onboard run may end it.
@@ -1145,7 +1278,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         };
         self.control.restart(plan.reference.into(), settings);
         let steps = libm::round(plan.duration_s as f64 / self.settings.control_period_s()) as u32;
-        self.record.start(self.now_us, steps);
+        self.record.start(self.now_us, steps, self.design);
         self.download = None;
         self.onboard = Onboard::Approach(None);
         self.report = ControlReport::default();
@@ -1550,6 +1683,8 @@ mod tests {
 
     fn parts() -> DeviceParts<Lsm, StiffnessScaledPi> {
         DeviceParts {
+            design: None,
+            designer: None,
             name: "lsm+pi",
             controller_name: "pi",
             estimator: Lsm::new(LsmSettings::default()).unwrap(),
@@ -1636,6 +1771,7 @@ mod tests {
             &HostMessage::Configure {
                 session: 0,
                 config: Config::default(),
+                design: None,
             },
         );
         assert!(fw.config().is_some());
@@ -1694,7 +1830,14 @@ mod tests {
             mode: Mode::Split,
             ..Config::default()
         };
-        send(&mut fw, &HostMessage::Configure { session: 0, config });
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config,
+                design: None,
+            },
+        );
         for (target, k) in [
             (f32::NAN, 1.0),
             (1.0, 0.0),
@@ -1737,7 +1880,14 @@ mod tests {
             mode: Mode::Onboard,
             ..Config::default()
         };
-        send(&mut fw, &HostMessage::Configure { session: 0, config });
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config,
+                design: None,
+            },
+        );
         assert_eq!(fw.config().map(|c| c.mode), Some(Mode::Onboard));
         fw
     }
@@ -1935,6 +2085,7 @@ mod tests {
             &HostMessage::Configure {
                 session: 0,
                 config: Config::default(),
+                design: None,
             },
         );
         assert_eq!(fw.record_summary().end, RunEnd::Fault(FaultKind::BadConfig));
@@ -2011,7 +2162,7 @@ mod tests {
         ) {
             fn check<const N: usize>(steps: u32) -> Result<(), TestCaseError> {
                 let mut record = RunRecord::<N>::new(10_000);
-                record.start(0, steps);
+                record.start(0, steps, None);
                 for step in 0..steps {
                     let entry = StepEntry { force_n: step as f32, ..StepEntry::default() };
                     record.push(step, entry);
@@ -2106,6 +2257,8 @@ mod tests {
             },
             FirmwareSettings::default(),
             DeviceParts {
+                design: None,
+                designer: None,
                 name: "lsm+pi@1ms",
                 controller_name: "pi",
                 estimator: Lsm::new(LsmSettings::default()).unwrap(),
@@ -2128,6 +2281,7 @@ mod tests {
                         mode,
                         ..Config::default()
                     },
+                    design: None,
                 },
             );
             assert!(fw.config().is_none(), "{mode:?} accepted");
@@ -2137,6 +2291,7 @@ mod tests {
             &HostMessage::Configure {
                 session: 0,
                 config: Config::default(),
+                design: None,
             },
         );
         assert_eq!(fw.config().map(|c| c.mode), Some(Mode::Host));
@@ -2254,6 +2409,7 @@ mod tests {
                 max_force_n,
                 ..Config::default()
             },
+            design: None,
         };
         let n = encode(&configure, &mut buf).unwrap();
         buf[..n].iter().for_each(|&b| fw.receive(b));
@@ -2327,6 +2483,7 @@ mod tests {
             &HostMessage::Configure {
                 session: 0,
                 config: Config::default(),
+                design: None,
             },
         );
         assert_ne!(fw.session(), session_a);
@@ -2358,7 +2515,14 @@ mod tests {
                 max_force_n: 12.0,
                 ..Config::default()
             };
-            send(&mut fw, &HostMessage::Configure { session: 0, config });
+            send(
+                &mut fw,
+                &HostMessage::Configure {
+                    session: 0,
+                    config,
+                    design: None,
+                },
+            );
             assert_eq!(
                 fw.config().is_some_and(|c| c.watchdog_ms == watchdog_ms),
                 accepted,
@@ -2374,6 +2538,7 @@ mod tests {
                     watchdog_ms: 200,
                     ..Config::default()
                 },
+                design: None,
             },
         );
         send(&mut fw, &velocity(1, 10.0));
@@ -2394,7 +2559,14 @@ mod tests {
                 max_force_n,
                 ..Config::default()
             };
-            send(&mut fw, &HostMessage::Configure { session: 0, config });
+            send(
+                &mut fw,
+                &HostMessage::Configure {
+                    session: 0,
+                    config,
+                    design: None,
+                },
+            );
             // Refused: the configuration in force stays.
             let in_force = fw.config().map(|c| c.max_force_n);
             assert_eq!(in_force, Some(15.0), "{max_force_n} N accepted");
@@ -2403,7 +2575,14 @@ mod tests {
             max_force_n: hard,
             ..Config::default()
         };
-        send(&mut fw, &HostMessage::Configure { session: 0, config });
+        send(
+            &mut fw,
+            &HostMessage::Configure {
+                session: 0,
+                config,
+                design: None,
+            },
+        );
         assert_eq!(fw.config().map(|c| c.max_force_n), Some(hard));
     }
 

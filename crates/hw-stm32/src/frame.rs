@@ -182,8 +182,9 @@ impl<T: DeserializeOwned> FrameDecoder<T> {
 mod tests {
     use super::*;
     use crate::protocol::{
-        CombinationName, Config, DeviceMessage, FaultKind, HostMessage, OnboardPlan,
-        OnboardReference, Phase, RecordSummary, RecordedStep, RunEnd, StepEntry, Telemetry,
+        CombinationName, Config, ControllerDesign, DesignParameter, DesignProblem, DeviceMessage,
+        EstimatorDesign, FaultKind, HostMessage, LagDesign, OnboardPlan, OnboardReference,
+        PartsDesign, Phase, RecordSummary, RecordedStep, RunEnd, StepEntry, Telemetry,
     };
     use proptest::prelude::*;
 
@@ -223,6 +224,25 @@ mod tests {
         })
     }
 
+    /// The design with the most bytes on the wire: every optional part present.
+    fn largest_design() -> PartsDesign {
+        PartsDesign {
+            estimator: EstimatorDesign::Kalman {
+                force_noise_n: f32::MAX,
+            },
+            aligned: Some(LagDesign {
+                force_delay_s: f32::MAX,
+                force_bandwidth_hz: f32::MAX,
+            }),
+            controller: ControllerDesign::Pi {
+                p: f32::MAX,
+                i: f32::MAX,
+                feedforward_lead_s: Some(f32::MAX),
+                max_velocity_mm_s: f32::MAX,
+            },
+        }
+    }
+
     #[test]
     fn every_message_fits_and_round_trips() {
         let host = [
@@ -234,6 +254,7 @@ mod tests {
             HostMessage::Configure {
                 session: u32::MAX,
                 config: Config::default(),
+                design: Some(largest_design()),
             },
             HostMessage::Velocity {
                 session: u32::MAX,
@@ -295,7 +316,18 @@ mod tests {
                 cycle_hz: u32::MAX,
                 state_bytes: u32::MAX,
                 hard_max_force_n: f32::MAX,
+                takes_design: true,
             },
+            DeviceMessage::Configured {
+                config: Config::default(),
+                design: Some(largest_design()),
+            },
+            DeviceMessage::DesignRefused(DesignProblem {
+                parameter: DesignParameter::FeedforwardLead,
+                value: f32::MAX,
+                min: f32::MAX,
+                max: f32::MAX,
+            }),
             DeviceMessage::Summary {
                 nonce: u32::MAX,
                 summary: RecordSummary {
@@ -309,6 +341,7 @@ mod tests {
                     entries: u32::MAX,
                     capacity: u32::MAX,
                     control_period_us: u32::MAX,
+                    design: Some(largest_design()),
                 },
             },
             DeviceMessage::Step(RecordedStep {

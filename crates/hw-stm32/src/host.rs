@@ -7,8 +7,8 @@
 use crate::frame::{encode, FrameDecoder, MAX_FRAME};
 use crate::link::ByteLink;
 use crate::protocol::{
-    status, Config, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan, Phase, RecordSummary,
-    RecordedStep, RunEnd, Telemetry, PROTOCOL_VERSION,
+    status, Config, DesignProblem, DeviceMessage, FaultKind, HostMessage, Mode, OnboardPlan,
+    PartsDesign, Phase, RecordSummary, RecordedStep, RunEnd, Telemetry, PROTOCOL_VERSION,
 };
 use adaptigrip_core::{Plant, PlantError, Sample};
 use serde::Serialize;
@@ -73,6 +73,15 @@ pub enum GripperError {
         /// The preview it asks for, in periods.
         preview_steps: u16,
     },
+    /// A design was sent to an image of fixed parts.
+    #[error("the gripper's image runs parts of its own ({combo}) and takes no design: run it under that name, or flash the built-in image, which builds every designed combination")]
+    TakesNoDesign {
+        /// What the image runs.
+        combo: String,
+    },
+    /// The gripper refused a value of the design, naming it.
+    #[error("the gripper refused the design: {0}")]
+    DesignRefused(DesignProblem),
 }
 
 /// How often a request (the handshake, the configuration) is sent again until it is
@@ -114,6 +123,12 @@ pub struct DeviceInfo {
     pub state_bytes: u32,
     /// Its own force limit, in N (a configuration may only lower it).
     pub hard_max_force_n: f32,
+    /// Whether its image builds its parts from a design sent with the configuration.
+    pub takes_design: bool,
+    /// The design of the parts in force, as the device echoed it when it took the
+    /// configuration (`None`: before that, or an image's own parts).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub design: Option<PartsDesign>,
 }
 
 // Not `#[from]`: that would also return the I/O error as `source()`, and an error chain
@@ -138,6 +153,9 @@ pub struct DriverSettings {
     /// Fault injection: stop sending commands this long after the first telemetry read, in
     /// device seconds (the host keeps reading), to exercise the firmware's watchdog.
     pub silence_at_s: Option<f64>,
+    /// The parts for a designable image to build (split and onboard mode), sent with the
+    /// configuration; `None`: the image's own.
+    pub design: Option<PartsDesign>,
 }
 
 impl Default for DriverSettings {
@@ -148,6 +166,7 @@ impl Default for DriverSettings {
             link_timeout_s: 0.2,
             handshake_timeout_s: 5.0,
             silence_at_s: None,
+            design: None,
         }
     }
 }
@@ -253,7 +272,15 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 board_n: board_limit_n,
             });
         }
-        if settings.config.mode == Mode::Split && g.device.preview_steps > 0 {
+        if settings.design.is_some() && !g.device.takes_design {
+            return Err(GripperError::TakesNoDesign {
+                combo: g.device.combo.clone(),
+            });
+        }
+        let previews = settings
+            .design
+            .map_or(g.device.preview_steps > 0, |d| d.previews());
+        if settings.config.mode == Mode::Split && previews {
             return Err(GripperError::PreviewInSplitMode {
                 controller: g.device.controller.clone(),
                 preview_steps: g.device.preview_steps,
@@ -270,20 +297,27 @@ impl<L: ByteLink> Stm32Gripper<L> {
         let configure = HostMessage::Configure {
             session: g.session,
             config: settings.config,
+            design: settings.design,
         };
         let configured = g.request(&configure, timeout, "the configuration", |m| match m {
-            DeviceMessage::Configured(_) => Some(true),
+            DeviceMessage::Configured { design, .. } => Some(Ok(*design)),
+            DeviceMessage::DesignRefused(problem) => {
+                Some(Err(GripperError::DesignRefused(*problem)))
+            }
             DeviceMessage::Fault {
                 kind: FaultKind::BadConfig,
                 ..
-            } => Some(false),
-            _ => None,
-        })?;
-        if !configured {
-            return Err(GripperError::Refused(
+            } => Some(Err(GripperError::Refused(
                 "the gripper reported a bad configuration",
+            ))),
+            _ => None,
+        })??;
+        if settings.design.is_some() && configured != settings.design {
+            return Err(GripperError::Inconsistent(
+                "the gripper took another design than the one sent",
             ));
         }
+        g.device.design = configured;
         // Telemetry queued before the configuration took effect describes the old state.
         g.latest = None;
         g.last_read_seq = None;
@@ -329,6 +363,8 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 cycle_hz: 0,
                 state_bytes: 0,
                 hard_max_force_n: 0.0,
+                takes_design: false,
+                design: None,
             },
             step_cycles: Vec::new(),
             last_control_step: None,
@@ -365,6 +401,7 @@ impl<L: ByteLink> Stm32Gripper<L> {
                     cycle_hz,
                     state_bytes,
                     hard_max_force_n,
+                    takes_design,
                     nonce: answered,
                 } if *answered == nonce => Some((
                     *version,
@@ -378,6 +415,8 @@ impl<L: ByteLink> Stm32Gripper<L> {
                         cycle_hz: *cycle_hz,
                         state_bytes: *state_bytes,
                         hard_max_force_n: *hard_max_force_n,
+                        takes_design: *takes_design,
+                        design: None,
                     },
                 )),
                 _ => None,

@@ -31,6 +31,7 @@
 //! `firmware/README.md`.
 #![cfg_attr(not(feature = "std"), no_std)]
 
+pub mod designed;
 pub mod emulation;
 pub mod firmware;
 pub mod frame;

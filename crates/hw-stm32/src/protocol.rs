@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The protocol version. A peer with another version is refused at the handshake.
-pub const PROTOCOL_VERSION: u16 = 6;
+pub const PROTOCOL_VERSION: u16 = 7;
 
 /// Who computes the velocity command. Serialized by name (`"host"`, `"split"`,
 /// `"onboard"`) in JSON; on the wire (postcard) by index, as every enum.
@@ -282,6 +282,319 @@ impl Config {
     }
 }
 
+/// The estimator of a [`PartsDesign`], with the parameters the host chose for it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorDesign {
+    /// Least squares with the paper's hold rule, default settings (`lsm`).
+    Lsm,
+    /// The Kalman filter on compliance and drift (`kalman`), told the sensor's noise.
+    Kalman {
+        /// Standard deviation of the force reading's noise, in N: the filter's measurement
+        /// model.
+        force_noise_n: f32,
+    },
+    /// The LSTM residual estimator (`lstm`): the network compiled into the image.
+    Lstm,
+    /// A constant k̂ (`fixed:K`).
+    Fixed {
+        /// The estimate, in N/mm.
+        stiffness_n_per_mm: f32,
+    },
+    /// No estimator on the device: the host estimates and sends k̂ (split mode only).
+    Host,
+}
+
+/// A force sensor's lag, as `@lag` aligns an estimator's positions to it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LagDesign {
+    /// How late the force reading is, in s.
+    pub force_delay_s: f32,
+    /// The sensor's first-order low-pass corner, in Hz (0: unfiltered).
+    pub force_bandwidth_hz: f32,
+}
+
+/// The controller of a [`PartsDesign`], with the parameters the host designed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerDesign {
+    /// The stiffness-scaled PI, `v = (K_P e + K_I Σe) / k̂`, with its gains as the
+    /// dimensionless `P = K_P T` and `I = K_I T` (`pi`: 1 and 0.5; `pi:h2`, `pi:lag` and
+    /// `pi:P:I` their own), and the plan's feed-forward `feedforward_lead_s` ahead
+    /// (`pi:lag`).
+    Pi {
+        /// `P = K_P T`.
+        p: f32,
+        /// `I = K_I T`.
+        i: f32,
+        /// How far ahead the plan's change is fed forward, in s (`None`: no feed-forward).
+        feedforward_lead_s: Option<f32>,
+        /// The controller's velocity limit, in mm/s.
+        max_velocity_mm_s: f32,
+    },
+}
+
+/// A combination as parameters: what a host designed (`lstm@lag:15:20+pi:lag:15:20` under
+/// its conditions, say: the alignment's lag, the gains and the lead) and a designable image
+/// builds on [`HostMessage::Configure`]. One image serves every designed loop; the device
+/// checks each value against its range ([`PartsDesign::problem`]) and echoes the design in
+/// force in [`DeviceMessage::Configured`] and in every [`RecordSummary`], so a run's record
+/// says exactly what ran.
+///
+/// ```
+/// use adaptigrip_hw_stm32::protocol::{ControllerDesign, DesignParameter, PartsDesign};
+/// let paper = PartsDesign::paper_pi(adaptigrip_hw_stm32::protocol::EstimatorDesign::Lsm);
+/// assert!(paper.problem().is_none());
+/// assert_eq!(paper.to_string(), "lsm+pi:1:0.5");
+/// let wild = PartsDesign {
+///     controller: ControllerDesign::Pi { p: 3.0, i: 0.5, feedforward_lead_s: None, max_velocity_mm_s: 100.0 },
+///     ..paper
+/// };
+/// assert_eq!(wild.problem().unwrap().parameter, DesignParameter::PiP);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PartsDesign {
+    /// The estimator.
+    pub estimator: EstimatorDesign,
+    /// `@lag`: the estimator's positions delayed and filtered like the force reading
+    /// (`None`: as read).
+    pub aligned: Option<LagDesign>,
+    /// The controller.
+    pub controller: ControllerDesign,
+}
+
+/// A value of a [`PartsDesign`] (named in a refusal).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DesignParameter {
+    /// The estimator itself: the host's (split mode only) asked for onboard.
+    Estimator,
+    /// The Kalman filter's `force_noise_n`.
+    KalmanForceNoise,
+    /// `fixed:K`'s stiffness.
+    FixedStiffness,
+    /// `@lag`'s delay.
+    AlignedDelay,
+    /// `@lag`'s bandwidth.
+    AlignedBandwidth,
+    /// The PI's `P = K_P T`.
+    PiP,
+    /// The PI's `I = K_I T`.
+    PiI,
+    /// The PI's feed-forward lead.
+    FeedforwardLead,
+    /// The controller's velocity limit.
+    MaxVelocity,
+}
+
+impl DesignParameter {
+    /// The parameter's name, with its unit, as a refusal says it.
+    ///
+    /// ```
+    /// assert_eq!(adaptigrip_hw_stm32::protocol::DesignParameter::PiP.name(), "pi P (K_P T)");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Estimator => {
+                "estimator (one the image lacks, or the host's estimate outside split mode)"
+            }
+            Self::KalmanForceNoise => "kalman force_noise_n (N)",
+            Self::FixedStiffness => "fixed:K stiffness (N/mm)",
+            Self::AlignedDelay => "@lag delay (s)",
+            Self::AlignedBandwidth => "@lag bandwidth (Hz)",
+            Self::PiP => "pi P (K_P T)",
+            Self::PiI => "pi I (K_I T)",
+            Self::FeedforwardLead => "pi feed-forward lead (s)",
+            Self::MaxVelocity => "controller max_velocity_mm_s (mm/s)",
+        }
+    }
+}
+
+/// A design value the device refused, and the range it accepts ([`PartsDesign::problem`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DesignProblem {
+    /// Which value.
+    pub parameter: DesignParameter,
+    /// What it was.
+    pub value: f32,
+    /// The smallest the device accepts.
+    pub min: f32,
+    /// The largest the device accepts.
+    pub max: f32,
+}
+
+impl core::fmt::Display for DesignProblem {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "{} = {} is outside the device's range [{}, {}]",
+            self.parameter.name(),
+            self.value,
+            self.min,
+            self.max
+        )
+    }
+}
+
+impl PartsDesign {
+    /// The range of [`DesignParameter::KalmanForceNoise`], in N.
+    pub const FORCE_NOISE_N: (f32, f32) = (0.0, 10.0);
+    /// The range of [`DesignParameter::FixedStiffness`], in N/mm: a gripper's objects, from
+    /// a sponge to a steel part behind a fingertip pad.
+    pub const STIFFNESS_N_PER_MM: (f32, f32) = (1e-3, 1e3);
+    /// The range of [`DesignParameter::AlignedDelay`], in s: the 60 samples the alignment
+    /// keeps at the 10 ms period, less a margin for its interpolation.
+    pub const ALIGNED_DELAY_S: (f32, f32) = (0.0, 0.5);
+    /// The range of [`DesignParameter::AlignedBandwidth`], in Hz (0: no filter).
+    pub const ALIGNED_BANDWIDTH_HZ: (f32, f32) = (0.0, 1e5);
+    /// The range of [`DesignParameter::PiP`]: past 2 the loop is unstable even with k̂
+    /// exact.
+    pub const PI_P: (f32, f32) = (1e-3, 2.0);
+    /// The range of [`DesignParameter::PiI`].
+    pub const PI_I: (f32, f32) = (0.0, 1.0);
+    /// The range of [`DesignParameter::FeedforwardLead`], in s: the plan the loop previews
+    /// (64 periods of 10 ms, less the feed-forward's own two).
+    pub const FEEDFORWARD_LEAD_S: (f32, f32) = (0.0, 0.6);
+    /// The range of [`DesignParameter::MaxVelocity`], in mm/s.
+    pub const MAX_VELOCITY_MM_S: (f32, f32) = (1e-3, 1e3);
+
+    /// Whether its controller reads the plan ahead (a feed-forward): split mode, which
+    /// sends only the newest target, cannot run it.
+    pub fn previews(&self) -> bool {
+        match self.controller {
+            ControllerDesign::Pi {
+                feedforward_lead_s, ..
+            } => feedforward_lead_s.is_some(),
+        }
+    }
+
+    /// `estimator` with the paper's PI (P = 1, I = 0.5, 100 mm/s), not aligned.
+    pub fn paper_pi(estimator: EstimatorDesign) -> Self {
+        Self {
+            estimator,
+            aligned: None,
+            controller: ControllerDesign::Pi {
+                p: 1.0,
+                i: 0.5,
+                feedforward_lead_s: None,
+                max_velocity_mm_s: 100.0,
+            },
+        }
+    }
+
+    /// The first value outside the device's range, or `None` when every one is within it
+    /// (NaN is outside every range).
+    pub fn problem(&self) -> Option<DesignProblem> {
+        let check = |parameter, value: f32, (min, max): (f32, f32)| {
+            (!(value >= min && value <= max)).then_some(DesignProblem {
+                parameter,
+                value,
+                min,
+                max,
+            })
+        };
+        let estimator = match self.estimator {
+            EstimatorDesign::Kalman { force_noise_n } => check(
+                DesignParameter::KalmanForceNoise,
+                force_noise_n,
+                Self::FORCE_NOISE_N,
+            ),
+            EstimatorDesign::Fixed { stiffness_n_per_mm } => check(
+                DesignParameter::FixedStiffness,
+                stiffness_n_per_mm,
+                Self::STIFFNESS_N_PER_MM,
+            ),
+            EstimatorDesign::Lsm | EstimatorDesign::Lstm | EstimatorDesign::Host => None,
+        };
+        let aligned = self.aligned.and_then(|lag| {
+            check(
+                DesignParameter::AlignedDelay,
+                lag.force_delay_s,
+                Self::ALIGNED_DELAY_S,
+            )
+            .or_else(|| {
+                check(
+                    DesignParameter::AlignedBandwidth,
+                    lag.force_bandwidth_hz,
+                    Self::ALIGNED_BANDWIDTH_HZ,
+                )
+            })
+        });
+        let controller = match self.controller {
+            ControllerDesign::Pi {
+                p,
+                i,
+                feedforward_lead_s,
+                max_velocity_mm_s,
+            } => check(DesignParameter::PiP, p, Self::PI_P)
+                .or_else(|| check(DesignParameter::PiI, i, Self::PI_I))
+                .or_else(|| {
+                    feedforward_lead_s.and_then(|lead| {
+                        check(
+                            DesignParameter::FeedforwardLead,
+                            lead,
+                            Self::FEEDFORWARD_LEAD_S,
+                        )
+                    })
+                })
+                .or_else(|| {
+                    check(
+                        DesignParameter::MaxVelocity,
+                        max_velocity_mm_s,
+                        Self::MAX_VELOCITY_MM_S,
+                    )
+                }),
+        };
+        estimator.or(aligned).or(controller)
+    }
+}
+
+/// A design as a combination name the host parses back to the same parts (`lstm@lag:15:20+
+/// pi:0.31:0.041:28.5`: the alignment's delay in ms and bandwidth in Hz, the PI's P, I and
+/// feed-forward lead in ms); the Kalman filter's noise and the velocity limit are in the
+/// design's JSON, not the name.
+impl core::fmt::Display for PartsDesign {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.estimator {
+            EstimatorDesign::Lsm => f.write_str("lsm")?,
+            EstimatorDesign::Kalman { .. } => f.write_str("kalman")?,
+            EstimatorDesign::Lstm => f.write_str("lstm")?,
+            EstimatorDesign::Fixed { stiffness_n_per_mm } => {
+                write!(f, "fixed:{stiffness_n_per_mm}")?
+            }
+            EstimatorDesign::Host => f.write_str("host")?,
+        }
+        if let Some(lag) = self.aligned {
+            write!(
+                f,
+                "@lag:{}:{}",
+                milliseconds(lag.force_delay_s),
+                lag.force_bandwidth_hz
+            )?;
+        }
+        match self.controller {
+            ControllerDesign::Pi {
+                p,
+                i,
+                feedforward_lead_s,
+                ..
+            } => {
+                write!(f, "+pi:{p}:{i}")?;
+                if let Some(lead_s) = feedforward_lead_s {
+                    write!(f, ":{}", milliseconds(lead_s))?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Seconds as milliseconds, rounded to the microsecond (f32's 0.015 s is 15, not
+/// 15.000001).
+fn milliseconds(s: f32) -> f32 {
+    libm::roundf(s * 1e6) / 1e3
+}
+
 /// Host to gripper.
 ///
 /// Every command but `Hello`, `Ping` and the read-only record requests carries the `session`
@@ -307,12 +620,17 @@ pub enum HostMessage {
         /// Echoed back.
         nonce: u32,
     },
-    /// Sets limits, watchdog and mode; answered by [`DeviceMessage::Configured`] or a fault.
+    /// Sets limits, watchdog, mode and the parts; answered by [`DeviceMessage::Configured`]
+    /// or a fault (a design out of the device's range first by
+    /// [`DeviceMessage::DesignRefused`], naming the value).
     Configure {
         /// The session the command belongs to.
         session: u32,
         /// The configuration.
         config: Config,
+        /// The parts to run in split and onboard mode, built by a designable image
+        /// (`DeviceInfo::takes_design`); `None`: the image's own parts, as it boots.
+        design: Option<PartsDesign>,
     },
     /// The finger velocity to hold until the next command (host mode; in split mode, for
     /// the approach before the first `Split`).
@@ -448,6 +766,8 @@ pub struct RecordSummary {
     pub capacity: u32,
     /// The device's control period, in µs.
     pub control_period_us: u32,
+    /// The design of the parts that ran it (`None`: an image's own parts, or no run).
+    pub design: Option<PartsDesign>,
 }
 
 /// One tracking step as the device recorded it: the sample its estimator and controller saw,
@@ -657,14 +977,26 @@ pub enum DeviceMessage {
         state_bytes: u32,
         /// The board's own force limit, in N: `Config::max_force_n` may not exceed it.
         hard_max_force_n: f32,
+        /// Whether the image builds its parts from a [`PartsDesign`] sent with `Configure`
+        /// (the built-in image does; a user's own image of fixed parts does not).
+        takes_design: bool,
     },
     /// Answer to [`HostMessage::Ping`].
     Pong {
         /// The ping's nonce.
         nonce: u32,
     },
-    /// The configuration is in force.
-    Configured(Config),
+    /// The configuration is in force, with the parts' design (`None`: an image's own parts,
+    /// not described by a design).
+    Configured {
+        /// The configuration.
+        config: Config,
+        /// The design of the parts in force.
+        design: Option<PartsDesign>,
+    },
+    /// A `Configure`'s design had a value outside the device's range (a `BadConfig` fault
+    /// follows): nothing of it was applied, and the device is not configured.
+    DesignRefused(DesignProblem),
     /// A telemetry record.
     Telemetry(Telemetry),
     /// The summary of the newest onboard run (answers [`HostMessage::RecordSummary`]).

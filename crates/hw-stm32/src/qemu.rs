@@ -13,12 +13,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// The file name of a combination's firmware image: `adaptigrip-firmware-` and the
-/// combination with every character but letters and digits as `-` (`lsm+pi` ->
-/// `adaptigrip-firmware-lsm-pi`), as `make firmware` names the images it builds.
+/// The file name of the firmware image of a combination of a user's own parts:
+/// `adaptigrip-firmware-` and the combination with every character but letters and digits
+/// as `-` (`ema+ffp` -> `adaptigrip-firmware-ema-ffp`). Every built-in combination runs on
+/// one image, [`DESIGNED_IMAGE`].
 ///
 /// ```
-/// assert_eq!(adaptigrip_hw_stm32::qemu::image_name("lstm+pi"), "adaptigrip-firmware-lstm-pi");
+/// assert_eq!(adaptigrip_hw_stm32::qemu::image_name("ema+ffp"), "adaptigrip-firmware-ema-ffp");
 /// ```
 pub fn image_name(combo: &str) -> String {
     let slug: String = combo
@@ -28,9 +29,10 @@ pub fn image_name(combo: &str) -> String {
     format!("adaptigrip-firmware-{slug}")
 }
 
-/// The combination whose image serves host mode when no other is asked for (host mode does
-/// not use the image's parts).
-pub const DEFAULT_COMBO: &str = "lsm+pi";
+/// The file name of the built-in image, which builds every built-in combination the device
+/// carries from the design the host sends ([`crate::designed`]), and serves host mode, whose
+/// parts run on the host.
+pub const DESIGNED_IMAGE: &str = "adaptigrip-firmware-designed";
 
 /// Where a checkout's `make firmware` puts the emulation images, relative to the checkout.
 pub const CHECKOUT_FIRMWARE_DIR: &str =
@@ -77,7 +79,7 @@ pub enum EmulatedRunError {
 
 /// Your estimator and controller in host mode on a gripper emulated by QEMU, in one call:
 /// the image is `firmware`, else `$ADAPTIGRIP_FIRMWARE`, else the checkout's
-/// [`DEFAULT_COMBO`] image (host mode uses none of the image's parts, only its protocol,
+/// [`DESIGNED_IMAGE`] (host mode uses none of the image's parts, only its protocol,
 /// drive and safety); it boots, the run goes over its serial port with
 /// [`emulated_settings`], and QEMU is shut down when the run ends, however it ends.
 ///
@@ -100,7 +102,7 @@ pub fn run_host_emulated<E: StiffnessEstimator, C: Controller>(
     controller: C,
     settings: &RunSettings,
 ) -> Result<RunReport, EmulatedRunError> {
-    let image = find_firmware(firmware, DEFAULT_COMBO)?;
+    let image = find_firmware(firmware, name, DESIGNED_IMAGE)?;
     let (_qemu, stream) = EmulatedGripper::boot(&image)?;
     Ok(run_host(
         stream,
@@ -112,15 +114,16 @@ pub fn run_host_emulated<E: StiffnessEstimator, C: Controller>(
 }
 
 /// Your estimator on the host in split mode, the image's controller on the emulated device:
-/// the image is `firmware`, else the checkout's image of `name` (whose controller it must
-/// run). Otherwise as [`run_host_emulated`].
+/// the image is `firmware`, else the checkout's [`DESIGNED_IMAGE`] for a run with a design
+/// (`settings.design`), or the image of `name` (whose controller it must run). Otherwise as
+/// [`run_host_emulated`].
 pub fn run_split_emulated<E: StiffnessEstimator>(
     firmware: Option<&Path>,
     name: &str,
     estimator: E,
     settings: &RunSettings,
 ) -> Result<RunReport, EmulatedRunError> {
-    let image = find_firmware(firmware, name)?;
+    let image = find_firmware(firmware, name, &image_for(name, settings))?;
     let (_qemu, stream) = EmulatedGripper::boot(&image)?;
     Ok(run_split(
         stream,
@@ -130,17 +133,32 @@ pub fn run_split_emulated<E: StiffnessEstimator>(
     )?)
 }
 
-/// The image's own combination onboard on the emulated device (your own image: `firmware`,
-/// built from `examples/firmware-custom`); `combo`, where given, must be the image's.
-/// Otherwise as [`run_host_emulated`].
+/// A combination onboard on the emulated device: the design of `settings.design` on the
+/// [`DESIGNED_IMAGE`], or the image's own combination (your own image: `firmware`, built
+/// from `examples/firmware-custom`), which `combo`, where given, must be. Otherwise as
+/// [`run_host_emulated`].
 pub fn run_onboard_emulated(
     firmware: Option<&Path>,
     combo: Option<&str>,
     settings: &RunSettings,
 ) -> Result<RunReport, EmulatedRunError> {
-    let image = find_firmware(firmware, combo.unwrap_or(DEFAULT_COMBO))?;
+    let name = combo.unwrap_or("lstm+pi");
+    let image = match combo {
+        None => DESIGNED_IMAGE.to_string(),
+        Some(combo) => image_for(combo, settings),
+    };
+    let image = find_firmware(firmware, name, &image)?;
     let (_qemu, stream) = EmulatedGripper::boot(&image)?;
     Ok(run_onboard(stream, combo, &emulated_settings(settings))?)
+}
+
+/// The image file that runs `combo` with the settings' design: the built-in one for a
+/// design, else the combination's own.
+fn image_for(combo: &str, settings: &RunSettings) -> String {
+    match settings.design {
+        Some(_) => DESIGNED_IMAGE.to_string(),
+        None => image_name(combo),
+    }
 }
 
 /// Why the emulated gripper could not be started.
@@ -148,7 +166,7 @@ pub fn run_onboard_emulated(
 #[non_exhaustive]
 pub enum QemuError {
     /// No firmware binary was found; the message says what to build and where it is looked for.
-    #[error("no firmware image for {combo} found (looked at {looked}); `make firmware` in an adaptigrip checkout builds the images of lsm+pi, kalman+pi and lstm+pi (a combination of your own needs an image of your own: see examples/firmware-custom); pass `--firmware ELF` or set ADAPTIGRIP_FIRMWARE")]
+    #[error("no firmware image for {combo} found (looked at {looked}); `make firmware` in an adaptigrip checkout builds the built-in image, adaptigrip-firmware-designed, which runs every built-in combination the device carries (a combination of your own parts needs an image of your own: see examples/firmware-custom); pass `--firmware ELF` (Python: firmware=PATH) or set ADAPTIGRIP_FIRMWARE")]
     NoFirmware {
         /// The combination asked for.
         combo: String,
@@ -193,26 +211,31 @@ pub fn check_firmware_image(path: &Path) -> Result<(), QemuError> {
     Ok(())
 }
 
-/// The firmware ELF to boot for `combo`: `explicit` if given, else `$ADAPTIGRIP_FIRMWARE`,
-/// else [`image_name`]`(combo)` beside the running executable (where an installation puts
-/// the images), else in the `make firmware` build of the checkout in the current directory.
-/// Nothing here depends on where the crate's source was compiled. (The handshake checks the
-/// combination the image reports, so a wrong explicit image is refused, not run.)
-pub fn find_firmware(explicit: Option<&Path>, combo: &str) -> Result<PathBuf, QemuError> {
+/// The firmware ELF to boot for `combo`, whose image file is called `image` ([`DESIGNED_IMAGE`]
+/// for a built-in combination, [`image_name`]`(combo)` for one of a user's own parts):
+/// `explicit` if given, else `$ADAPTIGRIP_FIRMWARE`, else `image` beside the running
+/// executable (where an installation puts the images), else in the `make firmware` build of
+/// the checkout in the current directory. Nothing here depends on where the crate's source
+/// was compiled. (The handshake checks what the image runs, so a wrong explicit image is
+/// refused, not run.)
+pub fn find_firmware(
+    explicit: Option<&Path>,
+    combo: &str,
+    image: &str,
+) -> Result<PathBuf, QemuError> {
     let mut candidates: Vec<PathBuf> = Vec::new();
     if let Some(p) = explicit {
         candidates.push(p.to_path_buf());
     } else if let Some(p) = std::env::var_os("ADAPTIGRIP_FIRMWARE") {
         candidates.push(PathBuf::from(p));
     } else {
-        let name = image_name(combo);
         if let Some(dir) = std::env::current_exe()
             .ok()
             .and_then(|e| e.parent().map(Path::to_path_buf))
         {
-            candidates.push(dir.join(&name));
+            candidates.push(dir.join(image));
         }
-        candidates.push(Path::new(CHECKOUT_FIRMWARE_DIR).join(&name));
+        candidates.push(Path::new(CHECKOUT_FIRMWARE_DIR).join(image));
     }
     let found = candidates
         .iter()
@@ -232,15 +255,16 @@ pub fn find_firmware(explicit: Option<&Path>, combo: &str) -> Result<PathBuf, Qe
 
 /// [`find_firmware`] for a run in `mode`: host mode uses none of the image's parts (only its
 /// protocol, drive and safety), so a combination without an image of its own runs on the
-/// [`DEFAULT_COMBO`] image; split and onboard mode need the combination's own.
+/// [`DESIGNED_IMAGE`]; split and onboard mode need the image that carries its parts.
 pub fn find_firmware_for_mode(
     explicit: Option<&Path>,
     combo: &str,
+    image: &str,
     mode: crate::protocol::Mode,
 ) -> Result<PathBuf, QemuError> {
-    match find_firmware(explicit, combo) {
+    match find_firmware(explicit, combo, image) {
         Err(QemuError::NoFirmware { .. }) if mode == crate::protocol::Mode::Host => {
-            find_firmware(explicit, DEFAULT_COMBO)
+            find_firmware(explicit, combo, DESIGNED_IMAGE)
         }
         other => other,
     }

@@ -13,7 +13,7 @@ use crate::host::{
 };
 use crate::link::{ByteLink, CorruptingLink, InjectedFaults};
 use crate::protocol::{
-    Config, FaultKind, Mode, OnboardPlan, Phase, RecordSummary, RunEnd, StepEntry,
+    Config, FaultKind, Mode, OnboardPlan, PartsDesign, Phase, RecordSummary, RunEnd, StepEntry,
 };
 use crate::session::{run_split_with as split_session, DeviceClock};
 use adaptigrip_core::metrics::{evaluate, MetricsSettings, TrackingMetrics};
@@ -110,6 +110,9 @@ pub struct RunSettings {
     /// The largest share of the telemetry records that may be lost for the run to count as
     /// done, in [0, 1].
     pub max_telemetry_loss: f64,
+    /// Split and onboard mode: the parts for a designable image to build (the
+    /// combination's, as the host designed them); `None`: the image's own, checked by name.
+    pub design: Option<PartsDesign>,
 }
 
 impl RunSettings {
@@ -131,6 +134,7 @@ impl Default for RunSettings {
             seed: 1,
             link_timeout_s: DriverSettings::default().link_timeout_s,
             max_telemetry_loss: Self::MAX_TELEMETRY_LOSS,
+            design: None,
         }
     }
 }
@@ -317,7 +321,7 @@ pub fn run_onboard<L: ByteLink>(
 ) -> Result<RunReport, RunError> {
     let started = Instant::now();
     let mut gripper = connect(link, Mode::Onboard, settings)?;
-    let name = checked_image(&gripper, combo)?;
+    let name = checked_image(&gripper, combo, settings)?;
     let mut records = Vec::new();
     let mut outcome = OnboardOutcome::default();
     let result = onboard_session(&mut gripper, settings, &mut records, &mut outcome);
@@ -363,11 +367,17 @@ pub fn run_onboard<L: ByteLink>(
     )
 }
 
-/// The image's combination, checked against the one asked for.
+/// The name of what runs on the device: with a design, the combination asked for (the device
+/// took its design, or the connection failed), else the image's, checked against the one
+/// asked for.
 fn checked_image<L: ByteLink>(
     gripper: &Stm32Gripper<L>,
     combo: Option<&str>,
+    settings: &RunSettings,
 ) -> Result<String, RunError> {
+    if let Some(design) = settings.design {
+        return Ok(combo.map_or_else(|| design.to_string(), str::to_string));
+    }
     let name = gripper.device().combo.clone();
     match combo {
         Some(asked) if asked != name => Err(RunError::WrongImage {
@@ -397,7 +407,7 @@ pub fn start_onboard_detached<L: ByteLink>(
     settings: &RunSettings,
 ) -> Result<DetachedRun, RunError> {
     let mut gripper = connect(link, Mode::Onboard, settings)?;
-    checked_image(&gripper, combo)?;
+    checked_image(&gripper, combo, settings)?;
     let plan = onboard_plan(settings);
     let summary = gripper
         .start_onboard(plan)
@@ -423,7 +433,28 @@ pub fn download_onboard<L: ByteLink>(
     let link = CorruptingLink::new(link, settings.fault_corrupt, settings.seed)
         .map_err(RunError::FaultInjection)?;
     let mut gripper = Stm32Gripper::attach(link, driver).map_err(RunError::Connect)?;
-    let name = checked_image(&gripper, combo)?;
+    // A designed run names its parts in its record: its design is what ran, whatever the
+    // image booted with, and it must be the one asked for, where one is.
+    let recorded_design = gripper.record_summary().ok().and_then(|s| s.design);
+    let name = match recorded_design {
+        Some(ran) => {
+            let asked = settings.design.map(|d| d.to_string());
+            let asked = asked
+                .as_deref()
+                .or(combo.filter(|_| settings.design.is_none()));
+            if asked.is_some_and(|a| a != ran.to_string()) && settings.design != Some(ran) {
+                return Err(RunError::WrongImage {
+                    asked: combo.or(asked).unwrap_or_default().to_string(),
+                    device: ran.to_string(),
+                });
+            }
+            match settings.design {
+                Some(_) => combo.map_or_else(|| ran.to_string(), str::to_string),
+                None => ran.to_string(),
+            }
+        }
+        None => checked_image(&gripper, combo, settings)?,
+    };
     let device_error = |e: crate::host::GripperError| LoopError::Plant {
         time_s: 0.0,
         error: PlantError::Device(e.to_string()),
@@ -740,6 +771,7 @@ fn driver_settings(mode: Mode, settings: &RunSettings) -> DriverSettings {
         period_s: settings.period_s,
         silence_at_s: settings.fault_host_silence_at_s,
         link_timeout_s: settings.link_timeout_s,
+        design: settings.design,
         ..DriverSettings::default()
     }
 }
@@ -776,7 +808,7 @@ where
         // The device runs its image's controller (which it names at the handshake) on the
         // host's estimate: it must be the combination's.
         let device = gripper.device();
-        if device.controller != controller_of(name) {
+        if settings.design.is_none() && device.controller != controller_of(name) {
             return Err(RunError::WrongImage {
                 asked: name.to_string(),
                 device: device.combo.clone(),

@@ -341,7 +341,11 @@ fn frame(m: &HostMessage) -> Vec<u8> {
 
 fn message(session: u32, seq: u32, command: Command) -> HostMessage {
     match command {
-        Command::Configure(config) => HostMessage::Configure { session, config },
+        Command::Configure(config) => HostMessage::Configure {
+            session,
+            config,
+            design: None,
+        },
         Command::Velocity(velocity_mm_s) => HostMessage::Velocity {
             session,
             seq,
@@ -372,6 +376,8 @@ fn message(session: u32, seq: u32, command: Command) -> HostMessage {
 
 fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
     let parts = DeviceParts {
+        design: None,
+        designer: None,
         name: "lsm+pi",
         controller_name: "pi",
         estimator: Lsm::new(LsmSettings::default()).unwrap(),
@@ -438,9 +444,9 @@ fn check(ops: Vec<Op>, object: EmulatedObject) -> Result<(), TestCaseError> {
                     Some(HostMessage::Hello { nonce, .. }) => expected_nonce = nonce,
                     Some(m) => {
                         let (session, seq, command) = match m {
-                            HostMessage::Configure { session, config } => {
-                                (session, 0, Command::Configure(config))
-                            }
+                            HostMessage::Configure {
+                                session, config, ..
+                            } => (session, 0, Command::Configure(config)),
                             HostMessage::Velocity {
                                 session,
                                 seq,

@@ -40,6 +40,8 @@ fn device<E: StiffnessEstimator, C: Controller>(
     controller: C,
 ) -> EmulatedLink<E, C> {
     let parts = DeviceParts {
+        design: None,
+        designer: None,
         name,
         controller_name: name.rsplit_once('+').map_or(name, |(_, c)| c),
         estimator,
@@ -231,6 +233,7 @@ fn a_peer_with_another_protocol_version_is_refused() {
     let configure = HostMessage::Configure {
         session: l.firmware().session(),
         config: Config::default(),
+        design: None,
     };
     send_frame(&mut l, &configure);
     let replies = replies(&mut l);
@@ -810,6 +813,7 @@ fn split_mode_is_refused_for_a_controller_that_asks_for_a_preview() {
             mode: Mode::Split,
             ..Config::default()
         },
+        design: None,
     };
     send_frame(&mut l, &configure);
     let replies = replies(&mut l);

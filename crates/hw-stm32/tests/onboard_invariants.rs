@@ -185,6 +185,8 @@ struct Seen {
 
 fn check(ops: Vec<Op>, object: EmulatedObject, max_force_n: f32) -> Result<(), TestCaseError> {
     let parts = DeviceParts {
+        design: None,
+        designer: None,
         name: "lsm+pi",
         controller_name: "pi",
         estimator: Lsm::new(LsmSettings::default()).unwrap(),
@@ -205,6 +207,7 @@ fn check(ops: Vec<Op>, object: EmulatedObject, max_force_n: f32) -> Result<(), T
     send(&mut fw, |session| HostMessage::Configure {
         session,
         config,
+        design: None,
     });
     prop_assert_eq!(fw.config().copied(), Some(config));
     let mut seq = 0u32;
@@ -256,6 +259,7 @@ fn check(ops: Vec<Op>, object: EmulatedObject, max_force_n: f32) -> Result<(), T
                     send(&mut fw, |session| HostMessage::Configure {
                         session,
                         config,
+                        design: None,
                     });
                     if active {
                         prop_assert_eq!(

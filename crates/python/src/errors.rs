@@ -125,7 +125,8 @@ pub fn deploy_error(py: Python<'_>, error: DeployError, combo: &PyCombination) -
     match error {
         DeployError::Build { .. }
         | DeployError::UnsupportedReference { .. }
-        | DeployError::Invalid(_) => PyValueError::new_err(error.to_string()),
+        | DeployError::Invalid(_)
+        | DeployError::NotOnDevice { .. } => PyValueError::new_err(error.to_string()),
         other => DeviceError::new_err(other.to_string()),
     }
 }

@@ -428,9 +428,14 @@ fn run_emulated<'py>(
             )))
         }
     };
-    let reference = match scenario {
-        Some(s) => convert::scenario(Some(s))?.reference,
-        None => adaptigrip::plants::ReferenceSpec::default(),
+    // The scenario's reference, on a rig of its conditions (what lag-designed parts are
+    // designed for).
+    let (reference, conditions) = match scenario {
+        Some(s) => {
+            let scenario = convert::scenario(Some(s))?;
+            (scenario.reference, scenario.conditions)
+        }
+        None => Default::default(),
     };
     let combo = self::combination(combination, true, LstmRuntime::Onnx)?;
     let settings = RunSettings {
@@ -443,6 +448,7 @@ fn run_emulated<'py>(
             &combo.combination,
             mode,
             &reference,
+            &conditions,
             &settings,
         )
     });

@@ -54,3 +54,18 @@ def test_what_the_gripper_cannot_honour_is_a_value_error_before_anything_boots(t
 def test_a_missing_image_is_a_device_error(tmp_path):
     with pytest.raises(adaptigrip.DeviceError):
         adaptigrip.run_emulated("lsm+pi", mode="onboard", firmware=tmp_path / "none.elf", duration_s=2)
+
+
+def test_a_designed_combination_runs_onboard_by_parameter_and_names_its_design():
+    report = adaptigrip.run_emulated("lsm@lag:15:20+pi:lag:15:20", mode="onboard", duration_s=3)
+    assert report["succeeded"], report["failures"]
+    design = report["device"]["design"]
+    assert design["estimator"] == "lsm"
+    assert design["aligned"]["force_delay_s"] == pytest.approx(0.015)
+    assert design["aligned"]["force_bandwidth_hz"] == 20.0
+    assert design["controller"]["pi"]["feedforward_lead_s"] > 0
+    assert report["device_record"]["design"] == design
+    with pytest.raises(adaptigrip.DeviceError, match="fixed:K stiffness"):
+        adaptigrip.run_emulated("fixed:1e-5+pi", mode="onboard", duration_s=2)
+    with pytest.raises(ValueError, match="the MPC and MiFREN run in host mode"):
+        adaptigrip.run_emulated("lsm+mpc", mode="onboard", duration_s=2)

@@ -44,6 +44,9 @@ type Factory = dyn Fn(&Conditions) -> Result<BoxedParts, BuildError> + Send + Sy
 pub struct Combination {
     name: String,
     factory: Arc<Factory>,
+    /// The built-in parts it is made of, where it is a [`CombinationSpec`]'s (`None`: a
+    /// user's own parts, which only their factory knows).
+    spec: Option<CombinationSpec>,
 }
 
 impl Combination {
@@ -63,7 +66,20 @@ impl Combination {
                     Box::new(controller) as Box<dyn Controller + Send>,
                 ))
             }),
+            spec: None,
         }
+    }
+
+    /// The built-in parts of a combination made from a [`CombinationSpec`] (its name
+    /// parsed), which a designable device builds from their parameters; `None` for a
+    /// combination of a user's own parts, or one wrapped in more ([`Combination::excited`]).
+    ///
+    /// ```
+    /// let c: adaptigrip_sim::Combination = "lsm+pi:h2".parse().unwrap();
+    /// assert_eq!(c.spec().unwrap().to_string(), "lsm+pi:h2");
+    /// ```
+    pub fn spec(&self) -> Option<&CombinationSpec> {
+        self.spec.as_ref()
     }
 
     /// The name reports and tables show.
@@ -133,8 +149,10 @@ impl fmt::Display for Combination {
 impl From<CombinationSpec> for Combination {
     fn from(combo: CombinationSpec) -> Self {
         let name = combo.to_string();
+        let spec = Some(combo.clone());
         Self {
             name,
+            spec,
             factory: Arc::new(move |conditions| {
                 // A CombinationError names the combination, which the runner's error names too.
                 let parts = combo
@@ -193,8 +211,10 @@ impl Combination {
         let blob: Arc<[u8]> = blob.into();
         SharedNativeLstmEstimator::new(blob.clone()).map_err(|e| err(e.to_string()))?;
         let name = combo.to_string();
+        let spec = Some(combo.clone());
         Ok(Self {
             name,
+            spec,
             factory: Arc::new(move |conditions| {
                 let estimator =
                     SharedNativeLstmEstimator::new(blob.clone()).map_err(|e| e.to_string())?;

@@ -301,6 +301,14 @@ pub fn lag_designed_pi(
     source: &LagSource,
     conditions: &Conditions,
 ) -> Result<StiffnessScaledPi, String> {
+    StiffnessScaledPi::new(lag_designed_pi_settings(source, conditions)?).map_err(|e| e.to_string())
+}
+
+/// The settings of [`lag_designed_pi`].
+fn lag_designed_pi_settings(
+    source: &LagSource,
+    conditions: &Conditions,
+) -> Result<PiSettings, String> {
     let lag = source.loop_lag(conditions);
     check_lag(&lag)?;
     let gains = lag_designed_gains(&lag).ok_or_else(|| {
@@ -309,14 +317,13 @@ pub fn lag_designed_pi(
             describe_lag(&lag)
         )
     })?;
-    StiffnessScaledPi::new(PiSettings {
+    Ok(PiSettings {
         proportional_gain_per_s: gains.p / conditions.period_s,
         integral_gain_per_s: gains.i / conditions.period_s,
         max_velocity_mm_s: conditions.max_velocity_mm_s,
         feedforward_lead_s: Some(lag.lead_s()),
         period_s: conditions.period_s,
     })
-    .map_err(|e| e.to_string())
 }
 
 /// A loop's lag in words: `a 15 ms delay, a 20 Hz sensor filter and a 5 ms drive lag at a
@@ -395,6 +402,37 @@ pub enum ControllerKind {
     /// ([`adaptigrip_controllers::LagCompensated`]), told the predicted force now and the
     /// plan [`LoopLag::lead_s`] ahead.
     MpcLag(LagSource),
+    /// `pi:P:I` or `pi:P:I:LEAD_MS`: the stiffness-scaled PI with explicit gains `P = K_P T`
+    /// and `I = K_I T` (e.g. `stability --gains`' or a device record's), and the plan's
+    /// feed-forward `LEAD_MS` ahead when given.
+    PiGains {
+        /// `P = K_P T`.
+        p: f64,
+        /// `I = K_I T`.
+        i: f64,
+        /// The feed-forward's lead, in ms (`None`: no feed-forward).
+        lead_ms: Option<f64>,
+    },
+}
+
+/// Parses what follows `pi:` in an explicit-gains name: `P:I` or `P:I:LEAD_MS`.
+fn parse_pi_gains(values: &str) -> Result<ControllerKind, String> {
+    let usage = "expected pi:P:I or pi:P:I:LEAD_MS, e.g. pi:0.5:0.1";
+    let mut parts = values.split(':');
+    let (Some(p), Some(i)) = (parts.next(), parts.next()) else {
+        return Err(usage.to_string());
+    };
+    let lead = parts.next();
+    if parts.next().is_some() {
+        return Err(usage.to_string());
+    }
+    Ok(ControllerKind::PiGains {
+        p: ranged_number("pi P", p, &ranges::PI_GAIN_P)?,
+        i: ranged_number("pi I", i, &ranges::PI_GAIN_I)?,
+        lead_ms: lead
+            .map(|lead| ranged_number("pi LEAD_MS", lead, &ranges::LAG_DELAY_MS))
+            .transpose()?,
+    })
 }
 
 /// The description of a built-in combination, a parsed `ESTIMATOR+CONTROLLER` name: what a
@@ -455,9 +493,16 @@ impl FromStr for CombinationSpec {
             other if other.starts_with("mpc:lag") => {
                 ControllerKind::MpcLag(LagSource::parse(&other["mpc:lag".len()..]).map_err(err)?)
             }
+            other
+                if other
+                    .strip_prefix("pi:")
+                    .is_some_and(|v| v.starts_with(|c: char| c.is_ascii_digit() || c == '.')) =>
+            {
+                parse_pi_gains(&other["pi:".len()..]).map_err(err)?
+            }
             other => {
                 return Err(err(format!(
-                    "unknown controller \"{other}\" (expected pi, pi:h2, pi:lag, pi:lag:DELAY_MS:BANDWIDTH_HZ, mpc, mpc:lag, mpc:lag:DELAY_MS:BANDWIDTH_HZ or mifren)"
+                    "unknown controller \"{other}\" (expected pi, pi:h2, pi:lag, pi:lag:DELAY_MS:BANDWIDTH_HZ, pi:P:I, pi:P:I:LEAD_MS, mpc, mpc:lag, mpc:lag:DELAY_MS:BANDWIDTH_HZ or mifren)"
                 )))
             }
         };
@@ -492,6 +537,13 @@ impl fmt::Display for CombinationSpec {
             ControllerKind::Mpc => write!(f, "+mpc"),
             ControllerKind::PiLag(source) => write!(f, "+pi:{source}"),
             ControllerKind::MpcLag(source) => write!(f, "+mpc:{source}"),
+            ControllerKind::PiGains { p, i, lead_ms } => {
+                write!(f, "+pi:{p}:{i}")?;
+                match lead_ms {
+                    Some(lead_ms) => write!(f, ":{lead_ms}"),
+                    None => Ok(()),
+                }
+            }
         }
     }
 }
@@ -610,6 +662,60 @@ impl CombinationSpec {
         Ok(path)
     }
 
+    /// Whether a part takes its lag from the run's conditions (`@lag`, `pi:lag`, `mpc:lag`
+    /// without explicit values): such a combination is designed for the rig it runs on, so
+    /// a run on a gripper needs that rig's conditions.
+    ///
+    /// ```
+    /// use adaptigrip_sim::CombinationSpec;
+    /// assert!("lstm@lag+pi".parse::<CombinationSpec>().unwrap().designed_for_conditions());
+    /// assert!(!"lstm@lag:15:20+pi:lag:15:20".parse::<CombinationSpec>().unwrap().designed_for_conditions());
+    /// ```
+    pub fn designed_for_conditions(&self) -> bool {
+        let controller = match self.controller {
+            ControllerKind::PiLag(source) | ControllerKind::MpcLag(source) => Some(source),
+            _ => None,
+        };
+        [self.aligned, controller].contains(&Some(LagSource::Conditions))
+    }
+
+    /// The settings of this combination's PI under `conditions` (`pi`, `pi:h2`, `pi:lag`,
+    /// `pi:P:I`), as [`build_controller`](Self::build_controller) builds it and a device
+    /// is given it; `None` for a controller that is not a PI.
+    ///
+    /// ```
+    /// use adaptigrip_sim::CombinationSpec;
+    /// let c: CombinationSpec = "lsm+pi:0.5:0.1:20".parse().unwrap();
+    /// let s = c.pi_settings(&Default::default()).unwrap().unwrap();
+    /// assert_eq!((s.proportional_gain_per_s, s.feedforward_lead_s), (50.0, Some(0.02)));
+    /// ```
+    pub fn pi_settings(
+        &self,
+        conditions: &Conditions,
+    ) -> Result<Option<PiSettings>, CombinationError> {
+        let period_s = conditions.period_s;
+        let gains = match self.controller {
+            ControllerKind::Pi => PiSettings::for_period(period_s),
+            ControllerKind::PiH2 => PiSettings::h2_for_period(period_s),
+            ControllerKind::PiLag(source) => {
+                return lag_designed_pi_settings(&source, conditions)
+                    .map(Some)
+                    .map_err(|message| self.error(message))
+            }
+            ControllerKind::PiGains { p, i, lead_ms } => PiSettings {
+                proportional_gain_per_s: p / period_s,
+                integral_gain_per_s: i / period_s,
+                feedforward_lead_s: lead_ms.map(|ms| ms * 1e-3),
+                ..PiSettings::for_period(period_s)
+            },
+            _ => return Ok(None),
+        };
+        Ok(Some(PiSettings {
+            max_velocity_mm_s: conditions.max_velocity_mm_s,
+            ..gains
+        }))
+    }
+
     /// The controller, boxed, for the given conditions (period and velocity limit).
     pub fn build_controller(
         &self,
@@ -617,20 +723,14 @@ impl CombinationSpec {
     ) -> Result<Box<dyn Controller + Send>, CombinationError> {
         let err = |message: String| self.error(message);
         Ok(match self.controller {
-            ControllerKind::Pi | ControllerKind::PiH2 => {
-                let gains = if self.controller == ControllerKind::PiH2 {
-                    PiSettings::h2_for_period(conditions.period_s)
-                } else {
-                    PiSettings::for_period(conditions.period_s)
-                };
-                let settings = PiSettings {
-                    max_velocity_mm_s: conditions.max_velocity_mm_s,
-                    ..gains
-                };
+            ControllerKind::Pi
+            | ControllerKind::PiH2
+            | ControllerKind::PiLag(_)
+            | ControllerKind::PiGains { .. } => {
+                let settings = self
+                    .pi_settings(conditions)?
+                    .ok_or_else(|| err("a PI without settings".into()))?;
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
-            }
-            ControllerKind::PiLag(source) => {
-                Box::new(lag_designed_pi(&source, conditions).map_err(err)?)
             }
             #[cfg(not(feature = "mpc"))]
             ControllerKind::Mpc => {
@@ -731,6 +831,37 @@ mod tests {
         for (text, message) in cases {
             let e = text.parse::<CombinationSpec>().unwrap_err();
             assert_eq!(e.combo, text);
+            assert!(e.message.contains(message), "{text}: {}", e.message);
+        }
+    }
+
+    /// `pi:P:I[:LEAD_MS]` names the PI by its gains, as a device record prints a design, and
+    /// builds exactly those; gains out of their ranges are refused naming them.
+    #[test]
+    fn explicit_pi_gains_parse_print_and_build_as_named() {
+        for name in [
+            "lsm+pi:0.5:0.1",
+            "kalman@lag:15:20+pi:0.31:0.04:28.5",
+            "lstm+pi:1:0.5",
+        ] {
+            let spec: CombinationSpec = name.parse().unwrap();
+            assert_eq!(spec.to_string(), name);
+        }
+        let spec: CombinationSpec = "lsm+pi:0.31:0.04:28.5".parse().unwrap();
+        let s = spec.pi_settings(&Conditions::default()).unwrap().unwrap();
+        assert!((s.proportional_gain_per_s - 31.0).abs() < 1e-9, "{s:?}");
+        assert!((s.integral_gain_per_s - 4.0).abs() < 1e-9, "{s:?}");
+        assert_eq!(s.feedforward_lead_s, Some(0.0285));
+        let controller = spec.build_controller(&Conditions::default()).unwrap();
+        assert_eq!(controller.preview_steps(), 5);
+        for (text, message) in [
+            ("lsm+pi:0:0.1", "pi P must be"),
+            ("lsm+pi:0.5:-1", "pi I must be"),
+            ("lsm+pi:0.5", "expected pi:P:I"),
+            ("lsm+pi:0.5:0.1:5:6", "expected pi:P:I"),
+            ("lsm+pi:0.5:0.1:-3", "pi LEAD_MS must be"),
+        ] {
+            let e = text.parse::<CombinationSpec>().unwrap_err();
             assert!(e.message.contains(message), "{text}: {}", e.message);
         }
     }

@@ -105,6 +105,8 @@ impl Controller for RateFeedForwardP {
 #[entry]
 fn main() -> ! {
     run(DeviceParts {
+        design: None,
+        designer: None,
         name: NAME,
         controller_name: "ffp",
         estimator: SecantEma::new(),
