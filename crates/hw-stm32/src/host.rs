@@ -108,7 +108,8 @@ const DOWNLOAD_ROUNDS: usize = 3;
 /// What the gripper said about itself at the handshake.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct DeviceInfo {
-    /// The combination its image runs in split and onboard mode.
+    /// The combination its image runs in split and onboard mode: an image's own parts, or
+    /// what a designable image boots with (once configured it runs [`DeviceInfo::design`]).
     pub combo: String,
     /// The name of its image's controller (`pi`), which split mode runs.
     pub controller: String,
@@ -317,7 +318,8 @@ impl<L: ByteLink> Stm32Gripper<L> {
                 "the gripper took another design than the one sent",
             ));
         }
-        g.device.design = configured;
+        // Host mode runs no device part: no design is said to run.
+        g.device.design = configured.filter(|_| settings.config.mode != Mode::Host);
         // Telemetry queued before the configuration took effect describes the old state.
         g.latest = None;
         g.last_read_seq = None;

@@ -98,4 +98,9 @@ def test_a_run_on_the_emulated_gripper_writes_a_recording(cli, tmp_path, mode):
     cli("run", "--emulated", "--combo", "lsm+pi", "--mode", mode, "--duration", "3", "--out", str(tmp_path))
     run = check_recording(tmp_path, "run", "lsm+pi")
     assert run["mode"] == mode
-    assert json.loads(run["firmware"])["combo"] == "lsm+pi"
+    firmware = json.loads(run["firmware"])
+    # The built-in image: host mode runs the parts here; onboard it ran lsm+pi's design.
+    assert firmware["takes_design"]
+    if mode == "onboard":
+        assert firmware["design"]["estimator"] == "lsm"
+        assert firmware["design"]["controller"]["pi"]["p"] == 1.0
