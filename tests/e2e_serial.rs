@@ -122,7 +122,10 @@ fn host_mode_tracks_the_trapezoid_over_a_serial_port() {
 fn onboard_mode_tracks_the_trapezoid_over_a_serial_port() {
     let v = run_over_pty("onboard", &[]);
     assert_tracks(&v);
-    assert_eq!(v["firmware"]["combo"], "lsm+pi", "{v}");
+    // The built-in image ran lsm+pi's design, and says so.
+    assert_eq!(v["combo"], "lsm+pi", "{v}");
+    assert_eq!(v["firmware"]["design"]["estimator"], "lsm", "{v}");
+    assert_eq!(v["device_record"]["design"], v["firmware"]["design"], "{v}");
     assert!(v["device_step"]["steps"].as_u64().unwrap() > 500, "{v}");
 }
 
