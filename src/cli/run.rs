@@ -179,7 +179,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let reference = scenario
         .as_ref()
         .map_or_else(ReferenceSpec::default, |s| s.reference);
-    let conditions = rig_conditions(&args, scenario.as_ref())?;
+    // A built-in combination's name, parsed once: what the rig designs and the device builds.
+    let spec = args
+        .combo
+        .as_deref()
+        .and_then(|c| c.parse::<CombinationSpec>().ok());
+    let conditions = rig_conditions(&args, scenario.as_ref(), spec.as_ref())?;
     // Refused here, before a gripper is touched.
     device_reference(&reference).map_err(|e| anyhow::anyhow!("--scenario: {e}"))?;
     let mut settings = RunSettings {
@@ -216,18 +221,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.download {
         refuse_what_cannot_be_honoured(&reference, &settings)?;
     }
-    settings.design = onboard_design(&args, &conditions, &settings)?;
+    settings.design = onboard_design(args.mode, spec.as_ref(), &conditions, &settings)?;
+    let plan = RunPlan {
+        args: &args,
+        combination: combination.as_ref(),
+        reference: &reference,
+        conditions: &conditions,
+        settings: &settings,
+    };
     let (outcome, device) = if args.emulated {
-        let firmware = emulated_image(&args)?;
+        let firmware = emulated_image(&args, spec.is_some())?;
         let (qemu, stream) = EmulatedGripper::boot(&firmware)?;
-        let outcome = run_combo(
-            stream,
-            &args,
-            combination.as_ref(),
-            &reference,
-            &conditions,
-            &settings,
-        )?;
+        let outcome = run_combo(stream, &plan)?;
         drop(qemu);
         (
             outcome,
@@ -239,14 +244,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .as_deref()
             .ok_or_else(|| anyhow::anyhow!("--port PATH or --emulated is required"))?;
         let link = SerialLink::open(port, args.baud)?;
-        let outcome = run_combo(
-            link,
-            &args,
-            combination.as_ref(),
-            &reference,
-            &conditions,
-            &settings,
-        )?;
+        let outcome = run_combo(link, &plan)?;
         (outcome, port.to_string())
     };
     let Some(outcome) = outcome else {
@@ -275,71 +273,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         Err(other) => return Err(other.into()),
     };
-    let step = report.device_step;
-    // Under QEMU every instruction takes NS_PER_INSTRUCTION of device time: the counter's
-    // cycles say how many instructions a step executed.
-    let instructions = |cycles: u32, hz: u32| {
-        (cycles as f64 / (hz as f64 * NS_PER_INSTRUCTION * 1e-9)).round() as u64
-    };
-    let m = report.metrics.as_ref();
-    let summary = json!({
-        "device": device,
-        "combo": report.combo,
-        "mode": report.mode,
-        "duration_s": report.planned_s,
-        "succeeded": failure.is_none(),
-        "failures": report.failures,
-        "tracked_s": report.tracked_s,
-        "asymptotic_error_n": m.map(|m| m.asymptotic_error_n),
-        "probing_time_s": m.map(|m| m.probing_time_s),
-        "settled": m.map(|m| m.settled),
-        "max_force_n": m.map(|m| m.max_force_n),
-        "rmse_n": m.map(|m| m.rmse_n),
-        "trace_gaps": report.trace_gaps,
-        "longest_gap_s": report.longest_gap_s,
-        "telemetry_loss": report.telemetry_loss,
-        "steps_recovered": report.steps_recovered,
-        "device_record": report.device_record,
-        "link": report.link,
-        "injected_corruptions": report.injected,
-        "faults": report.faults,
-        "max_force_limit_n": report.max_force_limit_n,
-        "watchdog_tripped": report.watchdog_tripped,
-        "watchdog_latency_ms": report.watchdog_latency_ms,
-        "stop_latency_ms": report.stop_latency_ms,
-        "max_force_after_silence_n": report.max_force_after_silence_n,
-        "firmware": report.device,
-        "device_step": step.map(|c| {
-            let mut v = json!(c);
-            if args.emulated {
-                // QEMU's counter measures emulated time; the instructions it counted,
-                // at one cycle each on the 168 MHz Cortex-M4, are the device figure.
-                let (median, max) = (
-                    instructions(c.median_cycles, c.cycle_hz),
-                    instructions(c.max_cycles, c.cycle_hz),
-                );
-                v["median_instructions"] = json!(median);
-                v["max_instructions"] = json!(max);
-                v["median_us_at_168_mhz"] = json!(median as f64 / 168.0);
-                v["max_us_at_168_mhz"] = json!(max as f64 / 168.0);
-                // The emulated-time figures are not a device's: left out, not beside it.
-                if let Some(o) = v.as_object_mut() {
-                    o.remove("median_us");
-                    o.remove("max_us");
-                }
-                v["basis"] = json!("QEMU icount: instructions, at one cycle each on a 168 MHz Cortex-M4 (a lower bound)");
-            } else {
-                v["basis"] = json!("the board's cycle counter");
-            }
-            v
-        }),
-        "wall_s": report.wall_s,
-        "error": failure.as_ref().map(|e| format!("{e:#}")),
-    });
-    // Keys of what did not happen (no silence injected, no device step in host mode, no
-    // error, no metrics of a run that did not finish) are left out rather than printed as
-    // null.
-    let summary = super::without_nulls(summary);
+    let summary = summary_json(&report, failure.as_ref(), &device, args.emulated);
     if let Some(dir) = out {
         write_trace_csv_with_gaps(
             &dir.join("trace.csv"),
@@ -381,90 +315,177 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         outln!("{summary}");
     } else {
-        outln!("device            {device}");
-        outln!("combo             {} ({} mode)", report.combo, report.mode);
-        match m {
-            Some(m) => {
-                outln!("asymptotic error  {:.4} N", m.asymptotic_error_n);
-                outln!("probing time      {:.2} s", m.probing_time_s);
-                outln!(
-                    "max force         {:.3} N (limit {:.1} N)",
-                    m.max_force_n,
-                    report.max_force_limit_n
-                );
-            }
-            None => outln!(
-                "metrics           none: the run failed (the trace covers {:.2} s of the {:.2} s plan on the device's clock)",
-                report.tracked_s,
-                report.planned_s
-            ),
-        }
-        for f in &report.failures {
-            outln!("FAILED            {f}");
-        }
-        let l = &report.link;
-        outln!(
-            "link              {} frames ok, {} dropped ({} CRC), {} telemetry gaps ({:.1} % lost), {} empty waits",
-            l.frames_ok, l.frames_dropped, l.crc_errors, l.telemetry_gaps, 100.0 * report.telemetry_loss, l.timeouts
-        );
-        for f in &report.faults {
-            outln!(
-                "fault             {} at {:.3} s, F = {:.3} N",
-                f.kind,
-                f.time_s,
-                f.force_n
-            );
-        }
-        if let Some(ms) = report.watchdog_latency_ms {
-            outln!("watchdog          tripped {ms:.1} ms after the last command (device clock)");
-        }
-        if let Some(ms) = report.stop_latency_ms {
-            outln!("stop              fingers at rest {ms:.1} ms after the last command (device clock)");
-        }
-        outln!(
-            "firmware          {} (control period {} µs, state {} bytes)",
-            report.device.combo,
-            report.device.control_period_us,
-            report.device.state_bytes
-        );
-        if let Some(c) = step {
-            if args.emulated {
-                // One figure, with its basis: QEMU's counter measures emulated time, so the
-                // device figure is the instruction count at one cycle each at 168 MHz.
-                let (median, max) = (
-                    instructions(c.median_cycles, c.cycle_hz),
-                    instructions(c.max_cycles, c.cycle_hz),
-                );
-                outln!(
-                    "device step       median {median} instructions ({:.0} µs), max {max} ({:.0} µs), {} steps; µs at 168 MHz and one cycle per instruction (QEMU icount), a lower bound of a board's time",
-                    median as f64 / 168.0,
-                    max as f64 / 168.0,
-                    c.steps
-                );
-            } else {
-                outln!(
-                    "device step       median {} cycles ({:.1} µs), max {} ({:.1} µs), {} steps; the board's cycle counter at {:.0} MHz",
-                    c.median_cycles,
-                    c.median_us,
-                    c.max_cycles,
-                    c.max_us,
-                    c.steps,
-                    c.cycle_hz as f64 / 1e6,
-                );
-            }
-        }
-        outln!("wall time         {:.1} s", report.wall_s);
-        if let Some(dir) = &args.out {
-            outln!(
-                "wrote             {}/{{trace.csv,run.mcap,report.json}}",
-                dir.display()
-            );
-        }
+        print_report(&report, &device, &args)?;
     }
     match failure {
         Some(error) => Err(error),
         None => Ok(()),
     }
+}
+
+/// Under QEMU every instruction takes [`NS_PER_INSTRUCTION`] of device time: the counter's
+/// `cycles` at `hz` say how many instructions a step executed.
+fn instructions(cycles: u32, hz: u32) -> u64 {
+    (cycles as f64 / (hz as f64 * NS_PER_INSTRUCTION * 1e-9)).round() as u64
+}
+
+/// The run's report as `--json` prints it and `report.json` holds it: the metrics, the link,
+/// the faults, the firmware (with the design it ran) and the device's step cost (in
+/// instructions under QEMU, `emulated`).
+fn summary_json(
+    report: &RunReport,
+    failure: Option<&anyhow::Error>,
+    device: &str,
+    emulated: bool,
+) -> serde_json::Value {
+    let m = report.metrics.as_ref();
+    let summary = json!({
+        "device": device,
+        "combo": report.combo,
+        "mode": report.mode,
+        "duration_s": report.planned_s,
+        "succeeded": failure.is_none(),
+        "failures": report.failures,
+        "tracked_s": report.tracked_s,
+        "asymptotic_error_n": m.map(|m| m.asymptotic_error_n),
+        "probing_time_s": m.map(|m| m.probing_time_s),
+        "settled": m.map(|m| m.settled),
+        "max_force_n": m.map(|m| m.max_force_n),
+        "rmse_n": m.map(|m| m.rmse_n),
+        "trace_gaps": report.trace_gaps,
+        "longest_gap_s": report.longest_gap_s,
+        "telemetry_loss": report.telemetry_loss,
+        "steps_recovered": report.steps_recovered,
+        "device_record": report.device_record,
+        "link": report.link,
+        "injected_corruptions": report.injected,
+        "faults": report.faults,
+        "max_force_limit_n": report.max_force_limit_n,
+        "watchdog_tripped": report.watchdog_tripped,
+        "watchdog_latency_ms": report.watchdog_latency_ms,
+        "stop_latency_ms": report.stop_latency_ms,
+        "max_force_after_silence_n": report.max_force_after_silence_n,
+        "firmware": report.device,
+        "device_step": report.device_step.map(|c| {
+            let mut v = json!(c);
+            if emulated {
+                // QEMU's counter measures emulated time; the instructions it counted,
+                // at one cycle each on the 168 MHz Cortex-M4, are the device figure.
+                let (median, max) = (
+                    instructions(c.median_cycles, c.cycle_hz),
+                    instructions(c.max_cycles, c.cycle_hz),
+                );
+                v["median_instructions"] = json!(median);
+                v["max_instructions"] = json!(max);
+                v["median_us_at_168_mhz"] = json!(median as f64 / 168.0);
+                v["max_us_at_168_mhz"] = json!(max as f64 / 168.0);
+                // The emulated-time figures are not a device's: left out, not beside it.
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("median_us");
+                    o.remove("max_us");
+                }
+                v["basis"] = json!("QEMU icount: instructions, at one cycle each on a 168 MHz Cortex-M4 (a lower bound)");
+            } else {
+                v["basis"] = json!("the board's cycle counter");
+            }
+            v
+        }),
+        "wall_s": report.wall_s,
+        "error": failure.map(|e| format!("{e:#}")),
+    });
+    // Keys of what did not happen (no silence injected, no device step in host mode, no
+    // error, no metrics of a run that did not finish) are left out rather than printed as
+    // null.
+    super::without_nulls(summary)
+}
+
+/// The run's report as text.
+fn print_report(report: &RunReport, device: &str, args: &Args) -> anyhow::Result<()> {
+    outln!("device            {device}");
+    outln!("combo             {} ({} mode)", report.combo, report.mode);
+    match report.metrics.as_ref() {
+        Some(m) => {
+            outln!("asymptotic error  {:.4} N", m.asymptotic_error_n);
+            outln!("probing time      {:.2} s", m.probing_time_s);
+            outln!(
+                "max force         {:.3} N (limit {:.1} N)",
+                m.max_force_n,
+                report.max_force_limit_n
+            );
+        }
+        None => outln!(
+            "metrics           none: the run failed (the trace covers {:.2} s of the {:.2} s plan on the device's clock)",
+            report.tracked_s,
+            report.planned_s
+        ),
+    }
+    for f in &report.failures {
+        outln!("FAILED            {f}");
+    }
+    let l = &report.link;
+    outln!(
+        "link              {} frames ok, {} dropped ({} CRC), {} telemetry gaps ({:.1} % lost), {} empty waits",
+        l.frames_ok, l.frames_dropped, l.crc_errors, l.telemetry_gaps, 100.0 * report.telemetry_loss, l.timeouts
+    );
+    for f in &report.faults {
+        outln!(
+            "fault             {} at {:.3} s, F = {:.3} N",
+            f.kind,
+            f.time_s,
+            f.force_n
+        );
+    }
+    if let Some(ms) = report.watchdog_latency_ms {
+        outln!("watchdog          tripped {ms:.1} ms after the last command (device clock)");
+    }
+    if let Some(ms) = report.stop_latency_ms {
+        outln!(
+            "stop              fingers at rest {ms:.1} ms after the last command (device clock)"
+        );
+    }
+    let runs = match report.device.design {
+        Some(design) => format!("the built-in image, running {design}"),
+        None => report.device.combo.clone(),
+    };
+    outln!(
+        "firmware          {runs} (control period {} µs, state {} bytes)",
+        report.device.control_period_us,
+        report.device.state_bytes
+    );
+    if let Some(c) = report.device_step {
+        if args.emulated {
+            // One figure, with its basis: QEMU's counter measures emulated time, so the
+            // device figure is the instruction count at one cycle each at 168 MHz.
+            let (median, max) = (
+                instructions(c.median_cycles, c.cycle_hz),
+                instructions(c.max_cycles, c.cycle_hz),
+            );
+            outln!(
+                "device step       median {median} instructions ({:.0} µs), max {max} ({:.0} µs), {} steps; µs at 168 MHz and one cycle per instruction (QEMU icount), a lower bound of a board's time",
+                median as f64 / 168.0,
+                max as f64 / 168.0,
+                c.steps
+            );
+        } else {
+            outln!(
+                "device step       median {} cycles ({:.1} µs), max {} ({:.1} µs), {} steps; the board's cycle counter at {:.0} MHz",
+                c.median_cycles,
+                c.median_us,
+                c.max_cycles,
+                c.max_us,
+                c.steps,
+                c.cycle_hz as f64 / 1e6,
+            );
+        }
+    }
+    outln!("wall time         {:.1} s", report.wall_s);
+    if let Some(dir) = &args.out {
+        outln!(
+            "wrote             {}/{{trace.csv,run.mcap,report.json}}",
+            dir.display()
+        );
+    }
+    Ok(())
 }
 
 /// The events of a run on the gripper for its `run.mcap`: its start and contact, every fault
@@ -555,13 +576,13 @@ fn run_events(
 }
 
 /// The image to boot: `--firmware`, or the `make firmware` image: the built-in one for a
-/// built-in combination (and in host mode, which does not use the image's parts), else the
-/// image of the combination's name.
-fn emulated_image(args: &Args) -> anyhow::Result<PathBuf> {
-    let combo = args.combo.as_deref().unwrap_or("lstm+pi");
-    let image = match combo.parse::<CombinationSpec>() {
-        Ok(_) => DESIGNED_IMAGE.to_string(),
-        Err(_) => image_name(combo),
+/// built-in combination (`builtin`; and in host mode, which does not use the image's parts,
+/// or with no `--combo`), else the image of the combination's name.
+fn emulated_image(args: &Args, builtin: bool) -> anyhow::Result<PathBuf> {
+    let combo = args.combo.as_deref().unwrap_or("the built-in image");
+    let image = match (&args.combo, builtin) {
+        (Some(name), false) => image_name(name),
+        _ => DESIGNED_IMAGE.to_string(),
     };
     Ok(find_firmware_for_mode(
         args.firmware.as_deref(),
@@ -575,14 +596,14 @@ fn emulated_image(args: &Args) -> anyhow::Result<PathBuf> {
 /// benchmark's default. A combination designed for the conditions' lag (`@lag`, `pi:lag`
 /// without values) is refused without them: designed for no lag, it would read like a
 /// lag design and be none.
-fn rig_conditions(args: &Args, scenario: Option<&Scenario>) -> anyhow::Result<Conditions> {
+fn rig_conditions(
+    args: &Args,
+    scenario: Option<&Scenario>,
+    spec: Option<&CombinationSpec>,
+) -> anyhow::Result<Conditions> {
     let mut conditions = scenario.map_or_else(Conditions::default, |s| s.conditions);
     super::override_conditions(&mut conditions, args.conditions.as_deref(), None)?;
-    let spec = args
-        .combo
-        .as_deref()
-        .and_then(|c| c.parse::<CombinationSpec>().ok());
-    if let Some(spec) = spec.filter(CombinationSpec::designed_for_conditions) {
+    if let Some(spec) = spec.filter(|s| s.designed_for_conditions()) {
         anyhow::ensure!(
             scenario.is_some() || args.conditions.is_some(),
             "{spec} is designed for the rig's lag, and the rig is not given: pass --conditions PRESET or --scenario FILE (its [conditions], e.g. the block `adaptigrip identify` prints), or name the lag in the combination (@lag:DELAY_MS:BANDWIDTH_HZ, pi:lag:DELAY_MS:BANDWIDTH_HZ)"
@@ -591,29 +612,37 @@ fn rig_conditions(args: &Args, scenario: Option<&Scenario>) -> anyhow::Result<Co
     Ok(conditions)
 }
 
-/// Onboard mode with a built-in combination: its design for the rig's conditions at the
-/// run's period, which the built-in image builds ([`device_design`]); `None` for an image's
-/// own combination (a name that is not a built-in one) and in the other modes (which
-/// [`run_on_gripper`] designs for).
+/// Onboard mode with a built-in combination `spec`: its design for the rig's conditions at
+/// the run's period, which the built-in image builds ([`device_design`]); `None` for an
+/// image's own combination (a name that is not a built-in one) and in the other modes
+/// (which [`run_on_gripper`] designs for). Onboard runs go through the runner directly, for
+/// `--detach` and `--download`, so the design is made here.
 fn onboard_design(
-    args: &Args,
+    mode: ModeArg,
+    spec: Option<&CombinationSpec>,
     conditions: &Conditions,
     settings: &RunSettings,
 ) -> anyhow::Result<Option<adaptigrip::hardware::protocol::PartsDesign>> {
-    let spec = args
-        .combo
-        .as_deref()
-        .and_then(|c| c.parse::<CombinationSpec>().ok());
-    match (args.mode, spec) {
+    match (mode, spec) {
         (ModeArg::Onboard, Some(spec)) => {
             let conditions = Conditions {
                 period_s: settings.period_s,
                 ..*conditions
             };
-            Ok(Some(device_design(&spec, &conditions, Mode::Onboard)?))
+            Ok(Some(device_design(spec, &conditions, Mode::Onboard)?))
         }
         _ => Ok(None),
     }
+}
+
+/// What a run on the gripper runs: the command line, the combination whose parts the host
+/// builds (host and split mode), the reference, the rig's conditions and the settings.
+struct RunPlan<'a> {
+    args: &'a Args,
+    combination: Option<&'a Combination>,
+    reference: &'a ReferenceSpec,
+    conditions: &'a Conditions,
+    settings: &'a RunSettings,
 }
 
 impl From<ModeArg> for Mode {
@@ -632,12 +661,15 @@ impl From<ModeArg> for Mode {
 /// run to the device, with nothing recorded here.
 fn run_combo(
     link: impl ByteLink,
-    args: &Args,
-    combination: Option<&Combination>,
-    reference: &ReferenceSpec,
-    conditions: &Conditions,
-    settings: &RunSettings,
+    plan: &RunPlan<'_>,
 ) -> anyhow::Result<Option<Result<RunReport, RunError>>> {
+    let RunPlan {
+        args,
+        combination,
+        reference,
+        conditions,
+        settings,
+    } = *plan;
     let Some(combination) = combination else {
         let settings = RunSettings {
             reference: device_reference(reference)?,
@@ -647,12 +679,17 @@ fn run_combo(
         if args.detach {
             let started = start_onboard_detached(link, combo, &settings)?;
             let s = started.summary;
+            // A design's run is the combination asked for; an image's own, the image's.
+            let runs = match started.device.design {
+                Some(_) => combo.unwrap_or_default().to_string(),
+                None => started.device.combo.clone(),
+            };
             if args.json {
                 outln!(
                     "{}",
                     json!({
                         "detached": true,
-                        "combo": started.device.combo,
+                        "combo": runs,
                         "run": s.run,
                         "planned_steps": s.planned_steps,
                         "record_capacity": s.capacity,
@@ -662,7 +699,7 @@ fn run_combo(
             } else {
                 outln!(
                     "{} took onboard run {} ({} steps of {} µs) and runs it alone; `adaptigrip run --port PATH --mode onboard --download` reads its record",
-                    started.device.combo, s.run, s.planned_steps, s.control_period_us
+                    runs, s.run, s.planned_steps, s.control_period_us
                 );
             }
             return Ok(None);

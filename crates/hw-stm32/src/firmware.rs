@@ -255,6 +255,10 @@ pub struct DeviceParts<E, C> {
     pub designer: Option<Designer<E, C>>,
 }
 
+/// Parts a new design replaced, with the design they were built from (`None`: nothing was
+/// replaced), kept until the rest of the configuration is taken.
+type Replaced<E, C> = Option<(E, C, Option<PartsDesign>)>;
+
 /// Builds an estimator and a controller from a design for a control period in s, or names
 /// the design's value it refuses.
 pub type Designer<E, C> = fn(&PartsDesign, f64) -> Result<(E, C), DesignProblem>;
@@ -965,6 +969,40 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
 
     /// Whether the image's parts were built for the device's control period (a part that
     /// declares another is refused before anything moves, as on the host).
+    /// A `Configure` outside an onboard run: the design's parts ([`Self::take_design`]),
+    /// then the configuration, taken whole or refused whole (`BadConfig`: the parts and the
+    /// configuration in force stay).
+    fn configure(&mut self, config: Config, design: Option<PartsDesign>) {
+        let Some(previous) = self.take_design(design, config.mode) else {
+            return;
+        };
+        // Split mode carries only the newest target: a controller that asks for a
+        // preview would get a flat one, so it runs in host or onboard mode only.
+        let device_modes_fit = config.mode == Mode::Host
+            || (self.parts_fit_the_period()
+                && (config.mode != Mode::Onboard
+                    || config.telemetry_every_ticks == self.settings.control_every_ticks)
+                && (config.mode != Mode::Split || self.control.preview_steps() == 0));
+        let within_board = config.max_force_n <= self.settings.hard_max_force_n;
+        if config.problem().is_some() || !device_modes_fit || !within_board {
+            // Refused as a whole: the parts and the configuration in force stay.
+            if let Some((estimator, controller, design)) = previous {
+                self.control.replace_parts(estimator, controller);
+                self.design = design;
+            }
+            self.refuse(FaultKind::BadConfig);
+            return;
+        }
+        self.config = Some(config);
+        self.session_configured = true;
+        self.end_motion();
+        self.commanded(None);
+        self.send(&DeviceMessage::Configured {
+            config,
+            design: self.design,
+        });
+    }
+
     /// Puts the parts of a `Configure`'s design in force, for a configuration in `mode`:
     /// the design asked for, else the image's own (`boot_design`). Returns the parts it
     /// replaced and their design (`Some(None)` where nothing was replaced), for a refusal of
@@ -972,12 +1010,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
     /// host's estimate outside split mode, is refused naming the value
     /// ([`DeviceMessage::DesignRefused`], then a `BadConfig` fault) with nothing changed:
     /// `None` then.
-    #[allow(clippy::type_complexity)]
-    fn take_design(
-        &mut self,
-        asked: Option<PartsDesign>,
-        mode: Mode,
-    ) -> Option<Option<(E, C, Option<PartsDesign>)>> {
+    fn take_design(&mut self, asked: Option<PartsDesign>, mode: Mode) -> Option<Replaced<E, C>> {
         let Some(designer) = self.designer else {
             // Fixed parts: only their own (no design) is theirs to run.
             if asked.is_some() {
@@ -1138,36 +1171,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                 // limits under it.
                 self.refuse(FaultKind::BadConfig);
             }
-            HostMessage::Configure { config, design, .. } => {
-                let Some(previous) = self.take_design(design, config.mode) else {
-                    return;
-                };
-                // Split mode carries only the newest target: a controller that asks for a
-                // preview would get a flat one, so it runs in host or onboard mode only.
-                let device_modes_fit = config.mode == Mode::Host
-                    || (self.parts_fit_the_period()
-                        && (config.mode != Mode::Onboard
-                            || config.telemetry_every_ticks == self.settings.control_every_ticks)
-                        && (config.mode != Mode::Split || self.control.preview_steps() == 0));
-                let within_board = config.max_force_n <= self.settings.hard_max_force_n;
-                if config.problem().is_some() || !device_modes_fit || !within_board {
-                    // Refused as a whole: the parts and the configuration in force stay.
-                    if let Some((estimator, controller, design)) = previous {
-                        self.control.replace_parts(estimator, controller);
-                        self.design = design;
-                    }
-                    self.refuse(FaultKind::BadConfig);
-                    return;
-                }
-                self.config = Some(config);
-                self.session_configured = true;
-                self.end_motion();
-                self.commanded(None);
-                self.send(&DeviceMessage::Configured {
-                    config,
-                    design: self.design,
-                });
-            }
+            HostMessage::Configure { config, design, .. } => self.configure(config, design),
             // A stop is obeyed from the session in force even before it configured: a host
             // that reconnected during an onboard run may end it.
             HostMessage::Stop { .. } if self.config.is_none() => {

@@ -388,6 +388,32 @@ fn checked_image<L: ByteLink>(
     }
 }
 
+/// The name of a downloaded run whose record holds the design `ran`: the combination asked
+/// for when its design is that one (`settings.design`), or a bare name that is the design's
+/// own; with nothing asked, the design's name. Any other is [`RunError::WrongImage`].
+fn recorded_name(
+    ran: PartsDesign,
+    combo: Option<&str>,
+    settings: &RunSettings,
+) -> Result<String, RunError> {
+    let matches = match (settings.design, combo) {
+        (Some(asked), _) => asked == ran,
+        (None, Some(asked)) => asked == ran.to_string(),
+        (None, None) => true,
+    };
+    if !matches {
+        let asked = settings.design.map(|d| d.to_string());
+        return Err(RunError::WrongImage {
+            asked: combo.map(str::to_string).or(asked).unwrap_or_default(),
+            device: ran.to_string(),
+        });
+    }
+    Ok(match (settings.design, combo) {
+        (Some(_), Some(asked)) => asked.to_string(),
+        _ => ran.to_string(),
+    })
+}
+
 /// An onboard run the device took, to finish with no host.
 #[derive(Debug, Clone)]
 pub struct DetachedRun {
@@ -437,22 +463,7 @@ pub fn download_onboard<L: ByteLink>(
     // image booted with, and it must be the one asked for, where one is.
     let recorded_design = gripper.record_summary().ok().and_then(|s| s.design);
     let name = match recorded_design {
-        Some(ran) => {
-            let asked = settings.design.map(|d| d.to_string());
-            let asked = asked
-                .as_deref()
-                .or(combo.filter(|_| settings.design.is_none()));
-            if asked.is_some_and(|a| a != ran.to_string()) && settings.design != Some(ran) {
-                return Err(RunError::WrongImage {
-                    asked: combo.or(asked).unwrap_or_default().to_string(),
-                    device: ran.to_string(),
-                });
-            }
-            match settings.design {
-                Some(_) => combo.map_or_else(|| ran.to_string(), str::to_string),
-                None => ran.to_string(),
-            }
-        }
+        Some(ran) => recorded_name(ran, combo, settings)?,
         None => checked_image(&gripper, combo, settings)?,
     };
     let device_error = |e: crate::host::GripperError| LoopError::Plant {
