@@ -273,23 +273,27 @@ impl Problem {
 
     /// A fresh solver on the current data (the stiffness entries as last set).
     fn solver(&mut self, s: &MpcSettings) -> Option<DefaultSolver<f64>> {
+        self.solver_with(solver_settings(s))
+    }
+
+    /// A fresh solver on the current data with `settings`.
+    fn solver_with(&mut self, settings: DefaultSettings<f64>) -> Option<DefaultSolver<f64>> {
         for (&idx, &value) in self.stiffness_entries.iter().zip(&self.stiffness_values) {
             self.a.nzval[idx] = value;
         }
-        DefaultSolver::new(
-            &self.p,
-            &self.q,
-            &self.a,
-            &self.b,
-            &self.cones,
-            solver_settings(s),
-        )
-        .ok()
-        .filter(|solver| solver.is_data_update_allowed())
+        DefaultSolver::new(&self.p, &self.q, &self.a, &self.b, &self.cones, settings)
+            .ok()
+            .filter(|solver| solver.is_data_update_allowed())
     }
 }
 
 fn solver_settings(s: &MpcSettings) -> DefaultSettings<f64> {
+    solver_settings_to(s, DefaultSettings::<f64>::default().tol_gap_abs)
+}
+
+/// The solver's settings with gap and feasibility tolerances `tolerance` (clarabel's
+/// default is 1e-8).
+fn solver_settings_to(s: &MpcSettings, tolerance: f64) -> DefaultSettings<f64> {
     DefaultSettingsBuilder::default()
         .verbose(false)
         // In-place data updates need the problem exactly as built.
@@ -297,9 +301,18 @@ fn solver_settings(s: &MpcSettings) -> DefaultSettings<f64> {
         .input_sparse_dropzeros(false)
         .max_iter(s.max_solver_iterations)
         .time_limit(s.solver_time_limit_s)
+        .tol_gap_abs(tolerance)
+        .tol_gap_rel(tolerance)
+        .tol_feas(tolerance)
         .build()
         .unwrap_or_default()
 }
+
+/// The tolerance of a second solve when the first stalls: a plan needs micro-newtons and
+/// micro-mm/s at most, and at clarabel's 1e-8 some instances with the plan at its velocity
+/// bounds stall (a 0.05 N/mm spring opened at 50 mm/s: `InsufficientProgress` after 416
+/// iterations, `MaxIterations` at the 50 allowed) where 1e-6 converges in 10 to 13.
+const STALLED_SOLVE_TOLERANCE: f64 = 1e-6;
 
 /// Model-predictive force controller (see the crate docs): every period it solves
 ///
@@ -658,7 +671,24 @@ impl Mpc {
                 .flatten();
             return None;
         }
-        let solution = &solver.solution;
+        let stalled = matches!(
+            solver.solution.status,
+            SolverStatus::MaxIterations | SolverStatus::InsufficientProgress
+        );
+        // A stalled solve is done again, once, to a looser tolerance (rare: the solves that
+        // converge keep clarabel's own).
+        let retried = stalled
+            .then(|| {
+                let mut retry =
+                    problem.solver_with(solver_settings_to(&s, STALLED_SOLVE_TOLERANCE))?;
+                catch_unwind(AssertUnwindSafe(|| retry.solve())).ok()?;
+                Some(retry)
+            })
+            .flatten();
+        let solution = match &retried {
+            Some(retry) => &retry.solution,
+            None => &solver.solution,
+        };
         if !matches!(
             solution.status,
             SolverStatus::Solved | SolverStatus::AlmostSolved

@@ -492,6 +492,23 @@ fn stiffness() -> impl Strategy<Value = f64> {
     ]
 }
 
+/// Two cases the property below found (1 in about 300 of its runs): plans that sit at the
+/// velocity bounds, where a solve to clarabel's 1e-8 stalls (`MaxIterations`,
+/// `InsufficientProgress`). The stalled solve is done again to 1e-6, and no run falls back.
+#[test]
+fn plans_at_the_velocity_bounds_do_not_fall_back() {
+    for (log_k, start_n, goal_n) in [
+        (-1.2820899163994386, 2.7498606064100737, 1.1233407858869169),
+        (-2.4702206008502894, 0.1702558623797292, 3.4843684732238165),
+    ] {
+        let mut c = mpc();
+        let mut spring = Spring::at_force(10f64.powf(log_k), start_n);
+        let r = run(&mut c, &mut spring, 50, |_| goal_n);
+        assert_velocity_limits(&r.commands_mm_s, c.settings());
+        assert_eq!(c.fallbacks(), 0, "log_k {log_k}, {start_n} N to {goal_n} N");
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 
