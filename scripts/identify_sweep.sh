@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Identification accuracy on simulated recordings with known conditions: for each set,
 # `simulate --identify` on a 1 N/mm spring (30 s, kalman@lag+pi:lag), then `identify`;
-# prints true and identified values side by side. Usage: scripts/identify_sweep.sh [BIN]
+# prints true and identified values side by side (under the ideal first-order servo, the model
+# identify fits). Usage: scripts/identify_sweep.sh [BIN]
 set -euo pipefail
 bin=${1:-target/release/adaptigrip}
 work=$(mktemp -d)
@@ -11,6 +12,8 @@ while read -r delay bw noise backlash jitter; do
   cat > "$work/s.toml" <<TOML
 [conditions]
 duration_s = 30.0
+# The drive model identify fits: an ideal first-order servo.
+velocity_loop = "first-order"
 force_delay_s = $delay
 force_bandwidth_hz = $bw
 force_noise_n = $noise

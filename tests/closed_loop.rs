@@ -35,6 +35,7 @@ const LONG: ConvergenceCheck = ConvergenceCheck {
             gain_error: 0.0,
             velocity_noise_mm_s: 0.0,
             backlash_mm: 0.0,
+            velocity_loop: adaptigrip::plants::VelocityLoopModel::FirstOrder,
         },
         sensor: adaptigrip::plants::SensorSettings {
             force_noise_n: 0.0,

@@ -858,6 +858,64 @@ fn a_users_own_estimator_runs_in_host_mode_through_one_library_call() {
     );
 }
 
+/// Host and split mode in the loop: the host's loop over a protocol link that steps the
+/// plant, a period of ticks per sample it reads, each command confirmed (a `Ping` after it,
+/// answered in order) before the next tick. Host mode runs a combination the device does not
+/// carry (the MPC); split mode the host's LSM with the device's PI. Two runs with one seed
+/// give the same trace bit for bit, ending at the same tick.
+#[test]
+fn host_and_split_mode_in_the_loop_repeat_themselves() {
+    use adaptigrip::deploy::hil::{find_hil_firmware, run_hil_in_mode};
+    use adaptigrip::plants::{library, ReferenceSpec};
+    use adaptigrip::sim::Combination;
+    let image = find_hil_firmware("lsm+pi").unwrap_or_else(|e| panic!("{e}"));
+    let conditions = Conditions {
+        duration_s: 2.0,
+        ..Conditions::default()
+    };
+    let reference = ReferenceSpec::default();
+    let objects = library::builtin_scenario().objects;
+    let tofu = objects.iter().find(|o| o.name == "tofu").unwrap();
+    for (combo, mode) in [("lsm+mpc", WireMode::Host), ("lsm+pi", WireMode::Split)] {
+        let combination: Combination = combo.parse().unwrap();
+        let run = || {
+            run_hil_in_mode(&image, tofu, &conditions, &reference, &combination, mode)
+                .unwrap_or_else(|e| panic!("{combo} in {mode} mode: {e}"))
+        };
+        let (first, again) = (run(), run());
+        println!(
+            "{combo} ({mode}): {} ticks in {:.1} s, asymptotic error {:.4} N",
+            first.ticks, first.wall_s, first.metrics.asymptotic_error_n
+        );
+        assert_eq!(first.mode, mode);
+        assert!(first.record.is_none(), "the host's loop keeps the trace");
+        assert_eq!(first.records.len(), 200, "{combo}: every step of 2 s");
+        let bits = |r: &adaptigrip::deploy::hil::HilRun| -> Vec<[u64; 3]> {
+            r.records
+                .iter()
+                .map(|s| {
+                    [
+                        s.force_n.to_bits(),
+                        s.position_mm.to_bits(),
+                        s.velocity_command_mm_s.to_bits(),
+                    ]
+                })
+                .collect()
+        };
+        assert_eq!(
+            bits(&first),
+            bits(&again),
+            "{combo}: the same seed, another trace"
+        );
+        assert_eq!(first.ticks, again.ticks, "{combo}: ended at another tick");
+        assert!(
+            first.metrics.asymptotic_error_n < 0.15,
+            "{combo}: {} N",
+            first.metrics.asymptotic_error_n
+        );
+    }
+}
+
 /// Hardware in the loop: the `hil` build of the built-in image runs lsm+pi onboard on library objects
 /// whose plant is computed here (`adaptigrip-plants`, the benchmark's conditions), one
 /// sample in and one motor duty out per 1 kHz tick. Each run tracks its whole plan and the
@@ -888,7 +946,7 @@ fn the_firmware_in_the_loop_tracks_library_objects_and_repeats_itself() {
             first.metrics.asymptotic_error_n,
             again.metrics.asymptotic_error_n
         );
-        assert_eq!(first.record.end, RunEnd::Completed);
+        assert_eq!(first.record.map(|r| r.end), Some(RunEnd::Completed));
         assert_eq!(first.records.len(), 400, "{name}: every step of the plan");
         let bits = |r: &adaptigrip::deploy::hil::HilRun| -> Vec<[u64; 4]> {
             r.records

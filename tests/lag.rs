@@ -6,7 +6,7 @@ use adaptigrip::core::metrics::{evaluate, MetricsSettings};
 use adaptigrip::core::Step;
 use adaptigrip::core::{ClosedLoop, LoopSettings, StepRecord};
 use adaptigrip::estimators::Oracle;
-use adaptigrip::plants::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec};
+use adaptigrip::plants::{Conditions, ModelSpec, ObjectSpec, ReferenceSpec, VelocityLoopModel};
 use adaptigrip::sim::combination_spec::{lag_designed_gains, LagSource};
 use adaptigrip::sim::{simulate, simulated_plant, Combination, CombinationSpec};
 use adaptigrip::stability::{design_for_lag, LagDesign, LaggedLoop};
@@ -220,6 +220,10 @@ fn identify_recovers_a_rig_it_was_not_told_from_a_relay_recording() {
         force_delay_s: 0.015,
         force_bandwidth_hz: 20.0,
         backlash_mm: 0.03,
+        // The model `identify` fits: a first-order velocity lag. Under the firmware's own
+        // velocity loop (feed-forward and PI on a 5 ms motor) the drive is faster than its
+        // motor, and the fit gives 2.5 ms of velocity lag, a 25 Hz filter and 16 ms of delay.
+        velocity_loop: VelocityLoopModel::FirstOrder,
         ..Conditions::default()
     };
     let combination: Combination = "kalman@lag+pi:lag".parse().unwrap();

@@ -24,8 +24,10 @@ pub struct Args {
     /// it; the same table. The image runs its combination onboard.
     #[arg(long)]
     hil: bool,
-    /// With --hil: who runs the force loop. Onboard only: the device runs estimator and
-    /// controller on the plant's samples.
+    /// With --hil: who runs the force loop: onboard (the device runs estimator and
+    /// controller on the plant's samples), host (the host runs both over the protocol link,
+    /// each command confirmed before the next tick) or split (the host's estimator, the
+    /// device's controller).
     #[arg(
         long,
         value_enum,
@@ -34,6 +36,10 @@ pub struct Args {
         default_value = "onboard"
     )]
     mode: HilMode,
+    /// With --hil: how many QEMUs run at once, one run each (default: the machine's cores).
+    /// Each run is in lockstep with its own plant: the table is the same for any number.
+    #[arg(long, value_name = "N", requires = "hil", value_parser = clap::value_parser!(u16).range(1..=64))]
+    jobs: Option<u16>,
     /// Noise seeds per object x combination (metrics are averaged over them).
     #[arg(value_parser = bench_seeds, long, value_name = "N", default_value_t = 1)]
     seeds: u64,
@@ -65,6 +71,21 @@ pub struct Args {
 pub enum HilMode {
     /// The firmware runs estimator and controller.
     Onboard,
+    /// The host runs estimator and controller and sends a velocity every period (any
+    /// combination: the MPC and MiFREN too), the firmware its velocity loop.
+    Host,
+    /// The host runs the estimator, the firmware the controller on the host's k̂.
+    Split,
+}
+
+impl From<HilMode> for adaptigrip::hardware::protocol::Mode {
+    fn from(mode: HilMode) -> Self {
+        match mode {
+            HilMode::Onboard => Self::Onboard,
+            HilMode::Host => Self::Host,
+            HilMode::Split => Self::Split,
+        }
+    }
 }
 
 /// The combinations a bench in the loop compares when `--combos` is not given: the images
@@ -136,13 +157,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         let c = &report.conditions;
         outln!(
-            "adaptigrip bench: {} objects x {} combos x {} seed(s); T = {} s, {} s per run, noise {} N, lag {} s, v_max {} mm/s, fingertip {} N/mm",
+            "adaptigrip bench: {} objects x {} combos x {} seed(s); T = {} s, {} s per run, noise {} N, velocity loop {} (lag {} s), v_max {} mm/s, fingertip {} N/mm",
             scenario.objects.len(),
             combos.len(),
             report.seeds,
             c.period_s,
             c.duration_s,
             c.force_noise_n,
+            c.velocity_loop,
             c.velocity_lag_s,
             c.max_velocity_mm_s,
             c.fingertip_n_per_mm
@@ -182,7 +204,6 @@ fn runs_bar(total: u64) -> ProgressBar {
 
 /// `bench --hil`: every object with each combination's `hil` image, in the loop.
 fn bench_hil(args: &Args, scenario: &adaptigrip::plants::Scenario) -> anyhow::Result<()> {
-    let HilMode::Onboard = args.mode;
     anyhow::ensure!(
         args.out.is_none(),
         "--out is not written by --hil yet: the table and --json are"
@@ -200,31 +221,54 @@ fn bench_hil(args: &Args, scenario: &adaptigrip::plants::Scenario) -> anyhow::Re
     let total = (scenario.objects.len() * images.len()) as u64 * args.seeds;
     let bar = runs_bar(total);
     let started = Instant::now();
-    let ticks = std::cell::Cell::new(0u64);
+    let ticks = std::sync::atomic::AtomicU64::new(0);
     let on_run =
         |_: &adaptigrip::plants::ObjectSpec, _: &str, run: &adaptigrip::deploy::hil::HilRun| {
-            ticks.set(ticks.get() + u64::from(run.ticks));
+            ticks.fetch_add(u64::from(run.ticks), std::sync::atomic::Ordering::Relaxed);
             bar.inc(1);
         };
-    let report = adaptigrip::deploy::hil::bench_hil(scenario, &images, args.seeds, &on_run)?;
+    let jobs = args.jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(1, |n| n.get()),
+        usize::from,
+    );
+    let lstm_runtime = args.lstm_runtime;
+    let combination = move |name: &str| -> Result<Combination, String> {
+        match lstm_runtime {
+            LstmRuntime::Onnx => name.parse::<Combination>(),
+            LstmRuntime::Native => name
+                .parse::<CombinationSpec>()
+                .and_then(Combination::with_native_lstm),
+        }
+        .map_err(|e| e.to_string())
+    };
+    let settings = adaptigrip::deploy::hil::HilBenchSettings {
+        seeds: args.seeds,
+        jobs,
+        mode: args.mode.into(),
+        combination: &combination,
+    };
+    let report = adaptigrip::deploy::hil::bench_hil(scenario, &images, &settings, &on_run)?;
+    let ticks = ticks.into_inner();
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
     if args.json {
         let mut v = super::without_nulls(serde_json::to_value(&report)?);
         v["hil"] = serde_json::json!({
-            "mode": "onboard",
+            "mode": adaptigrip::hardware::protocol::Mode::from(args.mode),
             "images": images.iter().map(|(c, p)| serde_json::json!({"combo": c, "image": p.display().to_string()})).collect::<Vec<_>>(),
-            "ticks": ticks.get(),
+            "ticks": ticks,
+            "jobs": jobs,
             "wall_s": wall_s,
         });
         outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         let c = &report.conditions;
         outln!(
-            "adaptigrip bench --hil: {} objects x {} firmware images x {} seed(s), onboard under QEMU in lockstep with the plant; {} s per run, noise {} N, lag {} s, fingertip {} N/mm",
+            "adaptigrip bench --hil: {} objects x {} combinations x {} seed(s), {} mode under QEMU in lockstep with the plant; {} s per run, noise {} N, the firmware's velocity loop on a {} s motor, fingertip {} N/mm",
             scenario.objects.len(),
             images.len(),
             report.seeds,
+            adaptigrip::hardware::protocol::Mode::from(args.mode),
             c.duration_s,
             c.force_noise_n,
             c.velocity_lag_s,
@@ -234,9 +278,9 @@ fn bench_hil(args: &Args, scenario: &adaptigrip::plants::Scenario) -> anyhow::Re
         out!("{}", bench_table(&report));
         outln!();
         outln!(
-            "wall time {wall_s:.1} s ({} firmware ticks, {:.0} per s)",
-            ticks.get(),
-            ticks.get() as f64 / wall_s.max(1e-9)
+            "wall time {wall_s:.1} s ({} firmware ticks, {:.0} per s, {jobs} at once)",
+            ticks,
+            ticks as f64 / wall_s.max(1e-9)
         );
     }
     Ok(())

@@ -4,7 +4,8 @@
 //! what a force target is ([`Target`], [`Reference`]), the three roles of a force-tracking
 //! loop ([`Plant`], [`StiffnessEstimator`], [`Controller`]), the loop itself
 //! ([`ClosedLoop`]), the paper's tracking metrics ([`metrics`]) and the sensor-lag model the
-//! simulated sensor and the lag-aware parts share ([`lag`]). The stability analysis of the
+//! simulated sensor and the lag-aware parts share ([`lag`]) and the finger's velocity loop
+//! the firmware and the simulated plant share ([`velocity_loop`]). The stability analysis of the
 //! stiffness-scaled PI loop is a crate of its own, `adaptigrip-stability`.
 //!
 //! The main design decision: the loop is three calls per control period
@@ -41,6 +42,7 @@ pub mod metrics;
 pub mod reference;
 mod sample;
 mod traits;
+pub mod velocity_loop;
 
 #[cfg(feature = "alloc")]
 pub use closed_loop::Trace;

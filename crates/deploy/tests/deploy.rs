@@ -185,9 +185,22 @@ fn what_the_gripper_cannot_honour_is_refused_before_it_moves() {
         "lsm+pi".to_string(),
         std::path::PathBuf::from("/nonexistent.elf"),
     )];
-    let error = adaptigrip_deploy::hil::bench_hil(&scenario, &images, 1, &|_, _, _| {})
-        .unwrap_err()
-        .to_string();
+    let error = adaptigrip_deploy::hil::bench_hil(
+        &scenario,
+        &images,
+        &adaptigrip_deploy::hil::HilBenchSettings {
+            seeds: 1,
+            jobs: 1,
+            mode: adaptigrip_hw_stm32::protocol::Mode::Onboard,
+            combination: &|name| {
+                name.parse()
+                    .map_err(|e: adaptigrip_sim::CombinationError| e.to_string())
+            },
+        },
+        &|_, _, _| {},
+    )
+    .unwrap_err()
+    .to_string();
     assert!(
         error.contains("`period_s` = 0.05 s: the firmware's control period is 0.01 s"),
         "{error}"

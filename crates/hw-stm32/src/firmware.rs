@@ -52,6 +52,7 @@ use crate::protocol::{
     EstimatorDesign, FaultKind, HostMessage, Mode, OnboardPlan, OnboardReference, PartsDesign,
     Phase, RecordSummary, RecordedStep, RunEnd, StepEntry, Telemetry, PROTOCOL_VERSION,
 };
+use adaptigrip_core::velocity_loop::{VelocityLoop, VelocityLoopSettings};
 use adaptigrip_core::{
     Approach, ApproachSettings, ClosedLoop, Controller, Estimate, LoopError, LoopSettings, Plant,
     PlantError, Reference, Sample, Step, StepRecord, StiffnessEstimator, Trapezoid,
@@ -94,12 +95,9 @@ pub struct FirmwareSettings {
     /// The control period in ticks: split and onboard mode run the combination every this
     /// many ticks (10 at 1 kHz: the 10 ms its parts are built for).
     pub control_every_ticks: u16,
-    /// Feed-forward of the velocity loop: duty per mm/s (1 / the motor's no-load speed).
-    pub duty_per_mm_s: f32,
-    /// Proportional gain of the velocity loop, duty per mm/s of error.
-    pub velocity_kp: f32,
-    /// Integral gain of the velocity loop, duty per mm of accumulated error.
-    pub velocity_ki: f32,
+    /// The velocity loop of every tick (the code the simulated plant runs too, so a bench
+    /// closes the loop the device closes).
+    pub velocity_loop: VelocityLoopSettings,
     /// Opening speed while the force is above the limit, in mm/s.
     pub backoff_mm_s: f32,
     /// Fraction of `max_force_n` below which a force-limit event ends.
@@ -108,7 +106,7 @@ pub struct FirmwareSettings {
     /// never above (refused with `BadConfig`); the hardware's rating, not the host's.
     pub hard_max_force_n: f32,
     /// Braking after a stop of a closing finger: the duty opposing its motion, per (mm/s of
-    /// velocity x `duty_per_mm_s`), until it is at rest (below `rest_mm_s`) or opens. An
+    /// velocity x `velocity_loop.duty_per_mm_s`), until it is at rest (below `rest_mm_s`) or opens. An
     /// opening finger stops on the motor's own braking, with no duty.
     pub brake_gain: f32,
     /// Speed below which the finger counts as at rest, in mm/s.
@@ -137,9 +135,7 @@ impl Default for FirmwareSettings {
         Self {
             tick_hz: 1000.0,
             control_every_ticks: 10,
-            duty_per_mm_s: 1.0 / 125.0,
-            velocity_kp: 0.004,
-            velocity_ki: 0.2,
+            velocity_loop: VelocityLoopSettings::default(),
             backoff_mm_s: 5.0,
             force_release_fraction: 0.9,
             hard_max_force_n: 20.0,
@@ -678,18 +674,15 @@ pub struct Firmware<
     /// The sign of the motion a brake opposes (0 before its first tick): a brake never
     /// reverses the finger, it ends when the motion does.
     brake_direction: f32,
-    /// The newest encoder difference, in mm/s (no filter: a brake ends on it).
-    raw_velocity_mm_s: f32,
     drive: Drive,
     /// A supervision event (the watchdog's trip, the finger at rest after it) to report in
     /// this tick's telemetry instead of the next periodic one.
     pending_event: bool,
     ticks: u64,
     telemetry_seq: u32,
-    /// The newest finite position reading, and the tick it was read at.
-    previous_position_mm: Option<(f32, u64)>,
-    velocity_mm_s: f32,
-    velocity_error_sum: f32,
+    /// The velocity estimate (its raw encoder difference is what a brake ends on) and the
+    /// velocity loop's integral.
+    velocity_loop: VelocityLoop,
     last_reading: SensorReading,
     now_us: u64,
 }
@@ -761,14 +754,11 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             force_limited: false,
             braking: false,
             brake_direction: 0.0,
-            raw_velocity_mm_s: 0.0,
             drive: Drive::Off,
             pending_event: false,
             ticks: 0,
             telemetry_seq: 0,
-            previous_position_mm: None,
-            velocity_mm_s: 0.0,
-            velocity_error_sum: 0.0,
+            velocity_loop: VelocityLoop::new(settings.velocity_loop),
             last_reading: SensorReading::default(),
             now_us: 0,
         }
@@ -1446,29 +1436,29 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         }
         self.brake_direction > 0.0
             && closing_mm_s > self.settings.rest_mm_s
-            && self.raw_velocity_mm_s > 0.0
+            && self.velocity_loop.raw_velocity_mm_s() > 0.0
     }
 
     /// The measured closing speed a stop brakes on, in mm/s: the larger of the filtered
     /// velocity and the newest encoder difference.
     fn closing_mm_s(&self) -> f32 {
-        self.velocity_mm_s.max(self.raw_velocity_mm_s)
+        self.velocity_loop
+            .velocity_mm_s()
+            .max(self.velocity_loop.raw_velocity_mm_s())
     }
 
     /// A stop's braking duty on a closing finger (`brake_holds`): opposing the motion in
     /// proportion to the measured closing speed, never closing.
     fn brake_duty(&self) -> f32 {
-        -self.settings.brake_gain * self.closing_mm_s().max(0.0) * self.settings.duty_per_mm_s
+        -self.settings.brake_gain
+            * self.closing_mm_s().max(0.0)
+            * self.settings.velocity_loop.duty_per_mm_s
     }
 
     /// The velocity loop's duty toward `setpoint_mm_s`: feed-forward and PI on the measured
     /// velocity.
     fn velocity_loop(&mut self, setpoint_mm_s: f32, dt_s: f32) -> f32 {
-        let error = setpoint_mm_s - self.velocity_mm_s;
-        self.velocity_error_sum = (self.velocity_error_sum + error * dt_s).clamp(-5.0, 5.0);
-        setpoint_mm_s * self.settings.duty_per_mm_s
-            + self.settings.velocity_kp * error
-            + self.settings.velocity_ki * self.velocity_error_sum
+        self.velocity_loop.duty(setpoint_mm_s, dt_s)
     }
 
     /// One period of the 1 kHz loop at device time `now_us`: read the sensors, supervise,
@@ -1482,19 +1472,9 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         let encoder_finite = reading.position_mm.is_finite();
         let finite =
             reading.force_n.is_finite() && encoder_finite && reading.tangential_force_n.is_finite();
-        // Velocity from encoder differences, lightly filtered (2 ms), on every finite encoder
-        // reading (a stop brakes on it even while the force reading is bad).
-        // After non-finite readings, the difference spans the ticks since the last finite
-        // one (not one tick: that would read the gap's travel as a speed).
-        if let (Some((prev, at)), true) = (self.previous_position_mm, encoder_finite) {
-            let ticks = self.ticks.wrapping_add(1).saturating_sub(at).max(1) as f32;
-            let raw = (reading.position_mm - prev) / (dt_s * ticks);
-            self.raw_velocity_mm_s = raw;
-            self.velocity_mm_s += (raw - self.velocity_mm_s) * 0.5;
-        }
-        if encoder_finite {
-            self.previous_position_mm = Some((reading.position_mm, self.ticks.wrapping_add(1)));
-        }
+        // Velocity from encoder differences, lightly filtered, on every encoder reading (a
+        // stop brakes on it even while the force reading is bad).
+        self.velocity_loop.observe(reading.position_mm, dt_s);
         self.ticks += 1;
 
         // A configured session whose host was heard from within the watchdog time, or a
@@ -1531,17 +1511,17 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             } else {
                 0.0
             };
-            let closing_mm_s = self.velocity_mm_s.max(asked_mm_s);
+            let closing_mm_s = self.velocity_loop.velocity_mm_s().max(asked_mm_s);
             let predicted_n = reading.force_n + self.settings.stopping_force_n(closing_mm_s);
             if finite && within_watchdog && predicted_n >= config.max_force_n && !self.force_limited
             {
                 self.force_limited = true;
                 self.run_force_limit = self.onboard.active();
-                self.velocity_error_sum = 0.0;
+                self.velocity_loop.reset_integrator();
                 self.fault(FaultKind::ForceLimit);
             } else if self.force_limited
                 && finite
-                && self.velocity_mm_s <= self.settings.rest_mm_s
+                && self.velocity_loop.velocity_mm_s() <= self.settings.rest_mm_s
                 && reading.force_n < config.max_force_n * self.settings.force_release_fraction
             {
                 self.force_limited = false;
@@ -1573,7 +1553,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         // velocity it measured.
         let (drive, duty) = if !finite {
             self.braking |= self.motor_active || self.force_limited;
-            self.velocity_error_sum = 0.0;
+            self.velocity_loop.reset_integrator();
             if encoder_finite && self.braking && self.brake_holds() {
                 // The force is not known, the motion is: a closing finger brakes to rest.
                 (Drive::Brake, self.brake_duty())
@@ -1583,9 +1563,9 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         } else if self.force_limited && within_watchdog {
             self.braking = false;
             self.brake_direction = 0.0;
-            if self.velocity_mm_s > self.settings.rest_mm_s {
+            if self.velocity_loop.velocity_mm_s() > self.settings.rest_mm_s {
                 // Still closing: the full brake the stopping distance was computed for.
-                self.velocity_error_sum = 0.0;
+                self.velocity_loop.reset_integrator();
                 (Drive::BackOff, -1.0)
             } else {
                 let setpoint = -self.settings.backoff_mm_s;
@@ -1599,12 +1579,13 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
         } else if self.braking && self.brake_holds() {
             // A stop of a closing finger brakes (the duty opposes the motion) until it is at
             // rest, so that it stops within a few ms instead of running on into the object.
-            self.velocity_error_sum = 0.0;
+            self.velocity_loop.reset_integrator();
             (Drive::Brake, self.brake_duty())
-        } else if self.braking && self.velocity_mm_s.abs() > self.settings.rest_mm_s {
+        } else if self.braking && self.velocity_loop.velocity_mm_s().abs() > self.settings.rest_mm_s
+        {
             // An opening finger stops on the motor's own braking (no duty): a reversed duty
             // could overshoot into closing, and an opening never presses harder.
-            self.velocity_error_sum = 0.0;
+            self.velocity_loop.reset_integrator();
             (Drive::Off, 0.0)
         } else {
             if self.braking && self.watchdog_tripped {
@@ -1612,7 +1593,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             }
             self.braking = false;
             self.brake_direction = 0.0;
-            self.velocity_error_sum = 0.0;
+            self.velocity_loop.reset_integrator();
             (Drive::Off, 0.0)
         };
         self.drive = drive;
@@ -1627,7 +1608,7 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                 force_n: reading.force_n,
                 tangential_force_n: reading.tangential_force_n,
                 position_mm: reading.position_mm,
-                velocity_mm_s: self.velocity_mm_s,
+                velocity_mm_s: self.velocity_loop.velocity_mm_s(),
                 last_command_seq: self.last_command_seq,
                 status: self.status(),
                 phase: self.onboard.phase(),

@@ -10,9 +10,62 @@ use crate::PlantsError;
 /// Most inner-loop steps per control period (a guard against absurd rates).
 pub const MAX_INNER_STEPS: usize = 1_000_000;
 
+/// What closes the finger's inner velocity loop.
+///
+/// ```
+/// use adaptigrip_plants::VelocityLoopModel;
+/// assert_eq!(VelocityLoopModel::default(), VelocityLoopModel::FirstOrder);
+/// assert_eq!(VelocityLoopModel::Firmware.to_string(), "firmware");
+/// assert_eq!("first-order".parse::<VelocityLoopModel>(), Ok(VelocityLoopModel::FirstOrder));
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VelocityLoopModel {
+    /// An ideal velocity servo: the finger follows the command through the first-order lag
+    /// (the paper's model).
+    #[default]
+    FirstOrder,
+    /// The firmware's own loop, the same code ([`adaptigrip_core::velocity_loop`], with the
+    /// firmware's default settings): each inner step it reads the quantized encoder and sets
+    /// a duty by feed-forward and PI; the motor's speed follows duty x its no-load speed
+    /// through the first-order lag, saturated, as on a board whose motor the firmware's
+    /// feed-forward was set for.
+    Firmware,
+}
+
+impl VelocityLoopModel {
+    /// The names, as scenario files and the CLI spell them.
+    pub const NAMES: [&'static str; 2] = ["first-order", "firmware"];
+}
+
+impl std::fmt::Display for VelocityLoopModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::FirstOrder => "first-order",
+            Self::Firmware => "firmware",
+        })
+    }
+}
+
+impl std::str::FromStr for VelocityLoopModel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "first-order" => Ok(Self::FirstOrder),
+            "firmware" => Ok(Self::Firmware),
+            other => Err(format!(
+                "unknown velocity loop \"{other}\" (valid: {})",
+                Self::NAMES.join(", ")
+            )),
+        }
+    }
+}
+
 /// The inner velocity loop that turns the commanded velocity v_d into finger motion. `Default`
-/// is the benchmark condition: a 1 kHz loop, 5 ms first-order lag, 100 mm/s
-/// saturation, no gain error, no velocity noise.
+/// is the ideal servo of the paper's model (and of the dataset generator): a 1 kHz loop,
+/// 5 ms first-order lag, 100 mm/s saturation, no gain error, no velocity noise. The
+/// benchmark's conditions (`Conditions::default()`) use the firmware's loop on the same
+/// motor lag instead ([`VelocityLoopModel::Firmware`]).
 ///
 /// ```
 /// use adaptigrip_plants::ActuatorSettings;
@@ -38,6 +91,10 @@ pub struct ActuatorSettings {
     /// none): the [`SimulatedPlant`](crate::SimulatedPlant) moves the finger only once the
     /// motor has taken up this play, and its encoder reads the motor side.
     pub backlash_mm: f64,
+    /// What closes the loop: an ideal servo, or the firmware's velocity loop on a motor of
+    /// `lag_s` time constant (then `gain_error` scales the motor's speed).
+    #[serde(default)]
+    pub velocity_loop: VelocityLoopModel,
 }
 
 impl Default for ActuatorSettings {
@@ -49,6 +106,7 @@ impl Default for ActuatorSettings {
             gain_error: 0.0,
             velocity_noise_mm_s: 0.0,
             backlash_mm: 0.0,
+            velocity_loop: VelocityLoopModel::FirstOrder,
         }
     }
 }
@@ -64,6 +122,7 @@ impl ActuatorSettings {
             gain_error: 0.0,
             velocity_noise_mm_s: 0.0,
             backlash_mm: 0.0,
+            velocity_loop: VelocityLoopModel::FirstOrder,
         }
     }
 

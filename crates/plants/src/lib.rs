@@ -66,7 +66,7 @@ pub mod sensor;
 pub mod simulated;
 pub mod standard_linear_solid;
 
-pub use actuator::{Actuator, ActuatorSettings};
+pub use actuator::{Actuator, ActuatorSettings, VelocityLoopModel};
 pub use breakable::{BreakableObject, BROKEN_FORCE_FRACTION};
 pub use burgers::BurgersObject;
 pub use elastoplastic::ElastoplasticObject;

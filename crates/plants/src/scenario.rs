@@ -28,7 +28,7 @@ use crate::ranges::{self as r, Range};
 use crate::{
     BreakableObject, BurgersObject, ElastoplasticObject, GeneralizedObject, GeneratorSettings,
     HertzObject, KelvinVoigtObject, LinearObject, ObjectModel, PiecewiseObject, PlantsError,
-    StandardLinearSolid, ZeroForceDrift,
+    StandardLinearSolid, VelocityLoopModel, ZeroForceDrift,
 };
 use adaptigrip_core::{Reference, Sine, Step, Trapezoid};
 use serde::Serialize;
@@ -117,6 +117,9 @@ pub struct Conditions {
     pub backlash_mm: f64,
     /// Standard deviation of the host's control period, in seconds (0: none).
     pub period_jitter_s: f64,
+    /// What closes the finger's velocity loop: an ideal first-order servo (the paper's
+    /// model) or the firmware's own loop on the motor ([`VelocityLoopModel`]).
+    pub velocity_loop: VelocityLoopModel,
     /// Seed of the sensor and actuator noise.
     pub seed: u64,
 }
@@ -141,6 +144,7 @@ impl Default for Conditions {
             force_bias_drift_n_per_sqrt_s: 0.0,
             backlash_mm: 0.0,
             period_jitter_s: 0.0,
+            velocity_loop: VelocityLoopModel::Firmware,
             seed: 1,
         }
     }
@@ -927,6 +931,7 @@ fn parse_conditions(table: &Table, file: &str) -> Result<Conditions, ScenarioErr
         "force_bias_drift_n_per_sqrt_s",
         "backlash_mm",
         "period_jitter_s",
+        "velocity_loop",
         "preset",
         "seed",
     ])?;
@@ -976,6 +981,12 @@ fn parse_conditions(table: &Table, file: &str) -> Result<Conditions, ScenarioErr
         period_jitter_s: f
             .ranged("period_jitter_s", &r::PERIOD_JITTER_S)?
             .unwrap_or(d.period_jitter_s),
+        velocity_loop: match f.string("velocity_loop")? {
+            Some(name) => name
+                .parse()
+                .map_err(|message| f.err("velocity_loop", message))?,
+            None => d.velocity_loop,
+        },
         seed: f.unsigned("seed")?.unwrap_or(d.seed),
     };
     // The run's length in periods bounds its work and memory.

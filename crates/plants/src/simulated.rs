@@ -9,7 +9,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::actuator::MAX_INNER_STEPS;
 use crate::error::{check_finite, check_positive, invalid};
-use crate::{Actuator, ActuatorSettings, ObjectModel, PlantsError, SensorSettings};
+use crate::{
+    Actuator, ActuatorSettings, ObjectModel, PlantsError, SensorSettings, VelocityLoopModel,
+};
+use adaptigrip_core::velocity_loop::{VelocityLoop, VelocityLoopSettings};
 
 /// Displacement by which the object's step is perturbed to probe its stiffness, in mm.
 pub const PROBE_DELTA_MM: f64 = 1e-6;
@@ -59,8 +62,10 @@ impl ZeroForceDrift {
 }
 
 /// Everything about a simulated gripper except the object. `Default` is the benchmark
-/// condition: T = 0.01 s, the default actuator (1 kHz, 5 ms lag, 100 mm/s) and
-/// sensor (0.02 N, 0.001 mm), an 8 N/mm fingertip, no drift, finger touching the object.
+/// condition on the ideal servo: T = 0.01 s, the default actuator (1 kHz, 5 ms first-order
+/// lag, 100 mm/s) and sensor (0.02 N, 0.001 mm), an 8 N/mm fingertip, no drift, finger
+/// touching the object. (The benchmark's `Conditions::default()` closes the velocity loop
+/// with the firmware's instead, [`VelocityLoopModel::Firmware`].)
 ///
 /// ```
 /// use adaptigrip_plants::SimulationSettings;
@@ -186,6 +191,9 @@ pub struct SimulatedPlant {
     object: Box<dyn ObjectModel>,
     settings: SimulationSettings,
     actuator: Actuator,
+    /// The firmware's velocity loop, when it closes the actuator's
+    /// ([`VelocityLoopModel::Firmware`]).
+    velocity_loop: VelocityLoop,
     actuator_rng: ChaCha8Rng,
     sensor_rng: ChaCha8Rng,
     /// The period jitter's and the bias drift's draws (streams of their own, so the default
@@ -243,6 +251,7 @@ impl SimulatedPlant {
             object,
             settings,
             actuator,
+            velocity_loop: VelocityLoop::new(VelocityLoopSettings::default()),
             actuator_rng,
             sensor_rng,
             timing_rng,
@@ -264,6 +273,7 @@ impl SimulatedPlant {
     pub fn reset(&mut self) {
         self.object.reset();
         self.actuator.reset();
+        self.velocity_loop.reset();
         (self.actuator_rng, self.sensor_rng) = noise_rngs(self.settings.seed);
         (self.timing_rng, self.drift_rng) = rig_rngs(self.settings.seed);
         self.steps = 0;
@@ -395,6 +405,119 @@ impl SimulatedPlant {
         self.force_n = force;
         self.stiffness_n_per_mm = sanitize_stiffness(stiffness);
     }
+    /// Moves the motor by `displacement_mm`, and the finger with it once the drive's play is
+    /// taken up: the play operator, the finger stays until the motor has crossed the play,
+    /// closing pushes it at the motor's position, opening at the motor plus the play.
+    fn drive_mm(&mut self, displacement_mm: f64) {
+        let backlash_mm = self.settings.actuator.backlash_mm;
+        if backlash_mm > 0.0 {
+            self.motor_mm += displacement_mm;
+            self.travel_mm = self
+                .travel_mm
+                .clamp(self.motor_mm, self.motor_mm + backlash_mm);
+        } else {
+            self.travel_mm += displacement_mm;
+            self.motor_mm = self.travel_mm;
+        }
+    }
+
+    /// One period of `period_s` of the firmware's velocity loop toward `setpoint_mm_s`, one
+    /// tick per inner step as the device runs it: the loop reads the quantized encoder and
+    /// sets the duty, the motor moves for the tick at duty x its no-load speed through the
+    /// actuator's lag, and the object and the sensor advance by the tick (as they do under
+    /// a device, whose force at a sample is the last tick's, not the period's average:
+    /// a damped object's force follows the velocity's ripple within the period). The clock
+    /// ends at `end_s`.
+    fn firmware_velocity_loop(&mut self, setpoint_mm_s: f64, period_s: f64, end_s: f64) {
+        let steps = self.settings.actuator.inner_steps(period_s);
+        let tick_s = period_s / steps as f64;
+        let start_s = end_s - period_s;
+        let motor_speed_mm_s = f64::from(self.velocity_loop.settings().motor_speed_mm_s());
+        // The ground truth stays the one-period stiffness (the loop's), probed from the
+        // state at the period's start: the ticks' own is the stiffness over 1 ms, which for a
+        // damped object is c / 1 ms stiffer.
+        let start = self
+            .object
+            .stiffness_n_per_mm()
+            .is_none()
+            .then(|| self.object.boxed_clone());
+        let travel_before_mm = self.travel_mm;
+        let mut motor_moved_mm = 0.0;
+        for tick in 1..=steps {
+            let encoder_mm = self.settings.sensor.quantize_mm(self.encoder_mm());
+            // The device's arithmetic is f32: so is the shared loop's.
+            self.velocity_loop.observe(encoder_mm as f32, tick_s as f32);
+            let duty = self
+                .velocity_loop
+                .duty(setpoint_mm_s as f32, tick_s as f32)
+                .clamp(-1.0, 1.0);
+            let moved_mm = self.actuator.step(
+                f64::from(duty) * motor_speed_mm_s,
+                tick_s,
+                &mut self.actuator_rng,
+            );
+            let time_s = if tick == steps {
+                end_s
+            } else {
+                start_s + tick as f64 * tick_s
+            };
+            self.advance(moved_mm, time_s, tick_s, tick_s);
+            motor_moved_mm += moved_mm;
+        }
+        if let (Some(start), None) = (start, self.object.stiffness_n_per_mm()) {
+            let moved_mm = self.travel_mm - travel_before_mm;
+            let direction = if moved_mm < 0.0 || (moved_mm == 0.0 && motor_moved_mm < 0.0) {
+                -1.0
+            } else {
+                1.0
+            };
+            let object_stiffness = sanitize_stiffness(probe_stiffness(
+                start.as_ref(),
+                end_s,
+                period_s,
+                self.compression_mm,
+                direction,
+            ));
+            self.stiffness_n_per_mm = sanitize_stiffness(match self.settings.fingertip_n_per_mm {
+                Some(k_m) => 1.0 / (1.0 / object_stiffness + 1.0 / k_m),
+                None => object_stiffness,
+            });
+        }
+    }
+
+    /// Drives the motor by `displacement_mm` ([`Self::drive_mm`]), then advances the object
+    /// to `time_s` over `dt_s` and the force sensor with it (its delay line kept for steps of
+    /// at least half of `nominal_s`).
+    fn advance(&mut self, displacement_mm: f64, time_s: f64, dt_s: f64, nominal_s: f64) {
+        let before_mm = self.travel_mm;
+        self.drive_mm(displacement_mm);
+        let moved_mm = self.travel_mm - before_mm;
+        let direction = if moved_mm < 0.0 || (moved_mm == 0.0 && displacement_mm < 0.0) {
+            -1.0
+        } else {
+            1.0
+        };
+        self.settle(time_s, dt_s, direction);
+        let sensor = self.settings.sensor;
+        if sensor.force_delay_s > 0.0
+            || sensor.force_bandwidth_hz > 0.0
+            || sensor.force_bias_drift_n_per_sqrt_s > 0.0
+        {
+            let z: f64 = if sensor.force_bias_drift_n_per_sqrt_s > 0.0 {
+                StandardNormal.sample(&mut self.drift_rng)
+            } else {
+                0.0
+            };
+            self.sensed.advance(
+                time_s,
+                dt_s,
+                self.force_n,
+                &sensor,
+                z * sensor.force_bias_drift_n_per_sqrt_s * dt_s.sqrt(),
+                nominal_s,
+            );
+        }
+    }
 }
 
 impl Plant for SimulatedPlant {
@@ -433,53 +556,22 @@ impl Plant for SimulatedPlant {
         } else {
             nominal_s
         };
-        let displacement_mm = self
-            .actuator
-            .step(velocity_mm_s, period_s, &mut self.actuator_rng);
-        let backlash_mm = self.settings.actuator.backlash_mm;
-        let before_mm = self.travel_mm;
-        if backlash_mm > 0.0 {
-            // The play operator: the finger stays until the motor has crossed the play,
-            // closing pushes it at the motor's position, opening at the motor plus the play.
-            self.motor_mm += displacement_mm;
-            self.travel_mm = self
-                .travel_mm
-                .clamp(self.motor_mm, self.motor_mm + backlash_mm);
-        } else {
-            self.travel_mm += displacement_mm;
-            self.motor_mm = self.travel_mm;
-        }
         self.steps += 1;
         self.time_s = if jitter_s > 0.0 {
             self.time_s + period_s
         } else {
             self.steps as f64 * nominal_s
         };
-        let moved_mm = self.travel_mm - before_mm;
-        let direction = if moved_mm < 0.0 || (moved_mm == 0.0 && displacement_mm < 0.0) {
-            -1.0
-        } else {
-            1.0
-        };
-        self.settle(self.time_s, period_s, direction);
-        let sensor = self.settings.sensor;
-        if sensor.force_delay_s > 0.0
-            || sensor.force_bandwidth_hz > 0.0
-            || sensor.force_bias_drift_n_per_sqrt_s > 0.0
-        {
-            let z: f64 = if sensor.force_bias_drift_n_per_sqrt_s > 0.0 {
-                StandardNormal.sample(&mut self.drift_rng)
-            } else {
-                0.0
-            };
-            self.sensed.advance(
-                self.time_s,
-                period_s,
-                self.force_n,
-                &sensor,
-                z * sensor.force_bias_drift_n_per_sqrt_s * period_s.sqrt(),
-                nominal_s,
-            );
+        match self.settings.actuator.velocity_loop {
+            VelocityLoopModel::FirstOrder => {
+                let displacement_mm =
+                    self.actuator
+                        .step(velocity_mm_s, period_s, &mut self.actuator_rng);
+                self.advance(displacement_mm, self.time_s, period_s, nominal_s);
+            }
+            VelocityLoopModel::Firmware => {
+                self.firmware_velocity_loop(velocity_mm_s, period_s, self.time_s)
+            }
         }
         Ok(())
     }

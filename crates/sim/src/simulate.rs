@@ -104,6 +104,7 @@ pub fn simulation_settings(conditions: &Conditions, object: &ObjectSpec) -> Simu
             lag_s: conditions.velocity_lag_s,
             max_velocity_mm_s: conditions.max_velocity_mm_s,
             backlash_mm: conditions.backlash_mm,
+            velocity_loop: conditions.velocity_loop,
             ..ActuatorSettings::default()
         },
         sensor: SensorSettings {

@@ -13,7 +13,7 @@
 
 #[cfg(feature = "emulation")]
 use crate::ticked;
-use crate::{received, BAUD, CPU_HZ, TICK_HZ};
+use crate::{received, BAUD};
 use adaptigrip_hw_stm32::firmware::Board;
 use core::ptr::{read_volatile, write_volatile};
 use core::sync::atomic::{AtomicU32, Ordering};
@@ -87,7 +87,7 @@ pub fn init() -> (impl Board, Port) {
     }
     let syst = &mut core.SYST;
     syst.set_clock_source(cortex_m::peripheral::syst::SystClkSource::Core);
-    syst.set_reload(CPU_HZ / TICK_HZ - 1);
+    syst.set_reload(SYSTICK_PERIOD - 1);
     syst.clear_current();
     syst.enable_interrupt();
     syst.enable_counter();
@@ -112,11 +112,20 @@ pub fn input_waiting(_cs: &cortex_m::interrupt::CriticalSection) -> bool {
     false
 }
 
-/// CPU cycles from SysTick (QEMU models no DWT cycle counter): the 1 ms interrupts counted so
-/// far times the reload, plus the current count down, so a control step longer than one
-/// tick is still measured in cycles.
+/// SysTick's period, in cycles: the 1 kHz tick in the emulation build; in the `hil` build,
+/// where the host's samples pace the tick, its longest (2^24 cycles, 0.1 s), so that QEMU,
+/// whose clock jumps ahead while the firmware sleeps (`-icount sleep=off`), is not woken
+/// every emulated millisecond while it waits for the next sample: that kept a core busy.
+#[cfg(not(feature = "hil"))]
+const SYSTICK_PERIOD: u32 = crate::CPU_HZ / crate::TICK_HZ;
+#[cfg(feature = "hil")]
+const SYSTICK_PERIOD: u32 = 1 << 24;
+
+/// CPU cycles from SysTick (QEMU models no DWT cycle counter): the SysTick interrupts counted
+/// so far times its period, plus the current count down, so a control step longer than one
+/// period is still measured in cycles.
 pub fn cycles() -> u32 {
-    let reload = CPU_HZ / TICK_HZ;
+    let reload = SYSTICK_PERIOD;
     // Read the tick count around the counter so that a wrap between the two reads is seen
     // (and the pair re-read).
     loop {

@@ -7,6 +7,7 @@ mod plant;
 mod presets;
 mod ranges;
 mod settings;
+mod velocity_loop;
 
 use adaptigrip_plants::ObjectModel;
 

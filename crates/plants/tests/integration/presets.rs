@@ -1,12 +1,13 @@
 //! The condition presets: `default` is the benchmark's conditions as they always were, `rig`
 //! parses from a scenario file, unknown names list the valid ones.
 
-use adaptigrip_plants::{Conditions, Scenario, CONDITION_PRESETS};
+use adaptigrip_plants::{Conditions, Scenario, VelocityLoopModel, CONDITION_PRESETS};
 
 #[test]
-fn the_default_preset_is_the_benchmark_conditions_unchanged() {
-    // The values the benchmark has always been run under (README, docs/architecture.md):
-    // the figures of every earlier table stay comparable.
+fn the_default_preset_is_the_benchmark_conditions_on_the_firmware_velocity_loop() {
+    // The values the benchmark has always been run under (README, docs/architecture.md),
+    // with the firmware's own velocity loop closing the drive (before, an ideal first-order
+    // servo: `velocity_loop = "first-order"` gives those figures back).
     let today = Conditions {
         period_s: 0.01,
         duration_s: 80.0,
@@ -22,6 +23,7 @@ fn the_default_preset_is_the_benchmark_conditions_unchanged() {
         force_bias_drift_n_per_sqrt_s: 0.0,
         backlash_mm: 0.0,
         period_jitter_s: 0.0,
+        velocity_loop: VelocityLoopModel::Firmware,
         seed: 1,
     };
     assert_eq!(Conditions::default(), today);
