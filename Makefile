@@ -109,7 +109,7 @@ FIRMWARE_IMAGES := adaptigrip-firmware-designed
 TEMPLATE_DIR := examples/firmware-custom
 TEMPLATE_ELF := $(TEMPLATE_DIR)/target/$(EMBEDDED_TARGET)/release/firmware-custom
 
-.PHONY: bench bench-rig round-trip test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu python python-test python-bench
+.PHONY: bench bench-rig round-trip device-round-trip test build lint fmt unit lean no-std examples docs package criterion setup onnxruntime train train-families lofo test-training firmware e2e qemu python python-test python-bench
 
 ## The benchmark table on the built-in objects.
 bench: onnxruntime
@@ -124,6 +124,11 @@ bench-rig: onnxruntime
 ## experiment, identify, design for what was identified, bench under the true conditions.
 round-trip: onnxruntime
 	$(CARGO) run --release --quiet --example rig_round_trip --features sim,identify,lstm
+
+## The same round trip on the device: the firmware in the loop records the relay experiment
+## (host mode), `identify`, the designed loop configured onboard, its bench in the loop.
+device-round-trip: firmware onnxruntime
+	$(CARGO) run --release --quiet --example device_round_trip --features deploy,identify,lstm
 
 ## ONNX Runtime's shared library (from the onnxruntime==1.31.1 wheel), for the LSTM estimator.
 onnxruntime:

@@ -3,8 +3,8 @@
 //! out rather than printed as null.
 
 use crate::stability::{
-    delayed_system_matrix, smallest_delayed_radius, spectral_radius_of, DelayedLoop,
-    DelayedLoopError, PiGains,
+    delayed_system_matrix, design_for_lag, smallest_delayed_radius, spectral_radius_of,
+    DelayedLoop, DelayedLoopError, LaggedLoop, LoopLag, PiGains,
 };
 use serde_json::{json, Value};
 
@@ -174,4 +174,101 @@ pub fn without_nulls(value: Value) -> Value {
         Value::Array(items) => Value::Array(items.into_iter().map(without_nulls).collect()),
         other => other,
     }
+}
+
+/// The analysis of the stiffness-scaled PI on a rig's lag (`adaptigrip stability --lag`):
+/// `gains`, or (`None`) the gains designed for the lag (`pi:lag`), as JSON (the command's
+/// keys) and as the text lines it prints. An error says why no gains were found.
+///
+/// ```
+/// use adaptigrip::stability::{LoopLag, PiGains};
+/// let lag = LoopLag { period_s: 0.01, force_delay_s: 0.015, force_bandwidth_hz: 20.0, velocity_lag_s: 0.005 };
+/// let (paper, _) = adaptigrip::analysis::lagged_loop(Some(PiGains::PAPER), lag).unwrap();
+/// assert_eq!(paper["stable"], false);
+/// let (designed, _) = adaptigrip::analysis::lagged_loop(None, lag).unwrap();
+/// assert_eq!(designed["stable"], true);
+/// ```
+pub fn lagged_loop(gains: Option<PiGains>, lag: LoopLag) -> Result<(Value, Vec<String>), String> {
+    let mut value = json!({});
+    let mut lines = Vec::new();
+    let g = match gains {
+        Some(g) => g,
+        None => {
+            let (design, g, _) = design_for_lag(lag)
+                .ok_or_else(|| format!("no PI gains meet the lag design for {lag:?}"))?;
+            value["design"] = json!({
+                "objective": "noise gain (H2 norm from sensor noise to force) at eta = 1",
+                "nominal_spectral_radius": design.nominal_spectral_radius,
+                "max_spectral_radius": design.max_spectral_radius,
+                "eta_range": [design.eta_range.0, design.eta_range.1],
+                "delay_margin_s": design.delay_margin_s,
+            });
+            lines.push(format!(
+                "pi:lag, designed for this lag: least noise gain at eta = 1 with spectral radius <= {:.4} at eta = 1 and <= {:.4} for every constant eta in [{}, {}] and every delay within +-{} ms (bounds for a fixed bias)",
+                design.nominal_spectral_radius,
+                design.max_spectral_radius,
+                design.eta_range.0,
+                design.eta_range.1,
+                design.delay_margin_s * 1e3
+            ));
+            g
+        }
+    };
+    let l = LaggedLoop::new(g, lag);
+    lines.push(format!(
+        "gains P = K_P T = {}, I = K_I T = {}; force read {} ms late through a {} Hz filter, drive lag {} ms, period {} ms",
+        short(g.p),
+        short(g.i),
+        short(lag.force_delay_s * 1e3),
+        short(lag.force_bandwidth_hz),
+        short(lag.velocity_lag_s * 1e3),
+        short(lag.period_s * 1e3)
+    ));
+    value["gains"] = json!({ "p": g.p, "i": g.i });
+    value["lag"] = json!({
+        "period_s": lag.period_s,
+        "force_delay_s": lag.force_delay_s,
+        "force_bandwidth_hz": lag.force_bandwidth_hz,
+        "velocity_lag_s": lag.velocity_lag_s,
+    });
+    match l.constant_eta_interval() {
+        Some((lo, hi)) => {
+            value["constant_eta_interval"] = json!([end(lo), end(hi)]);
+            lines.push(format!(
+                "  constant eta = k̂/k (a fixed estimate bias): spectral radius < 1 for eta in ({}, {})",
+                fmt_end(lo),
+                fmt_end(hi)
+            ));
+        }
+        None => lines.push("  unstable for every constant eta in [0.01, 1000]".into()),
+    }
+    value["stable"] = json!(l.constant_eta_interval().is_some());
+    match l.contraction_interval() {
+        Some((lo, hi)) => {
+            value["contraction_interval"] = json!([end(lo), end(hi)]);
+            lines.push(format!(
+                "  time-varying eta(t): contracts (||A(eta)||_W < 1, W the Lyapunov weight at the reference eta) for eta(t) in ({}, {})",
+                fmt_end(lo),
+                fmt_end(hi)
+            ));
+        }
+        None => lines.push("  time-varying eta(t): no contraction certificate found".into()),
+    }
+    let r1 = l.spectral_radius(1.0);
+    let (best, rbest) = l.smallest_radius();
+    value["spectral_radius_at_eta_1"] = end(r1);
+    value["min_spectral_radius"] = end(rbest);
+    value["min_spectral_radius_at_eta"] = json!(best);
+    lines.push(format!(
+        "  spectral radius at eta = 1: {r1:.6}{}; smallest {rbest:.6} at eta = {best:.6}",
+        if r1 < 1.0 { "" } else { " (unstable)" }
+    ));
+    let noise = l.noise_gain(1.0);
+    value["noise_gain_at_eta_1"] = end(noise);
+    lines.push(if noise.is_finite() {
+        format!("  noise gain at eta = 1 (H2): std of F per std of sensor noise = {noise:.4}")
+    } else {
+        "  noise gain at eta = 1 (H2): infinite (unstable at eta = 1)".into()
+    });
+    Ok((value, lines))
 }

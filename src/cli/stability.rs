@@ -1,13 +1,12 @@
 //! `adaptigrip stability`.
 
-use adaptigrip::analysis::{delayed_loop, end, fmt_end, short};
+use adaptigrip::analysis::{delayed_loop, lagged_loop};
 use adaptigrip::controllers::{H2_I, H2_P};
 use adaptigrip::plants::ranges::{DELAY_STEPS, PI_GAIN_I, PI_GAIN_P};
 use adaptigrip::plants::Conditions;
 use adaptigrip::report::plot::heatmap;
 use adaptigrip::stability::{
-    constant_eta_bound, design_for_lag, stable_interval, DelayedLoop, H2Design, LaggedLoop,
-    LoopLag, NormGrid, PiGains,
+    constant_eta_bound, stable_interval, DelayedLoop, H2Design, LoopLag, NormGrid, PiGains,
 };
 use anyhow::{anyhow, Context};
 use serde_json::{json, Value};
@@ -182,89 +181,12 @@ fn parse_lag(text: &str) -> anyhow::Result<LoopLag> {
 
 /// The lagged-loop analysis of `gains` (the designed ones for [`Gains::Lag`]) on `lag`.
 fn analyse_lagged(gains: &Gains, lag: LoopLag) -> anyhow::Result<(Value, Vec<String>)> {
-    let mut value = json!({});
-    let mut lines = Vec::new();
-    let g = match gains {
-        Gains::Given(g) => *g,
-        Gains::H2 => PiGains::new(H2_P, H2_I),
-        Gains::Lag => {
-            let (design, g, _) = design_for_lag(lag)
-                .ok_or_else(|| anyhow!("no PI gains meet the lag design for {lag:?}"))?;
-            value["design"] = json!({
-                "objective": "noise gain (H2 norm from sensor noise to force) at eta = 1",
-                "nominal_spectral_radius": design.nominal_spectral_radius,
-                "max_spectral_radius": design.max_spectral_radius,
-                "eta_range": [design.eta_range.0, design.eta_range.1],
-                "delay_margin_s": design.delay_margin_s,
-            });
-            lines.push(format!(
-                "pi:lag, designed for this lag: least noise gain at eta = 1 with spectral radius <= {:.4} at eta = 1 and <= {:.4} for every constant eta in [{}, {}] and every delay within +-{} ms (bounds for a fixed bias)",
-                design.nominal_spectral_radius,
-                design.max_spectral_radius,
-                design.eta_range.0,
-                design.eta_range.1,
-                design.delay_margin_s * 1e3
-            ));
-            g
-        }
+    let gains = match gains {
+        Gains::Given(g) => Some(*g),
+        Gains::H2 => Some(PiGains::new(H2_P, H2_I)),
+        Gains::Lag => None,
     };
-    let l = LaggedLoop::new(g, lag);
-    lines.push(format!(
-        "gains P = K_P T = {}, I = K_I T = {}; force read {} ms late through a {} Hz filter, drive lag {} ms, period {} ms",
-        short(g.p),
-        short(g.i),
-        short(lag.force_delay_s * 1e3),
-        short(lag.force_bandwidth_hz),
-        short(lag.velocity_lag_s * 1e3),
-        short(lag.period_s * 1e3)
-    ));
-    value["gains"] = json!({ "p": g.p, "i": g.i });
-    value["lag"] = json!({
-        "period_s": lag.period_s,
-        "force_delay_s": lag.force_delay_s,
-        "force_bandwidth_hz": lag.force_bandwidth_hz,
-        "velocity_lag_s": lag.velocity_lag_s,
-    });
-    match l.constant_eta_interval() {
-        Some((lo, hi)) => {
-            value["constant_eta_interval"] = json!([end(lo), end(hi)]);
-            lines.push(format!(
-                "  constant eta = k̂/k (a fixed estimate bias): spectral radius < 1 for eta in ({}, {})",
-                fmt_end(lo),
-                fmt_end(hi)
-            ));
-        }
-        None => lines.push("  unstable for every constant eta in [0.01, 1000]".into()),
-    }
-    value["stable"] = json!(l.constant_eta_interval().is_some());
-    match l.contraction_interval() {
-        Some((lo, hi)) => {
-            value["contraction_interval"] = json!([end(lo), end(hi)]);
-            lines.push(format!(
-                "  time-varying eta(t): contracts (||A(eta)||_W < 1, W the Lyapunov weight at the reference eta) for eta(t) in ({}, {})",
-                fmt_end(lo),
-                fmt_end(hi)
-            ));
-        }
-        None => lines.push("  time-varying eta(t): no contraction certificate found".into()),
-    }
-    let r1 = l.spectral_radius(1.0);
-    let (best, rbest) = l.smallest_radius();
-    value["spectral_radius_at_eta_1"] = end(r1);
-    value["min_spectral_radius"] = end(rbest);
-    value["min_spectral_radius_at_eta"] = json!(best);
-    lines.push(format!(
-        "  spectral radius at eta = 1: {r1:.6}{}; smallest {rbest:.6} at eta = {best:.6}",
-        if r1 < 1.0 { "" } else { " (unstable)" }
-    ));
-    let noise = l.noise_gain(1.0);
-    value["noise_gain_at_eta_1"] = end(noise);
-    lines.push(if noise.is_finite() {
-        format!("  noise gain at eta = 1 (H2): std of F per std of sensor noise = {noise:.4}")
-    } else {
-        "  noise gain at eta = 1 (H2): infinite (unstable at eta = 1)".into()
-    });
-    Ok((value, lines))
+    lagged_loop(gains, lag).map_err(|e| anyhow!(e))
 }
 
 fn print(args: &Args, value: Value, lines: &[String]) -> anyhow::Result<()> {

@@ -132,6 +132,21 @@ fn motor_speed_mm_s() -> f64 {
     FirmwareSettings::default().velocity_loop.motor_speed_mm_s() as f64
 }
 
+/// The plant's conditions in the loop: `conditions` stepped at the tick, with the motor
+/// alone as its actuator (the firmware closes the velocity loop, whatever loop the
+/// conditions name: a simulated bench of them with `velocity_loop = "firmware"` runs this
+/// same loop) and no period jitter (the device's tick is its own clock; the jitter of a
+/// host's period is what a simulated bench models for host mode, and a run in lockstep has
+/// none).
+fn plant_conditions(conditions: &Conditions) -> Conditions {
+    Conditions {
+        period_s: TICK_S,
+        velocity_loop: VelocityLoopModel::FirstOrder,
+        period_jitter_s: 0.0,
+        ..*conditions
+    }
+}
+
 /// Runs the `hil` image `image` onboard on `object` under `conditions`, tracking
 /// `reference` after the conditions' approach, for the conditions' duration: the parts of
 /// `design` (the built-in image), or the image's own (`None`).
@@ -151,17 +166,7 @@ pub fn run_hil(
         approach_timeout_s: APPROACH_TIMEOUT_S,
         duration_s: conditions.duration_s as f32,
     };
-    // The plant is stepped at the tick, and the firmware closes the velocity loop: the
-    // plant's actuator is the motor alone, whatever loop the conditions name (a simulated
-    // bench of the same conditions with `velocity_loop = "firmware"` runs this same loop).
-    let mut plant = simulated_plant(
-        object,
-        &Conditions {
-            period_s: TICK_S,
-            velocity_loop: VelocityLoopModel::FirstOrder,
-            ..*conditions
-        },
-    )?;
+    let mut plant = simulated_plant(object, &plant_conditions(conditions))?;
     let (_qemu, protocol, mut plant_link) = EmulatedGripper::boot_hil(image)?;
     let driver = DriverSettings {
         config: Config {
@@ -694,14 +699,7 @@ pub fn run_hil_in_mode(
         return run_hil(image, object, conditions, reference, design);
     }
     let started = Instant::now();
-    let plant = simulated_plant(
-        object,
-        &Conditions {
-            period_s: TICK_S,
-            velocity_loop: VelocityLoopModel::FirstOrder,
-            ..*conditions
-        },
-    )?;
+    let plant = simulated_plant(object, &plant_conditions(conditions))?;
     let (_qemu, protocol, plant_link) = EmulatedGripper::boot_hil(image)?;
     let ticks = std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0));
     let link = LockstepLink {

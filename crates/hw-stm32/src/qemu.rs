@@ -229,8 +229,15 @@ pub fn find_firmware(
     } else if let Some(p) = std::env::var_os("ADAPTIGRIP_FIRMWARE") {
         candidates.push(PathBuf::from(p));
     } else {
+        // Beside the command line's binary (an install's layout); not beside another
+        // program that links the library (a Python interpreter's `bin/` holds no image).
         if let Some(dir) = std::env::current_exe()
             .ok()
+            .filter(|e| {
+                e.file_stem()
+                    .and_then(|s| s.to_str())
+                    .is_some_and(|s| s.starts_with("adaptigrip"))
+            })
             .and_then(|e| e.parent().map(Path::to_path_buf))
         {
             candidates.push(dir.join(image));

@@ -255,3 +255,34 @@ pub fn trace_dict<'py>(py: Python<'py>, trace: &Trace) -> PyResult<Bound<'py, Py
     dict.set_item("phase", phase)?;
     Ok(dict)
 }
+
+/// A rig's lag as `(delay_ms, bandwidth_hz[, velocity_lag_ms])`, checked as `stability --lag`
+/// checks it, at the benchmark's period.
+pub fn loop_lag(values: &[f64]) -> PyResult<adaptigrip::stability::LoopLag> {
+    use adaptigrip::plants::ranges;
+    use pyo3::exceptions::PyValueError;
+    if !(2..=3).contains(&values.len()) {
+        return Err(PyValueError::new_err(format!(
+            "lag must be (delay_ms, bandwidth_hz[, velocity_lag_ms]), got {} numbers",
+            values.len()
+        )));
+    }
+    let check = |name: &str, v: f64, range: &adaptigrip::plants::Range| {
+        range
+            .check(name, v)
+            .map_err(|e| PyValueError::new_err(format!("lag: {e}")))
+    };
+    let defaults = Conditions::default();
+    let lag = adaptigrip::stability::LoopLag {
+        period_s: defaults.period_s,
+        force_delay_s: check("delay_ms", values[0], &ranges::LAG_DELAY_MS)? * 1e-3,
+        force_bandwidth_hz: check("bandwidth_hz", values[1], &ranges::FORCE_BANDWIDTH_HZ)?,
+        velocity_lag_s: match values.get(2) {
+            Some(&v) => check("velocity_lag_ms", v, &ranges::LAG_DELAY_MS)? * 1e-3,
+            None => defaults.velocity_lag_s,
+        },
+    };
+    lag.validate()
+        .map_err(|e| PyValueError::new_err(format!("lag: {e}")))?;
+    Ok(lag)
+}

@@ -378,25 +378,126 @@ fn grasp<'py>(
     convert::to_python(py, value)
 }
 
-/// The delayed-loop stability analysis of the stiffness-scaled PI, as
-/// `adaptigrip stability --delay-steps D --gains P,I --json` (the `delayed` block of the
-/// paper's case).
+/// The stability analysis of the stiffness-scaled PI, as `adaptigrip stability --json`:
+/// with the force read `delay_steps` periods late (`--delay-steps D --gains P,I`), or, with
+/// `lag=(delay_ms, bandwidth_hz[, velocity_lag_ms])`, on a rig's lag (`--lag`); `gains` is
+/// `(P, I)`, `"h2"` (the noise-optimal `pi:h2`) or, with a lag, `"lag"` (the gains designed
+/// for it, `pi:lag`).
 #[pyfunction]
-#[pyo3(signature = (delay_steps=0, gains=(1.0, 0.5)))]
+#[pyo3(signature = (delay_steps=0, gains=None, lag=None))]
 fn stability<'py>(
     py: Python<'py>,
     delay_steps: i64,
-    gains: (f64, f64),
+    gains: Option<&Bound<'py, PyAny>>,
+    lag: Option<Vec<f64>>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let delay_steps = convert::whole_number(
-        "delay_steps",
-        delay_steps,
-        &adaptigrip::plants::ranges::DELAY_STEPS,
-    )? as usize;
+    use adaptigrip::plants::ranges;
+    // None: the gains designed for the lag.
+    let gains: Option<PiGains> = match gains {
+        None => Some(PiGains::PAPER),
+        Some(g) => match g.extract::<String>() {
+            Ok(name) if name == "h2" => Some(PiGains::new(
+                adaptigrip::controllers::H2_P,
+                adaptigrip::controllers::H2_I,
+            )),
+            Ok(name) if name == "lag" => None,
+            Ok(name) => {
+                return Err(PyValueError::new_err(format!(
+                    "gains must be (P, I), \"h2\" or \"lag\", got \"{name}\""
+                )))
+            }
+            Err(_) => {
+                let (p, i): (f64, f64) = g
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err("gains must be (P, I), \"h2\" or \"lag\""))?;
+                let check = |name: &str, v: f64, range: &adaptigrip::plants::Range| {
+                    range
+                        .check(name, v)
+                        .map_err(|e| PyValueError::new_err(format!("gains: {e}")))
+                };
+                Some(PiGains::new(
+                    check("P", p, &ranges::PI_GAIN_P)?,
+                    check("I", i, &ranges::PI_GAIN_I)?,
+                ))
+            }
+        },
+    };
+    if let Some(lag) = lag {
+        if delay_steps != 0 {
+            return Err(PyValueError::new_err(
+                "lag and delay_steps both give the delay: use one",
+            ));
+        }
+        let lag = convert::loop_lag(&lag)?;
+        let (value, _lines) =
+            adaptigrip::analysis::lagged_loop(gains, lag).map_err(PyValueError::new_err)?;
+        return convert::to_python(py, value);
+    }
+    let Some(gains) = gains else {
+        return Err(PyValueError::new_err(
+            "gains=\"lag\" needs lag=(delay_ms, bandwidth_hz)",
+        ));
+    };
+    let delay_steps =
+        convert::whole_number("delay_steps", delay_steps, &ranges::DELAY_STEPS)? as usize;
     let (value, _lines) =
-        adaptigrip::analysis::delayed_loop(PiGains::new(gains.0, gains.1), delay_steps)
-            .map_err(PyValueError::new_err)?;
+        adaptigrip::analysis::delayed_loop(gains, delay_steps).map_err(PyValueError::new_err)?;
     convert::to_python(py, value)
+}
+
+/// Identifies the rig that recorded a run, as `adaptigrip identify --json`: the force
+/// sensor's delay, bandwidth and noise, the drive's backlash and velocity lag, the period
+/// jitter, each with its one-σ uncertainty, plus `conditions_toml` (the scenario
+/// `[conditions]` block the command prints). `recording` is a run's `trace` dict (as
+/// `simulate` and `run_emulated` return it: `sample_time_s` or `time_s`, `force_n`,
+/// `position_mm`, `velocity_command_mm_s`) or the path of a `run.mcap`; the time is the
+/// sample's own clock (`sample_time_s`) where there is one, as `identify --log` reads it.
+#[pyfunction]
+fn identify<'py>(py: Python<'py>, recording: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    use adaptigrip::identify::Recording;
+    let recording = if let Ok(path) = recording.extract::<PathBuf>() {
+        let run = adaptigrip::recording::read_run_mcap(&path)
+            .map_err(|e| PyValueError::new_err(format!("{}: {e}", path.display())))?;
+        // Every row at the sample's own clock, as the command line reads a recording.
+        let rows: Vec<adaptigrip::core::StepRecord> = run
+            .rows()
+            .map(|r| adaptigrip::core::StepRecord {
+                time_s: r.sample_time_s,
+                ..*r
+            })
+            .collect();
+        Recording::from(rows.as_slice())
+    } else {
+        let column = |key: &str| -> PyResult<Vec<f64>> {
+            recording
+                .get_item(key)
+                .map_err(|_| {
+                    PyValueError::new_err(format!("the recording has no \"{key}\" column"))
+                })?
+                .extract::<Vec<f64>>()
+                .map_err(|_| {
+                    PyTypeError::new_err(format!("\"{key}\" must be a sequence of numbers"))
+                })
+        };
+        // The sample's own clock where the trace has it, as the command line reads one.
+        let time = if recording.get_item("sample_time_s").is_ok() {
+            "sample_time_s"
+        } else {
+            "time_s"
+        };
+        Recording {
+            time_s: column(time)?,
+            force_n: column("force_n")?,
+            position_mm: column("position_mm")?,
+            velocity_command_mm_s: column("velocity_command_mm_s")?,
+        }
+    };
+    let rig = py
+        .detach(|| adaptigrip::identify::identify(&recording))
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let dict = convert::report_dict(py, &rig)?;
+    dict.set_item("conditions_toml", rig.conditions_toml())?;
+    Ok(dict)
 }
 
 /// The built-in objects (`adaptigrip objects`), as dicts of their `[[object]]` tables.
@@ -405,9 +506,10 @@ fn objects(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
     convert::report_dict(py, &adaptigrip::plants::library::library_scenario().objects)
 }
 
-/// A combination on the firmware under QEMU, as `adaptigrip run --emulated --json`: host
-/// mode runs the combination here (a Python part included) and sends a velocity command
-/// every 10 ms; split and onboard mode as the command line's.
+/// A combination on the firmware under QEMU, as `adaptigrip run --emulated --json` (its
+/// metrics also at the top, as `simulate` returns them): host mode runs the combination here
+/// (a Python part included) and sends a velocity command every 10 ms; split and onboard mode
+/// as the command line's.
 #[pyfunction]
 #[pyo3(signature = (combination, *, mode="host", firmware=None, duration_s=10.0, scenario=None))]
 fn run_emulated<'py>(
@@ -455,6 +557,14 @@ fn run_emulated<'py>(
     match outcome {
         Ok(report) => {
             let dict = convert::report_dict(py, &report)?;
+            // The metrics at the top too, where `simulate` has them (and under "metrics",
+            // as `run --json` has them).
+            if let Some(metrics) = &report.metrics {
+                let top = convert::report_dict(py, metrics)?;
+                for (key, value) in top.cast::<pyo3::types::PyDict>()?.iter() {
+                    dict.set_item(key, value)?;
+                }
+            }
             dict.set_item("succeeded", report.failures.is_empty())?;
             dict.set_item("trace", convert::trace_dict(py, &report.trace)?)?;
             Ok(dict)
@@ -482,6 +592,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(grasp, m)?)?;
     m.add_function(wrap_pyfunction!(stability, m)?)?;
     m.add_function(wrap_pyfunction!(objects, m)?)?;
+    m.add_function(wrap_pyfunction!(identify, m)?)?;
     m.add_function(wrap_pyfunction!(run_emulated, m)?)?;
     m.add_function(wrap_pyfunction!(property::check_convergence, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -20,6 +20,8 @@ def test_a_python_estimator_runs_in_host_mode_on_the_emulated_gripper():
     assert tracking >= 0.9 * 600
     metrics = report["metrics"]
     assert metrics["asymptotic_error_n"] < 0.15
+    # At the top too, where simulate has them.
+    assert all(report[key] == value for key, value in metrics.items())
     assert math.isfinite(metrics["max_force_n"]) and metrics["max_force_n"] < report["max_force_limit_n"]
     # The estimate the loop used is the Python one's: an EMA moves in steps of alpha.
     k = trace["stiffness_estimate_n_per_mm"]

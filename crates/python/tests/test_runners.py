@@ -11,6 +11,43 @@ SIM_KEYS = ["object", "combo", "asymptotic_error_n", "probing_time_s", "settled"
             "overshoot_n", "rmse_n", "approach_s", "conditions", "reference"]
 
 
+@pytest.mark.parametrize("gains,flag", [((1.0, 0.5), "1,0.5"), ("h2", "h2"), ("lag", "lag")])
+def test_stability_on_a_lag_gives_the_command_lines_analysis(cli, gains, flag):
+    mine = adaptigrip.stability(gains=gains, lag=(15, 20))
+    theirs = cli("stability", "--lag", "15:20", "--gains", flag, "--json")
+    assert mine == theirs
+    # The paper's gains are unstable on this lag; the designed ones are not.
+    assert mine["stable"] == (gains != (1.0, 0.5))
+
+
+def test_stability_refuses_a_bad_lag_naming_it():
+    with pytest.raises(ValueError, match="delay_ms"):
+        adaptigrip.stability(lag=(-1, 20))
+    with pytest.raises(ValueError, match="needs lag"):
+        adaptigrip.stability(gains="lag")
+
+
+def test_identify_gives_the_command_lines_values_from_a_recording(cli, tmp_path):
+    out = tmp_path / "run"
+    cli("simulate", "--object", "linear_1", "--combo", "kalman@lag+pi:lag", "--conditions", "rig",
+        "--duration", "20", "--identify", "--out", str(out))
+    theirs = cli("identify", "--log", str(out / "trace.csv"), "--json")
+    from_mcap = adaptigrip.identify(out / "run.mcap")
+    assert from_mcap.pop("conditions_toml").startswith("[conditions]")
+    assert from_mcap == theirs
+    # The same rows as a dict of columns (what a `trace` dict holds) identify the same way.
+    import csv
+    with open(out / "trace.csv") as f:
+        rows = list(csv.DictReader(f))
+    columns = {k: [float(r[k]) for r in rows]
+               for k in ["sample_time_s", "force_n", "position_mm", "velocity_command_mm_s"]}
+    from_dict = adaptigrip.identify(columns)
+    from_dict.pop("conditions_toml")
+    assert from_dict == theirs
+    with pytest.raises(ValueError, match="velocity_command_mm_s"):
+        adaptigrip.identify({"time_s": [0.0], "force_n": [0.0], "position_mm": [0.0]})
+
+
 @pytest.mark.parametrize("combo", ["lsm+pi", "kalman+pi", "lstm+pi"])
 def test_simulate_gives_the_command_lines_figures(cli, combo):
     mine = adaptigrip.simulate("tofu", combo, duration_s=8, seed=3)

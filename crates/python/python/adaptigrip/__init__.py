@@ -1,8 +1,8 @@
 """adaptigrip from Python: adaptive grasp-force tracking by online generalized-stiffness
 estimation, with the Rust closed loop underneath.
 
-The runners (``simulate``, ``bench``, ``grasp``, ``stability``, ``check_convergence``,
-``run_emulated``) return plain dicts with the keys and values of the command line's
+The runners (``simulate``, ``bench``, ``grasp``, ``stability``, ``identify``,
+``check_convergence``, ``run_emulated``) return plain dicts with the keys and values of the command line's
 ``--json``, and traces as dicts of numpy arrays named as ``trace.csv``'s columns
 (``pandas.DataFrame(result["trace"])``).
 
@@ -30,6 +30,7 @@ from ._native import (
     bench,
     check_convergence,
     grasp,
+    identify,
     objects,
     run_emulated,
     simulate,
@@ -77,6 +78,7 @@ __all__ = [
     "check_convergence",
     "grasp",
     "objects",
+    "identify",
     "run_emulated",
     "simulate",
     "stability",

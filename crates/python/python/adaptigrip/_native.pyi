@@ -116,8 +116,18 @@ def grasp(
 ) -> Dict[str, Any]:
     """The grasp-and-lift test: ``adaptigrip grasp --json``'s rows, settings and conditions."""
 
-def stability(delay_steps: int = 0, gains: Tuple[float, float] = (1.0, 0.5)) -> Dict[str, Any]:
-    """The delayed-loop analysis of the PI: ``adaptigrip stability --delay-steps D --gains P,I --json``."""
+def stability(
+    delay_steps: int = 0,
+    gains: Optional[Union[Tuple[float, float], str]] = None,
+    lag: Optional[Sequence[float]] = None,
+) -> Dict[str, Any]:
+    """The PI's stability analysis: ``adaptigrip stability --delay-steps D --gains P,I --json``,
+    or with ``lag=(delay_ms, bandwidth_hz[, velocity_lag_ms])`` ``--lag`` (``gains="lag"``: the
+    gains designed for it; ``"h2"``: ``pi:h2``'s)."""
+
+def identify(recording: Union[Dict[str, Any], str, "os.PathLike[str]"]) -> Dict[str, Any]:
+    """The rig that recorded a run (a ``trace`` dict or a ``run.mcap`` path): ``adaptigrip
+    identify --json``, plus ``conditions_toml``."""
 
 def objects() -> List[Dict[str, Any]]:
     """The built-in objects, as dicts of their ``[[object]]`` tables."""
