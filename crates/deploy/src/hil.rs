@@ -623,12 +623,15 @@ impl ByteLink for LockstepLink {
     fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
         use adaptigrip_hw_stm32::protocol::HostMessage;
         self.protocol.send(bytes)?;
-        let commanded = bytes.iter().any(|&b| {
-            matches!(
+        // Every byte goes through the decoder (no short cut: a frame after a command in the
+        // same write must be decoded whole too).
+        let mut commanded = false;
+        for &b in bytes {
+            commanded |= matches!(
                 self.from_host.push(b),
                 Some(Ok(HostMessage::Velocity { .. } | HostMessage::Split { .. }))
-            )
-        });
+            );
+        }
         if commanded && self.configured {
             self.nonce = self.nonce.wrapping_add(1);
             let mut frame = [0u8; MAX_FRAME];
