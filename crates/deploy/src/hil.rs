@@ -190,27 +190,19 @@ pub fn run_hil(
     gripper
         .start_onboard(plan)
         .map_err(|e| failed(e.to_string()))?;
-    let plant_error = |error| HilError::Plant {
-        object: object.name.clone(),
-        error,
-    };
     let bound_ticks = ((APPROACH_TIMEOUT_S + plan.duration_s) * 1000.0) as u32 + 2000;
     let mut decoder = FrameDecoder::<HilActuation>::new();
     let mut done_at: Option<u32> = None;
     let mut tick = 0u32;
     while tick < bound_ticks {
         tick += 1;
-        let sample = plant.read().map_err(plant_error)?;
-        let message = HilSample {
+        step_tick(
+            &mut plant,
+            &mut plant_link,
+            &mut decoder,
             tick,
-            force_n: sample.force_n as f32,
-            tangential_force_n: sample.tangential_force_n as f32,
-            position_mm: sample.position_mm as f32,
-        };
-        let duty = exchange(&mut plant_link, &mut decoder, &message)?;
-        plant
-            .actuate(duty as f64 * motor_speed_mm_s())
-            .map_err(plant_error)?;
+            &object.name,
+        )?;
         if tick.is_multiple_of(10) {
             // The telemetry of this tick follows its duty on the protocol link: waiting for
             // it keeps the host's view in lockstep too, so the run ends at the same tick
@@ -260,6 +252,32 @@ pub fn run_hil(
         ticks: tick,
         wall_s: started.elapsed().as_secs_f64(),
     })
+}
+
+/// One tick of the plant in the loop: its sample for tick `tick` out, the duty the firmware
+/// set back, applied for the tick.
+fn step_tick<L: ByteLink>(
+    plant: &mut adaptigrip_plants::SimulatedPlant,
+    plant_link: &mut L,
+    decoder: &mut FrameDecoder<HilActuation>,
+    tick: u32,
+    object: &str,
+) -> Result<(), HilError> {
+    let plant_error = |error| HilError::Plant {
+        object: object.to_string(),
+        error,
+    };
+    let sample = plant.read().map_err(plant_error)?;
+    let message = HilSample {
+        tick,
+        force_n: sample.force_n as f32,
+        tangential_force_n: sample.tangential_force_n as f32,
+        position_mm: sample.position_mm as f32,
+    };
+    let duty = exchange(plant_link, decoder, &message)?;
+    plant
+        .actuate(duty as f64 * motor_speed_mm_s())
+        .map_err(plant_error)
 }
 
 /// Sends `sample` and waits for the firmware's answer to its tick: the duty it set.
@@ -585,26 +603,15 @@ impl LockstepLink {
             self.tick += 1;
             self.ticks_run
                 .store(self.tick, std::sync::atomic::Ordering::Relaxed);
-            let sample = match self.plant.read() {
-                Ok(sample) => sample,
-                Err(error) => {
-                    let object = self.object.clone();
-                    return Err(self.fail(HilError::Plant { object, error }));
-                }
-            };
-            let message = HilSample {
-                tick: self.tick,
-                force_n: sample.force_n as f32,
-                tangential_force_n: sample.tangential_force_n as f32,
-                position_mm: sample.position_mm as f32,
-            };
-            let duty = match exchange(&mut self.plant_link, &mut self.duties, &message) {
-                Ok(duty) => duty,
-                Err(e) => return Err(self.fail(e)),
-            };
-            if let Err(error) = self.plant.actuate(duty as f64 * motor_speed_mm_s()) {
-                let object = self.object.clone();
-                return Err(self.fail(HilError::Plant { object, error }));
+            let (tick, object) = (self.tick, self.object.as_str());
+            if let Err(e) = step_tick(
+                &mut self.plant,
+                &mut self.plant_link,
+                &mut self.duties,
+                tick,
+                object,
+            ) {
+                return Err(self.fail(e));
             }
             if self.tick.is_multiple_of(every) {
                 return self.read_until(Awaited::Telemetry(u64::from(self.tick) * 1000));

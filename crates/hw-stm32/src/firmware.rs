@@ -1455,12 +1455,6 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
             * self.settings.velocity_loop.duty_per_mm_s
     }
 
-    /// The velocity loop's duty toward `setpoint_mm_s`: feed-forward and PI on the measured
-    /// velocity.
-    fn velocity_loop(&mut self, setpoint_mm_s: f32, dt_s: f32) -> f32 {
-        self.velocity_loop.duty(setpoint_mm_s, dt_s)
-    }
-
     /// One period of the 1 kHz loop at device time `now_us`: read the sensors, supervise,
     /// run the control step when a control period is complete, close the velocity loop, and
     /// queue telemetry.
@@ -1569,13 +1563,13 @@ impl<B: Board, E: StiffnessEstimator, C: Controller, const RECORD: usize>
                 (Drive::BackOff, -1.0)
             } else {
                 let setpoint = -self.settings.backoff_mm_s;
-                (Drive::BackOff, self.velocity_loop(setpoint, dt_s))
+                (Drive::BackOff, self.velocity_loop.duty(setpoint, dt_s))
             }
         } else if self.motor_active && within_watchdog {
             self.braking = false;
             self.brake_direction = 0.0;
             let setpoint = self.velocity_setpoint_mm_s;
-            (Drive::Command, self.velocity_loop(setpoint, dt_s))
+            (Drive::Command, self.velocity_loop.duty(setpoint, dt_s))
         } else if self.braking && self.brake_holds() {
             // A stop of a closing finger brakes (the duty opposes the motion) until it is at
             // rest, so that it stops within a few ms instead of running on into the object.

@@ -397,14 +397,19 @@ impl SimulatedPlant {
                 probe_stiffness(self.object.as_ref(), time_s, dt_s, compression, direction)
             });
         let object_stiffness = sanitize_stiffness(object_stiffness);
-        let stiffness = match self.settings.fingertip_n_per_mm {
-            Some(k_m) => 1.0 / (1.0 / object_stiffness + 1.0 / k_m),
-            None => object_stiffness,
-        };
+        let stiffness = self.with_fingertip(object_stiffness);
         self.compression_mm = compression;
         self.force_n = force;
         self.stiffness_n_per_mm = sanitize_stiffness(stiffness);
     }
+    /// The stiffness of the object in series with the fingertip, in N/mm.
+    fn with_fingertip(&self, object_stiffness_n_per_mm: f64) -> f64 {
+        match self.settings.fingertip_n_per_mm {
+            Some(k_m) => 1.0 / (1.0 / object_stiffness_n_per_mm + 1.0 / k_m),
+            None => object_stiffness_n_per_mm,
+        }
+    }
+
     /// Moves the motor by `displacement_mm`, and the finger with it once the drive's play is
     /// taken up: the play operator, the finger stays until the motor has crossed the play,
     /// closing pushes it at the motor's position, opening at the motor plus the play.
@@ -478,10 +483,7 @@ impl SimulatedPlant {
                 self.compression_mm,
                 direction,
             ));
-            self.stiffness_n_per_mm = sanitize_stiffness(match self.settings.fingertip_n_per_mm {
-                Some(k_m) => 1.0 / (1.0 / object_stiffness + 1.0 / k_m),
-                None => object_stiffness,
-            });
+            self.stiffness_n_per_mm = sanitize_stiffness(self.with_fingertip(object_stiffness));
         }
     }
 
