@@ -9,7 +9,7 @@ use adaptigrip::controllers::{PiSettings, StiffnessScaledPi};
 use adaptigrip::core::{Sample, StiffnessEstimator};
 use adaptigrip::estimators::{Lsm, LsmSettings};
 use adaptigrip::hardware::host::{DriverSettings, Stm32Gripper};
-use adaptigrip::hardware::protocol::{Config, Mode as WireMode, Phase, RunEnd};
+use adaptigrip::hardware::protocol::{Config, ControllerDesign, Mode as WireMode, Phase, RunEnd};
 use adaptigrip::hardware::qemu::{
     find_firmware, EmulatedGripper, DESIGNED_IMAGE, EMULATED_LINK_TIMEOUT_S,
 };
@@ -596,6 +596,80 @@ fn a_designed_combination_is_configured_onboard_by_parameter_and_named_in_its_re
             "the gripper refused the design: fixed:K stiffness (N/mm) = 0.00001 is outside the device's range [0.001, 1000]"
         ),
         "{stderr}"
+    );
+}
+
+/// The MPC goes onto the built-in image by parameter too: `run --emulated --mode onboard
+/// --conditions rig --combo kalman@lag+mpc:lag` sends the QP's settings and the Smith
+/// predictor's lag and lead; the device solves the QP every period with its active-set
+/// solver and runs to the plan's end, and its record and report.json name the design. A
+/// horizon longer than the device's solver holds is refused by the device, naming it.
+#[test]
+fn the_mpc_is_configured_onboard_by_parameter_and_a_horizon_too_long_is_refused_by_name() {
+    let rig = Conditions::rig();
+    let spec: CombinationSpec = "kalman@lag+mpc:lag".parse().unwrap();
+    let expected = adaptigrip::deploy::device_design(&spec, &rig, WireMode::Onboard).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args([
+            "run",
+            "--emulated",
+            "--mode",
+            "onboard",
+            "--conditions",
+            "rig",
+        ])
+        .args([
+            "--combo",
+            "kalman@lag+mpc:lag",
+            "--duration",
+            "4",
+            "--json",
+            "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{v}");
+    let expected_json = serde_json::to_value(expected).unwrap();
+    assert_eq!(v["combo"], "kalman@lag+mpc:lag");
+    assert_eq!(v["device_record"]["design"], expected_json);
+    assert_eq!(v["device_record"]["end"], "completed");
+    let mpc = &expected_json["controller"]["mpc"];
+    assert_eq!(mpc["horizon_steps"], 20);
+    assert!(
+        mpc["compensation"]["lead_s"].as_f64().unwrap() > 0.0,
+        "{mpc}"
+    );
+    assert!(v["asymptotic_error_n"].as_f64().unwrap() < 0.3, "{v}");
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+            .unwrap();
+    assert_eq!(written["device_record"]["design"], expected_json);
+
+    // A horizon of 30 periods: the host's clarabel MPC takes it, the device's solver holds 20.
+    let mut design = expected;
+    let ControllerDesign::Mpc { horizon_steps, .. } = &mut design.controller else {
+        panic!("not an MPC: {design:?}")
+    };
+    *horizon_steps = 30;
+    let (_qemu, stream) = boot("kalman@lag+mpc:lag");
+    let refused = run_onboard(
+        stream,
+        Some("kalman@lag+mpc:lag"),
+        &RunSettings {
+            design: Some(design),
+            ..settings(2.0)
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        refused.contains("mpc horizon_steps (periods) = 30 is outside the device's range [1, 20]"),
+        "{refused}"
     );
 }
 

@@ -81,6 +81,11 @@ impl<C: Controller> LagCompensated<C> {
         &self.inner
     }
 
+    /// The wrapped controller, to change (a replay setting its state, say).
+    pub fn inner_mut(&mut self) -> &mut C {
+        &mut self.inner
+    }
+
     /// How many periods the plan is read ahead.
     fn lead_periods(&self) -> f64 {
         self.lag.lead_s / self.lag.period_s
@@ -100,11 +105,33 @@ impl<C: Controller> Controller for LagCompensated<C> {
         } else {
             sample.force_n
         };
-        // The plan `lead` ahead: F_d(t + lead + i T), interpolated between preview steps.
+        // The plan `lead` ahead: F_d(t + lead + i T), interpolated between preview steps
+        // with one weight for all (what `Target::force_at_step` does for each, without its
+        // floor per step: this runs in software f64 on the device, over the MPC's horizon).
         let lead = self.lead_periods();
         let steps = self.inner.preview_steps().min(MAX_PREVIEW_STEPS);
+        let whole = if lead.is_finite() {
+            libm::floor(lead.max(0.0))
+        } else {
+            0.0
+        };
+        let (base, weight) = (
+            whole as usize,
+            if lead.is_finite() {
+                lead.max(0.0) - whole
+            } else {
+                0.0
+            },
+        );
+        let mut next = target.force_at_step_n(base + 1);
         for (i, slot) in self.preview[..steps].iter_mut().enumerate() {
-            *slot = target.force_at_step(lead + (i + 1) as f64);
+            let this = next;
+            next = target.force_at_step_n(base + i + 2);
+            *slot = if weight == 0.0 {
+                this
+            } else {
+                this + weight * (next - this)
+            };
         }
         let shifted = Target {
             force_n: target.force_at_step(lead),
@@ -130,5 +157,49 @@ impl<C: Controller> Controller for LagCompensated<C> {
     fn preview_steps(&self) -> usize {
         (self.inner.preview_steps() + libm::ceil(self.lead_periods()) as usize + 1)
             .min(MAX_PREVIEW_STEPS)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Keeps the plan it is handed.
+    struct Recorder {
+        seen: [f64; MAX_PREVIEW_STEPS],
+        steps: usize,
+    }
+
+    impl Controller for Recorder {
+        fn update(&mut self, _: &Sample, target: &Target<'_>, _: f64) -> f64 {
+            self.seen[..target.preview_n.len()].copy_from_slice(target.preview_n);
+            0.0
+        }
+        fn reset(&mut self) {}
+        fn preview_steps(&self) -> usize {
+            self.steps
+        }
+    }
+
+    proptest! {
+        /// The plan handed on is the target's, interpolated `lead` ahead
+        /// (`Target::force_at_step`), to rounding.
+        #[test]
+        fn the_plan_is_read_lead_ahead(
+            lead_periods in 0.0..30.0_f64,
+            steps in 1..20_usize,
+            plan in proptest::collection::vec(-5.0..25.0_f64, 1..64),
+        ) {
+            let lag = CompensatedLag { period_s: 0.01, force_delay_s: 0.0, force_bandwidth_hz: 0.0, lead_s: lead_periods * 0.01 };
+            let mut c = LagCompensated::new(Recorder { seen: [0.0; MAX_PREVIEW_STEPS], steps }, lag).unwrap();
+            let target = Target { force_n: 1.0, preview_n: &plan };
+            c.update(&Sample::new(0.0, 1.0, 0.0), &target, 1.0);
+            let lead = c.lead_periods();
+            for i in 0..steps {
+                let expected = target.force_at_step(lead + (i + 1) as f64);
+                prop_assert!((c.inner().seen[i] - expected).abs() <= 1e-9, "{}: {} vs {}", i, c.inner().seen[i], expected);
+            }
+        }
     }
 }

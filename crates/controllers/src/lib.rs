@@ -7,6 +7,8 @@
 //! * [`Mpc`] (feature `mpc`, on by default; needs `std`): model-predictive control over a
 //!   previewed target, a sparse QP solved by clarabel every period, with velocity,
 //!   velocity-change and force limits.
+//! * [`ActiveSetMpc`]: the same MPC's QP solved by a dual active-set method in `f32`,
+//!   without `std` or a heap: the MPC the firmware runs onboard.
 //! * [`Mifren`]: the model-free fuzzy-rules emulated network the paper compares against,
 //!   25 consequents adapted online; it ignores k̂.
 //!
@@ -16,18 +18,22 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
 
+mod active_set_mpc;
 mod excitation;
 mod lag_compensated;
 mod mifren;
 #[cfg(feature = "mpc")]
 mod mpc;
+mod mpc_settings;
 mod pi;
 
+pub use active_set_mpc::{ActiveSetMpc, ACTIVE_SET_MAX_HORIZON_STEPS};
 pub use excitation::{ExcitationSettings, Excited};
 pub use lag_compensated::{CompensatedLag, LagCompensated};
 pub use mifren::{Mifren, MifrenSettings};
 #[cfg(feature = "mpc")]
-pub use mpc::{Mpc, MpcSettings};
+pub use mpc::Mpc;
+pub use mpc_settings::MpcSettings;
 pub use pi::{PiSettings, StiffnessScaledPi, H2_I, H2_P};
 
 /// A controller's setting error: core's [`SettingError`],

@@ -127,13 +127,9 @@ impl Trapezoid {
     }
 }
 
-impl Reference for Trapezoid {
-    fn target_force_n(&self, time_s: f64, _sample: &Sample) -> f64 {
-        let period = self.period_s();
-        if period.is_nan() || period <= 0.0 || !time_s.is_finite() {
-            return self.low_n;
-        }
-        let mut t = libm::fmod(time_s.max(0.0), period);
+impl Trapezoid {
+    /// The target at `t` seconds into a cycle (0 <= t < the cycle).
+    fn at_phase(&self, mut t: f64) -> f64 {
         let span = self.high_n - self.low_n;
         if t < self.rise_s {
             return self.low_n + span * t / self.rise_s;
@@ -147,6 +143,57 @@ impl Reference for Trapezoid {
             return self.high_n - span * t / self.fall_s;
         }
         self.low_n
+    }
+}
+
+impl Reference for Trapezoid {
+    fn target_force_n(&self, time_s: f64, _sample: &Sample) -> f64 {
+        let period = self.period_s();
+        if period.is_nan() || period <= 0.0 || !time_s.is_finite() {
+            return self.low_n;
+        }
+        self.at_phase(libm::fmod(time_s.max(0.0), period))
+    }
+
+    /// The preview with one `fmod` and then a step of `period_s` per entry: `fmod` in
+    /// software `f64` (the device's) costs about a thousand instructions, and the MPC
+    /// previews 20 periods every period. Equal to the default (each entry its own `fmod`
+    /// and division) to rounding.
+    fn preview_n(&self, time_s: f64, period_s: f64, sample: &Sample, out: &mut [f64]) {
+        let cycle = self.period_s();
+        let first_s = time_s + period_s;
+        let incremental = cycle > 0.0
+            && period_s > 0.0
+            && period_s < cycle
+            && first_s >= 0.0
+            && first_s.is_finite();
+        if !incremental {
+            for (i, f) in out.iter_mut().enumerate() {
+                *f = self.target_force_n(time_s + (i + 1) as f64 * period_s, sample);
+            }
+            return;
+        }
+        // The ramps' slopes once (a division in software f64 costs hundreds of instructions).
+        let span = self.high_n - self.low_n;
+        let (rise, fall) = (span / self.rise_s, span / self.fall_s);
+        let (high_from, fall_from) = (self.rise_s, self.rise_s + self.hold_high_s);
+        let low_from = fall_from + self.fall_s;
+        let mut t = libm::fmod(first_s, cycle);
+        for f in out.iter_mut() {
+            *f = if t < high_from {
+                self.low_n + rise * t
+            } else if t < fall_from {
+                self.high_n
+            } else if t < low_from {
+                self.high_n - fall * (t - fall_from)
+            } else {
+                self.low_n
+            };
+            t += period_s;
+            if t >= cycle {
+                t -= cycle;
+            }
+        }
     }
 
     fn cycle_s(&self) -> Option<f64> {
@@ -253,6 +300,44 @@ impl Reference for CoulombPlanner {
             needed.max(self.min_force_n)
         } else {
             self.min_force_n
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The trapezoid's preview (one `fmod`, precomputed slopes) is its target at each
+        /// future period, to rounding, for any trapezoid, time and period.
+        #[test]
+        fn the_trapezoid_preview_is_its_targets_ahead(
+            low in -5.0..20.0_f64,
+            high in -5.0..20.0_f64,
+            phases in proptest::array::uniform4(0.01..5.0_f64),
+            time_s in prop_oneof![0.0..1e4_f64, -1.0..0.0_f64],
+            period_s in 1e-4..0.5_f64,
+            steps in 1..64_usize,
+        ) {
+            let r = Trapezoid { low_n: low, high_n: high, rise_s: phases[0], hold_high_s: phases[1], fall_s: phases[2], hold_low_s: phases[3] };
+            let sample = Sample::new(0.0, 0.0, 0.0);
+            let mut preview = [0.0; 64];
+            r.preview_n(time_s, period_s, &sample, &mut preview[..steps]);
+            for (i, &p) in preview[..steps].iter().enumerate() {
+                let at = r.target_force_n(time_s + (i + 1) as f64 * period_s, &sample);
+                // A time at a phase boundary may land on either side of it after the
+                // incremental steps: the two values then straddle one ramp's period of change.
+                let slack = 1e-9 * (1.0 + time_s.abs()) * (high - low).abs() / phases[0].min(phases[2]) + 1e-9;
+                let near_boundary = [0.0, phases[0], phases[0] + phases[1], phases[0] + phases[1] + phases[2]]
+                    .iter()
+                    .any(|b| {
+                        let t = libm::fmod((time_s + (i + 1) as f64 * period_s).max(0.0), r.period_s());
+                        (t - b).abs() < 1e-6 || (t - r.period_s()).abs() < 1e-6
+                    });
+                prop_assert!(near_boundary || (p - at).abs() <= slack, "step {}: {} vs {}", i, p, at);
+            }
         }
     }
 }

@@ -19,7 +19,7 @@ pub mod hil;
 use adaptigrip_hw_stm32::firmware::DeviceReference;
 use adaptigrip_hw_stm32::link::ByteLink;
 use adaptigrip_hw_stm32::protocol::{
-    ControllerDesign, EstimatorDesign, LagDesign, Mode, PartsDesign,
+    CompensationDesign, ControllerDesign, EstimatorDesign, LagDesign, Mode, PartsDesign,
 };
 use adaptigrip_hw_stm32::qemu::{
     emulated_settings, find_firmware_for_mode, image_name, EmulatedGripper, QemuError,
@@ -143,17 +143,21 @@ pub fn check_run(settings: &RunSettings) -> Result<(), DeployError> {
 /// `mode`: the estimator with its parameters (the Kalman filter told the conditions' noise),
 /// the `@lag` alignment, and the PI's gains and feed-forward exactly as the host's own
 /// [`CombinationSpec::pi_settings`] makes them (`pi:lag` designed for the conditions' lag or
-/// the name's). In split mode the estimator is the host's. A part the device does not carry
-/// (the MPC, MiFREN, an oracle, an LSTM of another model) is refused, saying what runs it.
+/// the name's), or the MPC's settings and `mpc:lag`'s compensation as
+/// [`CombinationSpec::mpc_design`] makes them. In split mode the estimator is the host's. A
+/// part the device does not carry (MiFREN, an oracle, an LSTM of another model) is refused,
+/// saying what runs it.
 ///
 /// ```
 /// use adaptigrip_deploy::device_design;
 /// use adaptigrip_hw_stm32::protocol::{ControllerDesign, Mode};
 /// let spec = "kalman@lag+pi:lag".parse().unwrap();
 /// let design = device_design(&spec, &adaptigrip_plants::Conditions::rig(), Mode::Onboard).unwrap();
-/// let ControllerDesign::Pi { feedforward_lead_s, .. } = design.controller;
+/// let ControllerDesign::Pi { feedforward_lead_s, .. } = design.controller else { panic!() };
 /// assert!(feedforward_lead_s.unwrap() > 0.0);
-/// assert!(device_design(&"lsm+mpc".parse().unwrap(), &Default::default(), Mode::Onboard).is_err());
+/// let mpc = device_design(&"lsm+mpc:lag".parse().unwrap(), &adaptigrip_plants::Conditions::rig(), Mode::Onboard).unwrap();
+/// assert_eq!(mpc.to_string(), "lsm+mpc:lag:15:20");
+/// assert!(device_design(&"none+mifren".parse().unwrap(), &Default::default(), Mode::Onboard).is_err());
 /// ```
 pub fn device_design(
     spec: &CombinationSpec,
@@ -195,24 +199,50 @@ pub fn device_design(
         }
         _ => None,
     };
-    let settings = spec
-        .pi_settings(conditions)
+    let controller = match spec
+        .mpc_design(conditions)
         .map_err(|e| not_on_device(&e.message))?
-        .ok_or_else(|| {
-            not_on_device(
-                "the device runs the stiffness-scaled PI (pi, pi:h2, pi:lag, pi:P:I); the MPC and MiFREN run in host mode",
-            )
-        })?;
-    let period_s = settings.period_s;
+    {
+        Some(mpc) => {
+            let s = mpc.settings;
+            let horizon_steps = u16::try_from(s.horizon_steps).unwrap_or(u16::MAX);
+            ControllerDesign::Mpc {
+                horizon_steps,
+                force_weight_per_n2: s.force_weight_per_n2 as f32,
+                velocity_weight_s2_per_mm2: s.velocity_weight_s2_per_mm2 as f32,
+                velocity_change_weight_s2_per_mm2: s.velocity_change_weight_s2_per_mm2 as f32,
+                max_velocity_mm_s: s.max_velocity_mm_s as f32,
+                max_velocity_change_mm_s: s.max_velocity_change_mm_s as f32,
+                max_force_n: s.max_force_n as f32,
+                compensation: mpc.compensation.map(|lag| CompensationDesign {
+                    force_delay_s: lag.force_delay_s as f32,
+                    force_bandwidth_hz: lag.force_bandwidth_hz as f32,
+                    lead_s: lag.lead_s as f32,
+                }),
+            }
+        }
+        None => {
+            let settings = spec
+                .pi_settings(conditions)
+                .map_err(|e| not_on_device(&e.message))?
+                .ok_or_else(|| {
+                    not_on_device(
+                        "the device runs the stiffness-scaled PI (pi, pi:h2, pi:lag, pi:P:I) and the MPC (mpc, mpc:lag); MiFREN runs in host mode",
+                    )
+                })?;
+            let period_s = settings.period_s;
+            ControllerDesign::Pi {
+                p: (settings.proportional_gain_per_s * period_s) as f32,
+                i: (settings.integral_gain_per_s * period_s) as f32,
+                feedforward_lead_s: settings.feedforward_lead_s.map(|lead| lead as f32),
+                max_velocity_mm_s: settings.max_velocity_mm_s as f32,
+            }
+        }
+    };
     Ok(PartsDesign {
         estimator,
         aligned,
-        controller: ControllerDesign::Pi {
-            p: (settings.proportional_gain_per_s * period_s) as f32,
-            i: (settings.integral_gain_per_s * period_s) as f32,
-            feedforward_lead_s: settings.feedforward_lead_s.map(|lead| lead as f32),
-            max_velocity_mm_s: settings.max_velocity_mm_s as f32,
-        },
+        controller,
     })
 }
 

@@ -238,7 +238,10 @@ fn a_designed_combination_runs_onboard_by_parameter_and_its_record_names_it() {
         p,
         feedforward_lead_s,
         ..
-    } = expected.controller;
+    } = expected.controller
+    else {
+        panic!("not a PI: {expected:?}")
+    };
     assert!(p < 1.0 && feedforward_lead_s.is_some(), "{expected:?}");
     let report = run_on_gripper(
         gripper(),
@@ -298,10 +301,10 @@ fn a_design_out_of_the_devices_range_is_refused_naming_the_value() {
         ),
         "{err}"
     );
-    let mpc: Combination = "lsm+mpc".parse().unwrap();
+    let mifren: Combination = "lsm+mifren".parse().unwrap();
     let err = run_on_gripper(
         gripper(),
-        &mpc,
+        &mifren,
         Mode::Onboard,
         &STEP,
         &Conditions::default(),
@@ -310,8 +313,7 @@ fn a_design_out_of_the_devices_range_is_refused_naming_the_value() {
     .unwrap_err();
     assert!(matches!(err, DeployError::NotOnDevice { .. }), "{err}");
     assert!(
-        err.to_string()
-            .contains("the MPC and MiFREN run in host mode"),
+        err.to_string().contains("MiFREN runs in host mode"),
         "{err}"
     );
 }

@@ -1,7 +1,9 @@
 //! The built-in image's parts, built from a [`PartsDesign`]: one firmware image runs every
 //! combination of a built-in estimator (least squares, the Kalman filter, the LSTM, a fixed
-//! k̂), `@lag` alignment or none, and the stiffness-scaled PI with the gains and
-//! feed-forward the host designed (`pi`, `pi:h2`, `pi:lag`, `pi:P:I`).
+//! k̂), `@lag` alignment or none, and either the stiffness-scaled PI with the gains and
+//! feed-forward the host designed (`pi`, `pi:h2`, `pi:lag`, `pi:P:I`) or the MPC with the
+//! host's settings, in a Smith predictor for `mpc:lag` (`mpc`, `mpc:lag`; its QP solved by
+//! [`ActiveSetMpc`], the `no_std` solver the host's parity tests hold to clarabel's plans).
 //!
 //! Why parameters over the wire rather than an image per combination: a design is a handful
 //! of numbers (the PI's P and I, a lead, a lag), and the host's design of them (`pi:lag` for
@@ -12,15 +14,18 @@
 //! design in force goes into the handshake's answer and every run's record.
 //!
 //! The parts are the host's own types: [`LagAligned`] around a [`DeviceEstimator`], and
-//! [`StiffnessScaledPi`] with [`PiSettings`] made from the design, so the loop the host
-//! benches and the loop the device closes are the same code with the same parameters (up to
-//! the design's f32 on the wire).
+//! [`StiffnessScaledPi`] with [`PiSettings`] made from the design (or [`LagCompensated`]
+//! around [`ActiveSetMpc`] with [`MpcSettings`]), so the loop the host benches and the loop
+//! the device closes are the same code with the same parameters (up to the design's f32 on
+//! the wire; the MPC's QP is solved by another method, to the same optimum).
 
 use crate::protocol::{
     ControllerDesign, DesignParameter, DesignProblem, EstimatorDesign, PartsDesign,
 };
-use adaptigrip_controllers::{PiSettings, StiffnessScaledPi};
-use adaptigrip_core::{Sample, StiffnessEstimator};
+use adaptigrip_controllers::{
+    ActiveSetMpc, CompensatedLag, LagCompensated, MpcSettings, PiSettings, StiffnessScaledPi,
+};
+use adaptigrip_core::{Controller, Sample, StiffnessEstimator, Target};
 use adaptigrip_estimators::{
     Fixed, Kalman, KalmanSettings, LagAligned, Lsm, LsmSettings, NativeLstmEstimator, SensorLag,
 };
@@ -76,8 +81,46 @@ impl StiffnessEstimator for DeviceEstimator<'_> {
 /// says `@lag` (a lag of zero passes them through).
 pub type DesignedEstimator<'m> = LagAligned<DeviceEstimator<'m>>;
 
-/// The controller a design builds.
-pub type DesignedController = StiffnessScaledPi;
+/// The controller a design builds. Held in place (no heap), like [`DeviceEstimator`].
+#[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)]
+pub enum DesignedController {
+    /// The stiffness-scaled PI.
+    Pi(StiffnessScaledPi),
+    /// The MPC, in a Smith predictor (a lag of zero for plain `mpc` passes the force and
+    /// the plan through).
+    Mpc(LagCompensated<ActiveSetMpc>),
+}
+
+impl Controller for DesignedController {
+    fn update(&mut self, sample: &Sample, target: &Target<'_>, stiffness_n_per_mm: f64) -> f64 {
+        match self {
+            Self::Pi(c) => c.update(sample, target, stiffness_n_per_mm),
+            Self::Mpc(c) => c.update(sample, target, stiffness_n_per_mm),
+        }
+    }
+
+    fn reset(&mut self) {
+        match self {
+            Self::Pi(c) => c.reset(),
+            Self::Mpc(c) => c.reset(),
+        }
+    }
+
+    fn period_s(&self) -> Option<f64> {
+        match self {
+            Self::Pi(c) => c.period_s(),
+            Self::Mpc(c) => c.period_s(),
+        }
+    }
+
+    fn preview_steps(&self) -> usize {
+        match self {
+            Self::Pi(c) => c.preview_steps(),
+            Self::Mpc(c) => c.preview_steps(),
+        }
+    }
+}
 
 /// Builds the parts of `design` for the control period `period_s`, the LSTM on `network`
 /// (the image's native blob; `None`: an image without one, which refuses `lstm`). A value
@@ -106,13 +149,43 @@ pub fn build<'m>(
     if let Some(problem) = design.problem() {
         return Err(problem);
     }
-    let refused = |parameter, value: f32, (min, max): (f32, f32)| DesignProblem {
+    let estimator = build_estimator(design, network)?;
+    let lag = design
+        .aligned
+        .map_or(SensorLag::default(), |lag| SensorLag {
+            force_delay_s: lag.force_delay_s as f64,
+            force_bandwidth_hz: lag.force_bandwidth_hz as f64,
+        });
+    let delay = design.aligned.map_or(0.0, |lag| lag.force_delay_s);
+    let estimator = LagAligned::new(estimator, lag).map_err(|_| {
+        refused(
+            DesignParameter::AlignedDelay,
+            delay,
+            PartsDesign::ALIGNED_DELAY_S,
+        )
+    })?;
+    let controller = build_controller(design, period_s)?;
+    Ok((estimator, controller))
+}
+
+/// A refusal of `parameter` = `value` against its range.
+fn refused(parameter: DesignParameter, value: f32, (min, max): (f32, f32)) -> DesignProblem {
+    DesignProblem {
         parameter,
         value,
         min,
         max,
-    };
-    let estimator = match design.estimator {
+    }
+}
+
+/// The design's estimator. Its own function, not inlined, like [`build_controller`]: the
+/// device's stack then holds one part under construction at a time, not every variant's.
+#[inline(never)]
+fn build_estimator<'m>(
+    design: &PartsDesign,
+    network: Option<&'m [u8]>,
+) -> Result<DeviceEstimator<'m>, DesignProblem> {
+    Ok(match design.estimator {
         EstimatorDesign::Lsm => DeviceEstimator::Lsm(
             Lsm::new(LsmSettings::default())
                 .map_err(|_| refused(DesignParameter::Estimator, f32::NAN, (0.0, 0.0)))?,
@@ -149,35 +222,81 @@ pub fn build<'m>(
         EstimatorDesign::Host => DeviceEstimator::Fixed(
             Fixed::new(1.0).map_err(|_| refused(DesignParameter::Estimator, 1.0, (1.0, 1.0)))?,
         ),
-    };
-    let lag = design
-        .aligned
-        .map_or(SensorLag::default(), |lag| SensorLag {
-            force_delay_s: lag.force_delay_s as f64,
-            force_bandwidth_hz: lag.force_bandwidth_hz as f64,
-        });
-    let delay = design.aligned.map_or(0.0, |lag| lag.force_delay_s);
-    let estimator = LagAligned::new(estimator, lag).map_err(|_| {
-        refused(
-            DesignParameter::AlignedDelay,
-            delay,
-            PartsDesign::ALIGNED_DELAY_S,
-        )
-    })?;
-    let controller = match design.controller {
+    })
+}
+
+/// The design's controller for the period `period_s`.
+#[inline(never)]
+fn build_controller(
+    design: &PartsDesign,
+    period_s: f64,
+) -> Result<DesignedController, DesignProblem> {
+    Ok(match design.controller {
         ControllerDesign::Pi {
             p,
             i,
             feedforward_lead_s,
             max_velocity_mm_s,
-        } => StiffnessScaledPi::new(PiSettings {
-            period_s,
-            proportional_gain_per_s: p as f64 / period_s,
-            integral_gain_per_s: i as f64 / period_s,
-            max_velocity_mm_s: max_velocity_mm_s as f64,
-            feedforward_lead_s: feedforward_lead_s.map(|lead| lead as f64),
-        })
-        .map_err(|_| refused(DesignParameter::PiP, p, PartsDesign::PI_P))?,
-    };
-    Ok((estimator, controller))
+        } => DesignedController::Pi(
+            StiffnessScaledPi::new(PiSettings {
+                period_s,
+                proportional_gain_per_s: p as f64 / period_s,
+                integral_gain_per_s: i as f64 / period_s,
+                max_velocity_mm_s: max_velocity_mm_s as f64,
+                feedforward_lead_s: feedforward_lead_s.map(|lead| lead as f64),
+            })
+            .map_err(|_| refused(DesignParameter::PiP, p, PartsDesign::PI_P))?,
+        ),
+        ControllerDesign::Mpc {
+            horizon_steps,
+            force_weight_per_n2,
+            velocity_weight_s2_per_mm2,
+            velocity_change_weight_s2_per_mm2,
+            max_velocity_mm_s,
+            max_velocity_change_mm_s,
+            max_force_n,
+            compensation,
+        } => {
+            let mpc = ActiveSetMpc::new(MpcSettings {
+                period_s,
+                horizon_steps: usize::from(horizon_steps),
+                force_weight_per_n2: force_weight_per_n2 as f64,
+                velocity_weight_s2_per_mm2: velocity_weight_s2_per_mm2 as f64,
+                velocity_change_weight_s2_per_mm2: velocity_change_weight_s2_per_mm2 as f64,
+                max_velocity_mm_s: max_velocity_mm_s as f64,
+                max_velocity_change_mm_s: max_velocity_change_mm_s as f64,
+                max_force_n: max_force_n as f64,
+                ..MpcSettings::default()
+            })
+            .map_err(|_| {
+                refused(
+                    DesignParameter::MpcHorizon,
+                    f32::from(horizon_steps),
+                    PartsDesign::MPC_HORIZON_STEPS,
+                )
+            })?;
+            let lag = compensation.map_or(
+                CompensatedLag {
+                    period_s,
+                    force_delay_s: 0.0,
+                    force_bandwidth_hz: 0.0,
+                    lead_s: 0.0,
+                },
+                |lag| CompensatedLag {
+                    period_s,
+                    force_delay_s: lag.force_delay_s as f64,
+                    force_bandwidth_hz: lag.force_bandwidth_hz as f64,
+                    lead_s: lag.lead_s as f64,
+                },
+            );
+            let lead = compensation.map_or(0.0, |lag| lag.lead_s);
+            DesignedController::Mpc(LagCompensated::new(mpc, lag).map_err(|_| {
+                refused(
+                    DesignParameter::CompensatedLead,
+                    lead,
+                    PartsDesign::COMPENSATED_LEAD_S,
+                )
+            })?)
+        }
+    })
 }

@@ -415,6 +415,12 @@ impl Reference for DeviceReference {
             Self::Step(r) => r.target_force_n(time_s, sample),
         }
     }
+    fn preview_n(&self, time_s: f64, period_s: f64, sample: &Sample, out: &mut [f64]) {
+        match self {
+            Self::Trapezoid(r) => r.preview_n(time_s, period_s, sample, out),
+            Self::Step(r) => r.preview_n(time_s, period_s, sample, out),
+        }
+    }
     fn cycle_s(&self) -> Option<f64> {
         match self {
             Self::Trapezoid(r) => r.cycle_s(),

@@ -16,7 +16,7 @@ const CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
 pub const CRC_BYTES: usize = 4;
 
 /// The largest postcard body a frame carries (every message fits with room to spare).
-pub const MAX_BODY: usize = 96;
+pub const MAX_BODY: usize = 128;
 
 /// The largest frame on the wire: COBS of body + CRC, plus the delimiter.
 pub const MAX_FRAME: usize = cobs::max_encoding_length(MAX_BODY + CRC_BYTES) + 1;
@@ -182,9 +182,10 @@ impl<T: DeserializeOwned> FrameDecoder<T> {
 mod tests {
     use super::*;
     use crate::protocol::{
-        CombinationName, Config, ControllerDesign, DesignParameter, DesignProblem, DeviceMessage,
-        EstimatorDesign, FaultKind, HostMessage, LagDesign, OnboardPlan, OnboardReference,
-        PartsDesign, Phase, RecordSummary, RecordedStep, RunEnd, StepEntry, Telemetry,
+        CombinationName, CompensationDesign, Config, ControllerDesign, DesignParameter,
+        DesignProblem, DeviceMessage, EstimatorDesign, FaultKind, HostMessage, LagDesign,
+        OnboardPlan, OnboardReference, PartsDesign, Phase, RecordSummary, RecordedStep, RunEnd,
+        StepEntry, Telemetry,
     };
     use proptest::prelude::*;
 
@@ -224,7 +225,8 @@ mod tests {
         })
     }
 
-    /// The design with the most bytes on the wire: every optional part present.
+    /// The design with the most bytes on the wire: every optional part present, the MPC
+    /// (more values than the PI's).
     fn largest_design() -> PartsDesign {
         PartsDesign {
             estimator: EstimatorDesign::Kalman {
@@ -234,11 +236,19 @@ mod tests {
                 force_delay_s: f32::MAX,
                 force_bandwidth_hz: f32::MAX,
             }),
-            controller: ControllerDesign::Pi {
-                p: f32::MAX,
-                i: f32::MAX,
-                feedforward_lead_s: Some(f32::MAX),
+            controller: ControllerDesign::Mpc {
+                horizon_steps: u16::MAX,
+                force_weight_per_n2: f32::MAX,
+                velocity_weight_s2_per_mm2: f32::MAX,
+                velocity_change_weight_s2_per_mm2: f32::MAX,
                 max_velocity_mm_s: f32::MAX,
+                max_velocity_change_mm_s: f32::MAX,
+                max_force_n: f32::MAX,
+                compensation: Some(CompensationDesign {
+                    force_delay_s: f32::MAX,
+                    force_bandwidth_hz: f32::MAX,
+                    lead_s: f32::MAX,
+                }),
             },
         }
     }

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The protocol version. A peer with another version is refused at the handshake.
-pub const PROTOCOL_VERSION: u16 = 7;
+pub const PROTOCOL_VERSION: u16 = 8;
 
 /// Who computes the velocity command. Serialized by name (`"host"`, `"split"`,
 /// `"onboard"`) in JSON; on the wire (postcard) by index, as every enum.
@@ -332,6 +332,41 @@ pub enum ControllerDesign {
         /// The controller's velocity limit, in mm/s.
         max_velocity_mm_s: f32,
     },
+    /// The model-predictive controller (`mpc`), its QP solved onboard by the active-set
+    /// solver ([`adaptigrip_controllers::ActiveSetMpc`]), inside a Smith predictor for the
+    /// sensor's lag when `compensation` is given (`mpc:lag`). The settings not sent (the
+    /// force limit's penalty, the stiffness clamp) are [`adaptigrip_controllers::MpcSettings`]'
+    /// defaults.
+    Mpc {
+        /// Prediction horizon N, in periods.
+        horizon_steps: u16,
+        /// Weight on each squared force error, in 1/N².
+        force_weight_per_n2: f32,
+        /// Weight on each squared velocity, in s²/mm².
+        velocity_weight_s2_per_mm2: f32,
+        /// Weight on each squared velocity change, in s²/mm².
+        velocity_change_weight_s2_per_mm2: f32,
+        /// The controller's velocity limit, in mm/s.
+        max_velocity_mm_s: f32,
+        /// Largest velocity change in a period, in mm/s.
+        max_velocity_change_mm_s: f32,
+        /// The plan's force limit, in N.
+        max_force_n: f32,
+        /// `mpc:lag`'s compensation (`None`: plain `mpc`).
+        compensation: Option<CompensationDesign>,
+    },
+}
+
+/// What `mpc:lag`'s Smith predictor compensates: the sensor's lag and how far ahead the
+/// plan is read ([`adaptigrip_controllers::CompensatedLag`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CompensationDesign {
+    /// How late the force reading is, in s.
+    pub force_delay_s: f32,
+    /// The sensor's low-pass corner, in Hz (0: unfiltered).
+    pub force_bandwidth_hz: f32,
+    /// How far ahead the plan is handed to the MPC, in s.
+    pub lead_s: f32,
 }
 
 /// A combination as parameters: what a host designed (`lstm@lag:15:20+pi:lag:15:20` under
@@ -385,6 +420,24 @@ pub enum DesignParameter {
     FeedforwardLead,
     /// The controller's velocity limit.
     MaxVelocity,
+    /// The MPC's horizon.
+    MpcHorizon,
+    /// The MPC's weight on force errors.
+    MpcForceWeight,
+    /// The MPC's weight on velocities.
+    MpcVelocityWeight,
+    /// The MPC's weight on velocity changes.
+    MpcVelocityChangeWeight,
+    /// The MPC's velocity-change limit.
+    MpcMaxVelocityChange,
+    /// The MPC's force limit.
+    MpcMaxForce,
+    /// `mpc:lag`'s sensor delay.
+    CompensatedDelay,
+    /// `mpc:lag`'s sensor bandwidth.
+    CompensatedBandwidth,
+    /// `mpc:lag`'s lead.
+    CompensatedLead,
 }
 
 impl DesignParameter {
@@ -406,6 +459,15 @@ impl DesignParameter {
             Self::PiI => "pi I (K_I T)",
             Self::FeedforwardLead => "pi feed-forward lead (s)",
             Self::MaxVelocity => "controller max_velocity_mm_s (mm/s)",
+            Self::MpcHorizon => "mpc horizon_steps (periods)",
+            Self::MpcForceWeight => "mpc force_weight_per_n2 (1/N²)",
+            Self::MpcVelocityWeight => "mpc velocity_weight_s2_per_mm2 (s²/mm²)",
+            Self::MpcVelocityChangeWeight => "mpc velocity_change_weight_s2_per_mm2 (s²/mm²)",
+            Self::MpcMaxVelocityChange => "mpc max_velocity_change_mm_s (mm/s)",
+            Self::MpcMaxForce => "mpc max_force_n (N)",
+            Self::CompensatedDelay => "mpc:lag delay (s)",
+            Self::CompensatedBandwidth => "mpc:lag bandwidth (Hz)",
+            Self::CompensatedLead => "mpc:lag lead (s)",
         }
     }
 }
@@ -457,6 +519,25 @@ impl PartsDesign {
     pub const FEEDFORWARD_LEAD_S: (f32, f32) = (0.0, 0.6);
     /// The range of [`DesignParameter::MaxVelocity`], in mm/s.
     pub const MAX_VELOCITY_MM_S: (f32, f32) = (1e-3, 1e3);
+    /// The range of [`DesignParameter::MpcHorizon`], in periods: the onboard solver's
+    /// fixed-size matrices hold at most
+    /// [`ACTIVE_SET_MAX_HORIZON_STEPS`](adaptigrip_controllers::ACTIVE_SET_MAX_HORIZON_STEPS).
+    pub const MPC_HORIZON_STEPS: (f32, f32) = (
+        1.0,
+        adaptigrip_controllers::ACTIVE_SET_MAX_HORIZON_STEPS as f32,
+    );
+    /// The range of [`DesignParameter::MpcForceWeight`], in 1/N² (positive).
+    pub const MPC_FORCE_WEIGHT: (f32, f32) = (1e-6, 1e6);
+    /// The range of [`DesignParameter::MpcVelocityWeight`] and
+    /// [`DesignParameter::MpcVelocityChangeWeight`], in s²/mm².
+    pub const MPC_VELOCITY_WEIGHT: (f32, f32) = (0.0, 1e3);
+    /// The range of [`DesignParameter::MpcMaxVelocityChange`], in mm/s.
+    pub const MPC_MAX_VELOCITY_CHANGE_MM_S: (f32, f32) = (1e-3, 1e3);
+    /// The range of [`DesignParameter::MpcMaxForce`], in N.
+    pub const MPC_MAX_FORCE_N: (f32, f32) = (1e-3, 1e3);
+    /// The range of [`DesignParameter::CompensatedLead`], in s: the plan the loop previews
+    /// (64 periods of 10 ms) less the horizon's and the interpolation's.
+    pub const COMPENSATED_LEAD_S: (f32, f32) = (0.0, 0.35);
 
     /// Whether its controller reads the plan ahead (a feed-forward): split mode, which
     /// sends only the newest target, cannot run it.
@@ -465,6 +546,7 @@ impl PartsDesign {
             ControllerDesign::Pi {
                 feedforward_lead_s, ..
             } => feedforward_lead_s.is_some(),
+            ControllerDesign::Mpc { .. } => true,
         }
     }
 
@@ -544,6 +626,73 @@ impl PartsDesign {
                         Self::MAX_VELOCITY_MM_S,
                     )
                 }),
+            ControllerDesign::Mpc {
+                horizon_steps,
+                force_weight_per_n2,
+                velocity_weight_s2_per_mm2,
+                velocity_change_weight_s2_per_mm2,
+                max_velocity_mm_s,
+                max_velocity_change_mm_s,
+                max_force_n,
+                compensation,
+            } => [
+                (
+                    DesignParameter::MpcHorizon,
+                    f32::from(horizon_steps),
+                    Self::MPC_HORIZON_STEPS,
+                ),
+                (
+                    DesignParameter::MpcForceWeight,
+                    force_weight_per_n2,
+                    Self::MPC_FORCE_WEIGHT,
+                ),
+                (
+                    DesignParameter::MpcVelocityWeight,
+                    velocity_weight_s2_per_mm2,
+                    Self::MPC_VELOCITY_WEIGHT,
+                ),
+                (
+                    DesignParameter::MpcVelocityChangeWeight,
+                    velocity_change_weight_s2_per_mm2,
+                    Self::MPC_VELOCITY_WEIGHT,
+                ),
+                (
+                    DesignParameter::MaxVelocity,
+                    max_velocity_mm_s,
+                    Self::MAX_VELOCITY_MM_S,
+                ),
+                (
+                    DesignParameter::MpcMaxVelocityChange,
+                    max_velocity_change_mm_s,
+                    Self::MPC_MAX_VELOCITY_CHANGE_MM_S,
+                ),
+                (
+                    DesignParameter::MpcMaxForce,
+                    max_force_n,
+                    Self::MPC_MAX_FORCE_N,
+                ),
+            ]
+            .into_iter()
+            .chain(compensation.into_iter().flat_map(|lag| {
+                [
+                    (
+                        DesignParameter::CompensatedDelay,
+                        lag.force_delay_s,
+                        Self::ALIGNED_DELAY_S,
+                    ),
+                    (
+                        DesignParameter::CompensatedBandwidth,
+                        lag.force_bandwidth_hz,
+                        Self::ALIGNED_BANDWIDTH_HZ,
+                    ),
+                    (
+                        DesignParameter::CompensatedLead,
+                        lag.lead_s,
+                        Self::COMPENSATED_LEAD_S,
+                    ),
+                ]
+            }))
+            .find_map(|(parameter, value, range)| check(parameter, value, range)),
         };
         estimator.or(aligned).or(controller)
     }
@@ -551,8 +700,9 @@ impl PartsDesign {
 
 /// A design as a combination name the host parses back to the same parts (`lstm@lag:15:20+
 /// pi:0.31:0.041:28.5`: the alignment's delay in ms and bandwidth in Hz, the PI's P, I and
-/// feed-forward lead in ms); the Kalman filter's noise and the velocity limit are in the
-/// design's JSON, not the name.
+/// feed-forward lead in ms; `+mpc:lag:15:20`: the Smith predictor's lag); the Kalman
+/// filter's noise, the velocity limit and the MPC's settings and lead are in the design's
+/// JSON, not the name.
 impl core::fmt::Display for PartsDesign {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self.estimator {
@@ -585,6 +735,15 @@ impl core::fmt::Display for PartsDesign {
                 }
                 Ok(())
             }
+            ControllerDesign::Mpc { compensation, .. } => match compensation {
+                None => f.write_str("+mpc"),
+                Some(lag) => write!(
+                    f,
+                    "+mpc:lag:{}:{}",
+                    milliseconds(lag.force_delay_s),
+                    lag.force_bandwidth_hz
+                ),
+            },
         }
     }
 }

@@ -1,6 +1,7 @@
 //! The designable image's rule as a property over random designs (values in and out of the
-//! device's ranges, NaN and infinities, every estimator, the host's estimate in every
-//! mode), each sent with a `Configure` to a configured device:
+//! device's ranges, NaN and infinities, every estimator, the PI and the MPC with and
+//! without compensation, the host's estimate in every mode), each sent with a `Configure`
+//! to a configured device:
 //!
 //! - a design whose every value is in range ([`PartsDesign::problem`] is `None`) and whose
 //!   parts the image carries is taken as a whole: `Configured` echoes it, and the device's
@@ -14,8 +15,8 @@ use adaptigrip_hw_stm32::emulation::{EmulatedBoard, EmulatedObject};
 use adaptigrip_hw_stm32::firmware::{DeviceParts, Firmware, FirmwareSettings};
 use adaptigrip_hw_stm32::frame::{encode, FrameDecoder, MAX_FRAME};
 use adaptigrip_hw_stm32::protocol::{
-    Config, ControllerDesign, DesignParameter, DeviceMessage, EstimatorDesign, FaultKind,
-    HostMessage, LagDesign, Mode, PartsDesign, PROTOCOL_VERSION,
+    CompensationDesign, Config, ControllerDesign, DesignParameter, DeviceMessage, EstimatorDesign,
+    FaultKind, HostMessage, LagDesign, Mode, PartsDesign, PROTOCOL_VERSION,
 };
 use proptest::prelude::*;
 
@@ -81,7 +82,7 @@ fn design() -> impl Strategy<Value = PartsDesign> {
                 force_bandwidth_hz,
             }),
     );
-    let controller = (
+    let pi = (
         value(PartsDesign::PI_P),
         value(PartsDesign::PI_I),
         proptest::option::of(value(PartsDesign::FEEDFORWARD_LEAD_S)),
@@ -95,6 +96,49 @@ fn design() -> impl Strategy<Value = PartsDesign> {
                 max_velocity_mm_s,
             },
         );
+    let compensation = proptest::option::of(
+        (
+            value(PartsDesign::ALIGNED_DELAY_S),
+            value(PartsDesign::ALIGNED_BANDWIDTH_HZ),
+            value(PartsDesign::COMPENSATED_LEAD_S),
+        )
+            .prop_map(
+                |(force_delay_s, force_bandwidth_hz, lead_s)| CompensationDesign {
+                    force_delay_s,
+                    force_bandwidth_hz,
+                    lead_s,
+                },
+            ),
+    );
+    let mpc = (
+        prop_oneof![4 => 1..=20_u16, 1 => Just(0_u16), 1 => 21..=u16::MAX],
+        (
+            value(PartsDesign::MPC_FORCE_WEIGHT),
+            value(PartsDesign::MPC_VELOCITY_WEIGHT),
+            value(PartsDesign::MPC_VELOCITY_WEIGHT),
+        ),
+        (
+            value(PartsDesign::MAX_VELOCITY_MM_S),
+            value(PartsDesign::MPC_MAX_VELOCITY_CHANGE_MM_S),
+            value(PartsDesign::MPC_MAX_FORCE_N),
+        ),
+        compensation,
+    )
+        .prop_map(
+            |(horizon_steps, (w_f, w_v, w_dv), (v_max, dv_max, f_max), compensation)| {
+                ControllerDesign::Mpc {
+                    horizon_steps,
+                    force_weight_per_n2: w_f,
+                    velocity_weight_s2_per_mm2: w_v,
+                    velocity_change_weight_s2_per_mm2: w_dv,
+                    max_velocity_mm_s: v_max,
+                    max_velocity_change_mm_s: dv_max,
+                    max_force_n: f_max,
+                    compensation,
+                }
+            },
+        );
+    let controller = prop_oneof![pi, mpc];
     (estimator, aligned, controller).prop_map(|(estimator, aligned, controller)| PartsDesign {
         estimator,
         aligned,

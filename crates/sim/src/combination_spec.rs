@@ -28,9 +28,11 @@
 //! `pi:lag:DELAY_MS:BANDWIDTH_HZ` and `mpc:lag:DELAY_MS:BANDWIDTH_HZ` take explicit values (what `adaptigrip identify` measured
 //! on a rig), e.g. `kalman@lag:15:20+pi:lag:15:20`.
 
-use adaptigrip_controllers::{Mifren, MifrenSettings, PiSettings, StiffnessScaledPi};
 #[cfg(feature = "mpc")]
-use adaptigrip_controllers::{Mpc, MpcSettings};
+use adaptigrip_controllers::Mpc;
+use adaptigrip_controllers::{
+    CompensatedLag, Mifren, MifrenSettings, MpcSettings, PiSettings, StiffnessScaledPi,
+};
 use adaptigrip_core::{Controller, StiffnessEstimator};
 #[cfg(feature = "lstm")]
 use adaptigrip_estimators::LstmEstimator;
@@ -369,18 +371,26 @@ fn check_lag(lag: &LoopLag) -> Result<(), String> {
     lag.validate().map_err(str::to_string)
 }
 
-/// The MPC as the combinations build it for `conditions`: their period and velocity limit,
-/// no wall-clock limit on a solve (a loaded machine must not change the results; the
-/// iteration limit still bounds every solve).
-#[cfg(feature = "mpc")]
-fn bench_mpc(conditions: &Conditions) -> Result<Mpc, String> {
-    Mpc::new(MpcSettings {
+/// The MPC's settings as the combinations build it for `conditions`: their period and
+/// velocity limit, no wall-clock limit on a solve (a loaded machine must not change the
+/// results; the iteration limit still bounds every solve).
+fn bench_mpc_settings(conditions: &Conditions) -> MpcSettings {
+    MpcSettings {
         period_s: conditions.period_s,
         max_velocity_mm_s: conditions.max_velocity_mm_s,
         solver_time_limit_s: f64::INFINITY,
         ..MpcSettings::default()
-    })
-    .map_err(|e| e.to_string())
+    }
+}
+
+/// An MPC as a combination builds it ([`CombinationSpec::mpc_design`]): its settings, and the
+/// lag its Smith predictor compensates (`mpc:lag`; `None` for plain `mpc`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MpcDesign {
+    /// The QP's settings.
+    pub settings: MpcSettings,
+    /// The sensor lag and the plan's lead of `mpc:lag`'s [`LagCompensated`](adaptigrip_controllers::LagCompensated).
+    pub compensation: Option<CompensatedLag>,
 }
 
 /// Which controller.
@@ -716,6 +726,41 @@ impl CombinationSpec {
         }))
     }
 
+    /// The MPC of this combination under `conditions` (`mpc`, `mpc:lag`), as
+    /// [`build_controller`](Self::build_controller) builds it and a device is given it;
+    /// `None` for a controller that is not an MPC.
+    ///
+    /// ```
+    /// use adaptigrip_sim::CombinationSpec;
+    /// let c: CombinationSpec = "lsm+mpc:lag:15:20".parse().unwrap();
+    /// let design = c.mpc_design(&Default::default()).unwrap().unwrap();
+    /// assert_eq!(design.settings.horizon_steps, 20);
+    /// assert_eq!(design.compensation.unwrap().force_delay_s, 0.015);
+    /// ```
+    pub fn mpc_design(
+        &self,
+        conditions: &Conditions,
+    ) -> Result<Option<MpcDesign>, CombinationError> {
+        let compensation = match self.controller {
+            ControllerKind::Mpc => None,
+            ControllerKind::MpcLag(source) => {
+                check_lag(&source.loop_lag(conditions)).map_err(|m| self.error(m))?;
+                let sensor = source.sensor_lag(conditions);
+                Some(CompensatedLag {
+                    period_s: conditions.period_s,
+                    force_delay_s: sensor.force_delay_s,
+                    force_bandwidth_hz: sensor.force_bandwidth_hz,
+                    lead_s: source.loop_lag(conditions).lead_s(),
+                })
+            }
+            _ => return Ok(None),
+        };
+        Ok(Some(MpcDesign {
+            settings: bench_mpc_settings(conditions),
+            compensation,
+        }))
+    }
+
     /// The controller, boxed, for the given conditions (period and velocity limit).
     pub fn build_controller(
         &self,
@@ -733,32 +778,24 @@ impl CombinationSpec {
                 Box::new(StiffnessScaledPi::new(settings).map_err(|e| err(e.to_string()))?)
             }
             #[cfg(not(feature = "mpc"))]
-            ControllerKind::Mpc => {
+            ControllerKind::Mpc | ControllerKind::MpcLag(_) => {
                 return Err(err(
                     "this build has no MPC controller (enable the `mpc` feature)".into(),
                 ))
             }
             #[cfg(feature = "mpc")]
-            ControllerKind::Mpc => Box::new(bench_mpc(conditions).map_err(err)?),
-            #[cfg(feature = "mpc")]
-            ControllerKind::MpcLag(source) => {
-                use adaptigrip_controllers::{CompensatedLag, LagCompensated};
-                check_lag(&source.loop_lag(conditions)).map_err(err)?;
-                let sensor = source.sensor_lag(conditions);
-                let lag = CompensatedLag {
-                    period_s: conditions.period_s,
-                    force_delay_s: sensor.force_delay_s,
-                    force_bandwidth_hz: sensor.force_bandwidth_hz,
-                    lead_s: source.loop_lag(conditions).lead_s(),
-                };
-                let mpc = bench_mpc(conditions).map_err(err)?;
-                Box::new(LagCompensated::new(mpc, lag).map_err(|e| err(e.to_string()))?)
-            }
-            #[cfg(not(feature = "mpc"))]
-            ControllerKind::MpcLag(_) => {
-                return Err(err(
-                    "this build has no MPC controller (enable the `mpc` feature)".into(),
-                ))
+            ControllerKind::Mpc | ControllerKind::MpcLag(_) => {
+                use adaptigrip_controllers::LagCompensated;
+                let design = self
+                    .mpc_design(conditions)?
+                    .ok_or_else(|| err("an MPC without settings".into()))?;
+                let mpc = Mpc::new(design.settings).map_err(|e| err(e.to_string()))?;
+                match design.compensation {
+                    None => Box::new(mpc),
+                    Some(lag) => {
+                        Box::new(LagCompensated::new(mpc, lag).map_err(|e| err(e.to_string()))?)
+                    }
+                }
             }
             ControllerKind::Mifren => {
                 let settings = MifrenSettings {

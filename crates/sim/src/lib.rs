@@ -48,7 +48,9 @@ mod table;
 
 pub use bench_builder::{Bench, BenchOutcome};
 pub use combination::{BoxedParts, BuildError, Combination};
-pub use combination_spec::{CombinationError, CombinationSpec, ControllerKind, EstimatorKind};
+pub use combination_spec::{
+    CombinationError, CombinationSpec, ControllerKind, EstimatorKind, MpcDesign,
+};
 pub use error::SimError;
 pub use grasp::{
     grasp, grasp_all, grasp_parameters, grasp_parts, GraspResult, GraspRow, GraspSettings,

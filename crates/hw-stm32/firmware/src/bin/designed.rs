@@ -1,7 +1,8 @@
 //! The built-in image, `adaptigrip-firmware-designed`: every built-in estimator (least
 //! squares, the Kalman filter, the LSTM, a fixed k̂; the LSTM's native network compiled in
 //! from the repository's `models/lstm.bin`, checked by `build.rs`), `@lag` alignment, and the
-//! stiffness-scaled PI with any gains and feed-forward, built from the design the host sends
+//! stiffness-scaled PI with any gains and feed-forward or the MPC with any settings (`mpc`,
+//! `mpc:lag`, solved onboard by the active-set solver), built from the design the host sends
 //! with its configuration (`adaptigrip_hw_stm32::designed`). It boots as `lstm+pi`.
 #![no_std]
 #![no_main]
@@ -29,10 +30,16 @@ fn designer(
     build(design, period_s, Some(&MODEL.0))
 }
 
+/// The parts the image boots with. Not inlined: its temporaries (the parts' `Result` and
+/// their copies) leave the stack before `run`, which never returns, takes it over.
+#[inline(never)]
+fn boot_parts() -> DeviceParts<DesignedEstimator<'static>, DesignedController> {
+    let boot = PartsDesign::paper_pi(EstimatorDesign::Lstm);
+    DeviceParts::designed("lstm+pi", "pi", boot, designer, CONTROL_PERIOD_S)
+        .expect("the shipped models/lstm.bin is a 2x64 network (checked by the host tests)")
+}
+
 #[entry]
 fn main() -> ! {
-    let boot = PartsDesign::paper_pi(EstimatorDesign::Lstm);
-    let parts = DeviceParts::designed("lstm+pi", "pi", boot, designer, CONTROL_PERIOD_S)
-        .expect("the shipped models/lstm.bin is a 2x64 network (checked by the host tests)");
-    run(parts)
+    run(boot_parts())
 }
