@@ -1424,8 +1424,8 @@ fn run_refuses_a_lag_design_without_the_rig_and_parts_the_device_lacks() {
             "is designed for the rig's lag",
         ),
         (
-            &["--combo", "kalman+mpc:lag:15:20", "--mode", "onboard"][..],
-            "kalman+mpc:lag:15:20 cannot run on the device in onboard mode: the device runs the stiffness-scaled PI",
+            &["--combo", "kalman+mifren", "--mode", "onboard"][..],
+            "kalman+mifren cannot run on the device in onboard mode: the device runs the stiffness-scaled PI (pi, pi:h2, pi:lag, pi:P:I) and the MPC (mpc, mpc:lag); MiFREN runs in host mode",
         ),
         (
             &["--combo", "oracle:1+pi", "--mode", "onboard"][..],

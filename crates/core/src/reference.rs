@@ -162,6 +162,9 @@ impl Reference for Trapezoid {
     fn preview_n(&self, time_s: f64, period_s: f64, sample: &Sample, out: &mut [f64]) {
         let cycle = self.period_s();
         let first_s = time_s + period_s;
+        if out.is_empty() {
+            return;
+        }
         let incremental = cycle > 0.0
             && period_s > 0.0
             && period_s < cycle
@@ -173,19 +176,20 @@ impl Reference for Trapezoid {
             }
             return;
         }
-        // The ramps' slopes once (a division in software f64 costs hundreds of instructions).
+        // The ramps' slopes once, when first needed (a division in software f64 costs
+        // hundreds of instructions).
         let span = self.high_n - self.low_n;
-        let (rise, fall) = (span / self.rise_s, span / self.fall_s);
+        let (mut rise, mut fall) = (None, None);
         let (high_from, fall_from) = (self.rise_s, self.rise_s + self.hold_high_s);
         let low_from = fall_from + self.fall_s;
         let mut t = libm::fmod(first_s, cycle);
         for f in out.iter_mut() {
             *f = if t < high_from {
-                self.low_n + rise * t
+                self.low_n + *rise.get_or_insert_with(|| span / self.rise_s) * t
             } else if t < fall_from {
                 self.high_n
             } else if t < low_from {
-                self.high_n - fall * (t - fall_from)
+                self.high_n - *fall.get_or_insert_with(|| span / self.fall_s) * (t - fall_from)
             } else {
                 self.low_n
             };

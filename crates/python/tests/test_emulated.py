@@ -69,5 +69,14 @@ def test_a_designed_combination_runs_onboard_by_parameter_and_names_its_design()
     assert report["device_record"]["design"] == design
     with pytest.raises(adaptigrip.DeviceError, match="fixed:K stiffness"):
         adaptigrip.run_emulated("fixed:1e-5+pi", mode="onboard", duration_s=2)
-    with pytest.raises(ValueError, match="the MPC and MiFREN run in host mode"):
-        adaptigrip.run_emulated("lsm+mpc", mode="onboard", duration_s=2)
+    with pytest.raises(ValueError, match="MiFREN runs in host mode"):
+        adaptigrip.run_emulated("lsm+mifren", mode="onboard", duration_s=2)
+
+
+def test_the_mpc_runs_onboard_by_parameter():
+    report = adaptigrip.run_emulated("lsm@lag:15:20+mpc:lag:15:20", mode="onboard", duration_s=3)
+    assert report["succeeded"], report["failures"]
+    mpc = report["device_record"]["design"]["controller"]["mpc"]
+    assert mpc["horizon_steps"] == 20
+    assert mpc["compensation"]["force_delay_s"] == pytest.approx(0.015)
+    assert report["asymptotic_error_n"] < 0.3
