@@ -62,6 +62,13 @@ pub use adaptigrip_hw_stm32 as hardware;
 #[cfg(feature = "identify")]
 pub use adaptigrip_identify as identify;
 pub use adaptigrip_plants as plants;
+#[cfg(all(
+    feature = "json",
+    feature = "deploy",
+    feature = "plots",
+    feature = "recording"
+))]
+pub mod run_record;
 #[cfg(feature = "recording")]
 pub use adaptigrip_recording as recording;
 #[cfg(feature = "plots")]

@@ -527,6 +527,29 @@ fn run_identify_records_a_trace_that_identify_reads_back() {
     );
 }
 
+/// `adaptigrip run --emulated --mode onboard --conditions rig --combo COMBO --duration 4
+/// --json --out DIR`, which must succeed: its JSON report.
+fn run_onboard_on_the_rig(combo: &str, dir: &std::path::Path) -> serde_json::Value {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
+        .args([
+            "run",
+            "--emulated",
+            "--mode",
+            "onboard",
+            "--conditions",
+            "rig",
+        ])
+        .args(["--combo", combo, "--duration", "4", "--json", "--out"])
+        .arg(dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{v}");
+    v
+}
+
 /// A designed combination goes onto the built-in image by parameter: `run --emulated --mode
 /// onboard --conditions rig --combo lstm@lag+pi:lag` sends the LSTM aligned to the rig's lag
 /// and the PI designed for it; the device runs it to the plan's end, and its handshake's
@@ -538,30 +561,7 @@ fn a_designed_combination_is_configured_onboard_by_parameter_and_named_in_its_re
     let spec: CombinationSpec = "lstm@lag+pi:lag".parse().unwrap();
     let expected = adaptigrip::deploy::device_design(&spec, &rig, WireMode::Onboard).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
-        .args([
-            "run",
-            "--emulated",
-            "--mode",
-            "onboard",
-            "--conditions",
-            "rig",
-        ])
-        .args([
-            "--combo",
-            "lstm@lag+pi:lag",
-            "--duration",
-            "4",
-            "--json",
-            "--out",
-        ])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    println!("{v}");
+    let v = run_onboard_on_the_rig("lstm@lag+pi:lag", dir.path());
     let expected_json = serde_json::to_value(expected).unwrap();
     assert_eq!(v["combo"], "lstm@lag+pi:lag");
     assert_eq!(v["firmware"]["design"], expected_json);
@@ -610,30 +610,7 @@ fn the_mpc_is_configured_onboard_by_parameter_and_a_horizon_too_long_is_refused_
     let spec: CombinationSpec = "kalman@lag+mpc:lag".parse().unwrap();
     let expected = adaptigrip::deploy::device_design(&spec, &rig, WireMode::Onboard).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adaptigrip"))
-        .args([
-            "run",
-            "--emulated",
-            "--mode",
-            "onboard",
-            "--conditions",
-            "rig",
-        ])
-        .args([
-            "--combo",
-            "kalman@lag+mpc:lag",
-            "--duration",
-            "4",
-            "--json",
-            "--out",
-        ])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    println!("{v}");
+    let v = run_onboard_on_the_rig("kalman@lag+mpc:lag", dir.path());
     let expected_json = serde_json::to_value(expected).unwrap();
     assert_eq!(v["combo"], "kalman@lag+mpc:lag");
     assert_eq!(v["device_record"]["design"], expected_json);

@@ -7,14 +7,14 @@ use adaptigrip::hardware::link::ByteLink;
 use adaptigrip::hardware::link::SerialLink;
 use adaptigrip::hardware::protocol::Mode;
 use adaptigrip::hardware::qemu::{
-    find_firmware_for_mode, image_name, EmulatedGripper, DESIGNED_IMAGE, NS_PER_INSTRUCTION,
+    find_firmware_for_mode, image_name, EmulatedGripper, DESIGNED_IMAGE,
 };
 use adaptigrip::hardware::runner::{
     download_onboard, run_onboard, start_onboard_detached, RunError, RunReport, RunSettings,
 };
 use adaptigrip::plants::{Conditions, ReferenceSpec, Scenario};
-use adaptigrip::recording::{EventKind, Phase, RunEvent, RunMetadata};
-use adaptigrip::report::write_trace_csv_with_gaps;
+use adaptigrip::recording::RunMetadata;
+use adaptigrip::run_record;
 use adaptigrip::sim::{Combination, CombinationSpec};
 use serde_json::json;
 
@@ -273,17 +273,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         Err(other) => return Err(other.into()),
     };
-    let summary = summary_json(&report, failure.as_ref(), &device, args.emulated);
+    let why = failure.as_ref().map(|e| format!("{e:#}"));
+    let summary = run_record::summary(&report, why.as_deref(), &device, args.emulated);
     if let Some(dir) = out {
-        write_trace_csv_with_gaps(
-            &dir.join("trace.csv"),
-            &report.trace,
-            Some(&report.row_gaps),
-        )?;
-        let text = serde_json::to_string_pretty(&summary)?;
-        let path = dir.join("report.json");
-        std::fs::write(&path, text + "\n")
-            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
         let metadata = RunMetadata::new("run", report.combo.as_str())
             .reference(&reference)
             .firmware(&report.device)
@@ -309,8 +301,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 })
                 .to_string(),
             );
-        let events = run_events(&report, failure.as_ref())?;
-        super::record::write(dir, &report.trace, &metadata, &events)?;
+        run_record::write(dir, &report, &summary, &metadata, why.as_deref())?;
     }
     if args.json {
         outln!("{summary}");
@@ -321,82 +312,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(error) => Err(error),
         None => Ok(()),
     }
-}
-
-/// Under QEMU every instruction takes [`NS_PER_INSTRUCTION`] of device time: the counter's
-/// `cycles` at `hz` say how many instructions a step executed.
-fn instructions(cycles: u32, hz: u32) -> u64 {
-    (cycles as f64 / (hz as f64 * NS_PER_INSTRUCTION * 1e-9)).round() as u64
-}
-
-/// The run's report as `--json` prints it and `report.json` holds it: the metrics, the link,
-/// the faults, the firmware (with the design it ran) and the device's step cost (in
-/// instructions under QEMU, `emulated`).
-fn summary_json(
-    report: &RunReport,
-    failure: Option<&anyhow::Error>,
-    device: &str,
-    emulated: bool,
-) -> serde_json::Value {
-    let m = report.metrics.as_ref();
-    let summary = json!({
-        "device": device,
-        "combo": report.combo,
-        "mode": report.mode,
-        "duration_s": report.planned_s,
-        "succeeded": failure.is_none(),
-        "failures": report.failures,
-        "tracked_s": report.tracked_s,
-        "asymptotic_error_n": m.map(|m| m.asymptotic_error_n),
-        "probing_time_s": m.map(|m| m.probing_time_s),
-        "settled": m.map(|m| m.settled),
-        "max_force_n": m.map(|m| m.max_force_n),
-        "rmse_n": m.map(|m| m.rmse_n),
-        "trace_gaps": report.trace_gaps,
-        "longest_gap_s": report.longest_gap_s,
-        "telemetry_loss": report.telemetry_loss,
-        "steps_recovered": report.steps_recovered,
-        "device_record": report.device_record,
-        "link": report.link,
-        "injected_corruptions": report.injected,
-        "faults": report.faults,
-        "max_force_limit_n": report.max_force_limit_n,
-        "watchdog_tripped": report.watchdog_tripped,
-        "watchdog_latency_ms": report.watchdog_latency_ms,
-        "stop_latency_ms": report.stop_latency_ms,
-        "max_force_after_silence_n": report.max_force_after_silence_n,
-        "firmware": report.device,
-        "device_step": report.device_step.map(|c| {
-            let mut v = json!(c);
-            if emulated {
-                // QEMU's counter measures emulated time; the instructions it counted,
-                // at one cycle each on the 168 MHz Cortex-M4, are the device figure.
-                let (median, max) = (
-                    instructions(c.median_cycles, c.cycle_hz),
-                    instructions(c.max_cycles, c.cycle_hz),
-                );
-                v["median_instructions"] = json!(median);
-                v["max_instructions"] = json!(max);
-                v["median_us_at_168_mhz"] = json!(median as f64 / 168.0);
-                v["max_us_at_168_mhz"] = json!(max as f64 / 168.0);
-                // The emulated-time figures are not a device's: left out, not beside it.
-                if let Some(o) = v.as_object_mut() {
-                    o.remove("median_us");
-                    o.remove("max_us");
-                }
-                v["basis"] = json!("QEMU icount: instructions, at one cycle each on a 168 MHz Cortex-M4 (a lower bound)");
-            } else {
-                v["basis"] = json!("the board's cycle counter");
-            }
-            v
-        }),
-        "wall_s": report.wall_s,
-        "error": failure.map(|e| format!("{e:#}")),
-    });
-    // Keys of what did not happen (no silence injected, no device step in host mode, no
-    // error, no metrics of a run that did not finish) are left out rather than printed as
-    // null.
-    super::without_nulls(summary)
 }
 
 /// The run's report as text.
@@ -457,8 +372,8 @@ fn print_report(report: &RunReport, device: &str, args: &Args) -> anyhow::Result
             // One figure, with its basis: QEMU's counter measures emulated time, so the
             // device figure is the instruction count at one cycle each at 168 MHz.
             let (median, max) = (
-                instructions(c.median_cycles, c.cycle_hz),
-                instructions(c.max_cycles, c.cycle_hz),
+                run_record::instructions(c.median_cycles, c.cycle_hz),
+                run_record::instructions(c.max_cycles, c.cycle_hz),
             );
             outln!(
                 "device step       median {median} instructions ({:.0} µs), max {max} ({:.0} µs), {} steps; µs at 168 MHz and one cycle per instruction (QEMU icount), a lower bound of a board's time",
@@ -486,93 +401,6 @@ fn print_report(report: &RunReport, device: &str, args: &Args) -> anyhow::Result
         );
     }
     Ok(())
-}
-
-/// The events of a run on the gripper for its `run.mcap`: its start and contact, every fault
-/// the device reported (on the device's clock, placed by the contact's time), every
-/// telemetry gap before a row, the link's counters, each reason it failed and its end.
-fn run_events(
-    report: &RunReport,
-    failure: Option<&anyhow::Error>,
-) -> anyhow::Result<Vec<RunEvent>> {
-    let trace = &report.trace;
-    let (approach_s, contact_s) = (trace.summary.approach_s, trace.summary.contact_time_s);
-    let mut events = vec![RunEvent::run_start(trace), RunEvent::contact(trace)];
-    for f in &report.faults {
-        events.push(
-            RunEvent::since_contact(
-                EventKind::Fault,
-                f.time_s - contact_s,
-                approach_s,
-                format!("{} at F = {:.3} N", f.kind, f.force_n),
-            )
-            .with("fault", serde_json::to_value(f.kind)?)
-            .with("force_n", f.force_n)
-            .with("device_time_s", f.time_s),
-        );
-    }
-    for (record, &gap) in trace.records.iter().zip(&report.row_gaps) {
-        if gap > 0 {
-            events.push(
-                RunEvent::new(
-                    EventKind::TelemetryGap,
-                    Phase::Tracking,
-                    record.time_s,
-                    format!("{gap} telemetry records lost before this row"),
-                )
-                .with("records_lost", gap),
-            );
-        }
-    }
-    let message = match failure {
-        None => "succeeded".to_string(),
-        Some(error) => format!("failed: {error:#}"),
-    };
-    let mut end = RunEvent::run_end(trace, message)
-        .with("succeeded", failure.is_none())
-        .with("failures", report.failures.clone())
-        .with("watchdog_tripped", report.watchdog_tripped);
-    if let Some(record) = &report.device_record {
-        end = end.with("device_record", serde_json::to_value(record)?);
-    }
-    if let Some(metrics) = &report.metrics {
-        end = end.with("metrics", serde_json::to_value(metrics)?);
-    }
-    let l = &report.link;
-    events.push(
-        RunEvent::new(
-            EventKind::Link,
-            Phase::Tracking,
-            end.time_s,
-            format!(
-                "link: {} frames ok, {} dropped ({} CRC), {} telemetry gaps ({:.1} % lost)",
-                l.frames_ok,
-                l.frames_dropped,
-                l.crc_errors,
-                l.telemetry_gaps,
-                100.0 * report.telemetry_loss
-            ),
-        )
-        .with("link", serde_json::to_value(l)?)
-        .with("telemetry_loss", report.telemetry_loss)
-        .with("trace_gaps", report.trace_gaps)
-        .with("longest_gap_s", report.longest_gap_s)
-        .with("steps_recovered", report.steps_recovered)
-        .with(
-            "injected_corruptions",
-            serde_json::to_value(report.injected)?,
-        ),
-    );
-    for reason in &report.failures {
-        events.push(RunEvent::new(
-            EventKind::Failure,
-            Phase::Tracking,
-            end.time_s,
-            reason.as_str(),
-        ));
-    }
-    events.push(end);
-    Ok(events)
 }
 
 /// The image to boot: `--firmware`, or the `make firmware` image: the built-in one for a

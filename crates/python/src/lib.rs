@@ -13,6 +13,8 @@
 use adaptigrip::deploy::run_emulated as deploy_emulated;
 use adaptigrip::hardware::protocol::Mode;
 use adaptigrip::hardware::runner::RunSettings;
+use adaptigrip::recording::RunMetadata;
+use adaptigrip::run_record;
 use adaptigrip::sim::{
     grasp_all, metrics_settings, simulate as sim_simulate, Bench, Combination, CombinationSpec,
     GraspSettings,
@@ -509,9 +511,11 @@ fn objects(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 /// A combination on the firmware under QEMU, as `adaptigrip run --emulated --json` (its
 /// metrics also at the top, as `simulate` returns them): host mode runs the combination here
 /// (a Python part included) and sends a velocity command every 10 ms; split and onboard mode
-/// as the command line's.
+/// as the command line's. With `out`, the run's files go there as `run --out` writes them
+/// (`report.json`, `trace.csv`, `run.mcap`), a failed run's too.
 #[pyfunction]
-#[pyo3(signature = (combination, *, mode="host", firmware=None, duration_s=10.0, scenario=None))]
+#[pyo3(signature = (combination, *, mode="host", firmware=None, duration_s=10.0, scenario=None, out=None))]
+#[allow(clippy::too_many_arguments)]
 fn run_emulated<'py>(
     py: Python<'py>,
     combination: &Bound<'py, PyAny>,
@@ -519,7 +523,9 @@ fn run_emulated<'py>(
     firmware: Option<PathBuf>,
     duration_s: f64,
     scenario: Option<&Bound<'py, PyAny>>,
+    out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let mode_name = mode.to_string();
     let mode = match mode {
         "host" => Mode::Host,
         "split" => Mode::Split,
@@ -554,8 +560,38 @@ fn run_emulated<'py>(
             &settings,
         )
     });
+    // The run's files, as `run --out` writes them; `failure` is why a run that left a
+    // record failed.
+    let write_out = |report: &adaptigrip::hardware::runner::RunReport,
+                     failure: Option<&str>|
+     -> Result<(), String> {
+        let Some(dir) = &out else {
+            return Ok(());
+        };
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        let device = "qemu-system-arm -M netduinoplus2";
+        let summary = run_record::summary(report, failure, device, true);
+        let metadata = RunMetadata::new("run_emulated", report.combo.as_str())
+            .reference(&reference)
+            .firmware(&report.device)
+            // The host knows the model only where it runs the estimator (host, split).
+            .model_sha256(if mode == Mode::Onboard {
+                None
+            } else {
+                adaptigrip::report::model_sha256(combo.combination.name())
+            })
+            .with("mode", mode_name.as_str())
+            .with("device", device)
+            .with(
+                "settings",
+                serde_json::json!({ "duration_s": duration_s }).to_string(),
+            );
+        run_record::write(dir, report, &summary, &metadata, failure).map_err(|e| e.to_string())
+    };
     match outcome {
         Ok(report) => {
+            write_out(&report, None).map_err(DeviceError::new_err)?;
             let dict = convert::report_dict(py, &report)?;
             // The metrics at the top too, where `simulate` has them (and under "metrics",
             // as `run --json` has them).
@@ -569,7 +605,19 @@ fn run_emulated<'py>(
             dict.set_item("trace", convert::trace_dict(py, &report.trace)?)?;
             Ok(dict)
         }
-        Err(error) => Err(errors::deploy_error(py, error, &combo)),
+        Err(error) => {
+            // A run that failed part-way left a record: it is written, with why it failed.
+            let written = match error.report() {
+                Some(report) => write_out(report, Some(&error.to_string())),
+                None => Ok(()),
+            };
+            match written {
+                Ok(()) => Err(errors::deploy_error(py, error, &combo)),
+                Err(write_error) => Err(DeviceError::new_err(format!(
+                    "{error}; and its record could not be written: {write_error}"
+                ))),
+            }
+        }
     }
 }
 

@@ -2,6 +2,7 @@
 10 ms and sends the velocity command over the link (`make firmware` builds the images,
 `make qemu` installs qemu-system-arm; `make python-test` does both first)."""
 
+import json
 import math
 import re
 
@@ -36,9 +37,28 @@ def test_an_exception_on_the_gripper_stops_it_and_is_raised():
     assert isinstance(info.value.__cause__, ZeroDivisionError)
 
 
-def test_a_broken_estimate_on_the_gripper_stops_it_and_fails_the_run():
+def test_a_broken_estimate_on_the_gripper_stops_it_and_fails_the_run(tmp_path):
     with pytest.raises(adaptigrip.DeviceError, match="the estimator returned k̂ = NaN N/mm"):
-        adaptigrip.run_emulated(adaptigrip.Combination(BreaksAfter(math.nan), "pi"), mode="host", duration_s=4)
+        adaptigrip.run_emulated(
+            adaptigrip.Combination(BreaksAfter(math.nan), "pi"), mode="host", duration_s=4, out=tmp_path
+        )
+    # What it recorded is written, and reads as the failure it was.
+    written = json.loads((tmp_path / "report.json").read_text())
+    assert written["succeeded"] is False
+    assert "NaN" in written["error"]
+    assert (tmp_path / "trace.csv").stat().st_size > 0 and (tmp_path / "run.mcap").stat().st_size > 0
+
+
+def test_an_onboard_run_writes_its_files_as_the_command_line_does(tmp_path):
+    report = adaptigrip.run_emulated("lsm+pi", mode="onboard", duration_s=3, out=tmp_path / "run1")
+    assert report["succeeded"], report["failures"]
+    written = json.loads((tmp_path / "run1" / "report.json").read_text())
+    assert written["succeeded"] is True and written["combo"] == "lsm+pi"
+    assert written["device_record"]["design"] == report["device_record"]["design"]
+    assert written["asymptotic_error_n"] == pytest.approx(report["asymptotic_error_n"])
+    assert (tmp_path / "run1" / "run.mcap").stat().st_size > 0
+    rows = (tmp_path / "run1" / "trace.csv").read_text().splitlines()
+    assert len(rows) > 250
 
 
 @pytest.mark.parametrize("mode", ["host", "split", "onboard"])

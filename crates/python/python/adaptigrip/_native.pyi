@@ -152,5 +152,7 @@ def run_emulated(
     firmware: Optional[Union[str, "os.PathLike[str]"]] = None,
     duration_s: float = 10.0,
     scenario: Optional[ScenarioArg] = None,
+    out: Optional[Union[str, "os.PathLike[str]"]] = None,
 ) -> Dict[str, Any]:
-    """A combination on the firmware under QEMU: the run's report, ``"succeeded"`` and ``"trace"``."""
+    """A combination on the firmware under QEMU: the run's report, ``"succeeded"`` and ``"trace"``;
+    with ``out``, its ``report.json``, ``trace.csv`` and ``run.mcap`` written there (a failed run's too)."""
