@@ -249,27 +249,7 @@ fn bench_py<'py>(
         None => adaptigrip::plants::library::builtin_scenario(),
     };
     convert::conditions(&mut scenario, conditions, duration_s, seed)?;
-    if let Some(names) = objects {
-        let library = adaptigrip::plants::library::library_scenario();
-        let pool = if scenario.objects.is_empty() {
-            &library
-        } else {
-            &scenario
-        };
-        let mut picked = Vec::new();
-        for name in &names {
-            let found = pool.object(name).or_else(|| library.object(name));
-            picked.push(found.cloned().ok_or_else(|| {
-                ScenarioError::new_err(format!(
-                    "no object \"{name}\" (adaptigrip.objects() lists them)"
-                ))
-            })?);
-        }
-        scenario.objects = picked;
-    }
-    if scenario.objects.is_empty() {
-        return Err(ScenarioError::new_err("the scenario has no [[object]]"));
-    }
+    select_objects(&mut scenario, objects)?;
     if !adaptigrip::plants::ranges::BENCH_SEEDS.contains(seeds as f64) {
         return Err(PyValueError::new_err(format!(
             "seeds {}",
@@ -306,6 +286,124 @@ fn bench_py<'py>(
             .map_err(|e| pyo3::exceptions::PyOSError::new_err(e.to_string()))?;
     }
     convert::report_dict(py, &outcome.report)
+}
+
+/// Keeps the objects of `scenario` named in `objects` (looked up in the scenario, then the
+/// built-in library); an error names one that is in neither, or an empty scenario.
+fn select_objects(
+    scenario: &mut adaptigrip::plants::Scenario,
+    objects: Option<Vec<String>>,
+) -> PyResult<()> {
+    if let Some(names) = objects {
+        let library = adaptigrip::plants::library::library_scenario();
+        let pool = if scenario.objects.is_empty() {
+            &library
+        } else {
+            &*scenario
+        };
+        let mut picked = Vec::new();
+        for name in &names {
+            let found = pool.object(name).or_else(|| library.object(name));
+            picked.push(found.cloned().ok_or_else(|| {
+                ScenarioError::new_err(format!(
+                    "no object \"{name}\" (adaptigrip.objects() lists them)"
+                ))
+            })?);
+        }
+        scenario.objects = picked;
+    }
+    if scenario.objects.is_empty() {
+        return Err(ScenarioError::new_err("the scenario has no [[object]]"));
+    }
+    Ok(())
+}
+
+/// The benchmark with the firmware in the loop, as `adaptigrip bench --hil --json`: each
+/// object's plant on the host in lockstep with the `hil` build of the firmware under QEMU
+/// (`make firmware`), the combinations (names) run in `mode` (`"onboard"`: sent as their
+/// design for the scenario's conditions; `"host"`, `"split"`), `jobs` QEMUs at once (the
+/// cores by default). The report is `bench`'s, with `"hil"`: the mode, the images, the
+/// firmware ticks and the wall time.
+#[pyfunction]
+#[pyo3(signature = (combinations=None, *, scenario=None, objects=None, conditions=None, duration_s=None, seeds=1, seed=None, mode="onboard", jobs=None))]
+#[allow(clippy::too_many_arguments)]
+fn bench_hil<'py>(
+    py: Python<'py>,
+    combinations: Option<Vec<String>>,
+    scenario: Option<&Bound<'py, PyAny>>,
+    objects: Option<Vec<String>>,
+    conditions: Option<&Bound<'py, PyAny>>,
+    duration_s: Option<f64>,
+    seeds: i64,
+    seed: Option<i64>,
+    mode: &str,
+    jobs: Option<i64>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let mode = match mode {
+        "host" => Mode::Host,
+        "split" => Mode::Split,
+        "onboard" => Mode::Onboard,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "mode must be \"host\", \"split\" or \"onboard\", got \"{other}\""
+            )))
+        }
+    };
+    let seeds = convert::whole_number("seeds", seeds, &adaptigrip::plants::ranges::BENCH_SEEDS)?;
+    let seed = convert::seed(seed)?;
+    let mut scenario = match scenario {
+        Some(s) => convert::scenario(Some(s))?,
+        None => adaptigrip::plants::library::builtin_scenario(),
+    };
+    convert::conditions(&mut scenario, conditions, duration_s, seed)?;
+    select_objects(&mut scenario, objects)?;
+    let jobs = match jobs {
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        Some(n) if (1..=256).contains(&n) => n as usize,
+        Some(n) => {
+            return Err(PyValueError::new_err(format!(
+                "jobs must be in 1..=256, got {n}"
+            )))
+        }
+    };
+    let names: Vec<String> =
+        combinations.unwrap_or_else(|| vec!["lsm+pi".to_string(), "lstm+pi".to_string()]);
+    if names.is_empty() {
+        return Err(PyValueError::new_err("combinations names no combination"));
+    }
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let images = adaptigrip::deploy::hil::hil_images(&names)
+        .map_err(|e| DeviceError::new_err(e.to_string()))?;
+    let combination = |name: &str| -> Result<adaptigrip::sim::Combination, String> {
+        name.parse::<adaptigrip::sim::Combination>()
+            .map_err(|e| e.to_string())
+    };
+    let settings = adaptigrip::deploy::hil::HilBenchSettings {
+        seeds: seeds as u64,
+        jobs,
+        mode,
+        combination: &combination,
+    };
+    let ticks = std::sync::atomic::AtomicU64::new(0);
+    let on_run =
+        |_: &adaptigrip::plants::ObjectSpec, _: &str, run: &adaptigrip::deploy::hil::HilRun| {
+            ticks.fetch_add(u64::from(run.ticks), std::sync::atomic::Ordering::Relaxed);
+        };
+    let started = std::time::Instant::now();
+    let report = py
+        .detach(|| adaptigrip::deploy::hil::bench_hil(&scenario, &images, &settings, &on_run))
+        .map_err(|e| DeviceError::new_err(e.to_string()))?;
+    let mut value = adaptigrip::analysis::without_nulls(
+        serde_json::to_value(&report).map_err(|e| PyValueError::new_err(e.to_string()))?,
+    );
+    value["hil"] = serde_json::json!({
+        "mode": mode,
+        "images": images.iter().map(|(c, p)| serde_json::json!({"combo": c, "image": p.display().to_string()})).collect::<Vec<_>>(),
+        "ticks": ticks.into_inner(),
+        "jobs": jobs,
+        "wall_s": started.elapsed().as_secs_f64(),
+    });
+    convert::report_dict(py, &value)
 }
 
 /// The grasp-and-lift test, as `adaptigrip grasp --json`.
@@ -637,6 +735,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyCombinationArg>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(bench_py, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_hil, m)?)?;
     m.add_function(wrap_pyfunction!(grasp, m)?)?;
     m.add_function(wrap_pyfunction!(stability, m)?)?;
     m.add_function(wrap_pyfunction!(objects, m)?)?;

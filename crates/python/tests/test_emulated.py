@@ -100,3 +100,17 @@ def test_the_mpc_runs_onboard_by_parameter():
     assert mpc["horizon_steps"] == 20
     assert mpc["compensation"]["force_delay_s"] == pytest.approx(0.015)
     assert report["asymptotic_error_n"] < 0.3
+
+
+def test_the_bench_in_the_loop_runs_from_python_and_repeats_itself():
+    kwargs = dict(objects=["weight", "tofu"], duration_s=4, seeds=1, jobs=2)
+    first = adaptigrip.bench_hil(["lsm+pi"], **kwargs)
+    assert first["hil"]["mode"] == "onboard" and first["hil"]["ticks"] > 2 * 4000
+    rows = {row["object"]: row for row in first["rows"]}
+    assert set(rows) == {"weight", "tofu"}
+    assert all(row["combo"] == "lsm+pi" and row["asymptotic_error_n"] < 0.5 for row in rows.values())
+    # In lockstep with its plant: the same seed gives the same table.
+    again = adaptigrip.bench_hil(["lsm+pi"], **kwargs)
+    assert [r["asymptotic_error_n"] for r in again["rows"]] == [r["asymptotic_error_n"] for r in first["rows"]]
+    with pytest.raises(ValueError, match="mode must be"):
+        adaptigrip.bench_hil(["lsm+pi"], mode="remote", **kwargs)

@@ -11,6 +11,7 @@ from ._native import (
     ScenarioError as ScenarioError,
     __version__ as __version__,
     bench as bench,
+    bench_hil as bench_hil,
     check_convergence as check_convergence,
     grasp as grasp,
     objects as objects,

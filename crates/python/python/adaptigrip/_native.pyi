@@ -105,6 +105,20 @@ def bench(
 ) -> Dict[str, Any]:
     """Every object x combination x seed: ``adaptigrip bench --json``'s report."""
 
+def bench_hil(
+    combinations: Optional[Sequence[str]] = None,
+    *,
+    scenario: Optional[ScenarioArg] = None,
+    objects: Optional[Sequence[str]] = None,
+    conditions: Optional[ConditionsArg] = None,
+    duration_s: Optional[float] = None,
+    seeds: int = 1,
+    seed: Optional[int] = None,
+    mode: str = "onboard",
+    jobs: Optional[int] = None,
+) -> Dict[str, Any]:
+    """The benchmark with the firmware in the loop under QEMU: ``adaptigrip bench --hil --json``'s report."""
+
 def grasp(
     combinations: Optional[Sequence[CombinationArg]] = None,
     *,
