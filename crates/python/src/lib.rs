@@ -243,13 +243,7 @@ fn bench_py<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let runtime = self::lstm_runtime(lstm_runtime)?;
     let seeds = convert::whole_number("seeds", seeds, &adaptigrip::plants::ranges::BENCH_SEEDS)?;
-    let seed = convert::seed(seed)?;
-    let mut scenario = match scenario {
-        Some(s) => convert::scenario(Some(s))?,
-        None => adaptigrip::plants::library::builtin_scenario(),
-    };
-    convert::conditions(&mut scenario, conditions, duration_s, seed)?;
-    select_objects(&mut scenario, objects)?;
+    let scenario = bench_scenario(scenario, objects, conditions, duration_s, seed)?;
     if !adaptigrip::plants::ranges::BENCH_SEEDS.contains(seeds as f64) {
         return Err(PyValueError::new_err(format!(
             "seeds {}",
@@ -286,6 +280,37 @@ fn bench_py<'py>(
             .map_err(|e| pyo3::exceptions::PyOSError::new_err(e.to_string()))?;
     }
     convert::report_dict(py, &outcome.report)
+}
+
+/// The scenario of a bench: `scenario` (the built-in one when `None`) with its conditions
+/// changed by `conditions`, `duration_s` and `seed`, and only the `objects` named, if any.
+fn bench_scenario(
+    scenario: Option<&Bound<'_, PyAny>>,
+    objects: Option<Vec<String>>,
+    conditions: Option<&Bound<'_, PyAny>>,
+    duration_s: Option<f64>,
+    seed: Option<i64>,
+) -> PyResult<adaptigrip::plants::Scenario> {
+    let seed = convert::seed(seed)?;
+    let mut scenario = match scenario {
+        Some(s) => convert::scenario(Some(s))?,
+        None => adaptigrip::plants::library::builtin_scenario(),
+    };
+    convert::conditions(&mut scenario, conditions, duration_s, seed)?;
+    select_objects(&mut scenario, objects)?;
+    Ok(scenario)
+}
+
+/// A run's mode by its name: `"host"`, `"split"` or `"onboard"`.
+fn wire_mode(mode: &str) -> PyResult<Mode> {
+    match mode {
+        "host" => Ok(Mode::Host),
+        "split" => Ok(Mode::Split),
+        "onboard" => Ok(Mode::Onboard),
+        other => Err(PyValueError::new_err(format!(
+            "mode must be \"host\", \"split\" or \"onboard\", got \"{other}\""
+        ))),
+    }
 }
 
 /// Keeps the objects of `scenario` named in `objects` (looked up in the scenario, then the
@@ -339,24 +364,9 @@ fn bench_hil<'py>(
     mode: &str,
     jobs: Option<i64>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let mode = match mode {
-        "host" => Mode::Host,
-        "split" => Mode::Split,
-        "onboard" => Mode::Onboard,
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "mode must be \"host\", \"split\" or \"onboard\", got \"{other}\""
-            )))
-        }
-    };
+    let mode = wire_mode(mode)?;
     let seeds = convert::whole_number("seeds", seeds, &adaptigrip::plants::ranges::BENCH_SEEDS)?;
-    let seed = convert::seed(seed)?;
-    let mut scenario = match scenario {
-        Some(s) => convert::scenario(Some(s))?,
-        None => adaptigrip::plants::library::builtin_scenario(),
-    };
-    convert::conditions(&mut scenario, conditions, duration_s, seed)?;
-    select_objects(&mut scenario, objects)?;
+    let scenario = bench_scenario(scenario, objects, conditions, duration_s, seed)?;
     let jobs = match jobs {
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
         Some(n) if (1..=256).contains(&n) => n as usize,
@@ -624,16 +634,7 @@ fn run_emulated<'py>(
     out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mode_name = mode.to_string();
-    let mode = match mode {
-        "host" => Mode::Host,
-        "split" => Mode::Split,
-        "onboard" => Mode::Onboard,
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "mode must be \"host\", \"split\" or \"onboard\", got \"{other}\""
-            )))
-        }
-    };
+    let mode = wire_mode(mode)?;
     // The scenario's reference, on a rig of its conditions (what lag-designed parts are
     // designed for).
     let (reference, conditions) = match scenario {
