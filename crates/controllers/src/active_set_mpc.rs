@@ -121,6 +121,32 @@ impl Period {
         values[5 * n] = slack;
     }
 
+    /// One bound's value at `x`, as [`values`](Self::values) computes it (the same
+    /// operations in the same order): the inner steps need only the added bound's.
+    fn value(&self, bound: Bound, x: &[f32]) -> f32 {
+        let previous = |i: usize| {
+            if i == 0 {
+                self.previous_command_mm_s
+            } else {
+                x[i]
+            }
+        };
+        match bound {
+            Bound::VelocityUpper(i) => self.max_velocity_mm_s - x[1 + i],
+            Bound::VelocityLower(i) => x[1 + i] + self.max_velocity_mm_s,
+            Bound::ChangeUpper(i) => self.max_change_mm_s - (x[1 + i] - previous(i)),
+            Bound::ChangeLower(i) => self.max_change_mm_s + (x[1 + i] - previous(i)),
+            Bound::Force(i) => {
+                let mut rise = 0.0;
+                for v in &x[1..=1 + i] {
+                    rise += self.gain * v;
+                }
+                self.headroom_n + x[0] - rise
+            }
+            Bound::Slack => x[0],
+        }
+    }
+
     /// The bound's gradient (its normal) into `normal`, and the range of its nonzero
     /// entries.
     fn normal(&self, bound: Bound, normal: &mut [f32]) -> (usize, usize) {
@@ -518,10 +544,7 @@ impl ActiveSetMpc {
                     }
                 }
                 // The full step: the added bound's value to 0 (nᵀz = |d₂|²).
-                let value = {
-                    period.values(&ws.x, &mut ws.values);
-                    ws.values[added]
-                };
+                let value = period.value(bound, &ws.x);
                 // NaN counts as dependent: no full step is taken on it.
                 let dependent =
                     norm_d2.partial_cmp(&(1e-10 * norm_d)) != Some(core::cmp::Ordering::Greater);

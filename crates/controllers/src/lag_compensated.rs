@@ -110,19 +110,9 @@ impl<C: Controller> Controller for LagCompensated<C> {
         // floor per step: this runs in software f64 on the device, over the MPC's horizon).
         let lead = self.lead_periods();
         let steps = self.inner.preview_steps().min(MAX_PREVIEW_STEPS);
-        let whole = if lead.is_finite() {
-            libm::floor(lead.max(0.0))
-        } else {
-            0.0
-        };
-        let (base, weight) = (
-            whole as usize,
-            if lead.is_finite() {
-                lead.max(0.0) - whole
-            } else {
-                0.0
-            },
-        );
+        let lead = if lead.is_finite() { lead.max(0.0) } else { 0.0 };
+        let whole = libm::floor(lead);
+        let (base, weight) = (whole as usize, lead - whole);
         let mut next = target.force_at_step_n(base + 1);
         for (i, slot) in self.preview[..steps].iter_mut().enumerate() {
             let this = next;
